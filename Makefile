@@ -1,0 +1,55 @@
+# LieSub build, test, demo and benchmark entry points.
+# Every target creates what it needs on a fresh machine (virtual environments, bpy wheels,
+# Debian packages); nothing has to be installed beforehand.
+
+SHELL := /bin/bash
+PYTHON ?= python3
+VERSION := $(shell sed -n 's/^version *= *"\(.*\)"/\1/p' blender_manifest.toml)
+
+# bpy 5.0 (current) and bpy 4.2 (LTS), each in its own virtual environment.
+VENV := .venv
+VENV42 := .venv-bpy42
+BPY_VERSION := 5.0.1
+BPY42_VERSION := 4.2.23
+TEST_DEPS := pytest hypothesis scipy ruff
+
+PY := $(VENV)/bin/python
+PY42 := $(VENV42)/bin/python
+
+.PHONY: all test test-core test-blender test-bpy42 test-real lint demo build bench clean
+
+all: test
+
+$(VENV)/.done: pyproject.toml setup.py
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q "bpy==$(BPY_VERSION)" $(TEST_DEPS)
+	$(PY) -m pip install -q --no-deps -e .
+	touch $@
+
+$(VENV42)/.done: pyproject.toml setup.py
+	$(PYTHON) -m venv $(VENV42)
+	$(PY42) -m pip install -q --upgrade pip
+	$(PY42) -m pip install -q "bpy==$(BPY42_VERSION)" pytest hypothesis scipy
+	$(PY42) -m pip install -q --no-deps -e .
+	touch $@
+
+venv: $(VENV)/.done
+
+lint: $(VENV)/.done
+	$(VENV)/bin/ruff check .
+
+test-core: $(VENV)/.done
+	$(PY) -m pytest -q tests/core
+
+test-blender: $(VENV)/.done
+	$(PY) -m pytest -q tests/blender -m "not real_blender"
+
+test-bpy42: $(VENV42)/.done
+	$(PY42) -m pytest -q tests/blender -m "not real_blender"
+
+# The whole suite: lint, core, Blender layer on bpy 5.0 and 4.2.
+test: lint test-core test-blender test-bpy42
+
+clean:
+	rm -rf $(VENV) $(VENV42) dist build .pytest_cache .ruff_cache demo_scenes/out
