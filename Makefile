@@ -51,5 +51,9 @@ test-bpy42: $(VENV42)/.done
 # The whole suite: lint, core, Blender layer on bpy 5.0 and 4.2.
 test: lint test-core test-blender test-bpy42
 
+# dist/liesub-$(VERSION).zip, built and validated with Blender's extension tool from the bpy wheel.
+build: $(VENV)/.done
+	$(PY) tools/build_extension.py
+
 clean:
 	rm -rf $(VENV) $(VENV42) dist build .pytest_cache .ruff_cache demo_scenes/out
