@@ -1,0 +1,33 @@
+"""LieSub core: log-exponential subdivision of rigid-body motions (pure numpy).
+
+Nothing here imports Blender. Public names::
+
+    from liesub_addon.core import subdivide, subdivide_params, get_scheme, Scheme
+    from liesub_addon.core import analysis
+    from liesub_addon.core import refine_keys, resample, path_differences
+"""
+
+from . import analysis, groups
+from .schemes import Scheme, get_scheme, scheme_names
+from .subdivide import (
+    RefinedKeys,
+    path_differences,
+    refine_keys,
+    resample,
+    subdivide,
+    subdivide_params,
+)
+
+__all__ = [
+    "RefinedKeys",
+    "Scheme",
+    "analysis",
+    "get_scheme",
+    "groups",
+    "path_differences",
+    "refine_keys",
+    "resample",
+    "scheme_names",
+    "subdivide",
+    "subdivide_params",
+]
