@@ -16,7 +16,7 @@ TEST_DEPS := pytest hypothesis scipy ruff
 PY := $(VENV)/bin/python
 PY42 := $(VENV42)/bin/python
 
-.PHONY: all test test-core test-blender test-bpy42 test-real lint demo build bench clean
+.PHONY: all test test-core test-blender test-bpy42 test-real real-blender lint demo build bench clean
 
 all: test
 
@@ -54,6 +54,14 @@ test: lint test-core test-blender test-bpy42
 # dist/liesub-$(VERSION).zip, built and validated with Blender's extension tool from the bpy wheel.
 build: $(VENV)/.done
 	$(PY) tools/build_extension.py
+
+# Debian trixie's blender (4.3) in a debootstrap chroot, cached in .cache/trixie-blender (root).
+real-blender:
+	tools/real_blender.sh setup
+
+# The built zip installed into and run by the real Blender binary.
+test-real: build real-blender
+	LIESUB_ZIP=dist/liesub-$(VERSION).zip $(PY) -m pytest -q tests/real_blender
 
 clean:
 	rm -rf $(VENV) $(VENV42) dist build .pytest_cache .ruff_cache demo_scenes/out
