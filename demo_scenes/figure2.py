@@ -1,0 +1,197 @@
+"""Figure 2 of the paper: the log-exponential cubic B-spline T in SE(3), applied 3 and 6
+times to a periodic sequence of poses of a rigid body.
+
+A small aircraft is keyed at six control poses around a closed loop (the last key repeats
+the first; a Cycles modifier makes the animation periodic) and refined by the LieSub
+operator, the way a user does it::
+
+    bpy.ops.anim.liesub_subdivide(scheme='CUBIC_BSPLINE', rounds=R, group='SE3', cyclic='ON')
+
+The body is then drawn at the refined poses, read back by evaluating the refined action at
+each key time (small, light copies), with the control poses highlighted (full size, strong
+colors), the control polygon of the body's origin (thin, dark) and the trajectory of the
+origin through all refined poses (thin). With many rounds every k-th refined pose is drawn
+so the picture stays readable.
+
+    python demo_scenes/figure2.py [--rounds 3 6] [--scheme cubic_bspline]
+                                  [--resolution 1920 1080] [--samples 8] [--out DIR]
+    blender -b --python demo_scenes/figure2.py -- [same options]
+
+Writes ``figure2_rounds<R>.png`` for every R and ``figure2.blend`` (play it: the aircraft
+of the largest R flies the refined loop; the other rounds are in hidden collections).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import common as C  # noqa: E402
+import numpy as np  # noqa: E402
+
+#: Frames between consecutive control keys; the loop has ``len(CONTROLS) * STEP`` frames.
+STEP = 12
+FIRST_FRAME = 1
+#: Half axes of the loop (x, y) and its height variation (z).
+RADII = (5.5, 3.6, 1.5)
+
+#: Most refined poses drawn as bodies in one picture; beyond that every k-th pose is drawn.
+MAX_GHOSTS = 128
+#: Size of the refined-pose bodies relative to the control bodies (64 or fewer drawn).
+GHOST_SCALE = 0.55
+
+CONTROL_COLORS = ("#26364f", "#d62828", "#1f9d55", "#f2a900")
+GHOST_COLORS = ("#b9c1cd", "#f0a0a0", "#9fd6ae", "#f5d27e")
+
+
+def control_poses(n: int = 6) -> np.ndarray:
+    """The control poses (n, 4, 4): a closed loop with heading, bank and pitch changes.
+
+    Around the loop the aircraft turns once about the vertical (heading +360/n degrees per
+    key) and rolls once about its own axis (bank +360/n degrees per key), climbing and
+    descending; consecutive poses differ by rotations of 360/n to 1.5 * 360/n degrees.
+    """
+    k = np.arange(n)
+    theta = 2 * np.pi * k / n
+    location = np.column_stack([RADII[0] * np.cos(theta), RADII[1] * np.sin(theta),
+                                2.0 + RADII[2] * np.sin(2 * theta + 0.5)])
+    heading = np.degrees(theta) + 90.0
+    bank = 360.0 / n * k
+    pitch = 25.0 * np.cos(2 * theta + 0.5)
+    return np.array([_attitude(loc, h, p, b)
+                     for loc, h, p, b in zip(location, heading, pitch, bank, strict=True)])
+
+
+def _attitude(location, heading, pitch, bank) -> np.ndarray:
+    """Pose from heading (about z), pitch (nose up, about -y) and bank (about x), degrees."""
+    from mathutils import Matrix
+
+    R = (Matrix.Rotation(np.radians(heading), 3, "Z")
+         @ Matrix.Rotation(-np.radians(pitch), 3, "Y")
+         @ Matrix.Rotation(np.radians(bank), 3, "X"))
+    M = np.eye(4)
+    M[:3, :3] = np.array(R)
+    M[:3, 3] = location
+    return M
+
+
+def control_times(n: int) -> np.ndarray:
+    """Key frames of the control poses plus the closing key."""
+    return FIRST_FRAME + STEP * np.arange(n + 1, dtype=float)
+
+
+def body_materials(prefix: str, colors) -> list:
+    names = ("fuselage", "port wing", "starboard wing", "fin")
+    return [C.material(f"{prefix} {n}", c, roughness=0.4) for n, c in zip(names, colors,
+                                                                           strict=True)]
+
+
+def keyed_aircraft(name: str, mesh, poses: np.ndarray, coll) -> object:
+    """The animated object: control keys (closing key repeating the first), cyclic."""
+    import bpy
+
+    obj = C.link(bpy.data.objects.new(name, mesh), coll)
+    obj.rotation_mode = "XYZ"
+    closed = np.concatenate([poses, poses[:1]])
+    C.key_poses(obj, control_times(len(poses)), closed, cyclic=True)
+    return obj
+
+
+def refine_with_operator(obj, rounds: int, scheme: str) -> None:
+    """Refine ``obj``'s keys with the LieSub operator (the user's path), periodic, SE(3)."""
+    import bpy
+
+    for other in bpy.context.view_layer.objects:
+        other.select_set(False)
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    result = bpy.ops.anim.liesub_subdivide(scheme=scheme.upper(), rounds=rounds, group="SE3",
+                                           cyclic="ON")
+    if result != {"FINISHED"}:
+        raise RuntimeError(f"anim.liesub_subdivide on {obj.name!r} returned {result}")
+
+
+def build(args) -> dict:
+    import bpy
+
+    scene = C.reset_scene("Figure 2")
+    C.set_world(scene, "#ffffff")
+    C.configure_render(scene, args, shadow=False, cavity=True)
+    scene.display.shading.studio_light = "paint.sl"
+    n_ctrl = len(control_poses())
+    scene.frame_start = FIRST_FRAME
+    scene.frame_end = FIRST_FRAME + n_ctrl * STEP - 1
+    scene.render.fps = 24
+
+    controls = control_poses()
+    control_mesh = C.aircraft_mesh("Aircraft (control)", body_materials("Control",
+                                                                        CONTROL_COLORS))
+    ghost_mesh = C.aircraft_mesh("Aircraft (refined)", body_materials("Refined",
+                                                                      GHOST_COLORS))
+    line_mat = C.material("Trajectory", "#5b6b82")
+    poly_mat = C.material("Control polygon", "#26364f")
+
+    ctrl_coll = C.collection("Control poses")
+    C.place_copies("Control pose", control_mesh, controls, coll=ctrl_coll)
+    origins = controls[:, :3, 3]
+    C.polyline("Control polygon", origins, radius=0.03, mat=poly_mat, closed=True,
+               coll=ctrl_coll)
+
+    per_round = {}
+    timings = {}
+    for rounds in args.rounds:
+        coll = C.collection(f"Refined, {rounds} rounds")
+        obj = keyed_aircraft(f"Aircraft, {rounds} rounds", control_mesh, controls, coll)
+        import time
+
+        t0 = time.perf_counter()
+        refine_with_operator(obj, rounds, args.scheme)
+        timings[rounds] = time.perf_counter() - t0
+        times = C.key_times(obj)[:-1]  # the closing key repeats the first pose
+        poses = C.sample_motion(obj, times)
+        every = max(1, int(np.ceil(len(poses) / MAX_GHOSTS)))
+        drawn = poses[::every]
+        scale = GHOST_SCALE * min(1.0, np.sqrt(64 / len(drawn)))
+        C.place_copies(f"Refined pose R{rounds}", ghost_mesh, drawn, scale=scale, coll=coll)
+        C.polyline(f"Trajectory R{rounds}", poses[:, :3, 3], radius=0.012, mat=line_mat,
+                   closed=True, coll=coll)
+        obj.hide_render = True
+        per_round[rounds] = {"object": obj, "collection": coll, "times": times,
+                             "poses": poses, "every": every}
+
+    pts = C.transformed(C.mesh_vertices(control_mesh), controls).reshape(-1, 3)
+    C.add_camera(scene, pts, (-0.2, 0.5, -0.85), lens=50, margin=0.04)
+    scene.frame_set(FIRST_FRAME)
+    bpy.context.view_layer.update()
+    return {"scene": scene, "rounds": per_round, "controls": controls, "timings": timings}
+
+
+def show_only(built, rounds) -> None:
+    """Render (and view) the refined poses of ``rounds`` only."""
+    for r, info in built["rounds"].items():
+        info["collection"].hide_render = r != rounds
+        info["collection"].hide_viewport = r != rounds
+
+
+def main(argv=None) -> None:
+    args = C.parse_args(__doc__.splitlines()[0], rounds=(3, 6), resolution=(1920, 1080),
+                        samples=8, argv=argv)
+    built = build(args)
+    for rounds in args.rounds:
+        show_only(built, rounds)
+        info = built["rounds"][rounds]
+        print(f"[demo] {rounds} rounds: {len(info['poses'])} refined poses "
+              f"(operator {built['timings'][rounds]:.2f} s), every {info['every']} drawn")
+        C.render(built["scene"], args.out / f"figure2_rounds{rounds}.png")
+    show_only(built, max(args.rounds))
+    if not args.no_blend:
+        C.save_blend(args.out / "figure2.blend")
+    if args.docs:
+        r = 6 if 6 in args.rounds else max(args.rounds)
+        C.write_docs_copy(args.out / f"figure2_rounds{r}.png", args.docs / f"figure2_rounds{r}.png")
+
+
+if __name__ == "__main__":
+    main()
