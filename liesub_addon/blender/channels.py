@@ -1,0 +1,732 @@
+"""Keyed transforms of objects and pose bones <-> arrays, and the animation-API version shim.
+
+Reading (:func:`read_item`) turns the transform F-curves of one object or pose bone into
+key times, rigid poses (n, 4, 4), scales (n, 3) and, where Blender plays a rotation of pi
+or more between two keys, poses sampled along the played motion (for the branch of the
+logarithm). Writing (:func:`write_item`) puts dense keys back in bulk, in the item's
+rotation mode, with LINEAR interpolation.
+
+Version shim (the only place that knows about Blender versions):
+
+- Blender 4.2 / 4.3: ``Action.fcurves`` (legacy actions, no slots).
+- Blender 4.4 / 4.5: slotted actions; the F-curves of an ID live in
+  ``action.layers[..].strips[..].channelbag(anim_data.action_slot)``; ``fcurves.new``
+  takes no group name; ``Action.fcurves`` still exists as a proxy for the first slot,
+  which is not necessarily this ID's slot, so it is not used.
+- Blender 5.0: ``Action.fcurves`` is gone; ``fcurves.new(path, index=, group_name=)``.
+
+Nothing here does mathematics beyond converting channels to matrices and back (that lives
+in :mod:`liesub_addon.core.conversions`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+
+from ..core import conversions as conv
+
+__all__ = [
+    "ChannelError",
+    "ItemKeys",
+    "SLOTTED_ACTIONS",
+    "item_fcurves",
+    "item_label",
+    "read_item",
+    "selected_items",
+    "write_item",
+    "write_items",
+]
+
+# Slotted actions (layers / strips / channelbags) are the animation model from 4.4 on.
+SLOTTED_ACTIONS = bpy.app.version >= (4, 4, 0)
+
+OBJECT_GROUP = "Object Transforms"
+
+# Interval rotations below this bound (radians) are far enough from pi that the principal
+# logarithm is the branch Blender plays; above it the interval is sampled.
+_SAFE_ANGLE = 0.9 * np.pi
+_SAMPLES = 16            # samples per sampled interval, ends included
+_MAX_SAMPLES = 1025
+_MAX_SAMPLE_STEP = np.pi / 4   # largest rotation between consecutive samples
+_TIME_EPS = 1e-6         # key times closer than this (frames) are the same key
+_CLOSE_ANGLE = 1e-4      # tolerance of "the last key repeats the first pose"
+_CLOSE_REL = 1e-4
+# Blender clamps an infinite value set through RNA to the largest float32: treat as infinite.
+_FLT_MAX = float(np.finfo(np.float32).max)
+
+_KEY_PROPS = bpy.types.Keyframe.bl_rna.properties
+_LINEAR = _KEY_PROPS["interpolation"].enum_items["LINEAR"].value
+_INTERP_CONSTANT = _KEY_PROPS["interpolation"].enum_items["CONSTANT"].value
+_INTERP_BEZIER = _KEY_PROPS["interpolation"].enum_items["BEZIER"].value
+_AUTO_CLAMPED = _KEY_PROPS["handle_left_type"].enum_items["AUTO_CLAMPED"].value
+
+
+class ChannelError(ValueError):
+    """A problem with the keyed channels of one item; ``str(err)`` names the item."""
+
+    def __init__(self, label: str, message: str, *, too_few_keys: bool = False):
+        super().__init__(f"{label}: {message}")
+        self.label = label
+        self.message = message
+        self.too_few_keys = too_few_keys
+
+
+@dataclass
+class ItemKeys:
+    """The keyed transform of one object or pose bone, as arrays (see blender-interface.md)."""
+
+    item: object
+    label: str
+    times: np.ndarray
+    poses: np.ndarray
+    scales: np.ndarray
+    segment_samples: np.ndarray | None
+    cyclic: bool
+    period: float | None
+    rotation_mode: str
+    keyed: dict
+    # Extra information used by write_item (defaults keep the interface constructor valid).
+    rotation_values: np.ndarray | None = None   # (n, 3|4) channel values at ``times``
+    static: dict = field(default_factory=dict)  # property values of unkeyed channels
+
+
+# ------------------------------------------------------------------------ items, labels
+
+
+def item_label(item) -> str:
+    """``"Cube"`` for an object, ``"Armature: Bone"`` for a pose bone."""
+    if isinstance(item, bpy.types.PoseBone):
+        return f"{item.id_data.name}: {item.name}"
+    return item.name
+
+
+def _bone_selected(pb) -> bool:
+    # Blender 5.0 keeps the selection on the pose bone; 4.x on the bone.
+    if hasattr(pb, "select"):
+        return bool(pb.select)
+    return bool(pb.bone.select)
+
+
+def selected_items(context) -> list:
+    """Selected objects (Object Mode) or selected pose bones (Pose Mode), in a stable order.
+
+    Objects are sorted by name; pose bones by armature name, then by their order in
+    ``pose.bones``. Other modes give an empty list.
+    """
+    mode = context.mode
+    if mode == "POSE":
+        bones = getattr(context, "selected_pose_bones", None)
+        if bones is None:
+            objs = getattr(context, "objects_in_mode", None) or [context.object]
+            bones = [
+                pb for ob in objs if ob is not None and ob.pose is not None
+                for pb in ob.pose.bones if _bone_selected(pb)
+            ]
+        order = {}
+        for pb in bones:
+            arm = pb.id_data
+            if arm.name not in order:
+                order[arm.name] = {b.name: i for i, b in enumerate(arm.pose.bones)}
+        return sorted(bones, key=lambda pb: (pb.id_data.name, order[pb.id_data.name][pb.name]))
+    if mode == "OBJECT":
+        return sorted(context.selected_objects, key=lambda ob: ob.name)
+    return []
+
+
+def _paths(item):
+    """(owner ID, data-path prefix, F-curve group name) of an object or pose bone."""
+    if isinstance(item, bpy.types.PoseBone):
+        prefix = f'pose.bones["{bpy.utils.escape_identifier(item.name)}"].'
+        return item.id_data, prefix, item.name
+    return item, "", OBJECT_GROUP
+
+
+def _rotation_path(mode: str) -> str:
+    if mode == "QUATERNION":
+        return "rotation_quaternion"
+    if mode == "AXIS_ANGLE":
+        return "rotation_axis_angle"
+    return "rotation_euler"
+
+
+# --------------------------------------------------------------------------- the shim
+
+
+def _channelbag(action, slot, *, ensure=False):
+    """The channelbag of ``slot`` in a slotted action (first layer/strip that has one)."""
+    for layer in action.layers:
+        for strip in layer.strips:
+            bag = strip.channelbag(slot)
+            if bag is not None:
+                return bag
+    if not ensure:
+        return None
+    layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
+    strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
+    return strip.channelbag(slot, ensure=True)
+
+
+def item_fcurves(id_data):
+    """The F-curve collection that animates ``id_data`` through its active action, or None.
+
+    Blender 4.2/4.3: ``action.fcurves``. 4.4+: the F-curves of the channelbag of
+    ``anim_data.action_slot`` (None when no slot is assigned).
+    """
+    ad = id_data.animation_data
+    if ad is None or ad.action is None:
+        return None
+    action = ad.action
+    if not SLOTTED_ACTIONS:
+        return action.fcurves
+    slot = ad.action_slot
+    if slot is None:
+        return None
+    bag = _channelbag(action, slot)
+    return None if bag is None else bag.fcurves
+
+
+def _ensure_fcurve_collection(id_data):
+    """Like :func:`item_fcurves`, creating animation data, action and slot if needed.
+
+    Returns ``(fcurves, channelbag_or_None)``.
+    """
+    ad = id_data.animation_data or id_data.animation_data_create()
+    if ad.action is None:
+        ad.action = bpy.data.actions.new(f"{id_data.name}Action")
+    action = ad.action
+    if not SLOTTED_ACTIONS:
+        return action.fcurves, None
+    slot = ad.action_slot
+    if slot is None:
+        suitable = list(getattr(ad, "action_suitable_slots", []))
+        mine = [s for s in suitable if s.identifier[2:] == id_data.name]
+        if mine:
+            slot = mine[0]
+        else:
+            slot = action.slots.new(id_type=id_data.id_type, name=id_data.name)
+        ad.action_slot = slot
+    bag = _channelbag(action, slot, ensure=True)
+    return bag.fcurves, bag
+
+
+def _new_fcurve(fcurves, bag, data_path: str, index: int, group: str):
+    if not SLOTTED_ACTIONS:
+        return fcurves.new(data_path, index=index, action_group=group)
+    try:
+        return fcurves.new(data_path, index=index, group_name=group)    # 5.0+
+    except TypeError:
+        fc = fcurves.new(data_path, index=index)                        # 4.4 / 4.5
+        try:
+            grp = bag.groups.get(group) or bag.groups.new(group)
+            fc.group = grp
+        except (AttributeError, TypeError, RuntimeError):
+            pass
+        return fc
+
+
+def _check_editable(item, label, action=None):
+    id_data = item.id_data
+    if id_data.library is not None:
+        raise ChannelError(
+            label, f"is linked from the library '{id_data.library.filepath}' and cannot be "
+            "changed (make it local first)")
+    if id_data.override_library is not None and not getattr(id_data, "is_editable", True):
+        raise ChannelError(label, "is a non-editable library override")
+    if action is not None:
+        if action.library is not None:
+            raise ChannelError(
+                label, f"its action '{action.name}' is linked from the library "
+                f"'{action.library.filepath}' and cannot be changed")
+        if not getattr(action, "is_editable", True):
+            raise ChannelError(label, f"its action '{action.name}' is not editable")
+
+
+# ---------------------------------------------------------------------------- reading
+
+
+def _channel_table(item):
+    """[(kind, component, data_path, index)] of the transform channels in the item's mode."""
+    _, prefix, _ = _paths(item)
+    mode = item.rotation_mode
+    rot = _rotation_path(mode)
+    table = [("location", i, prefix + "location", i) for i in range(3)]
+    table += [("rotation", i, prefix + rot, i) for i in range(conv.rotation_size(mode))]
+    table += [("scale", i, prefix + "scale", i) for i in range(3)]
+    return table
+
+
+def _static_value(item, kind, component):
+    if kind == "location":
+        return float(item.location[component])
+    if kind == "scale":
+        return float(item.scale[component])
+    return float(getattr(item, _rotation_path(item.rotation_mode))[component])
+
+
+def _finite(x) -> np.ndarray:
+    return np.isfinite(x) & (np.abs(x) < _FLT_MAX)
+
+
+def _key_arrays(fc):
+    kp = fc.keyframe_points
+    k = len(kp)
+    co = np.empty(2 * k)
+    kp.foreach_get("co", co)
+    hl = np.empty(2 * k)
+    kp.foreach_get("handle_left", hl)
+    hr = np.empty(2 * k)
+    kp.foreach_get("handle_right", hr)
+    ipo = np.empty(k, dtype=np.int32)
+    kp.foreach_get("interpolation", ipo)
+    return co.reshape(k, 2), hl.reshape(k, 2), hr.reshape(k, 2), ipo
+
+
+def _has_cycles(fc) -> bool:
+    return any(m.type == "CYCLES" and not m.mute for m in fc.modifiers)
+
+
+def _channel_bounds(curve, t0: np.ndarray, t1: np.ndarray):
+    """(lo, hi) bounds of the values an F-curve takes on each interval [t0, t1].
+
+    From the convex hull of the Bezier control values (or the two key values for LINEAR and
+    CONSTANT). Infinite where no such bound is known (easing interpolations, modifiers
+    other than Cycles, extrapolation or cycling outside the key range).
+    """
+    co, hl, hr, ipo = curve["keys"]
+    kt = co[:, 0]
+    mid = 0.5 * (t0 + t1)
+    seg = np.searchsorted(kt, mid) - 1
+    n = len(mid)
+    lo = np.full(n, -np.inf)
+    hi = np.full(n, np.inf)
+    inside = (seg >= 0) & (seg < len(kt) - 1)
+    s = np.clip(seg, 0, max(len(kt) - 2, 0))
+    if len(kt) >= 2:
+        a = co[s, 1]
+        b = co[s + 1, 1]
+        simple = np.isin(ipo[s], (_LINEAR, _INTERP_CONSTANT))
+        bez = ipo[s] == _INTERP_BEZIER
+        v_lo = np.minimum(a, b)
+        v_hi = np.maximum(a, b)
+        b_lo = np.minimum(v_lo, np.minimum(hr[s, 1], hl[s + 1, 1]))
+        b_hi = np.maximum(v_hi, np.maximum(hr[s, 1], hl[s + 1, 1]))
+        ok = inside & (simple | bez)
+        lo = np.where(ok, np.where(bez, b_lo, v_lo), lo)
+        hi = np.where(ok, np.where(bez, b_hi, v_hi), hi)
+    # Outside the key range: constant extrapolation without Cycles holds the end value.
+    if not curve["cycles"] and curve["extrapolation"] == "CONSTANT":
+        before = mid < kt[0]
+        after = mid > kt[-1]
+        lo = np.where(before, co[0, 1], np.where(after, co[-1, 1], lo))
+        hi = np.where(before, co[0, 1], np.where(after, co[-1, 1], hi))
+    if curve["other_modifiers"]:
+        lo[:] = -np.inf
+        hi[:] = np.inf
+    return lo, hi
+
+
+def _interval_bounds(mode, lo, hi, start):
+    """Upper bound of the rotation played on each interval from the channel boxes.
+
+    ``lo``, ``hi`` (k, c) per rotation component; ``start`` (k, c) the values at the
+    interval starts. Returns (k,) radians (inf when unknown or not provably below pi).
+    """
+    with np.errstate(invalid="ignore"):
+        if mode == "QUATERNION":
+            # The played quaternion stays in the box; its angle to start's quaternion is
+            # below pi as long as the box lies in start's open hemisphere.
+            d = np.minimum(start * lo, start * hi).sum(axis=1)
+            big = np.sqrt(np.maximum(lo * lo, hi * hi).sum(axis=1))
+            cos_half = d / (np.linalg.norm(start, axis=1) * big)
+            bound = 2.0 * np.arccos(np.clip(cos_half, -1.0, 1.0))
+            return np.where(np.isfinite(d) & (cos_half > 0), bound, np.inf)
+        if mode == "AXIS_ANGLE":
+            d_angle = hi[:, 0] - lo[:, 0]
+            a0 = start[:, 1:]
+            d = np.minimum(a0 * lo[:, 1:], a0 * hi[:, 1:]).sum(axis=1)
+            big = np.sqrt(np.maximum(lo[:, 1:] ** 2, hi[:, 1:] ** 2).sum(axis=1))
+            cos_phi = d / (np.linalg.norm(a0, axis=1) * big)
+            phi = np.arccos(np.clip(cos_phi, -1.0, 1.0))
+            # d(R(a, n0), R(b, n)) <= |a - b| + 2 angle(n0, n) (bi-invariant metric).
+            return np.where(np.isfinite(d) & (cos_phi > 0), d_angle + 2.0 * phi, np.inf)
+        # Euler: the rotation angle is at most the sum of the axis angle changes.
+        return (hi - lo).sum(axis=1)
+
+
+def _evaluate(curves, table, static, times):
+    """Channel values (len(times), len(table)) at ``times``: F-curves or static values."""
+    out = np.empty((len(times), len(table)))
+    tl = [float(t) for t in times]
+    for col, (kind, comp, _, _) in enumerate(table):
+        fc = curves.get((kind, comp))
+        if fc is None:
+            out[:, col] = static[(kind, comp)]
+        else:
+            ev = fc["fcurve"].evaluate
+            out[:, col] = [ev(t) for t in tl]
+    return out
+
+
+def _values_to_rigid(values, mode):
+    loc = values[..., 0:3]
+    nr = conv.rotation_size(mode)
+    rot = values[..., 3:3 + nr]
+    scale = values[..., 3 + nr:6 + nr]
+    return conv.compose_rigid(loc, conv.rotation_to_matrix(rot, mode)), scale, rot
+
+
+def _rotation_step(ra, rb):
+    """Rotation angle between matrices (...) — for thresholds only."""
+    c = (np.einsum("...ij,...ij->...", ra, rb) - 1.0) / 2.0
+    return np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
+    """Read the keyed transform channels of an object or pose bone.
+
+    Key times are the union of the keyframe times of the transform F-curves (location,
+    rotation in the item's rotation mode, scale); each channel is evaluated there with
+    ``FCurve.evaluate`` (F-modifiers included); a channel without keys contributes its
+    property value. Muted F-curves count as unkeyed.
+
+    Cyclic (``cyclic="AUTO"``): a Cycles modifier on any transform F-curve, or an action
+    marked cyclic with a manual frame range. ``"ON"`` / ``"OFF"`` force it. When cyclic and
+    the last key repeats the first pose (within 1e-4), that closing key is dropped and
+    ``period`` is its distance from the first key. Otherwise the closing interval is taken
+    to be the action's manual cyclic frame range when that is longer than the keys span,
+    else one mean key spacing: ``period = (t_last - t_first) * n / (n - 1)``.
+
+    Spins: for every interval (including the closing one when cyclic) whose played rotation
+    cannot be proven below 0.9 pi from the F-curve control values (Bezier convex hull),
+    the F-curves are sampled at m points (ends included) and ``segment_samples`` holds
+    (intervals, m, 4, 4) rigid poses of the played motion; intervals below the bound are
+    sampled too (the array is rectangular). m is at least 16 and grows until consecutive
+    samples are at most pi/4 apart. ``None`` when no interval needs it (or
+    ``sample_spins=False``).
+
+    Raises :class:`ChannelError` (naming the item) for NaN/inf keys or values, zero or
+    negative scale, zero quaternions, linked or non-editable data; with
+    ``too_few_keys=True`` when there are fewer than two distinct key times.
+    """
+    if cyclic not in ("AUTO", "ON", "OFF"):
+        raise ValueError(f"cyclic must be 'AUTO', 'ON' or 'OFF', not {cyclic!r}")
+    label = item_label(item)
+    id_data, _, _ = _paths(item)
+    ad = id_data.animation_data
+    action = ad.action if ad is not None else None
+    _check_editable(item, label, action)
+    mode = item.rotation_mode
+    table = _channel_table(item)
+    static = {(kind, comp): _static_value(item, kind, comp) for kind, comp, _, _ in table}
+    for key, v in static.items():
+        if not _finite(v):
+            raise ChannelError(label, f"{key[0]}[{key[1]}] is not a finite number")
+
+    fcurves = item_fcurves(id_data)
+    by_path = {}
+    if fcurves is not None:
+        for fc in fcurves:
+            by_path[(fc.data_path, fc.array_index)] = fc
+    curves = {}
+    for kind, comp, path, index in table:
+        fc = by_path.get((path, index))
+        if fc is None or fc.mute or len(fc.keyframe_points) == 0:
+            continue
+        keys = _key_arrays(fc)
+        if not np.all(_finite(keys[0])):
+            bad = keys[0][~np.all(_finite(keys[0]), axis=1)][0]
+            raise ChannelError(
+                label, f"the F-curve {path}[{index}] has a key that is not finite "
+                f"(frame {bad[0]}, value {bad[1]})")
+        curves[(kind, comp)] = {
+            "fcurve": fc,
+            "keys": keys,
+            "cycles": _has_cycles(fc),
+            "other_modifiers": any(
+                m.type != "CYCLES" and not m.mute for m in fc.modifiers),
+            "extrapolation": fc.extrapolation,
+        }
+    keyed = {
+        "location": tuple(("location", i) in curves for i in range(3)),
+        "rotation": tuple(("rotation", i) in curves for i in range(conv.rotation_size(mode))),
+        "scale": tuple(("scale", i) in curves for i in range(3)),
+    }
+    if curves:
+        all_t = np.sort(np.concatenate([c["keys"][0][:, 0] for c in curves.values()]))
+        keep = np.concatenate([[True], np.diff(all_t) > _TIME_EPS])
+        times = all_t[keep]
+    else:
+        times = np.zeros(0)
+    if len(times) < 2:
+        what = "no keys" if len(times) == 0 else "only one key"
+        raise ChannelError(label, f"has {what} on its transform channels; at least two "
+                           "are needed", too_few_keys=True)
+
+    values = _evaluate(curves, table, static, times)
+    _check_values(label, table, values, times, mode)
+    poses, scales, rot_values = _values_to_rigid(values, mode)
+
+    # Cyclic detection and the closing key.
+    if cyclic == "AUTO":
+        is_cyclic = any(c["cycles"] for c in curves.values()) or bool(
+            action is not None and action.use_cyclic and action.use_frame_range)
+    else:
+        is_cyclic = cyclic == "ON"
+    period = None
+    n_raw = len(times)
+    closing_dropped = False
+    if is_cyclic:
+        if _same_pose(poses[0], poses[-1], scales[0], scales[-1]):
+            period = float(times[-1] - times[0])
+            closing_dropped = True
+        else:
+            span = float(times[-1] - times[0])
+            period = span * n_raw / (n_raw - 1)
+            if action is not None and action.use_cyclic and action.use_frame_range:
+                rng = float(action.frame_end - action.frame_start)
+                if rng > span + _TIME_EPS:
+                    period = rng
+
+    samples = None
+    if sample_spins:
+        samples = _segment_samples(
+            label, curves, table, static, times, values, poses, mode,
+            closed_extra=is_cyclic and not closing_dropped)
+
+    if closing_dropped:
+        times, poses, scales, rot_values = times[:-1], poses[:-1], scales[:-1], rot_values[:-1]
+    return ItemKeys(
+        item=item,
+        label=label,
+        times=times.copy(),
+        poses=poses,
+        scales=scales,
+        segment_samples=samples,
+        cyclic=is_cyclic,
+        period=period,
+        rotation_mode=mode,
+        keyed=keyed,
+        rotation_values=rot_values.copy(),
+        static=static,
+    )
+
+
+def _check_values(label, table, values, times, mode):
+    bad = ~_finite(values)
+    if np.any(bad):
+        r, c = np.argwhere(bad)[0]
+        kind, comp, path, index = table[c]
+        raise ChannelError(label, f"{path}[{index}] is not finite at frame {times[r]:g}")
+    for col, (kind, comp, _, _) in enumerate(table):
+        if kind == "scale":
+            nonpos = values[:, col] <= 0
+            if np.any(nonpos):
+                r = int(np.argmax(nonpos))
+                axis = "XYZ"[comp]
+                raise ChannelError(
+                    label, f"scale {axis} is {values[r, col]:g} at frame {times[r]:g}; "
+                    "scale must be positive")
+    if mode == "QUATERNION":
+        q = values[:, 3:7]
+        zero = np.linalg.norm(q, axis=1) == 0
+        if np.any(zero):
+            raise ChannelError(
+                label, f"the rotation quaternion is zero at frame {times[int(np.argmax(zero))]:g}")
+
+
+def _same_pose(p0, p1, s0, s1) -> bool:
+    ang = _rotation_step(p0[:3, :3], p1[:3, :3])
+    size = max(1.0, float(np.abs(p0[:3, 3]).max()), float(np.abs(p1[:3, 3]).max()))
+    dloc = float(np.abs(p0[:3, 3] - p1[:3, 3]).max())
+    dscale = float(np.abs(np.log(s0) - np.log(s1)).max())
+    return bool(ang < _CLOSE_ANGLE and dloc <= _CLOSE_REL * size and dscale < _CLOSE_REL)
+
+
+def _segment_samples(label, curves, table, static, times, values, poses, mode, closed_extra):
+    """Poses sampled along the played motion of each key interval, or None (see read_item)."""
+    nr = conv.rotation_size(mode)
+    rot_cols = slice(3, 3 + nr)
+    t0, t1 = times[:-1], times[1:]
+    k = len(t0)
+    lo = np.empty((k, nr))
+    hi = np.empty((k, nr))
+    for comp in range(nr):
+        c = curves.get(("rotation", comp))
+        if c is None:
+            lo[:, comp] = hi[:, comp] = static[("rotation", comp)]
+        else:
+            lo[:, comp], hi[:, comp] = _channel_bounds(c, t0, t1)
+    bound = _interval_bounds(mode, lo, hi, values[:-1, rot_cols])
+    need = bound >= _SAFE_ANGLE
+    extra_need = False
+    if closed_extra:
+        # The closing interval (last key -> first key) is a jump in Blender; it is refined
+        # along the short way, which only matters for the branch when it is near pi.
+        extra_need = _rotation_step(poses[-1, :3, :3], poses[0, :3, :3]) >= _SAFE_ANGLE
+    if not np.any(need) and not extra_need:
+        return None
+    finite = bound[need & np.isfinite(bound)]
+    m = _SAMPLES
+    if finite.size:
+        m = int(np.clip(np.ceil(finite.max() / _MAX_SAMPLE_STEP) + 1, _SAMPLES, _MAX_SAMPLES))
+    s = np.linspace(0.0, 1.0, m)
+    while True:
+        tt = (t0[:, None] + s[None, :] * (t1 - t0)[:, None]).ravel()
+        sampled = _evaluate(curves, table, static, tt).reshape(k, m, -1)
+        if not np.all(_finite(sampled)):
+            raise ChannelError(label, "a transform F-curve evaluates to a value that is "
+                               "not finite between two keys")
+        rigid, _, _ = _values_to_rigid(sampled, mode)
+        steps = _rotation_step(rigid[:, :-1, :3, :3], rigid[:, 1:, :3, :3])
+        if m >= _MAX_SAMPLES or steps.max(initial=0.0) <= _MAX_SAMPLE_STEP:
+            break
+        m = min(2 * m - 1, _MAX_SAMPLES)
+        s = np.linspace(0.0, 1.0, m)
+    # The exact key poses at the ends (sampling may differ from them by rounding only).
+    rigid[:, 0] = poses[:-1]
+    rigid[:, -1] = poses[1:]
+    if closed_extra:
+        q0 = conv.matrix_to_quaternion(poses[-1, :3, :3])
+        q1 = conv.matrix_to_quaternion(poses[0, :3, :3])
+        qs = conv.quaternion_nlerp(q0, q1, s)
+        loc = (1 - s)[:, None] * poses[-1, :3, 3] + s[:, None] * poses[0, :3, 3]
+        closing = conv.compose_rigid(loc, conv.quaternion_to_matrix(qs))
+        closing[0] = poses[-1]
+        closing[-1] = poses[0]
+        rigid = np.concatenate([rigid, closing[None]], axis=0)
+    return rigid
+
+
+# ---------------------------------------------------------------------------- writing
+
+
+def _check_output(label, times, poses, scales):
+    times = np.asarray(times, dtype=np.float64)
+    poses = np.asarray(poses, dtype=np.float64)
+    scales = np.asarray(scales, dtype=np.float64)
+    m = len(times)
+    if times.ndim != 1 or poses.shape != (m, 4, 4) or scales.shape != (m, 3):
+        raise ChannelError(
+            label, f"refined data has inconsistent shapes: times {times.shape}, poses "
+            f"{poses.shape}, scales {scales.shape}")
+    if m == 0:
+        raise ChannelError(label, "no refined keys to write")
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(poses))
+            and np.all(np.isfinite(scales))):
+        raise ChannelError(label, "refined keys contain values that are not finite")
+    if np.any(np.diff(times) <= 0):
+        raise ChannelError(label, "refined key times are not strictly increasing")
+    if np.any(scales <= 0):
+        raise ChannelError(label, "refined scale is not positive")
+    return times, poses, scales
+
+
+def _rotation_reference(keys: ItemKeys):
+    if keys.rotation_values is not None and len(keys.rotation_values):
+        return np.asarray(keys.rotation_values[0], dtype=np.float64)
+    return np.array(getattr(keys.item, _rotation_path(keys.rotation_mode))[:], dtype=np.float64)
+
+
+def _plan(keys: ItemKeys, times, poses, scales):
+    """Everything to write for one item: [(data_path, index, values)] (no data changed)."""
+    times, poses, scales = _check_output(keys.label, times, poses, scales)
+    mode = keys.rotation_mode
+    rot = conv.matrix_to_rotation(poses[:, :3, :3], mode, start=_rotation_reference(keys))
+    columns = {"location": poses[:, :3, 3], "rotation": rot, "scale": scales}
+    _, prefix, group = _paths(keys.item)
+    paths = {"location": prefix + "location", "rotation": prefix + _rotation_path(mode),
+             "scale": prefix + "scale"}
+    plan = []
+    for kind in ("location", "rotation", "scale"):
+        for comp, is_keyed in enumerate(keys.keyed.get(kind, ())):
+            if is_keyed:
+                plan.append((paths[kind], comp, columns[kind][:, comp]))
+    if not np.all(np.isfinite(rot)):
+        raise ChannelError(keys.label, "refined rotation is not finite")
+    return times, plan, group
+
+
+def _write_fcurve(fc, times, values):
+    n = len(times)
+    kp = fc.keyframe_points
+    kp.clear()
+    kp.add(n)
+    co = np.empty((n, 2))
+    co[:, 0] = times
+    co[:, 1] = values
+    kp.foreach_set("co", co.ravel())
+    kp.foreach_set("interpolation", np.full(n, _LINEAR, dtype=np.int32))
+    kp.foreach_set("handle_left_type", np.full(n, _AUTO_CLAMPED, dtype=np.int32))
+    kp.foreach_set("handle_right_type", np.full(n, _AUTO_CLAMPED, dtype=np.int32))
+    fc.update()
+    return n
+
+
+def _backup(action, backups):
+    key = action.session_uid
+    if backups is not None and key in backups:
+        return backups[key]
+    copy = action.copy()
+    copy.name = f"{action.name}.liesub_orig"
+    copy.use_fake_user = True
+    if backups is not None:
+        backups[key] = copy
+    return copy
+
+
+def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
+               backups: dict | None = None) -> int:
+    """Write dense keys for the keyed components of one item; returns the keys written.
+
+    ``times`` (m,), ``poses`` (m, 4, 4) rigid, ``scales`` (m, 3). Only the components that
+    ``keys.keyed`` marks as keyed are written (their F-curves' keys are replaced; their
+    modifiers, e.g. Cycles, are kept; F-curves are created when missing, and so are the
+    action and, on 4.4+, the slot). Rotation is written in ``keys.rotation_mode``: Euler
+    and axis-angle continuous starting nearest to the first key's channel values (spins keep
+    growing), quaternions sign-continuous with the sign of the first key. Interpolation is
+    LINEAR, keys are set in bulk (``foreach_set``). Everything is checked before anything is
+    changed.
+
+    ``keep_original``: the item's action is first copied, as "<action>.liesub_orig" with a
+    fake user, so the original keys are kept. ``backups`` (optional dict, shared across the
+    items of one run): an action already copied in this run is not copied again, so items
+    that share an action (pose bones of one armature, objects on slots of one action) get
+    one copy holding the original keys of all of them.
+    """
+    _check_editable(keys.item, keys.label,
+                    keys.item.id_data.animation_data.action
+                    if keys.item.id_data.animation_data else None)
+    times, plan, group = _plan(keys, times, poses, scales)
+    if not plan:
+        return 0
+    id_data = keys.item.id_data
+    ad = id_data.animation_data
+    if keep_original and ad is not None and ad.action is not None:
+        _backup(ad.action, backups)
+    fcurves, bag = _ensure_fcurve_collection(id_data)
+    by_path = {(fc.data_path, fc.array_index): fc for fc in fcurves}
+    written = 0
+    for path, index, values in plan:
+        fc = by_path.get((path, index))
+        if fc is None:
+            fc = _new_fcurve(fcurves, bag, path, index, group)
+        written += _write_fcurve(fc, times, values)
+    return written
+
+
+def write_items(entries, *, keep_original=True) -> int:
+    """Write several items: ``entries`` is an iterable of (keys, times, poses, scales).
+
+    All outputs are checked first (nothing is written when one is bad); each action is
+    copied at most once. Returns the total number of keys written.
+    """
+    entries = list(entries)
+    for keys, times, poses, scales in entries:
+        _plan(keys, times, poses, scales)
+    backups: dict = {}
+    return sum(
+        write_item(keys, times, poses, scales, keep_original=keep_original, backups=backups)
+        for keys, times, poses, scales in entries)
