@@ -15,7 +15,8 @@ from fractions import Fraction
 import bpy
 from bpy.props import FloatProperty, StringProperty
 
-from ..core import analysis, path_differences, refine_keys
+from ..core import path_differences, refine_keys
+from ..core.analysis import verdict as _theorem5_verdict
 from ..core.schemes import Scheme, as_fraction, get_scheme
 from . import channels, preferences
 from .preferences import DEGREE_SCHEMES, STANDARD_TENSION, TENSION_SCHEMES
@@ -94,7 +95,7 @@ def scheme_label(options: Options) -> str:
 
 def scheme_verdict(scheme: Scheme) -> str:
     """The smoothness verdict of the scheme's log-exponential analogue (Theorem 5)."""
-    return analysis.verdict(scheme)
+    return _theorem5_verdict(scheme)
 
 
 # ------------------------------------------------------------------------------- planning

@@ -13,6 +13,7 @@ import pytest
 from mathutils import Matrix
 
 from liesub_addon import core
+from liesub_addon.core.analysis import verdict
 
 pytestmark = pytest.mark.bpy
 
@@ -543,7 +544,7 @@ def test_report_names_the_scheme_and_its_theorem5_verdict(scene, scheme, kw, lab
     w = kw.get("tension")
     s = ops.make_scheme(scheme, kw.get("degree", 3),
                         None if w is None else Fraction(str(w)))
-    assert msg.split(f"{label} ", 1)[1].startswith(core.analysis.verdict(s))
+    assert msg.split(f"{label} ", 1)[1].startswith(verdict(s))
     n_keys = sum(len(fc.keyframe_points) for fc in h.id_fcurves(obj))
     assert f"{n_keys} keys written" in msg
 

@@ -1,0 +1,303 @@
+"""The headless entry point liesub_addon/batch.py, run in subprocesses with this venv's python
+(``python -m liesub_addon.batch``, the script path as ``blender --python`` runs it, and the
+copy inside an installed extension)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import os
+import subprocess
+import sys
+
+import helpers as h
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.bpy
+
+BATCH = h.REPO / "liesub_addon" / "batch.py"
+
+BUILD_INPUT = r"""
+import math, os, sys
+sys.path.insert(0, sys.argv[2])
+import bpy
+import helpers as h
+h.reset_scene()
+mover = h.new_object("Mover", "XYZ")
+h.insert_keys(mover, [1, 9, 17, 25],
+              location=[(0, 0, 0), (1, 2, 0), (3, 0, 1), (4, 4, 2)],
+              rotation=[(0, 0, 0), (0.3, 0.1, 0), (0.5, 0.4, 0.2), (0.9, 0.5, 0.3)])
+spinner = h.new_object("Spinner", "XYZ")
+h.insert_keys(spinner, [1, 21, 41],
+              rotation=[(0, 0, 0), (0, 0, 2 * math.pi), (0, 0, 4 * math.pi)])
+broken = h.new_object("Broken", "XYZ")
+h.insert_keys(broken, [1, 11, 21], location=[(0, 0, 0), (1, 0, 0), (2, 0, 0)])
+h.fcurve(broken, "location", 0).keyframe_points[1].co.y = float("nan")
+arm = h.new_armature("Rig", ["A", "B"])
+for pb in arm.pose.bones:
+    pb.rotation_mode = "QUATERNION"
+    h.insert_keys(pb, [1, 11, 21], location=[(0, 0, 0), (1, 0, 0), (1, 1, 0)],
+                  rotation=[(1, 0, 0, 0), (0.9, 0.3, 0, 0), (0.8, 0.3, 0.3, 0.1)])
+bpy.ops.object.mode_set(mode="OBJECT")
+bpy.ops.wm.save_as_mainfile(filepath=sys.argv[1])
+h._unregister_at_exit()
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+@pytest.fixture(scope="module")
+def in_blend(tmp_path_factory):
+    path = tmp_path_factory.mktemp("batch") / "in.blend"
+    proc = subprocess.run(
+        [sys.executable, "-c", BUILD_INPUT, str(path), str(h.REPO / "tests" / "blender")],
+        capture_output=True, text=True, cwd=h.REPO,
+        env=dict(os.environ, PYTHONPATH=str(h.REPO)),
+    )
+    assert path.is_file(), proc.stdout + proc.stderr
+    return path
+
+
+@pytest.fixture(scope="module")
+def original(in_blend):
+    return h.dump_keys(in_blend)
+
+
+def batch_module(*args):
+    return h.run_python(["-m", "liesub_addon.batch", *map(str, args)], module=True)
+
+
+def curve(dump, obj, path):
+    return np.array(dump[obj][path])
+
+
+def describe(proc):
+    return f"exit {proc.returncode}\nstdout:\n{proc.stdout[-3000:]}\nstderr:\n{proc.stderr[-3000:]}"
+
+
+# --------------------------------------------------------------------------- success
+def test_objects_refined_and_saved(in_blend, original, tmp_path):
+    out = tmp_path / "out.blend"
+    proc = batch_module(in_blend, "--objects", "Mover", "Spinner", "--scheme", "cubic_bspline",
+                        "--rounds", "3", "--output", out)
+    assert proc.returncode == 0, describe(proc)
+    assert out.is_file()
+    assert "Refined 2 items" in proc.stdout
+    assert "cubic_bspline C2 guaranteed (Theorem 5, k = 1)" in proc.stdout
+    data = h.dump_keys(out)
+    for j in range(3):
+        co = curve(data, "Mover", f"location[{j}]")
+        np.testing.assert_allclose(co[:, 0], np.arange(1.0, 25.5, 1.0))  # 3 * 2^3 + 1 keys
+    # open animation: first and last key kept
+    for j in range(3):
+        before = curve(original, "Mover", f"location[{j}]")
+        after = curve(data, "Mover", f"location[{j}]")
+        np.testing.assert_allclose(after[[0, -1]], before[[0, -1]], atol=1e-6)
+    spin = curve(data, "Spinner", "rotation_euler[2]")
+    np.testing.assert_allclose(spin[:, 1], 2 * math.pi * (spin[:, 0] - 1) / 20, atol=1e-4)
+    # not selected: untouched
+    assert data["Broken"] == original["Broken"]
+    assert data["Rig"] == original["Rig"]
+    # the original actions are kept, with a fake user
+    kept = [name for name, fake in data["__actions__"].items()
+            if fake and name not in original["__actions__"]]
+    assert len(kept) == 2
+    # the input file is not changed
+    assert h.dump_keys(in_blend) == original
+
+
+def test_bones_refined_others_untouched(in_blend, original, tmp_path):
+    out = tmp_path / "bones.blend"
+    proc = batch_module(in_blend, "--bones", "Rig:A", "--scheme", "four_point", "--rounds", "2",
+                        "--output", out)
+    assert proc.returncode == 0, describe(proc)
+    data = h.dump_keys(out)
+    a = curve(data, "Rig", 'pose.bones["A"].location[0]')
+    np.testing.assert_allclose(a[:, 0], np.arange(1.0, 21.5, 2.5))
+    # interpolatory: the keys are kept at their frames
+    np.testing.assert_allclose(a[::4], curve(original, "Rig", 'pose.bones["A"].location[0]'),
+                               atol=1e-6)
+    for path, co in original["Rig"].items():
+        if '"B"' in path:
+            assert data["Rig"][path] == co
+    assert data["Mover"] == original["Mover"]
+
+
+def test_options_reach_the_operator(in_blend, original, tmp_path):
+    out = tmp_path / "options.blend"
+    proc = batch_module(
+        in_blend, "--objects", "Mover", "--scheme", "four_point", "--tension", "0.05",
+        "--rounds", "2", "--group", "so3_r3", "--cyclic", "off", "--key-placement", "frames",
+        "--no-keep-original", "--output", out,
+    )
+    assert proc.returncode == 0, describe(proc)
+    assert "four_point (w = 1/20)" in proc.stdout
+    data = h.dump_keys(out)
+    for j in range(3):
+        np.testing.assert_array_equal(curve(data, "Mover", f"location[{j}]")[:, 0],
+                                      np.arange(1.0, 26.0))
+    assert set(data["__actions__"]) == set(original["__actions__"])
+    # so3_r3: translation by the linear four-point rule with w = 1/20, sampled on frames;
+    # the keys (frames 1, 9, 17, 25) are kept
+    x = curve(data, "Mover", "location[0]")
+    np.testing.assert_allclose(x[[0, 8, 16, 24], 1],
+                               curve(original, "Mover", "location[0]")[:, 1], atol=1e-6)
+
+
+def test_bspline_degree_and_shortest_rotation(in_blend, tmp_path):
+    out = tmp_path / "degree.blend"
+    proc = batch_module(in_blend, "--objects", "Spinner", "--scheme", "bspline", "--degree", "5",
+                        "--rounds", "1", "--shortest-rotation", "--output", out)
+    assert proc.returncode == 0, describe(proc)
+    assert "bspline (degree 5)" in proc.stdout
+    data = h.dump_keys(out)
+    # the keys 0, 360, 720 degrees are one orientation: the short way is no turn at all
+    spin = curve(data, "Spinner", "rotation_euler[2]")
+    assert len(spin) == 5
+    np.testing.assert_allclose(np.mod(spin[:, 1] + 1e-3, 2 * math.pi), 1e-3, atol=1e-4)
+
+
+def test_script_mode_with_the_file_already_open(in_blend, tmp_path):
+    # As `blender -b IN.blend --python batch.py -- ...` runs it: the file is open, the
+    # arguments follow "--", IN.blend is not repeated, the package is found from the path.
+    out = tmp_path / "script.blend"
+    code = (
+        "import runpy, sys, bpy\n"
+        f"bpy.ops.wm.open_mainfile(filepath={str(in_blend)!r})\n"
+        f"sys.argv = ['blender', '-b', {str(in_blend)!r}, '--python', {str(BATCH)!r}, '--',\n"
+        f"            '--objects', 'Mover', '--rounds', '1', '--output', {str(out)!r}]\n"
+        f"runpy.run_path({str(BATCH)!r}, run_name='__main__')\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=str(tmp_path), env={k: v for k, v in os.environ.items()
+                                                  if k != "PYTHONPATH"})
+    assert proc.returncode == 0, describe(proc)
+    assert "add-on liesub_addon" in proc.stdout
+    assert len(curve(h.dump_keys(out), "Mover", "location[0]")) == 7
+
+
+def test_script_path_with_input_given(in_blend, tmp_path):
+    out = tmp_path / "path.blend"
+    proc = subprocess.run(
+        [sys.executable, str(BATCH), "--", str(in_blend), "--objects", "Mover", "--rounds", "2",
+         "--output", str(out)],
+        capture_output=True, text=True, cwd=str(tmp_path),
+        env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"},
+    )
+    assert proc.returncode == 0, describe(proc)
+    assert len(curve(h.dump_keys(out), "Mover", "location[0]")) == 13
+
+
+# --------------------------------------------------------------------------- failure
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--objects", "Mover", "NoSuchObject"], ["NoSuchObject", "not found"]),
+        (["--bones", "Rig:NoSuchBone"], ["NoSuchBone", "Rig"]),
+        (["--bones", "NoRig:A"], ["NoRig"]),
+        (["--bones", "Mover:A"], ["Mover", "not an armature"]),
+        (["--bones", "RigA"], ["RigA", "ARMATURE:BONE"]),
+        (["--objects", "Mover", "--scheme", "no_such_scheme"], ["no_such_scheme"]),
+        (["--objects", "Mover", "--rounds", "9"], ["--rounds", "9"]),
+        (["--objects", "Mover", "--tension", "0.1"], ["--tension"]),
+        (["--objects", "Mover", "--scheme", "chaikin", "--degree", "4"], ["--degree"]),
+        (["--objects", "Mover", "--group", "se2"], ["se2"]),
+        ([], ["nothing to refine"]),
+    ],
+)
+def test_bad_arguments_exit_nonzero_and_write_nothing(in_blend, tmp_path, args, words):
+    out = tmp_path / "bad.blend"
+    proc = batch_module(in_blend, *args, "--output", out)
+    assert proc.returncode == 2, describe(proc)
+    for word in words:
+        assert word in proc.stderr, describe(proc)
+    assert not out.exists()
+
+
+def test_refinement_error_exits_1_names_the_object(in_blend, original, tmp_path):
+    out = tmp_path / "broken.blend"
+    proc = batch_module(in_blend, "--objects", "Mover", "Broken", "--output", out)
+    assert proc.returncode == 1, describe(proc)
+    assert "Broken" in proc.stderr and "not finite" in proc.stderr
+    assert not out.exists()
+
+
+def test_missing_input_file(tmp_path):
+    out = tmp_path / "none.blend"
+    proc = batch_module(tmp_path / "missing.blend", "--objects", "Mover", "--output", out)
+    assert proc.returncode == 2, describe(proc)
+    assert "missing.blend" in proc.stderr
+    assert not out.exists()
+
+
+# --------------------------------------------------------------------------- extension
+INSTALL = r"""
+import os, sys
+import bpy
+bpy.ops.extensions.package_install_files(repo="user_default", filepath=sys.argv[1],
+                                         enable_on_install=False)
+repo = next(r for r in bpy.context.preferences.extensions.repos if r.module == "user_default")
+print("REPO_DIR " + repo.directory)
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def _build_tool():
+    spec = importlib.util.spec_from_file_location(
+        "liesub_build_extension_batch", h.REPO / "tools" / "build_extension.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_batch_inside_an_installed_extension(in_blend, tmp_path):
+    tool = _build_tool()
+    zip_path = tool.build(output_dir=tmp_path / "dist", blender_ext=tool.find_blender_ext(),
+                          staging=tmp_path / "staging")
+    resources = tmp_path / "resources"
+    resources.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["BLENDER_USER_RESOURCES"] = str(resources)
+    proc = subprocess.run([sys.executable, "-c", INSTALL, str(zip_path)], capture_output=True,
+                          text=True, env=env, cwd=str(tmp_path))
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("REPO_DIR ")]
+    assert lines, describe(proc)
+    installed_batch = os.path.join(lines[-1][len("REPO_DIR "):], "liesub", "batch.py")
+    assert os.path.isfile(installed_batch)
+    out = tmp_path / "ext.blend"
+    proc = subprocess.run(
+        [sys.executable, installed_batch, str(in_blend), "--objects", "Mover", "--rounds", "1",
+         "--output", str(out)],
+        capture_output=True, text=True, env=env, cwd=str(tmp_path),
+    )
+    assert proc.returncode == 0, describe(proc)
+    assert "add-on bl_ext.user_default.liesub" in proc.stdout
+    assert len(curve(h.dump_keys(out), "Mover", "location[0]")) == 7
+    bad = subprocess.run(
+        [sys.executable, installed_batch, str(in_blend), "--objects", "Nobody", "--output",
+         str(tmp_path / "x.blend")],
+        capture_output=True, text=True, env=env, cwd=str(tmp_path),
+    )
+    assert bad.returncode == 2 and "Nobody" in bad.stderr, describe(bad)
+
+
+def test_parse_args_maps_options_to_operator_properties():
+    from liesub_addon import batch
+
+    args = batch.parse_args(["in.blend", "--objects", "A", "--scheme", "dfh", "--tension",
+                             "0.01", "--group", "so3_r3", "--cyclic", "on", "--key-placement",
+                             "frames", "--shortest-rotation", "--no-keep-original",
+                             "--rounds", "4", "--output", "o.blend"])
+    assert batch.operator_kwargs(args) == {
+        "scheme": "DFH", "rounds": 4, "group": "SO3_R3", "cyclic": "ON",
+        "key_placement": "FRAMES", "keep_original": False, "shortest_rotation": True,
+        "tension": 0.01,
+    }
+    assert json.dumps(batch.operator_kwargs(batch.parse_args(
+        ["--objects", "A", "--output", "o.blend"])), sort_keys=True) == json.dumps({
+            "scheme": "CUBIC_BSPLINE", "rounds": 3, "group": "SE3", "cyclic": "AUTO",
+            "key_placement": "SUBDIVISION", "keep_original": True,
+            "shortest_rotation": False}, sort_keys=True)
