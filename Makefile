@@ -48,8 +48,9 @@ test-blender: $(VENV)/.done
 test-bpy42: $(VENV42)/.done
 	$(PY42) -m pytest -q tests/blender -m "not real_blender"
 
-# The whole suite: lint, core, Blender layer on bpy 5.0 and 4.2.
-test: lint test-core test-blender test-bpy42
+# The whole suite: lint, core, Blender layer on bpy 5.0 and 4.2 (including the built zip's
+# install test), and the zip in Debian's real Blender binary (needs root for the chroot).
+test: lint test-core test-blender test-bpy42 test-real
 
 # dist/liesub-$(VERSION).zip, built and validated with Blender's extension tool from the bpy wheel.
 build: $(VENV)/.done
