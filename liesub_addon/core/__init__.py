@@ -7,7 +7,7 @@ Nothing here imports Blender. Public names::
     from liesub_addon.core import refine_keys, resample, path_differences
 """
 
-from . import analysis, groups
+from . import groups
 from .schemes import Scheme, get_scheme, scheme_names
 from .subdivide import (
     RefinedKeys,
@@ -31,3 +31,13 @@ __all__ = [
     "subdivide",
     "subdivide_params",
 ]
+
+
+def __getattr__(name):
+    # ``analysis`` is imported on first use, so that ``python -m liesub_addon.core.analysis``
+    # does not find the module already imported.
+    if name == "analysis":
+        import importlib
+
+        return importlib.import_module(".analysis", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -33,12 +33,13 @@ with this rule interpolates its end points, as with the linear point reflection.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .groups import Rn, get_group
+from .groups import Rn, chunked, get_group
 from .schemes import Scheme, get_scheme
 
 __all__ = [
@@ -65,6 +66,7 @@ class _Plan:
     reach: tuple[int, int]
 
 
+@functools.lru_cache(maxsize=64)
 def _plan(scheme: Scheme) -> _Plan:
     best = None
     span = len(scheme.mask) + 4
@@ -154,101 +156,182 @@ def _initial_differences(G, P, closed, differences, what):
     return V
 
 
+# ----------------------------------------------------------------------------- blocks
+class _Blocks:
+    """Group operations on (D, N) blocks: one contiguous row per component, batch last."""
+
+    def __init__(self, G, sample):
+        self.G = G
+        self.abelian = G.abelian
+        if G.abelian:
+            self.trailing = sample.shape[1:]
+            if G.name == "Rn":
+                self.exp, self.mul, self.inv = (lambda x: x), np.add, np.negative
+            else:
+                self.exp, self.mul, self.inv = np.exp, np.multiply, np.reciprocal
+        else:
+            self.trailing = G.point_shape
+            rows, dof = G.point_rows, G.dof
+            self.exp = lambda x: chunked(G._exp, rows, x)
+            self.mul = lambda a, b: chunked(G._mul, rows, a, b)
+            self.inv = lambda g: chunked(G._inv, rows, g)
+            self._near = lambda g, p: chunked(G._log_near, dof, g, p)
+
+    def pack(self, P):
+        if self.abelian:
+            return np.ascontiguousarray(P.reshape(len(P), -1).T)
+        return self.G._pack(P)
+
+    def unpack(self, B):
+        if self.abelian:
+            return np.ascontiguousarray(B.T).reshape((B.shape[1],) + self.trailing)
+        return self.G._unpack(B)
+
+    def pack_tangent(self, V):
+        return np.ascontiguousarray(V.reshape(len(V), -1).T)
+
+    def unpack_tangent(self, W):
+        shape = self.trailing if self.abelian else self.G.tangent_shape
+        return np.ascontiguousarray(W.T).reshape((W.shape[1],) + tuple(shape))
+
+    def log_exact(self, a, b):
+        """log(a^-1 b) in an abelian group."""
+        return b - a if self.G.name == "Rn" else np.log(b / a)
+
+    def log_near(self, g, pred):
+        if self.abelian:  # the first-order prediction is exact in an abelian group
+            return pred
+        return self._near(g, pred)
+
+
 # ----------------------------------------------------------------------------- one round
 def _extend(V, lo, hi, n, closed):
-    """Differences for indices ``lo .. n - 1 + hi``: periodic, or mirrored at the ends."""
+    """Differences (columns) for indices ``lo .. n - 1 + hi``: periodic, or mirrored."""
     left = max(0, -lo)
     if closed:
-        idx = np.arange(-left, n + max(0, hi)) % n
-        return V[idx], left
-    right = max(0, hi + 1)
-    pad = [(left, right)] + [(0, 0)] * (V.ndim - 1)
-    return np.pad(V, pad, mode="symmetric"), left
+        return V[:, np.arange(-left, n + max(0, hi)) % n], left
+    return np.pad(V, ((0, 0), (left, max(0, hi + 1))), mode="symmetric"), left
 
 
-def _combine(Vx, left, n, offs, coeffs):
-    out = np.zeros((n,) + Vx.shape[1:])
-    for k, c in zip(offs, coeffs, strict=True):
-        out += c * Vx[left + k: left + k + n]
+def _combine(Vx, left, n, offs, coeffs, out):
+    """(3.6)-(3.7): the columns ``sum_k c_k v_{i+k}`` for ``i = 0 .. n-1``, into ``out``."""
+    if offs.size == 0:
+        out[...] = 0.0
+        return out
+    np.multiply(Vx[:, left + offs[0]: left + offs[0] + n], coeffs[0], out=out)
+    for k, c in zip(offs[1:], coeffs[1:], strict=True):
+        out += c * Vx[:, left + k: left + k + n]
     return out
 
 
-def _alt_combine(G, Vx, left, n, js, coeffs):
-    """sum_j a_j v_{ij}, with v_{ij} the log of the chain exp(v_i) ... exp(v_{i+j-1})."""
-    out = np.zeros((n,) + Vx.shape[1:])
+def _alt_combine(ops, Vx, left, n, js, coeffs):
+    """Section 6: ``sum_j a_j v_{ij}``, with ``exp(v_{ij})`` the chain from ``p_i`` to ``p_{i+j}``.
+
+    Each ``v_{ij}`` is the logarithm of the chain on the branch nearest the sum of its links.
+    """
+    out = np.zeros((Vx.shape[0], n))
     if js.size == 0:
         return out
-    E = G.exp(Vx)
+    E = ops.exp(Vx)
     for sign in (1, -1):
-        sel = [(j, c) for j, c in zip(js, coeffs, strict=True) if j * sign > 0]
-        if not sel:
+        want = {abs(int(j)): c for j, c in zip(js, coeffs, strict=True) if j * sign > 0}
+        if not want:
             continue
-        jmax = max(abs(j) for j, _ in sel)
-        want = {abs(j): c for j, c in sel}
-        chain = None
-        pred = np.zeros_like(out)
-        for step in range(1, jmax + 1):
-            if sign > 0:
-                k = left + step - 1
-                Ek = E[k: k + n]
-                pred = pred + Vx[k: k + n]
-                chain = Ek if chain is None else G.compose(chain, Ek)
-            else:
-                k = left - step
-                Ek = G.inverse(E[k: k + n])
-                pred = pred - Vx[k: k + n]
-                chain = Ek if chain is None else G.compose(chain, Ek)
+        chain, pred = None, np.zeros_like(out)
+        for step in range(1, max(want) + 1):
+            k = left + step - 1 if sign > 0 else left - step
+            link = E[:, k: k + n] if sign > 0 else ops.inv(E[:, k: k + n])
+            pred = pred + sign * Vx[:, k: k + n]
+            chain = link if chain is None else ops.mul(chain, link)
             if step in want:
-                out += want[step] * G.log_near(chain, pred)
+                out += want[step] * ops.log_near(chain, pred)
     return out
 
 
-def _round(G, plan, P, V, closed, variant):
-    n = len(P)
+def _interleave(A, B):
+    """Columns a_0, b_0, a_1, b_1, ... (B may have one column fewer)."""
+    out = np.empty((A.shape[0], A.shape[1] + B.shape[1]))
+    out[:, 0::2], out[:, 1::2] = A, B
+    return out
+
+
+def _round(ops, plan, P, V, closed, variant):
+    """One round on blocks: points ``P`` (D, n), differences ``V`` (dof, n or n-1).
+
+    Every base point ``p_i`` gets an even and an odd new point ``p_i exp(x^eps_i)``; the new
+    differences are ``log(exp(-x^0_i) exp(x^1_i))`` inside a base and
+    ``log(q^1_i^-1 q^0_{i+1})`` across, each on the branch nearest its first-order prediction.
+    Open curves then keep the run of new points with parameters in ``[0, n-1]`` and put the
+    old end points at the ends.
+    """
+    n = P.shape[1]
     lo, hi = plan.reach
     Vx, left = _extend(V, lo, hi, n, closed)
     if variant == "difference":
-        X0 = _combine(Vx, left, n, *plan.rows[0])
-        X1 = _combine(Vx, left, n, *plan.rows[1])
+        X0 = _combine(Vx, left, n, *plan.rows[0], out=np.empty((Vx.shape[0], n)))
+        X1 = _combine(Vx, left, n, *plan.rows[1], out=np.empty((Vx.shape[0], n)))
     else:
-        X0 = _alt_combine(G, Vx, left, n, *plan.alt[0])
-        X1 = _alt_combine(G, Vx, left, n, *plan.alt[1])
-    X = np.stack((X0, X1), axis=1).reshape((2 * n,) + X0.shape[1:])
-    base = np.repeat(np.arange(n), 2)
-    if not closed:
-        t0, t1 = plan.tau
-        param = base + np.tile(np.array([t0, t1]), n)
-        keep = (param >= 0) & (param <= n - 1)
-        X, base, param = X[keep], base[keep], param[keep]
-        X[(param == 0) | (param == n - 1)] = 0.0
-        zero = np.zeros((1,) + X.shape[1:])
-        if param[0] > 0:
-            X, base = np.concatenate((zero, X)), np.concatenate(([0], base))
-        if param[-1] < n - 1:
-            X, base = np.concatenate((X, zero)), np.concatenate((base, [n - 1]))
-    E = G.exp(X)
-    Q = G.compose(P[base], E)
-    # New differences, each on the branch nearest its first-order prediction.
+        X0 = _alt_combine(ops, Vx, left, n, *plan.alt[0])
+        X1 = _alt_combine(ops, Vx, left, n, *plan.alt[1])
+    E0, E1 = ops.exp(X0), ops.exp(X1)
+    Q0, Q1 = ops.mul(P, E0), ops.mul(P, E1)
+    k = n if closed else n - 1  # differences across bases: o_i -> e_{i+1}
     if closed:
-        nxt = np.roll(np.arange(len(X)), -1)
-        step = (base[nxt] - base) % n
+        X0n = np.concatenate((X0[:, 1:], X0[:, :1]), axis=1)
+        Q0n = np.concatenate((Q0[:, 1:], Q0[:, :1]), axis=1)
     else:
-        nxt = np.arange(1, len(X))
-        step = base[1:] - base[:-1]
-    a = np.arange(len(nxt))
-    vi = V[np.minimum(base[a], len(V) - 1)]
-    sv = vi * step.reshape((-1,) + (1,) * (vi.ndim - 1))
-    rel = G.compose(G.compose(G.inverse(E[a]), G.exp(sv)), E[nxt])
-    W = G.log_near(rel, X[nxt] - X[a] + sv)
-    if not closed:
-        Q[0], Q[-1] = P[0], P[-1]
+        X0n, Q0n = X0[:, 1:], Q0[:, 1:]
+    pred_in = X1 - X0
+    pred_across = X0n - X1[:, :k] + V[:, :k]
+    if ops.abelian:
+        W_in, W_across = pred_in, pred_across
+    else:
+        W_in = ops.log_near(ops.mul(ops.inv(E0), E1), pred_in)
+        W_across = ops.log_near(ops.mul(ops.inv(Q1[:, :k]), Q0n), pred_across)
+    Q = _interleave(Q0, Q1)
+    W = _interleave(W_in, W_across)
+    if closed:
+        return Q, W
+    X = _interleave(X0, X1)
+    t0, t1 = plan.tau
+    param = np.repeat(np.arange(n), 2) + np.tile(np.array([t0, t1]), n)
+    keep = np.flatnonzero((param >= 0) & (param <= n - 1))
+    a, b = keep[0], keep[-1] + 1  # a contiguous run
+    Q, W, X, param = Q[:, a:b], W[:, a:b - 1], X[:, a:b], param[a:b]
+    first, last = P[:, :1], P[:, -1:]
+    # The first point: p_0 itself, at parameter 0 or before the first new point.
+    if param[0] == 0:
+        Q[:, :1] = first
+        if Q.shape[1] > 1:
+            W[:, :1] = _boundary(ops, first, Q[:, 1:2], X[:, 1:2])
+    else:
+        Q = np.hstack((first, Q))
+        W = np.hstack((_boundary(ops, first, Q[:, 1:2], X[:, :1]), W))
+    # The last point: p_{n-1}, reached from base n-2 by v_{n-2}.
+    if param[-1] == n - 1:
+        Q[:, -1:] = last
+        if Q.shape[1] > 1:
+            W[:, -1:] = _boundary(ops, Q[:, -2:-1], last, V[:, -1:] - X[:, -2:-1])
+    else:
+        W = np.hstack((W, _boundary(ops, Q[:, -1:], last, V[:, -1:] - X[:, -1:])))
+        Q = np.hstack((Q, last))
     return Q, W
 
 
+def _boundary(ops, qa, qb, pred):
+    """The difference from ``qa`` to ``qb`` (one column), nearest ``pred``."""
+    if ops.abelian:
+        return ops.log_exact(qa, qb)
+    return ops.log_near(ops.mul(ops.inv(qa), qb), pred)
+
+
 def _run(G, plan, P, V, rounds, closed, variant):
+    """``rounds`` rounds on arrays in the public layout; returns the same layout."""
+    ops = _Blocks(G, P)
+    Pb, Vb = ops.pack(P), ops.pack_tangent(V)
     for _ in range(rounds):
-        P, V = _round(G, plan, P, V, closed, variant)
-    return P, V
+        Pb, Vb = _round(ops, plan, Pb, Vb, closed, variant)
+    return ops.unpack(Pb), ops.unpack_tangent(Vb)
 
 
 def _prepare(points, scheme, rounds, group, closed, variant, differences, what="points"):
