@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import struct
 import sys
 import time
+import traceback
 import zlib
 from pathlib import Path
 
@@ -74,6 +76,9 @@ def parse_args(description: str, *, rounds=(3,), resolution=(1920, 1080), sample
 
 
 # ----------------------------------------------------------------------------- add-on
+_registered_here: list = []
+
+
 def ensure_liesub() -> None:
     """Register the LieSub extension unless Blender already has its operators."""
     if hasattr(bpy.types, "ANIM_OT_liesub_subdivide"):
@@ -81,6 +86,35 @@ def ensure_liesub() -> None:
     import liesub_addon
 
     liesub_addon.register()
+    _registered_here.append(liesub_addon)
+
+
+def run(main) -> None:
+    """Run a scene's ``main()`` and end the process with its exit code.
+
+    Registered here, the extension is unregistered first. With the bpy module the process
+    then ends at once (the bpy 4.2 module can crash while the interpreter shuts down after
+    Python-defined operators were registered); inside Blender a failure exits non-zero.
+    """
+    code = 0
+    try:
+        main()
+    except SystemExit as exc:  # argparse: --help, usage errors
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    except Exception:  # noqa: BLE001 - reported, then a non-zero exit code
+        traceback.print_exc()
+        code = 1
+    while _registered_here:
+        try:
+            _registered_here.pop().unregister()
+        except Exception:  # noqa: BLE001 - best effort before exit
+            traceback.print_exc()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if not bpy.app.binary_path:
+        os._exit(code)
+    if code:
+        sys.exit(code)
 
 
 # ----------------------------------------------------------------------------- scene

@@ -1,0 +1,244 @@
+"""The demo scenes: each script renders a small picture in a subprocess (this venv's python,
+the bpy module), the pictures are not blank and show the body's colors, and the saved scenes
+hold the keys the refine operator writes, compared with the core run on the control poses.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import bpy
+import helpers as h
+import numpy as np
+import pytest
+from mathutils import Euler
+
+pytestmark = pytest.mark.bpy
+
+DEMO = h.REPO / "demo_scenes"
+if str(DEMO) not in sys.path:
+    sys.path.insert(0, str(DEMO))
+
+import compare  # noqa: E402
+import figure1  # noqa: E402
+import figure2  # noqa: E402
+
+from liesub_addon.core import get_scheme, subdivide  # noqa: E402
+
+SMALL = ["--resolution", "320", "180", "--samples", "1"]
+FIG2_ROUNDS = (2, 3)
+COMPARE_ROUNDS = 3
+
+
+def run_scene(name: str, out, *extra):
+    proc = subprocess.run(
+        [sys.executable, str(DEMO / f"{name}.py"), "--out", str(out), *SMALL, *extra],
+        capture_output=True, text=True, cwd=h.REPO,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc
+
+
+@pytest.fixture(scope="module")
+def out(tmp_path_factory):
+    """Run the three scenes once (small pictures) into one folder."""
+    folder = tmp_path_factory.mktemp("demo")
+    run_scene("figure1", folder)
+    run_scene("figure2", folder, "--rounds", *map(str, FIG2_ROUNDS), "--docs",
+              str(folder / "docs"))
+    run_scene("compare", folder, "--rounds", str(COMPARE_ROUNDS))
+    return folder
+
+
+def pixels(path) -> np.ndarray:
+    """(h, w, 3) floats in 0-1 as the PNG stores them (display values)."""
+    img = bpy.data.images.load(str(path), check_existing=False)
+    try:
+        w, h_ = img.size
+        px = np.empty(w * h_ * img.channels, np.float32)
+        img.pixels.foreach_get(px)
+        return px.reshape(h_, w, img.channels)[..., :3].astype(np.float64)
+    finally:
+        bpy.data.images.remove(img)
+
+
+def hue_share(px: np.ndarray, target_hex: str, *, tol: float = 0.09) -> float:
+    """Fraction of saturated pixels whose hue is within ``tol`` (of a turn) of the target."""
+    target = np.array([int(target_hex[i:i + 2], 16) / 255 for i in (1, 3, 5)])
+
+    def hue(rgb):
+        r, g, b = np.moveaxis(rgb, -1, 0)
+        mx, mn = rgb.max(-1), rgb.min(-1)
+        d = np.where(mx - mn > 1e-9, mx - mn, 1.0)
+        hh = np.where(mx == r, ((g - b) / d) % 6, np.where(mx == g, (b - r) / d + 2,
+                                                             (r - g) / d + 4))
+        return hh / 6, (mx - mn)
+
+    th, _ = hue(target[None, None])
+    hh, chroma = hue(px)
+    dist = np.abs((hh - th[0, 0] + 0.5) % 1.0 - 0.5)
+    return float(np.mean((chroma > 0.25) & (dist < tol)))
+
+
+def check_not_blank(px: np.ndarray):
+    grey = px.mean(-1)
+    assert grey.std() > 0.05, "picture is (almost) uniform"
+    background = np.all(np.abs(px - px[0, 0]) < 0.02, axis=-1)
+    drawn = 1.0 - background.mean()
+    assert 0.02 < drawn < 0.9, f"{drawn:.1%} of the picture differs from the background"
+
+
+def test_scene_arguments_are_checked(tmp_path):
+    proc = subprocess.run([sys.executable, str(DEMO / "figure2.py"), "--scheme", "nope",
+                           "--out", str(tmp_path)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "--scheme" in proc.stderr
+    assert not list(tmp_path.iterdir())
+
+
+def test_figure1_picture(out):
+    px = pixels(out / "figure1.png")
+    assert px.shape == (180, 320, 3)
+    check_not_blank(px)
+    for color in figure1.COLORS:  # one color per panel: S, S^2, S^3, limit curve
+        assert hue_share(px, color, tol=0.04) > 0.002, color
+
+
+def test_figure2_pictures(out):
+    for rounds in FIG2_ROUNDS:
+        px = pixels(out / f"figure2_rounds{rounds}.png")
+        assert px.shape == (180, 320, 3)
+        check_not_blank(px)
+        # Both wing colors (port red, starboard green) and the fin are visible.
+        for color in figure2.CONTROL_COLORS[1:]:
+            assert hue_share(px, color, tol=0.04) > 0.002, (rounds, color)
+
+
+def test_compare_picture(out):
+    px = pixels(out / "compare.png")
+    check_not_blank(px)
+    for color in (*compare.KEY_COLORS[1:3], *(p[3] for p in compare.PANELS)):
+        assert hue_share(px, color, tol=0.03) > 0.001, color
+
+
+def test_docs_copy_is_a_downscaled_picture(out):
+    small = pixels(out / "docs" / f"figure2_rounds{max(FIG2_ROUNDS)}.png")
+    big = pixels(out / f"figure2_rounds{max(FIG2_ROUNDS)}.png")
+    # 320 px is narrower than the 960 px docs width: copied unscaled.
+    assert small.shape == big.shape
+    assert np.abs(small - big).max() < 1.5 / 255
+
+
+# ------------------------------------------------------------------------- the written keys
+def euler_curves(obj) -> tuple[np.ndarray, np.ndarray]:
+    """Key times (m,) and (location, Euler) values (m, 6) of the object's transform curves."""
+    curves = {}
+    for fc in h.id_fcurves(obj):
+        co = np.empty(2 * len(fc.keyframe_points))
+        fc.keyframe_points.foreach_get("co", co)
+        curves[(fc.data_path, fc.array_index)] = co.reshape(-1, 2)
+        assert all(kp.interpolation == "LINEAR" for kp in fc.keyframe_points), fc.data_path
+    keys = [curves[(path, i)] for path in ("location", "rotation_euler") for i in range(3)]
+    times = keys[0][:, 0]
+    for k in keys:
+        np.testing.assert_allclose(k[:, 0], times, atol=1e-4)
+    return times, np.column_stack([k[:, 1] for k in keys])
+
+
+def matrices(values: np.ndarray) -> np.ndarray:
+    out = np.tile(np.eye(4), (len(values), 1, 1))
+    for i, v in enumerate(values):
+        out[i, :3, :3] = np.array(Euler(v[3:], "XYZ").to_matrix())
+        out[i, :3, 3] = v[:3]
+    return out
+
+
+@pytest.fixture(scope="module")
+def fig2_blend(out):
+    bpy.ops.wm.open_mainfile(filepath=str(out / "figure2.blend"))
+    return bpy.data
+
+
+def test_figure2_keys_are_the_log_exp_refinement(fig2_blend):
+    controls = figure2.control_poses()
+    n = len(controls)
+    for rounds in FIG2_ROUNDS:
+        obj = fig2_blend.objects[f"Aircraft, {rounds} rounds"]
+        times, values = euler_curves(obj)
+        m = n * 2**rounds
+        # The cubic B-spline keeps uniform times uniform; one closing key after the period.
+        np.testing.assert_allclose(
+            times, figure2.FIRST_FRAME + figure2.STEP * np.arange(m + 1) / 2**rounds,
+            atol=1e-4)
+        poses = matrices(values)
+        # Oracle: the scheme T (3.6)-(3.7) round by round with scipy's expm / logm.
+        expected = h.oracle(controls, "cubic_bspline", rounds, closed=True)
+        np.testing.assert_allclose(poses[:m], expected, atol=2e-5)
+        np.testing.assert_allclose(poses[m], expected[0], atol=2e-5)
+        # The Cycles modifier stays, so the refined loop plays periodically.
+        assert all(any(mod.type == "CYCLES" for mod in fc.modifiers)
+                   for fc in h.id_fcurves(obj))
+
+
+def test_figure2_refined_bodies_sit_at_the_refined_poses(fig2_blend):
+    controls = figure2.control_poses()
+    for rounds in FIG2_ROUNDS:
+        expected = subdivide(controls, "cubic_bspline", rounds=rounds, group="SE3",
+                             closed=True)
+        coll = fig2_blend.collections[f"Refined, {rounds} rounds"]
+        bodies = sorted((o for o in coll.objects if o.name.startswith("Refined pose")),
+                        key=lambda o: o.name)
+        assert len(bodies) == len(expected)  # every refined pose (at most 128 of them)
+        for obj, pose in zip(bodies, expected, strict=True):
+            M = np.array(obj.matrix_basis)
+            s = np.linalg.norm(M[:3, 0])
+            assert 0.2 < s < 1.0  # drawn smaller than the control bodies
+            np.testing.assert_allclose(M[:3, :3] / s, pose[:3, :3], atol=1e-5)
+            np.testing.assert_allclose(M[:3, 3], pose[:3, 3], atol=1e-5)
+    ctrl = [o for o in fig2_blend.collections["Control poses"].objects if o.type == "MESH"]
+    assert len(ctrl) == len(controls)
+    for obj, pose in zip(sorted(ctrl, key=lambda o: o.name), controls, strict=True):
+        np.testing.assert_allclose(np.array(obj.matrix_basis), pose, atol=1e-5)
+
+
+def test_compare_keys(out):
+    bpy.ops.wm.open_mainfile(filepath=str(out / "compare.blend"))
+    poses = compare.key_poses()
+    frames = compare.key_frames(len(poses))
+    scheme = get_scheme("four_point")
+    for i, (title, _, group, _) in enumerate(compare.PANELS):
+        offset = np.eye(4)
+        offset[0, 3] = (i - (len(compare.PANELS) - 1) / 2) * compare.PANEL_GAP
+        keyed = offset @ poses
+        obj = bpy.data.objects[f"Aircraft ({title})"]
+        if group is None:
+            # Blender's own: the four keys as keyed, Bezier.
+            co = [np.array([kp.co[0] for kp in fc.keyframe_points]) for fc in
+                  h.id_fcurves(obj)]
+            for c in co:
+                np.testing.assert_allclose(c, frames)
+            assert all(kp.interpolation == "BEZIER" for fc in h.id_fcurves(obj)
+                       for kp in fc.keyframe_points)
+            continue
+        times, values = euler_curves(obj)
+        m = (len(poses) - 1) * 2**COMPARE_ROUNDS + 1
+        np.testing.assert_allclose(times, np.linspace(frames[0], frames[-1], m), atol=1e-4)
+        if group == "SE3":
+            expected = h.oracle(keyed, "four_point", COMPARE_ROUNDS)
+        else:
+            expected = subdivide(keyed, scheme, rounds=COMPARE_ROUNDS, group="SO3xR3")
+        got = matrices(values)
+        np.testing.assert_allclose(got, expected, atol=2e-5)
+        # Interpolatory scheme: the keyed poses are kept.
+        np.testing.assert_allclose(got[:: 2**COMPARE_ROUNDS], keyed, atol=2e-5)
+
+
+def test_compare_se3_and_so3xr3_differ_between_keys():
+    """The two groups give different motions between keys (the point of the picture)."""
+    poses = compare.key_poses()
+    scheme = get_scheme("four_point")
+    a = subdivide(poses, scheme, rounds=COMPARE_ROUNDS, group="SE3")
+    b = subdivide(poses, scheme, rounds=COMPARE_ROUNDS, group="SO3xR3")
+    gap = np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1)
+    assert gap.max() > 0.5  # units; the bodies are about 2 units long
