@@ -397,7 +397,10 @@ def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
     the last key repeats the first pose (within 1e-4), that closing key is dropped and
     ``period`` is its distance from the first key. Otherwise the closing interval is taken
     to be the action's manual cyclic frame range when that is longer than the keys span,
-    else one mean key spacing: ``period = (t_last - t_first) * n / (n - 1)``.
+    else one mean key spacing: ``period = (t_last - t_first) * n / (n - 1)``. A cycle of a
+    single distinct pose (two keys, the second repeating the first, e.g. a propeller keyed 0
+    and 360 degrees) is read as open (``cyclic=False``): both keys are kept and the curves'
+    Cycles modifiers keep the refined motion looping.
 
     Spins: for every interval (including the closing one when cyclic) whose played rotation
     cannot be proven below 0.9 pi from the F-curve control values (Bezier convex hull),
@@ -480,8 +483,13 @@ def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
     closing_dropped = False
     if is_cyclic:
         if _same_pose(poses[0], poses[-1], scales[0], scales[-1]):
-            period = float(times[-1] - times[0])
-            closing_dropped = True
+            if n_raw > 2:
+                period = float(times[-1] - times[0])
+                closing_dropped = True
+            else:
+                # One distinct pose (a propeller keyed 0 and 360 degrees): read as open, so
+                # both keys are kept; the Cycles modifier keeps the result looping.
+                is_cyclic = False
         else:
             span = float(times[-1] - times[0])
             period = span * n_raw / (n_raw - 1)

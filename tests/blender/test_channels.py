@@ -283,6 +283,18 @@ def test_cyclic_action_frame_range(kit):
     assert keys.cyclic and keys.period == pytest.approx(12.0)
 
 
+def test_cycle_of_one_distinct_pose_is_read_open(kit):
+    ob = kit.empty("Rotor", "XYZ")
+    kit.key(ob, [1, 21], rotation=[(0, 0, 0), (0, 0, 2 * math.pi)], interpolation="LINEAR")
+    kit.add_cycles(ob)
+    keys = channels.read_item(ob)
+    assert not keys.cyclic and keys.period is None
+    np.testing.assert_array_equal(keys.times, [1, 21])
+    turned = rotation_angle(keys.segment_samples[0, :-1, :3, :3],
+                            keys.segment_samples[0, 1:, :3, :3]).sum()
+    assert turned == pytest.approx(2 * math.pi, abs=1e-4)
+
+
 # ------------------------------------------------------------------------------ spins
 
 
