@@ -1,0 +1,319 @@
+"""refine_keys, resample, path_differences: key times, poses and scales together."""
+
+import numpy as np
+import oracles as o
+import pytest
+from scipy.spatial.transform import RigidTransform, Rotation
+
+from liesub_addon.core import (
+    RefinedKeys,
+    path_differences,
+    refine_keys,
+    resample,
+    subdivide,
+    subdivide_params,
+)
+
+SCHEMES = o.REGISTRY
+PRIMAL = [s for s in SCHEMES if o.PRIMAL[s]]
+PI = np.pi
+
+
+def exp6(xi):
+    return RigidTransform.from_exp_coords(np.atleast_2d(xi)).as_matrix()
+
+
+def log6(g):
+    return RigidTransform.from_matrix(np.asarray(g)).as_exp_coords()
+
+
+def keys(rng, n, h=2.5, t0=10.0):
+    times = t0 + h * np.arange(n)
+    poses = o.random_curve(rng, n, "SE3", max_angle=0.9)
+    scales = o.random_curve(rng, n, "scale")
+    return times, poses, scales
+
+
+# --------------------------------------------------------------------------- uniform keys
+
+
+@pytest.mark.parametrize("rounds", [1, 2, 3])
+@pytest.mark.parametrize("scheme", PRIMAL)
+def test_uniform_times_stay_uniform_open(rng, scheme, rounds):
+    n, h, t0 = 6, 2.5, 10.0
+    times, poses, scales = keys(rng, n, h, t0)
+    out = refine_keys(times, poses, scales, scheme, rounds)
+    assert isinstance(out, RefinedKeys)
+    m = (n - 1) * 2**rounds + 1
+    np.testing.assert_allclose(out.times, t0 + h / 2**rounds * np.arange(m), rtol=0,
+                               atol=1e-12)
+    np.testing.assert_allclose(out.poses, subdivide(poses, scheme, rounds), atol=1e-13)
+    np.testing.assert_allclose(out.scales, subdivide(scales, scheme, rounds, group="scale"),
+                               rtol=1e-13)
+    assert out.poses.shape == (m, 4, 4) and out.scales.shape == (m, 3)
+    assert not out.monotone_fallback
+
+
+@pytest.mark.parametrize("scheme", ["chaikin", "dfh"])
+def test_dual_times_follow_the_parameters(rng, scheme):
+    n, h, t0, rounds = 5, 4.0, -3.0, 2
+    times, poses, scales = keys(rng, n, h, t0)
+    out = refine_keys(times, poses, scales, scheme, rounds)
+    s = o.params(n, scheme, rounds)
+    np.testing.assert_allclose(out.times, t0 + h * s, atol=1e-12)
+    np.testing.assert_allclose(out.times, t0 + h * subdivide_params(n, scheme, rounds),
+                               atol=1e-12)
+    assert np.all(np.diff(out.times) > 0)
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_open_keeps_first_and_last_key(rng, scheme):
+    times = np.array([0.0, 3.0, 4.0, 9.0, 11.0, 20.0])
+    poses = o.random_curve(rng, 6, "SE3", max_angle=1.2)
+    scales = o.random_curve(rng, 6, "scale")
+    out = refine_keys(times, poses, scales, scheme, 3)
+    assert out.times[0] == times[0] and out.times[-1] == times[-1]
+    np.testing.assert_array_equal(out.poses[0], poses[0])
+    np.testing.assert_array_equal(out.poses[-1], poses[-1])
+    np.testing.assert_allclose(out.scales[0], scales[0], rtol=1e-15)
+    np.testing.assert_allclose(out.scales[-1], scales[-1], rtol=1e-15)
+    assert np.all(np.diff(out.times) > 0)
+    assert len(out.times) == len(out.poses) == len(out.scales)
+
+
+def test_times_use_the_linear_rule_on_uneven_keys(rng):
+    times = np.array([0.0, 3.0, 4.0, 9.0, 11.0, 20.0])
+    poses = o.random_curve(rng, 6)
+    scales = np.ones((6, 3))
+    out = refine_keys(times, poses, scales, "cubic_bspline", 2)
+    np.testing.assert_allclose(out.times, o.linear_mask_subdivide(times, "cubic_bspline", 2),
+                               atol=1e-12)
+    assert not out.monotone_fallback
+
+
+def test_scales_1_4_16_under_four_point():
+    times = np.array([0.0, 1.0, 2.0])
+    poses = np.tile(np.eye(4), (3, 1, 1))
+    scales = np.array([[1.0] * 3, [4.0] * 3, [16.0] * 3])
+    out = refine_keys(times, poses, scales, "four_point", 1)
+    np.testing.assert_allclose(out.scales[:, 0], [1, 2, 4, 8, 16], rtol=1e-14)
+    np.testing.assert_allclose(out.scales, np.repeat(out.scales[:, :1], 3, axis=1), rtol=0)
+    np.testing.assert_allclose(out.times, [0, 0.5, 1, 1.5, 2], atol=1e-15)
+    out = refine_keys(times, poses, scales, "four_point", 2)
+    np.testing.assert_allclose(out.scales[:, 1], 2.0 ** (np.arange(9) / 2.0), rtol=1e-13)
+
+
+# --------------------------------------------------------------------------- closed
+
+
+@pytest.mark.parametrize("scheme", PRIMAL)
+def test_closed_ends_with_closing_key(rng, scheme):
+    n, h, t0, rounds = 5, 3.0, 2.0, 2
+    times, poses, scales = keys(rng, n, h, t0)
+    period = n * h
+    out = refine_keys(times, poses, scales, scheme, rounds, closed=True, period=period)
+    m = n * 2**rounds
+    assert out.poses.shape == (m + 1, 4, 4) and out.scales.shape == (m + 1, 3)
+    np.testing.assert_allclose(out.times, t0 + h / 2**rounds * np.arange(m + 1), atol=1e-12)
+    assert out.times[-1] == pytest.approx(times[0] + period, abs=1e-12)
+    np.testing.assert_allclose(out.poses[-1], out.poses[0], atol=1e-15)
+    np.testing.assert_allclose(out.scales[-1], out.scales[0], rtol=1e-15)
+    np.testing.assert_allclose(out.poses[:-1], subdivide(poses, scheme, rounds, closed=True),
+                               atol=1e-13)
+    if o.INTERPOLATORY[scheme]:
+        np.testing.assert_allclose(out.poses[-1], poses[0], atol=1e-13)
+
+
+@pytest.mark.parametrize("scheme", ["chaikin", "dfh"])
+def test_closed_dual_ends_one_period_after_its_first_key(rng, scheme):
+    n, h, t0, rounds = 5, 3.0, 2.0, 2
+    times, poses, scales = keys(rng, n, h, t0)
+    out = refine_keys(times, poses, scales, scheme, rounds, closed=True, period=n * h)
+    assert len(out.times) == n * 2**rounds + 1
+    assert np.all(np.diff(out.times) > 0)
+    assert out.times[-1] == pytest.approx(out.times[0] + n * h, abs=1e-12)
+    np.testing.assert_allclose(out.poses[-1], out.poses[0], atol=1e-15)
+
+
+def test_closed_non_uniform_times_are_periodic(rng):
+    times = np.array([0.0, 2.0, 3.0, 7.0])
+    period = 10.0
+    poses = o.random_curve(rng, 4)
+    out = refine_keys(times, poses, np.ones((4, 3)), "cubic_bspline", 1, closed=True,
+                      period=period)
+    # the linear rule on the lifted times t_{k+n} = t_k + period
+    lifted = np.concatenate([times - period, times, times + period])
+    ref = o.linear_mask_subdivide(lifted, "cubic_bspline", 1)[8:16]
+    np.testing.assert_allclose(out.times[:-1], ref, atol=1e-12)
+    assert out.times[-1] == pytest.approx(ref[0] + period)
+
+
+def test_closed_spin_with_differences():
+    # a propeller keyed at frames 0, 10, 20 (identical poses), one full turn per key, cyclic
+    n, h = 3, 10.0
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    v = np.array([0.0, 0.0, 2 * PI, 0.0, 0.0, 0.0])
+    out = refine_keys(h * np.arange(n), poses, np.ones((n, 3)), "cubic_bspline", 3,
+                      closed=True, period=n * h, differences=np.tile(v, (n, 1)))
+    ang = 2 * PI * out.times / h
+    expected = Rotation.from_rotvec(np.outer(ang, [0, 0, 1.0])).as_matrix()
+    np.testing.assert_allclose(out.poses[:, :3, :3], expected, atol=1e-12)
+
+
+# --------------------------------------------------------------------------- monotone fallback
+
+
+def uneven_case(rng):
+    times = np.array([0.0, 1.0, 2.0, 100.0, 101.0, 102.0])
+    poses = o.random_curve(rng, 6)
+    return times, poses, np.ones((6, 3))
+
+
+@pytest.mark.parametrize("scheme", ["four_point", "six_point"])
+def test_monotone_fallback_on_very_uneven_keys(rng, scheme):
+    times, poses, scales = uneven_case(rng)
+    # the plain linear rule really is non-monotone here
+    assert np.any(np.diff(o.linear_mask_subdivide(times, scheme, 1)) <= 0)
+    out = refine_keys(times, poses, scales, scheme, 2)
+    assert out.monotone_fallback is True or out.monotone_fallback == 1
+    assert np.all(np.diff(out.times) > 0)
+    assert out.times[0] == 0.0 and out.times[-1] == 102.0
+    assert len(out.times) == len(out.poses) == (6 - 1) * 4 + 1
+    np.testing.assert_array_equal(out.poses[0], poses[0])
+    np.testing.assert_array_equal(out.poses[-1], poses[-1])
+
+
+@pytest.mark.parametrize("scheme", ["four_point", "six_point"])
+def test_monotone_fallback_keeps_the_key_times(rng, scheme):
+    # an interpolatory scheme reproduces each key pose: it must stay at its key time
+    times, poses, scales = uneven_case(rng)
+    out = refine_keys(times, poses, scales, scheme, 2)
+    np.testing.assert_allclose(out.times[::4], times, atol=1e-12)
+    np.testing.assert_allclose(out.poses[::4], poses, atol=1e-13)
+
+
+# --------------------------------------------------------------------------- frames
+
+
+@pytest.mark.parametrize("scheme", ["cubic_bspline", "four_point", "dfh"])
+def test_frames_placement(rng, scheme):
+    times = np.array([1.0, 5.0, 13.0, 25.0])
+    poses = o.random_curve(rng, 4, "SE3", max_angle=1.0)
+    scales = o.random_curve(rng, 4, "scale")
+    out = refine_keys(times, poses, scales, scheme, 2, placement="frames")
+    np.testing.assert_allclose(out.times, np.arange(1.0, 26.0), atol=0)
+    assert out.poses.shape == (25, 4, 4) and out.scales.shape == (25, 3)
+    assert o.is_rigid(out.poses, 1e-12)
+    np.testing.assert_array_equal(out.poses[0], poses[0])
+    np.testing.assert_array_equal(out.poses[-1], poses[-1])
+    # every frame lies on the geodesic between the bracketing refined poses
+    ref = refine_keys(times, poses, scales, scheme, 2)
+    for f, g in zip(out.times, out.poses, strict=True):
+        b = int(np.searchsorted(ref.times, f, side="right"))
+        b = min(max(b, 1), len(ref.times) - 1)
+        ta, tb = ref.times[b - 1], ref.times[b]
+        qa, qb = ref.poses[b - 1], ref.poses[b]
+        u = (f - ta) / (tb - ta)
+        expected = qa @ exp6(u * log6(np.linalg.inv(qa) @ qb))[0]
+        np.testing.assert_allclose(g, expected, atol=1e-11)
+    if scheme == "four_point":
+        np.testing.assert_allclose(out.poses[(times - 1).astype(int)], poses, atol=1e-12)
+
+
+def test_frames_placement_non_integer_ends(rng):
+    times = np.array([0.5, 4.0, 9.25])
+    poses = o.random_curve(rng, 3)
+    out = refine_keys(times, poses, np.ones((3, 3)), "cubic_bspline", 2, placement="frames")
+    # every whole frame from the first key to the last, and nothing else except (possibly)
+    # the end keys themselves
+    whole = out.times[out.times == np.round(out.times)]
+    np.testing.assert_array_equal(whole, np.arange(1.0, 10.0))
+    others = out.times[out.times != np.round(out.times)]
+    assert set(others.tolist()) <= {0.5, 9.25}
+    assert np.all(np.diff(out.times) > 0)
+    assert out.times[0] >= times[0] and out.times[-1] <= times[-1]
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_refine_keys_bad_input(rng):
+    times, poses, scales = keys(rng, 5)
+    with pytest.raises(ValueError, match="(?i)time|length|match|shape"):
+        refine_keys(times[:4], poses, scales, "cubic_bspline", 1)
+    with pytest.raises(ValueError, match="(?i)scale|shape"):
+        refine_keys(times, poses, scales[:3], "cubic_bspline", 1)
+    with pytest.raises(ValueError, match="(?i)increas|monoton|order|time"):
+        refine_keys(times[::-1].copy(), poses, scales, "cubic_bspline", 1)
+    bad = times.copy()
+    bad[2] = bad[1]
+    with pytest.raises(ValueError, match="(?i)increas|monoton|order|time|distinct"):
+        refine_keys(bad, poses, scales, "cubic_bspline", 1)
+    bad = times.copy()
+    bad[0] = np.nan
+    with pytest.raises(ValueError, match="(?i)nan|finite|time"):
+        refine_keys(bad, poses, scales, "cubic_bspline", 1)
+    neg = scales.copy()
+    neg[1, 1] = -1.0
+    with pytest.raises(ValueError, match="(?i)positive|scale"):
+        refine_keys(times, poses, neg, "cubic_bspline", 1)
+    with pytest.raises(ValueError, match="(?i)period"):
+        refine_keys(times, poses, scales, "cubic_bspline", 1, closed=True)
+    with pytest.raises(ValueError, match="(?i)period"):
+        refine_keys(times, poses, scales, "cubic_bspline", 1, closed=True,
+                    period=times[-1] - times[0])
+    with pytest.raises(ValueError, match="(?i)placement"):
+        refine_keys(times, poses, scales, "cubic_bspline", 1, placement="anywhere")
+    with pytest.raises(ValueError, match="(?i)round"):
+        refine_keys(times, poses, scales, "cubic_bspline", -1)
+
+
+# --------------------------------------------------------------------------- resample, path
+
+
+def test_resample_is_geodesic_interpolation(rng):
+    p0 = o.random_pose(rng)
+    v = np.array([0.15, -0.25, 0.4, 1.0, 2.0, -1.0])  # 4 |omega| < pi: principal logs
+    times = np.array([0.0, 2.0, 3.0, 7.0])
+    # poses on a geodesic at parameters equal to the times
+    p = p0 @ exp6(np.outer(times, v))
+    new_times = np.array([0.0, 0.5, 1.0, 2.0, 2.75, 5.0, 7.0])
+    got = resample(times, p, new_times)
+    np.testing.assert_allclose(got, p0 @ exp6(np.outer(new_times, v)), atol=1e-12)
+    # between general keys: the geodesic between the neighbours
+    q = o.random_curve(rng, 4, "SE3", max_angle=1.0)
+    got = resample(times, q, np.array([1.0, 3.0, 6.0]))
+    np.testing.assert_allclose(got[1], q[2], atol=1e-13)
+    exp_a = q[0] @ exp6(0.5 * log6(np.linalg.inv(q[0]) @ q[1]))[0]
+    exp_b = q[2] @ exp6(0.75 * log6(np.linalg.inv(q[2]) @ q[3]))[0]
+    np.testing.assert_allclose(got[0], exp_a, atol=1e-12)
+    np.testing.assert_allclose(got[2], exp_b, atol=1e-12)
+
+
+def test_resample_with_spin_differences():
+    times = np.array([0.0, 10.0])
+    p = np.tile(np.eye(4), (2, 1, 1))
+    v = np.array([[0.0, 0.0, 4 * PI, 0.0, 0.0, 0.0]])
+    got = resample(times, p, np.array([2.5, 5.0, 6.0]), differences=v)
+    expected = Rotation.from_rotvec(np.outer([PI, 2 * PI, 2.4 * PI], [0, 0, 1])).as_matrix()
+    np.testing.assert_allclose(got[:, :3, :3], expected, atol=1e-12)
+
+
+def test_path_differences_follow_the_sampled_spin():
+    # segment 0: a full turn about z, sampled at 8 points; segment 1: a plain small step
+    k0 = np.tile(np.eye(4), (8, 1, 1))
+    k0[:, :3, :3] = Rotation.from_rotvec(np.outer(np.linspace(0, 2 * PI, 8), [0, 0, 1]))\
+        .as_matrix()
+    k0[-1, :3, :3] = np.eye(3)
+    step = np.array([0.1, 0.2, -0.1, 0.3, 0.0, 0.2])
+    k1 = exp6(np.outer(np.linspace(0, 1, 8), step))
+    v = path_differences(np.stack([k0, k1]))
+    assert v.shape == (2, 6)
+    np.testing.assert_allclose(v[0], [0, 0, 2 * PI, 0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(v[1], step, atol=1e-12)
+    # three and a half turns
+    ang = np.linspace(0, 7 * PI, 30)
+    k = np.tile(np.eye(4), (30, 1, 1))
+    k[:, :3, :3] = Rotation.from_rotvec(np.outer(ang, [1.0, 0, 0])).as_matrix()
+    v = path_differences(k[None])
+    np.testing.assert_allclose(v[0, :3], [7 * PI, 0, 0], atol=1e-10)
