@@ -76,6 +76,7 @@ def compute(context, options=None) -> list[ItemPreview]:
         options = Options.from_settings(preferences.settings(context))
     items = channels.selected_items(context)
     plans, _skipped = plan_items(items, options)
+    context.view_layer.update()  # world matrices of the current frame
     return [item_preview(plan) for plan in plans]
 
 

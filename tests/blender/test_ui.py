@@ -1,0 +1,343 @@
+"""Registration, the sidebar panel, menu entries, preferences and the viewport preview."""
+
+from __future__ import annotations
+
+import inspect
+import math
+import sys
+import types
+
+import addon_utils
+import bpy
+import helpers as h
+import numpy as np
+import pytest
+from mathutils import Matrix
+
+import liesub_addon
+from liesub_addon import core
+from liesub_addon.core.analysis import verdict
+
+pytestmark = pytest.mark.bpy
+
+MENUS = ("GRAPH_MT_key", "DOPESHEET_MT_key", "VIEW3D_MT_object_animation")
+CLASSES = ("VIEW3D_PT_liesub", "ANIM_OT_liesub_subdivide", "ANIM_OT_liesub_preview",
+           "LIESUB_PG_settings", "LIESUB_AP_preferences")
+
+
+def blender_module(name):
+    return sys.modules[f"liesub_addon.blender.{name}"]
+
+
+def draw_funcs(menu):
+    return list(getattr(getattr(bpy.types, menu).draw, "_draw_funcs", []))
+
+
+class FakeLayout:
+    """Records what a draw function puts in a layout."""
+
+    def __init__(self, log=None):
+        self.log = [] if log is None else log
+
+    def _sub(self, *args, **kw):
+        return FakeLayout(self.log)
+
+    column = row = box = split = _sub
+
+    def prop(self, data, name, **kw):
+        self.log.append(("prop", name, kw.get("text")))
+
+    def operator(self, idname, **kw):
+        self.log.append(("operator", idname, kw.get("text")))
+        return types.SimpleNamespace()
+
+    def label(self, **kw):
+        self.log.append(("label", kw.get("text"), kw.get("icon")))
+
+    def separator(self, **kw):
+        self.log.append(("separator",))
+
+    def menu(self, name, **kw):
+        self.log.append(("menu", name))
+
+
+@pytest.fixture
+def scene():
+    return h.reset_scene()
+
+
+# --------------------------------------------------------------------------- registration
+def test_register_unregister_round_trip():
+    h.ensure_registered()
+    ui = blender_module("ui")
+    preview = blender_module("preview")
+    classes = sys.modules["liesub_addon.blender"].classes
+    assert all(cls.is_registered for cls in classes)
+    for menu in MENUS:
+        assert ui.menu_func in draw_funcs(menu), menu
+    assert "liesub" in bpy.types.WindowManager.bl_rna.properties
+    assert preview._on_load_pre in bpy.app.handlers.load_pre
+
+    liesub_addon.unregister()
+    try:
+        assert not any(cls.is_registered for cls in classes)
+        assert getattr(bpy.types, "VIEW3D_PT_liesub", None) is None
+        assert getattr(bpy.types, "ANIM_OT_liesub_subdivide", None) is None
+        for menu in MENUS:
+            assert ui.menu_func not in draw_funcs(menu), menu
+        assert "liesub" not in bpy.types.WindowManager.bl_rna.properties
+        assert preview._on_load_pre not in bpy.app.handlers.load_pre
+        assert not preview.is_active()
+    finally:
+        liesub_addon.register()
+    assert all(cls.is_registered for cls in classes)
+    assert bpy.types.VIEW3D_PT_liesub.is_registered
+    for menu in MENUS:
+        assert draw_funcs(menu).count(ui.menu_func) == 1, menu
+    assert bpy.ops.anim.liesub_subdivide.poll()
+
+
+def test_classes_tuple_registers_in_order():
+    blender = sys.modules["liesub_addon.blender"]
+    names = [c.__name__ for c in blender.classes]
+    assert set(names) == set(CLASSES)
+    # the property group comes before the preferences that mirror it, the panel last
+    assert names.index("LIESUB_PG_settings") < names.index("LIESUB_AP_preferences")
+    assert names[-1] == "VIEW3D_PT_liesub"
+
+
+# --------------------------------------------------------------------------- panel, menus
+def test_panel_is_in_the_sidebar_animation_tab():
+    h.ensure_registered()
+    panel = bpy.types.VIEW3D_PT_liesub
+    assert panel.bl_space_type == "VIEW_3D"
+    assert panel.bl_region_type == "UI"
+    assert panel.bl_category == "Animation"
+
+
+def test_pose_animation_menu_is_the_object_animation_menu():
+    # Pose > Animation is VIEW3D_MT_object_animation in this Blender version, so the one
+    # entry appears in Object > Animation and Pose > Animation.
+    source = inspect.getsource(bpy.types.VIEW3D_MT_pose.draw)
+    assert '"VIEW3D_MT_object_animation"' in source
+
+
+def test_menu_entry_draws_the_operator():
+    h.ensure_registered()
+    layout = FakeLayout()
+    blender_module("ui").menu_func(types.SimpleNamespace(layout=layout), bpy.context)
+    assert ("operator", "anim.liesub_subdivide", "Refine Keys (LieSub)") in layout.log
+
+
+@pytest.mark.parametrize("scheme", ["CUBIC_BSPLINE", "FOUR_POINT", "DFH", "BSPLINE",
+                                    "SIX_POINT", "CHAIKIN"])
+def test_panel_shows_the_theorem5_verdict_of_the_chosen_scheme(scene, scheme):
+    settings = bpy.context.window_manager.liesub
+    settings.scheme = scheme
+    settings.degree = 4
+    settings.four_point_tension = 0.05
+    settings.dfh_tension = 0.01
+    ops = blender_module("operators")
+    w = {"FOUR_POINT": "1/20", "DFH": "1/100"}.get(scheme)
+    expected = verdict(ops.make_scheme(scheme, 4, w))
+    layout = FakeLayout()
+    bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+    labels = [e[1] for e in layout.log if e[0] == "label"]
+    assert expected in labels
+    props = [e[1] for e in layout.log if e[0] == "prop"]
+    assert ("degree" in props) == (scheme == "BSPLINE")
+    assert ("four_point_tension" in props) == (scheme == "FOUR_POINT")
+    assert ("dfh_tension" in props) == (scheme == "DFH")
+    assert ("operator", "anim.liesub_subdivide", "Refine Keys") in layout.log
+    assert "0 objects selected" in labels
+
+
+def test_verdicts_differ_between_schemes(scene):
+    settings = bpy.context.window_manager.liesub
+    ui = blender_module("ui")
+    settings.scheme = "CUBIC_BSPLINE"
+    assert ui.settings_verdict(settings) == "C2 guaranteed (Theorem 5, k = 1)"
+    settings.scheme = "FOUR_POINT"
+    settings.four_point_tension = 0.0625
+    assert ui.settings_verdict(settings).startswith("C1 guaranteed")
+
+
+class FakeOperator(types.SimpleNamespace):
+    """Stands in for an operator instance: assigning a property marks it as set, as in
+    Blender (invoke and execute cannot be driven through bpy.ops in background mode, where
+    there is no window event and Blender calls execute directly)."""
+
+    PROPS = ("scheme", "degree", "tension", "tension_scheme", "rounds", "group", "cyclic",
+             "key_placement", "keep_original", "shortest_rotation")
+
+    def __setattr__(self, name, value):
+        if name in self.PROPS and "is_set" in self.__dict__:
+            self.__dict__["is_set"].add(name)
+        super().__setattr__(name, value)
+
+
+def _fake_operator(scheme="CUBIC_BSPLINE", set_names=(), **values):
+    op_cls = bpy.types.ANIM_OT_liesub_subdivide
+    defaults = dict(scheme=scheme, degree=3, tension=0.0625, tension_scheme="", rounds=3,
+                    group="SE3", cyclic="AUTO", key_placement="SUBDIVISION",
+                    keep_original=True, shortest_rotation=False)
+    defaults.update(values)
+    fake = FakeOperator(**defaults)
+    fake.is_set = set(set_names)
+    fake.properties = types.SimpleNamespace(is_property_set=lambda name: name in fake.is_set)
+    fake.layout = FakeLayout()
+    fake.gather_options = lambda update=True: op_cls.gather_options(fake, update)
+    fake.executed = []
+    fake.execute = lambda context: fake.executed.append(fake.gather_options()) or {"FINISHED"}
+    return fake
+
+
+@pytest.mark.parametrize(
+    "scheme, shown, hidden",
+    [
+        ("CUBIC_BSPLINE", [], ["degree", "tension"]),
+        ("BSPLINE", ["degree"], ["tension"]),
+        ("FOUR_POINT", ["tension"], ["degree"]),
+        ("DFH", ["tension"], ["degree"]),
+        ("SIX_POINT", [], ["degree", "tension"]),
+    ],
+)
+def test_redo_panel_shows_degree_and_tension_only_when_relevant(scheme, shown, hidden):
+    h.ensure_registered()
+    fake = _fake_operator(scheme)
+    bpy.types.ANIM_OT_liesub_subdivide.draw(fake, bpy.context)
+    props = [e[1] for e in fake.layout.log if e[0] == "prop"]
+    for name in ("scheme", "rounds", "group", "cyclic", "key_placement", "keep_original",
+                 "shortest_rotation", *shown):
+        assert name in props
+    for name in hidden:
+        assert name not in props
+    ops = blender_module("operators")
+    assert ("label", verdict(ops.make_scheme(scheme)), "INFO") in fake.layout.log
+
+
+# --------------------------------------------------------------------------- preferences
+def test_invoke_copies_the_defaults_the_caller_did_not_set(scene):
+    settings = bpy.context.window_manager.liesub
+    settings.scheme = "DFH"
+    settings.dfh_tension = 0.01
+    settings.rounds = 5
+    settings.group = "SO3_R3"
+    settings.keep_original = False
+    fake = _fake_operator(set_names={"rounds"}, rounds=2)
+    bpy.types.ANIM_OT_liesub_subdivide.invoke(fake, bpy.context, None)
+    (opts,) = fake.executed
+    assert opts.scheme == "DFH" and str(opts.tension) == "1/100"
+    assert opts.rounds == 2  # set by the caller: kept
+    assert opts.group == "SO3_R3" and opts.keep_original is False
+
+
+def test_tension_follows_a_scheme_change_in_the_redo_panel():
+    h.ensure_registered()
+    op_cls = bpy.types.ANIM_OT_liesub_subdivide
+    # first run: four-point with the caller's tension
+    fake = _fake_operator("FOUR_POINT", set_names={"tension"}, tension=0.05)
+    assert str(op_cls.gather_options(fake).tension) == "1/20"
+    assert fake.tension_scheme == "FOUR_POINT"
+    # redo with DFH: the four-point tension does not carry over
+    fake.scheme = "DFH"
+    assert str(op_cls.gather_options(fake).tension) == "1/128"
+    assert fake.tension == pytest.approx(1 / 128)
+    # then the tension edited for DFH is used
+    fake.tension = 0.01
+    assert str(op_cls.gather_options(fake).tension) == "1/100"
+
+
+def test_addon_preferences_are_the_settings_when_enabled(scene):
+    prefs_mod = blender_module("preferences")
+    assert prefs_mod.settings(bpy.context) == bpy.context.window_manager.liesub
+    liesub_addon.unregister()
+    try:
+        assert addon_utils.enable("liesub_addon", default_set=True) is not None
+        addon = bpy.context.preferences.addons.get("liesub_addon")
+        assert addon is not None
+        prefs = addon.preferences
+        assert prefs.bl_rna.identifier == "LIESUB_AP_preferences"
+        assert prefs_mod.settings(bpy.context) == prefs
+        # defaults equal the operator's defaults
+        op_props = bpy.ops.anim.liesub_subdivide.get_rna_type().properties
+        for name in ("scheme", "degree", "rounds", "group", "cyclic", "key_placement",
+                     "keep_original", "shortest_rotation"):
+            assert getattr(prefs, name) == op_props[name].default, name
+        assert prefs.four_point_tension == pytest.approx(1 / 16)
+        assert prefs.dfh_tension == pytest.approx(1 / 128)
+        layout = FakeLayout()
+        prefs_mod.LIESUB_AP_preferences.draw(types.SimpleNamespace(
+            layout=layout, **{n: getattr(prefs, n) for n in ("scheme",)}), bpy.context)
+        assert any(e[0] == "prop" and e[1] == "rounds" for e in layout.log)
+    finally:
+        addon_utils.disable("liesub_addon", default_set=True)
+        if getattr(bpy.types, "ANIM_OT_liesub_subdivide", None) is None:
+            liesub_addon.register()
+    assert getattr(bpy.types, "ANIM_OT_liesub_subdivide", None) is not None
+
+
+# --------------------------------------------------------------------------- preview
+def test_preview_cannot_start_in_background_mode(scene):
+    preview = blender_module("preview")
+    assert bpy.app.background
+    assert not bpy.ops.anim.liesub_preview.poll()
+    with pytest.raises(ValueError, match="background"):
+        preview.enable(bpy.context)
+    assert not preview.is_active()
+
+
+def test_tripod_lines_geometry():
+    preview = blender_module("preview")
+    M = np.array(Matrix.Translation((1.0, 2.0, 3.0)) @ Matrix.Rotation(math.pi / 2, 4, "Z")
+                 @ Matrix.Diagonal((2.0, 2.0, 2.0, 1.0)))
+    coords, colors = preview.tripod_lines(M[None], 0.5, alpha=0.25)
+    assert coords.shape == (6, 3) and colors.shape == (6, 4)
+    origin = np.array([1.0, 2.0, 3.0])
+    for k in range(3):
+        np.testing.assert_allclose(coords[2 * k], origin)
+    # scale does not change the tripod: x axis -> +y, y axis -> -x, z stays
+    # (mathutils works in single precision)
+    np.testing.assert_allclose(coords[1], origin + [0.0, 0.5, 0.0], atol=1e-6)
+    np.testing.assert_allclose(coords[3], origin + [-0.5, 0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(coords[5], origin + [0.0, 0.0, 0.5], atol=1e-6)
+    assert np.argmax(colors[0, :3]) == 0 and np.argmax(colors[2, :3]) == 1
+    assert np.argmax(colors[4, :3]) == 2
+    np.testing.assert_allclose(colors[:, 3], 0.25)
+    path, _ = preview.path_lines(np.stack([M, M @ np.array(Matrix.Translation((1, 0, 0)))]))
+    np.testing.assert_allclose(path, [origin, origin + [0.0, 2.0, 0.0]], atol=1e-6)
+
+
+def test_preview_poses_are_the_refined_poses_in_world_space(scene):
+    preview = blender_module("preview")
+    ops = blender_module("operators")
+    parent = h.new_object("Parent", "XYZ", location=(5.0, 0.0, 0.0))
+    parent.rotation_euler = (0.0, 0.0, 0.7)
+    parent.scale = (2.0, 2.0, 2.0)
+    child = h.new_object("Child", "QUATERNION")
+    child.parent = parent
+    frames = [1.0, 11.0, 21.0, 31.0]
+    rots = [(1, 0, 0, 0), (0.95, 0.3, 0, 0), (0.9, 0.3, 0.3, 0), (0.8, 0.3, 0.4, 0.3)]
+    h.insert_keys(child, frames, location=[(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 1)],
+                  rotation=rots, scale=[(1, 1, 1), (1.5, 1.5, 1.5), (1, 2, 1), (1, 1, 1)])
+    h.select_objects([child])
+    before = h.snapshot(child)
+    options = ops.Options(scheme="FOUR_POINT", rounds=2)
+    (item,) = preview.compute(bpy.context, options)
+    assert h.snapshot(child) == before  # the preview writes nothing
+    # key tripods sit where Blender puts the child at its key frames
+    for frame, M in zip(frames, item.keys, strict=True):
+        bpy.context.scene.frame_set(int(frame))
+        bpy.context.view_layer.update()
+        np.testing.assert_allclose(M, np.array(child.matrix_world), atol=1e-5)
+    # refined ghosts: the core's refined keys in the parent's space
+    P0, S0 = h.evaluated_poses(child, frames)
+    ref = core.refine_keys(frames, P0, S0, "four_point", 2)
+    local = ref.poses.copy()
+    local[:, :3, :3] *= ref.scales[:, None, :]
+    parent_space = np.array(parent.matrix_world) @ np.array(child.matrix_parent_inverse)
+    np.testing.assert_allclose(item.refined, parent_space @ local, atol=1e-5)
+    coords, colors = preview.geometry([item], 0.1, show_keys=True)
+    n_ref, n_key = len(ref.times), len(frames)
+    assert len(coords) == 2 * (n_ref - 1) + 6 * n_ref + 6 * n_key
+    assert coords.dtype == np.float32 and colors.shape == (len(coords), 4)
