@@ -40,7 +40,7 @@ lint: $(VENV)/.done
 	$(VENV)/bin/ruff check .
 
 test-core: $(VENV)/.done
-	$(PY) -m pytest -q tests/core
+	$(PY) -m pytest -q tests/core tests/test_import_without_bpy.py
 
 test-blender: $(VENV)/.done
 	$(PY) -m pytest -q tests/blender -m "not real_blender"
@@ -51,6 +51,14 @@ test-bpy42: $(VENV42)/.done
 # The whole suite: lint, core, Blender layer on bpy 5.0 and 4.2 (including the built zip's
 # install test), and the zip in Debian's real Blender binary (needs root for the chroot).
 test: lint test-core test-blender test-bpy42 test-real
+
+# The demo scenes, rendered headless (Workbench) into demo_scenes/out/, with their .blend
+# files; small copies of the pictures shown in the README are refreshed in docs/.
+DEMO_OUT := demo_scenes/out
+demo: $(VENV)/.done
+	$(PY) demo_scenes/figure1.py --out $(DEMO_OUT) --docs docs
+	$(PY) demo_scenes/figure2.py --out $(DEMO_OUT) --docs docs
+	$(PY) demo_scenes/compare.py --out $(DEMO_OUT) --docs docs
 
 # dist/liesub-$(VERSION).zip, built and validated with Blender's extension tool from the bpy wheel.
 build: $(VENV)/.done
