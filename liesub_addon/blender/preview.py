@@ -150,12 +150,16 @@ def enable(context) -> int:
     if bpy.app.background:
         raise ValueError("the preview needs a viewport (not available in background mode)")
     count = _update_geometry(context)
+    _add_handler()
+    _tag_redraw(context)
+    return count
+
+
+def _add_handler():
     if _state["handle"] is None:
         _state["handle"] = bpy.types.SpaceView3D.draw_handler_add(
             _draw, (), "WINDOW", "POST_VIEW"
         )
-    _tag_redraw(context)
-    return count
 
 
 def disable(context=None):

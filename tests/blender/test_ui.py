@@ -341,3 +341,70 @@ def test_preview_poses_are_the_refined_poses_in_world_space(scene):
     n_ref, n_key = len(ref.times), len(frames)
     assert len(coords) == 2 * (n_ref - 1) + 6 * n_ref + 6 * n_key
     assert coords.dtype == np.float32 and colors.shape == (len(coords), 4)
+
+
+class _Recorder:
+    def __init__(self, log, name):
+        self._log, self._name = log, name
+
+    def __getattr__(self, attr):
+        def call(*args, **kw):
+            self._log.append((f"{self._name}.{attr}", args, kw))
+            return _Recorder(self._log, f"{self._name}.{attr}()")
+
+        return call
+
+
+def test_draw_callback_draws_lines_with_a_builtin_shader(monkeypatch):
+    # The gpu module cannot draw in background mode; a recording stand-in checks what the
+    # draw callback asks of it.
+    preview = blender_module("preview")
+    log = []
+    fake_gpu = types.ModuleType("gpu")
+    fake_gpu.shader = _Recorder(log, "gpu.shader")
+    fake_gpu.state = types.SimpleNamespace(
+        blend_set=lambda m: log.append(("blend", m)),
+        depth_test_set=lambda m: log.append(("depth", m)),
+        viewport_get=lambda: (0, 0, 800, 600),
+    )
+    fake_batch = types.ModuleType("gpu_extras.batch")
+
+    def batch_for_shader(shader, kind, content):
+        log.append(("batch_for_shader", kind, {k: np.asarray(v).shape for k, v in
+                                               content.items()}))
+        return _Recorder(log, "batch")
+
+    fake_batch.batch_for_shader = batch_for_shader
+    monkeypatch.setitem(sys.modules, "gpu", fake_gpu)
+    monkeypatch.setitem(sys.modules, "gpu_extras.batch", fake_batch)
+    M = np.eye(4)[None].repeat(3, axis=0)
+    M[:, 0, 3] = [0.0, 1.0, 2.0]
+    item = preview.ItemPreview("X", M, M[[0, 2]])
+    monkeypatch.setitem(preview._state, "geometry", preview.geometry([item], 0.2))
+    monkeypatch.setitem(preview._state, "batch", None)
+    preview._draw()
+    names = [e[0] for e in log]
+    assert names[0] == "gpu.shader.from_builtin"
+    assert log[0][1] == ("POLYLINE_SMOOTH_COLOR",)
+    kind, shapes = log[1][1], log[1][2]
+    assert kind == "LINES"
+    assert shapes == {"pos": (2 * 2 + 6 * 3 + 6 * 2, 3), "color": (2 * 2 + 6 * 3 + 6 * 2, 4)}
+    uniforms = {e[1][0]: e[1][1] for e in log if e[0].endswith("uniform_float")}
+    assert uniforms["viewportSize"] == (800, 600) and uniforms["lineWidth"] > 0
+    assert ("blend", "ALPHA") in log and log[-1] == ("blend", "NONE")
+    assert any(e[0] == "batch.draw" for e in log)
+
+
+def test_preview_handler_is_removed_on_unregister_and_file_load(scene):
+    preview = blender_module("preview")
+    preview._add_handler()
+    assert preview.is_active()
+    preview._on_load_pre()
+    assert not preview.is_active()
+    preview._add_handler()
+    liesub_addon.unregister()
+    try:
+        assert not preview.is_active()
+    finally:
+        liesub_addon.register()
+    assert not preview.is_active()
