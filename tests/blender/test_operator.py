@@ -51,7 +51,7 @@ def dense_frames(obj):
 # --------------------------------------------------------------------------- rotation modes
 @pytest.mark.parametrize("mode", h.ROTATION_MODES)
 def test_every_rotation_mode_matches_expm_logm_and_core(scene, mode):
-    rng = np.random.default_rng(abs(hash(mode)) % 2**32)
+    rng = np.random.default_rng(100 + h.ROTATION_MODES.index(mode))
     frames = [1.0, 9.0, 17.0, 25.0, 33.0]
     obj = keyed_object("Body", mode, frames, rng, scale=True)
     P0, S0 = h.evaluated_poses(obj, frames)  # the keyed poses, through mathutils
@@ -150,6 +150,32 @@ def test_only_selected_pose_bones_change(scene):
         P, _ = h.evaluated_poses(pb, times)
         np.testing.assert_allclose(P, h.oracle(keyed[name], "four_point", 1), atol=ATOL)
     assert set(h.last_run().items) == {"Rig: A", "Rig: C"}
+
+
+def test_pose_bones_of_two_armatures_in_pose_mode(scene):
+    rigs = []
+    for name in ("RigA", "RigB"):
+        arm = h.new_armature(name, ["Bone", "Other"])
+        for pb in arm.pose.bones:
+            h.insert_keys(pb, [1.0, 11.0, 21.0], location=[(0, 0, 0), (1, 0, 0), (1, 1, 0)])
+        bpy.ops.object.mode_set(mode="OBJECT")
+        rigs.append(arm)
+    h.select_objects(rigs, rigs[0])
+    bpy.ops.object.mode_set(mode="POSE")
+    assert all(r.mode == "POSE" for r in rigs)
+    before = {r.name: h.snapshot_curves(h.id_fcurves(r)) for r in rigs}
+    for r in rigs:
+        h.select_bones(r, ["Bone"])
+    n_actions = len(bpy.data.actions)
+    assert refine(scheme="CUBIC_BSPLINE", rounds=1) == {"FINISHED"}
+    assert h.last_run().items == ["RigA: Bone", "RigB: Bone"]
+    assert len(bpy.data.actions) == n_actions + 2  # one kept copy per armature action
+    for r in rigs:
+        assert len(h.key_frames(r.pose.bones["Bone"])) == 5
+        after = h.snapshot_curves(h.id_fcurves(r))
+        for key, value in before[r.name].items():
+            if '"Other"' in key[0]:
+                assert after[key] == value
 
 
 # --------------------------------------------------------------------------- cyclic
