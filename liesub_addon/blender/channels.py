@@ -76,21 +76,24 @@ class ChannelError(ValueError):
 
 @dataclass
 class ItemKeys:
-    """The keyed transform of one object or pose bone, as arrays (see blender-interface.md)."""
+    """The keyed transform of one object or pose bone, as arrays."""
 
-    item: object
-    label: str
-    times: np.ndarray
-    poses: np.ndarray
-    scales: np.ndarray
-    segment_samples: np.ndarray | None
-    cyclic: bool
-    period: float | None
-    rotation_mode: str
-    keyed: dict
-    # Extra information used by write_item (defaults keep the interface constructor valid).
-    rotation_values: np.ndarray | None = None   # (n, 3|4) channel values at ``times``
-    static: dict = field(default_factory=dict)  # property values of unkeyed channels
+    item: object            # bpy.types.Object or bpy.types.PoseBone
+    label: str              # "Cube" or "Armature: Bone" (used in every message)
+    times: np.ndarray       # (n,) key frames, increasing (union over the transform channels)
+    poses: np.ndarray       # (n, 4, 4) rigid [[R, location], [0, 0, 0, 1]] of the channels
+    scales: np.ndarray      # (n, 3)
+    segment_samples: np.ndarray | None  # (intervals, m, 4, 4) poses along the played motion
+    #                         of each key interval (ends included), for the spin branch;
+    #                         intervals = n - 1 open, n cyclic; None when not needed
+    cyclic: bool            # periodic; times/poses then hold the distinct keys only
+    period: float | None    # cyclic: time from the first key to the closing key
+    rotation_mode: str      # 'QUATERNION', 'AXIS_ANGLE' or an Euler order
+    keyed: dict             # {'location': (x, y, z), 'rotation': per component,
+    #                          'scale': (x, y, z)}: components whose F-curves have keys
+    rotation_values: np.ndarray | None = None   # (n, 3|4) rotation channel values at times
+    static: dict = field(default_factory=dict)  # {(kind, component): value} of all channels'
+    #                                             property values at read time
 
 
 # ------------------------------------------------------------------------ items, labels
@@ -704,14 +707,12 @@ def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
     that share an action (pose bones of one armature, objects on slots of one action) get
     one copy holding the original keys of all of them.
     """
-    _check_editable(keys.item, keys.label,
-                    keys.item.id_data.animation_data.action
-                    if keys.item.id_data.animation_data else None)
+    ad = keys.item.id_data.animation_data
+    _check_editable(keys.item, keys.label, ad.action if ad is not None else None)
     times, plan, group = _plan(keys, times, poses, scales)
     if not plan:
         return 0
     id_data = keys.item.id_data
-    ad = id_data.animation_data
     if keep_original and ad is not None and ad.action is not None:
         _backup(ad.action, backups)
     fcurves, bag = _ensure_fcurve_collection(id_data)

@@ -12,20 +12,13 @@ import math
 import bpy
 import numpy as np
 import pytest
-from mathutils import Matrix
 
 SLOTTED = bpy.app.version >= (4, 4, 0)
-EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
-ROTATION_MODES = (*EULER_ORDERS, "QUATERNION", "AXIS_ANGLE")
 
 
 def rot_attr(mode: str) -> str:
     return {"QUATERNION": "rotation_quaternion",
             "AXIS_ANGLE": "rotation_axis_angle"}.get(mode, "rotation_euler")
-
-
-def rot_size(mode: str) -> int:
-    return 4 if mode in ("QUATERNION", "AXIS_ANGLE") else 3
 
 
 class SceneKit:
@@ -183,26 +176,6 @@ class SceneKit:
             poses.append(p)
             scales.append(s)
         return np.array(poses), np.array(scales)
-
-    @staticmethod
-    def matrix_of(mode, value):
-        """Rotation matrix of channel values via mathutils (independent of the add-on)."""
-        from mathutils import Euler, Quaternion, Vector
-
-        if mode == "QUATERNION":
-            return np.array(Quaternion(value).normalized().to_matrix())
-        if mode == "AXIS_ANGLE":
-            return np.array(Matrix.Rotation(value[0], 3, Vector(value[1:]).normalized()))
-        return np.array(Euler(value, mode).to_matrix())
-
-
-def rotation_angle(ra, rb):
-    """Angle of ra^T rb for (..., 3, 3) stacks (via the quaternion of scipy)."""
-    from scipy.spatial.transform import Rotation
-
-    rel = np.swapaxes(np.asarray(ra), -1, -2) @ np.asarray(rb)
-    shape = rel.shape[:-2]
-    return Rotation.from_matrix(rel.reshape(-1, 3, 3)).magnitude().reshape(shape)
 
 
 @pytest.fixture

@@ -10,7 +10,6 @@ import math
 import bpy
 import numpy as np
 import pytest
-from conftest import EULER_ORDERS, ROTATION_MODES, SLOTTED, SceneKit, rot_attr, rotation_angle
 from mathutils import Euler, Matrix, Quaternion, Vector
 from scipy.spatial.transform import Rotation
 
@@ -20,6 +19,20 @@ from liesub_addon.core import conversions as conv
 pytestmark = pytest.mark.bpy
 
 F32 = 2e-6
+SLOTTED = bpy.app.version >= (4, 4, 0)
+EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
+ROTATION_MODES = (*EULER_ORDERS, "QUATERNION", "AXIS_ANGLE")
+
+
+def rot_attr(mode):
+    return {"QUATERNION": "rotation_quaternion",
+            "AXIS_ANGLE": "rotation_axis_angle"}.get(mode, "rotation_euler")
+
+
+def rotation_angle(ra, rb):
+    """Angle of ra^T rb for (..., 3, 3) stacks (scipy)."""
+    rel = np.swapaxes(np.asarray(ra), -1, -2) @ np.asarray(rb)
+    return Rotation.from_matrix(rel.reshape(-1, 3, 3)).magnitude().reshape(rel.shape[:-2])
 
 
 def random_values(mode, rng, n, spread=1.0):
@@ -640,7 +653,7 @@ def test_selected_items_objects_and_pose_bones(kit):
     bpy.context.view_layer.objects.active = c
     assert [o.name for o in channels.selected_items(bpy.context)] == ["A", "C"]
     arm = kit.armature("Rig", bones=("Root", "Arm", 'Hand "L"'))
-    SceneKit.select_bones(arm, {'Hand "L"', "Root"})
+    kit.select_bones(arm, {'Hand "L"', "Root"})
     assert bpy.context.mode == "POSE"
     got = channels.selected_items(bpy.context)
     assert [channels.item_label(pb) for pb in got] == ["Rig: Root", 'Rig: Hand "L"']
