@@ -518,6 +518,22 @@ class SE3(_MatrixGroup):
     _mul = staticmethod(_se3_mul)
     _inv = staticmethod(_se3_inv)
 
+    @staticmethod
+    def stretch(xi):
+        """How much a twist's translational part exceeds the translation it produces.
+
+        ``|v| / |J(omega) v|`` for twists ``(omega, v)`` (1 for no translation). It stays
+        below pi/2 for angles up to pi and grows without bound near a whole number of turns
+        with sideways travel: a full turn that also moves sideways has no reasonable screw
+        motion (its axis lies far away), and such keys are better refined in SO3xR3.
+        """
+        xi = _as_float_array(xi, "twists")
+        _check_trailing(xi, (6,), "twists")
+        u = np.linalg.norm(xi[..., 3:], axis=-1)
+        t = np.linalg.norm(SE3.exp(xi)[..., :3, 3], axis=-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(u > 0, u / np.maximum(t, 1e-300), 1.0)
+
 
 class SO3xR3(_MatrixGroup):
     """The direct product SO(3) x R^3 on 4x4 matrices: rotation and translation apart.
