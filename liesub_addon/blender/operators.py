@@ -282,8 +282,10 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
     def gather_options(self, update: bool = True) -> Options:
         """The options of this run; resolves the tension for the chosen scheme.
 
-        A tension set for another scheme (the scheme was changed in the redo panel) is
-        replaced by the new scheme's standard tension; ``update`` writes that back.
+        Tension not set: the scheme's standard tension (scripts get the same result
+        whatever the preferences say). A tension set for another scheme (the scheme was
+        changed in the redo panel) is replaced by the preferences' tension of the new
+        scheme. ``update`` writes the value used back into the property.
         """
         tension = None
         if self.scheme in TENSION_SCHEMES:
@@ -292,7 +294,11 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
             if props.is_property_set("tension") and chosen_for in ("", self.scheme):
                 tension = tension_fraction(self.tension)
             else:
-                tension = STANDARD_TENSION[self.scheme]
+                if props.is_property_set("tension"):
+                    value = preferences.tension_for(preferences.settings(), self.scheme)
+                    tension = tension_fraction(value)
+                else:
+                    tension = STANDARD_TENSION[self.scheme]
                 if update:
                     self.tension = float(tension)
             if update:

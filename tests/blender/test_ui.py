@@ -232,20 +232,24 @@ def test_invoke_copies_the_defaults_the_caller_did_not_set(scene):
     assert opts.group == "SO3_R3" and opts.keep_original is False
 
 
-def test_tension_follows_a_scheme_change_in_the_redo_panel():
-    h.ensure_registered()
+def test_tension_follows_a_scheme_change_in_the_redo_panel(scene):
     op_cls = bpy.types.ANIM_OT_liesub_subdivide
     # first run: four-point with the caller's tension
     fake = _fake_operator("FOUR_POINT", set_names={"tension"}, tension=0.05)
     assert str(op_cls.gather_options(fake).tension) == "1/20"
     assert fake.tension_scheme == "FOUR_POINT"
-    # redo with DFH: the four-point tension does not carry over
+    # redo with DFH: the four-point tension does not carry over; the preferences' DFH
+    # tension is used
+    bpy.context.window_manager.liesub.dfh_tension = 0.004
     fake.scheme = "DFH"
-    assert str(op_cls.gather_options(fake).tension) == "1/128"
-    assert fake.tension == pytest.approx(1 / 128)
+    assert str(op_cls.gather_options(fake).tension) == "1/250"
+    assert fake.tension == pytest.approx(0.004)
     # then the tension edited for DFH is used
     fake.tension = 0.01
     assert str(op_cls.gather_options(fake).tension) == "1/100"
+    # a script call without a tension gets the standard one, whatever the preferences say
+    script = _fake_operator("DFH")
+    assert str(op_cls.gather_options(script).tension) == "1/128"
 
 
 def test_addon_preferences_are_the_settings_when_enabled(scene):
