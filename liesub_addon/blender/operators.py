@@ -317,6 +317,7 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
 
     def execute(self, context):
         global LAST_RUN
+        LAST_RUN = None
         options = self.gather_options()
         try:
             scheme = options.core_scheme()
