@@ -13,10 +13,12 @@ from dataclasses import dataclass, field
 from fractions import Fraction
 
 import bpy
+import numpy as np
 from bpy.props import FloatProperty, StringProperty
 
 from ..core import path_differences, refine_keys
 from ..core.analysis import verdict as _theorem5_verdict
+from ..core.groups import SE3
 from ..core.schemes import Scheme, as_fraction, get_scheme
 from . import channels, preferences
 from .preferences import DEGREE_SCHEMES, STANDARD_TENSION, TENSION_SCHEMES
@@ -140,12 +142,24 @@ def choose_group(keys, group: str) -> tuple[str, str | None]:
     return "SO3xR3", None
 
 
+#: Above this ratio of a twist's translational part to the translation it produces (see
+#: :meth:`SE3.stretch`; at most pi/2 for turns up to 180 degrees) an item is refined in
+#: SO(3) x R3 instead of SE(3).
+SCREW_STRETCH_LIMIT = 8.0
+
+
 def plan_item(keys, options: Options, scheme: Scheme) -> Plan:
     """Refine one item's keys (no Blender data is changed)."""
     group, note = choose_group(keys, options.group)
     differences = None
     if not options.shortest_rotation and keys.segment_samples is not None:
         differences = path_differences(keys.segment_samples, group)
+        if group == "SE3" and np.any(SE3.stretch(differences) > SCREW_STRETCH_LIMIT):
+            # A keyed whole turn that also travels sideways has no reasonable screw motion.
+            group = "SO3xR3"
+            differences = path_differences(keys.segment_samples, group)
+            note = (f"SO(3) x R3 used for {keys.label}: a keyed full turn with sideways "
+                    "travel has no screw motion")
     try:
         refined = refine_keys(
             keys.times,

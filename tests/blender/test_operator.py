@@ -596,3 +596,24 @@ def test_dual_scheme_chaikin_and_dfh_keep_the_ends(scene):
     P, _ = h.evaluated_poses(obj, times[[0, -1]])
     np.testing.assert_allclose(P, P0[[0, -1]], atol=ATOL)
     assert times[0] == 1.0 and times[-1] == 31.0
+
+
+def test_full_turns_with_sideways_travel_fall_back_to_so3_r3(scene):
+    # A propeller keyed at 0, 360 and 720 degrees while it travels along x: no screw motion
+    # turns a whole turn and moves sideways, so SE(3) gives way to SO(3) x R3 for this item.
+    obj = h.new_object("Prop", "XYZ")
+    h.insert_keys(
+        obj,
+        [1.0, 21.0, 41.0],
+        location=[(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (2.0, 0.0, 0.0)],
+        rotation=[(0.0, 0.0, 0.0), (0.0, 0.0, 2 * math.pi), (0.0, 0.0, 4 * math.pi)],
+        interpolation="LINEAR",
+    )
+    h.select_objects([obj])
+    assert refine(scheme="CUBIC_BSPLINE", rounds=2, group="SE3") == {"FINISHED"}
+    assert "sideways travel" in h.last_run().message
+    x = h.key_coords(h.fcurve(obj, "location", 0))
+    z = h.key_coords(h.fcurve(obj, "rotation_euler", 2))
+    # linear data stay linear under the rule: x and the spin angle grow uniformly
+    np.testing.assert_allclose(x[:, 1], (x[:, 0] - 1.0) / 20.0, atol=1e-5)
+    np.testing.assert_allclose(z[:, 1], 2 * math.pi * (z[:, 0] - 1.0) / 20.0, atol=1e-4)
