@@ -330,7 +330,8 @@ def write_docs_copy(src: Path, dst: Path, width: int = 960) -> None:
                      np.maximum(ys[:-1, None], np.arange(h)), 0, None)
         cx /= cx.sum(axis=1, keepdims=True)
         cy /= cy.sum(axis=1, keepdims=True)
-        rgb = np.einsum("yi,ijc,xj->yxc", cy, rgb, cx)
+        rows = (cy @ rgb.reshape(h, w * 3)).reshape(height, w, 3)
+        rgb = np.einsum("xj,yjc->yxc", cx, rows, optimize=True)
     dst.parent.mkdir(parents=True, exist_ok=True)
     dst.write_bytes(_png_bytes(np.clip(np.rint(rgb), 0, 255).astype(np.uint8)))
     print(f"[demo] wrote {dst}")
@@ -350,12 +351,13 @@ def look_rotation(forward, up=(0.0, 0.0, 1.0)) -> np.ndarray:
 
 
 def add_camera(scene, points, forward, *, lens: float = 50.0, ortho: bool = False,
-               margin: float = 0.06, up=(0.0, 0.0, 1.0), shift=(0.0, 0.0)):
+               margin: float = 0.06, up=(0.0, 0.0, 1.0), reserve_bottom: float = 0.0):
     """A camera looking along ``forward`` that frames all ``points`` (k, 3) exactly.
 
     For a perspective camera the distance is the smallest at which every point lies inside
-    the view (shrunk by ``margin`` on each side); the lateral position then centres the
-    points' extreme rays. Orthographic: the scale fits the points' extent.
+    the view, shrunk by ``margin`` (a fraction of the image size) on each side and by
+    ``reserve_bottom`` more at the bottom (room for a :func:`caption`); the lateral position
+    then centres the points' extreme rays. Orthographic: the scale fits the points' extent.
     """
     cam_data = bpy.data.cameras.new("Camera")
     cam = link(bpy.data.objects.new("Camera", cam_data))
@@ -377,22 +379,41 @@ def add_camera(scene, points, forward, *, lens: float = 50.0, ortho: bool = Fals
         cam_data.clip_end = float(z.max() - z.min() + 20.0)
     else:
         cam_data.lens = lens
-        tx = cam_data.sensor_width / (2 * lens) * (1 - 2 * margin)
-        ty = tx * aspect
-        dx = (np.max(x - tx * z) - np.min(x + tx * z)) / (2 * tx)
-        dy = (np.max(y - ty * z) - np.min(y + ty * z)) / (2 * ty)
+        full = cam_data.sensor_width / (2 * lens)
+        tx = full * (1 - 2 * margin)
+        top = full * aspect * (1 - 2 * margin)
+        bottom = full * aspect * (1 - 2 * margin - 2 * reserve_bottom)
+
+        def fit(u, lo, hi):
+            # Smallest distance d with  -lo (z + d) <= u - c <= hi (z + d)  for some c.
+            d = (np.max(u - hi * z) - np.min(u + lo * z)) / (lo + hi)
+            return d, lambda dist: (np.max(u - hi * (z + dist)) + np.min(u + lo * (z + dist))) / 2
+
+        dx, centre_x = fit(x, tx, tx)
+        dy, centre_y = fit(y, bottom, top)
         dist = max(dx, dy)
-        cx = (np.max(x - tx * (z + dist)) + np.min(x + tx * (z + dist))) / 2
-        cy = (np.max(y - ty * (z + dist)) + np.min(y + ty * (z + dist))) / 2
-        cam_pos = np.array([cx, cy, -dist])
+        cam_pos = np.array([centre_x(dist), centre_y(dist), -dist])
         cam_data.clip_end = float(dist + z.max() + 100.0)
     world_pos = R @ np.array([cam_pos[0], cam_pos[1], -cam_pos[2]])
     M = np.eye(4)
     M[:3, :3] = R
     M[:3, 3] = world_pos
     cam.matrix_world = Matrix(M.tolist())
-    cam_data.shift_x, cam_data.shift_y = shift
     return cam
+
+
+def caption(scene, cam, name: str, text: str, mat, *, depth: float, height: float = 0.03,
+            y: float = -0.92, coll=None):
+    """A text line facing the perspective camera ``cam``, ``depth`` in front of it, centred
+    horizontally, at height ``y`` of the image (-1 bottom, 1 top); ``height``: the font size
+    as a fraction of the image height."""
+    M = np.array(cam.matrix_world)
+    R, pos = M[:3, :3], M[:3, 3]
+    data = cam.data
+    half_h = depth * data.sensor_width / (2 * data.lens) * (
+        scene.render.resolution_y / scene.render.resolution_x)
+    loc = pos + R @ np.array([0.0, y * half_h, -depth])
+    return label(name, text, loc, size=height * 2 * half_h, mat=mat, rotation=R, coll=coll)
 
 
 # ----------------------------------------------------------------------------- geometry

@@ -38,7 +38,7 @@ FIRST_FRAME = 1
 RADII = (5.5, 3.6, 1.5)
 
 #: Most refined poses drawn as bodies in one picture; beyond that every k-th pose is drawn.
-MAX_GHOSTS = 128
+MAX_GHOSTS = 96
 #: Size of the refined-pose bodies relative to the control bodies (64 or fewer drawn).
 GHOST_SCALE = 0.55
 
@@ -162,7 +162,18 @@ def build(args) -> dict:
                              "poses": poses, "every": every}
 
     pts = C.transformed(C.mesh_vertices(control_mesh), controls).reshape(-1, 3)
-    C.add_camera(scene, pts, (-0.2, 0.5, -0.85), lens=50, margin=0.04)
+    forward = np.array([-0.2, 0.5, -0.85])
+    cam = C.add_camera(scene, pts, forward, lens=50, margin=0.04, reserve_bottom=0.05)
+    # A caption at the bottom of the picture, at the depth of the loop's centre.
+    ink = C.material("Caption", "#555555")
+    depth = float((C.vec(origins.mean(axis=0)) - cam.matrix_world.translation).length)
+    name = args.scheme.replace("_", " ").replace("bspline", "B-spline")
+    for rounds, info in per_round.items():
+        drawn = "all drawn" if info["every"] == 1 else f"1 in {info['every']} drawn"
+        text = (f"log-exp {name} in SE(3), {rounds} rounds: {len(controls)} control poses "
+                f"(dark), {len(info['poses'])} refined poses ({drawn})")
+        C.caption(scene, cam, f"Caption R{rounds}", text, ink, depth=depth,
+                  coll=info["collection"])
     scene.frame_set(FIRST_FRAME)
     bpy.context.view_layer.update()
     return {"scene": scene, "rounds": per_round, "controls": controls, "timings": timings}

@@ -189,7 +189,7 @@ def test_figure2_refined_bodies_sit_at_the_refined_poses(fig2_blend):
         coll = fig2_blend.collections[f"Refined, {rounds} rounds"]
         bodies = sorted((o for o in coll.objects if o.name.startswith("Refined pose")),
                         key=lambda o: o.name)
-        assert len(bodies) == len(expected)  # every refined pose (at most 128 of them)
+        assert len(bodies) == len(expected)  # every refined pose (at most MAX_GHOSTS of them)
         for obj, pose in zip(bodies, expected, strict=True):
             M = np.array(obj.matrix_basis)
             s = np.linalg.norm(M[:3, 0])
