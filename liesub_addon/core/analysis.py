@@ -37,7 +37,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .schemes import Scheme, as_fraction, get_scheme, scheme_names
+from .schemes import MaskMixin, Scheme, as_fraction, get_scheme, scheme_names
 
 __all__ = [
     "DerivedScheme",
@@ -56,7 +56,7 @@ KMAX_LIMIT = 16
 
 
 @dataclass(frozen=True)
-class DerivedScheme:
+class DerivedScheme(MaskMixin):
     """The derived scheme S_order of a scheme (section 3.2); exact mask like a Scheme.
 
     ``mask[i]`` is the coefficient ``a^[order]_{start + i}`` of the symbol
@@ -67,20 +67,6 @@ class DerivedScheme:
     mask: tuple[Fraction, ...]
     start: int
     order: int
-
-    @property
-    def stop(self) -> int:
-        """Index of the last mask coefficient."""
-        return self.start + len(self.mask) - 1
-
-    def coefficient(self, j: int) -> Fraction:
-        """The mask coefficient ``a^[order]_j`` (zero outside the support)."""
-        k = j - self.start
-        return self.mask[k] if 0 <= k < len(self.mask) else Fraction(0)
-
-    def symbol(self) -> tuple[list[Fraction], int]:
-        """Coefficients of the Laurent polynomial ``a^[order](z)`` and its lowest power."""
-        return list(self.mask), self.start
 
     def __str__(self) -> str:
         coeffs = ", ".join(str(c) for c in self.mask)

@@ -501,10 +501,9 @@ class SO3(_MatrixGroup):
         return np.concatenate((np.cos(half)[..., None], w * s[..., None]), axis=-1)
 
 
-class SE3(_MatrixGroup):
-    """Rigid motions SE(3) as 4x4 matrices; twists ``(omega, v)``, rotation first."""
+class _Rigid(_MatrixGroup):
+    """Groups on 4x4 rigid transforms with 6-vectors (rotation first) as tangents."""
 
-    name = "SE3"
     dof = 6
     point_shape = (4, 4)
     tangent_shape = (6,)
@@ -512,6 +511,12 @@ class SE3(_MatrixGroup):
     _pack = staticmethod(_rigid_pack)
     _views = staticmethod(_rigid_views)
     _unpack = staticmethod(_rigid_unpack)
+
+
+class SE3(_Rigid):
+    """Rigid motions SE(3) as 4x4 matrices; twists ``(omega, v)``, rotation first."""
+
+    name = "SE3"
     _exp = staticmethod(_se3_exp)
     _log = staticmethod(_se3_log)
     _log_near = staticmethod(_se3_log_near)
@@ -535,7 +540,7 @@ class SE3(_MatrixGroup):
             return np.where(u > 0, u / np.maximum(t, 1e-300), 1.0)
 
 
-class SO3xR3(_MatrixGroup):
+class SO3xR3(_Rigid):
     """The direct product SO(3) x R^3 on 4x4 matrices: rotation and translation apart.
 
     Tangent vectors are ``(omega, dt)``; ``exp`` gives ``[[exp(omega), dt], [0, 1]]`` and the
@@ -543,13 +548,6 @@ class SO3xR3(_MatrixGroup):
     """
 
     name = "SO3xR3"
-    dof = 6
-    point_shape = (4, 4)
-    tangent_shape = (6,)
-    point_rows = 12
-    _pack = staticmethod(_rigid_pack)
-    _views = staticmethod(_rigid_views)
-    _unpack = staticmethod(_rigid_unpack)
     _exp = staticmethod(_dp_exp)
     _log = staticmethod(_dp_log)
     _log_near = staticmethod(_dp_log_near)

@@ -43,8 +43,29 @@ def as_fraction(x, what: str = "value") -> Fraction:
     raise TypeError(f"{what} must be a number, got {type(x).__name__}")
 
 
+class MaskMixin:
+    """Accessors of a finite Laurent mask ``mask[k] = a_{start + k}``."""
+
+    mask: tuple[Fraction, ...]
+    start: int
+
+    @property
+    def stop(self) -> int:
+        """Index of the last mask coefficient."""
+        return self.start + len(self.mask) - 1
+
+    def coefficient(self, j: int) -> Fraction:
+        """The mask coefficient ``a_j`` (zero outside the support)."""
+        k = j - self.start
+        return self.mask[k] if 0 <= k < len(self.mask) else Fraction(0)
+
+    def symbol(self) -> tuple[list[Fraction], int]:
+        """Coefficients of the Laurent polynomial a(z) and the power of its first term."""
+        return list(self.mask), self.start
+
+
 @dataclass(frozen=True)
-class Scheme:
+class Scheme(MaskMixin):
     """A linear, affinely invariant subdivision scheme of dilation 2.
 
     ``mask[k]`` is the coefficient ``a_{start + k}``. Build one with the constructors
@@ -122,16 +143,6 @@ class Scheme:
         return cls("dfh", mask, -4)
 
     # ------------------------------------------------------------------ properties
-    @property
-    def stop(self) -> int:
-        """Index of the last mask coefficient."""
-        return self.start + len(self.mask) - 1
-
-    def coefficient(self, j: int) -> Fraction:
-        """The mask coefficient ``a_j`` (zero outside the support)."""
-        k = j - self.start
-        return self.mask[k] if 0 <= k < len(self.mask) else Fraction(0)
-
     def offset(self, eps: int) -> Fraction:
         """Parameter of ``Sp_{2i+eps}`` minus ``i``, when ``p_k = k``: sum_k k a_{eps-2k}."""
         return sum(
@@ -181,10 +192,6 @@ class Scheme:
                     row[-j] = row.get(-j, Fraction(0)) - bwd
             out.append({k: c for k, c in sorted(row.items()) if c != 0})
         return out[0], out[1]
-
-    def symbol(self) -> tuple[list[Fraction], int]:
-        """Coefficients of the Laurent polynomial a(z) and the power of its first term."""
-        return list(self.mask), self.start
 
     def __str__(self) -> str:
         coeffs = ", ".join(str(c) for c in self.mask)
