@@ -258,38 +258,29 @@ def render(scene, path: Path) -> float:
 
 
 def save_blend(path: Path) -> None:
+    bpy.context.preferences.filepaths.save_version = 0  # no .blend1 backups
     bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=True)
     print(f"[demo] wrote {path}")
 
 
 # ----------------------------------------------------------------------------- docs copy
 def _png_bytes(rgb: np.ndarray) -> bytes:
-    """Encode an (h, w, 3) uint8 image as a PNG (filter 'Sub'/'Up' chosen per image)."""
+    """Encode an (h, w, 3) uint8 image as a PNG (filter None, Sub, Up or Paeth: the smallest)."""
     h, w, _ = rgb.shape
-    raw = rgb.astype(np.int16)
+    raw = rgb.astype(np.int16).reshape(h, w * 3)  # one row of bytes per scanline
+    a = np.zeros_like(raw)  # byte of the pixel to the left (3 bytes back)
+    a[:, 3:] = raw[:, :-3]
+    b = np.zeros_like(raw)  # byte above
+    b[1:] = raw[:-1]
+    c = np.zeros_like(raw)  # byte above-left
+    c[1:, 3:] = raw[:-1, :-3]
+    p = a + b - c
+    pa, pb, pc = np.abs(p - a), np.abs(p - b), np.abs(p - c)
+    paeth = np.where((pa <= pb) & (pa <= pc), a, np.where(pb <= pc, b, c))
     best = None
-    for ftype in (1, 2, 4):
-        if ftype == 1:  # Sub
-            left = np.zeros_like(raw)
-            left[:, 3:] = raw[:, :-3]
-            filt = (raw - left) % 256
-        elif ftype == 2:  # Up
-            up = np.zeros_like(raw)
-            up[1:] = raw[:-1]
-            filt = (raw - up) % 256
-        else:  # Paeth
-            a = np.zeros_like(raw)
-            a[:, 3:] = raw[:, :-3]
-            b = np.zeros_like(raw)
-            b[1:] = raw[:-1]
-            c = np.zeros_like(raw)
-            c[1:, 3:] = raw[:-1, :-3]
-            p = a + b - c
-            pa, pb, pc = np.abs(p - a), np.abs(p - b), np.abs(p - c)
-            pred = np.where((pa <= pb) & (pa <= pc), a, np.where(pb <= pc, b, c))
-            filt = (raw - pred) % 256
-        rows = np.concatenate(
-            [np.full((h, 1), ftype, np.uint8), filt.astype(np.uint8).reshape(h, w * 3)], axis=1)
+    for ftype, pred in ((0, 0), (1, a), (2, b), (4, paeth)):
+        filt = ((raw - pred) % 256).astype(np.uint8)
+        rows = np.concatenate([np.full((h, 1), ftype, np.uint8), filt], axis=1)
         data = zlib.compress(rows.tobytes(), 9)
         if best is None or len(data) < len(best):
             best = data

@@ -130,6 +130,43 @@ def test_docs_copy_is_a_downscaled_picture(out):
     assert np.abs(small - big).max() < 1.5 / 255
 
 
+@pytest.mark.parametrize("kind", ["noise", "horizontal", "vertical", "plane", "flat", "mixed"])
+def test_png_writer_round_trips(tmp_path, kind):
+    """The docs copies' PNG encoder: Blender's loader reads back the exact pixels, whichever
+    row filter the encoder picked."""
+    import common
+
+    rng = np.random.default_rng(7)
+    hgt, wid = 37, 53
+    yy, xx = np.mgrid[0:hgt, 0:wid]
+    img = {
+        "noise": rng.integers(0, 256, (hgt, wid, 3)),
+        "horizontal": np.stack([xx * 4, xx * 2 + 7, 255 - xx * 3], axis=-1),
+        "vertical": np.stack([yy * 5, 200 - yy * 3, yy * 2 + 30], axis=-1),
+        "plane": np.stack([(3 * xx + 5 * yy) % 256, (7 * xx + yy) % 256,
+                           (xx + 2 * yy) % 256], axis=-1),
+        "flat": np.full((hgt, wid, 3), (250, 248, 240)),
+        "mixed": np.stack([(xx * yy) % 256, (xx + 3 * yy) % 256, rng.integers(0, 256,
+                                                                             (hgt, wid))],
+                          axis=-1),
+    }[kind].astype(np.uint8)
+    path = tmp_path / f"{kind}.png"
+    path.write_bytes(common._png_bytes(img))
+    np.testing.assert_array_equal(common.read_png(path), img)
+
+
+def test_docs_copy_downscales_by_area(tmp_path):
+    import common
+
+    yy, xx = np.mgrid[0:40, 0:80]
+    img = np.stack([(xx // 2) * 6, (yy // 2) * 12, np.full_like(xx, 99)], -1).astype(np.uint8)
+    (tmp_path / "big.png").write_bytes(common._png_bytes(img))
+    common.write_docs_copy(tmp_path / "big.png", tmp_path / "small.png", width=40)
+    small = common.read_png(tmp_path / "small.png")
+    assert small.shape == (20, 40, 3)
+    np.testing.assert_array_equal(small, img[::2, ::2])  # 2x2 blocks of equal pixels
+
+
 # ------------------------------------------------------------------------- the written keys
 def euler_curves(obj) -> tuple[np.ndarray, np.ndarray]:
     """Key times (m,) and (location, Euler) values (m, 6) of the object's transform curves."""
