@@ -60,6 +60,12 @@ demo: $(VENV)/.done
 	$(PY) demo_scenes/figure2.py --out $(DEMO_OUT) --docs docs
 	$(PY) demo_scenes/compare.py --out $(DEMO_OUT) --docs docs
 
+# Benchmarks against pytransform3d, scipy, nla.bake and the foreach_set floor (bench/README.md):
+# prints the tables and writes bench/results.md and docs/scaling.png (about 10 minutes).
+bench: $(VENV)/.done
+	$(PY) -m pip install -q pytransform3d matplotlib
+	$(VENV)/bin/python bench/run_all.py
+
 # dist/liesub-$(VERSION).zip, built and validated with Blender's extension tool from the bpy wheel.
 build: $(VENV)/.done
 	$(PY) tools/build_extension.py

@@ -1,0 +1,128 @@
+"""Section 4: ``python -m liesub_addon.batch`` over a folder of .blend files.
+
+Ten .blend files are generated in ``bench/out/batch`` (ignored by git), each with 20 keyed
+empties (8 keys on location, rotation_euler and scale, as in section 3). Every file is
+refined (cubic_bspline, 3 rounds) and saved to another file:
+
+- subprocess: one ``python -m liesub_addon.batch IN.blend --objects ... --output OUT.blend``
+  per file, wall time from start to exit (interpreter start and ``import bpy`` included);
+- in process: ``liesub_addon.batch.main([...])`` for every file in this (bpy) process: open,
+  refine, save, without the interpreter start.
+
+Also timed: ``python -c "import bpy"`` alone (what every subprocess pays before it starts).
+Min of k passes over the folder, interleaved.
+
+Run alone: ``.venv/bin/python bench/batch.py``.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from common import BENCH, QUICK, REPO, Section, load, sig, table  # noqa: E402
+
+FILES = 4 if QUICK else 10
+OBJECTS = 20
+PASSES = 1 if QUICK else 2
+OUT = BENCH / "out" / "batch"
+
+
+def make_files():
+    import blender_e2e as e2e
+    import bpy
+
+    OUT.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i in range(FILES):
+        e2e.reset_scene()
+        objs, _ = e2e.build_objects(OBJECTS, seed=100 + i)
+        path = OUT / f"in_{i:02d}.blend"
+        bpy.ops.wm.save_as_mainfile(filepath=str(path))
+        paths.append((path, [o.name for o in objs]))
+    return paths
+
+
+def argv_for(path, names):
+    out = path.with_name(path.name.replace("in_", "out_"))
+    return [str(path), "--objects", *names, "--scheme", "cubic_bspline", "--rounds", "3",
+            "--output", str(out)]
+
+
+def run_subprocess(argv):
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "liesub_addon.batch", *argv], cwd=REPO,
+                       capture_output=True, text=True)
+    dt = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise RuntimeError(f"batch failed ({r.returncode}): {r.stderr.strip()}")
+    return dt
+
+
+def run_in_process(argv):
+    import contextlib
+    import io
+
+    import liesub_addon.batch as lb
+
+    buf = io.StringIO()
+    t0 = time.perf_counter()
+    with contextlib.redirect_stdout(buf):
+        code = lb.main(list(argv))
+    dt = time.perf_counter() - t0
+    if code != 0:
+        raise RuntimeError(f"batch main returned {code}")
+    return dt
+
+
+def run(results=None):
+    from blender_e2e import quiet
+
+    sec = Section("4. Batch: python -m liesub_addon.batch over a folder of .blend files")
+    sec.say(f"{load()} (start); {FILES} files, {OBJECTS} keyed objects each (8 keys -> 57 "
+            f"per F-curve, 9 F-curves per object); min of {PASSES} passes, interleaved.")
+    with quiet():
+        files = make_files()
+    argvs = [argv_for(p, names) for p, names in files]
+    sub = [float("inf")] * FILES
+    inproc = [float("inf")] * FILES
+    bare = float("inf")
+    for _ in range(PASSES):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import bpy"], cwd=REPO, check=True,
+                       capture_output=True)
+        bare = min(bare, time.perf_counter() - t0)
+        for i, argv in enumerate(argvs):
+            sub[i] = min(sub[i], run_subprocess(argv))
+            with quiet():
+                inproc[i] = min(inproc[i], run_in_process(argv))
+    for _, argv in [(None, a) for a in argvs]:
+        out = Path(argv[-1])
+        if not out.is_file():
+            raise RuntimeError(f"batch did not write {out}")
+    t_sub, t_in = sum(sub), sum(inproc)
+    rows = [
+        ["subprocess (python -m liesub_addon.batch)", sig(t_sub), sig(t_sub / FILES * 1e3),
+         sig(FILES / t_sub)],
+        ["in process (batch.main, no interpreter start)", sig(t_in), sig(t_in / FILES * 1e3),
+         sig(FILES / t_in)],
+        ["python -c 'import bpy' alone (per file)", "-", sig(bare * 1e3), "-"],
+    ]
+    sec.say(table(["how", "s for the folder", "ms / file", "files / s"], rows))
+    sec.say()
+    sec.say(f"Interpreter start and import bpy are {bare / (t_sub / FILES) * 100:.0f} % of a "
+            "subprocess run.")
+    sec.say()
+    sec.say(f"{load()} (end)")
+    if results is not None:
+        results["batch"] = dict(subprocess=t_sub, in_process=t_in, files=FILES, bare=bare)
+    return sec.text()
+
+
+if __name__ == "__main__":
+    run()

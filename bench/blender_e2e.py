@@ -1,0 +1,371 @@
+"""Section 3: the operator end to end in Blender (bpy module) against nla.bake and the floor.
+
+Scene: N empties (N = 1, 10, 100, 1000), each with its own action, 8 keys on location,
+rotation_euler (XYZ) and scale (9 F-curves, Blender's default Bezier keys) at frames
+1, 9, ..., 57; and one armature with 200 bones, 8 quaternion keys per bone (10 F-curves per
+bone). The rotation between consecutive keys stays well below pi, so no interval is sampled
+for spins.
+
+Compared, on the same keys, each producing the same dense keys (57 keys on every keyed
+F-curve, one per frame 1..57, LINEAR):
+
+- LieSub: ``bpy.ops.anim.liesub_subdivide(scheme='CUBIC_BSPLINE', rounds=3,
+  keep_original=False)``. Key spacing 8 frames and 3 rounds put the refined keys on every
+  frame (key_placement='SUBDIVISION' and 'FRAMES' give the same frames here).
+- Blender: ``bpy.ops.nla.bake(frame_start=1, frame_end=57, step=1, only_selected=True,
+  use_current_action=True, bake_types={'OBJECT'} or {'POSE'},
+  channel_types={'LOCATION', 'ROTATION', 'SCALE'})``: the same frames, written into the same
+  action (as the operator with keep_original=False does).
+- Floor: for every keyed F-curve ``keyframe_points.clear(); add(57); foreach_set('co');
+  foreach_set('interpolation'); fcurve.update()`` with the values already computed (the
+  F-curves looked up beforehand): the bare cost of writing the keys.
+
+The operator time is split into read / compute / write by calling what the operator calls,
+in its order: ``channels.read_item`` for every item, ``operators.plan_item`` (spin
+differences and ``core.refine_keys``) for every item, then ``operators.write_plans``. The
+rest of the operator's time (options, selection, report, Theorem 5 verdict) is "other".
+Before every timed call the original 8 keys are put back (untimed). Min of k, interleaved.
+
+Run alone: ``.venv/bin/python bench/blender_e2e.py``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from common import QUICK, Section, interleaved, load, sig, table  # noqa: E402
+
+OBJECT_COUNTS = (1, 10, 100) if QUICK else (1, 10, 100, 1000)
+BONES = 50 if QUICK else 200
+KEYS = 8
+SPACING = 8  # frames between keys
+ROUNDS = 3
+FIRST = 1
+DENSE = (KEYS - 1) * SPACING + 1  # keys per F-curve after 3 rounds: one per frame
+REPEATS = {1: 7, 10: 7, 100: 5, 1000: 3}
+if QUICK:
+    REPEATS = {1: 3, 10: 3, 100: 2}
+BONE_REPEATS = 2 if QUICK else 3
+
+
+# ------------------------------------------------------------------------ scene building
+def _fcurves(id_data):
+    from liesub_addon.blender import channels
+
+    return list(channels.item_fcurves(id_data))
+
+
+class Keys:
+    """The original keys of a set of F-curves, to be put back before every timed call."""
+
+    def __init__(self):
+        self.entries = []  # (fcurve, co (2k,))
+
+    def add(self, fc, times, values):
+        co = np.empty((len(times), 2))
+        co[:, 0], co[:, 1] = times, values
+        self.entries.append((fc, co.ravel()))
+
+    def restore(self):
+        import bpy
+
+        props = bpy.types.Keyframe.bl_rna.properties
+        bez = props["interpolation"].enum_items["BEZIER"].value
+        auto = props["handle_left_type"].enum_items["AUTO_CLAMPED"].value
+        for fc, co in self.entries:
+            kp = fc.keyframe_points
+            k = len(co) // 2
+            kp.clear()
+            kp.add(k)
+            kp.foreach_set("co", co)
+            kp.foreach_set("interpolation", np.full(k, bez, dtype=np.int32))
+            kp.foreach_set("handle_left_type", np.full(k, auto, dtype=np.int32))
+            kp.foreach_set("handle_right_type", np.full(k, auto, dtype=np.int32))
+            fc.update()
+
+    @property
+    def fcurves(self):
+        return [fc for fc, _ in self.entries]
+
+
+def _walk(rng, n, scale):
+    return np.cumsum(rng.normal(scale=scale, size=(n, 3)), axis=0)
+
+
+def build_objects(n, seed=3):
+    """n keyed empties; returns (objects, Keys)."""
+    import bpy
+
+    rng = np.random.default_rng(seed)
+    scene = bpy.context.scene
+    frames = FIRST + SPACING * np.arange(KEYS, dtype=np.float64)
+    keys = Keys()
+    objs = []
+    for i in range(n):
+        ob = bpy.data.objects.new(f"Obj{i:04d}", None)
+        scene.collection.objects.link(ob)
+        ob.rotation_mode = "XYZ"
+        for path in ("location", "rotation_euler", "scale"):
+            ob.keyframe_insert(path, frame=FIRST)
+        loc = _walk(rng, KEYS, 1.0)
+        rot = _walk(rng, KEYS, 0.3)
+        scl = np.exp(_walk(rng, KEYS, 0.1))
+        by_path = {(fc.data_path, fc.array_index): fc for fc in _fcurves(ob)}
+        for path, vals in (("location", loc), ("rotation_euler", rot), ("scale", scl)):
+            for j in range(3):
+                keys.add(by_path[(path, j)], frames, vals[:, j])
+        objs.append(ob)
+    keys.restore()
+    return objs, keys
+
+
+def build_armature(n_bones, seed=4):
+    """An armature with a chain of n_bones keyed pose bones; returns (armature, Keys)."""
+    import bpy
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    scene = bpy.context.scene
+    data = bpy.data.armatures.new("RigData")
+    arm = bpy.data.objects.new("Rig", data)
+    scene.collection.objects.link(arm)
+    _select([arm])
+    bpy.ops.object.mode_set(mode="EDIT")
+    parent = None
+    for i in range(n_bones):
+        eb = data.edit_bones.new(f"Bone{i:03d}")
+        eb.head = (0.0, 0.0, 0.1 * i)
+        eb.tail = (0.0, 0.0, 0.1 * i + 0.1)
+        eb.parent = parent
+        parent = eb
+    bpy.ops.object.mode_set(mode="POSE")
+    frames = FIRST + SPACING * np.arange(KEYS, dtype=np.float64)
+    keys = Keys()
+    for pb in arm.pose.bones:
+        pb.rotation_mode = "QUATERNION"
+        for path in ("location", "rotation_quaternion", "scale"):
+            pb.keyframe_insert(path, frame=FIRST)
+    by_path = {(fc.data_path, fc.array_index): fc for fc in _fcurves(arm)}
+    for pb in arm.pose.bones:
+        pre = f'pose.bones["{pb.name}"].'
+        loc = _walk(rng, KEYS, 0.05)
+        q = Rotation.from_rotvec(_walk(rng, KEYS, 0.3)).as_quat(scalar_first=True)
+        for k in range(1, KEYS):  # sign-continuous quaternions
+            if np.dot(q[k], q[k - 1]) < 0:
+                q[k] = -q[k]
+        scl = np.exp(_walk(rng, KEYS, 0.05))
+        for path, vals, size in (("location", loc, 3), ("rotation_quaternion", q, 4),
+                                 ("scale", scl, 3)):
+            for j in range(size):
+                keys.add(by_path[(pre + path, j)], frames, vals[:, j])
+    keys.restore()
+    for pb in arm.pose.bones:
+        _set_bone_select(pb, True)
+    arm.data.bones.active = arm.data.bones[0]
+    return arm, keys
+
+
+def _set_bone_select(pb, state):
+    if hasattr(pb, "select"):
+        pb.select = state
+    else:
+        pb.bone.select = state
+
+
+def _select(objs):
+    import bpy
+
+    vl = bpy.context.view_layer
+    for o in vl.objects:
+        o.select_set(False)
+    for o in objs:
+        o.select_set(True)
+    vl.objects.active = objs[0]
+
+
+# ------------------------------------------------------------------------ the alternatives
+def alternatives(keys: Keys, bake_type: str):
+    import bpy
+
+    from liesub_addon.blender import channels, operators
+
+    linear = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
+    rng = np.random.default_rng(5)
+    dense_t = FIRST + np.arange(DENSE, dtype=np.float64)
+    floor_data = []
+    for fc in keys.fcurves:
+        co = np.empty((DENSE, 2))
+        co[:, 0], co[:, 1] = dense_t, rng.normal(size=DENSE)
+        floor_data.append((fc, co.ravel()))
+    ipo = np.full(DENSE, linear, dtype=np.int32)
+    last = DENSE + FIRST - 1
+
+    def run_operator():
+        r = bpy.ops.anim.liesub_subdivide("EXEC_DEFAULT", scheme="CUBIC_BSPLINE",
+                                          rounds=ROUNDS, keep_original=False)
+        assert "FINISHED" in r, r
+
+    def run_bake():
+        r = bpy.ops.nla.bake(frame_start=FIRST, frame_end=last, step=1, only_selected=True,
+                             visual_keying=False, clear_constraints=False, clear_parents=False,
+                             use_current_action=True, clean_curves=False,
+                             bake_types={bake_type},
+                             channel_types={"LOCATION", "ROTATION", "SCALE"})
+        assert "FINISHED" in r, r
+
+    def run_floor():
+        for fc, co in floor_data:
+            kp = fc.keyframe_points
+            kp.clear()
+            kp.add(DENSE)
+            kp.foreach_set("co", co)
+            kp.foreach_set("interpolation", ipo)
+            fc.update()
+
+    options = operators.Options(scheme="CUBIC_BSPLINE", rounds=ROUNDS, keep_original=False)
+    scheme = options.core_scheme()
+    stages = {}
+
+    def run_stages():
+        t0 = time.perf_counter()
+        items = channels.selected_items(bpy.context)
+        read = [channels.read_item(it, cyclic=options.cyclic,
+                                   sample_spins=not options.shortest_rotation) for it in items]
+        t1 = time.perf_counter()
+        plans = [operators.plan_item(k, options, scheme) for k in read]
+        t2 = time.perf_counter()
+        written = operators.write_plans(plans, options.keep_original)
+        t3 = time.perf_counter()
+        for name, dt in (("read", t1 - t0), ("compute", t2 - t1), ("write", t3 - t2)):
+            stages[name] = min(stages.get(name, np.inf), dt)
+        return written
+
+    return {"operator": run_operator, "nla.bake": run_bake, "floor": run_floor,
+            "stages": run_stages}, stages
+
+
+def check_dense(keys: Keys):
+    counts = {len(fc.keyframe_points) for fc in keys.fcurves}
+    assert counts == {DENSE}, f"expected {DENSE} keys per F-curve, got {sorted(counts)}"
+
+
+def measure(keys, bake_type, k):
+    alts, stages = alternatives(keys, bake_type)
+
+    def setup(name):
+        keys.restore()
+
+    # Every alternative must leave DENSE keys on every F-curve: checked once, untimed.
+    for fn in alts.values():
+        keys.restore()
+        fn()
+        check_dense(keys)
+    stages.clear()
+    times = interleaved(alts, k, setup=setup)
+    keys.restore()
+    return times, dict(stages)
+
+
+@contextlib.contextmanager
+def quiet():
+    """Blender's operator reports go to the process's stdout; keep them out of the tables."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(null)
+
+
+def reset_scene():
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if getattr(bpy.types, "ANIM_OT_liesub_subdivide", None) is None:
+        import liesub_addon
+
+        liesub_addon.register()
+
+
+def run(results=None):
+    import bpy
+
+    sec = Section("3. Blender end to end: the operator against nla.bake and the foreach_set "
+                  "floor")
+    sec.say(f"{load()} (start); Blender {bpy.app.version_string} (bpy module); {KEYS} keys "
+            f"per F-curve {SPACING} frames apart -> {DENSE} keys (cubic_bspline, {ROUNDS} "
+            "rounds; nla.bake on every frame); min of k interleaved repeats "
+            f"(k = {', '.join(f'{v} at N={n}' for n, v in REPEATS.items())}, "
+            f"{BONE_REPEATS} for the armature).")
+    out = {}
+    rows = []
+    cases = [(f"{n} object{'s' if n > 1 else ''}", "objects", n) for n in OBJECT_COUNTS]
+    cases.append((f"armature, {BONES} bones", "bones", BONES))
+    for label, kind, n in cases:
+        reset_scene()
+        if kind == "objects":
+            objs, keys = build_objects(n)
+            _select(objs)
+            with quiet():
+                times, stages = measure(keys, "OBJECT", REPEATS[n])
+            n_items = n
+        else:
+            arm, keys = build_armature(n)
+            with quiet():
+                times, stages = measure(keys, "POSE", BONE_REPEATS)
+            n_items = n
+            bpy.ops.object.mode_set(mode="OBJECT")
+        n_keys = len(keys.fcurves) * DENSE
+        op, bake, floor = times["operator"], times["nla.bake"], times["floor"]
+        other = op - times["stages"]
+        out[label] = dict(kind=kind, n=n_items, keys=n_keys, operator=op, bake=bake,
+                          floor=floor, stages=stages, stages_total=times["stages"])
+        rows.append([label, n_keys, sig(op * 1e3), sig(bake * 1e3), sig(floor * 1e3),
+                     f"{bake / op:.2f}x", f"{op / floor:.2f}x",
+                     sig(stages["read"] * 1e3), sig(stages["compute"] * 1e3),
+                     sig(stages["write"] * 1e3), sig(other * 1e3),
+                     sig(op / n_items * 1e3)])
+        sec.say(f"  ... {label} done ({load()})")
+    sec.say()
+    sec.say(table(["case", "keys written", "operator ms", "nla.bake ms", "floor ms",
+                   "bake / operator", "operator / floor", "read ms", "compute ms",
+                   "write ms", "other ms", "operator ms / item"], rows,
+                  align=["l"] + ["r"] * 11))
+    sec.say()
+    sec.say("read / compute / write: the operator's own steps called one after the other "
+            "(min of k each); other = operator - (the three steps in one run): options, "
+            "selection, report (small differences, even negative ones, are noise). "
+            "bake / operator > 1: the operator is faster. operator / floor: the operator's "
+            "time over the bare cost of writing the same keys.")
+    sec.say()
+    case100 = out.get("100 objects")
+    if case100:
+        r1 = case100["bake"] / case100["operator"]
+        r2 = case100["operator"] / case100["floor"]
+        sec.say(f"- 100 objects: operator {r1:.2f}x faster than nla.bake "
+                f"({'met' if r1 >= 5 else 'MISSED'}, target >= 5x)")
+        sec.say(f"- 100 objects: operator {r2:.2f}x the foreach_set floor "
+                f"({'met' if r2 <= 3 else 'MISSED'}, target within 3x)")
+    sec.say()
+    sec.say(f"{load()} (end)")
+    if results is not None:
+        results["blender"] = out
+    return sec.text()
+
+
+if __name__ == "__main__":
+    run()

@@ -1,0 +1,150 @@
+"""Run every benchmark section in one process, write bench/results.md and docs/scaling.png.
+
+    .venv/bin/python bench/run_all.py            # what ``make bench`` runs
+    LIESUB_BENCH_QUICK=1 .venv/bin/python bench/run_all.py   # a quick smoke run
+
+Sections: 1 kernels (exp/log), 2 subdivision (T against S), 3 Blender end to end (operator,
+nla.bake, foreach_set floor), 4 batch. All figures are ratios from this one run on the same
+data; see bench/README.md for how each one is measured.
+"""
+
+from __future__ import annotations
+
+import os
+
+# The per-pose scipy.linalg.logm/expm baseline calls LAPACK on 4x4 matrices; with OpenBLAS
+# threads on a loaded 2-core machine each call is several times slower. One thread gives
+# that baseline its best time (LieSub's kernels do not use BLAS). Set before numpy loads.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import batch  # noqa: E402
+import blender_e2e  # noqa: E402
+import kernels  # noqa: E402
+import subdivision  # noqa: E402
+from common import BENCH, QUICK, REPO, load, machine, table  # noqa: E402
+
+PLOT = REPO / "docs" / "scaling.png"
+RESULTS = BENCH / "results.md"
+
+
+def targets(res) -> list[list[str]]:
+    rows = []
+    k = res.get("kernels", {})
+    for group, op in (("SE(3)", "exp"), ("SE(3)", "log"), ("SO(3)", "exp"), ("SO(3)", "log")):
+        entry = next((v for (g, o, name), v in k.items()
+                      if g == group and o == op and name.startswith("LieSub")), None)
+        if entry:
+            r = entry["ratio_vs_p3d"]
+            rows.append([f"{group} {op} vs pytransform3d", ">= 2x", f"{r:.2f}x",
+                         "met" if r >= 2 else "missed"])
+    s = res.get("subdivision")
+    if s:
+        worst = max(r for v in s["summary"].values() for size, r in v["ratios"].items()
+                    if size >= 100_000)
+        rows.append(["T / S at >= 1e5 poses (worst scheme)", "<= 6", f"{worst:.2f}",
+                     "met" if worst <= 6 else "missed"])
+        e = max(v["exp_T"] for v in s["summary"].values())
+        rows.append(["T cost exponent 1e4-1e6 (worst)", "linear (~1)", f"{e:.2f}",
+                     "met" if e <= 1.15 else "missed"])
+    b = res.get("blender", {}).get("100 objects")
+    if b:
+        r1 = b["bake"] / b["operator"]
+        r2 = b["operator"] / b["floor"]
+        rows.append(["operator vs nla.bake, 100 objects", ">= 5x faster", f"{r1:.2f}x",
+                     "met" if r1 >= 5 else "missed"])
+        rows.append(["operator / foreach_set floor, 100 objects", "<= 3x", f"{r2:.2f}x",
+                     "met" if r2 <= 3 else "missed"])
+        rows.append(["(nla.bake / floor, 100 objects: the best bake / operator possible)",
+                     "-", f"{b['bake'] / b['floor']:.2f}x", "-"])
+    return rows
+
+
+def plot(res):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5.2))
+    colors = dict(zip(subdivision.SCHEMES,
+                      ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"),
+                      strict=True))
+    s = res.get("subdivision")
+    if s:
+        for ax, closed in ((axes[0], True), (axes[1], False)):
+            for scheme in subdivision.SCHEMES:
+                per = s["data"].get((scheme, closed))
+                if not per:
+                    continue
+                sizes = sorted(per)
+                m = [per[z]["m"] for z in sizes]
+                ax.loglog(m, [per[z]["T"] * 1e9 for z in sizes], "-o", color=colors[scheme],
+                          label=f"T {scheme}")
+                ax.loglog(m, [per[z]["S"] * 1e9 for z in sizes], ":", marker=".",
+                          color=colors[scheme], alpha=0.7, label=f"S {scheme}")
+            ax.set_xlabel("output poses")
+            ax.set_ylabel("time per output pose (ns)")
+            ax.set_title(f"Subdivision, {'closed' if closed else 'open'} curves "
+                         f"(SE(3), {subdivision.ROUNDS} rounds)")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=7, ncol=2)
+    b = res.get("blender")
+    if b:
+        ax = axes[2]
+        objs = sorted((v for v in b.values() if v["kind"] == "objects"), key=lambda v: v["n"])
+        n = [v["n"] for v in objs]
+        for key, label, style in (("operator", "LieSub operator", "-o"),
+                                  ("bake", "nla.bake (same dense frames)", "-s"),
+                                  ("floor", "foreach_set floor", "--^")):
+            ax.loglog(n, [v[key] * 1e3 for v in objs], style, label=label)
+        ax.loglog(n, [v["stages"]["compute"] * 1e3 for v in objs], ":", marker=".",
+                  label="operator: compute part")
+        ax.set_xlabel("keyed objects N (8 keys -> 57 per F-curve, 9 F-curves)")
+        ax.set_ylabel("time (ms)")
+        ax.set_title("Blender end to end")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"LieSub benchmarks (one run; {load()})", fontsize=10)
+    fig.tight_layout()
+    PLOT.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(PLOT, dpi=110)
+    plt.close(fig)
+
+
+def main():
+    t0 = time.perf_counter()
+    header = [
+        "# LieSub benchmarks",
+        "",
+        "Written by `make bench` (`bench/run_all.py`); every figure is from one run on one "
+        "machine, on the same data for all alternatives; compare ratios, not absolute times.",
+        "",
+        f"Machine: {machine()}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}"
+        f"{'; QUICK run (smaller sizes)' if QUICK else ''}.",
+        f"Start: {load()}.",
+        "",
+    ]
+    print("\n".join(header), flush=True)
+    res = {}
+    parts = [kernels.run(res), subdivision.run(res), blender_e2e.run(res), batch.run(res)]
+    rows = targets(res)
+    summary = ["## Targets", "", table(["target", "wanted", "measured", ""], rows), ""]
+    print("\n" + "\n".join(summary), flush=True)
+    plot(res)
+    total = time.perf_counter() - t0
+    footer = [f"Total time {total:.0f} s; end: {load()}. Plot: docs/scaling.png.", ""]
+    RESULTS.write_text("\n".join(header + summary) + "\n" + "\n".join(parts) + "\n"
+                       + "\n".join(footer))
+    print("\n".join(footer))
+    print(f"wrote {RESULTS.relative_to(REPO)} and {PLOT.relative_to(REPO)}")
+
+
+if __name__ == "__main__":
+    main()
