@@ -235,16 +235,30 @@ def configure_render(scene, args, *, shadow: bool = True, cavity: bool = True) -
 
 
 def add_lights(scene) -> None:
-    """Key sun and soft fill for the engines that need lights (Cycles, EEVEE)."""
+    """Sun and soft world light for the engines that need lights (Cycles, EEVEE).
+
+    The world lights the scene at reduced strength but shows at full strength to the
+    camera, so the background keeps its color and the materials are not washed out.
+    """
     sun = bpy.data.lights.new("Sun", "SUN")
-    sun.energy = 3.0
+    sun.energy = 2.0
     sun.angle = math.radians(8)
     obj = link(bpy.data.objects.new("Sun", sun))
     obj.rotation_euler = (math.radians(35), math.radians(10), math.radians(30))
-    if scene.world is not None:
-        bg = scene.world.node_tree.nodes.get("Background") if scene.world.node_tree else None
-        if bg is not None:
-            bg.inputs["Strength"].default_value = 1.0
+    tree = scene.world.node_tree if scene.world is not None else None
+    bg = tree.nodes.get("Background") if tree is not None else None
+    out = tree.nodes.get("World Output") if tree is not None else None
+    if bg is None or out is None:
+        return
+    dim = tree.nodes.new("ShaderNodeBackground")
+    dim.inputs["Color"].default_value = bg.inputs["Color"].default_value[:]
+    dim.inputs["Strength"].default_value = 0.45
+    path = tree.nodes.new("ShaderNodeLightPath")
+    mix = tree.nodes.new("ShaderNodeMixShader")
+    tree.links.new(path.outputs["Is Camera Ray"], mix.inputs["Fac"])
+    tree.links.new(dim.outputs["Background"], mix.inputs[1])
+    tree.links.new(bg.outputs["Background"], mix.inputs[2])
+    tree.links.new(mix.outputs["Shader"], out.inputs["Surface"])
 
 
 def render(scene, path: Path) -> float:
