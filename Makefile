@@ -57,7 +57,7 @@ test: lint test-core test-blender test-bpy42 test-real
 DEMO_OUT := demo_scenes/out
 demo: $(VENV)/.done
 	$(PY) demo_scenes/figure1.py --out $(DEMO_OUT) --docs docs
-	$(PY) demo_scenes/figure2.py --out $(DEMO_OUT) --docs docs
+	$(PY) demo_scenes/figure2.py --out $(DEMO_OUT) --docs docs --animation
 	$(PY) demo_scenes/compare.py --out $(DEMO_OUT) --docs docs
 
 # Benchmarks against pytransform3d, scipy, nla.bake and the foreach_set floor (bench/README.md):

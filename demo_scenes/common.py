@@ -48,7 +48,7 @@ def script_args(argv: list[str] | None = None) -> list[str]:
 
 
 def parse_args(description: str, *, rounds=(3,), resolution=(1920, 1080), samples=16,
-               scheme="cubic_bspline", argv=None) -> argparse.Namespace:
+               scheme="cubic_bspline", argv=None, animation=False) -> argparse.Namespace:
     """Command line shared by the scenes (defaults given per scene)."""
     p = argparse.ArgumentParser(description=description)
     p.add_argument("--rounds", type=int, nargs="+", default=list(rounds),
@@ -65,6 +65,9 @@ def parse_args(description: str, *, rounds=(3,), resolution=(1920, 1080), sample
     p.add_argument("--docs", type=Path, default=None,
                    help="also write a small (960 px wide) copy of the main picture here")
     p.add_argument("--no-blend", action="store_true", help="do not save the .blend file")
+    if animation:
+        p.add_argument("--animation", action="store_true",
+                       help="also render a short looping animated PNG of the motion")
     args = p.parse_args(script_args(argv))
     if any(r < 0 for r in args.rounds):
         p.error("--rounds must be >= 0")
@@ -278,8 +281,10 @@ def save_blend(path: Path) -> None:
 
 
 # ----------------------------------------------------------------------------- docs copy
-def _png_bytes(rgb: np.ndarray) -> bytes:
-    """Encode an (h, w, 3) uint8 image as a PNG (filter None, Sub, Up or Paeth: the smallest)."""
+def _idat(rgb: np.ndarray, level: int = 9) -> bytes:
+    """zlib stream of the filtered scanlines of an (h, w, 3) uint8 image: filter None, Sub,
+    Up or Paeth for the whole image, whichever compresses best (tried at zlib level 6, the
+    chosen one compressed at ``level``)."""
     h, w, _ = rgb.shape
     raw = rgb.astype(np.int16).reshape(h, w * 3)  # one row of bytes per scanline
     a = np.zeros_like(raw)  # byte of the pixel to the left (3 bytes back)
@@ -294,17 +299,51 @@ def _png_bytes(rgb: np.ndarray) -> bytes:
     best = None
     for ftype, pred in ((0, 0), (1, a), (2, b), (4, paeth)):
         filt = ((raw - pred) % 256).astype(np.uint8)
-        rows = np.concatenate([np.full((h, 1), ftype, np.uint8), filt], axis=1)
-        data = zlib.compress(rows.tobytes(), 9)
-        if best is None or len(data) < len(best):
-            best = data
+        rows = np.concatenate([np.full((h, 1), ftype, np.uint8), filt], axis=1).tobytes()
+        data = zlib.compress(rows, 6)
+        if best is None or len(data) < len(best[0]):
+            best = (data, rows)
+    return best[0] if level == 6 else zlib.compress(best[1], level)
 
-    def chunk(tag: bytes, payload: bytes) -> bytes:
-        return (struct.pack(">I", len(payload)) + tag + payload
-                + struct.pack(">I", zlib.crc32(tag + payload) & 0xFFFFFFFF))
 
+def _chunk(tag: bytes, payload: bytes) -> bytes:
+    return (struct.pack(">I", len(payload)) + tag + payload
+            + struct.pack(">I", zlib.crc32(tag + payload) & 0xFFFFFFFF))
+
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_bytes(rgb: np.ndarray) -> bytes:
+    """Encode an (h, w, 3) uint8 image as an 8-bit RGB PNG."""
+    h, w, _ = rgb.shape
     ihdr = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", best) + chunk(b"IEND", b"")
+    return (_PNG_SIGNATURE + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", _idat(rgb))
+            + _chunk(b"IEND", b""))
+
+
+def write_apng(frames: list[np.ndarray], path: Path, fps: float) -> None:
+    """A looping animated PNG (APNG) of equally sized (h, w, 3) uint8 frames."""
+    h, w, _ = frames[0].shape
+    delay = struct.pack(">HH", 1, max(1, round(fps)))  # 1/fps seconds
+    out = [_PNG_SIGNATURE, _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)),
+           _chunk(b"acTL", struct.pack(">II", len(frames), 0))]  # 0 plays: loop forever
+    seq = 0
+    for i, frame in enumerate(frames):
+        if frame.shape != (h, w, 3):
+            raise ValueError(f"frame {i} has shape {frame.shape}, expected {(h, w, 3)}")
+        out.append(_chunk(b"fcTL", struct.pack(">IIIII", seq, w, h, 0, 0) + delay
+                          + bytes((0, 0))))
+        seq += 1
+        data = _idat(frame, level=6)
+        if i == 0:
+            out.append(_chunk(b"IDAT", data))
+        else:
+            out.append(_chunk(b"fdAT", struct.pack(">I", seq) + data))
+            seq += 1
+    out.append(_chunk(b"IEND", b""))
+    path.write_bytes(b"".join(out))
+    print(f"[demo] wrote {path} ({len(frames)} frames)")
 
 
 def read_png(path: Path) -> np.ndarray:

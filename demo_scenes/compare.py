@@ -30,6 +30,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import bpy  # noqa: E402
 import common as C  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -86,8 +87,6 @@ def body_mesh(name: str, colors, marker_color: str):
 
 def refine_with_operator(obj, group: str, rounds: int, scheme: str) -> None:
     """Refine ``obj``'s keys with the LieSub operator (open animation)."""
-    import bpy
-
     for other in bpy.context.view_layer.objects:
         other.select_set(False)
     obj.select_set(True)
@@ -99,8 +98,6 @@ def refine_with_operator(obj, group: str, rounds: int, scheme: str) -> None:
 
 
 def build(args) -> dict:
-    import bpy
-
     scene = C.reset_scene("Compare")
     C.set_world(scene, "#ffffff")
     C.configure_render(scene, args, shadow=False, cavity=True)

@@ -18,16 +18,19 @@ so the picture stays readable.
     blender -b --python demo_scenes/figure2.py -- [same options]
 
 Writes ``figure2_rounds<R>.png`` for every R and ``figure2.blend`` (play it: the aircraft
-of the largest R flies the refined loop; the other rounds are in hidden collections).
+of the largest R flies the refined loop; the other rounds are in hidden collections); with
+``--animation`` also ``figure2_loop.png``, a looping animated PNG of the refined motion.
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import bpy  # noqa: E402
 import common as C  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -90,8 +93,6 @@ def body_materials(prefix: str, colors) -> list:
 
 def keyed_aircraft(name: str, mesh, poses: np.ndarray, coll) -> object:
     """The animated object: control keys (closing key repeating the first), cyclic."""
-    import bpy
-
     obj = C.link(bpy.data.objects.new(name, mesh), coll)
     obj.rotation_mode = "XYZ"
     closed = np.concatenate([poses, poses[:1]])
@@ -101,8 +102,6 @@ def keyed_aircraft(name: str, mesh, poses: np.ndarray, coll) -> object:
 
 def refine_with_operator(obj, rounds: int, scheme: str) -> None:
     """Refine ``obj``'s keys with the LieSub operator (the user's path), periodic, SE(3)."""
-    import bpy
-
     for other in bpy.context.view_layer.objects:
         other.select_set(False)
     obj.select_set(True)
@@ -114,8 +113,6 @@ def refine_with_operator(obj, rounds: int, scheme: str) -> None:
 
 
 def build(args) -> dict:
-    import bpy
-
     scene = C.reset_scene("Figure 2")
     C.set_world(scene, "#ffffff")
     C.configure_render(scene, args, shadow=False, cavity=True)
@@ -144,8 +141,6 @@ def build(args) -> dict:
     for rounds in args.rounds:
         coll = C.collection(f"Refined, {rounds} rounds")
         obj = keyed_aircraft(f"Aircraft, {rounds} rounds", control_mesh, controls, coll)
-        import time
-
         t0 = time.perf_counter()
         refine_with_operator(obj, rounds, args.scheme)
         timings[rounds] = time.perf_counter() - t0
@@ -186,9 +181,50 @@ def show_only(built, rounds) -> None:
         info["collection"].hide_viewport = r != rounds
 
 
+def render_loop(built, args, rounds: int, path: Path, *, size=(480, 270), step: int = 2):
+    """A looping animated PNG of the refined motion: the aircraft flies the loop over the
+    control polygon and the refined trajectory (control and refined bodies hidden)."""
+    import tempfile
+
+    scene = built["scene"]
+    info = built["rounds"][rounds]
+    show_only(built, rounds)
+    hidden = [o for o in info["collection"].objects
+              if o.name.startswith(("Refined pose", "Caption"))]
+    hidden += [o for o in bpy.data.collections["Control poses"].objects if o.type == "MESH"]
+    for o in hidden:
+        o.hide_render = True
+    info["object"].hide_render = False
+    line = bpy.data.objects[f"Trajectory R{rounds}"].data
+    radius = line.bevel_depth
+    line.bevel_depth = 0.04  # visible at the small size
+    r = scene.render
+    still = (r.resolution_x, r.resolution_y)
+    r.resolution_x, r.resolution_y = min(size, still)  # never larger than the stills
+    t0 = time.perf_counter()
+    step_before, aa_before = scene.frame_step, scene.display.render_aa
+    scene.display.render_aa = "FXAA"  # small frames: fast anti-aliasing is enough
+    with tempfile.TemporaryDirectory() as tmp:
+        # One animation render: the engine is set up once for all frames.
+        scene.frame_step = step
+        r.filepath = str(Path(tmp) / "frame_####")
+        bpy.ops.render.render(animation=True)
+        files = sorted(Path(tmp).glob("frame_*.png"))
+        frames = [C.read_png(f) for f in files]
+    scene.frame_step, scene.display.render_aa = step_before, aa_before
+    C.write_apng(frames, path, fps=r.fps / step)
+    print(f"[demo] loop: {len(frames)} frames in {time.perf_counter() - t0:.1f} s")
+    r.resolution_x, r.resolution_y = still
+    for o in hidden:
+        o.hide_render = False
+    info["object"].hide_render = True
+    line.bevel_depth = radius
+    scene.frame_set(FIRST_FRAME)
+
+
 def main(argv=None) -> None:
     args = C.parse_args(__doc__.splitlines()[0], rounds=(3, 6), resolution=(1920, 1080),
-                        samples=8, argv=argv)
+                        samples=8, argv=argv, animation=True)
     built = build(args)
     for rounds in args.rounds:
         show_only(built, rounds)
@@ -196,6 +232,8 @@ def main(argv=None) -> None:
         print(f"[demo] {rounds} rounds: {len(info['poses'])} refined poses "
               f"(operator {built['timings'][rounds]:.2f} s), every {info['every']} drawn")
         C.render(built["scene"], args.out / f"figure2_rounds{rounds}.png")
+    if args.animation:
+        render_loop(built, args, max(args.rounds), args.out / "figure2_loop.png")
     show_only(built, max(args.rounds))
     if not args.no_blend:
         C.save_blend(args.out / "figure2.blend")

@@ -46,7 +46,7 @@ def out(tmp_path_factory):
     folder = tmp_path_factory.mktemp("demo")
     run_scene("figure1", folder)
     run_scene("figure2", folder, "--rounds", *map(str, FIG2_ROUNDS), "--docs",
-              str(folder / "docs"))
+              str(folder / "docs"), "--animation")
     run_scene("compare", folder, "--rounds", str(COMPARE_ROUNDS))
     return folder
 
@@ -153,6 +153,82 @@ def test_png_writer_round_trips(tmp_path, kind):
     path = tmp_path / f"{kind}.png"
     path.write_bytes(common._png_bytes(img))
     np.testing.assert_array_equal(common.read_png(path), img)
+
+
+def apng_frames(path, tmp_path) -> tuple[int, list[np.ndarray]]:
+    """Split an APNG into standalone PNGs (IHDR + the frame's data) read by Blender's loader;
+    checks chunk CRCs and the sequence numbers on the way. Returns (acTL frame count, frames)."""
+    import struct
+    import zlib
+
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    pos, chunks = 8, []
+    while pos < len(data):
+        (length,) = struct.unpack(">I", data[pos:pos + 4])
+        tag, body = data[pos + 4:pos + 8], data[pos + 8:pos + 8 + length]
+        (crc,) = struct.unpack(">I", data[pos + 8 + length:pos + 12 + length])
+        assert crc == zlib.crc32(tag + body) & 0xFFFFFFFF, tag
+        chunks.append((tag, body))
+        pos += 12 + length
+    assert chunks[0][0] == b"IHDR" and chunks[-1][0] == b"IEND"
+    ihdr = chunks[0][1]
+    (count, plays) = struct.unpack(">II", dict(chunks)[b"acTL"])
+    assert plays == 0  # loops forever
+
+    def chunk(tag, body):
+        return (struct.pack(">I", len(body)) + tag + body
+                + struct.pack(">I", zlib.crc32(tag + body) & 0xFFFFFFFF))
+
+    frames, seqs, current = [], [], None
+    for tag, body in chunks[1:]:
+        if tag == b"fcTL":
+            seqs.append(struct.unpack(">I", body[:4])[0])
+            current = []
+            frames.append(current)
+        elif tag == b"IDAT":
+            current.append(body)
+        elif tag == b"fdAT":
+            seqs.append(struct.unpack(">I", body[:4])[0])
+            current.append(body[4:])
+    assert seqs == list(range(len(seqs)))
+    images = []
+    for i, parts in enumerate(frames):
+        single = tmp_path / f"frame{i}.png"
+        single.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr)
+                           + b"".join(chunk(b"IDAT", p) for p in parts) + chunk(b"IEND", b""))
+        images.append(common_module().read_png(single))
+    return count, images
+
+
+def common_module():
+    import common
+
+    return common
+
+
+def test_apng_writer_round_trips(tmp_path):
+    rng = np.random.default_rng(3)
+    frames = [rng.integers(0, 256, (21, 34, 3)).astype(np.uint8) for _ in range(4)]
+    frames.append(np.full((21, 34, 3), 255, np.uint8))
+    common_module().write_apng(frames, tmp_path / "anim.png", fps=12)
+    count, got = apng_frames(tmp_path / "anim.png", tmp_path)
+    assert count == len(frames) == len(got)
+    for a, b in zip(frames, got, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_figure2_loop_animation(out, tmp_path):
+    count, frames = apng_frames(out / "figure2_loop.png", tmp_path)
+    n = len(figure2.control_poses())
+    assert count == len(frames) == n * figure2.STEP // 2  # every 2nd frame of one period
+    assert frames[0].shape == (180, 320, 3)
+    moved = [np.abs(a.astype(int) - b).sum(-1).astype(bool).mean()
+             for a, b in zip(frames, frames[1:], strict=False)]
+    assert min(moved) > 0.001  # the aircraft moves in every frame
+    for frame in (frames[0], frames[len(frames) // 2]):
+        for color in figure2.CONTROL_COLORS[1:3]:  # both wings of the flying body
+            assert hue_share(frame / 255.0, color, tol=0.04) > 0.0005, color
 
 
 def test_docs_copy_downscales_by_area(tmp_path):
