@@ -16,10 +16,11 @@ import bpy
 import numpy as np
 from bpy.props import FloatProperty, StringProperty
 
-from ..core import path_differences, refine_keys
+from ..core import path_differences
 from ..core.analysis import verdict as _theorem5_verdict
 from ..core.groups import SE3
 from ..core.schemes import Scheme, as_fraction, get_scheme
+from ..core.subdivide import KeysError, refine_many
 from . import channels, preferences
 from .preferences import DEGREE_SCHEMES, STANDARD_TENSION, TENSION_SCHEMES
 
@@ -148,8 +149,8 @@ def choose_group(keys, group: str) -> tuple[str, str | None]:
 SCREW_STRETCH_LIMIT = 8.0
 
 
-def plan_item(keys, options: Options, scheme: Scheme) -> Plan:
-    """Refine one item's keys (no Blender data is changed)."""
+def item_group(keys, options: Options):
+    """The core group and the spin-aware differences of one item, and a note if any."""
     group, note = choose_group(keys, options.group)
     differences = None
     if not options.shortest_rotation and keys.segment_samples is not None:
@@ -160,22 +161,39 @@ def plan_item(keys, options: Options, scheme: Scheme) -> Plan:
             differences = path_differences(keys.segment_samples, group)
             note = (f"SO(3) x R3 used for {keys.label}: a keyed full turn with sideways "
                     "travel has no screw motion")
+    return group, differences, note
+
+
+def refine_batch(batch, options: Options, scheme: Scheme) -> list[Plan]:
+    """Refine items of one kind (same key count, cycle flag and group) in one core call.
+
+    ``batch`` is a list of ``(keys, group, differences, note)``; every item in it has
+    differences, or none has.
+    """
+    keys0, group = batch[0][0], batch[0][1]
+    diffs = None if batch[0][2] is None else np.stack([b[2] for b in batch])
+    period = [b[0].period for b in batch] if keys0.cyclic else None
     try:
-        refined = refine_keys(
-            keys.times,
-            keys.poses,
-            keys.scales,
+        refined = refine_many(
+            np.stack([b[0].times for b in batch]),
+            np.stack([b[0].poses for b in batch]),
+            np.stack([b[0].scales for b in batch]),
             scheme,
             options.rounds,
             group=group,
-            closed=keys.cyclic,
-            period=keys.period,
-            differences=differences,
+            closed=keys0.cyclic,
+            period=period,
+            differences=diffs,
             placement=options.key_placement.lower(),
         )
+    except KeysError as err:
+        label = batch[err.index][0].label if err.index is not None else keys0.label
+        message = str(err).split(": ", 1)[1] if err.index is not None else str(err)
+        raise PlanError(f"{label}: {message}") from err
     except (ValueError, FloatingPointError) as err:
-        raise PlanError(f"{keys.label}: {err}") from err
-    return Plan(keys=keys, group=group, refined=refined, note=note)
+        raise PlanError(f"{keys0.label}: {err}") from err
+    return [Plan(keys=k, group=g, refined=r, note=note)
+            for (k, g, _, note), r in zip(batch, refined, strict=True)]
 
 
 def plan_items(items, options: Options, progress=None):
@@ -183,10 +201,12 @@ def plan_items(items, options: Options, progress=None):
 
     Raises :class:`channels.ChannelError` or :class:`PlanError` for the first item with a
     problem (NaN keys, bad scale, linked data, ...). Items with fewer than two keys are left
-    out and their messages returned in ``skipped``. ``progress(i)`` is called after item i.
+    out and their messages returned in ``skipped``. ``progress(i)`` is called after item i is
+    read. Items of the same kind (key count, cycle, group, spins or not) are refined together
+    in one vectorized core call.
     """
     scheme = options.core_scheme()
-    plans, skipped = [], []
+    read, skipped = [], []
     for i, item in enumerate(items):
         try:
             keys = channels.read_item(
@@ -197,10 +217,19 @@ def plan_items(items, options: Options, progress=None):
                 skipped.append(str(err))
                 continue
             raise
-        plans.append(plan_item(keys, options, scheme))
+        read.append((keys, *item_group(keys, options)))
         if progress is not None:
             progress(i + 1)
-    return plans, skipped
+    batches: dict[tuple, list] = {}
+    for entry in read:
+        keys, group, differences, _ = entry
+        kind = (len(keys.times), bool(keys.cyclic), group, differences is None)
+        batches.setdefault(kind, []).append(entry)
+    planned = {}
+    for batch in batches.values():
+        for entry, plan in zip(batch, refine_batch(batch, options, scheme), strict=True):
+            planned[id(entry)] = plan
+    return [planned[id(entry)] for entry in read], skipped
 
 
 def write_plans(plans, keep_original: bool) -> int:

@@ -4,21 +4,24 @@ Nothing here imports Blender. Public names::
 
     from liesub_addon.core import subdivide, subdivide_params, get_scheme, Scheme
     from liesub_addon.core import analysis
-    from liesub_addon.core import refine_keys, resample, path_differences
+    from liesub_addon.core import refine_keys, refine_many, resample, path_differences
 """
 
 from . import groups
 from .schemes import Scheme, get_scheme, scheme_names
 from .subdivide import (
+    KeysError,
     RefinedKeys,
     path_differences,
     refine_keys,
+    refine_many,
     resample,
     subdivide,
     subdivide_params,
 )
 
 __all__ = [
+    "KeysError",
     "RefinedKeys",
     "Scheme",
     "analysis",
@@ -26,6 +29,7 @@ __all__ = [
     "groups",
     "path_differences",
     "refine_keys",
+    "refine_many",
     "resample",
     "scheme_names",
     "subdivide",

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .groups import Rn, chunked, get_group
+from .groups import Rn, Scale, chunked, get_group
 from .schemes import Scheme, get_scheme
 
 __all__ = [
@@ -49,6 +49,8 @@ __all__ = [
     "resample",
     "path_differences",
     "RefinedKeys",
+    "refine_many",
+    "KeysError",
 ]
 
 _VARIANTS = ("difference", "alternative")
@@ -158,13 +160,17 @@ def _initial_differences(G, P, closed, differences, what):
 
 # ----------------------------------------------------------------------------- blocks
 class _Blocks:
-    """Group operations on (D, N) blocks: one contiguous row per component, batch last."""
+    """Group operations on (D, B, N) blocks: one row per component, B sequences of N points.
+
+    The kernels of :mod:`.groups` work column by column on (D, N) arrays; batches of
+    sequences are folded into the columns for them.
+    """
 
     def __init__(self, G, sample):
         self.G = G
         self.abelian = G.abelian
         if G.abelian:
-            self.trailing = sample.shape[1:]
+            self.trailing = sample.shape[2:]
             if G.name == "Rn":
                 self.exp, self.mul, self.inv = (lambda x: x), np.add, np.negative
             else:
@@ -172,27 +178,32 @@ class _Blocks:
         else:
             self.trailing = G.point_shape
             rows, dof = G.point_rows, G.dof
-            self.exp = lambda x: chunked(G._exp, rows, x)
-            self.mul = lambda a, b: chunked(G._mul, rows, a, b)
-            self.inv = lambda g: chunked(G._inv, rows, g)
-            self._near = lambda g, p: chunked(G._log_near, dof, g, p)
+            self.exp = lambda x: _folded(G._exp, rows, x)
+            self.mul = lambda a, b: _folded(G._mul, rows, a, b)
+            self.inv = lambda g: _folded(G._inv, rows, g)
+            self._near = lambda g, p: _folded(G._log_near, dof, g, p)
 
     def pack(self, P):
+        """(B, N, *shape) -> (D, B, N)."""
+        B, N = P.shape[:2]
         if self.abelian:
-            return np.ascontiguousarray(P.reshape(len(P), -1).T)
-        return self.G._pack(P)
+            return np.ascontiguousarray(np.moveaxis(P.reshape(B, N, -1), 2, 0))
+        return self.G._pack(P.reshape((B * N,) + self.trailing)).reshape(-1, B, N)
 
-    def unpack(self, B):
+    def unpack(self, X):
+        D, B, N = X.shape
         if self.abelian:
-            return np.ascontiguousarray(B.T).reshape((B.shape[1],) + self.trailing)
-        return self.G._unpack(B)
+            return np.ascontiguousarray(np.moveaxis(X, 0, 2)).reshape((B, N) + self.trailing)
+        return self.G._unpack(X.reshape(D, B * N)).reshape((B, N) + self.trailing)
 
     def pack_tangent(self, V):
-        return np.ascontiguousarray(V.reshape(len(V), -1).T)
+        B, N = V.shape[:2]
+        return np.ascontiguousarray(np.moveaxis(V.reshape(B, N, -1), 2, 0))
 
     def unpack_tangent(self, W):
+        D, B, N = W.shape
         shape = self.trailing if self.abelian else self.G.tangent_shape
-        return np.ascontiguousarray(W.T).reshape((W.shape[1],) + tuple(shape))
+        return np.ascontiguousarray(np.moveaxis(W, 0, 2)).reshape((B, N) + tuple(shape))
 
     def log_exact(self, a, b):
         """log(a^-1 b) in an abelian group."""
@@ -204,23 +215,27 @@ class _Blocks:
         return self._near(g, pred)
 
 
+def _folded(kernel, rows, *blocks):
+    """A column kernel on (D, B, N) blocks: batch and sequence folded into the columns."""
+    shape = blocks[0].shape[1:]
+    flat = [b.reshape(b.shape[0], -1) for b in blocks]
+    return chunked(kernel, rows, *flat).reshape((rows,) + shape)
+
+
 # ----------------------------------------------------------------------------- one round
 def _extend(V, lo, hi, n, closed):
-    """Differences (columns) for indices ``lo .. n - 1 + hi``: periodic, or mirrored."""
+    """Differences for indices ``lo .. n - 1 + hi`` (last axis): periodic, or mirrored."""
     left = max(0, -lo)
     if closed:
-        return V[:, np.arange(-left, n + max(0, hi)) % n], left
-    return np.pad(V, ((0, 0), (left, max(0, hi + 1))), mode="symmetric"), left
+        return V[..., np.arange(-left, n + max(0, hi)) % n], left
+    return np.pad(V, ((0, 0), (0, 0), (left, max(0, hi + 1))), mode="symmetric"), left
 
 
-def _combine(Vx, left, n, offs, coeffs, out):
-    """(3.6)-(3.7): the columns ``sum_k c_k v_{i+k}`` for ``i = 0 .. n-1``, into ``out``."""
-    if offs.size == 0:
-        out[...] = 0.0
-        return out
-    np.multiply(Vx[:, left + offs[0]: left + offs[0] + n], coeffs[0], out=out)
-    for k, c in zip(offs[1:], coeffs[1:], strict=True):
-        out += c * Vx[:, left + k: left + k + n]
+def _combine(Vx, left, n, offs, coeffs):
+    """(3.6)-(3.7): ``sum_k c_k v_{i+k}`` for ``i = 0 .. n-1`` (last axis)."""
+    out = np.zeros(Vx.shape[:-1] + (n,))
+    for k, c in zip(offs, coeffs, strict=True):
+        out += c * Vx[..., left + k: left + k + n]
     return out
 
 
@@ -229,7 +244,7 @@ def _alt_combine(ops, Vx, left, n, js, coeffs):
 
     Each ``v_{ij}`` is the logarithm of the chain on the branch nearest the sum of its links.
     """
-    out = np.zeros((Vx.shape[0], n))
+    out = np.zeros(Vx.shape[:-1] + (n,))
     if js.size == 0:
         return out
     E = ops.exp(Vx)
@@ -240,8 +255,8 @@ def _alt_combine(ops, Vx, left, n, js, coeffs):
         chain, pred = None, np.zeros_like(out)
         for step in range(1, max(want) + 1):
             k = left + step - 1 if sign > 0 else left - step
-            link = E[:, k: k + n] if sign > 0 else ops.inv(E[:, k: k + n])
-            pred = pred + sign * Vx[:, k: k + n]
+            link = E[..., k: k + n] if sign > 0 else ops.inv(E[..., k: k + n])
+            pred = pred + sign * Vx[..., k: k + n]
             chain = link if chain is None else ops.mul(chain, link)
             if step in want:
                 out += want[step] * ops.log_near(chain, pred)
@@ -249,14 +264,18 @@ def _alt_combine(ops, Vx, left, n, js, coeffs):
 
 
 def _interleave(A, B):
-    """Columns a_0, b_0, a_1, b_1, ... (B may have one column fewer)."""
-    out = np.empty((A.shape[0], A.shape[1] + B.shape[1]))
-    out[:, 0::2], out[:, 1::2] = A, B
+    """Along the last axis: a_0, b_0, a_1, b_1, ... (B may have one entry fewer)."""
+    out = np.empty(A.shape[:-1] + (A.shape[-1] + B.shape[-1],))
+    out[..., 0::2], out[..., 1::2] = A, B
     return out
 
 
+def _cat(*parts):
+    return np.concatenate(parts, axis=-1)
+
+
 def _round(ops, plan, P, V, closed, variant):
-    """One round on blocks: points ``P`` (D, n), differences ``V`` (dof, n or n-1).
+    """One round on blocks: points ``P`` (D, B, n), differences ``V`` (dof, B, n or n-1).
 
     Every base point ``p_i`` gets an even and an odd new point ``p_i exp(x^eps_i)``; the new
     differences are ``log(exp(-x^0_i) exp(x^1_i))`` inside a base and
@@ -264,12 +283,12 @@ def _round(ops, plan, P, V, closed, variant):
     Open curves then keep the run of new points with parameters in ``[0, n-1]`` and put the
     old end points at the ends.
     """
-    n = P.shape[1]
+    n = P.shape[-1]
     lo, hi = plan.reach
     Vx, left = _extend(V, lo, hi, n, closed)
     if variant == "difference":
-        X0 = _combine(Vx, left, n, *plan.rows[0], out=np.empty((Vx.shape[0], n)))
-        X1 = _combine(Vx, left, n, *plan.rows[1], out=np.empty((Vx.shape[0], n)))
+        X0 = _combine(Vx, left, n, *plan.rows[0])
+        X1 = _combine(Vx, left, n, *plan.rows[1])
     else:
         X0 = _alt_combine(ops, Vx, left, n, *plan.alt[0])
         X1 = _alt_combine(ops, Vx, left, n, *plan.alt[1])
@@ -277,17 +296,17 @@ def _round(ops, plan, P, V, closed, variant):
     Q0, Q1 = ops.mul(P, E0), ops.mul(P, E1)
     k = n if closed else n - 1  # differences across bases: o_i -> e_{i+1}
     if closed:
-        X0n = np.concatenate((X0[:, 1:], X0[:, :1]), axis=1)
-        Q0n = np.concatenate((Q0[:, 1:], Q0[:, :1]), axis=1)
+        X0n = _cat(X0[..., 1:], X0[..., :1])
+        Q0n = _cat(Q0[..., 1:], Q0[..., :1])
     else:
-        X0n, Q0n = X0[:, 1:], Q0[:, 1:]
+        X0n, Q0n = X0[..., 1:], Q0[..., 1:]
     pred_in = X1 - X0
-    pred_across = X0n - X1[:, :k] + V[:, :k]
+    pred_across = X0n - X1[..., :k] + V[..., :k]
     if ops.abelian:
         W_in, W_across = pred_in, pred_across
     else:
         W_in = ops.log_near(ops.mul(ops.inv(E0), E1), pred_in)
-        W_across = ops.log_near(ops.mul(ops.inv(Q1[:, :k]), Q0n), pred_across)
+        W_across = ops.log_near(ops.mul(ops.inv(Q1[..., :k]), Q0n), pred_across)
     Q = _interleave(Q0, Q1)
     W = _interleave(W_in, W_across)
     if closed:
@@ -297,41 +316,47 @@ def _round(ops, plan, P, V, closed, variant):
     param = np.repeat(np.arange(n), 2) + np.tile(np.array([t0, t1]), n)
     keep = np.flatnonzero((param >= 0) & (param <= n - 1))
     a, b = keep[0], keep[-1] + 1  # a contiguous run
-    Q, W, X, param = Q[:, a:b], W[:, a:b - 1], X[:, a:b], param[a:b]
-    first, last = P[:, :1], P[:, -1:]
+    Q, W, X, param = Q[..., a:b], W[..., a:b - 1], X[..., a:b], param[a:b]
+    first, last = P[..., :1], P[..., -1:]
     # The first point: p_0 itself, at parameter 0 or before the first new point.
     if param[0] == 0:
-        Q[:, :1] = first
-        if Q.shape[1] > 1:
-            W[:, :1] = _boundary(ops, first, Q[:, 1:2], X[:, 1:2])
+        Q[..., :1] = first
+        if Q.shape[-1] > 1:
+            W[..., :1] = _boundary(ops, first, Q[..., 1:2], X[..., 1:2])
     else:
-        Q = np.hstack((first, Q))
-        W = np.hstack((_boundary(ops, first, Q[:, 1:2], X[:, :1]), W))
+        Q = _cat(first, Q)
+        W = _cat(_boundary(ops, first, Q[..., 1:2], X[..., :1]), W)
     # The last point: p_{n-1}, reached from base n-2 by v_{n-2}.
     if param[-1] == n - 1:
-        Q[:, -1:] = last
-        if Q.shape[1] > 1:
-            W[:, -1:] = _boundary(ops, Q[:, -2:-1], last, V[:, -1:] - X[:, -2:-1])
+        Q[..., -1:] = last
+        if Q.shape[-1] > 1:
+            W[..., -1:] = _boundary(ops, Q[..., -2:-1], last, V[..., -1:] - X[..., -2:-1])
     else:
-        W = np.hstack((W, _boundary(ops, Q[:, -1:], last, V[:, -1:] - X[:, -1:])))
-        Q = np.hstack((Q, last))
+        W = _cat(W, _boundary(ops, Q[..., -1:], last, V[..., -1:] - X[..., -1:]))
+        Q = _cat(Q, last)
     return Q, W
 
 
 def _boundary(ops, qa, qb, pred):
-    """The difference from ``qa`` to ``qb`` (one column), nearest ``pred``."""
+    """The difference from ``qa`` to ``qb`` (one entry per sequence), nearest ``pred``."""
     if ops.abelian:
         return ops.log_exact(qa, qb)
     return ops.log_near(ops.mul(ops.inv(qa), qb), pred)
 
 
 def _run(G, plan, P, V, rounds, closed, variant):
-    """``rounds`` rounds on arrays in the public layout; returns the same layout."""
+    """``rounds`` rounds on batches ``P`` (B, n, *shape), ``V`` (B, k, *tangent)."""
     ops = _Blocks(G, P)
     Pb, Vb = ops.pack(P), ops.pack_tangent(V)
     for _ in range(rounds):
         Pb, Vb = _round(ops, plan, Pb, Vb, closed, variant)
     return ops.unpack(Pb), ops.unpack_tangent(Vb)
+
+
+def _run1(G, plan, P, V, rounds, closed, variant):
+    """:func:`_run` for one sequence."""
+    Q, W = _run(G, plan, P[None], V[None], rounds, closed, variant)
+    return Q[0], W[0]
 
 
 def _prepare(points, scheme, rounds, group, closed, variant, differences, what="points"):
@@ -391,7 +416,7 @@ def subdivide(
         Also return the difference vectors of the refined sequence.
     """
     G, plan, P, V, rounds = _prepare(points, scheme, rounds, group, closed, variant, differences)
-    Q, W = _run(G, plan, P, V, rounds, bool(closed), variant)
+    Q, W = _run1(G, plan, P, V, rounds, bool(closed), variant)
     return (Q, W) if return_differences else Q
 
 
@@ -409,7 +434,7 @@ def subdivide_params(n, scheme, rounds, closed=False):
     _, plan, P, _, rounds = _prepare(np.arange(n, dtype=np.float64)[:, None], scheme, rounds,
                                      "Rn", closed, "difference", None)
     steps = np.ones((n if closed else n - 1, 1))
-    return _run(Rn, plan, P, steps, rounds, bool(closed), "difference")[0][:, 0]
+    return _run1(Rn, plan, P, steps, rounds, bool(closed), "difference")[0][:, 0]
 
 
 @dataclass
@@ -430,19 +455,160 @@ class RefinedKeys:
 
 
 def _refine_times(times, plan, rounds, closed, period):
-    steps = np.diff(times) if not closed else np.diff(np.append(times, times[0] + period))
-    G = Rn
-    t, _ = _run(G, plan, times[:, None].copy(), steps[:, None], rounds, closed, "difference")
-    t = t[:, 0]
-    ok = np.all(np.diff(t) > 0)
+    """Key times (B, n) refined by the scheme's linear rule; per sequence, where that is not
+    increasing, by the monotone B-spline rule of the same kind. Returns (times, fallback)."""
+    ends = times[:, :1] + period[:, None] if closed else times[:, :0]
+    steps = np.diff(np.concatenate((times, ends), axis=1), axis=1)
+    t = _run(Rn, plan, times[:, :, None], steps[:, :, None], rounds, closed, "difference")[0]
+    t = t[:, :, 0]
+    ok = np.all(np.diff(t, axis=1) > 0, axis=1)
     if closed:
-        ok = ok and (t[0] + period > t[-1])
-    if ok:
-        return t, False
-    fallback = Scheme.bspline(1) if plan.scheme.is_primal else Scheme.bspline(2)
-    t, _ = _run(G, _plan(fallback), times[:, None].copy(), steps[:, None], rounds, closed,
-                "difference")
-    return t[:, 0], True
+        ok &= t[:, 0] + period > t[:, -1]
+    if np.all(ok):
+        return t, ~ok
+    fallback = _plan(Scheme.bspline(1) if plan.scheme.is_primal else Scheme.bspline(2))
+    tf = _run(Rn, fallback, times[:, :, None], steps[:, :, None], rounds, closed,
+              "difference")[0][:, :, 0]
+    return np.where(ok[:, None], t, tf), ~ok
+
+
+class KeysError(ValueError):
+    """Bad keys given to :func:`refine_many`; ``index`` is the sequence at fault."""
+
+    def __init__(self, index, message):
+        super().__init__(f"sequence {index}: {message}" if index is not None else message)
+        self.index = index
+
+
+def _check_keys(t, P, S, closed, period):
+    """Validate batched keys; raises :class:`KeysError` naming the first bad sequence."""
+    B, n = t.shape
+    if n < 2:
+        raise KeysError(None, f"refining keys needs at least 2 keys, got {n}")
+    if P.shape[:2] != (B, n) or S.shape != (B, n, 3):
+        lead = (n,) if B == 1 else (B, n)
+        got_p, got_s = (P.shape[1:], S.shape[1:]) if B == 1 else (P.shape, S.shape)
+        raise KeysError(None, f"poses must have shape {lead + (4, 4)} and scales "
+                        f"{lead + (3,)} for the key times, got {got_p} and {got_s}")
+    dt = np.diff(t, axis=1)
+    bad = np.flatnonzero(np.any(dt <= 0, axis=1))
+    if bad.size:
+        b = int(bad[0])
+        i = int(np.argmax(dt[b] <= 0))
+        raise KeysError(b, f"key times must increase: times[{i + 1}] = {t[b, i + 1]} <= "
+                        f"{t[b, i]}")
+    if closed:
+        if n < 3:
+            raise KeysError(None, f"a closed animation needs at least 3 distinct keys, got {n}")
+        span = t[:, -1] - t[:, 0]
+        bad = np.flatnonzero(~np.isfinite(period) | (period <= span))
+        if bad.size:
+            b = int(bad[0])
+            raise KeysError(b, "a closed animation needs a period longer than its keys span "
+                            f"({span[b]}), got {period[b]}")
+
+
+def _per_sequence(check, *arrays):
+    """Run ``check(*items)`` on each sequence; a ValueError becomes a KeysError naming it."""
+    for b, items in enumerate(zip(*arrays, strict=True)):
+        try:
+            check(*items)
+        except KeysError:
+            raise
+        except ValueError as err:
+            raise KeysError(b, str(err)) from err
+
+
+def refine_many(
+    times,
+    poses,
+    scales,
+    scheme,
+    rounds,
+    group="SE3",
+    closed=False,
+    period=None,
+    differences=None,
+    placement="subdivision",
+):
+    """:func:`refine_keys` for a batch of B sequences with the same number of keys at once.
+
+    ``times (B, n)``, ``poses (B, n, 4, 4)``, ``scales (B, n, 3)``, ``period (B,)`` when
+    closed, ``differences (B, n-1 or n, 6)`` or None. Every round is one set of array
+    operations over the whole batch. Returns a list of B :class:`RefinedKeys`. Raises
+    :class:`KeysError` (a ValueError) whose ``index`` names a bad sequence.
+    """
+    if placement not in ("subdivision", "frames"):
+        raise ValueError(f"placement must be 'subdivision' or 'frames', got {placement!r}")
+    G = get_group(group)
+    if G.name not in ("SE3", "SO3xR3"):
+        raise ValueError(f"refine_keys refines rigid poses in SE3 or SO3xR3, not {G.name}")
+    plan = _plan(get_scheme(scheme))
+    rounds = _check_rounds(rounds)
+    closed = bool(closed)
+    t = Rn.validate(times, "key times")
+    if t.ndim != 2:
+        raise ValueError(f"key times must have shape (B, n), got {t.shape}")
+    P = np.asarray(poses, dtype=np.float64)
+    S = np.asarray(scales, dtype=np.float64)
+    period = (np.full(len(t), np.nan) if period is None
+              else np.broadcast_to(np.asarray(period, dtype=np.float64), (len(t),)))
+    _check_keys(t, P, S, closed, period)
+    try:
+        G.validate(P, "poses")
+        Scale.validate(S, "scales")
+    except ValueError:  # find the sequence at fault
+        _per_sequence(lambda p, s: (G.validate(p, "poses"), Scale.validate(s, "scales")), P, S)
+        raise
+    V = _batch_differences(G, P, closed, differences)
+    Q, W = _run(G, plan, P, V, rounds, closed, "difference")
+    Vs = _batch_differences(Scale, S, closed, None)
+    Sq, Ws = _run(Scale, plan, S, Vs, rounds, closed, "difference")
+    new_t, fallback = _refine_times(t, plan, rounds, closed, period)
+    if closed:
+        new_t = np.concatenate((new_t, new_t[:, :1] + period[:, None]), axis=1)
+        Q = np.concatenate((Q, Q[:, :1]), axis=1)
+        Sq = np.concatenate((Sq, Sq[:, :1]), axis=1)
+    out = []
+    for b in range(len(t)):
+        if placement == "frames":
+            out.append(_frames(new_t[b], Q[b], Sq[b], W[b], Ws[b], G.name, closed, period[b],
+                               bool(fallback[b])))
+        else:
+            out.append(RefinedKeys(new_t[b], Q[b], Sq[b], bool(fallback[b]), W[b]))
+    return out
+
+
+def _batch_differences(G, P, closed, differences):
+    """Initial differences (B, k, dof): principal logs, or the given ones checked."""
+    rel = G.compose(G.inverse(P[:, :-1]), P[:, 1:])
+    if closed:
+        rel = np.concatenate((rel, G.compose(G.inverse(P[:, -1:]), P[:, :1])), axis=1)
+    if differences is None:
+        return G.log(rel)
+    B, k = rel.shape[:2]
+    V = np.asarray(differences, dtype=np.float64)
+    tshape = G.tangent_shape if G.tangent_shape is not None else P.shape[2:]
+    if V.shape != (B, k) + tuple(tshape):
+        raise ValueError(f"differences must have shape {(B, k) + tuple(tshape)}, got {V.shape}")
+    _per_sequence(lambda p, v: _initial_differences(G, p, closed, v, "pose"), P, V)
+    return V
+
+
+def _frames(new_t, Q, Sq, W, Ws, group, closed, period, fallback):
+    """The refined motion sampled at whole frames (geodesics between refined poses)."""
+    if closed:
+        first = math.ceil(new_t[0] - 1e-9)
+        frames = np.arange(first, first + period + 1e-9)
+        local = new_t[0] + np.mod(frames - new_t[0], period)
+    else:
+        inner = np.arange(math.ceil(new_t[0] - 1e-9), math.floor(new_t[-1] + 1e-9) + 1.0)
+        frames = np.unique(np.concatenate(([new_t[0]], inner, [new_t[-1]])))
+        local = frames
+    # Closed: W has one difference per refined pose, the last one reaching the closing key.
+    Qf = resample(new_t, Q, local, group, differences=W)
+    Sf = resample(new_t, Sq, local, "scale", differences=Ws)
+    return RefinedKeys(frames.astype(np.float64), Qf, Sf, fallback, None)
 
 
 def refine_keys(
@@ -464,65 +630,24 @@ def refine_keys(
     positive-scale group, times by the linear rule of the same scheme (with a monotone
     fallback, see :class:`RefinedKeys`). ``closed``: the keys are one period of a cycle of
     length ``period`` (the closing key not included); the result ends with the closing key,
-    equal to the first refined pose, one period after it. ``placement="frames"`` samples
-    the refined motion at every whole frame (geodesics between refined poses), keeping the
-    exact first and last key times of an open animation.
+    equal to the first refined pose, one period after the first refined time.
+    ``placement="frames"`` samples the refined motion at every whole frame (geodesics between
+    refined poses) and keeps the exact first and last key times of an open animation.
+    :func:`refine_many` does the same for many sequences at once.
     """
-    if placement not in ("subdivision", "frames"):
-        raise ValueError(f"placement must be 'subdivision' or 'frames', got {placement!r}")
-    G = get_group(group)
-    if G.name not in ("SE3", "SO3xR3"):
-        raise ValueError(f"refine_keys refines rigid poses in SE3 or SO3xR3, not {G.name}")
     t = Rn.validate(times, "key times")
     if t.ndim != 1:
         raise ValueError(f"key times must have shape (n,), got {t.shape}")
-    n = len(t)
-    if n < 2:
-        raise ValueError(f"refining keys needs at least 2 keys, got {n}")
-    if np.any(np.diff(t) <= 0):
-        i = int(np.argmax(np.diff(t) <= 0))
-        raise ValueError(f"key times must increase: times[{i + 1}] = {t[i + 1]} <= {t[i]}")
-    P = np.asarray(poses, dtype=np.float64)
-    S = np.asarray(scales, dtype=np.float64)
-    if P.shape[:1] != (n,) or S.shape != (n, 3):
-        raise ValueError(
-            f"poses must have shape ({n}, 4, 4) and scales ({n}, 3) for {n} key times, "
-            f"got {P.shape} and {S.shape}"
-        )
-    closed = bool(closed)
-    if closed:
-        if period is None or not math.isfinite(period) or period <= t[-1] - t[0]:
-            raise ValueError(
-                f"a closed animation needs a period longer than its keys span "
-                f"({t[-1] - t[0]}), got {period}"
-            )
-        if n < 3:
-            raise ValueError(f"a closed animation needs at least 3 distinct keys, got {n}")
-    Gp, plan, Pv, V, rounds = _prepare(P, scheme, rounds, G.name, closed, "difference",
-                                       differences, "poses")
-    Q, W = _run(Gp, plan, Pv, V, rounds, closed, "difference")
-    Gs, _, Sv, Vs, _ = _prepare(S, scheme, 0, "scale", closed, "difference", None, "scales")
-    Sq, Ws = _run(Gs, plan, Sv, Vs, rounds, closed, "difference")
-    new_t, fallback = _refine_times(t, plan, rounds, closed, period)
-    if closed:
-        new_t = np.append(new_t, new_t[0] + period)
-        Q = np.concatenate((Q, Q[:1]))
-        Sq = np.concatenate((Sq, Sq[:1]))
-    if placement == "frames":
-        if closed:
-            first = math.ceil(new_t[0] - 1e-9)
-            frames = np.arange(first, first + period + 1e-9)
-            local = new_t[0] + np.mod(frames - new_t[0], period)
-            local[-1] = new_t[0] + period if np.isclose(frames[-1] - first, period) else local[-1]
-        else:
-            inner = np.arange(math.ceil(new_t[0] - 1e-9), math.floor(new_t[-1] + 1e-9) + 1.0)
-            frames = np.unique(np.concatenate(([new_t[0]], inner, [new_t[-1]])))
-            local = frames
-        # Closed: W has one difference per refined pose, the last one reaching the closing key.
-        Qf = resample(new_t, Q, local, G.name, differences=W)
-        Sf = resample(new_t, Sq, local, "scale", differences=Ws)
-        return RefinedKeys(frames.astype(np.float64), Qf, Sf, fallback, None)
-    return RefinedKeys(new_t, Q, Sq, fallback, W)
+    if closed and (period is None or not math.isfinite(period)):
+        raise ValueError(f"a closed animation needs a finite period, got {period}")
+    diffs = None if differences is None else np.asarray(differences, dtype=np.float64)[None]
+    try:
+        return refine_many(t[None], np.asarray(poses, dtype=np.float64)[None],
+                           np.asarray(scales, dtype=np.float64)[None], scheme, rounds,
+                           group, closed, None if period is None else [period], diffs,
+                           placement)[0]
+    except KeysError as err:
+        raise ValueError(str(err).removeprefix("sequence 0: ")) from None
 
 
 def resample(times, points, new_times, group="SE3", differences=None):

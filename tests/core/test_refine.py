@@ -13,6 +13,7 @@ from liesub_addon.core import (
     subdivide,
     subdivide_params,
 )
+from liesub_addon.core.groups import SE3
 
 SCHEMES = o.REGISTRY
 PRIMAL = [s for s in SCHEMES if o.PRIMAL[s]]
@@ -317,3 +318,41 @@ def test_path_differences_follow_the_sampled_spin():
     k[:, :3, :3] = Rotation.from_rotvec(np.outer(ang, [1.0, 0, 0])).as_matrix()
     v = path_differences(k[None])
     np.testing.assert_allclose(v[0, :3], [7 * PI, 0, 0], atol=1e-10)
+
+
+# --------------------------------------------------------------------------- batches
+@pytest.mark.parametrize("closed", [False, True])
+@pytest.mark.parametrize("scheme", ["cubic_bspline", "dfh", "four_point"])
+def test_refine_many_equals_one_sequence_at_a_time(scheme, closed):
+    from liesub_addon.core.subdivide import refine_many
+
+    rng = np.random.default_rng(7)
+    B, n = 5, 6
+    P = SE3.exp(rng.normal(size=(B, n, 6)) * 0.4)
+    t = np.cumsum(rng.uniform(1, 3, size=(B, n)), axis=1)
+    S = np.exp(rng.normal(size=(B, n, 3)) * 0.2)
+    period = t[:, -1] - t[:, 0] + 2.0
+    many = refine_many(t, P, S, scheme, 2, closed=closed, period=period if closed else None)
+    for b in range(B):
+        one = refine_keys(t[b], P[b], S[b], scheme, 2, closed=closed,
+                          period=period[b] if closed else None)
+        np.testing.assert_allclose(many[b].times, one.times, atol=1e-12)
+        np.testing.assert_allclose(many[b].poses, one.poses, atol=1e-12)
+        np.testing.assert_allclose(many[b].scales, one.scales, atol=1e-12)
+        assert many[b].monotone_fallback == one.monotone_fallback
+
+
+def test_refine_many_names_the_bad_sequence():
+    from liesub_addon.core.subdivide import KeysError, refine_many
+
+    P = np.tile(np.eye(4), (3, 4, 1, 1))
+    t = np.tile(np.arange(4.0), (3, 1))
+    S = np.ones((3, 4, 3))
+    S[2, 1, 0] = -1.0
+    with pytest.raises(KeysError, match="scales must be positive") as info:
+        refine_many(t, P, S, "cubic_bspline", 1)
+    assert info.value.index == 2
+    t[1, 2] = t[1, 1]
+    with pytest.raises(KeysError, match="increase") as info:
+        refine_many(t, P, np.ones((3, 4, 3)), "cubic_bspline", 1)
+    assert info.value.index == 1
