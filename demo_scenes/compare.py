@@ -175,6 +175,8 @@ def main(argv=None) -> None:
     png = args.out / "compare.png"
     C.render(built["scene"], png)
     if not args.no_blend:
+        for panel in built["panels"]:  # saved to be played: the flying aircraft render too
+            panel["object"].hide_render = False
         C.save_blend(args.out / "compare.blend")
     if args.docs:
         C.write_docs_copy(png, args.docs / "compare.png")

@@ -176,9 +176,10 @@ def build(args) -> dict:
 
 def show_only(built, rounds) -> None:
     """Render (and view) the refined poses of ``rounds`` only."""
+    layers = bpy.context.view_layer.layer_collection.children
     for r, info in built["rounds"].items():
         info["collection"].hide_render = r != rounds
-        info["collection"].hide_viewport = r != rounds
+        layers[info["collection"].name].hide_viewport = r != rounds  # the eye icon
 
 
 def render_loop(built, args, rounds: int, path: Path, *, size=(480, 270), step: int = 2):
@@ -236,6 +237,8 @@ def main(argv=None) -> None:
         render_loop(built, args, max(args.rounds), args.out / "figure2_loop.png")
     show_only(built, max(args.rounds))
     if not args.no_blend:
+        # Saved to be played: the flying aircraft renders too.
+        built["rounds"][max(args.rounds)]["object"].hide_render = False
         C.save_blend(args.out / "figure2.blend")
     if args.docs:
         r = 6 if 6 in args.rounds else max(args.rounds)
