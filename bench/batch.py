@@ -9,7 +9,8 @@ refined (cubic_bspline, 3 rounds) and saved to another file:
 - in process: ``liesub_addon.batch.main([...])`` for every file in this (bpy) process: open,
   refine, save, without the interpreter start.
 
-Also timed: ``python -c "import bpy"`` alone (what every subprocess pays before it starts).
+Also timed: ``python -c "import bpy"`` alone, ended with ``os._exit`` as the batch entry
+ends (what every subprocess pays before it starts).
 Min of k passes over the folder, interleaved.
 
 Run alone: ``.venv/bin/python bench/batch.py``.
@@ -94,8 +95,8 @@ def run(results=None):
     bare = float("inf")
     for _ in range(PASSES):
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", "import bpy"], cwd=REPO, check=True,
-                       capture_output=True)
+        subprocess.run([sys.executable, "-c", "import os, bpy; os._exit(0)"], cwd=REPO,
+                       check=True, capture_output=True)
         bare = min(bare, time.perf_counter() - t0)
         for i, argv in enumerate(argvs):
             sub[i] = min(sub[i], run_subprocess(argv))
@@ -112,6 +113,8 @@ def run(results=None):
         ["in process (batch.main, no interpreter start)", sig(t_in), sig(t_in / FILES * 1e3),
          sig(FILES / t_in)],
         ["python -c 'import bpy' alone (per file)", "-", sig(bare * 1e3), "-"],
+        ["subprocess minus import bpy (per file)", "-", sig((t_sub / FILES - bare) * 1e3),
+         "-"],
     ]
     sec.say(table(["how", "s for the folder", "ms / file", "files / s"], rows))
     sec.say()

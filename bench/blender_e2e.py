@@ -20,10 +20,10 @@ F-curve, one per frame 1..57, LINEAR):
   foreach_set('interpolation'); fcurve.update()`` with the values already computed (the
   F-curves looked up beforehand): the bare cost of writing the keys.
 
-The operator time is split into read / compute / write by calling what the operator calls,
-in its order: ``channels.read_item`` for every item, ``operators.plan_item`` (spin
-differences and ``core.refine_keys``) for every item, then ``operators.write_plans``. The
-rest of the operator's time (options, selection, report, Theorem 5 verdict) is "other".
+The operator time is split into read / compute / write from inside one operator run, with
+``channels.read_item`` (read), ``operators.plan_items`` (read + compute: spin differences and
+the core refinement) and ``operators.write_plans`` (write) wrapped in timers for that run;
+the rest of the operator's time (options, selection, report, Theorem 5 verdict) is "other".
 Before every timed call the original 8 keys are put back (untimed). Min of k, interleaved.
 
 Run alone: ``.venv/bin/python bench/blender_e2e.py``.
@@ -231,23 +231,37 @@ def alternatives(keys: Keys, bake_type: str):
             kp.foreach_set("interpolation", ipo)
             fc.update()
 
-    options = operators.Options(scheme="CUBIC_BSPLINE", rounds=ROUNDS, keep_original=False)
-    scheme = options.core_scheme()
     stages = {}
 
     def run_stages():
-        t0 = time.perf_counter()
-        items = channels.selected_items(bpy.context)
-        read = [channels.read_item(it, cyclic=options.cyclic,
-                                   sample_spins=not options.shortest_rotation) for it in items]
-        t1 = time.perf_counter()
-        plans = [operators.plan_item(k, options, scheme) for k in read]
-        t2 = time.perf_counter()
-        written = operators.write_plans(plans, options.keep_original)
-        t3 = time.perf_counter()
-        for name, dt in (("read", t1 - t0), ("compute", t2 - t1), ("write", t3 - t2)):
+        """The operator itself, with its three steps timed from inside: ``channels.read_item``
+        (every call), ``operators.plan_items`` (read + compute) and ``operators.write_plans``
+        wrapped for this one run."""
+        acc = {"read": 0.0, "plan": 0.0, "write": 0.0}
+        saved = (channels.read_item, operators.plan_items, operators.write_plans)
+
+        def timed(fn, key):
+            def wrapper(*args, **kwargs):
+                t = time.perf_counter()
+                try:
+                    return fn(*args, **kwargs)
+                finally:
+                    acc[key] += time.perf_counter() - t
+            return wrapper
+
+        channels.read_item = timed(saved[0], "read")
+        operators.plan_items = timed(saved[1], "plan")
+        operators.write_plans = timed(saved[2], "write")
+        try:
+            t0 = time.perf_counter()
+            run_operator()
+            total = time.perf_counter() - t0
+        finally:
+            channels.read_item, operators.plan_items, operators.write_plans = saved
+        parts = {"read": acc["read"], "compute": acc["plan"] - acc["read"],
+                 "write": acc["write"], "other": total - acc["plan"] - acc["write"]}
+        for name, dt in parts.items():
             stages[name] = min(stages.get(name, np.inf), dt)
-        return written
 
     return {"operator": run_operator, "nla.bake": run_bake, "floor": run_floor,
             "stages": run_stages}, stages
@@ -331,7 +345,7 @@ def run(results=None):
             bpy.ops.object.mode_set(mode="OBJECT")
         n_keys = len(keys.fcurves) * DENSE
         op, bake, floor = times["operator"], times["nla.bake"], times["floor"]
-        other = op - times["stages"]
+        other = stages["other"]
         out[label] = dict(kind=kind, n=n_items, keys=n_keys, operator=op, bake=bake,
                           floor=floor, stages=stages, stages_total=times["stages"])
         rows.append([label, n_keys, sig(op * 1e3), sig(bake * 1e3), sig(floor * 1e3),
@@ -346,9 +360,8 @@ def run(results=None):
                    "write ms", "other ms", "operator ms / item"], rows,
                   align=["l"] + ["r"] * 11))
     sec.say()
-    sec.say("read / compute / write: the operator's own steps called one after the other "
-            "(min of k each); other = operator - (the three steps in one run): options, "
-            "selection, report (small differences, even negative ones, are noise). "
+    sec.say("read / compute / write / other: the operator's own steps, timed inside "
+            "instrumented operator runs (min of k each; other: options, selection, report). "
             "bake / operator > 1: the operator is faster. operator / floor: the operator's "
             "time over the bare cost of writing the same keys.")
     sec.say()

@@ -118,6 +118,17 @@ def plot(res):
     plt.close(fig)
 
 
+def revision() -> str:
+    import subprocess
+
+    try:
+        r = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=REPO,
+                           capture_output=True, text=True, timeout=10)
+        return r.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
 def main():
     t0 = time.perf_counter()
     header = [
@@ -128,7 +139,7 @@ def main():
         "",
         f"Machine: {machine()}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}"
         f"{'; QUICK run (smaller sizes)' if QUICK else ''}.",
-        f"Start: {load()}.",
+        f"Source: {revision()}. Start: {load()}.",
         "",
     ]
     print("\n".join(header), flush=True)

@@ -31,7 +31,7 @@ from liesub_addon.core import subdivide as core_subdivide  # noqa: E402
 SCHEMES = ("cubic_bspline", "chaikin", "four_point", "six_point", "dfh")
 SIZES = (1_000, 10_000, 100_000) if QUICK else (1_000, 10_000, 100_000, 1_000_000)
 ROUNDS = 3
-REPEATS = {1_000: 9, 10_000: 7, 100_000: 5, 1_000_000: 2}
+REPEATS = {1_000: 9, 10_000: 7, 100_000: 7, 1_000_000: 3}
 if QUICK:
     REPEATS = {1_000: 3, 10_000: 3, 100_000: 2}
 #: T~ at 1e6 output poses only for these (scheme, closed) pairs (time budget).
