@@ -1,0 +1,95 @@
+"""Profiles behind the benchmark misses (not part of ``make bench``).
+
+    .venv/bin/python bench/profile_hotspots.py [kernels] [operator]
+
+kernels: line profile (line_profiler, if installed) or cProfile of ``SE3.log`` and
+``SE3.exp`` on the section 1 data. operator: cProfile of the operator's read, compute and
+write steps on 100 keyed objects and on a 200-bone armature (the section 3 scenes), the
+functions with the largest own time first.
+"""
+
+from __future__ import annotations
+
+import cProfile
+import io
+import pstats
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def _top(profile, n=15):
+    buf = io.StringIO()
+    pstats.Stats(profile, stream=buf).sort_stats("tottime").print_stats(n)
+    lines = [ln for ln in buf.getvalue().splitlines() if ln.strip()]
+    return "\n".join(lines[2:])
+
+
+def kernels():
+    import kernels as k
+
+    from liesub_addon.core import groups as g
+
+    d = k.make_data()
+    try:
+        from line_profiler import LineProfiler
+    except ImportError:
+        LineProfiler = None
+    if LineProfiler is None:
+        pr = cProfile.Profile()
+        pr.enable()
+        for _ in range(10):
+            g.SE3.log(d["T"])
+            g.SE3.exp(d["xi"])
+        pr.disable()
+        print(_top(pr))
+        return
+    lp = LineProfiler()
+    for f in (g._so3_log, g._se3_log, g._jinv, g._se3_exp, g._rodrigues, g._rigid_unpack):
+        lp.add_function(f)
+    lp.enable()
+    for _ in range(10):
+        g.SE3.log(d["T"])
+        g.SE3.exp(d["xi"])
+    lp.disable()
+    lp.print_stats(output_unit=1e-3, stripzeros=True)
+
+
+def operator():
+    import blender_e2e as e2e
+    import bpy
+
+    from liesub_addon.blender import channels, operators
+
+    options = operators.Options(scheme="CUBIC_BSPLINE", rounds=3, keep_original=False)
+    for label, build in (("100 objects", lambda: e2e.build_objects(100)),
+                         ("armature, 200 bones", lambda: e2e.build_armature(200))):
+        e2e.reset_scene()
+        built, keys = build()
+        if isinstance(built, list):
+            e2e._select(built)
+        items = channels.selected_items(bpy.context)
+        plans, _ = operators.plan_items(items, options)
+        for step, fn in (
+            ("read", lambda items=items: [channels.read_item(it) for it in items]),
+            ("read + compute", lambda items=items: operators.plan_items(items, options)),
+            ("write", lambda plans=plans: operators.write_plans(plans, False)),
+        ):
+            keys.restore()
+            pr = cProfile.Profile()
+            pr.enable()
+            fn()
+            pr.disable()
+            print(f"\n### {label}: {step}\n")
+            print(_top(pr))
+        keys.restore()
+
+
+if __name__ == "__main__":
+    which = sys.argv[1:] or ["kernels", "operator"]
+    if "kernels" in which:
+        kernels()
+    if "operator" in which:
+        operator()
