@@ -61,7 +61,7 @@ demo: $(VENV)/.done
 	$(PY) demo_scenes/compare.py --out $(DEMO_OUT) --docs docs
 
 # Benchmarks against pytransform3d, scipy, nla.bake and the foreach_set floor (bench/README.md):
-# prints the tables and writes bench/results.md and docs/scaling.png (about 10 minutes).
+# prints the tables and writes bench/results.md and docs/scaling.png (5 to 10 minutes).
 bench: $(VENV)/.done
 	$(PY) -m pip install -q pytransform3d matplotlib
 	$(VENV)/bin/python bench/run_all.py
