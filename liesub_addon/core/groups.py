@@ -132,7 +132,7 @@ def _rigid_unpack(S, shape=None):
 
 
 # ----------------------------------------------------------------------------- chunks
-_CHUNK = 16384  # columns per kernel call: the temporaries of a chunk stay in cache
+_CHUNK = 8192  # columns per kernel call: the temporaries of a chunk stay in cache
 
 
 def chunked(kernel, rows, *blocks):
@@ -147,6 +147,11 @@ def chunked(kernel, rows, *blocks):
 
 
 # ----------------------------------------------------------------------------- kernels
+# The kernels compute row by row with a few reused temporaries; the ``_*_rows`` forms write
+# their results into given rows (a block's, or strided views of the caller's output).
+_TINY = 1e-300  # stands in for a zero angle where only a quotient's limit matters
+
+
 def _cross(a, b):
     """Cross product of (3, N) blocks."""
     return np.stack(
@@ -154,31 +159,69 @@ def _cross(a, b):
     )
 
 
-def _rodrigues(w):
-    """(3, N) rotation vectors -> (9, N) rotations and the coefficients A, B, theta."""
-    x, y, z = w
-    theta = np.sqrt(x * x + y * y + z * z)
-    half = 0.5 * theta
-    sh, ch = np.sin(half), np.cos(half)
-    safe = np.where(half > 0, half, 1.0)
-    r = np.where(half > 0, sh / safe, 1.0)  # sin(theta/2) / (theta/2)
-    a = r * ch  # sin(theta) / theta
-    b = 0.5 * r * r  # (1 - cos theta) / theta^2
-    c = ch * ch - sh * sh  # cos theta
+def _rot_rows(w, R):
+    """Rodrigues' formula for the rotation vectors ``w`` (3 rows) into the 9 rows ``R``.
+
+    Returns ``(a, b, bw, theta, t2, p, ch)``: ``A = sin(theta) / theta``,
+    ``B = (1 - cos theta) / theta^2``, the rows ``B w``, ``theta``, ``theta^2``,
+    ``sin(theta/2) / theta`` and ``cos(theta/2)``. The half-angle sine and cosine come from
+    one tangent ``tau = tan(theta/4)`` (numpy's float64 tan is SIMD-vectorized, its sin and
+    cos are several times slower):
+    ``sin(theta/2) = 2 tau / (1 + tau^2)``, ``cos(theta/2) = (1 - tau^2) / (1 + tau^2)``, free
+    of cancellation at every angle; ``1 - cos theta = 2 sin^2(theta/2)`` keeps ``B`` accurate
+    in relative terms.
+    """
+    x, y, z = w[0], w[1], w[2]
+    t2 = x * x
+    tmp = y * y
+    t2 += tmp
+    np.multiply(z, z, out=tmp)
+    t2 += tmp
+    theta = np.sqrt(t2)
+    ts = np.maximum(theta, _TINY)  # theta = 0 takes the limits of the quotients below
+    tau = np.multiply(ts, 0.25)
+    np.tan(tau, out=tau)
+    s = np.multiply(tau, tau)
+    den = s + 1.0
+    ch = np.subtract(1.0, s, out=s)
+    ch /= den  # cos(theta/2)
+    sh = np.add(tau, tau, out=tau)
+    sh /= den  # sin(theta/2)
+    c = np.multiply(sh, sh, out=den)
+    c += c
+    np.subtract(1.0, c, out=c)  # cos theta = 1 - 2 sin^2(theta/2)
+    p = np.divide(sh, ts, out=sh)  # sin(theta/2) / theta
+    p2 = p + p
+    a = np.multiply(p2, ch, out=ts)  # sin(theta) / theta
+    b = np.multiply(p2, p, out=p2)  # (1 - cos theta) / theta^2
     bx, by, bz = b * x, b * y, b * z
-    ax, ay, az = a * x, a * y, a * z
-    bxy, bxz, byz = bx * y, bx * z, by * z
-    R = np.empty((9,) + x.shape)
-    R[0] = c + bx * x
-    R[1] = bxy - az
-    R[2] = bxz + ay
-    R[3] = bxy + az
-    R[4] = c + by * y
-    R[5] = byz - ax
-    R[6] = bxz - ay
-    R[7] = byz + ax
-    R[8] = c + bz * z
-    return R, a, b, theta, sh, ch
+    np.multiply(bx, x, out=tmp)
+    np.add(tmp, c, out=R[0])
+    np.multiply(by, y, out=tmp)
+    np.add(tmp, c, out=R[4])
+    np.multiply(bz, z, out=tmp)
+    np.add(tmp, c, out=R[8])
+    aw = np.multiply(a, z, out=c)
+    np.multiply(bx, y, out=tmp)
+    np.subtract(tmp, aw, out=R[1])
+    np.add(tmp, aw, out=R[3])
+    np.multiply(a, y, out=aw)
+    np.multiply(bx, z, out=tmp)
+    np.add(tmp, aw, out=R[2])
+    np.subtract(tmp, aw, out=R[6])
+    np.multiply(a, x, out=aw)
+    np.multiply(by, z, out=tmp)
+    np.subtract(tmp, aw, out=R[5])
+    np.add(tmp, aw, out=R[7])
+    return a, b, (bx, by, bz), theta, t2, p, ch
+
+
+def _rodrigues(w):
+    """(3, N) rotation vectors -> (9, N) rotations and the coefficients A, B, theta, and
+    sin(theta/2), cos(theta/2)."""
+    R = np.empty((9,) + w[0].shape)
+    a, b, _, theta, _, p, ch = _rot_rows(w, R)
+    return R, a, b, theta, p * theta, ch
 
 
 def _coeff_c(theta, sh, ch):
@@ -192,51 +235,134 @@ def _coeff_c(theta, sh, ch):
     return out
 
 
+def _se3_rows(xi, out):
+    """(6 rows) twists -> the 12 rows ``out`` of the rigid motions.
+
+    ``J u = A u + B (w x u) + C (w . u) w`` with ``C = (1 - A) / theta^2``; the cancellation
+    in ``1 - A`` costs nothing here, since ``C (w . u) w`` carries the absolute error of ``A``
+    only; below 0.1 a series gives ``C`` itself accurately.
+    """
+    x, y, z = xi[0], xi[1], xi[2]
+    u0, u1, u2 = xi[3], xi[4], xi[5]
+    a, b, (bx, by, bz), theta, t2, p, ch = _rot_rows(xi[:3], out)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cf = np.subtract(1.0, a, out=p)
+        cf /= t2  # (theta - sin theta) / theta^3
+    small = np.flatnonzero(theta < 0.1)
+    if small.size:
+        s2 = t2[small]
+        cf[small] = 1 / 6 - s2 / 120 * (1 - s2 / 42 * (1 - s2 / 72 * (1 - s2 / 110)))
+    wu = x * u0
+    tmp = np.multiply(y, u1, out=ch)
+    wu += tmp
+    np.multiply(z, u2, out=tmp)
+    wu += tmp
+    wu *= cf  # C (w . u)
+    acc = cf
+    for r, ui, wi, bj, uk, bk, uj in (
+        (9, u0, x, by, u2, bz, u1), (10, u1, y, bz, u0, bx, u2), (11, u2, z, bx, u1, by, u0)
+    ):
+        np.multiply(a, ui, out=acc)
+        np.multiply(bj, uk, out=tmp)
+        acc += tmp
+        np.multiply(bk, uj, out=tmp)
+        acc -= tmp
+        np.multiply(wu, wi, out=tmp)
+        np.add(acc, tmp, out=out[r])
+    return out
+
+
 def _se3_exp(xi):
     """(6, N) twists -> (12, N) rigid motions."""
-    w, u = xi[:3], xi[3:]
-    R, a, b, theta, sh, ch = _rodrigues(w)
-    c = _coeff_c(theta, sh, ch)
-    out = np.empty((12,) + w.shape[1:])
-    out[:9] = R
-    # J u = A u + B (w x u) + C (w . u) w
-    cwu = c * (w[0] * u[0] + w[1] * u[1] + w[2] * u[2])
-    out[9:] = a * u + b * _cross(w, u) + cwu * w
-    return out
+    return _se3_rows(xi, np.empty((12,) + xi[0].shape))
+
+
+def _log_rows(R, w):
+    """The rotation vectors of the rotations ``R`` (9 rows) into the 3 rows ``w``.
+
+    Returns ``E = (theta/2) cot(theta/2)`` and ``theta``. Shepperd's method: the
+    unnormalized quaternion ``4 q_k q`` of the largest of ``q_w^2 .. q_z^2`` (the largest of
+    ``r00, r11, r22, tr``, the first on ties); the trace branch is computed for all columns
+    and the other three are written over it on their columns.
+    """
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    tr = r00 + r11
+    tr += r22
+    qw = tr + 1.0
+    qx = r21 - r12
+    qy = r02 - r20
+    qz = r10 - r01
+    m = np.maximum(r00, r11)
+    np.maximum(m, r22, out=m)
+    other = tr <= m
+    if other.any():
+        first = r00 == m
+        sel0 = other & first
+        rest = np.logical_xor(other, sel0, out=other)
+        sel1 = r11 == m
+        sel1 &= rest
+        rest ^= sel1
+        for k, sel in enumerate((sel0, sel1, rest)):
+            i = np.flatnonzero(sel)
+            if not i.size:
+                continue
+            t = tr[i]
+            if k == 0:
+                d = qx[i]
+                v0 = 1 + 2 * r00[i] - t
+                v1 = r10[i] + r01[i]
+                v2 = r02[i] + r20[i]
+            elif k == 1:
+                d = qy[i]
+                v0 = r10[i] + r01[i]
+                v1 = 1 + 2 * r11[i] - t
+                v2 = r21[i] + r12[i]
+            else:
+                d = qz[i]
+                v0 = r02[i] + r20[i]
+                v1 = r21[i] + r12[i]
+                v2 = 1 + 2 * r22[i] - t
+            sg = np.copysign(1.0, d)  # the sign that makes the w component positive
+            qw[i] = np.abs(d)
+            qx[i] = v0 * sg
+            qy[i] = v1 * sg
+            qz[i] = v2 * sg
+    vn = qx * qx
+    tmp = qy * qy
+    vn += tmp
+    np.multiply(qz, qz, out=tmp)
+    vn += tmp
+    np.sqrt(vn, out=vn)
+    half = np.arctan2(vn, qw)  # theta / 2 in [0, pi/2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = np.divide(half, vn, out=tmp)  # (theta / 2) / |v|
+    np.multiply(qw, 1e-3, out=m)
+    small = np.flatnonzero(vn < m)
+    if small.size:  # a series in x = |v| / w where |v| is small against w
+        ws = qw[small]
+        x2 = (vn[small] / ws) ** 2
+        f[small] = (1 - x2 / 3 * (1 - 3 * x2 / 5 * (1 - 5 * x2 / 7))) / ws
+    e = np.multiply(f, qw, out=qw)
+    f += f
+    np.multiply(qx, f, out=w[0])
+    np.multiply(qy, f, out=w[1])
+    np.multiply(qz, f, out=w[2])
+    half += half
+    return e, half
 
 
 def _so3_log(R):
     """(9, N) rotations -> rotation vectors (3, N), and E = (theta/2) cot(theta/2), theta."""
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
-    tr = r00 + r11 + r22
-    d0, d1, d2 = r21 - r12, r02 - r20, r10 - r01
-    s0, s1, s2 = r21 + r12, r02 + r20, r10 + r01
-    choice = np.argmax(np.stack((r00, r11, r22, tr)), axis=0)
-    c0, c1, c3 = choice == 0, choice == 1, choice == 3
-    # Unnormalized quaternion (w, x, y, z) on the branch of its largest component.
-    qw = np.where(c3, 1 + tr, np.where(c0, d0, np.where(c1, d1, d2)))
-    qx = np.where(c3, d0, np.where(c0, 1 + 2 * r00 - tr, np.where(c1, s2, s1)))
-    qy = np.where(c3, d1, np.where(c0, s2, np.where(c1, 1 + 2 * r11 - tr, s0)))
-    qz = np.where(c3, d2, np.where(c0, s1, np.where(c1, s0, 1 + 2 * r22 - tr)))
-    aw = np.abs(qw)
-    vn = np.sqrt(qx * qx + qy * qy + qz * qz)
-    half = np.arctan2(vn, aw)  # theta / 2 in [0, pi/2]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        f = half / vn  # (theta / 2) / |v|
-    small = np.flatnonzero(vn < 1e-3 * aw)
-    if small.size:  # a series in x = |v| / w where |v| is small against w
-        ws = aw[small]
-        x2 = (vn[small] / ws) ** 2
-        f[small] = (1 - x2 / 3 * (1 - 3 * x2 / 5 * (1 - 5 * x2 / 7))) / ws
-    scale = f * np.copysign(2.0, qw)
-    w = np.stack((qx * scale, qy * scale, qz * scale))
-    return w, f * aw, 2 * half
+    w = np.empty((3,) + R[0].shape)
+    e, theta = _log_rows(R, w)
+    return w, e, theta
 
 
 def _coeff_d(theta, e):
     """(1 - E) / theta^2 with E = (theta/2) cot(theta/2); series below 0.1."""
     with np.errstate(invalid="ignore", divide="ignore"):
-        out = (1 - e) / (theta * theta)
+        out = np.subtract(1.0, e)
+        out /= theta * theta
     small = np.flatnonzero(theta < 0.1)
     if small.size:
         t2 = theta[small] ** 2
@@ -244,24 +370,47 @@ def _coeff_d(theta, e):
     return out
 
 
+def _jinv_rows(w, t, e, d, out):
+    """``J(w)^-1 t = E t - (w x t) / 2 + D (w . t) w`` into the 3 rows ``out``."""
+    t0, t1, t2 = t[0], t[1], t[2]
+    w0, w1, w2 = w[0], w[1], w[2]
+    wt = w0 * t0
+    tmp = w1 * t1
+    wt += tmp
+    np.multiply(w2, t2, out=tmp)
+    wt += tmp
+    wt *= d
+    acc = d
+    cr = np.empty_like(tmp)
+    for i, (ti, wi, wj, tk, wk, tj) in enumerate(
+        ((t0, w0, w1, t2, w2, t1), (t1, w1, w2, t0, w0, t2), (t2, w2, w0, t1, w1, t0))
+    ):
+        np.multiply(wj, tk, out=cr)
+        np.multiply(wk, tj, out=tmp)
+        cr -= tmp
+        cr *= 0.5
+        np.multiply(e, ti, out=acc)
+        acc -= cr
+        np.multiply(wt, wi, out=tmp)
+        np.add(acc, tmp, out=out[i])
+    return out
+
+
 def _jinv(w, t, e, d):
     """J(w)^-1 t = E t - (w x t) / 2 + D (w . t) w; ``t`` any sequence of 3 rows."""
-    t0, t1, t2 = t
-    w0, w1, w2 = w
-    wt = d * (w0 * t0 + w1 * t1 + w2 * t2)
-    return np.stack((
-        e * t0 - 0.5 * (w1 * t2 - w2 * t1) + wt * w0,
-        e * t1 - 0.5 * (w2 * t0 - w0 * t2) + wt * w1,
-        e * t2 - 0.5 * (w0 * t1 - w1 * t0) + wt * w2,
-    ))
+    return _jinv_rows(w, t, e, d.copy(), np.empty((3,) + np.shape(w[0])))
+
+
+def _se3_log_rows(S, out):
+    """Twists of the rigid motions ``S`` (12 rows) into the 6 rows ``out``."""
+    w = out[:3]
+    e, theta = _log_rows(S[:9], w)
+    _jinv_rows(w, S[9:], e, _coeff_d(theta, e), out[3:])
+    return out
 
 
 def _se3_log(S):
-    w, e, theta = _so3_log(S[:9])
-    out = np.empty((6,) + w.shape[1:])
-    out[:3] = w
-    out[3:] = _jinv(w, S[9:], e, _coeff_d(theta, e))
-    return out
+    return _se3_log_rows(S, np.empty((6,) + S[0].shape))
 
 
 def _near(w, theta, pred):
@@ -431,10 +580,18 @@ class _MatrixGroup:
 
     @classmethod
     def exp(cls, x):
+        rows = _ROW_KERNELS.get(cls)
+        if rows is not None:
+            return _map_rows(rows[0], x, cls.tangent_shape, cls.point_shape, pack=True,
+                             block=True)
         return cls._map(cls._exp, [x], [cls.tangent_shape], cls.point_shape, cls.point_rows)
 
     @classmethod
     def log(cls, g):
+        rows = _ROW_KERNELS.get(cls)
+        if rows is not None:
+            return _map_rows(rows[1], g, cls.point_shape, cls.tangent_shape,
+                             pack=cls.point_shape == (4, 4), block=False)
         return cls._map(cls._log, [g], [cls.point_shape], cls.tangent_shape, cls.dof,
                         views=True)
 
@@ -468,6 +625,57 @@ class _MatrixGroup:
 
 def _pack_tangent(x):
     return x.T
+
+
+# Entries of a flattened element in the block order: R row-major, then t.
+_ORDER = {(4, 4): (0, 1, 2, 4, 5, 6, 8, 9, 10, 3, 7, 11), (3, 3): tuple(range(9))}
+
+
+def _map_rows(write, x, in_shape, out_shape, pack, block):
+    """``write(in_rows, out_rows)`` chunk by chunk on the flattened ``x``.
+
+    ``pack``: the kernel reads a chunk of the input copied row by row into a block
+    (otherwise strided rows of the input itself); ``block``: the kernel writes into a block
+    that is then copied into the output with one transpose (otherwise straight into strided
+    rows of the output). A block is allocated once per call and reused for every chunk.
+    """
+    x = _as_float_array(x, "inputs")
+    _check_trailing(x, in_shape, "inputs")
+    lead = x.shape[: x.ndim - len(in_shape)]
+    flat = x.reshape(-1, int(np.prod(in_shape)))
+    n = flat.shape[0]
+    out = np.empty((n,) + out_shape)
+    fout = out.reshape(n, -1)
+    cols_in = _ORDER.get(in_shape, range(flat.shape[1]))
+    cols_out = _ORDER.get(out_shape, range(fout.shape[1]))
+    rigid = out_shape == (4, 4)
+    c = max(1, min(n, _CHUNK))
+    if pack:
+        ib = np.empty((len(cols_in), c))
+    if block:
+        ob = np.empty((fout.shape[1], c))
+        if rigid:
+            ob[12:15] = 0.0
+            ob[15] = 1.0
+    for s in range(0, n, c):
+        xs = flat[s: s + c]
+        os = fout[s: s + c]
+        m = xs.shape[0]
+        if pack:
+            for k, j in enumerate(cols_in):
+                ib[k, :m] = xs[:, j]
+            rows_in = [r[:m] for r in ib]
+        else:
+            rows_in = [xs[:, j] for j in cols_in]
+        if block:
+            write(rows_in, [ob[j, :m] for j in cols_out])
+            os[...] = ob[:, :m].T
+        else:
+            if rigid:
+                os[:, 12:15] = 0.0
+                os[:, 15] = 1.0
+            write(rows_in, [os[:, j] for j in cols_out])
+    return out.reshape(lead + out_shape)
 
 
 def _unpack_tangent(S, shape=None):
@@ -634,6 +842,29 @@ class Rn(_VectorGroup):
     @staticmethod
     def inverse(p):
         return -_as_float_array(p, "vectors")
+
+
+def _dp_rows(x, out):
+    """SO3xR3 exp into 12 rows: the rotation, and the translation as it is."""
+    _rot_rows(x[:3], out)
+    for i in range(3):
+        out[9 + i][...] = x[3 + i]
+    return out
+
+
+def _dp_log_rows(S, out):
+    _log_rows(S[:9], out[:3])
+    for i in range(3):
+        out[3 + i][...] = S[9 + i]
+    return out
+
+
+# Row kernels of the public exp and log: they write straight into the output's rows.
+_ROW_KERNELS = {
+    SO3: (_rot_rows, _log_rows),
+    SE3: (_se3_rows, _se3_log_rows),
+    SO3xR3: (_dp_rows, _dp_log_rows),
+}
 
 
 GROUPS = {"SE3": SE3, "SO3": SO3, "SO3xR3": SO3xR3, "scale": Scale, "Rn": Rn}
