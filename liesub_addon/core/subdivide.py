@@ -226,9 +226,13 @@ def _folded(kernel, rows, *blocks):
 def _extend(V, lo, hi, n, closed):
     """Differences for indices ``lo .. n - 1 + hi`` (last axis): periodic, or mirrored."""
     left = max(0, -lo)
+    idx = np.arange(-left, n + max(0, hi))
     if closed:
-        return V[..., np.arange(-left, n + max(0, hi)) % n], left
-    return np.pad(V, ((0, 0), (0, 0), (left, max(0, hi + 1))), mode="symmetric"), left
+        return V[..., idx % n], left
+    # Mirror the n-1 differences about both ends: ... v1 v0 | v0 ... v_{n-2} | v_{n-2} ...
+    k = n - 1
+    idx = np.mod(idx, 2 * k)
+    return V[..., np.where(idx < k, idx, 2 * k - 1 - idx)], left
 
 
 def _combine(Vx, left, n, offs, coeffs):
@@ -274,6 +278,11 @@ def _cat(*parts):
     return np.concatenate(parts, axis=-1)
 
 
+def _split(A, n):
+    """The first ``n`` entries along the last axis and the rest."""
+    return A[..., :n], A[..., n:]
+
+
 def _round(ops, plan, P, V, closed, variant):
     """One round on blocks: points ``P`` (D, B, n), differences ``V`` (dof, B, n or n-1).
 
@@ -292,21 +301,22 @@ def _round(ops, plan, P, V, closed, variant):
     else:
         X0 = _alt_combine(ops, Vx, left, n, *plan.alt[0])
         X1 = _alt_combine(ops, Vx, left, n, *plan.alt[1])
-    E0, E1 = ops.exp(X0), ops.exp(X1)
-    Q0, Q1 = ops.mul(P, E0), ops.mul(P, E1)
+    # Even and odd points (and below, both kinds of differences) go through each kernel in
+    # one call: fewer, larger array operations.
+    E0, E1 = _split(ops.exp(_cat(X0, X1)), n)
+    Q0, Q1 = _split(ops.mul(_cat(P, P), _cat(E0, E1)), n)
     k = n if closed else n - 1  # differences across bases: o_i -> e_{i+1}
     if closed:
         X0n = _cat(X0[..., 1:], X0[..., :1])
         Q0n = _cat(Q0[..., 1:], Q0[..., :1])
     else:
         X0n, Q0n = X0[..., 1:], Q0[..., 1:]
-    pred_in = X1 - X0
-    pred_across = X0n - X1[..., :k] + V[..., :k]
+    pred = _cat(X1 - X0, X0n - X1[..., :k] + V[..., :k])
     if ops.abelian:
-        W_in, W_across = pred_in, pred_across
+        W_in, W_across = _split(pred, n)
     else:
-        W_in = ops.log_near(ops.mul(ops.inv(E0), E1), pred_in)
-        W_across = ops.log_near(ops.mul(ops.inv(Q1[..., :k]), Q0n), pred_across)
+        rel = ops.mul(ops.inv(_cat(E0, Q1[..., :k])), _cat(E1, Q0n))
+        W_in, W_across = _split(ops.log_near(rel, pred), n)
     Q = _interleave(Q0, Q1)
     W = _interleave(W_in, W_across)
     if closed:
@@ -318,22 +328,26 @@ def _round(ops, plan, P, V, closed, variant):
     a, b = keep[0], keep[-1] + 1  # a contiguous run
     Q, W, X, param = Q[..., a:b], W[..., a:b - 1], X[..., a:b], param[a:b]
     first, last = P[..., :1], P[..., -1:]
-    # The first point: p_0 itself, at parameter 0 or before the first new point.
-    if param[0] == 0:
-        Q[..., :1] = first
-        if Q.shape[-1] > 1:
-            W[..., :1] = _boundary(ops, first, Q[..., 1:2], X[..., 1:2])
-    else:
-        Q = _cat(first, Q)
-        W = _cat(_boundary(ops, first, Q[..., 1:2], X[..., :1]), W)
-    # The last point: p_{n-1}, reached from base n-2 by v_{n-2}.
-    if param[-1] == n - 1:
-        Q[..., -1:] = last
-        if Q.shape[-1] > 1:
-            W[..., -1:] = _boundary(ops, Q[..., -2:-1], last, V[..., -1:] - X[..., -2:-1])
-    else:
-        W = _cat(W, _boundary(ops, Q[..., -1:], last, V[..., -1:] - X[..., -1:]))
-        Q = _cat(Q, last)
+    # The ends are the old end points: at parameter 0 and n-1 they replace the new point
+    # there (their differences are recomputed unless the rule already left that point in
+    # place), otherwise they are added before the first and after the last new point.
+    at_start, at_end = param[0] == 0, param[-1] == n - 1
+    if not at_start:
+        Q, X = _cat(first, Q), _cat(np.zeros_like(X[..., :1]), X)
+        W = _cat(np.zeros_like(W[..., :1]), W)
+    if not at_end:
+        Q, X = _cat(Q, last), _cat(X, np.zeros_like(X[..., :1]))
+        W = _cat(W, np.zeros_like(W[..., :1]))
+    stale = []  # differences to recompute: (index of the difference, prediction)
+    if not (at_start and not np.any(X[..., 0])):
+        stale.append((0, X[..., 1:2]))
+    if not (at_end and not np.any(X[..., -1])):
+        stale.append((W.shape[-1] - 1, V[..., -1:] - X[..., -2:-1]))
+    Q[..., :1], Q[..., -1:] = first, last
+    if stale:
+        idx = np.array([i for i, _ in stale])
+        pred = _cat(*(p for _, p in stale))
+        W[..., idx] = _boundary(ops, Q[..., idx], Q[..., idx + 1], pred)
     return Q, W
 
 
