@@ -93,9 +93,19 @@ def _check_bottom_row(arr, what):
 
 
 # ----------------------------------------------------------------------------- layouts
+# Entries of a flattened 4x4 rigid motion in the block order: R row-major, then t.
+_RIGID_ORDER = (0, 1, 2, 4, 5, 6, 8, 9, 10, 3, 7, 11)
+# The transposes between (N, ...) elements and (rows, N) blocks go chunk by chunk: the rows of
+# a chunk are copied while its elements are in cache.
+
+
 def _rot_pack(R):
     """(N, 3, 3) -> (9, N)."""
-    return np.ascontiguousarray(R.reshape(-1, 9).T)
+    F = R.reshape(-1, 9)
+    out = np.empty((9, F.shape[0]))
+    for s in range(0, F.shape[0], _CHUNK):
+        out[:, s: s + _CHUNK] = F[s: s + _CHUNK].T
+    return out
 
 
 def _rot_unpack(S, shape=None):
@@ -104,17 +114,19 @@ def _rot_unpack(S, shape=None):
 
 def _rigid_pack(T):
     """(N, 4, 4) -> (12, N): R row-major, then t."""
-    N = T.shape[0]
-    out = np.empty((12, N))
-    out[:9] = T[:, :3, :3].reshape(N, 9).T
-    out[9:] = T[:, :3, 3].T
+    F = T.reshape(-1, 16)
+    out = np.empty((12, F.shape[0]))
+    for s in range(0, F.shape[0], _CHUNK):
+        Fs = F[s: s + _CHUNK]
+        for k, j in enumerate(_RIGID_ORDER):
+            out[k, s: s + _CHUNK] = Fs[:, j]
     return out
 
 
 def _rigid_views(T):
     """(N, 4, 4) -> a list of 12 strided rows (no copy), in the block order."""
     F = T.reshape(-1, 16).T
-    return [F[i] for i in (0, 1, 2, 4, 5, 6, 8, 9, 10, 3, 7, 11)]
+    return [F[i] for i in _RIGID_ORDER]
 
 
 def _rot_views(R):
@@ -123,12 +135,24 @@ def _rot_views(R):
 
 
 def _rigid_unpack(S, shape=None):
-    N = S.shape[1]
-    out = np.zeros((N, 4, 4))
-    out[:, :3, :3] = S[:9].T.reshape(N, 3, 3)
-    out[:, :3, 3] = S[9:].T
-    out[:, 3, 3] = 1.0
+    out = np.empty((S.shape[1], 4, 4))
+    _rigid_store(S, out)
     return out
+
+
+def _rigid_store(S, out):
+    """(12, N) block -> the (N, 4, 4) C-contiguous ``out``, bottom rows included."""
+    n = out.shape[0]
+    fout = out.reshape(n, 16)
+    c = max(1, min(n, _CHUNK))
+    buf = np.empty((16, c))  # the chunk in memory order, then one transpose
+    buf[12:15] = 0.0
+    buf[15] = 1.0
+    for s in range(0, n, c):
+        m = min(c, n - s)
+        buf[:12, :m].reshape(3, 4, m)[:, :3] = S[:9, s: s + m].reshape(3, 3, m)
+        buf[3:12:4, :m] = S[9:, s: s + m]
+        fout[s: s + m] = buf[:, :m].T
 
 
 # ----------------------------------------------------------------------------- chunks
@@ -575,7 +599,12 @@ class _MatrixGroup:
         unpack = cls._unpack if out_shape == cls.point_shape else _unpack_tangent
         for s in range(0, max(n, 1), _CHUNK):
             blocks = [p(f[s: s + _CHUNK]) for p, f in zip(packers, flat, strict=True)]
-            out[s: s + _CHUNK] = unpack(kernel(*blocks), out_shape)
+            res = kernel(*blocks)
+            o = out[s: s + _CHUNK]
+            if unpack is _rigid_unpack:  # straight into the output, no temporary
+                _rigid_store(res, o)
+            else:
+                o[...] = unpack(res, out_shape)
         return out.reshape(lead + out_shape)
 
     @classmethod
@@ -627,8 +656,8 @@ def _pack_tangent(x):
     return x.T
 
 
-# Entries of a flattened element in the block order: R row-major, then t.
-_ORDER = {(4, 4): (0, 1, 2, 4, 5, 6, 8, 9, 10, 3, 7, 11), (3, 3): tuple(range(9))}
+# Entries of a flattened element in the block order.
+_ORDER = {(4, 4): _RIGID_ORDER, (3, 3): tuple(range(9))}
 
 
 def _map_rows(write, x, in_shape, out_shape, pack, block):
@@ -645,7 +674,7 @@ def _map_rows(write, x, in_shape, out_shape, pack, block):
     flat = x.reshape(-1, int(np.prod(in_shape)))
     n = flat.shape[0]
     out = np.empty((n,) + out_shape)
-    fout = out.reshape(n, -1)
+    fout = out.reshape(n, int(np.prod(out_shape)))
     cols_in = _ORDER.get(in_shape, range(flat.shape[1]))
     cols_out = _ORDER.get(out_shape, range(fout.shape[1]))
     rigid = out_shape == (4, 4)
