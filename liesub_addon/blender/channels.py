@@ -56,6 +56,11 @@ _CLOSE_ANGLE = 1e-4      # tolerance of "the last key repeats the first pose"
 _CLOSE_REL = 1e-4
 # Blender clamps an infinite value set through RNA to the largest float32: treat as infinite.
 _FLT_MAX = float(np.finfo(np.float32).max)
+# Keys closer than 0.01 frame are one key to Blender: FCurve.update() merges them (the later
+# one wins) and a key inserted that close replaces the other. Keys at least this far apart
+# (0.01 with a margin) are safe from both, and FCurve.evaluate returns a key's own value at
+# its frame, so reading takes the key values directly instead of evaluating.
+_KEY_GAP = 0.02
 
 _KEY_PROPS = bpy.types.Keyframe.bl_rna.properties
 _LINEAR = _KEY_PROPS["interpolation"].enum_items["LINEAR"].value
@@ -247,13 +252,16 @@ def _check_editable(item, label, action=None):
             raise ChannelError(label, f"its action '{action.name}' is not editable")
 
 
+
+
 # ---------------------------------------------------------------------------- reading
 
 
-def _channel_table(item):
+def _channel_table(item, mode=None):
     """[(kind, component, data_path, index)] of the transform channels in the item's mode."""
     _, prefix, _ = _paths(item)
-    mode = item.rotation_mode
+    if mode is None:
+        mode = item.rotation_mode
     rot = _rotation_path(mode)
     table = [("location", i, prefix + "location", i) for i in range(3)]
     table += [("rotation", i, prefix + rot, i) for i in range(conv.rotation_size(mode))]
@@ -261,34 +269,88 @@ def _channel_table(item):
     return table
 
 
-def _static_value(item, kind, component):
-    if kind == "location":
-        return float(item.location[component])
-    if kind == "scale":
-        return float(item.scale[component])
-    return float(getattr(item, _rotation_path(item.rotation_mode))[component])
-
-
 def _finite(x) -> np.ndarray:
     return np.isfinite(x) & (np.abs(x) < _FLT_MAX)
 
 
-def _key_arrays(fc):
+def _all_finite(x) -> bool:
+    """True when every value is finite and below float32's largest value (NaN fails too)."""
+    return x.size == 0 or bool(np.abs(x).max() < _FLT_MAX)
+
+
+class _Curve:
+    """One transform F-curve as read: its keys (k, 2) and what its modifiers do."""
+
+    __slots__ = ("fcurve", "co", "cycles", "other_modifiers", "aligned", "_shape")
+
+    def __init__(self, fcurve, co, cycles, other_modifiers):
+        self.fcurve = fcurve
+        self.co = co
+        self.cycles = cycles
+        self.other_modifiers = other_modifiers
+        self.aligned = False     # its key times are exactly the item's key times
+        self._shape = None
+
+    def shape(self):
+        """(handle_left values, handle_right values, interpolation) of the keys, read once."""
+        if self._shape is None:
+            kp = self.fcurve.keyframe_points
+            k = len(self.co)
+            ipo = np.empty(k, dtype=np.int32)
+            kp.foreach_get("interpolation", ipo)
+            if np.any(ipo == _INTERP_BEZIER):
+                hl = np.empty(2 * k)
+                kp.foreach_get("handle_left", hl)
+                hr = np.empty(2 * k)
+                kp.foreach_get("handle_right", hr)
+                hl, hr = hl[1::2], hr[1::2]
+            else:                # handles play no part without Bezier segments
+                hl = hr = self.co[:, 1]
+            self._shape = (hl, hr, ipo)
+        return self._shape
+
+
+def _find_fcurves(fcurves, table):
+    """{(data_path, index): F-curve} for the channels of ``table`` present in ``fcurves``."""
+    if fcurves is None:
+        return {}
+    found = {}
+    if len(fcurves) <= 2 * len(table):
+        keys = {(path, index) for _, _, path, index in table}
+        for fc in fcurves:
+            key = (fc.data_path, fc.array_index)
+            if key in keys:
+                found[key] = fc
+        return found
+    # Many F-curves (an armature's action): Blender's own search, not a Python loop.
+    find = fcurves.find
+    for _, _, path, index in table:
+        fc = find(path, index=index)
+        if fc is not None:
+            found[(path, index)] = fc
+    return found
+
+
+def _read_curve(fc):
+    """A :class:`_Curve`, or None for a muted F-curve or one without keys."""
+    if fc.mute:
+        return None
     kp = fc.keyframe_points
     k = len(kp)
+    if k == 0:
+        return None
     co = np.empty(2 * k)
     kp.foreach_get("co", co)
-    hl = np.empty(2 * k)
-    kp.foreach_get("handle_left", hl)
-    hr = np.empty(2 * k)
-    kp.foreach_get("handle_right", hr)
-    ipo = np.empty(k, dtype=np.int32)
-    kp.foreach_get("interpolation", ipo)
-    return co.reshape(k, 2), hl.reshape(k, 2), hr.reshape(k, 2), ipo
-
-
-def _has_cycles(fc) -> bool:
-    return any(m.type == "CYCLES" and not m.mute for m in fc.modifiers)
+    cycles = other = False
+    mods = fc.modifiers
+    if len(mods):
+        for m in mods:
+            if not m.mute:
+                if m.type == "CYCLES":
+                    cycles = True
+                else:
+                    other = True
+    return _Curve(fc, co.reshape(k, 2), cycles, other)
 
 
 def _channel_bounds(curve, t0: np.ndarray, t1: np.ndarray):
@@ -298,11 +360,14 @@ def _channel_bounds(curve, t0: np.ndarray, t1: np.ndarray):
     CONSTANT). Infinite where no such bound is known (easing interpolations, modifiers
     other than Cycles, extrapolation or cycling outside the key range).
     """
-    co, hl, hr, ipo = curve["keys"]
+    n = len(t0)
+    if curve.other_modifiers:
+        return np.full(n, -np.inf), np.full(n, np.inf)
+    co = curve.co
+    hl, hr, ipo = curve.shape()
     kt = co[:, 0]
     mid = 0.5 * (t0 + t1)
     seg = np.searchsorted(kt, mid) - 1
-    n = len(mid)
     lo = np.full(n, -np.inf)
     hi = np.full(n, np.inf)
     inside = (seg >= 0) & (seg < len(kt) - 1)
@@ -310,25 +375,67 @@ def _channel_bounds(curve, t0: np.ndarray, t1: np.ndarray):
     if len(kt) >= 2:
         a = co[s, 1]
         b = co[s + 1, 1]
-        simple = np.isin(ipo[s], (_LINEAR, _INTERP_CONSTANT))
-        bez = ipo[s] == _INTERP_BEZIER
+        ip = ipo[s]
+        bez = ip == _INTERP_BEZIER
+        simple = (ip == _LINEAR) | (ip == _INTERP_CONSTANT)
         v_lo = np.minimum(a, b)
         v_hi = np.maximum(a, b)
-        b_lo = np.minimum(v_lo, np.minimum(hr[s, 1], hl[s + 1, 1]))
-        b_hi = np.maximum(v_hi, np.maximum(hr[s, 1], hl[s + 1, 1]))
+        b_lo = np.minimum(v_lo, np.minimum(hr[s], hl[s + 1]))
+        b_hi = np.maximum(v_hi, np.maximum(hr[s], hl[s + 1]))
         ok = inside & (simple | bez)
         lo = np.where(ok, np.where(bez, b_lo, v_lo), lo)
         hi = np.where(ok, np.where(bez, b_hi, v_hi), hi)
     # Outside the key range: constant extrapolation without Cycles holds the end value.
-    if not curve["cycles"] and curve["extrapolation"] == "CONSTANT":
+    if not curve.cycles and curve.fcurve.extrapolation == "CONSTANT":
         before = mid < kt[0]
         after = mid > kt[-1]
         lo = np.where(before, co[0, 1], np.where(after, co[-1, 1], lo))
         hi = np.where(before, co[0, 1], np.where(after, co[-1, 1], hi))
-    if curve["other_modifiers"]:
-        lo[:] = -np.inf
-        hi[:] = np.inf
     return lo, hi
+
+
+def _aligned_bounds(curves):
+    """:func:`_channel_bounds` of F-curves keyed at exactly the item's key times, at once.
+
+    Every interval is then one key segment of every curve; returns (k, c) arrays. The
+    interpolation and handles are read straight into stacked arrays (handles only when a
+    segment is Bezier: the other interpolations do not use them).
+    """
+    c = len(curves)
+    k = len(curves[0].co)
+    kps = [cur.fcurve.keyframe_points for cur in curves]
+    ipo = np.empty((c, k), dtype=np.int32)
+    for row, kp in zip(ipo, kps, strict=True):
+        kp.foreach_get("interpolation", row)
+    ip = ipo[:, :-1]
+    # Control values of each segment: its two keys and, when Bezier, the two handles
+    # between them (else the first key again, which does not change the hull).
+    ctrl = np.empty((4, c, k - 1))
+    v = np.array([cur.co[:, 1] for cur in curves])
+    ctrl[0] = v[:, :-1]
+    ctrl[1] = v[:, 1:]
+    bez = ip == _INTERP_BEZIER
+    if bez.any():
+        hl = np.empty((c, 2 * k))
+        hr = np.empty((c, 2 * k))
+        for r, kp in enumerate(kps):
+            kp.foreach_get("handle_left", hl[r])
+            kp.foreach_get("handle_right", hr[r])
+        ctrl[2] = np.where(bez, hr[:, 1:-2:2], ctrl[0])   # right handle of the first key
+        ctrl[3] = np.where(bez, hl[:, 3::2], ctrl[0])     # left handle of the last key
+    else:
+        ctrl[2:] = ctrl[0]
+    lo = ctrl.min(axis=0)
+    hi = ctrl.max(axis=0)
+    ok = bez | (ip == _LINEAR) | (ip == _INTERP_CONSTANT)
+    if not ok.all():
+        lo[~ok] = -np.inf
+        hi[~ok] = np.inf
+    for r, cur in enumerate(curves):
+        if cur.other_modifiers:
+            lo[r] = -np.inf
+            hi[r] = np.inf
+    return lo.T, hi.T
 
 
 def _interval_bounds(mode, lo, hi, start):
@@ -337,6 +444,9 @@ def _interval_bounds(mode, lo, hi, start):
     ``lo``, ``hi`` (k, c) per rotation component; ``start`` (k, c) the values at the
     interval starts. Returns (k,) radians (inf when unknown or not provably below pi).
     """
+    if mode not in ("QUATERNION", "AXIS_ANGLE"):
+        # Euler: the rotation angle is at most the sum of the axis angle changes.
+        return (hi - lo).sum(axis=1)
     with np.errstate(invalid="ignore"):
         if mode == "QUATERNION":
             # The played quaternion stays in the box; its angle to start's quaternion is
@@ -346,17 +456,15 @@ def _interval_bounds(mode, lo, hi, start):
             cos_half = d / (np.linalg.norm(start, axis=1) * big)
             bound = 2.0 * np.arccos(np.clip(cos_half, -1.0, 1.0))
             return np.where(np.isfinite(d) & (cos_half > 0), bound, np.inf)
-        if mode == "AXIS_ANGLE":
-            d_angle = hi[:, 0] - lo[:, 0]
-            a0 = start[:, 1:]
-            d = np.minimum(a0 * lo[:, 1:], a0 * hi[:, 1:]).sum(axis=1)
-            big = np.sqrt(np.maximum(lo[:, 1:] ** 2, hi[:, 1:] ** 2).sum(axis=1))
-            cos_phi = d / (np.linalg.norm(a0, axis=1) * big)
-            phi = np.arccos(np.clip(cos_phi, -1.0, 1.0))
-            # d(R(a, n0), R(b, n)) <= |a - b| + 2 angle(n0, n) (bi-invariant metric).
-            return np.where(np.isfinite(d) & (cos_phi > 0), d_angle + 2.0 * phi, np.inf)
-        # Euler: the rotation angle is at most the sum of the axis angle changes.
-        return (hi - lo).sum(axis=1)
+        # Axis-angle.
+        d_angle = hi[:, 0] - lo[:, 0]
+        a0 = start[:, 1:]
+        d = np.minimum(a0 * lo[:, 1:], a0 * hi[:, 1:]).sum(axis=1)
+        big = np.sqrt(np.maximum(lo[:, 1:] ** 2, hi[:, 1:] ** 2).sum(axis=1))
+        cos_phi = d / (np.linalg.norm(a0, axis=1) * big)
+        phi = np.arccos(np.clip(cos_phi, -1.0, 1.0))
+        # d(R(a, n0), R(b, n)) <= |a - b| + 2 angle(n0, n) (bi-invariant metric).
+        return np.where(np.isfinite(d) & (cos_phi > 0), d_angle + 2.0 * phi, np.inf)
 
 
 def _evaluate(curves, table, static, times):
@@ -364,13 +472,34 @@ def _evaluate(curves, table, static, times):
     out = np.empty((len(times), len(table)))
     tl = [float(t) for t in times]
     for col, (kind, comp, _, _) in enumerate(table):
-        fc = curves.get((kind, comp))
-        if fc is None:
+        c = curves.get((kind, comp))
+        if c is None:
             out[:, col] = static[(kind, comp)]
         else:
-            ev = fc["fcurve"].evaluate
+            ev = c.fcurve.evaluate
             out[:, col] = [ev(t) for t in tl]
     return out
+
+
+def _key_values(curve, times, out):
+    """Write the F-curve's values at ``times`` into ``out`` (len(times),).
+
+    Where ``times`` hits one of the curve's own keys (and no modifier other than Cycles
+    changes values: Cycles acts only outside the key range) that is the key's value, which
+    is exactly what ``FCurve.evaluate`` returns there; every other time is evaluated.
+    """
+    co = curve.co
+    kt = co[:, 0]
+    if curve.other_modifiers or (len(kt) > 1 and not np.all(np.diff(kt) > _KEY_GAP)):
+        hit = np.zeros(len(times), dtype=bool)
+    else:
+        pos = np.minimum(np.searchsorted(kt, times), len(kt) - 1)
+        hit = kt[pos] == times
+        out[hit] = co[pos[hit], 1]
+    miss = np.flatnonzero(~hit)
+    if miss.size:
+        ev = curve.fcurve.evaluate
+        out[miss] = [ev(t) for t in times[miss].tolist()]
 
 
 def _values_to_rigid(values, mode):
@@ -391,9 +520,11 @@ def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
     """Read the keyed transform channels of an object or pose bone.
 
     Key times are the union of the keyframe times of the transform F-curves (location,
-    rotation in the item's rotation mode, scale); each channel is evaluated there with
-    ``FCurve.evaluate`` (F-modifiers included); a channel without keys contributes its
-    property value. Muted F-curves count as unkeyed.
+    rotation in the item's rotation mode, scale); each channel's values there are what
+    ``FCurve.evaluate`` gives (F-modifiers included): a key's own value where a curve has
+    a key at that time and no modifier other than Cycles (which acts only outside the key
+    range) changes values, ``FCurve.evaluate`` everywhere else; a channel without keys
+    contributes its property value. Muted F-curves count as unkeyed.
 
     Cyclic (``cyclic="AUTO"``): a Cycles modifier on any transform F-curve, or an action
     marked cyclic with a manual frame range. ``"ON"`` / ``"OFF"`` force it. When cyclic and
@@ -420,73 +551,99 @@ def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
     if cyclic not in ("AUTO", "ON", "OFF"):
         raise ValueError(f"cyclic must be 'AUTO', 'ON' or 'OFF', not {cyclic!r}")
     label = item_label(item)
-    id_data, _, _ = _paths(item)
+    id_data = item.id_data
     ad = id_data.animation_data
     action = ad.action if ad is not None else None
     _check_editable(item, label, action)
     mode = item.rotation_mode
-    table = _channel_table(item)
-    static = {(kind, comp): _static_value(item, kind, comp) for kind, comp, _, _ in table}
-    for key, v in static.items():
-        if not _finite(v):
-            raise ChannelError(label, f"{key[0]}[{key[1]}] is not a finite number")
+    table = _channel_table(item, mode)
+    nr = conv.rotation_size(mode)
+    static_values = item.location[:] + getattr(item, _rotation_path(mode))[:] + item.scale[:]
+    if not all(-_FLT_MAX < v < _FLT_MAX for v in static_values):
+        bad = next(i for i, v in enumerate(static_values) if not -_FLT_MAX < v < _FLT_MAX)
+        kind, comp, _, _ = table[bad]
+        raise ChannelError(label, f"{kind}[{comp}] is not a finite number")
+    static = {(kind, comp): v for (kind, comp, _, _), v in zip(table, static_values,
+                                                              strict=True)}
 
-    fcurves = item_fcurves(id_data)
-    by_path = {}
-    if fcurves is not None:
-        for fc in fcurves:
-            by_path[(fc.data_path, fc.array_index)] = fc
+    found = _find_fcurves(item_fcurves(id_data) if action is not None else None, table)
     curves = {}
-    for kind, comp, path, index in table:
-        fc = by_path.get((path, index))
-        if fc is None or fc.mute or len(fc.keyframe_points) == 0:
-            continue
-        keys = _key_arrays(fc)
-        if not np.all(_finite(keys[0])):
-            bad = keys[0][~np.all(_finite(keys[0]), axis=1)][0]
-            raise ChannelError(
-                label, f"the F-curve {path}[{index}] has a key that is not finite "
-                f"(frame {bad[0]}, value {bad[1]})")
-        curves[(kind, comp)] = {
-            "fcurve": fc,
-            "keys": keys,
-            "cycles": _has_cycles(fc),
-            "other_modifiers": any(
-                m.type != "CYCLES" and not m.mute for m in fc.modifiers),
-            "extrapolation": fc.extrapolation,
-        }
+    cols = []
+    for col, (kind, comp, path, index) in enumerate(table):
+        fc = found.get((path, index))
+        c = None if fc is None else _read_curve(fc)
+        if c is not None:
+            curves[(kind, comp)] = c
+            cols.append(col)
     keyed = {
         "location": tuple(("location", i) in curves for i in range(3)),
-        "rotation": tuple(("rotation", i) in curves for i in range(conv.rotation_size(mode))),
+        "rotation": tuple(("rotation", i) in curves for i in range(nr)),
         "scale": tuple(("scale", i) in curves for i in range(3)),
     }
-    if curves:
-        all_t = np.sort(np.concatenate([c["keys"][0][:, 0] for c in curves.values()]))
-        keep = np.concatenate([[True], np.diff(all_t) > _TIME_EPS])
-        times = all_t[keep]
+    read = list(curves.values())
+    times = None
+    gap = 0.0                  # smallest key spacing when every curve has the item's times
+    if read:
+        all_co = np.concatenate([c.co for c in read]) if len(read) > 1 else read[0].co
+        if not _all_finite(all_co):
+            for col, c in zip(cols, read, strict=True):
+                bad = ~np.all(_finite(c.co), axis=1)
+                if np.any(bad):
+                    _, _, path, index = table[col]
+                    frame, value = c.co[bad][0]
+                    raise ChannelError(
+                        label, f"the F-curve {path}[{index}] has a key that is not finite "
+                        f"(frame {frame}, value {value})")
+        k0 = len(read[0].co)
+        if k0 > 1 and len(all_co) == k0 * len(read):
+            # The usual case: every curve keyed at the same, well separated frames.
+            kt = all_co[:, 0].reshape(len(read), k0)
+            first = kt[0]
+            gap = float(np.diff(first).min())
+            if gap > _TIME_EPS and (len(read) == 1 or bool((kt == first).all())):
+                times = first.copy()
+                for c in read:
+                    c.aligned = True
+            else:
+                gap = 0.0
+        if times is None:
+            all_t = np.sort(all_co[:, 0])
+            keep = np.concatenate([[True], np.diff(all_t) > _TIME_EPS])
+            times = all_t[keep]
+            for c in read:
+                c.aligned = len(c.co) == len(times) and np.array_equal(c.co[:, 0], times)
     else:
         times = np.zeros(0)
-    if len(times) < 2:
-        what = "no keys" if len(times) == 0 else "only one key"
+    n = len(times)
+    if n < 2:
+        what = "no keys" if n == 0 else "only one key"
         raise ChannelError(label, f"has {what} on its transform channels; at least two "
                            "are needed", too_few_keys=True)
 
-    values = _evaluate(curves, table, static, times)
+    values = np.empty((n, len(table)))
+    values[:] = static_values
+    if gap > _KEY_GAP and not any(c.other_modifiers for c in read):
+        values[:, cols] = all_co[:, 1].reshape(len(read), n).T
+    else:
+        for col, c in zip(cols, read, strict=True):
+            _key_values(c, times, values[:, col])
     _check_values(label, table, values, times, mode)
     poses, scales, rot_values = _values_to_rigid(values, mode)
 
     # Cyclic detection and the closing key.
+    frame_range_cyclic = None
     if cyclic == "AUTO":
-        is_cyclic = any(c["cycles"] for c in curves.values()) or bool(
-            action is not None and action.use_cyclic and action.use_frame_range)
+        is_cyclic = any(c.cycles for c in read)
+        if not is_cyclic and action is not None:
+            frame_range_cyclic = bool(action.use_cyclic and action.use_frame_range)
+            is_cyclic = frame_range_cyclic
     else:
         is_cyclic = cyclic == "ON"
     period = None
-    n_raw = len(times)
     closing_dropped = False
     if is_cyclic:
         if _same_pose(poses[0], poses[-1], scales[0], scales[-1]):
-            if n_raw > 2:
+            if n > 2:
                 period = float(times[-1] - times[0])
                 closing_dropped = True
             else:
@@ -495,8 +652,10 @@ def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
                 is_cyclic = False
         else:
             span = float(times[-1] - times[0])
-            period = span * n_raw / (n_raw - 1)
-            if action is not None and action.use_cyclic and action.use_frame_range:
+            period = span * n / (n - 1)
+            if frame_range_cyclic is None and action is not None:
+                frame_range_cyclic = bool(action.use_cyclic and action.use_frame_range)
+            if frame_range_cyclic:
                 rng = float(action.frame_end - action.frame_start)
                 if rng > span + _TIME_EPS:
                     period = rng
@@ -526,20 +685,18 @@ def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
 
 
 def _check_values(label, table, values, times, mode):
-    bad = ~_finite(values)
-    if np.any(bad):
-        r, c = np.argwhere(bad)[0]
+    if not _all_finite(values):
+        r, c = np.argwhere(~_finite(values))[0]
         kind, comp, path, index = table[c]
         raise ChannelError(label, f"{path}[{index}] is not finite at frame {times[r]:g}")
-    for col, (kind, comp, _, _) in enumerate(table):
-        if kind == "scale":
-            nonpos = values[:, col] <= 0
-            if np.any(nonpos):
-                r = int(np.argmax(nonpos))
-                axis = "XYZ"[comp]
-                raise ChannelError(
-                    label, f"scale {axis} is {values[r, col]:g} at frame {times[r]:g}; "
-                    "scale must be positive")
+    scale = values[:, -3:]
+    if scale.min() <= 0:
+        nonpos = scale <= 0
+        comp = int(np.argmax(nonpos.any(axis=0)))
+        r = int(np.argmax(nonpos[:, comp]))
+        raise ChannelError(
+            label, f"scale {'XYZ'[comp]} is {scale[r, comp]:g} at frame {times[r]:g}; "
+            "scale must be positive")
     if mode == "QUATERNION":
         q = values[:, 3:7]
         zero = np.linalg.norm(q, axis=1) == 0
@@ -556,20 +713,37 @@ def _same_pose(p0, p1, s0, s1) -> bool:
     return bool(ang < _CLOSE_ANGLE and dloc <= _CLOSE_REL * size and dscale < _CLOSE_REL)
 
 
+def _rotation_bounds(curves, static, times, nr):
+    """(lo, hi) (k, nr): bounds of each rotation channel on each key interval."""
+    rot = [curves.get(("rotation", comp)) for comp in range(nr)]
+    if all(c is not None and c.aligned for c in rot):
+        return _aligned_bounds(rot)
+    t0, t1 = times[:-1], times[1:]
+    k = len(t0)
+    lo = np.empty((k, nr))
+    hi = np.empty((k, nr))
+    aligned = []
+    for comp in range(nr):
+        c = curves.get(("rotation", comp))
+        if c is None:
+            lo[:, comp] = hi[:, comp] = static[("rotation", comp)]
+        elif c.aligned:
+            aligned.append(comp)
+        else:
+            lo[:, comp], hi[:, comp] = _channel_bounds(c, t0, t1)
+    if aligned:
+        lo[:, aligned], hi[:, aligned] = _aligned_bounds(
+            [curves[("rotation", comp)] for comp in aligned])
+    return lo, hi
+
+
 def _segment_samples(label, curves, table, static, times, values, poses, mode, closed_extra):
     """Poses sampled along the played motion of each key interval, or None (see read_item)."""
     nr = conv.rotation_size(mode)
     rot_cols = slice(3, 3 + nr)
     t0, t1 = times[:-1], times[1:]
     k = len(t0)
-    lo = np.empty((k, nr))
-    hi = np.empty((k, nr))
-    for comp in range(nr):
-        c = curves.get(("rotation", comp))
-        if c is None:
-            lo[:, comp] = hi[:, comp] = static[("rotation", comp)]
-        else:
-            lo[:, comp], hi[:, comp] = _channel_bounds(c, t0, t1)
+    lo, hi = _rotation_bounds(curves, static, times, nr)
     bound = _interval_bounds(mode, lo, hi, values[:-1, rot_cols])
     need = bound >= _SAFE_ANGLE
     extra_need = False
@@ -641,39 +815,138 @@ def _rotation_reference(keys: ItemKeys):
     return np.array(getattr(keys.item, _rotation_path(keys.rotation_mode))[:], dtype=np.float64)
 
 
-def _plan(keys: ItemKeys, times, poses, scales):
-    """Everything to write for one item: [(data_path, index, values)] (no data changed)."""
-    times, poses, scales = _check_output(keys.label, times, poses, scales)
+def _euler_axes(order: str):
+    return tuple("XYZ".index(a) for a in order)
+
+
+def _continuous_rotations(mode, matrices, starts):
+    """``conv.matrix_to_rotation(R, mode, start)`` for every (R, start), vectorized.
+
+    The sequences are converted as one: quaternion signs and Euler angles are then
+    continuous across the joins too, and each sequence is moved back to its own start.
+    Quaternions: the whole sequence's sign is chosen again (signs are exact). Euler: the
+    first triple is ``matrix_to_euler(R_0, reference=start)`` (what the one-sequence
+    conversion starts with); the rest follows by the sequence's own steps, with the middle
+    angle's steps negated when the joined conversion took the other one of the two Euler
+    solutions ``(a + pi, pi - b, c + pi)``. A sequence that starts in gimbal lock, and
+    axis-angle, are converted one by one.
+    """
+    if len(matrices) == 1 or mode == "AXIS_ANGLE":
+        return [conv.matrix_to_rotation(r, mode, start=s)
+                for r, s in zip(matrices, starts, strict=True)]
+    lens = np.array([len(r) for r in matrices])
+    first = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    rs = np.concatenate(matrices)
+    ref = np.stack(starts)
+    if mode == "QUATERNION":
+        q = conv.matrix_to_quaternion(rs)
+        x = conv.quaternion_continuous(q)
+        kept = np.all(x[first] == q[first], axis=1)          # joined sign of each first q
+        flip = np.sum(q[first] * ref, axis=1) < 0            # own sign choice, as one call
+        factor = np.where(kept != flip, 1.0, -1.0)
+        out = x * np.repeat(factor, lens)[:, None]
+        return np.split(out, first[1:])
+    i, j, _ = _euler_axes(mode)
+    x = conv.euler_continuous(rs, mode)
+    r0 = rs[first]
+    y0 = conv.matrix_to_euler(r0, mode, reference=ref)
+    x0 = x[first]
+    other = np.abs((x0[:, i] - y0[:, i] + np.pi) % (2 * np.pi) - np.pi) > 0.5 * np.pi
+    steer = np.ones((len(lens), 3))
+    steer[other, j] = -1.0
+    out = np.repeat(y0, lens, axis=0) + (x - np.repeat(x0, lens, axis=0)) * np.repeat(
+        steer, lens, axis=0)
+    result = np.split(out, first[1:])
+    # Gimbal lock at a sequence's first matrix: its first angles depend on the start.
+    locked = np.hypot(r0[:, i, i], r0[:, j, i]) < 1e-6
+    for s in np.flatnonzero(locked):
+        result[s] = conv.matrix_to_rotation(matrices[s], mode, start=starts[s])
+    return result
+
+
+class _Plan:
+    """What to write for one item: key times and, per keyed channel, (data path, index)."""
+
+    __slots__ = ("keys", "times", "channels", "co", "group")
+
+    def __init__(self, keys, times, channels_, co, group):
+        self.keys = keys
+        self.times = times
+        self.channels = channels_   # [(data_path, index)]
+        self.co = co                # (len(channels), m, 2) float32: (frame, value) per key
+        self.group = group
+
+
+def _make_plan(keys: ItemKeys, times, poses, scales, rot) -> _Plan:
     mode = keys.rotation_mode
-    rot = conv.matrix_to_rotation(poses[:, :3, :3], mode, start=_rotation_reference(keys))
-    columns = {"location": poses[:, :3, 3], "rotation": rot, "scale": scales}
     _, prefix, group = _paths(keys.item)
     paths = {"location": prefix + "location", "rotation": prefix + _rotation_path(mode),
              "scale": prefix + "scale"}
-    plan = []
+    chans, cols = [], []
+    base = {"location": 0, "rotation": 3, "scale": 3 + rot.shape[1]}
     for kind in ("location", "rotation", "scale"):
         for comp, is_keyed in enumerate(keys.keyed.get(kind, ())):
             if is_keyed:
-                plan.append((paths[kind], comp, columns[kind][:, comp]))
+                chans.append((paths[kind], comp))
+                cols.append(base[kind] + comp)
+    co = np.empty((len(chans), len(times), 2), dtype=np.float32)
+    if chans:
+        values = np.concatenate([poses[:, :3, 3], rot, scales], axis=1)
+        co[:, :, 0] = times
+        co[:, :, 1] = values[:, cols].T
+    return _Plan(keys, times, chans, co, group)
+
+
+def _plan_one(keys: ItemKeys, times, poses, scales) -> _Plan:
+    """Check and convert one item's output (no data changed)."""
+    times, poses, scales = _check_output(keys.label, times, poses, scales)
+    rot = conv.matrix_to_rotation(poses[:, :3, :3], keys.rotation_mode,
+                                  start=_rotation_reference(keys))
+    plan = _make_plan(keys, times, poses, scales, rot)
     if not np.all(np.isfinite(rot)):
         raise ChannelError(keys.label, "refined rotation is not finite")
-    return times, plan, group
+    return plan
 
 
-def _write_fcurve(fc, times, values):
-    n = len(times)
-    kp = fc.keyframe_points
-    kp.clear()
-    kp.add(n)
-    co = np.empty((n, 2))
-    co[:, 0] = times
-    co[:, 1] = values
-    kp.foreach_set("co", co.ravel())
-    kp.foreach_set("interpolation", np.full(n, _LINEAR, dtype=np.int32))
-    kp.foreach_set("handle_left_type", np.full(n, _AUTO_CLAMPED, dtype=np.int32))
-    kp.foreach_set("handle_right_type", np.full(n, _AUTO_CLAMPED, dtype=np.int32))
-    fc.update()
-    return n
+def _plan_all(entries) -> list:
+    """:func:`_plan_one` of every (keys, times, poses, scales) entry, vectorized across items.
+
+    The checks run on all items at once; when one fails, the items are checked again one by
+    one, so the error is the first item's first problem, as with :func:`_plan_one`.
+    """
+    arrays = []
+    for keys, times, poses, scales in entries:
+        t = np.asarray(times, dtype=np.float64)
+        p = np.asarray(poses, dtype=np.float64)
+        s = np.asarray(scales, dtype=np.float64)
+        m = len(t)
+        if t.ndim != 1 or m == 0 or p.shape != (m, 4, 4) or s.shape != (m, 3):
+            return [_plan_one(*e) for e in entries]
+        arrays.append((keys, t, p, s))
+    if not arrays:
+        return []
+    t_all = np.concatenate([a[1] for a in arrays])
+    p_all = np.concatenate([a[2] for a in arrays])
+    s_all = np.concatenate([a[3] for a in arrays])
+    lens = [len(a[1]) for a in arrays]
+    steps = np.diff(t_all)
+    steps[np.cumsum(lens)[:-1] - 1] = 1.0        # the joins between items
+    if not (np.isfinite(t_all).all() and np.isfinite(p_all).all() and np.isfinite(s_all).all()
+            and (steps > 0).all() and (s_all > 0).all()):
+        return [_plan_one(*e) for e in entries]
+    by_mode: dict = {}
+    for idx, entry in enumerate(arrays):
+        by_mode.setdefault(entry[0].rotation_mode, []).append(idx)
+    rots = [None] * len(arrays)
+    for mode, idxs in by_mode.items():
+        got = _continuous_rotations(mode, [arrays[i][2][:, :3, :3] for i in idxs],
+                                    [_rotation_reference(arrays[i][0]) for i in idxs])
+        for i, r in zip(idxs, got, strict=True):
+            rots[i] = r
+    if not all(np.isfinite(r).all() for r in rots):
+        return [_plan_one(*e) for e in entries]
+    return [_make_plan(keys, t, p, s, r) for (keys, t, p, s), r in zip(arrays, rots,
+                                                                       strict=True)]
 
 
 def _backup(action, backups):
@@ -686,6 +959,54 @@ def _backup(action, backups):
     if backups is not None:
         backups[key] = copy
     return copy
+
+
+def _write_plans(plans, keep_original, backups) -> int:
+    """Write checked plans: per F-curve clear, add, two foreach_set and update()."""
+    targets: dict = {}          # id_data pointer -> (fcurves, channelbag, {(path, index): fc})
+    ipo: dict = {}              # key count -> LINEAR interpolation array
+    written = 0
+    for plan in plans:
+        if not plan.channels:
+            continue
+        id_data = plan.keys.item.id_data
+        ad = id_data.animation_data
+        if keep_original and ad is not None and ad.action is not None:
+            _backup(ad.action, backups)
+        tid = id_data.as_pointer()
+        target = targets.get(tid)
+        if target is None:
+            fcurves, bag = _ensure_fcurve_collection(id_data)
+            target = (fcurves, bag, {(fc.data_path, fc.array_index): fc for fc in fcurves})
+            targets[tid] = target
+        fcurves, bag, by_path = target
+        m = len(plan.times)
+        lin = ipo.get(m)
+        if lin is None:
+            lin = ipo[m] = np.full(m, _LINEAR, dtype=np.int32)
+        # Keys closer than 0.01 frame would be merged by FCurve.update(): then it is not
+        # called (the keys are sorted already) and the handles are put on the keys.
+        close = m > 1 and float(np.diff(plan.co[0, :, 0]).min()) < _KEY_GAP
+        for (path, index), co in zip(plan.channels, plan.co, strict=True):
+            fc = by_path.get((path, index))
+            if fc is None:
+                fc = by_path[(path, index)] = _new_fcurve(fcurves, bag, path, index, plan.group)
+            # keyframe_points.add gives AUTO_CLAMPED handles (whatever the preferences say)
+            # and tags the animation for re-evaluation; update() places the handles, which
+            # LINEAR playback does not use but the editors and a later switch to Bezier do.
+            kp = fc.keyframe_points
+            kp.clear()
+            kp.add(m)
+            flat = co.reshape(-1)
+            kp.foreach_set("co", flat)
+            kp.foreach_set("interpolation", lin)
+            if close:
+                kp.foreach_set("handle_left", flat)
+                kp.foreach_set("handle_right", flat)
+            else:
+                fc.update()
+            written += m
+    return written
 
 
 def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
@@ -709,33 +1030,20 @@ def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
     """
     ad = keys.item.id_data.animation_data
     _check_editable(keys.item, keys.label, ad.action if ad is not None else None)
-    times, plan, group = _plan(keys, times, poses, scales)
-    if not plan:
-        return 0
-    id_data = keys.item.id_data
-    if keep_original and ad is not None and ad.action is not None:
-        _backup(ad.action, backups)
-    fcurves, bag = _ensure_fcurve_collection(id_data)
-    by_path = {(fc.data_path, fc.array_index): fc for fc in fcurves}
-    written = 0
-    for path, index, values in plan:
-        fc = by_path.get((path, index))
-        if fc is None:
-            fc = _new_fcurve(fcurves, bag, path, index, group)
-        written += _write_fcurve(fc, times, values)
-    return written
+    plan = _plan_one(keys, times, poses, scales)
+    return _write_plans([plan], keep_original, backups)
 
 
 def write_items(entries, *, keep_original=True) -> int:
     """Write several items: ``entries`` is an iterable of (keys, times, poses, scales).
 
-    All outputs are checked first (nothing is written when one is bad); each action is
-    copied at most once. Returns the total number of keys written.
+    All outputs are checked first, and every item's data is checked to be editable, so
+    nothing is written when one is bad; each action is copied at most once. Returns the
+    total number of keys written.
     """
     entries = list(entries)
-    for keys, times, poses, scales in entries:
-        _plan(keys, times, poses, scales)
-    backups: dict = {}
-    return sum(
-        write_item(keys, times, poses, scales, keep_original=keep_original, backups=backups)
-        for keys, times, poses, scales in entries)
+    plans = _plan_all(entries)
+    for plan in plans:
+        ad = plan.keys.item.id_data.animation_data
+        _check_editable(plan.keys.item, plan.keys.label, ad.action if ad is not None else None)
+    return _write_plans(plans, keep_original, {})

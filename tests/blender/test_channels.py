@@ -658,3 +658,304 @@ def test_selected_items_objects_and_pose_bones(kit):
     got = channels.selected_items(bpy.context)
     assert [channels.item_label(pb) for pb in got] == ["Rig: Root", 'Rig: Hand "L"']
     assert all(isinstance(pb, bpy.types.PoseBone) for pb in got)
+
+
+# ------------------------------------------------------- key values read vs evaluated
+
+
+def _evaluated(fc, times):
+    return np.array([fc.evaluate(float(t)) for t in times])
+
+
+def test_values_at_union_times_are_what_the_fcurves_evaluate_to(kit):
+    """Curves keyed at different frames, modifiers, near-duplicate keys: every channel value
+    at the union key times is Blender's FCurve.evaluate there."""
+    ob = kit.empty("Mixed", "XYZ")
+    kit.key(ob, [1, 5, 9, 13], location={0: [0.0, 1.0, -2.0, 0.5]})
+    kit.key(ob, [3, 5, 20], location={1: [1.0, 2.0, 0.0]})           # outside loc x's range
+    kit.key(ob, [1, 13], location={2: [4.0, -4.0]}, interpolation="LINEAR")
+    kit.key(ob, [1, 5, 9, 13], rotation={0: [0.0, 0.2, 0.4, 0.1]})
+    kit.key(ob, [1, 5, 9, 13], rotation={1: [0.3, 0.1, 0.0, 0.2]})
+    kit.key(ob, [1, 5.005, 9, 13], rotation={2: [0.0, 0.5, 0.4, 0.2]})  # keys 0.005 apart
+    kit.key(ob, [1, 5, 9, 13], scale={0: [1.0, 2.0, 1.5, 1.0]})
+    kit.key(ob, [2, 13], scale={1: [1.0, 3.0]})
+    kit.key(ob, [1, 5, 9, 13], scale={2: [1.0, 1.2, 1.1, 1.0]})
+    kit.fcurve(ob, "location", 1).modifiers.new("CYCLES")     # cycles outside 3..20
+    noise = kit.fcurve(ob, "scale", 0).modifiers.new("NOISE")  # changes values at keys
+    noise.strength = 0.3
+    gen = kit.fcurve(ob, "location", 0).modifiers.new("GENERATOR")
+    gen.coefficients = (0.5, 0.25)
+    gen.mute = True                                            # muted: no effect
+    # Location z: keys 0.00005 frame apart, set without update() (Blender would merge them);
+    # FCurve.evaluate at 5.0 gives the value of one of the two.
+    kp = kit.fcurve(ob, "location", 2).keyframe_points
+    kp.clear()
+    kp.add(4)
+    kp.foreach_set("co", np.float32([1, 4.0, 5, 1.0, 5.00005, 3.0, 13, -4.0]))
+    keys = channels.read_item(ob)
+    np.testing.assert_array_equal(keys.times,
+                                  np.float32([1, 2, 3, 5, 5.00005, 5.005, 9, 13, 20]))
+    for col, (attr, index) in enumerate([("location", 0), ("location", 1), ("location", 2)]):
+        want = _evaluated(kit.fcurve(ob, attr, index), keys.times)
+        np.testing.assert_array_equal(keys.poses[:, col, 3], want)
+    for index in range(3):
+        want = _evaluated(kit.fcurve(ob, "rotation_euler", index), keys.times)
+        np.testing.assert_array_equal(keys.rotation_values[:, index], want)
+        want = _evaluated(kit.fcurve(ob, "scale", index), keys.times)
+        np.testing.assert_array_equal(keys.scales[:, index], want)
+    # The noise moves scale x away from its key values, the Cycles modifier repeats loc y.
+    sx = kit.coords(kit.fcurve(ob, "scale", 0))
+    assert np.abs(keys.scales[[0, 3, 6, 7], 0] - sx[:, 1]).max() > 1e-3
+    assert keys.poses[0, 1, 3] == pytest.approx(kit.fcurve(ob, "location", 1).evaluate(18.0))
+    poses, scales = kit.played(ob, keys.times)
+    np.testing.assert_allclose(keys.poses, poses, atol=5e-6)
+    np.testing.assert_allclose(keys.scales, scales, rtol=5e-6)
+
+
+@pytest.mark.parametrize("mode", ["XYZ", "QUATERNION"])
+def test_values_at_every_interpolation_and_extrapolation_are_blenders(kit, mode):
+    rng = np.random.default_rng(30)
+    ob = kit.empty("Kinds", mode)
+    frames = [1.0, 4.0, 6.5, 11.0, 12.0, 19.0]
+    kit.key(ob, frames, location=[tuple(rng.normal(size=3)) for _ in frames],
+            rotation=random_values(mode, rng, len(frames), 0.3),
+            scale=[tuple(rng.uniform(0.5, 2, 3)) for _ in frames])
+    kinds = [e.identifier for e in bpy.types.Keyframe.bl_rna.properties[
+        "interpolation"].enum_items]
+    for i, fc in enumerate(kit.curves(ob)):
+        for j, k in enumerate(fc.keyframe_points):
+            k.interpolation = kinds[(i + 3 * j) % len(kinds)]
+        fc.extrapolation = ("CONSTANT", "LINEAR")[i % 2]
+        fc.update()
+    keys = channels.read_item(ob)
+    np.testing.assert_array_equal(keys.times, frames)
+    attr = rot_attr(mode)
+    for index in range(len(keys.keyed["rotation"])):
+        want = _evaluated(kit.fcurve(ob, attr, index), frames)
+        np.testing.assert_array_equal(keys.rotation_values[:, index], want)
+    for index in range(3):
+        np.testing.assert_array_equal(keys.poses[:, index, 3],
+                                      _evaluated(kit.fcurve(ob, "location", index), frames))
+        np.testing.assert_array_equal(keys.scales[:, index],
+                                      _evaluated(kit.fcurve(ob, "scale", index), frames))
+    # Easing interpolations bound nothing: the intervals are sampled, as Blender plays them.
+    samples = keys.segment_samples
+    assert samples is not None
+    s = np.linspace(0, 1, samples.shape[1])
+    for i in range(len(frames) - 1):
+        played, _ = kit.played(ob, frames[i] + s * (frames[i + 1] - frames[i]))
+        assert rotation_angle(samples[i, :, :3, :3], played[:, :3, :3]).max() < 1e-5
+
+
+def test_bezier_handle_overshoot_is_sampled(kit):
+    """Keys 0.1 rad apart, one handle dragged far: Blender swings past pi in between."""
+    ob = kit.empty("Swing", "XYZ")
+    kit.key(ob, [1, 11, 21], rotation=[(0, 0, 0.0), (0, 0, 0.1), (0, 0, 0.2)])
+    calm = channels.read_item(ob)
+    assert calm.segment_samples is None
+    k = kit.fcurve(ob, "rotation_euler", 2).keyframe_points[0]
+    k.handle_left_type = k.handle_right_type = "FREE"
+    k.handle_right = (4.0, 9.0)
+    keys = channels.read_item(ob)
+    samples = keys.segment_samples
+    assert samples is not None and samples.shape[0] == 2
+    s = np.linspace(0, 1, samples.shape[1])
+    played, _ = kit.played(ob, 1 + 10 * s)
+    assert rotation_angle(samples[0, :, :3, :3], played[:, :3, :3]).max() < 1e-5
+    turned = rotation_angle(samples[0, :-1, :3, :3], samples[0, 1:, :3, :3]).sum()
+    assert turned > math.pi
+
+
+@pytest.mark.parametrize("mode", ["XYZ", "QUATERNION"])
+def test_easing_interpolation_is_sampled(kit, mode):
+    """Small key steps, one elastic segment: easing is not bounded by the keys."""
+    ob = kit.empty("Elastic", mode)
+    r = Rotation.from_rotvec(np.outer([0.0, 0.2, 0.4], [0.0, 0.6, 0.8])).as_matrix()
+    vals = [tuple(conv.matrix_to_rotation(r, mode)[i]) for i in range(3)]
+    kit.key(ob, [1, 9, 17], rotation=vals)
+    assert channels.read_item(ob).segment_samples is None
+    kit.fcurve(ob, rot_attr(mode), 2).keyframe_points[1].interpolation = "ELASTIC"
+    samples = channels.read_item(ob).segment_samples
+    assert samples is not None and samples.shape[0] == 2
+    played, _ = kit.played(ob, np.linspace(9, 17, samples.shape[1]))
+    assert rotation_angle(samples[1, :, :3, :3], played[:, :3, :3]).max() < 1e-5
+
+
+@pytest.mark.parametrize("mode", ["XYZ", "QUATERNION"])
+def test_modifier_on_a_rotation_curve_is_sampled(kit, mode):
+    """Small key steps, but a noise modifier may turn anywhere: sampled as played."""
+    ob = kit.empty("Shaky", mode)
+    r = Rotation.from_rotvec(np.outer([0.0, 0.2, 0.4], [0.0, 0.6, 0.8])).as_matrix()
+    vals = [tuple(conv.matrix_to_rotation(r, mode)[i]) for i in range(3)]
+    kit.key(ob, [1, 9, 17], rotation=vals)
+    assert channels.read_item(ob).segment_samples is None
+    noise = kit.fcurve(ob, rot_attr(mode), 1).modifiers.new("NOISE")
+    noise.strength = 4.0
+    keys = channels.read_item(ob)
+    samples = keys.segment_samples
+    assert samples is not None and samples.shape[0] == 2
+    s = np.linspace(0, 1, samples.shape[1])
+    for i, t0 in enumerate((1, 9)):
+        played, _ = kit.played(ob, t0 + 8 * s)
+        assert rotation_angle(samples[i, 1:-1, :3, :3], played[1:-1, :3, :3]).max() < 1e-5
+
+
+def test_many_bones_read_only_their_channels(kit):
+    """An armature whose action holds many F-curves (looked up by Blender's search)."""
+    rng = np.random.default_rng(31)
+    names = [f"B{i}" for i in range(6)]
+    arm = kit.armature("Big", bones=names)
+    frames = [1, 4, 9]
+    for i, name in enumerate(names):
+        pb = arm.pose.bones[name]
+        pb.rotation_mode = ("QUATERNION", "XYZ")[i % 2]
+        kit.key(pb, [f + i for f in frames],
+                location=[tuple(rng.normal(size=3)) for _ in frames],
+                rotation=random_values(pb.rotation_mode, rng, 3, 0.4),
+                scale=[tuple(rng.uniform(0.5, 2, 3)) for _ in frames])
+    assert len(kit.all_fcurves(arm)) > 40
+    for i, name in enumerate(names):
+        pb = arm.pose.bones[name]
+        keys = channels.read_item(pb)
+        np.testing.assert_array_equal(keys.times, [f + i for f in frames])
+        poses, scales = kit.played(pb, keys.times)
+        np.testing.assert_allclose(keys.poses, poses, atol=5e-6)
+        np.testing.assert_allclose(keys.scales, scales, rtol=5e-6)
+
+
+# ------------------------------------------------------------ writing many items at once
+
+
+def _rotation_sequence(rng, n, kind, mode):
+    if kind == "spin":
+        ang = np.linspace(0, rng.uniform(5, 20), n)
+        axis = rng.normal(size=3)
+        return Rotation.from_rotvec(np.outer(ang, axis / np.linalg.norm(axis))).as_matrix()
+    if kind == "gimbal":
+        # Starts exactly in gimbal lock for ``order`` (middle angle pi/2), then moves away.
+        order = mode if mode in EULER_ORDERS else "XYZ"
+        e = np.empty((n, 3))
+        first, middle, last = ("XYZ".index(a) for a in order)
+        e[:, first] = np.linspace(rng.uniform(-3, 3), 1.0, n)
+        e[:, middle] = np.linspace(np.pi / 2, 0.5, n)
+        e[:, last] = np.linspace(rng.uniform(-3, 3), 0.4, n)
+        return conv.euler_to_matrix(e, order)
+    steps = rng.normal(0, 0.4, (n, 3))
+    return (Rotation.random(random_state=int(rng.integers(1 << 30)))
+            * Rotation.from_rotvec(np.cumsum(steps, axis=0))).as_matrix()
+
+
+def test_write_items_matches_one_by_one_conversion(kit):
+    """Many items of every rotation mode written together: each F-curve holds what the
+    item's own continuous conversion gives, as if written alone."""
+    rng = np.random.default_rng(32)
+    entries, expect = [], []
+    kinds = ("random", "spin", "gimbal", "random", "gimbal", "spin")
+    for i in range(8 * len(kinds)):
+        mode = ROTATION_MODES[i % len(ROTATION_MODES)]
+        if kinds[i // len(ROTATION_MODES)] == "spin" and i % 2:
+            mode = "QUATERNION"           # long runs of quaternion spins: signs to choose
+        ob = kit.empty(f"W{i:02d}", mode)
+        start = random_values(mode, rng, 1, 2.0)[0]
+        if mode not in ("QUATERNION", "AXIS_ANGLE"):
+            start = tuple(np.array(start) + 2 * np.pi * rng.integers(-2, 3, 3))
+        kit.key(ob, [1, 9], location=[(0, 0, 0), (1, 1, 1)], rotation=[start, start])
+        keys = channels.read_item(ob)
+        n = int(rng.integers(1, 40))
+        times = 1.0 + np.arange(n) * 0.5
+        r = _rotation_sequence(rng, n, kinds[i // len(ROTATION_MODES)], mode)
+        if mode == "QUATERNION" and i % 3 == 0:
+            r = np.concatenate([r, r[::-1]])[:n]       # turn back: quaternion signs
+        poses = conv.compose_rigid(rng.normal(size=(n, 3)), r)
+        entries.append((keys, times, poses, np.ones((n, 3))))
+        expect.append(conv.matrix_to_rotation(r, mode, start=keys.rotation_values[0]))
+    total = channels.write_items(entries, keep_original=False)
+    assert total == sum(len(t) * (3 + len(k.keyed["rotation"])) for k, t, _, _ in entries)
+    for (keys, times, poses, _), want in zip(entries, expect, strict=True):
+        ob = keys.item
+        attr = rot_attr(keys.rotation_mode)
+        got = np.column_stack([kit.coords(kit.fcurve(ob, attr, c))[:, 1]
+                               for c in range(want.shape[1])])
+        np.testing.assert_allclose(got, want.astype(np.float32), atol=2e-6, rtol=1e-6,
+                                   err_msg=f"{ob.name} {keys.rotation_mode}")
+        np.testing.assert_array_equal(kit.coords(kit.fcurve(ob, attr, 0))[:, 0], times)
+        played, _ = kit.played(ob, times[:3])
+        assert rotation_angle(played[:, :3, :3], poses[:3, :3, :3]).max() < 5e-6
+
+
+def test_written_keys_have_placed_auto_clamped_handles(kit):
+    """update() ran: handles placed (not at the origin), so switching the written keys to
+    Bezier gives a smooth curve through them."""
+    ob = kit.empty("Handles")
+    kit.key(ob, [10, 30], location=[(5, 5, 5), (9, 9, 9)])
+    keys = channels.read_item(ob)
+    times = np.linspace(10, 30, 11)
+    poses = np.tile(np.eye(4), (11, 1, 1))
+    poses[:, :3, 3] = 5 + 4 * ((times - 10) / 20)[:, None] ** 2
+    channels.write_items([(keys, times, poses, np.ones((11, 3)))], keep_original=False)
+    fc = kit.fcurve(ob, "location", 0)
+    kp = fc.keyframe_points
+    assert {(k.handle_left_type, k.handle_right_type) for k in kp} == {
+        ("AUTO_CLAMPED", "AUTO_CLAMPED")}
+    hl = np.empty(2 * len(kp))
+    kp.foreach_get("handle_left", hl)
+    hl = hl.reshape(-1, 2)
+    co = kit.coords(fc)
+    assert np.all(hl[:, 0] < co[:, 0]) and np.all(hl[:, 0] > co[:, 0] - 2)
+    for k in kp:
+        k.interpolation = "BEZIER"
+    fc.update()
+    mids = 0.5 * (times[1:] + times[:-1])
+    vals = _evaluated(fc, mids)
+    assert np.all(vals > co[:-1, 1] - 1e-6) and np.all(vals < co[1:, 1] + 1e-6)
+
+
+def test_write_items_checks_every_item_is_editable_first(kit, tmp_path):
+    ob = kit.empty("Shared")
+    kit.key(ob, [1, 5], location=[(0, 0, 0), (1, 1, 1)])
+    path = str(tmp_path / "lib.blend")
+    bpy.data.libraries.write(path, {ob})
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    with bpy.data.libraries.load(path, link=True) as (src, dst):
+        dst.objects = ["Shared"]
+    linked = bpy.data.objects["Shared"]
+    kit.scene = bpy.context.scene
+    local = kit.empty("Local")
+    kit.key(local, [1, 5], location=[(0, 0, 0), (2, 0, 0)])
+    good = channels.read_item(local)
+    bad = channels.ItemKeys(
+        item=linked, label="Shared", times=good.times, poses=good.poses, scales=good.scales,
+        segment_samples=None, cyclic=False, period=None, rotation_mode=linked.rotation_mode,
+        keyed=good.keyed)
+    before = kit.snapshot(local)
+    out = (np.array([1.0, 3.0, 5.0]), np.tile(np.eye(4), (3, 1, 1)), np.ones((3, 3)))
+    with pytest.raises(channels.ChannelError, match="Shared: is linked from the library"):
+        channels.write_items([(good, *out), (bad, *out)])
+    assert kit.snapshot(local) == before
+
+
+def test_keys_closer_than_a_hundredth_of_a_frame_are_all_written(kit):
+    """FCurve.update() would merge keys within 0.01 frame: 8 rounds on keys a frame apart."""
+    ob = kit.empty("Fine")
+    kit.key(ob, [1, 2], location=[(0, 0, 0), (1, 2, 3)])
+    bpy.context.scene.frame_set(2)
+    keys = channels.read_item(ob)
+    times = 1 + np.arange(257) / 256
+    poses = np.tile(np.eye(4), (257, 1, 1))
+    poses[:, :3, 3] = np.outer(np.sin(3 * times), [1, 2, 3])
+    assert channels.write_items([(keys, times, poses, np.ones((257, 3)))],
+                                keep_original=False) == 3 * 257
+    for index in range(3):
+        fc = kit.fcurve(ob, "location", index)
+        co = kit.coords(fc)
+        np.testing.assert_array_equal(co[:, 0], times.astype(np.float32))
+        np.testing.assert_allclose(co[:, 1], poses[:, index, 3], atol=1e-6)
+        np.testing.assert_allclose(_evaluated(fc, times), poses[:, index, 3], atol=1e-6)
+        hl = np.empty(2 * len(co))
+        fc.keyframe_points.foreach_get("handle_left", hl)
+        np.testing.assert_array_equal(hl.reshape(-1, 2), co)
+    # The new keys show at the current frame without a frame change.
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(ob.location[:], np.sin(6.0) * np.array([1, 2, 3]), atol=1e-6)
+    played, _ = kit.played(ob, times[::16])
+    np.testing.assert_allclose(played[:, :3, 3], poses[::16, :3, 3], atol=1e-6)
