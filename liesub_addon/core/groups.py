@@ -404,7 +404,7 @@ def _jinv_rows(w, t, e, d, out):
     np.multiply(w2, t2, out=tmp)
     wt += tmp
     wt *= d
-    acc = d
+    acc = np.empty_like(tmp)
     cr = np.empty_like(tmp)
     for i, (ti, wi, wj, tk, wk, tj) in enumerate(
         ((t0, w0, w1, t2, w2, t1), (t1, w1, w2, t0, w0, t2), (t2, w2, w0, t1, w1, t0))
@@ -422,7 +422,7 @@ def _jinv_rows(w, t, e, d, out):
 
 def _jinv(w, t, e, d):
     """J(w)^-1 t = E t - (w x t) / 2 + D (w . t) w; ``t`` any sequence of 3 rows."""
-    return _jinv_rows(w, t, e, d.copy(), np.empty((3,) + np.shape(w[0])))
+    return _jinv_rows(w, t, e, d, np.empty((3,) + np.shape(w[0])))
 
 
 def _se3_log_rows(S, out):
