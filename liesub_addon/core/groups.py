@@ -176,13 +176,6 @@ def chunked(kernel, rows, *blocks):
 _TINY = 1e-300  # stands in for a zero angle where only a quotient's limit matters
 
 
-def _cross(a, b):
-    """Cross product of (3, N) blocks."""
-    return np.stack(
-        (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-    )
-
-
 def _rot_rows(w, R):
     """Rodrigues' formula for the rotation vectors ``w`` (3 rows) into the 9 rows ``R``.
 
@@ -246,17 +239,6 @@ def _rodrigues(w):
     R = np.empty((9,) + w[0].shape)
     a, b, _, theta, _, p, ch = _rot_rows(w, R)
     return R, a, b, theta, p * theta, ch
-
-
-def _coeff_c(theta, sh, ch):
-    """(theta - sin theta) / theta^3, with a series below 0.1."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = (theta - 2 * sh * ch) / (theta * theta * theta)
-    small = np.flatnonzero(theta < 0.1)
-    if small.size:
-        t2 = theta[small] ** 2
-        out[small] = 1 / 6 - t2 / 120 * (1 - t2 / 42 * (1 - t2 / 72 * (1 - t2 / 110)))
-    return out
 
 
 def _se3_rows(xi, out):
