@@ -3,8 +3,17 @@
 Reading (:func:`read_item`) turns the transform F-curves of one object or pose bone into
 key times, rigid poses (n, 4, 4), scales (n, 3) and, where Blender plays a rotation of pi
 or more between two keys, poses sampled along the played motion (for the branch of the
-logarithm). Writing (:func:`write_item`) puts dense keys back in bulk, in the item's
-rotation mode, with LINEAR interpolation.
+logarithm); :func:`read_items` does the same for many items with the numerical work
+vectorized across them. Writing (:func:`write_item`, :func:`write_items`) puts dense keys
+back in bulk, in the item's rotation mode, with LINEAR interpolation.
+
+Cost: Blender calls (RNA) are the floor, numpy calls on small arrays the rest, so both are
+kept few per item. Reading takes the key values with one ``foreach_get("co")`` per F-curve
+and calls ``FCurve.evaluate`` only where the values are not the keys' own (frames keyed on
+other curves, value-changing modifiers, keys within Blender's 0.01 frame threshold).
+Writing is per F-curve ``clear``, ``add``, ``foreach_set("co")``,
+``foreach_set("interpolation")`` and ``update()``, with every item's rotation conversion
+done in one vectorized call per rotation mode.
 
 Version shim (the only place that knows about Blender versions):
 
@@ -35,6 +44,7 @@ __all__ = [
     "item_fcurves",
     "item_label",
     "read_item",
+    "read_items",
     "selected_items",
     "write_item",
     "write_items",
@@ -394,35 +404,46 @@ def _channel_bounds(curve, t0: np.ndarray, t1: np.ndarray):
     return lo, hi
 
 
-def _aligned_bounds(curves):
-    """:func:`_channel_bounds` of F-curves keyed at exactly the item's key times, at once.
+def _aligned_boxes(entries, nr):
+    """(lo, hi) (B, k, nr) bounds of the rotation channels on each key interval, for items
+    whose rotation F-curves are all keyed at exactly the item's key times (same count).
 
-    Every interval is then one key segment of every curve; returns (k, c) arrays. The
-    interpolation and handles are read straight into stacked arrays (handles only when a
-    segment is Bezier: the other interpolations do not use them).
+    Every interval is then one key segment of every curve: the same bounds as
+    :func:`_channel_bounds`, from the interpolation and handles read straight into stacked
+    arrays (handles only for items with Bezier segments: other interpolations do not use
+    them), all items at once.
     """
-    c = len(curves)
-    k = len(curves[0].co)
-    kps = [cur.fcurve.keyframe_points for cur in curves]
-    ipo = np.empty((c, k), dtype=np.int32)
-    for row, kp in zip(ipo, kps, strict=True):
-        kp.foreach_get("interpolation", row)
-    ip = ipo[:, :-1]
+    b_count = len(entries)
+    n = len(entries[0].times)
+    ipo = np.empty((b_count, nr, n), dtype=np.int32)
+    v = np.empty((b_count, nr, n))
+    kps = []
+    for b, e in enumerate(entries):
+        row = []
+        for r in range(nr):
+            cur = e.curves[("rotation", r)]
+            kp = cur.fcurve.keyframe_points
+            kp.foreach_get("interpolation", ipo[b, r])
+            v[b, r] = cur.co[:, 1]
+            row.append(kp)
+        kps.append(row)
+    ip = ipo[..., :-1]
+    bez = ip == _INTERP_BEZIER
     # Control values of each segment: its two keys and, when Bezier, the two handles
     # between them (else the first key again, which does not change the hull).
-    ctrl = np.empty((4, c, k - 1))
-    v = np.array([cur.co[:, 1] for cur in curves])
-    ctrl[0] = v[:, :-1]
-    ctrl[1] = v[:, 1:]
-    bez = ip == _INTERP_BEZIER
-    if bez.any():
-        hl = np.empty((c, 2 * k))
-        hr = np.empty((c, 2 * k))
-        for r, kp in enumerate(kps):
-            kp.foreach_get("handle_left", hl[r])
-            kp.foreach_get("handle_right", hr[r])
-        ctrl[2] = np.where(bez, hr[:, 1:-2:2], ctrl[0])   # right handle of the first key
-        ctrl[3] = np.where(bez, hl[:, 3::2], ctrl[0])     # left handle of the last key
+    ctrl = np.empty((4, b_count, nr, n - 1))
+    ctrl[0] = v[..., :-1]
+    ctrl[1] = v[..., 1:]
+    with_bez = bez.any(axis=(1, 2))
+    if with_bez.any():
+        hl = np.zeros((b_count, nr, 2 * n))
+        hr = np.zeros((b_count, nr, 2 * n))
+        for b in np.flatnonzero(with_bez).tolist():
+            for r, kp in enumerate(kps[b]):
+                kp.foreach_get("handle_left", hl[b, r])
+                kp.foreach_get("handle_right", hr[b, r])
+        ctrl[2] = np.where(bez, hr[..., 1:-2:2], ctrl[0])   # right handle of the first key
+        ctrl[3] = np.where(bez, hl[..., 3::2], ctrl[0])     # left handle of the last key
     else:
         ctrl[2:] = ctrl[0]
     lo = ctrl.min(axis=0)
@@ -431,11 +452,12 @@ def _aligned_bounds(curves):
     if not ok.all():
         lo[~ok] = -np.inf
         hi[~ok] = np.inf
-    for r, cur in enumerate(curves):
-        if cur.other_modifiers:
-            lo[r] = -np.inf
-            hi[r] = np.inf
-    return lo.T, hi.T
+    other = np.array([[e.curves[("rotation", r)].other_modifiers for r in range(nr)]
+                      for e in entries])
+    if other.any():
+        lo[other] = -np.inf
+        hi[other] = np.inf
+    return lo.transpose(0, 2, 1), hi.transpose(0, 2, 1)
 
 
 def _interval_bounds(mode, lo, hi, start):
@@ -516,40 +538,15 @@ def _rotation_step(ra, rb):
     return np.arccos(np.clip(c, -1.0, 1.0))
 
 
-def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
-    """Read the keyed transform channels of an object or pose bone.
+class _Read:
+    """One item's transform channels as read from Blender, before the numerical work."""
 
-    Key times are the union of the keyframe times of the transform F-curves (location,
-    rotation in the item's rotation mode, scale); each channel's values there are what
-    ``FCurve.evaluate`` gives (F-modifiers included): a key's own value where a curve has
-    a key at that time and no modifier other than Cycles (which acts only outside the key
-    range) changes values, ``FCurve.evaluate`` everywhere else; a channel without keys
-    contributes its property value. Muted F-curves count as unkeyed.
+    __slots__ = ("item", "label", "action", "mode", "table", "static", "curves", "keyed",
+                 "times", "values")
 
-    Cyclic (``cyclic="AUTO"``): a Cycles modifier on any transform F-curve, or an action
-    marked cyclic with a manual frame range. ``"ON"`` / ``"OFF"`` force it. When cyclic and
-    the last key repeats the first pose (within 1e-4), that closing key is dropped and
-    ``period`` is its distance from the first key. Otherwise the closing interval is taken
-    to be the action's manual cyclic frame range when that is longer than the keys span,
-    else one mean key spacing: ``period = (t_last - t_first) * n / (n - 1)``. A cycle of a
-    single distinct pose (two keys, the second repeating the first, e.g. a propeller keyed 0
-    and 360 degrees) is read as open (``cyclic=False``): both keys are kept and the curves'
-    Cycles modifiers keep the refined motion looping.
 
-    Spins: for every interval (including the closing one when cyclic) whose played rotation
-    cannot be proven below 0.9 pi from the F-curve control values (Bezier convex hull),
-    the F-curves are sampled at m points (ends included) and ``segment_samples`` holds
-    (intervals, m, 4, 4) rigid poses of the played motion; intervals below the bound are
-    sampled too (the array is rectangular). m is at least 16 and grows until consecutive
-    samples are at most pi/4 apart. ``None`` when no interval needs it (or
-    ``sample_spins=False``).
-
-    Raises :class:`ChannelError` (naming the item) for NaN/inf keys or values, zero or
-    negative scale, zero quaternions, linked or non-editable data; with
-    ``too_few_keys=True`` when there are fewer than two distinct key times.
-    """
-    if cyclic not in ("AUTO", "ON", "OFF"):
-        raise ValueError(f"cyclic must be 'AUTO', 'ON' or 'OFF', not {cyclic!r}")
+def _read_channels(item) -> _Read:
+    """Checks, key times and channel values of one item (see :func:`read_item`)."""
     label = item_label(item)
     id_data = item.id_data
     ad = id_data.animation_data
@@ -565,7 +562,6 @@ def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
         raise ChannelError(label, f"{kind}[{comp}] is not a finite number")
     static = {(kind, comp): v for (kind, comp, _, _), v in zip(table, static_values,
                                                               strict=True)}
-
     found = _find_fcurves(item_fcurves(id_data) if action is not None else None, table)
     curves = {}
     cols = []
@@ -627,13 +623,70 @@ def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
     else:
         for col, c in zip(cols, read, strict=True):
             _key_values(c, times, values[:, col])
-    _check_values(label, table, values, times, mode)
-    poses, scales, rot_values = _values_to_rigid(values, mode)
+    r = _Read()
+    r.item, r.label, r.action, r.mode, r.table = item, label, action, mode, table
+    r.static, r.curves, r.keyed, r.times, r.values = static, curves, keyed, times, values
+    return r
 
-    # Cyclic detection and the closing key.
+
+def _finish(entries, cyclic, sample_spins) -> list:
+    """ItemKeys (or the ChannelError) of read items with one rotation mode and key count.
+
+    The checks, the conversion to poses and the spin bounds run on all items at once; an
+    item that fails a check is checked alone for its message.
+    """
+    mode = entries[0].mode
+    nr = conv.rotation_size(mode)
+    out: list = [None] * len(entries)
+    values = np.stack([e.values for e in entries]) if len(entries) > 1 else entries[0].values[None]
+    ok = _all_finite(values) and values[..., -3:].min() > 0 and (
+        mode != "QUATERNION" or np.linalg.norm(values[..., 3:7], axis=-1).min() > 0)
+    index = list(range(len(entries)))
+    if not ok:
+        index = []
+        for i, e in enumerate(entries):
+            try:
+                _check_values(e.label, e.table, e.values, e.times, mode)
+                index.append(i)
+            except ChannelError as err:
+                out[i] = err
+        if not index:
+            return out
+        values = values[index]
+    good = [entries[i] for i in index]
+    poses, scales, rots = _values_to_rigid(values, mode)
+    bounds = None
+    if sample_spins:
+        k = values.shape[1] - 1
+        lo = np.empty((len(good), k, nr))
+        hi = np.empty((len(good), k, nr))
+        aligned = []
+        for b, e in enumerate(good):
+            rot = [e.curves.get(("rotation", r)) for r in range(nr)]
+            if all(c is not None and c.aligned for c in rot):
+                aligned.append(b)
+            else:
+                lo[b], hi[b] = _rotation_bounds(e.curves, e.static, e.times, nr)
+        if aligned:
+            lo[aligned], hi[aligned] = _aligned_boxes([good[b] for b in aligned], nr)
+        bounds = _interval_bounds(mode, lo.reshape(-1, nr), hi.reshape(-1, nr),
+                                  rots[:, :-1].reshape(-1, nr)).reshape(len(good), k)
+    for b, (i, e) in enumerate(zip(index, good, strict=True)):
+        try:
+            out[i] = _item_keys(e, poses[b], scales[b], rots[b], cyclic,
+                                None if bounds is None else bounds[b])
+        except ChannelError as err:
+            out[i] = err
+    return out
+
+
+def _item_keys(e: _Read, poses, scales, rot_values, cyclic, bound) -> ItemKeys:
+    """Cyclic detection, the closing key and the spin samples of one item."""
+    times, action = e.times, e.action
+    n = len(times)
     frame_range_cyclic = None
     if cyclic == "AUTO":
-        is_cyclic = any(c.cycles for c in read)
+        is_cyclic = any(c.cycles for c in e.curves.values())
         if not is_cyclic and action is not None:
             frame_range_cyclic = bool(action.use_cyclic and action.use_frame_range)
             is_cyclic = frame_range_cyclic
@@ -661,27 +714,90 @@ def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
                     period = rng
 
     samples = None
-    if sample_spins:
+    if bound is not None:
         samples = _segment_samples(
-            label, curves, table, static, times, values, poses, mode,
-            closed_extra=is_cyclic and not closing_dropped)
+            e.label, e.curves, e.table, e.static, times, poses, e.mode,
+            closed_extra=is_cyclic and not closing_dropped, bound=bound)
 
     if closing_dropped:
         times, poses, scales, rot_values = times[:-1], poses[:-1], scales[:-1], rot_values[:-1]
     return ItemKeys(
-        item=item,
-        label=label,
+        item=e.item,
+        label=e.label,
         times=times.copy(),
         poses=poses,
         scales=scales,
         segment_samples=samples,
         cyclic=is_cyclic,
         period=period,
-        rotation_mode=mode,
-        keyed=keyed,
+        rotation_mode=e.mode,
+        keyed=e.keyed,
         rotation_values=rot_values.copy(),
-        static=static,
+        static=e.static,
     )
+
+
+def read_items(items, *, cyclic="AUTO", sample_spins=True) -> list:
+    """:func:`read_item` of every item, the numerical work vectorized across items.
+
+    Returns a list in the order of ``items``: the item's :class:`ItemKeys` or, for an item
+    that cannot be read, the :class:`ChannelError` that :func:`read_item` raises (nothing
+    is raised for it; too few keys included). The results are those of :func:`read_item`.
+    """
+    if cyclic not in ("AUTO", "ON", "OFF"):
+        raise ValueError(f"cyclic must be 'AUTO', 'ON' or 'OFF', not {cyclic!r}")
+    out: list = [None] * len(items)
+    groups: dict = {}
+    for i, item in enumerate(items):
+        try:
+            r = _read_channels(item)
+        except ChannelError as err:
+            out[i] = err
+            continue
+        groups.setdefault((r.mode, len(r.times)), []).append((i, r))
+    for group in groups.values():
+        results = _finish([r for _, r in group], cyclic, sample_spins)
+        for (i, _), res in zip(group, results, strict=True):
+            out[i] = res
+    return out
+
+
+def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
+    """Read the keyed transform channels of an object or pose bone.
+
+    Key times are the union of the keyframe times of the transform F-curves (location,
+    rotation in the item's rotation mode, scale); each channel's values there are what
+    ``FCurve.evaluate`` gives (F-modifiers included): a key's own value where a curve has
+    a key at that time and no modifier other than Cycles (which acts only outside the key
+    range) changes values, ``FCurve.evaluate`` everywhere else; a channel without keys
+    contributes its property value. Muted F-curves count as unkeyed.
+
+    Cyclic (``cyclic="AUTO"``): a Cycles modifier on any transform F-curve, or an action
+    marked cyclic with a manual frame range. ``"ON"`` / ``"OFF"`` force it. When cyclic and
+    the last key repeats the first pose (within 1e-4), that closing key is dropped and
+    ``period`` is its distance from the first key. Otherwise the closing interval is taken
+    to be the action's manual cyclic frame range when that is longer than the keys span,
+    else one mean key spacing: ``period = (t_last - t_first) * n / (n - 1)``. A cycle of a
+    single distinct pose (two keys, the second repeating the first, e.g. a propeller keyed 0
+    and 360 degrees) is read as open (``cyclic=False``): both keys are kept and the curves'
+    Cycles modifiers keep the refined motion looping.
+
+    Spins: for every interval (including the closing one when cyclic) whose played rotation
+    cannot be proven below 0.9 pi from the F-curve control values (Bezier convex hull),
+    the F-curves are sampled at m points (ends included) and ``segment_samples`` holds
+    (intervals, m, 4, 4) rigid poses of the played motion; intervals below the bound are
+    sampled too (the array is rectangular). m is at least 16 and grows until consecutive
+    samples are at most pi/4 apart. ``None`` when no interval needs it (or
+    ``sample_spins=False``).
+
+    Raises :class:`ChannelError` (naming the item) for NaN/inf keys or values, zero or
+    negative scale, zero quaternions, linked or non-editable data; with
+    ``too_few_keys=True`` when there are fewer than two distinct key times.
+    """
+    result = read_items([item], cyclic=cyclic, sample_spins=sample_spins)[0]
+    if isinstance(result, ChannelError):
+        raise result
+    return result
 
 
 def _check_values(label, table, values, times, mode):
@@ -715,36 +831,26 @@ def _same_pose(p0, p1, s0, s1) -> bool:
 
 def _rotation_bounds(curves, static, times, nr):
     """(lo, hi) (k, nr): bounds of each rotation channel on each key interval."""
-    rot = [curves.get(("rotation", comp)) for comp in range(nr)]
-    if all(c is not None and c.aligned for c in rot):
-        return _aligned_bounds(rot)
     t0, t1 = times[:-1], times[1:]
     k = len(t0)
     lo = np.empty((k, nr))
     hi = np.empty((k, nr))
-    aligned = []
     for comp in range(nr):
         c = curves.get(("rotation", comp))
         if c is None:
             lo[:, comp] = hi[:, comp] = static[("rotation", comp)]
-        elif c.aligned:
-            aligned.append(comp)
         else:
             lo[:, comp], hi[:, comp] = _channel_bounds(c, t0, t1)
-    if aligned:
-        lo[:, aligned], hi[:, aligned] = _aligned_bounds(
-            [curves[("rotation", comp)] for comp in aligned])
     return lo, hi
 
 
-def _segment_samples(label, curves, table, static, times, values, poses, mode, closed_extra):
-    """Poses sampled along the played motion of each key interval, or None (see read_item)."""
-    nr = conv.rotation_size(mode)
-    rot_cols = slice(3, 3 + nr)
+def _segment_samples(label, curves, table, static, times, poses, mode, closed_extra, bound):
+    """Poses sampled along the played motion of each key interval, or None (see read_item).
+
+    ``bound`` (n - 1,): the upper bound of the rotation played on each key interval.
+    """
     t0, t1 = times[:-1], times[1:]
     k = len(t0)
-    lo, hi = _rotation_bounds(curves, static, times, nr)
-    bound = _interval_bounds(mode, lo, hi, values[:-1, rot_cols])
     need = bound >= _SAFE_ANGLE
     extra_need = False
     if closed_extra:

@@ -959,3 +959,77 @@ def test_keys_closer_than_a_hundredth_of_a_frame_are_all_written(kit):
     np.testing.assert_allclose(ob.location[:], np.sin(6.0) * np.array([1, 2, 3]), atol=1e-6)
     played, _ = kit.played(ob, times[::16])
     np.testing.assert_allclose(played[:, :3, 3], poses[::16, :3, 3], atol=1e-6)
+
+
+# ------------------------------------------------------------- reading many items at once
+
+
+def _same_keys(a, b):
+    assert a.item == b.item and a.label == b.label and a.rotation_mode == b.rotation_mode
+    assert (a.cyclic, a.period, a.keyed, a.static) == (b.cyclic, b.period, b.keyed, b.static)
+    for name in ("times", "poses", "scales", "rotation_values"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-12,
+                                   err_msg=f"{a.label} {name}")
+    assert (a.segment_samples is None) == (b.segment_samples is None), a.label
+    if a.segment_samples is not None:
+        np.testing.assert_allclose(a.segment_samples, b.segment_samples, atol=1e-12)
+
+
+def test_read_items_gives_what_read_item_gives_for_each(kit):
+    """A mixed selection: modes, key counts, partial keys, cycles, a spin, pose bones, a
+    broken item and one with too few keys; each result is the item's own read_item."""
+    rng = np.random.default_rng(40)
+    items = []
+    for i, mode in enumerate(ROTATION_MODES * 2):
+        ob = kit.empty(f"M{i:02d}", mode)
+        frames = [1.0, 5.0, 9.0, 14.0][: 3 + i % 2]
+        kit.key(ob, frames, location=[tuple(rng.normal(size=3)) for _ in frames],
+                rotation=random_values(mode, rng, len(frames), 0.4 + 0.8 * (i % 3 == 0)),
+                scale=[tuple(rng.uniform(0.5, 2, 3)) for _ in frames])
+        if i % 5 == 1:
+            kit.add_cycles(ob)
+        if i % 4 == 2:
+            kit.key(ob, [2.0], location={1: [7.0]})       # one curve keyed elsewhere too
+        items.append(ob)
+    spin = kit.empty("Spin", "XYZ")
+    kit.key(spin, [1, 11, 21], rotation=[(0, 0, 0), (0, 0, 7), (0, 0, 14)])
+    lonely = kit.empty("Lonely")
+    kit.key(lonely, [3], location=[(1, 2, 3)])
+    broken = kit.empty("Broken")
+    kit.key(broken, [1, 5], location=[(0, 0, 0), (1, 0, 0)])
+    kit.fcurve(broken, "location", 0).keyframe_points[1].co = (5.0, float("nan"))
+    negative = kit.empty("Negative")
+    kit.key(negative, [1, 5, 9], scale=[(1, 1, 1), (1, -1, 1), (1, 1, 1)])
+    items[3:3] = [spin, lonely, broken, negative]
+    arm = kit.armature("Rig")
+    for j, pb in enumerate(arm.pose.bones):
+        pb.rotation_mode = ("QUATERNION", "ZXY", "AXIS_ANGLE")[j]
+        kit.key(pb, [1, 4, 9], rotation=random_values(pb.rotation_mode, rng, 3, 0.5),
+                location=[tuple(rng.normal(size=3)) for _ in range(3)])
+        items.append(pb)
+    got = channels.read_items(items)
+    assert len(got) == len(items)
+    wanted = []                    # read before any frame change (static values)
+    for item in items:
+        try:
+            wanted.append(channels.read_item(item))
+        except channels.ChannelError as err:
+            wanted.append(err)
+    for item, res, want in zip(items, got, wanted, strict=True):
+        if isinstance(want, channels.ChannelError):
+            assert isinstance(res, channels.ChannelError), channels.item_label(item)
+            assert str(res) == str(want) and res.too_few_keys == want.too_few_keys
+            continue
+        assert isinstance(res, channels.ItemKeys), channels.item_label(item)
+        _same_keys(res, want)
+        poses, scales = kit.played(item, want.times)
+        np.testing.assert_allclose(res.poses, poses, atol=5e-6)
+        np.testing.assert_allclose(res.scales, scales, rtol=5e-6)
+    errors = {channels.item_label(i): r for i, r in zip(items, got, strict=True)
+              if isinstance(r, channels.ChannelError)}
+    assert set(errors) == {"Lonely", "Broken", "Negative"}
+    assert errors["Lonely"].too_few_keys and not errors["Broken"].too_few_keys
+    assert "scale Y is -1" in str(errors["Negative"])
+    assert got[3].segment_samples is not None                 # the spin
+    with pytest.raises(ValueError, match="cyclic"):
+        channels.read_items(items, cyclic="SOMETIMES")
