@@ -925,8 +925,11 @@ def _euler_axes(order: str):
     return tuple("XYZ".index(a) for a in order)
 
 
-def _continuous_rotations(mode, matrices, starts):
-    """``conv.matrix_to_rotation(R, mode, start)`` for every (R, start), vectorized.
+def _continuous_rotations(mode, rs, lens, starts) -> np.ndarray:
+    """``conv.matrix_to_rotation(R, mode, start)`` for every sequence, vectorized.
+
+    ``rs`` (sum of lens, 3, 3): the sequences one after the other; ``starts`` one reference
+    per sequence. Returns the channel values, the sequences one after the other.
 
     The sequences are converted as one: quaternion signs and Euler angles are then
     continuous across the joins too, and each sequence is moved back to its own start.
@@ -937,12 +940,12 @@ def _continuous_rotations(mode, matrices, starts):
     solutions ``(a + pi, pi - b, c + pi)``. A sequence that starts in gimbal lock, and
     axis-angle, are converted one by one.
     """
-    if len(matrices) == 1 or mode == "AXIS_ANGLE":
-        return [conv.matrix_to_rotation(r, mode, start=s)
-                for r, s in zip(matrices, starts, strict=True)]
-    lens = np.array([len(r) for r in matrices])
+    lens = np.asarray(lens)
     first = np.concatenate([[0], np.cumsum(lens)[:-1]])
-    rs = np.concatenate(matrices)
+    if len(lens) == 1 or mode == "AXIS_ANGLE":
+        parts = [conv.matrix_to_rotation(rs[f:f + m], mode, start=st)
+                 for f, m, st in zip(first.tolist(), lens.tolist(), starts, strict=True)]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
     ref = np.stack(starts)
     if mode == "QUATERNION":
         q = conv.matrix_to_quaternion(rs)
@@ -950,8 +953,7 @@ def _continuous_rotations(mode, matrices, starts):
         kept = np.all(x[first] == q[first], axis=1)          # joined sign of each first q
         flip = np.sum(q[first] * ref, axis=1) < 0            # own sign choice, as one call
         factor = np.where(kept != flip, 1.0, -1.0)
-        out = x * np.repeat(factor, lens)[:, None]
-        return np.split(out, first[1:])
+        return x * np.repeat(factor, lens)[:, None]
     i, j, _ = _euler_axes(mode)
     x = conv.euler_continuous(rs, mode)
     r0 = rs[first]
@@ -962,45 +964,73 @@ def _continuous_rotations(mode, matrices, starts):
     steer[other, j] = -1.0
     out = np.repeat(y0, lens, axis=0) + (x - np.repeat(x0, lens, axis=0)) * np.repeat(
         steer, lens, axis=0)
-    result = np.split(out, first[1:])
     # Gimbal lock at a sequence's first matrix: its first angles depend on the start.
     locked = np.hypot(r0[:, i, i], r0[:, j, i]) < 1e-6
-    for s in np.flatnonzero(locked):
-        result[s] = conv.matrix_to_rotation(matrices[s], mode, start=starts[s])
-    return result
+    for b in np.flatnonzero(locked).tolist():
+        f, m = int(first[b]), int(lens[b])
+        out[f:f + m] = conv.matrix_to_rotation(rs[f:f + m], mode, start=starts[b])
+    return out
 
 
 class _Plan:
-    """What to write for one item: key times and, per keyed channel, (data path, index)."""
+    """What to write for one item: key times and, per keyed channel, its keys."""
 
-    __slots__ = ("keys", "times", "channels", "co", "group")
+    __slots__ = ("keys", "times", "channels", "cos", "group", "close")
 
-    def __init__(self, keys, times, channels_, co, group):
+    def __init__(self, keys, times, channels_, cos, group, close):
         self.keys = keys
         self.times = times
         self.channels = channels_   # [(data_path, index)]
-        self.co = co                # (len(channels), m, 2) float32: (frame, value) per key
-        self.group = group
+        self.cos = cos              # per channel (2 m,) float32: frame, value of each key
+        self.group = group          # F-curve group name for new F-curves
+        self.close = close          # keys closer than _KEY_GAP: no FCurve.update()
 
 
-def _make_plan(keys: ItemKeys, times, poses, scales, rot) -> _Plan:
-    mode = keys.rotation_mode
+def _item_channels(keys: ItemKeys, nr: int):
+    """[(data_path, index)], value columns (location 0-2, rotation 3.., scale after) and
+    the F-curve group of the keyed components of an item."""
     _, prefix, group = _paths(keys.item)
-    paths = {"location": prefix + "location", "rotation": prefix + _rotation_path(mode),
-             "scale": prefix + "scale"}
     chans, cols = [], []
-    base = {"location": 0, "rotation": 3, "scale": 3 + rot.shape[1]}
-    for kind in ("location", "rotation", "scale"):
-        for comp, is_keyed in enumerate(keys.keyed.get(kind, ())):
-            if is_keyed:
-                chans.append((paths[kind], comp))
-                cols.append(base[kind] + comp)
-    co = np.empty((len(chans), len(times), 2), dtype=np.float32)
-    if chans:
-        values = np.concatenate([poses[:, :3, 3], rot, scales], axis=1)
-        co[:, :, 0] = times
-        co[:, :, 1] = values[:, cols].T
-    return _Plan(keys, times, chans, co, group)
+    col = 0
+    for kind, path in (("location", "location"),
+                       ("rotation", _rotation_path(keys.rotation_mode)), ("scale", "scale")):
+        size = nr if kind == "rotation" else 3
+        flags = keys.keyed.get(kind, ())
+        for comp in range(size):
+            if comp < len(flags) and flags[comp]:
+                chans.append((prefix + path, comp))
+                cols.append(col + comp)
+        col += size
+    return chans, cols, group
+
+
+def _group_plans(items, t, p, s, rot) -> list:
+    """Plans of items of one rotation mode from their arrays one after the other.
+
+    ``items`` [(keys, times, poses, scales)]; ``t`` (T,), ``p`` (T, 4, 4), ``s`` (T, 3),
+    ``rot`` (T, nr) their times, poses, scales and rotation channel values. The (frame,
+    value) pairs of every channel are made in one float32 array; each F-curve's keys are a
+    contiguous piece of it.
+    """
+    nr = rot.shape[1]
+    total = len(t)
+    co = np.empty((6 + nr, total, 2), dtype=np.float32)
+    co[:, :, 0] = t
+    co[:, :, 1] = np.concatenate([p[:, :3, 3], rot, s], axis=1).T
+    lens = [len(item[1]) for item in items]
+    first = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
+    # Smallest key spacing of each item (as stored, float32).
+    step = np.full(total, np.inf, dtype=np.float32)
+    step[:-1] = np.diff(co[0, :, 0])
+    step[first[1:] - 1] = np.inf
+    smallest = np.minimum.reduceat(step, first)
+    plans = []
+    for (keys, times, _, _), f, m, gap in zip(items, first.tolist(), lens, smallest.tolist(),
+                                              strict=True):
+        chans, cols, group = _item_channels(keys, nr)
+        cos = [co[c, f:f + m].reshape(-1) for c in cols]
+        plans.append(_Plan(keys, times, chans, cos, group, gap < _KEY_GAP))
+    return plans
 
 
 def _plan_one(keys: ItemKeys, times, poses, scales) -> _Plan:
@@ -1008,7 +1038,7 @@ def _plan_one(keys: ItemKeys, times, poses, scales) -> _Plan:
     times, poses, scales = _check_output(keys.label, times, poses, scales)
     rot = conv.matrix_to_rotation(poses[:, :3, :3], keys.rotation_mode,
                                   start=_rotation_reference(keys))
-    plan = _make_plan(keys, times, poses, scales, rot)
+    plan = _group_plans([(keys, times, poses, scales)], times, poses, scales, rot)[0]
     if not np.all(np.isfinite(rot)):
         raise ChannelError(keys.label, "refined rotation is not finite")
     return plan
@@ -1035,24 +1065,30 @@ def _plan_all(entries) -> list:
     p_all = np.concatenate([a[2] for a in arrays])
     s_all = np.concatenate([a[3] for a in arrays])
     lens = [len(a[1]) for a in arrays]
+    first = np.concatenate([[0], np.cumsum(lens)[:-1]])
     steps = np.diff(t_all)
-    steps[np.cumsum(lens)[:-1] - 1] = 1.0        # the joins between items
+    steps[first[1:] - 1] = 1.0        # the joins between items
     if not (np.isfinite(t_all).all() and np.isfinite(p_all).all() and np.isfinite(s_all).all()
             and (steps > 0).all() and (s_all > 0).all()):
         return [_plan_one(*e) for e in entries]
     by_mode: dict = {}
     for idx, entry in enumerate(arrays):
         by_mode.setdefault(entry[0].rotation_mode, []).append(idx)
-    rots = [None] * len(arrays)
+    plans = [None] * len(arrays)
     for mode, idxs in by_mode.items():
-        got = _continuous_rotations(mode, [arrays[i][2][:, :3, :3] for i in idxs],
+        if len(idxs) == len(arrays):
+            t, p, s = t_all, p_all, s_all
+        else:
+            rows = np.concatenate([np.arange(first[i], first[i] + lens[i]) for i in idxs])
+            t, p, s = t_all[rows], p_all[rows], s_all[rows]
+        rot = _continuous_rotations(mode, p[:, :3, :3], [lens[i] for i in idxs],
                                     [_rotation_reference(arrays[i][0]) for i in idxs])
-        for i, r in zip(idxs, got, strict=True):
-            rots[i] = r
-    if not all(np.isfinite(r).all() for r in rots):
-        return [_plan_one(*e) for e in entries]
-    return [_make_plan(keys, t, p, s, r) for (keys, t, p, s), r in zip(arrays, rots,
-                                                                       strict=True)]
+        if not np.isfinite(rot).all():
+            return [_plan_one(*e) for e in entries]
+        for i, plan in zip(idxs, _group_plans([arrays[i] for i in idxs], t, p, s, rot),
+                           strict=True):
+            plans[i] = plan
+    return plans
 
 
 def _backup(action, backups):
@@ -1092,8 +1128,8 @@ def _write_plans(plans, keep_original, backups) -> int:
             lin = ipo[m] = np.full(m, _LINEAR, dtype=np.int32)
         # Keys closer than 0.01 frame would be merged by FCurve.update(): then it is not
         # called (the keys are sorted already) and the handles are put on the keys.
-        close = m > 1 and float(np.diff(plan.co[0, :, 0]).min()) < _KEY_GAP
-        for (path, index), co in zip(plan.channels, plan.co, strict=True):
+        close = plan.close
+        for (path, index), co in zip(plan.channels, plan.cos, strict=True):
             fc = by_path.get((path, index))
             if fc is None:
                 fc = by_path[(path, index)] = _new_fcurve(fcurves, bag, path, index, plan.group)
@@ -1103,12 +1139,11 @@ def _write_plans(plans, keep_original, backups) -> int:
             kp = fc.keyframe_points
             kp.clear()
             kp.add(m)
-            flat = co.reshape(-1)
-            kp.foreach_set("co", flat)
+            kp.foreach_set("co", co)
             kp.foreach_set("interpolation", lin)
             if close:
-                kp.foreach_set("handle_left", flat)
-                kp.foreach_set("handle_right", flat)
+                kp.foreach_set("handle_left", co)
+                kp.foreach_set("handle_right", co)
             else:
                 fc.update()
             written += m
