@@ -71,6 +71,7 @@ _FLT_MAX = float(np.finfo(np.float32).max)
 # (0.01 with a margin) are safe from both, and FCurve.evaluate returns a key's own value at
 # its frame, so reading takes the key values directly instead of evaluating.
 _KEY_GAP = 0.02
+_SEARCHES = 16           # items of one large action read by FCurves.find before a lookup dict
 
 _KEY_PROPS = bpy.types.Keyframe.bl_rna.properties
 _LINEAR = _KEY_PROPS["interpolation"].enum_items["LINEAR"].value
@@ -545,8 +546,12 @@ class _Read:
                  "times", "values")
 
 
-def _read_channels(item) -> _Read:
-    """Checks, key times and channel values of one item (see :func:`read_item`)."""
+def _read_channels(item, lookups=None) -> _Read:
+    """Checks, key times and channel values of one item (see :func:`read_item`).
+
+    ``lookups``: an optional dict shared by the items of one read, in which the F-curves
+    of a large action (an armature's) are looked up by path once for all its items.
+    """
     label = item_label(item)
     id_data = item.id_data
     ad = id_data.animation_data
@@ -562,7 +567,21 @@ def _read_channels(item) -> _Read:
         raise ChannelError(label, f"{kind}[{comp}] is not a finite number")
     static = {(kind, comp): v for (kind, comp, _, _), v in zip(table, static_values,
                                                               strict=True)}
-    found = _find_fcurves(item_fcurves(id_data) if action is not None else None, table)
+    fcurves = item_fcurves(id_data) if action is not None else None
+    found = None
+    if lookups is not None and fcurves is not None and len(fcurves) > 2 * len(table):
+        # After a few items of one action, one pass over all its F-curves is cheaper than
+        # Blender's search (linear in the F-curves) for every channel of every item.
+        key = id_data.as_pointer()
+        seen = lookups.get(key, 0)
+        if isinstance(seen, dict):
+            found = seen
+        elif seen >= _SEARCHES:
+            found = lookups[key] = {(fc.data_path, fc.array_index): fc for fc in fcurves}
+        else:
+            lookups[key] = seen + 1
+    if found is None:
+        found = _find_fcurves(fcurves, table)
     curves = {}
     cols = []
     for col, (kind, comp, path, index) in enumerate(table):
@@ -748,9 +767,10 @@ def read_items(items, *, cyclic="AUTO", sample_spins=True) -> list:
         raise ValueError(f"cyclic must be 'AUTO', 'ON' or 'OFF', not {cyclic!r}")
     out: list = [None] * len(items)
     groups: dict = {}
+    lookups: dict = {}
     for i, item in enumerate(items):
         try:
-            r = _read_channels(item)
+            r = _read_channels(item, lookups)
         except ChannelError as err:
             out[i] = err
             continue

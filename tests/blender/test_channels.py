@@ -1033,3 +1033,26 @@ def test_read_items_gives_what_read_item_gives_for_each(kit):
     assert got[3].segment_samples is not None                 # the spin
     with pytest.raises(ValueError, match="cyclic"):
         channels.read_items(items, cyclic="SOMETIMES")
+
+
+def test_read_items_of_many_bones_of_one_action(kit):
+    """Enough bones that their F-curves are looked up in one pass over the action."""
+    rng = np.random.default_rng(41)
+    names = [f"Bone{i:02d}" for i in range(40)]
+    arm = kit.armature("Many", bones=names)
+    for i, name in enumerate(names[:-1]):                  # the last bone stays unkeyed
+        pb = arm.pose.bones[name]
+        pb.rotation_mode = "XYZ"
+        kit.key(pb, [1 + i % 3, 6, 11], location=[tuple(rng.normal(size=3)) for _ in range(3)],
+                rotation={1: list(rng.normal(0, 0.3, 3))})
+    bones = list(arm.pose.bones)
+    got = channels.read_items(bones)
+    assert isinstance(got[-1], channels.ChannelError) and got[-1].too_few_keys
+    assert str(got[-1]).startswith("Many: Bone39: ")
+    for i, (pb, keys) in enumerate(zip(bones[:-1], got[:-1], strict=True)):
+        assert keys.label == f"Many: {pb.name}"
+        np.testing.assert_array_equal(keys.times, [1 + i % 3, 6, 11])
+        assert keys.keyed == {"location": (True,) * 3, "rotation": (False, True, False),
+                              "scale": (False,) * 3}
+        poses, _ = kit.played(pb, keys.times)
+        np.testing.assert_allclose(keys.poses, poses, atol=5e-6)
