@@ -542,12 +542,12 @@ def _rotation_step(ra, rb):
 class _Read:
     """One item's transform channels as read from Blender, before the numerical work."""
 
-    __slots__ = ("item", "label", "action", "mode", "table", "static", "curves", "keyed",
-                 "times", "values")
+    __slots__ = ("item", "label", "action", "mode", "table", "static", "static_values",
+                 "curves", "cols", "keyed", "times", "values")
 
 
 def _read_channels(item, lookups=None) -> _Read:
-    """Checks, key times and channel values of one item (see :func:`read_item`).
+    """Checks and F-curves of one item (see :func:`read_item`), as read from Blender.
 
     ``lookups``: an optional dict shared by the items of one read, in which the F-curves
     of a large action (an armature's) are looked up by path once for all its items.
@@ -595,19 +595,31 @@ def _read_channels(item, lookups=None) -> _Read:
         "rotation": tuple(("rotation", i) in curves for i in range(nr)),
         "scale": tuple(("scale", i) in curves for i in range(3)),
     }
-    read = list(curves.values())
+    r = _Read()
+    r.item, r.label, r.action, r.mode, r.table = item, label, action, mode, table
+    r.static, r.static_values, r.curves, r.cols, r.keyed = (
+        static, static_values, curves, cols, keyed)
+    return r
+
+
+def _times_values(r: _Read):
+    """Key times (union over the curves) and channel values of one read item, set on it.
+
+    Raises :class:`ChannelError` for keys that are not finite or fewer than two key times.
+    """
+    read = list(r.curves.values())
     times = None
     gap = 0.0                  # smallest key spacing when every curve has the item's times
     if read:
         all_co = np.concatenate([c.co for c in read]) if len(read) > 1 else read[0].co
         if not _all_finite(all_co):
-            for col, c in zip(cols, read, strict=True):
+            for col, c in zip(r.cols, read, strict=True):
                 bad = ~np.all(_finite(c.co), axis=1)
                 if np.any(bad):
-                    _, _, path, index = table[col]
+                    _, _, path, index = r.table[col]
                     frame, value = c.co[bad][0]
                     raise ChannelError(
-                        label, f"the F-curve {path}[{index}] has a key that is not finite "
+                        r.label, f"the F-curve {path}[{index}] has a key that is not finite "
                         f"(frame {frame}, value {value})")
         k0 = len(read[0].co)
         if k0 > 1 and len(all_co) == k0 * len(read):
@@ -632,20 +644,65 @@ def _read_channels(item, lookups=None) -> _Read:
     n = len(times)
     if n < 2:
         what = "no keys" if n == 0 else "only one key"
-        raise ChannelError(label, f"has {what} on its transform channels; at least two "
+        raise ChannelError(r.label, f"has {what} on its transform channels; at least two "
                            "are needed", too_few_keys=True)
 
-    values = np.empty((n, len(table)))
-    values[:] = static_values
+    values = np.empty((n, len(r.table)))
+    values[:] = r.static_values
     if gap > _KEY_GAP and not any(c.other_modifiers for c in read):
-        values[:, cols] = all_co[:, 1].reshape(len(read), n).T
+        values[:, r.cols] = all_co[:, 1].reshape(len(read), n).T
     else:
-        for col, c in zip(cols, read, strict=True):
+        for col, c in zip(r.cols, read, strict=True):
             _key_values(c, times, values[:, col])
-    r = _Read()
-    r.item, r.label, r.action, r.mode, r.table = item, label, action, mode, table
-    r.static, r.curves, r.keyed, r.times, r.values = static, curves, keyed, times, values
-    return r
+    r.times, r.values = times, values
+
+
+def _times_values_alike(entries) -> list:
+    """:func:`_times_values` of items with the same keyed channels and key count per curve.
+
+    The usual case, every curve of every item keyed at the item's own, well separated
+    frames, is done for all items at once; any other item (and every item when a key is
+    not finite) goes through :func:`_times_values`. Returns a ChannelError or None per item.
+    """
+    out: list = [None] * len(entries)
+    curves = [c for e in entries for c in e.curves.values()]
+    co = np.array([c.co for c in curves])
+    nc = len(entries[0].cols)
+    k0 = co.shape[1]
+    rest = list(range(len(entries)))
+    if k0 > 1 and _all_finite(co):
+        co = co.reshape(len(entries), nc, k0, 2)
+        kt = co[..., 0]
+        first = kt[:, 0]
+        gap = np.diff(first, axis=1).min(axis=1)
+        same = (kt == first[:, None]).all(axis=(1, 2)) & (gap > _TIME_EPS)
+        direct = same & (gap > _KEY_GAP) & ~np.array(
+            [any(c.other_modifiers for c in e.curves.values()) for e in entries])
+        rest = np.flatnonzero(~same).tolist()
+        for b in np.flatnonzero(same).tolist():
+            for c in entries[b].curves.values():
+                c.aligned = True
+        idx = np.flatnonzero(direct)
+        if idx.size:
+            values = np.empty((idx.size, k0, len(entries[0].table)))
+            values[:] = np.array([entries[b].static_values for b in idx.tolist()])[:, None]
+            values[:, :, entries[0].cols] = co[idx, :, :, 1].transpose(0, 2, 1)
+            times = first[idx]
+            for j, b in enumerate(idx.tolist()):
+                entries[b].times, entries[b].values = times[j], values[j]
+        for b in np.flatnonzero(same & ~direct).tolist():
+            e = entries[b]
+            e.times = first[b].copy()
+            e.values = np.empty((k0, len(e.table)))
+            e.values[:] = e.static_values
+            for col, c in zip(e.cols, e.curves.values(), strict=True):
+                _key_values(c, e.times, e.values[:, col])
+    for b in rest:
+        try:
+            _times_values(entries[b])
+        except ChannelError as err:
+            out[b] = err
+    return out
 
 
 def _finish(entries, cyclic, sample_spins) -> list:
@@ -766,15 +823,35 @@ def read_items(items, *, cyclic="AUTO", sample_spins=True) -> list:
     if cyclic not in ("AUTO", "ON", "OFF"):
         raise ValueError(f"cyclic must be 'AUTO', 'ON' or 'OFF', not {cyclic!r}")
     out: list = [None] * len(items)
-    groups: dict = {}
     lookups: dict = {}
+    alike: dict = {}
     for i, item in enumerate(items):
         try:
             r = _read_channels(item, lookups)
         except ChannelError as err:
             out[i] = err
             continue
-        groups.setdefault((r.mode, len(r.times)), []).append((i, r))
+        lens = {len(c.co) for c in r.curves.values()}
+        shape = (len(r.table), tuple(r.cols), lens.pop() if len(lens) == 1 else -i - 1)
+        alike.setdefault(shape, []).append((i, r))
+    groups: dict = {}
+    for members in alike.values():
+        entries = [r for _, r in members]
+        if len(entries) == 1 or not entries[0].cols:
+            errors = []
+            for r in entries:
+                try:
+                    _times_values(r)
+                    errors.append(None)
+                except ChannelError as err:
+                    errors.append(err)
+        else:
+            errors = _times_values_alike(entries)
+        for (i, r), err in zip(members, errors, strict=True):
+            if err is not None:
+                out[i] = err
+            else:
+                groups.setdefault((r.mode, len(r.times)), []).append((i, r))
     for group in groups.values():
         results = _finish([r for _, r in group], cyclic, sample_spins)
         for (i, _), res in zip(group, results, strict=True):

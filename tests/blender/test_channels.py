@@ -1000,7 +1000,22 @@ def test_read_items_gives_what_read_item_gives_for_each(kit):
     kit.fcurve(broken, "location", 0).keyframe_points[1].co = (5.0, float("nan"))
     negative = kit.empty("Negative")
     kit.key(negative, [1, 5, 9], scale=[(1, 1, 1), (1, -1, 1), (1, 1, 1)])
-    items[3:3] = [spin, lonely, broken, negative]
+    # Same channels and key counts as the 3-key Euler objects: a value-changing modifier,
+    # keys 0.00005 frame apart (set directly: keyframe_insert would merge them).
+    noisy = kit.empty("Noisy", "XYZ")
+    kit.key(noisy, [1, 5, 9], location=[tuple(rng.normal(size=3)) for _ in range(3)],
+            rotation=random_values("XYZ", rng, 3, 0.4),
+            scale=[tuple(rng.uniform(0.5, 2, 3)) for _ in range(3)])
+    kit.fcurve(noisy, "scale", 1).modifiers.new("NOISE").strength = 0.5
+    close = kit.empty("Close", "XYZ")
+    kit.key(close, [1, 5, 9], location=[tuple(rng.normal(size=3)) for _ in range(3)],
+            rotation=random_values("XYZ", rng, 3, 0.4),
+            scale=[tuple(rng.uniform(0.5, 2, 3)) for _ in range(3)])
+    for fc in kit.curves(close):
+        co = kit.coords(fc)
+        co[2, 0] = 5.00005
+        fc.keyframe_points.foreach_set("co", co.ravel())
+    items[3:3] = [spin, lonely, broken, negative, noisy, close]
     arm = kit.armature("Rig")
     for j, pb in enumerate(arm.pose.bones):
         pb.rotation_mode = ("QUATERNION", "ZXY", "AXIS_ANGLE")[j]
@@ -1031,6 +1046,9 @@ def test_read_items_gives_what_read_item_gives_for_each(kit):
     assert errors["Lonely"].too_few_keys and not errors["Broken"].too_few_keys
     assert "scale Y is -1" in str(errors["Negative"])
     assert got[3].segment_samples is not None                 # the spin
+    np.testing.assert_array_equal(got[8].times, np.float32([1, 5, 5.00005]))
+    noise = got[7].scales[:, 1] - kit.coords(kit.fcurve(noisy, "scale", 1))[:, 1]
+    assert np.abs(noise).max() > 1e-3
     with pytest.raises(ValueError, match="cyclic"):
         channels.read_items(items, cyclic="SOMETIMES")
 
