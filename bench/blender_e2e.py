@@ -21,7 +21,7 @@ F-curve, one per frame 1..57, LINEAR):
   F-curves looked up beforehand): the bare cost of writing the keys.
 
 The operator time is split into read / compute / write from inside one operator run, with
-``channels.read_item`` (read), ``operators.plan_items`` (read + compute: spin differences and
+``channels.read_items`` (read), ``operators.plan_items`` (read + compute: spin differences and
 the core refinement) and ``operators.write_plans`` (write) wrapped in timers for that run;
 the rest of the operator's time (options, selection, report, Theorem 5 verdict) is "other".
 Before every timed call the original 8 keys are put back (untimed). Min of k, interleaved.
@@ -234,11 +234,11 @@ def alternatives(keys: Keys, bake_type: str):
     stages = {}
 
     def run_stages():
-        """The operator itself, with its three steps timed from inside: ``channels.read_item``
-        (every call), ``operators.plan_items`` (read + compute) and ``operators.write_plans``
-        wrapped for this one run."""
+        """The operator itself, with its three steps timed from inside:
+        ``channels.read_items``, ``operators.plan_items`` (read + compute) and
+        ``operators.write_plans`` wrapped for this one run."""
         acc = {"read": 0.0, "plan": 0.0, "write": 0.0}
-        saved = (channels.read_item, operators.plan_items, operators.write_plans)
+        saved = (channels.read_items, operators.plan_items, operators.write_plans)
 
         def timed(fn, key):
             def wrapper(*args, **kwargs):
@@ -249,7 +249,7 @@ def alternatives(keys: Keys, bake_type: str):
                     acc[key] += time.perf_counter() - t
             return wrapper
 
-        channels.read_item = timed(saved[0], "read")
+        channels.read_items = timed(saved[0], "read")
         operators.plan_items = timed(saved[1], "plan")
         operators.write_plans = timed(saved[2], "write")
         try:
@@ -257,7 +257,7 @@ def alternatives(keys: Keys, bake_type: str):
             run_operator()
             total = time.perf_counter() - t0
         finally:
-            channels.read_item, operators.plan_items, operators.write_plans = saved
+            channels.read_items, operators.plan_items, operators.write_plans = saved
         parts = {"read": acc["read"], "compute": acc["plan"] - acc["read"],
                  "write": acc["write"], "other": total - acc["plan"] - acc["write"]}
         for name, dt in parts.items():

@@ -73,7 +73,7 @@ def operator():
         items = channels.selected_items(bpy.context)
         plans, _ = operators.plan_items(items, options)
         for step, fn in (
-            ("read", lambda items=items: [channels.read_item(it) for it in items]),
+            ("read", lambda items=items: channels.read_items(items)),
             ("read + compute", lambda items=items: operators.plan_items(items, options)),
             ("write", lambda plans=plans: operators.write_plans(plans, False)),
         ):

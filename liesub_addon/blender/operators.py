@@ -207,16 +207,15 @@ def plan_items(items, options: Options, progress=None):
     """
     scheme = options.core_scheme()
     read, skipped = [], []
-    for i, item in enumerate(items):
-        try:
-            keys = channels.read_item(
-                item, cyclic=options.cyclic, sample_spins=not options.shortest_rotation
-            )
-        except channels.ChannelError as err:
-            if getattr(err, "too_few_keys", False):
-                skipped.append(str(err))
+    results = channels.read_items(
+        items, cyclic=options.cyclic, sample_spins=not options.shortest_rotation
+    )
+    for i, keys in enumerate(results):
+        if isinstance(keys, channels.ChannelError):
+            if getattr(keys, "too_few_keys", False):
+                skipped.append(str(keys))
                 continue
-            raise
+            raise keys
         read.append((keys, *item_group(keys, options)))
         if progress is not None:
             progress(i + 1)
