@@ -1,0 +1,355 @@
+"""The sidebar panel, the viewport preview and the menu entries in a real Blender window.
+
+Debian's Blender 4.3 runs with its normal UI on an Xvfb display (Mesa llvmpipe, OpenGL 4.5).
+A script in the window builds a keyed cube, opens the sidebar's Animation tab by clicking
+it, switches the preview on and grabs the X screen with ``xwd`` before and after
+(``screen.screenshot`` reads the front buffer, which is black under Xvfb). The test checks
+the pictures: tripod colors appear where the keys' and the refined poses' axes project
+to, and only once the preview is on.
+
+The X server and ``xwd`` are installed into the chroot on first use.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+
+import numpy as np
+import pytest
+from realblender import EXTENSION_MODULE, TOOL, describe
+
+pytestmark = pytest.mark.real_blender
+
+GUI_PACKAGES = "xvfb xauth x11-apps libgl1-mesa-dri libglx-mesa0"
+
+#: Keyed poses of the test cube: (frame, location, XYZ Euler rotation).
+POSES = (
+    (1, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+    (11, (2.0, 1.0, 0.5), (0.3, 0.2, 1.0)),
+    (21, (3.0, -1.0, 1.5), (0.8, -0.4, 2.0)),
+    (31, (5.0, 0.5, 1.0), (1.2, 0.1, 3.0)),
+    (41, (6.0, 2.5, 0.0), (1.5, 0.6, 4.2)),
+)
+
+#: Runs inside Blender's window (``--python``); argv after ``--``: output directory.
+GUI_SCRIPT = r'''
+import json
+import os
+import subprocess
+import sys
+import traceback
+
+import bpy
+import numpy as np
+
+OUT = sys.argv[sys.argv.index("--") + 1]
+POSES = json.loads(sys.argv[sys.argv.index("--") + 2])
+MODULE = "bl_ext.user_default.liesub"
+report = {"errors": [], "panel_draws": 0, "clicks": 0}
+bpy.context.preferences.view.show_splash = False
+
+
+def capture(name):
+    """The X screen (xwd) as an (h, w, 3) uint8 array saved as .npy, top row first."""
+    raw = subprocess.run(["xwd", "-root", "-silent", "-display", os.environ["DISPLAY"]],
+                         check=True, capture_output=True).stdout
+    hdr = np.frombuffer(raw[:100], ">u4").astype(np.int64)
+    header_size, width, height, byte_order = hdr[0], hdr[4], hdr[5], hdr[7]
+    bpp, bpl, ncolors = hdr[11], hdr[12], hdr[19]
+    assert bpp == 32, f"xwd: {bpp} bits per pixel"
+    start = header_size + 12 * ncolors
+    px = np.frombuffer(raw[start:start + bpl * height], "<u4" if byte_order == 0 else ">u4")
+    px = px.reshape(height, bpl // 4)[:, :width]
+    rgb = []
+    for mask in hdr[14:17]:
+        shift = (int(mask) & -int(mask)).bit_length() - 1
+        rgb.append(((px & int(mask)) >> shift).astype(np.uint8))
+    img = np.dstack(rgb)
+    np.save(os.path.join(OUT, name + ".npy"), img)
+    return img
+
+
+def save_png(img, name):
+    h, w = img.shape[:2]
+    rgba = np.ones((h, w, 4), np.float32)
+    rgba[..., :3] = img[::-1] / 255.0
+    image = bpy.data.images.new(name, w, h)
+    image.pixels.foreach_set(rgba.ravel())
+    image.filepath_raw = os.path.join(OUT, name + ".png")
+    image.file_format = "PNG"
+    image.save()
+    bpy.data.images.remove(image)
+
+
+def viewport():
+    win = bpy.context.window_manager.windows[0]
+    area = next(a for a in win.screen.areas if a.type == "VIEW_3D")
+    regions = {r.type: r for r in area.regions}
+    return win, area, regions["WINDOW"], regions["UI"]
+
+
+def build_scene():
+    for ob in list(bpy.context.scene.objects):
+        bpy.data.objects.remove(ob, do_unlink=True)
+    bpy.ops.mesh.primitive_cube_add(size=0.5)
+    ob = bpy.context.active_object
+    ob.name = "Mover"
+    for frame, loc, rot in POSES:
+        ob.location = loc
+        ob.rotation_euler = rot
+        ob.keyframe_insert("location", frame=frame)
+        ob.keyframe_insert("rotation_euler", frame=frame)
+    bpy.context.scene.frame_set(1)
+    ob.select_set(True)
+    bpy.context.view_layer.objects.active = ob
+
+
+def count_panel_draws():
+    cls = bpy.types.VIEW3D_PT_liesub
+    draw = cls.draw
+
+    def counted(self, context):
+        report["panel_draws"] += 1
+        return draw(self, context)
+
+    cls.draw = counted
+
+
+def project(points):
+    """Window pixel coordinates (x right, y down from the top) of world points."""
+    from bpy_extras.view3d_utils import location_3d_to_region_2d
+
+    win, area, region, _ui = viewport()
+    r3d = area.spaces.active.region_3d
+    out = []
+    for p in points:
+        co = location_3d_to_region_2d(region, r3d, p)
+        out.append(None if co is None else
+                   [region.x + co.x, win.height - 1 - (region.y + co.y)])
+    return out
+
+
+def axis_probes(matrices, length):
+    """World points at 60% along each tripod axis (x, y, z) of (n, 4, 4) matrices."""
+    m = np.asarray(matrices, dtype=np.float64)
+    axes = m[:, :3, :3] / np.linalg.norm(m[:, :3, :3], axis=1, keepdims=True)
+    return m[:, None, :3, 3] + 0.6 * length * np.swapaxes(axes, 1, 2)
+
+
+state = {"step": 0}
+
+
+def step():
+    try:
+        s = state["step"]
+        state["step"] += 1
+        win, area, region, ui = viewport()
+        if s == 0:
+            count_panel_draws()
+            build_scene()
+            area.spaces.active.show_region_ui = True
+            with bpy.context.temp_override(window=win, area=area, region=region):
+                bpy.ops.view3d.view_axis(type="TOP")
+            r3d = area.spaces.active.region_3d
+            r3d.view_location = (3.0, 0.6, 0.75)
+            r3d.view_distance = 9.0
+            return 0.3
+        if ui.active_panel_category != "Animation":
+            # Region.active_panel_category is read-only: click down the tab strip.
+            if report["clicks"] >= 60:
+                raise RuntimeError(f"no Animation tab (at {ui.active_panel_category})")
+            scale = bpy.context.preferences.system.ui_scale
+            x = ui.x + ui.width - round(12 * scale)
+            y = ui.y + ui.height - round((10 + 12 * report["clicks"]) * scale)
+            report["clicks"] += 1
+            win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+            win.event_simulate(type="LEFTMOUSE", value="PRESS", x=x, y=y)
+            win.event_simulate(type="LEFTMOUSE", value="RELEASE", x=x, y=y)
+            state["step"] = 1
+            return 0.1
+        if s == 1:
+            # Park the pointer off the panels, wait for a redraw of the Animation tab.
+            win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=region.x + 20, y=region.y + 20)
+            return 0.3
+        if s == 2:
+            report["category"] = ui.active_panel_category
+            report["panel_draws_before_preview"] = report["panel_draws"]
+            capture("before")
+            with bpy.context.temp_override(window=win, area=area, region=region):
+                report["preview_op"] = sorted(bpy.ops.anim.liesub_preview())
+            return 0.5
+        if s == 3:
+            preview = sys.modules[MODULE + ".blender.preview"]
+            settings = sys.modules[MODULE + ".blender.preferences"].settings(bpy.context)
+            batch = preview._state["batch"]
+            report["drawn"] = batch is not None
+            report["segments"] = len(preview._state["geometry"][0]) // 2
+            report["shader"] = None if batch is None else batch[0]
+            size = settings.preview_size
+            report["preview_size"] = size
+            (item,) = preview.compute(bpy.context)
+            report["n_refined"] = len(item.refined)
+            # The key tripods: the object's own world matrix at each key frame.
+            keys = []
+            ob = bpy.data.objects["Mover"]
+            for frame, _loc, _rot in POSES:
+                bpy.context.scene.frame_set(frame)
+                keys.append(np.array(ob.matrix_world))
+            bpy.context.scene.frame_set(1)
+            report["key_probes"] = [project(p) for p in axis_probes(keys, 2.0 * size)]
+            report["refined_probes"] = [project(p) for p in axis_probes(item.refined, size)]
+            report["menus"] = {
+                m: [f.__module__ + "." + f.__name__
+                    for f in getattr(getattr(bpy.types, m).draw, "_draw_funcs", [])]
+                for m in ("GRAPH_MT_key", "DOPESHEET_MT_key", "VIEW3D_MT_object_animation")
+            }
+            save_png(capture("after"), "after")
+            report["ok"] = True
+    except Exception:
+        report["errors"].append(traceback.format_exc())
+        print(report["errors"][-1], file=sys.stderr)
+    with open(os.path.join(OUT, "report.json"), "w") as f:
+        json.dump(report, f)
+    bpy.ops.wm.quit_blender()
+    return None
+
+
+def watchdog():
+    report["errors"].append(f"stuck at step {state['step']}")
+    with open(os.path.join(OUT, "report.json"), "w") as f:
+        json.dump(report, f)
+    bpy.ops.wm.quit_blender()
+
+
+bpy.app.timers.register(step, first_interval=1.0)
+bpy.app.timers.register(watchdog, first_interval=300.0)
+'''
+
+
+@pytest.fixture(scope="session")
+def gui_ready(chroot_ready) -> None:
+    """Xvfb, xauth, xwd and Mesa's OpenGL drivers in the chroot."""
+    proc = subprocess.run(
+        [str(TOOL), "run", "/bin/sh", "-c",
+         "command -v xvfb-run >/dev/null && command -v xwd >/dev/null || "
+         "{ export DEBIAN_FRONTEND=noninteractive; apt-get update -qq && "
+         f"apt-get install -y -qq --no-install-recommends {GUI_PACKAGES} >/dev/null && "
+         "apt-get clean; }"],
+        capture_output=True, text=True,
+    )
+    assert proc.returncode == 0, describe(proc)
+
+
+@pytest.fixture(scope="session")
+def gui_run(gui_ready, installed, blender, workdir):
+    """One windowed Blender session: its process, its report and the two screen grabs."""
+    out = workdir / "gui"
+    out.mkdir()
+    (out / "gui_shot.py").write_text(GUI_SCRIPT)
+    # TMPDIR: xvfb-run's auth file and Blender's quit.blend stay in the test's directory.
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(blender.user_resources), TMPDIR=str(out))
+    proc = subprocess.run(
+        [str(TOOL), "run", "xvfb-run", "-a", "-s", "-screen 0 1600x900x24",
+         "blender", "--factory-startup", "--enable-event-simulate",
+         "--addons", EXTENSION_MODULE, "--python", str(out / "gui_shot.py"),
+         "--", str(out), json.dumps(POSES)],
+        capture_output=True, text=True, env=env, cwd=str(out),
+    )
+    assert proc.returncode == 0, describe(proc)
+    report_path = out / "report.json"
+    assert report_path.is_file(), describe(proc)
+    report = json.loads(report_path.read_text())
+    assert not report["errors"], "\n".join(report["errors"]) + describe(proc)
+    before = np.load(out / "before.npy")
+    after = np.load(out / "after.npy")
+    if os.environ.get("LIESUB_UI_SCREENSHOT"):
+        import shutil
+
+        shutil.copy2(out / "after.png", os.environ["LIESUB_UI_SCREENSHOT"])
+    return proc, report, before, after
+
+
+def is_axis_color(pixels: np.ndarray, axis: int) -> np.ndarray:
+    """Pixels (..., 3) whose dominant channel is the axis's (x red, y green, z blue)."""
+    p = pixels.astype(np.int32)
+    others = [c for c in range(3) if c != axis]
+    return (p[..., axis] > 120) & np.all(p[..., axis, None] > p[..., others] + 50, axis=-1)
+
+
+def axis_hits(image: np.ndarray, probes, axes=(0, 1)) -> np.ndarray:
+    """For each tripod, whether a pixel of each axis's color lies within 2 px of its probe."""
+    h, w = image.shape[:2]
+    hits = np.zeros((len(probes), len(axes)), bool)
+    for i, tripod in enumerate(probes):
+        for j, axis in enumerate(axes):
+            co = tripod[axis]
+            if co is None:
+                continue
+            x, y = round(co[0]), round(co[1])
+            if not (2 <= x < w - 2 and 2 <= y < h - 2):
+                continue
+            patch = image[y - 2:y + 3, x - 2:x + 3]
+            hits[i, j] = is_axis_color(patch, axis).any()
+    return hits
+
+
+def test_no_python_errors_in_the_window(gui_run):
+    proc, report, _before, _after = gui_run
+    for stream in (proc.stdout, proc.stderr):
+        assert "Traceback" not in stream, describe(proc)
+        assert "Error" not in stream, describe(proc)
+    assert report["ok"]
+
+
+def test_sidebar_animation_tab_draws_the_panel(gui_run):
+    _proc, report, _before, _after = gui_run
+    assert report["category"] == "Animation"
+    assert report["panel_draws_before_preview"] > 0
+    assert report["panel_draws"] > report["panel_draws_before_preview"]  # redrawn by the toggle
+
+
+def test_menus_hold_the_refine_entry(gui_run):
+    _proc, report, _before, _after = gui_run
+    entry = EXTENSION_MODULE + ".blender.ui.menu_func"
+    for menu, funcs in report["menus"].items():
+        assert entry in funcs, menu
+
+
+def test_preview_is_drawn_with_the_polyline_shader(gui_run):
+    _proc, report, _before, _after = gui_run
+    assert report["preview_op"] == ["FINISHED"]
+    assert report["drawn"]
+    assert report["shader"] == "POLYLINE_SMOOTH_COLOR"
+    # 5 keys, cubic B-spline, 3 rounds: 4 * 2**3 + 1 refined poses.
+    n = 4 * 2**3 + 1
+    assert report["n_refined"] == n
+    assert report["segments"] == (n - 1) + 3 * n + 3 * len(POSES)
+
+
+def test_screen_grab_is_not_blank(gui_run):
+    _proc, _report, before, after = gui_run
+    assert after.shape == (900, 1600, 3)
+    assert after.std() > 10
+    assert len(np.unique(after.reshape(-1, 3), axis=0)) > 100
+
+
+def test_key_tripods_appear_at_the_keys(gui_run):
+    _proc, report, before, after = gui_run
+    # The first key sits inside the cube (depth test): the other four are in the open.
+    probes = report["key_probes"][1:]
+    hits_after = axis_hits(after, probes)
+    hits_before = axis_hits(before, probes)
+    assert hits_after.all(), hits_after
+    assert not hits_before.any(), hits_before
+
+
+def test_refined_tripods_appear_along_the_refined_path(gui_run):
+    _proc, report, before, after = gui_run
+    probes = report["refined_probes"]
+    hits_after = axis_hits(after, probes).any(axis=1)
+    hits_before = axis_hits(before, probes).any(axis=1)
+    # Poses overlapping the cube or a key tripod may be hidden: most must show.
+    assert hits_after.mean() > 0.8, hits_after
+    assert hits_before.mean() < 0.2, hits_before
