@@ -6,17 +6,21 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VERSION := $(shell sed -n 's/^version *= *"\(.*\)"/\1/p' blender_manifest.toml)
 
-# bpy 5.0 (current) and bpy 4.2 (LTS), each in its own virtual environment.
+# bpy 5.0 (current), bpy 4.2 (LTS) and bpy 4.4 (the first with slotted actions, where
+# F-curves are created without group names), each in its own virtual environment.
 VENV := .venv
 VENV42 := .venv-bpy42
+VENV44 := .venv-bpy44
 BPY_VERSION := 5.0.1
 BPY42_VERSION := 4.2.23
+BPY44_VERSION := 4.4.0
 TEST_DEPS := pytest hypothesis scipy ruff
 
 PY := $(VENV)/bin/python
 PY42 := $(VENV42)/bin/python
+PY44 := $(VENV44)/bin/python
 
-.PHONY: all test test-core test-blender test-bpy42 test-real real-blender lint demo build bench clean
+.PHONY: all test test-core test-blender test-bpy42 test-bpy44 test-real real-blender lint demo build bench clean
 
 all: test
 
@@ -34,6 +38,14 @@ $(VENV42)/.done: pyproject.toml setup.py
 	$(PY42) -m pip install -q --no-deps -e .
 	touch $@
 
+# bpy 4.4 was built against numpy 1.x.
+$(VENV44)/.done: pyproject.toml setup.py
+	$(PYTHON) -m venv $(VENV44)
+	$(PY44) -m pip install -q --upgrade pip
+	$(PY44) -m pip install -q "bpy==$(BPY44_VERSION)" "numpy<2" pytest hypothesis scipy
+	$(PY44) -m pip install -q --no-deps -e .
+	touch $@
+
 venv: $(VENV)/.done
 
 lint: $(VENV)/.done
@@ -48,9 +60,12 @@ test-blender: $(VENV)/.done
 test-bpy42: $(VENV42)/.done
 	$(PY42) -m pytest -q tests/blender -m "not real_blender"
 
-# The whole suite: lint, core, Blender layer on bpy 5.0 and 4.2 (including the built zip's
+test-bpy44: $(VENV44)/.done
+	$(PY44) -m pytest -q tests/blender -m "not real_blender"
+
+# The whole suite: lint, core, Blender layer on bpy 5.0, 4.2 and 4.4 (including the built zip's
 # install test), and the zip in Debian's real Blender binary (needs root for the chroot).
-test: lint test-core test-blender test-bpy42 test-real
+test: lint test-core test-blender test-bpy42 test-bpy44 test-real
 
 # The demo scenes, rendered headless (Workbench) into demo_scenes/out/, with their .blend
 # files; small copies of the pictures shown in the README are refreshed in docs/.
@@ -79,4 +94,4 @@ test-real: build real-blender
 	LIESUB_ZIP=dist/liesub-$(VERSION).zip $(PY) -m pytest -q tests/real_blender
 
 clean:
-	rm -rf $(VENV) $(VENV42) dist build .pytest_cache .ruff_cache demo_scenes/out
+	rm -rf $(VENV) $(VENV42) $(VENV44) dist build .pytest_cache .ruff_cache demo_scenes/out
