@@ -710,15 +710,6 @@ class SO3(_MatrixGroup):
     _mul = staticmethod(_rot_mul)
     _inv = staticmethod(_rot_transpose)
 
-    @staticmethod
-    def quaternion(R):
-        """Unit quaternions ``(w, x, y, z)``, ``w >= 0``, of rotation matrices (..., 3, 3)."""
-        w = SO3.log(R)
-        theta = np.linalg.norm(w, axis=-1)
-        half = 0.5 * theta
-        s = np.where(theta > 0, np.sin(half) / np.where(theta > 0, theta, 1.0), 0.5)
-        return np.concatenate((np.cos(half)[..., None], w * s[..., None]), axis=-1)
-
 
 class _Rigid(_MatrixGroup):
     """Groups on 4x4 rigid transforms with 6-vectors (rotation first) as tangents."""
