@@ -720,3 +720,15 @@ def place_copies(name: str, mesh, poses: np.ndarray, *, scale: float = 1.0, coll
 
 def vec(v) -> Vector:
     return Vector(tuple(float(x) for x in v))
+
+
+def refine_with_operator(obj, *, rounds: int, scheme: str, group: str, cyclic: str) -> None:
+    """Refine ``obj``'s keys with the LieSub operator, the path users take."""
+    for other in bpy.context.view_layer.objects:
+        other.select_set(False)
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    result = bpy.ops.anim.liesub_subdivide(scheme=scheme.upper(), rounds=rounds, group=group,
+                                           cyclic=cyclic)
+    if result != {"FINISHED"}:
+        raise RuntimeError(f"anim.liesub_subdivide on {obj.name!r} returned {result}")

@@ -85,18 +85,6 @@ def body_mesh(name: str, colors, marker_color: str):
     return C.aircraft_mesh(name, mats, marker=True)
 
 
-def refine_with_operator(obj, group: str, rounds: int, scheme: str) -> None:
-    """Refine ``obj``'s keys with the LieSub operator (open animation)."""
-    for other in bpy.context.view_layer.objects:
-        other.select_set(False)
-    obj.select_set(True)
-    bpy.context.view_layer.objects.active = obj
-    result = bpy.ops.anim.liesub_subdivide(scheme=scheme.upper(), rounds=rounds, group=group,
-                                           cyclic="OFF")
-    if result != {"FINISHED"}:
-        raise RuntimeError(f"anim.liesub_subdivide on {obj.name!r} returned {result}")
-
-
 def build(args) -> dict:
     scene = C.reset_scene("Compare")
     C.set_world(scene, "#ffffff")
@@ -126,7 +114,8 @@ def build(args) -> dict:
         obj.rotation_mode = "XYZ"
         C.key_poses(obj, frames, placed)  # Blender's defaults: Bezier, auto-clamped
         if group is not None:
-            refine_with_operator(obj, group, rounds, args.scheme)
+            C.refine_with_operator(obj, rounds=rounds, scheme=args.scheme, group=group,
+                                   cyclic="OFF")
         t = np.arange(frames[0], frames[-1] + 1e-9, 1.0 / SAMPLES_PER_FRAME)
         played = C.sample_motion(obj, t)
         tips = C.transformed(np.array([C.WING_TIP]), played)[:, 0]

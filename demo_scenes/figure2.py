@@ -100,18 +100,6 @@ def keyed_aircraft(name: str, mesh, poses: np.ndarray, coll) -> object:
     return obj
 
 
-def refine_with_operator(obj, rounds: int, scheme: str) -> None:
-    """Refine ``obj``'s keys with the LieSub operator (the user's path), periodic, SE(3)."""
-    for other in bpy.context.view_layer.objects:
-        other.select_set(False)
-    obj.select_set(True)
-    bpy.context.view_layer.objects.active = obj
-    result = bpy.ops.anim.liesub_subdivide(scheme=scheme.upper(), rounds=rounds, group="SE3",
-                                           cyclic="ON")
-    if result != {"FINISHED"}:
-        raise RuntimeError(f"anim.liesub_subdivide on {obj.name!r} returned {result}")
-
-
 def build(args) -> dict:
     scene = C.reset_scene("Figure 2")
     C.set_world(scene, "#ffffff")
@@ -142,7 +130,7 @@ def build(args) -> dict:
         coll = C.collection(f"Refined, {rounds} rounds")
         obj = keyed_aircraft(f"Aircraft, {rounds} rounds", control_mesh, controls, coll)
         t0 = time.perf_counter()
-        refine_with_operator(obj, rounds, args.scheme)
+        C.refine_with_operator(obj, rounds=rounds, scheme=args.scheme, group="SE3", cyclic="ON")
         timings[rounds] = time.perf_counter() - t0
         times = C.key_times(obj)[:-1]  # the closing key repeats the first pose
         poses = C.sample_motion(obj, times)
