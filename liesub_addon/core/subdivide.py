@@ -14,11 +14,12 @@ becomes the log-exponential rule T of (3.6)-(3.7),
 Implementation: each round keeps the points *and* the difference vectors. New points are
 ``p_i exp(x)``; the new difference between two consecutive new points
 ``q_a = p_i exp(x_a)`` and ``q_b = p_{i+s} exp(x_b)`` (s in {0, 1}) is the logarithm of
-``exp(-x_a) exp(s v_i) exp(x_b)`` on the branch nearest its first-order prediction
-``x_b - x_a + s v_i``. With principal logarithms this is the rule above; the branch choice
-matters only when consecutive rotations reach pi or more (spins), where it keeps the motion
-that the input differences describe. In the abelian groups (``Rn``, ``scale``) the
-prediction is exact and every round is exactly the linear rule.
+``q_a^-1 q_b`` (computed as ``exp(-x_a) exp(x_b)`` when both share the base point) on the
+branch nearest its first-order prediction ``x_b - x_a + s v_i``. With principal logarithms
+this is the rule above; the branch choice matters only when consecutive rotations reach pi
+or more (spins), where it keeps the motion that the input differences describe. In the
+abelian groups (``Rn``, ``scale``) the prediction is exact and every round is exactly the
+linear rule.
 
 Open curves (``closed=False``): the difference sequence ``v_0 .. v_{n-2}`` is extended by
 mirror reflection, ``v_{-j} = v_{j-1}`` and ``v_{n-2+j} = v_{n-1-j}``. In a vector space this
