@@ -52,6 +52,7 @@ def test_import_package_and_core_without_bpy():
         from liesub_addon.core.groups import SE3, SO3, SO3xR3, Scale, Rn, get_group
         import liesub_addon.core.groups, liesub_addon.core.schemes
         import liesub_addon.core.subdivide, liesub_addon.core.analysis
+        import liesub_addon.core.keys, liesub_addon.core.paths
         assert callable(liesub_addon.register) and callable(liesub_addon.unregister)
         blocked = sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED)
         assert not blocked, blocked

@@ -20,7 +20,7 @@ from ..core import path_differences
 from ..core.analysis import verdict as _theorem5_verdict
 from ..core.groups import SE3
 from ..core.schemes import Scheme, as_fraction, get_scheme
-from ..core.subdivide import KeysError, refine_many
+from ..core.keys import KeysError, refine_many
 from . import channels, preferences
 from .preferences import DEGREE_SCHEMES, STANDARD_TENSION, TENSION_SCHEMES
 
@@ -188,8 +188,7 @@ def refine_batch(batch, options: Options, scheme: Scheme) -> list[Plan]:
         )
     except KeysError as err:
         label = batch[err.index][0].label if err.index is not None else keys0.label
-        message = str(err).split(": ", 1)[1] if err.index is not None else str(err)
-        raise PlanError(f"{label}: {message}") from err
+        raise PlanError(f"{label}: {err.message}") from err
     except (ValueError, FloatingPointError) as err:
         raise PlanError(f"{keys0.label}: {err}") from err
     return [Plan(keys=k, group=g, refined=r, note=note)

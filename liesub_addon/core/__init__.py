@@ -9,16 +9,9 @@ Nothing here imports Blender. Public names::
 
 from . import groups
 from .schemes import Scheme, get_scheme, scheme_names
-from .subdivide import (
-    KeysError,
-    RefinedKeys,
-    path_differences,
-    refine_keys,
-    refine_many,
-    resample,
-    subdivide,
-    subdivide_params,
-)
+from .keys import KeysError, RefinedKeys, refine_keys, refine_many
+from .paths import path_differences, resample
+from .subdivide import subdivide, subdivide_params
 
 __all__ = [
     "KeysError",

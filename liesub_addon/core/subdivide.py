@@ -35,32 +35,25 @@ with this rule interpolates its end points, as with the linear point reflection.
 from __future__ import annotations
 
 import functools
-import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from .groups import Rn, Scale, chunked, get_group
+from .groups import Rn, chunked, get_group
 from .schemes import Scheme, get_scheme
 
-__all__ = [
-    "subdivide",
-    "subdivide_params",
-    "refine_keys",
-    "resample",
-    "path_differences",
-    "RefinedKeys",
-    "refine_many",
-    "KeysError",
-]
+__all__ = ["subdivide", "subdivide_params"]
 
 _VARIANTS = ("difference", "alternative")
 
 
-# ----------------------------------------------------------------------------- plans
-@dataclass(frozen=True)
-class _Plan:
-    """A scheme normalized so that its new points follow ``i + tau0 < i + tau1 < i + 1 + tau0``."""
+# ----------------------------------------------------------------------------- rules
+@dataclass(frozen=True, slots=True)
+class _Rules:
+    """A scheme's rules for one round, re-indexed so that its new points follow
+    ``i + tau0 < i + tau1 < i + 1 + tau0``: the difference-form rows (3.3)-(3.4) of the even
+    and odd points, the rows of T~ (section 6), and how far either reaches (``lo, hi``)."""
 
     scheme: Scheme
     tau: tuple[float, float]
@@ -70,7 +63,7 @@ class _Plan:
 
 
 @functools.lru_cache(maxsize=64)
-def _plan(scheme: Scheme) -> _Plan:
+def _rules(scheme: Scheme) -> _Rules:
     best = None
     span = len(scheme.mask) + 4
     for shift in range(-2 * span, 2 * span + 1):
@@ -103,7 +96,7 @@ def _plan(scheme: Scheme) -> _Plan:
         )
         if js:
             lo, hi = min(lo, min(js)), max(hi, max(js))
-    return _Plan(s, (float(t0), float(t1)), tuple(rows), tuple(alt), (lo, hi))
+    return _Rules(s, (float(t0), float(t1)), tuple(rows), tuple(alt), (lo, hi))
 
 
 # ----------------------------------------------------------------------------- validation
@@ -128,73 +121,86 @@ def _check_points(G, points, what):
     return P
 
 
+def _relative(G, P, closed):
+    """``p_i^-1 p_{i+1}`` for batches ``P (B, n, *shape)``; closed: also ``p_{n-1}^-1 p_0``."""
+    rel = G.compose(G.inverse(P[:, :-1]), P[:, 1:])
+    if closed:
+        rel = np.concatenate((rel, G.compose(G.inverse(P[:, -1:]), P[:, :1])), axis=1)
+    return rel
+
+
+def _bad_differences(G, V, rel, n, what):
+    """The first sequence whose given differences ``V (B, k, *tangent)`` do not carry each of
+    its ``n`` points to the next (``rel`` from :func:`_relative`): ``(sequence, message)``, or
+    None when all do."""
+    B, k = V.shape[:2]
+    finite = np.isfinite(V).reshape(B, -1).all(axis=1)
+    err = np.abs(G.exp(np.where(np.isfinite(V), V, 0.0)) - rel).reshape(B, k, -1).max(axis=2)
+    wrong = err > 1e-6 * (1.0 + np.abs(rel).reshape(B, k, -1).max(axis=2))
+    bad = np.flatnonzero(~finite | wrong.any(axis=1))
+    if not bad.size:
+        return None
+    b = int(bad[0])
+    if not finite[b]:
+        return b, "differences contain NaN or infinite values"
+    i = int(np.argmax(wrong[b]))
+    return b, (f"differences[{i}] does not carry {what} {i} to {what} {(i + 1) % n}: "
+               f"|exp(v_{i}) - p_{i}^-1 p_{i + 1}| = {err[b, i]:.3g}")
+
+
 def _initial_differences(G, P, closed, differences, what):
+    """The differences of one sequence ``P (n, *shape)``: principal logs, or ``differences``
+    once checked."""
     n = len(P)
     k = n if closed else n - 1
-    rel = G.compose(G.inverse(P[:-1]), P[1:])
-    if closed:
-        rel = np.concatenate((rel, G.compose(G.inverse(P[-1:]), P[:1])), axis=0)
+    rel = _relative(G, P[None], closed)
     if differences is None:
-        return G.log(rel)
-    V = np.asarray(differences, dtype=np.float64) if not isinstance(differences, str) else None
-    if V is None:
+        return G.log(rel)[0]
+    if isinstance(differences, str):
         raise TypeError("differences must be an array")
+    V = np.asarray(differences, dtype=np.float64)
     tshape = G.tangent_shape if G.tangent_shape is not None else P.shape[1:]
     if V.shape != (k,) + tuple(tshape):
         raise ValueError(
             f"differences must have shape {(k,) + tuple(tshape)} for {n} "
             f"{'closed' if closed else 'open'} points, got {V.shape}"
         )
-    if not np.all(np.isfinite(V)):
-        raise ValueError("differences contain NaN or infinite values")
-    err = np.abs(G.exp(V) - rel).reshape(k, -1).max(axis=1)
-    scale = 1.0 + np.abs(rel).reshape(k, -1).max(axis=1)
-    bad = np.flatnonzero(err > 1e-6 * scale)
-    if bad.size:
-        i = int(bad[0])
-        raise ValueError(
-            f"differences[{i}] does not carry {what} {i} to {what} {(i + 1) % n}: "
-            f"|exp(v_{i}) - p_{i}^-1 p_{i + 1}| = {err[i]:.3g}"
-        )
+    bad = _bad_differences(G, V[None], rel, n, what)
+    if bad is not None:
+        raise ValueError(bad[1])
     return V
 
 
 # ----------------------------------------------------------------------------- blocks
+@dataclass(frozen=True, slots=True)
 class _Blocks:
     """Group operations on (D, B, N) blocks: one row per component, B sequences of N points.
 
     The kernels of :mod:`.groups` work column by column on (D, N) arrays; batches of
-    sequences are folded into the columns for them.
+    sequences are folded into the columns for them. ``trailing`` is the shape of one point.
     """
 
-    def __init__(self, G, sample):
-        self.G = G
-        self.abelian = G.abelian
-        if G.abelian:
-            self.trailing = sample.shape[2:]
-            if G.name == "Rn":
-                self.exp, self.mul, self.inv = (lambda x: x), np.add, np.negative
-            else:
-                self.exp, self.mul, self.inv = np.exp, np.multiply, np.reciprocal
-        else:
-            self.trailing = G.point_shape
-            rows, dof = G.point_rows, G.dof
-            self.exp = lambda x: _folded(G._exp, rows, x)
-            self.mul = lambda a, b: _folded(G._mul, rows, a, b)
-            self.inv = lambda g: _folded(G._inv, rows, g)
-            self._near = lambda g, p: _folded(G._log_near, dof, g, p)
+    G: type
+    trailing: tuple
+    exp: Callable
+    mul: Callable
+    inv: Callable
+
+    @property
+    def abelian(self):
+        return self.G.abelian
 
     def pack(self, P):
         """(B, N, *shape) -> (D, B, N)."""
-        B, N = P.shape[:2]
         if self.abelian:
-            return np.ascontiguousarray(np.moveaxis(P.reshape(B, N, -1), 2, 0))
+            return self.pack_tangent(P)
+        B, N = P.shape[:2]
         return self.G._pack(P.reshape((B * N,) + self.trailing)).reshape(-1, B, N)
 
     def unpack(self, X):
-        D, B, N = X.shape
         if self.abelian:
-            return np.ascontiguousarray(np.moveaxis(X, 0, 2)).reshape((B, N) + self.trailing)
+            return self.unpack_tangent(X)
+        D, B, N = X.shape
         return self.G._unpack(X.reshape(D, B * N)).reshape((B, N) + self.trailing)
 
     def pack_tangent(self, V):
@@ -213,7 +219,19 @@ class _Blocks:
     def log_near(self, g, pred):
         if self.abelian:  # the first-order prediction is exact in an abelian group
             return pred
-        return self._near(g, pred)
+        return _folded(self.G._log_near, self.G.dof, g, pred)
+
+
+def _blocks(G, sample):
+    """The block operations of group ``G`` for batches shaped like ``sample`` (B, N, ...)."""
+    if G.name == "Rn":
+        return _Blocks(G, sample.shape[2:], lambda x: x, np.add, np.negative)
+    if G.abelian:
+        return _Blocks(G, sample.shape[2:], np.exp, np.multiply, np.reciprocal)
+    rows = G.point_rows
+    return _Blocks(G, G.point_shape, lambda x: _folded(G._exp, rows, x),
+                   lambda a, b: _folded(G._mul, rows, a, b),
+                   lambda g: _folded(G._inv, rows, g))
 
 
 def _folded(kernel, rows, *blocks):
@@ -284,7 +302,7 @@ def _split(A, n):
     return A[..., :n], A[..., n:]
 
 
-def _round(ops, plan, P, V, closed, variant):
+def _round(ops, rules, P, V, closed, variant):
     """One round on blocks: points ``P`` (D, B, n), differences ``V`` (dof, B, n or n-1).
 
     Every base point ``p_i`` gets an even and an odd new point ``p_i exp(x^eps_i)``; the new
@@ -294,14 +312,14 @@ def _round(ops, plan, P, V, closed, variant):
     old end points at the ends.
     """
     n = P.shape[-1]
-    lo, hi = plan.reach
+    lo, hi = rules.reach
     Vx, left = _extend(V, lo, hi, n, closed)
     if variant == "difference":
-        X0 = _combine(Vx, left, n, *plan.rows[0])
-        X1 = _combine(Vx, left, n, *plan.rows[1])
+        X0 = _combine(Vx, left, n, *rules.rows[0])
+        X1 = _combine(Vx, left, n, *rules.rows[1])
     else:
-        X0 = _alt_combine(ops, Vx, left, n, *plan.alt[0])
-        X1 = _alt_combine(ops, Vx, left, n, *plan.alt[1])
+        X0 = _alt_combine(ops, Vx, left, n, *rules.alt[0])
+        X1 = _alt_combine(ops, Vx, left, n, *rules.alt[1])
     # Even and odd points (and below, both kinds of differences) go through each kernel in
     # one call: fewer, larger array operations.
     E0, E1 = _split(ops.exp(_cat(X0, X1)), n)
@@ -323,7 +341,7 @@ def _round(ops, plan, P, V, closed, variant):
     if closed:
         return Q, W
     X = _interleave(X0, X1)
-    t0, t1 = plan.tau
+    t0, t1 = rules.tau
     param = np.repeat(np.arange(n), 2) + np.tile(np.array([t0, t1]), n)
     keep = np.flatnonzero((param >= 0) & (param <= n - 1))
     a, b = keep[0], keep[-1] + 1  # a contiguous run
@@ -359,18 +377,18 @@ def _boundary(ops, qa, qb, pred):
     return ops.log_near(ops.mul(ops.inv(qa), qb), pred)
 
 
-def _run(G, plan, P, V, rounds, closed, variant):
+def _run(G, rules, P, V, rounds, closed, variant):
     """``rounds`` rounds on batches ``P`` (B, n, *shape), ``V`` (B, k, *tangent)."""
-    ops = _Blocks(G, P)
+    ops = _blocks(G, P)
     Pb, Vb = ops.pack(P), ops.pack_tangent(V)
     for _ in range(rounds):
-        Pb, Vb = _round(ops, plan, Pb, Vb, closed, variant)
+        Pb, Vb = _round(ops, rules, Pb, Vb, closed, variant)
     return ops.unpack(Pb), ops.unpack_tangent(Vb)
 
 
-def _run1(G, plan, P, V, rounds, closed, variant):
+def _run1(G, rules, P, V, rounds, closed, variant):
     """:func:`_run` for one sequence."""
-    Q, W = _run(G, plan, P[None], V[None], rounds, closed, variant)
+    Q, W = _run(G, rules, P[None], V[None], rounds, closed, variant)
     return Q[0], W[0]
 
 
@@ -389,7 +407,7 @@ def _prepare(points, scheme, rounds, group, closed, variant, differences, what="
         raise ValueError(f"closed subdivision needs at least 3 {what}, got {len(P)}")
     V = _initial_differences(G, P, bool(closed), differences, what[:-1] if what.endswith("s")
                              else what)
-    return G, _plan(sch), P, V, rounds
+    return G, _rules(sch), P, V, rounds
 
 
 # ----------------------------------------------------------------------------- public API
@@ -430,8 +448,8 @@ def subdivide(
     return_differences : bool
         Also return the difference vectors of the refined sequence.
     """
-    G, plan, P, V, rounds = _prepare(points, scheme, rounds, group, closed, variant, differences)
-    Q, W = _run1(G, plan, P, V, rounds, bool(closed), variant)
+    G, rules, P, V, rounds = _prepare(points, scheme, rounds, group, closed, variant, differences)
+    Q, W = _run1(G, rules, P, V, rounds, bool(closed), variant)
     return (Q, W) if return_differences else Q
 
 
@@ -446,276 +464,7 @@ def subdivide_params(n, scheme, rounds, closed=False):
     n = int(n)
     # Validates the arguments as subdivide does; the closed parameters are not periodic
     # (they grow by n per cycle), so the closing step 1 is passed to the rounds directly.
-    _, plan, P, _, rounds = _prepare(np.arange(n, dtype=np.float64)[:, None], scheme, rounds,
+    _, rules, P, _, rounds = _prepare(np.arange(n, dtype=np.float64)[:, None], scheme, rounds,
                                      "Rn", closed, "difference", None)
     steps = np.ones((n if closed else n - 1, 1))
-    return _run1(Rn, plan, P, steps, rounds, bool(closed), "difference")[0][:, 0]
-
-
-@dataclass
-class RefinedKeys:
-    """Refined keys: ``times (m,)``, ``poses (m, 4, 4)``, ``scales (m, 3)``.
-
-    ``monotone_fallback`` is True when the scheme's rule would have made the key times
-    non-monotone and the times were refined by the monotone B-spline rule of the same kind
-    (linear interpolation for primal schemes, Chaikin for dual ones) instead.
-    ``differences`` are the difference vectors of the refined poses.
-    """
-
-    times: np.ndarray
-    poses: np.ndarray
-    scales: np.ndarray
-    monotone_fallback: bool = False
-    differences: np.ndarray | None = None
-
-
-def _refine_times(times, plan, rounds, closed, period):
-    """Key times (B, n) refined by the scheme's linear rule; per sequence, where that is not
-    increasing, by the monotone B-spline rule of the same kind. Returns (times, fallback)."""
-    ends = times[:, :1] + period[:, None] if closed else times[:, :0]
-    steps = np.diff(np.concatenate((times, ends), axis=1), axis=1)
-    t = _run(Rn, plan, times[:, :, None], steps[:, :, None], rounds, closed, "difference")[0]
-    t = t[:, :, 0]
-    ok = np.all(np.diff(t, axis=1) > 0, axis=1)
-    if closed:
-        ok &= t[:, 0] + period > t[:, -1]
-    if np.all(ok):
-        return t, ~ok
-    fallback = _plan(Scheme.bspline(1) if plan.scheme.is_primal else Scheme.bspline(2))
-    tf = _run(Rn, fallback, times[:, :, None], steps[:, :, None], rounds, closed,
-              "difference")[0][:, :, 0]
-    return np.where(ok[:, None], t, tf), ~ok
-
-
-class KeysError(ValueError):
-    """Bad keys given to :func:`refine_many`; ``index`` is the sequence at fault."""
-
-    def __init__(self, index, message):
-        super().__init__(f"sequence {index}: {message}" if index is not None else message)
-        self.index = index
-
-
-def _check_keys(t, P, S, closed, period):
-    """Validate batched keys; raises :class:`KeysError` naming the first bad sequence."""
-    B, n = t.shape
-    if n < 2:
-        raise KeysError(None, f"refining keys needs at least 2 keys, got {n}")
-    if P.shape[:2] != (B, n) or S.shape != (B, n, 3):
-        lead = (n,) if B == 1 else (B, n)
-        got_p, got_s = (P.shape[1:], S.shape[1:]) if B == 1 else (P.shape, S.shape)
-        raise KeysError(None, f"poses must have shape {lead + (4, 4)} and scales "
-                        f"{lead + (3,)} for the key times, got {got_p} and {got_s}")
-    dt = np.diff(t, axis=1)
-    bad = np.flatnonzero(np.any(dt <= 0, axis=1))
-    if bad.size:
-        b = int(bad[0])
-        i = int(np.argmax(dt[b] <= 0))
-        raise KeysError(b, f"key times must increase: times[{i + 1}] = {t[b, i + 1]} <= "
-                        f"{t[b, i]}")
-    if closed:
-        if n < 3:
-            raise KeysError(None, f"a closed animation needs at least 3 distinct keys, got {n}")
-        span = t[:, -1] - t[:, 0]
-        bad = np.flatnonzero(~np.isfinite(period) | (period <= span))
-        if bad.size:
-            b = int(bad[0])
-            raise KeysError(b, "a closed animation needs a period longer than its keys span "
-                            f"({span[b]}), got {period[b]}")
-
-
-def _per_sequence(check, *arrays):
-    """Run ``check(*items)`` on each sequence; a ValueError becomes a KeysError naming it."""
-    for b, items in enumerate(zip(*arrays, strict=True)):
-        try:
-            check(*items)
-        except KeysError:
-            raise
-        except ValueError as err:
-            raise KeysError(b, str(err)) from err
-
-
-def refine_many(
-    times,
-    poses,
-    scales,
-    scheme,
-    rounds,
-    group="SE3",
-    closed=False,
-    period=None,
-    differences=None,
-    placement="subdivision",
-):
-    """:func:`refine_keys` for a batch of B sequences with the same number of keys at once.
-
-    ``times (B, n)``, ``poses (B, n, 4, 4)``, ``scales (B, n, 3)``, ``period (B,)`` when
-    closed, ``differences (B, n-1 or n, 6)`` or None. Every round is one set of array
-    operations over the whole batch. Returns a list of B :class:`RefinedKeys`. Raises
-    :class:`KeysError` (a ValueError) whose ``index`` names a bad sequence.
-    """
-    if placement not in ("subdivision", "frames"):
-        raise ValueError(f"placement must be 'subdivision' or 'frames', got {placement!r}")
-    G = get_group(group)
-    if G.name not in ("SE3", "SO3xR3"):
-        raise ValueError(f"refine_keys refines rigid poses in SE3 or SO3xR3, not {G.name}")
-    plan = _plan(get_scheme(scheme))
-    rounds = _check_rounds(rounds)
-    closed = bool(closed)
-    t = Rn.validate(times, "key times")
-    if t.ndim != 2:
-        raise ValueError(f"key times must have shape (B, n), got {t.shape}")
-    P = np.asarray(poses, dtype=np.float64)
-    S = np.asarray(scales, dtype=np.float64)
-    period = (np.full(len(t), np.nan) if period is None
-              else np.broadcast_to(np.asarray(period, dtype=np.float64), (len(t),)))
-    _check_keys(t, P, S, closed, period)
-    try:
-        G.validate(P, "poses")
-        Scale.validate(S, "scales")
-    except ValueError:  # find the sequence at fault
-        _per_sequence(lambda p, s: (G.validate(p, "poses"), Scale.validate(s, "scales")), P, S)
-        raise
-    V = _batch_differences(G, P, closed, differences)
-    Q, W = _run(G, plan, P, V, rounds, closed, "difference")
-    Vs = _batch_differences(Scale, S, closed, None)
-    Sq, Ws = _run(Scale, plan, S, Vs, rounds, closed, "difference")
-    new_t, fallback = _refine_times(t, plan, rounds, closed, period)
-    if closed:
-        new_t = np.concatenate((new_t, new_t[:, :1] + period[:, None]), axis=1)
-        Q = np.concatenate((Q, Q[:, :1]), axis=1)
-        Sq = np.concatenate((Sq, Sq[:, :1]), axis=1)
-    out = []
-    for b in range(len(t)):
-        if placement == "frames":
-            out.append(_frames(new_t[b], Q[b], Sq[b], W[b], Ws[b], G.name, closed, period[b],
-                               bool(fallback[b])))
-        else:
-            out.append(RefinedKeys(new_t[b], Q[b], Sq[b], bool(fallback[b]), W[b]))
-    return out
-
-
-def _batch_differences(G, P, closed, differences):
-    """Initial differences (B, k, dof): principal logs, or the given ones checked."""
-    rel = G.compose(G.inverse(P[:, :-1]), P[:, 1:])
-    if closed:
-        rel = np.concatenate((rel, G.compose(G.inverse(P[:, -1:]), P[:, :1])), axis=1)
-    if differences is None:
-        return G.log(rel)
-    B, k = rel.shape[:2]
-    V = np.asarray(differences, dtype=np.float64)
-    tshape = G.tangent_shape if G.tangent_shape is not None else P.shape[2:]
-    if V.shape != (B, k) + tuple(tshape):
-        raise ValueError(f"differences must have shape {(B, k) + tuple(tshape)}, got {V.shape}")
-    _per_sequence(lambda p, v: _initial_differences(G, p, closed, v, "pose"), P, V)
-    return V
-
-
-def _frames(new_t, Q, Sq, W, Ws, group, closed, period, fallback):
-    """The refined motion sampled at whole frames (geodesics between refined poses)."""
-    if closed:
-        first = math.ceil(new_t[0] - 1e-9)
-        frames = np.arange(first, first + period + 1e-9)
-        local = new_t[0] + np.mod(frames - new_t[0], period)
-    else:
-        inner = np.arange(math.ceil(new_t[0] - 1e-9), math.floor(new_t[-1] + 1e-9) + 1.0)
-        frames = np.unique(np.concatenate(([new_t[0]], inner, [new_t[-1]])))
-        local = frames
-    # Closed: W has one difference per refined pose, the last one reaching the closing key.
-    Qf = resample(new_t, Q, local, group, differences=W)
-    Sf = resample(new_t, Sq, local, "scale", differences=Ws)
-    return RefinedKeys(frames.astype(np.float64), Qf, Sf, fallback, None)
-
-
-def refine_keys(
-    times,
-    poses,
-    scales,
-    scheme,
-    rounds,
-    group="SE3",
-    closed=False,
-    period=None,
-    differences=None,
-    placement="subdivision",
-):
-    """Refine keyed rigid-body motion: key times, poses and scales together.
-
-    ``times (n,)`` increasing key times; ``poses (n, 4, 4)`` rigid transforms; ``scales (n, 3)``
-    positive. Poses are refined in ``group`` (``"SE3"`` or ``"SO3xR3"``), scales in the
-    positive-scale group, times by the linear rule of the same scheme (with a monotone
-    fallback, see :class:`RefinedKeys`). ``closed``: the keys are one period of a cycle of
-    length ``period`` (the closing key not included); the result ends with the closing key,
-    equal to the first refined pose, one period after the first refined time.
-    ``placement="frames"`` samples the refined motion at every whole frame (geodesics between
-    refined poses) and keeps the exact first and last key times of an open animation.
-    :func:`refine_many` does the same for many sequences at once.
-    """
-    t = Rn.validate(times, "key times")
-    if t.ndim != 1:
-        raise ValueError(f"key times must have shape (n,), got {t.shape}")
-    if closed and (period is None or not math.isfinite(period)):
-        raise ValueError(f"a closed animation needs a finite period, got {period}")
-    diffs = None if differences is None else np.asarray(differences, dtype=np.float64)[None]
-    try:
-        return refine_many(t[None], np.asarray(poses, dtype=np.float64)[None],
-                           np.asarray(scales, dtype=np.float64)[None], scheme, rounds,
-                           group, closed, None if period is None else [period], diffs,
-                           placement)[0]
-    except KeysError as err:
-        raise ValueError(str(err).removeprefix("sequence 0: ")) from None
-
-
-def resample(times, points, new_times, group="SE3", differences=None):
-    """Points at ``new_times`` on the geodesics between consecutive ``points``.
-
-    ``p(t) = p_i exp(s v_i)`` with ``s = (t - t_i) / (t_{i+1} - t_i)`` on ``[t_i, t_{i+1}]``;
-    ``differences`` (``(n-1, dof)`` or more) fix the branch of each ``v_i`` (default: principal
-    logarithms). Times outside ``[times[0], times[-1]]`` are refused.
-    """
-    G = get_group(group)
-    t = Rn.validate(times, "times")
-    P = _check_points(G, points, "points")
-    q = Rn.validate(new_times, "new times")
-    n = len(t)
-    if t.ndim != 1 or len(P) != n or n < 2:
-        raise ValueError(f"times and points must have the same length >= 2, got {t.shape}, "
-                         f"{P.shape}")
-    if np.any(np.diff(t) <= 0):
-        raise ValueError("times must increase")
-    span = t[-1] - t[0]
-    if np.any(q < t[0] - 1e-9 * span) or np.any(q > t[-1] + 1e-9 * span):
-        raise ValueError(f"new times must lie within [{t[0]}, {t[-1]}]")
-    if differences is None:
-        V = G.log(G.compose(G.inverse(P[:-1]), P[1:]))
-    else:
-        V = np.asarray(differences, dtype=np.float64)[: n - 1]
-    i = np.clip(np.searchsorted(t, q, side="right") - 1, 0, n - 2)
-    s = np.clip((q - t[i]) / (t[i + 1] - t[i]), 0.0, 1.0)
-    out = G.compose(P[i], G.exp(V[i] * s.reshape((-1,) + (1,) * (V.ndim - 1))))
-    exact = np.isin(q, t)
-    if np.any(exact):
-        out[exact] = P[np.searchsorted(t, q[exact])]
-    return out
-
-
-def path_differences(samples, group="SE3"):
-    """Difference vectors that follow sampled paths (spins).
-
-    ``samples`` has shape ``(k, m, 4, 4)`` (``(k, m, 3, 3)`` for ``"SO3"``): for each of ``k``
-    segments, ``m >= 2`` poses sampled along the played motion, start and end included.
-    Returns ``(k, dof)`` vectors ``v`` with ``start^-1 end = exp(v)``, on the branch nearest
-    the sum of the sub-step logarithms (so a keyed 360 degree turn stays a full turn).
-    The samples must be dense enough that each sub-step turns by less than pi.
-    """
-    G = get_group(group)
-    S = np.asarray(samples, dtype=np.float64)
-    if G.point_shape is None or S.ndim != 2 + len(G.point_shape) or S.shape[1] < 2:
-        raise ValueError(
-            f"samples must have shape (k, m >= 2, {', '.join(map(str, G.point_shape or ()))}), "
-            f"got {S.shape}"
-        )
-    G.validate(S.reshape((-1,) + G.point_shape), "sampled poses")
-    sub = G.log(G.compose(G.inverse(S[:, :-1]), S[:, 1:]))
-    pred = sub.sum(axis=1)
-    total = G.compose(G.inverse(S[:, 0]), S[:, -1])
-    return G.log_near(total, pred)
+    return _run1(Rn, rules, P, steps, rounds, bool(closed), "difference")[0][:, 0]

@@ -6,9 +6,11 @@ import pytest
 from scipy.spatial.transform import RigidTransform, Rotation
 
 from liesub_addon.core import (
+    KeysError,
     RefinedKeys,
     path_differences,
     refine_keys,
+    refine_many,
     resample,
     subdivide,
     subdivide_params,
@@ -324,8 +326,6 @@ def test_path_differences_follow_the_sampled_spin():
 @pytest.mark.parametrize("closed", [False, True])
 @pytest.mark.parametrize("scheme", ["cubic_bspline", "dfh", "four_point"])
 def test_refine_many_equals_one_sequence_at_a_time(scheme, closed):
-    from liesub_addon.core.subdivide import refine_many
-
     rng = np.random.default_rng(7)
     B, n = 5, 6
     P = SE3.exp(rng.normal(size=(B, n, 6)) * 0.4)
@@ -343,8 +343,6 @@ def test_refine_many_equals_one_sequence_at_a_time(scheme, closed):
 
 
 def test_refine_many_names_the_bad_sequence():
-    from liesub_addon.core.subdivide import KeysError, refine_many
-
     P = np.tile(np.eye(4), (3, 4, 1, 1))
     t = np.tile(np.arange(4.0), (3, 1))
     S = np.ones((3, 4, 3))
