@@ -30,6 +30,7 @@ def _top(profile, n=15):
 def kernels():
     import kernels as k
 
+    from liesub_addon.core import _kernels as kern
     from liesub_addon.core import groups as g
 
     d = k.make_data()
@@ -47,7 +48,8 @@ def kernels():
         print(_top(pr))
         return
     lp = LineProfiler()
-    for f in (g._so3_log, g._se3_log, g._jinv, g._se3_exp, g._rodrigues, g._rigid_unpack):
+    for f in (g._map_rows, kern._se3_log_rows, kern._log_rows, kern._jinv_rows, kern._se3_rows,
+              kern._rot_rows):
         lp.add_function(f)
     lp.enable()
     for _ in range(10):

@@ -19,8 +19,8 @@ from bpy.props import FloatProperty, StringProperty
 from ..core import path_differences
 from ..core.analysis import verdict as _theorem5_verdict
 from ..core.groups import SE3
-from ..core.schemes import Scheme, as_fraction, get_scheme
 from ..core.keys import KeysError, refine_many
+from ..core.schemes import Scheme, as_fraction, get_scheme
 from . import channels, preferences
 from .preferences import DEGREE_SCHEMES, STANDARD_TENSION, TENSION_SCHEMES
 

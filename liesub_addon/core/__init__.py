@@ -8,9 +8,9 @@ Nothing here imports Blender. Public names::
 """
 
 from . import groups
-from .schemes import Scheme, get_scheme, scheme_names
 from .keys import KeysError, RefinedKeys, refine_keys, refine_many
 from .paths import path_differences, resample
+from .schemes import Scheme, get_scheme, scheme_names
 from .subdivide import subdivide, subdivide_params
 
 __all__ = [

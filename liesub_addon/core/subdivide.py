@@ -40,7 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .groups import Rn, chunked, get_group
+from ._kernels import chunked
+from .groups import Rn, get_group
 from .schemes import Scheme, get_scheme
 
 __all__ = ["subdivide", "subdivide_params"]
