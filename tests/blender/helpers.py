@@ -1,8 +1,11 @@
-"""Scene building, F-curve snapshots and independent oracles for the operator tests.
+"""The Blender tests' one scene kit: building keyed scenes, reading F-curves, snapshots,
+Blender's own evaluation, and the independent oracles.
 
-Everything here uses bpy, mathutils and scipy directly (not the add-on's channel code), so
-the tests compare the add-on against Blender's own evaluation and an independent expm/logm
-computation.
+Everything here uses bpy and mathutils directly (never the add-on's channel code), so the
+tests compare the add-on against Blender's own data and evaluation; the subdivision oracles
+are those of ``tests/oracles.py`` (scipy's expm/logm). Test files use the functions as
+``helpers.name``; the ``kit`` fixture of ``conftest.py`` is a thin object over the same
+functions.
 """
 
 from __future__ import annotations
@@ -19,12 +22,15 @@ from pathlib import Path
 import bpy
 import numpy as np
 from mathutils import Euler, Matrix, Quaternion, Vector
-from scipy.linalg import expm, logm
 
 REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "tests"))  # the shared oracles (also in a bare subprocess)
+import oracles  # noqa: E402
+
 EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 ROTATION_MODES = ("QUATERNION", "AXIS_ANGLE", *EULER_ORDERS)
 ROT_PATH = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
+SLOTTED = bpy.app.version >= (4, 4, 0)  # slotted actions: F-curves in channelbags
 
 
 # ------------------------------------------------------------------------- registration
@@ -71,16 +77,20 @@ def last_run():
 
 # ------------------------------------------------------------------------- F-curves
 def action_fcurves(action, id_data=None):
-    """F-curves of an action: its slot for ``id_data`` on slotted actions (4.4+), else all."""
+    """F-curves of an action. Slotted actions (4.4+): those of ``id_data``'s slot (none when
+    it has no slot), or of every slot without ``id_data``."""
     if action is None:
         return []
     layers = getattr(action, "layers", None)
     if layers is None or (len(layers) == 0 and hasattr(action, "fcurves")):
         return list(action.fcurves)
-    curves = []
     slot = None
-    if id_data is not None and id_data.animation_data is not None:
-        slot = getattr(id_data.animation_data, "action_slot", None)
+    if id_data is not None:
+        anim = id_data.animation_data
+        slot = None if anim is None else getattr(anim, "action_slot", None)
+        if slot is None:
+            return []
+    curves = []
     for layer in layers:
         for strip in layer.strips:
             for bag in strip.channelbags:
@@ -90,10 +100,32 @@ def action_fcurves(action, id_data=None):
 
 
 def id_fcurves(id_data):
+    """Every F-curve that the ID plays from its assigned action (and slot)."""
     anim = id_data.animation_data
     if anim is None or anim.action is None:
         return []
     return action_fcurves(anim.action, id_data)
+
+
+all_fcurves = id_fcurves
+
+
+def rot_path(mode: str) -> str:
+    return ROT_PATH.get(mode, "rotation_euler")
+
+
+rot_attr = rot_path
+
+
+def prefix(item) -> str:
+    """The data-path prefix of an item's channels (a pose bone's: ``pose.bones["name"].``)."""
+    if isinstance(item, bpy.types.PoseBone):
+        return f'pose.bones["{bpy.utils.escape_identifier(item.name)}"].'
+    return ""
+
+
+def owner(item):
+    return item.id_data
 
 
 def fcurve(id_data, data_path, index):
@@ -103,31 +135,49 @@ def fcurve(id_data, data_path, index):
     return None
 
 
+def item_fcurve(item, attr, index):
+    """The F-curve of ``item.attr[index]`` (object or pose bone), or None."""
+    return fcurve(item.id_data, prefix(item) + attr, index)
+
+
+def curves(item):
+    """The item's own F-curves (for a pose bone: those of its data paths; for an object:
+    not its bones')."""
+    p = prefix(item)
+    return [fc for fc in id_fcurves(item.id_data)
+            if fc.data_path.startswith(p) and (p or not fc.data_path.startswith("pose."))]
+
+
 def key_coords(fc) -> np.ndarray:
     co = np.zeros(2 * len(fc.keyframe_points), dtype=np.float64)
     fc.keyframe_points.foreach_get("co", co)
     return co.reshape(-1, 2)
 
 
+def add_cycles(item):
+    for fc in curves(item):
+        fc.modifiers.new("CYCLES")
+
+
+def curve_state(fc):
+    """Everything about an F-curve that the add-on could change."""
+    n = len(fc.keyframe_points)
+    arrays = {}
+    for attr in ("co", "handle_left", "handle_right"):
+        a = np.zeros(2 * n)
+        fc.keyframe_points.foreach_get(attr, a)
+        arrays[attr] = [repr(x) for x in a.tolist()]  # repr: NaN compares equal
+    return (arrays, [k.interpolation for k in fc.keyframe_points],
+            [m.type for m in fc.modifiers], fc.mute)
+
+
 def snapshot_curves(curves):
-    """Everything about a set of F-curves that the add-on could change."""
-    snap = {}
-    for fc in curves:
-        n = len(fc.keyframe_points)
-        arrays = {}
-        for attr in ("co", "handle_left", "handle_right"):
-            a = np.zeros(2 * n)
-            fc.keyframe_points.foreach_get(attr, a)
-            arrays[attr] = [repr(x) for x in a.tolist()]  # repr: NaN compares equal
-        snap[(fc.data_path, fc.array_index)] = (
-            arrays,
-            [k.interpolation for k in fc.keyframe_points],
-            [m.type for m in fc.modifiers],
-        )
-    return snap
+    """:func:`curve_state` of a set of F-curves: ``{(data path, index): state}``."""
+    return {(fc.data_path, fc.array_index): curve_state(fc) for fc in curves}
 
 
 def snapshot(id_data):
+    """The ID's F-curves, its action and the number of actions."""
     anim = id_data.animation_data
     return {
         "action": None if anim is None or anim.action is None else anim.action.name,
@@ -136,19 +186,17 @@ def snapshot(id_data):
     }
 
 
-def rot_path(mode: str) -> str:
-    return ROT_PATH.get(mode, "rotation_euler")
+def flat_snapshot(id_data):
+    """The same as :func:`snapshot` in one level: ``{(path, index): state}`` for the curves,
+    ``"action"`` and ``"actions"`` (the sorted names of all actions)."""
+    snap = snapshot_curves(id_fcurves(id_data))
+    anim = id_data.animation_data
+    snap["action"] = None if anim is None or anim.action is None else anim.action.name
+    snap["actions"] = sorted(a.name for a in bpy.data.actions)
+    return snap
 
 
-def prefix(item) -> str:
-    return f'pose.bones["{item.name}"].' if isinstance(item, bpy.types.PoseBone) else ""
-
-
-def owner(item):
-    return item.id_data
-
-
-# ------------------------------------------------------------------------- keys
+# ------------------------------------------------------------------------- building
 def rotation_value(R: Matrix, mode: str, previous=None):
     """A rotation matrix in the channel representation of ``mode`` (mathutils)."""
     if mode == "QUATERNION":
@@ -165,31 +213,35 @@ def rotation_value(R: Matrix, mode: str, previous=None):
 
 
 def insert_keys(item, frames, *, location=None, rotation=None, scale=None, interpolation=None):
-    """Key ``item`` (object or pose bone) at ``frames`` with per-frame channel values.
+    """Key channels of ``item`` (object or pose bone) at ``frames``: per-frame values (None:
+    not keyed), ``rotation`` in the representation of the item's rotation mode.
 
-    ``rotation`` values are given in the item's rotation mode's representation.
+    ``location`` etc. may also be a dict {component: values} to key single components.
+    ``interpolation`` is then set on every key of the item's own F-curves.
     """
-    path = rot_path(item.rotation_mode)
-    for i, frame in enumerate(frames):
-        if location is not None:
-            item.location = location[i]
-            item.keyframe_insert("location", frame=frame)
-        if rotation is not None:
-            setattr(item, path, rotation[i])
-            item.keyframe_insert(path, frame=frame)
-        if scale is not None:
-            item.scale = scale[i]
-            item.keyframe_insert("scale", frame=frame)
+    for name, vals in (("location", location), (rot_path(item.rotation_mode), rotation),
+                       ("scale", scale)):
+        if vals is None:
+            continue
+        if isinstance(vals, dict):
+            for comp, series in vals.items():
+                for f, v in zip(frames, series, strict=True):
+                    getattr(item, name)[comp] = v
+                    item.keyframe_insert(name, index=comp, frame=f)
+        else:
+            for f, v in zip(frames, vals, strict=True):
+                setattr(item, name, v)
+                item.keyframe_insert(name, frame=f)
     if interpolation is not None:
-        for fc in id_fcurves(owner(item)):
-            if fc.data_path.startswith(prefix(item)):
-                for k in fc.keyframe_points:
-                    k.interpolation = interpolation
+        for fc in curves(item):
+            for k in fc.keyframe_points:
+                k.interpolation = interpolation
 
 
-def new_object(name, mode="XYZ", location=(0.0, 0.0, 0.0)):
+def new_object(name="Empty", mode="XYZ", location=(0.0, 0.0, 0.0), scene=None):
+    """An empty linked to ``scene`` (default: the context's)."""
     obj = bpy.data.objects.new(name, None)
-    bpy.context.scene.collection.objects.link(obj)
+    (scene or bpy.context.scene).collection.objects.link(obj)
     obj.rotation_mode = mode
     obj.location = location
     return obj
@@ -204,35 +256,41 @@ def select_objects(objs, active=None):
     view_layer.objects.active = active or (objs[0] if objs else None)
 
 
-def new_armature(name, bone_names):
+def new_armature(name, bone_names, axis=2, scene=None):
+    """An armature of a chain of bones, each one unit along ``axis`` (0, 1, 2: x, y, z)
+    from the last; selected, active and in Pose Mode."""
     arm_data = bpy.data.armatures.new(name + "Data")
     arm = bpy.data.objects.new(name, arm_data)
-    bpy.context.scene.collection.objects.link(arm)
+    (scene or bpy.context.scene).collection.objects.link(arm)
     select_objects([arm], arm)
     bpy.ops.object.mode_set(mode="EDIT")
     parent = None
     for i, bone_name in enumerate(bone_names):
         eb = arm_data.edit_bones.new(bone_name)
-        eb.head = (0.0, 0.0, float(i))
-        eb.tail = (0.0, 0.0, float(i) + 1.0)
-        if parent is not None:
-            eb.parent = parent
+        head = [0.0, 0.0, 0.0]
+        head[axis] = float(i)
+        eb.head = head
+        head[axis] += 1.0
+        eb.tail = head
+        eb.parent = parent
         parent = eb
     bpy.ops.object.mode_set(mode="POSE")
     return arm
 
 
 def set_bone_select(pbone, state):
-    if hasattr(pbone, "select"):
+    if hasattr(pbone, "select"):  # 5.0: selection on the pose bone
         pbone.select = state
-    else:
+    else:                         # 4.x: on the bone
         pbone.bone.select = state
 
 
-def select_bones(arm, names):
+def select_bones(arm, names, make_active=True):
+    """Select exactly the pose bones ``names``; the first becomes the active bone."""
     for pb in arm.pose.bones:
         set_bone_select(pb, pb.name in names)
-    arm.data.bones.active = arm.data.bones[names[0]]
+    if make_active:
+        arm.data.bones.active = arm.data.bones[names[0]]
 
 
 # ------------------------------------------------------------------------- evaluation
@@ -285,102 +343,54 @@ def key_frames(item):
     return np.array(sorted(frames))
 
 
-# ------------------------------------------------------------------------- oracles
-# Difference-form rows of the schemes (paper (3.3)-(3.4), shared/schemes.md), written out
-# here by hand: {offset k: coefficient of v_{i+k}} for the even and the odd new points.
-def rows(name, w=Fraction(1, 16)):
-    if name == "cubic_bspline":
-        return {-1: -Fraction(1, 8), 0: Fraction(1, 8)}, {0: Fraction(1, 2)}
-    if name == "four_point":
-        return {}, {-1: w, 0: Fraction(1, 2), 1: -w}
-    raise ValueError(name)
+def played(item, times, scene=None):
+    """What Blender plays at ``times`` (fractional frames allowed).
 
-
-def _log(M):
-    L = logm(M)
-    return np.real(L)
-
-
-def oracle_round(P, name, closed, w=Fraction(1, 16)):
-    """One round of the log-exp scheme T (3.6)-(3.7) with scipy's expm/logm (primal schemes).
-
-    Open: the differences are extended by mirror reflection (v_{-j} = v_{j-1}); the output
-    has 2n-1 points. Closed: periodic; 2n points.
+    Returns (rigid poses (n, 4, 4), scales (n, 3)) from ``matrix_basis`` after
+    ``scene.frame_set``: Blender's own evaluation of the F-curves.
     """
-    n = len(P)
-    m = n if closed else n - 1
-    V = [_log(np.linalg.inv(P[i]) @ P[(i + 1) % n]) for i in range(m)]
+    scene = scene or bpy.context.scene
+    poses, scales = [], []
+    for t in times:
+        f = math.floor(t)
+        scene.frame_set(int(f), subframe=float(t - f))
+        m = np.array(item.matrix_basis)
+        s = np.linalg.norm(m[:3, :3], axis=0)
+        p = np.eye(4)
+        p[:3, :3] = m[:3, :3] / s
+        p[:3, 3] = m[:3, 3]
+        poses.append(p)
+        scales.append(s)
+    return np.array(poses), np.array(scales)
 
-    def v(k):
-        if closed:
-            return V[k % n]
-        if k < 0:
-            return V[-k - 1]
-        if k > m - 1:
-            return V[2 * m - 1 - k]
-        return V[k]
 
-    even, odd = rows(name, w)
-    out = []
-    for i in range(n):
-        out.append(P[i] @ expm(sum((float(c) * v(i + k) for k, c in even.items()),
-                                   np.zeros_like(P[0]))))
-        if closed or i < n - 1:
-            out.append(P[i] @ expm(sum((float(c) * v(i + k) for k, c in odd.items()),
-                                       np.zeros_like(P[0]))))
-    return np.array(out)
+# ------------------------------------------------------------------------- oracles
+# The subdivision oracles of tests/oracles.py, with the Blender tests' arguments: a scheme
+# name (and the four-point tension w), the group from the shape of the points.
+def _scheme(name, w):
+    return oracles.four_point_mask(w) if name == "four_point" else name
 
 
 def oracle(P, name, rounds, closed=False, w=Fraction(1, 16)):
-    for _ in range(rounds):
-        P = oracle_round(np.asarray(P, dtype=np.float64), name, closed, w)
-    return P
+    """``rounds`` rounds of the log-exp scheme T (3.6)-(3.7) with scipy's expm/logm: in SE(3)
+    for (n, 4, 4) poses, SO(3) for (n, 3, 3) rotations."""
+    P = np.asarray(P, dtype=np.float64)
+    group = "SO3" if P.shape[1:] == (3, 3) else "SE3"
+    return oracles.subdivide(P, _scheme(name, w), rounds, group, closed)
+
+
+def oracle_round(P, name, closed, w=Fraction(1, 16)):
+    return oracle(P, name, 1, closed, w)
 
 
 def oracle_linear(X, name, rounds, closed=False, closing=None, w=Fraction(1, 16)):
-    """The linear scheme S on points ``X (n, ...)`` in difference form (3.3)-(3.4).
-
-    Open: mirror-extended differences; closed: periodic, the difference after the last point
-    reaching ``closing`` (default: back to the first point).
-    """
-    X = np.asarray(X, dtype=np.float64)
-    for _ in range(rounds):
-        n = len(X)
-        if closed:
-            end = X[0] if closing is None else closing
-            steps = np.diff(np.concatenate((X, np.asarray(end)[None])), axis=0)
-        else:
-            steps = np.diff(X, axis=0)
-        m = len(steps)
-
-        def d(k, steps=steps, m=m):
-            if closed:
-                return steps[k % m]
-            if k < 0:
-                return steps[-k - 1]
-            if k > m - 1:
-                return steps[2 * m - 1 - k]
-            return steps[k]
-
-        even, odd = rows(name, w)
-        new = []
-        for i in range(n):
-            new.append(X[i] + sum((float(c) * d(i + k) for k, c in even.items()),
-                                  np.zeros_like(X[0])))
-            if closed or i < n - 1:
-                new.append(X[i] + sum((float(c) * d(i + k) for k, c in odd.items()),
-                                      np.zeros_like(X[0])))
-        if closed and closing is not None:
-            closing = new[0] + (closing - X[0])
-        X = np.array(new)
-    return X
+    """The linear scheme S on points ``X (n, ...)``; see :func:`oracles.linear_subdivide`."""
+    return oracles.linear_subdivide(X, _scheme(name, w), rounds, closed, closing)
 
 
 def linear_times(t, name, rounds, closed=False, period=None, w=Fraction(1, 16)):
     """Key times refined by the linear rule (closed: the closing key one period on)."""
-    t = np.asarray(t, dtype=np.float64)
-    closing = t[0] + period if closed else None
-    return oracle_linear(t, name, rounds, closed, closing, w)
+    return oracles.linear_times(t, _scheme(name, w), rounds, closed, period)
 
 
 def random_rotations(rng, n, max_step=0.6):

@@ -12,7 +12,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402
 
-sys.path.insert(0, os.path.dirname(__file__))  # make ``import oracles`` work from any rootdir
+# ``import oracles`` (tests/oracles.py, shared with the Blender tests) from any rootdir
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 settings.register_profile(
     "liesub-core",

@@ -1,9 +1,11 @@
-"""Independent reference implementations used as test oracles.
+"""Independent reference implementations used as test oracles (the whole suite's one set).
 
-Everything here is written for clarity, not speed: one element at a time, with
-``scipy.linalg.expm`` / ``scipy.linalg.logm`` for the group exponential and logarithm, and
-a plain loop over output points for the subdivision rules. Nothing here imports the code
-under test; scheme masks are written out from the table in ``shared/schemes.md``.
+The core tests import this module as ``oracles``; the Blender tests reach it through
+``tests/blender/helpers.py``. Everything here is written for clarity, not speed: one
+element at a time, with ``scipy.linalg.expm`` / ``scipy.linalg.logm`` for the group
+exponential and logarithm, and a plain loop over output points for the subdivision
+rules. Nothing here imports the code under test; scheme masks are written out from the
+table in ``shared/schemes.md``.
 
 Conventions (the contract of ``liesub_addon.core``):
 
@@ -511,6 +513,31 @@ def output_count(n, scheme, rounds, closed=False):
     for _ in range(rounds):
         n = 2 * n if (closed or not primal) else 2 * n - 1
     return n
+
+
+def linear_subdivide(points, scheme, rounds=1, closed=False, closing=None):
+    """The linear rule S in difference form (3.3)-(3.4) on ``points (n, ...)``.
+
+    Open: mirror-extended differences. Closed: periodic; with ``closing``, the difference
+    after the last point reaches ``closing`` instead of the first point (lifted data, such as
+    key times whose cycle closes one period after the first key).
+    """
+    X = np.array(points, dtype=float)
+    for _ in range(rounds):
+        steps = None
+        if closed and closing is not None:
+            steps = np.diff(np.concatenate((X, np.asarray(closing, dtype=float)[None])), axis=0)
+        new = subdivide_round(X, scheme, "Rn", closed, differences=steps)
+        if closed and closing is not None:
+            closing = new[0] + (closing - X[0])
+        X = new
+    return X
+
+
+def linear_times(times, scheme, rounds, closed=False, period=None):
+    """Key times refined by the linear rule (closed: the closing key one period on)."""
+    t = np.asarray(times, dtype=float)
+    return linear_subdivide(t, scheme, rounds, closed, t[0] + period if closed else None)
 
 
 # --------------------------------------------------------------------------- random data
