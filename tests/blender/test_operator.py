@@ -617,3 +617,24 @@ def test_full_turns_with_sideways_travel_fall_back_to_so3_r3(scene):
     # linear data stay linear under the rule: x and the spin angle grow uniformly
     np.testing.assert_allclose(x[:, 1], (x[:, 0] - 1.0) / 20.0, atol=1e-5)
     np.testing.assert_allclose(z[:, 1], 2 * math.pi * (z[:, 0] - 1.0) / 20.0, atol=1e-4)
+
+
+def test_a_bad_item_in_a_batch_is_named_with_the_core_message(scene):
+    # refine_batch turns the core's KeysError into the item's label and the bare message.
+    from types import SimpleNamespace
+
+    ops = h.operators_module()
+    options = ops.Options(scheme="CUBIC_BSPLINE", rounds=1)
+    poses = np.tile(np.eye(4), (4, 1, 1))
+
+    def item(label, times):
+        keys = SimpleNamespace(label=label, times=np.array(times, dtype=np.float64),
+                               poses=poses, scales=np.ones((4, 3)), cyclic=False, period=None)
+        return (keys, "SE3", None, None)
+
+    batch = [item("Good", [1, 2, 3, 4]), item("Bad", [1, 3, 3, 4]), item("Also", [1, 2, 5, 6])]
+    with pytest.raises(ops.PlanError) as info:
+        ops.refine_batch(batch, options, options.core_scheme())
+    assert str(info.value) == "Bad: key times must increase: times[2] = 3.0 <= 3.0"
+    plans = ops.refine_batch([batch[0], batch[2]], options, options.core_scheme())
+    assert [p.keys.label for p in plans] == ["Good", "Also"]

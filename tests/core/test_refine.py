@@ -354,3 +354,124 @@ def test_refine_many_names_the_bad_sequence():
     with pytest.raises(KeysError, match="increase") as info:
         refine_many(t, P, np.ones((3, 4, 3)), "cubic_bspline", 1)
     assert info.value.index == 1
+
+
+# --------------------------------------------------------------------------- KeysError
+def _batch(B=3, n=5, seed=3):
+    rng = np.random.default_rng(seed)
+    P = SE3.exp(rng.normal(size=(B, n, 6)) * 0.3)
+    t = np.cumsum(rng.uniform(1, 2, size=(B, n)), axis=1)
+    S = np.exp(rng.normal(size=(B, n, 3)) * 0.1)
+    return t, P, S
+
+
+def _keys_error(*args, **kw):
+    with pytest.raises(KeysError) as info:
+        refine_many(*args, **kw)
+    err = info.value
+    assert isinstance(err, ValueError)
+    assert err.reason in KeysError.REASONS
+    assert str(err) == (err.message if err.index is None
+                        else f"sequence {err.index}: {err.message}")
+    assert not err.message.startswith("sequence")
+    return err
+
+
+def test_keys_error_names_sequence_reason_and_message():
+    t, P, S = _batch()
+    bad_t = t.copy()
+    bad_t[1, 3] = bad_t[1, 2]
+    err = _keys_error(bad_t, P, S, "cubic_bspline", 1)
+    assert (err.index, err.reason) == (1, "times_not_increasing")
+    assert "times[3]" in err.message
+
+    bad_p = P.copy()
+    bad_p[2, 4, :3, :3] *= 1.1  # not orthonormal
+    err = _keys_error(t, bad_p, S, "cubic_bspline", 1)
+    assert (err.index, err.reason) == (2, "poses")
+    assert "not rigid" in err.message
+
+    bad_s = S.copy()
+    bad_s[1, 0, 2] = 0.0
+    err = _keys_error(t, P, bad_s, "cubic_bspline", 1)
+    assert (err.index, err.reason) == (1, "scales")
+    assert "positive" in err.message
+
+    # the first sequence at fault wins, whatever is wrong with it
+    err = _keys_error(t, bad_p, bad_s, "cubic_bspline", 1)
+    assert (err.index, err.reason) == (1, "scales")
+
+    period = t[:, -1] - t[:, 0] + 1.0
+    period[2] = t[2, -1] - t[2, 0]  # not longer than the keys span
+    err = _keys_error(t, P, S, "cubic_bspline", 1, closed=True, period=period)
+    assert (err.index, err.reason) == (2, "period")
+
+
+def test_keys_error_for_the_whole_batch_has_no_index():
+    t, P, S = _batch()
+    err = _keys_error(t[:, :1], P[:, :1], S[:, :1], "cubic_bspline", 1)
+    assert (err.index, err.reason) == (None, "too_few_keys")
+    err = _keys_error(t, P[:, :4], S, "cubic_bspline", 1)
+    assert (err.index, err.reason) == (None, "shape")
+    err = _keys_error(t, P, S, "cubic_bspline", 1, differences=np.zeros((3, 3, 6)))
+    assert (err.index, err.reason) == (None, "shape")
+
+
+def test_keys_error_for_given_differences_names_the_sequence_and_step():
+    t, P, S = _batch()
+    V = SE3.log(SE3.compose(SE3.inverse(P[:, :-1]), P[:, 1:]))
+    good = refine_many(t, P, S, "cubic_bspline", 1, differences=V)
+    np.testing.assert_allclose(good[1].poses, refine_keys(t[1], P[1], S[1], "cubic_bspline",
+                                                          1).poses, atol=1e-12)
+    wrong = V.copy()
+    wrong[2, 3, 4] += 0.5
+    err = _keys_error(t, P, S, "cubic_bspline", 1, differences=wrong)
+    assert (err.index, err.reason) == (2, "differences")
+    assert err.message.startswith("differences[3] does not carry pose 3 to pose 4")
+    wrong = V.copy()
+    wrong[1, 0, 0] = np.nan
+    wrong[2, 3, 4] += 0.5
+    err = _keys_error(t, P, S, "cubic_bspline", 1, differences=wrong)
+    assert (err.index, err.reason) == (1, "differences")
+    assert "NaN" in err.message
+
+
+def test_refine_keys_raises_the_message_without_a_sequence():
+    t, P, S = _batch(B=1)
+    bad = t[0].copy()
+    bad[2] = bad[1] - 1.0
+    with pytest.raises(KeysError) as info:
+        refine_keys(bad, P[0], S[0], "cubic_bspline", 1)
+    err = info.value
+    assert (err.index, err.reason) == (None, "times_not_increasing")
+    assert str(err) == err.message
+    assert err.message.startswith("key times must increase: times[2]")
+
+
+def test_subdivide_names_the_step_that_given_differences_get_wrong():
+    t, P, S = _batch(B=1)
+    V = SE3.log(SE3.compose(SE3.inverse(P[0, :-1]), P[0, 1:]))
+    V[2, 1] += 0.25
+    with pytest.raises(ValueError, match=r"differences\[2\] does not carry point 2 to point 3"):
+        subdivide(P[0], "cubic_bspline", 1, differences=V)
+    closed = SE3.log(SE3.compose(SE3.inverse(P[0]), np.roll(P[0], -1, axis=0)))
+    closed[4, 0] += 0.25  # the closing step
+    with pytest.raises(ValueError, match=r"differences\[4\] does not carry point 4 to point 0"):
+        subdivide(P[0], "cubic_bspline", 1, closed=True, differences=closed)
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_closed_times_follow_the_shared_linear_oracle(rng, scheme):
+    # oracles.linear_times (the Blender tests' reference for key times) against the mask
+    # rule on lifted times, and the core's refined times against both.
+    times = np.array([0.0, 2.0, 3.0, 7.0, 8.5])
+    period = 11.0
+    ref = o.linear_times(times, scheme, 2, closed=True, period=period)
+    lifted = np.concatenate([times + k * period for k in range(-3, 4)])
+    mask = o.linear_mask_subdivide(lifted, scheme, 2)
+    start = int(np.argmin(np.abs(mask - ref[0])))
+    np.testing.assert_allclose(ref, mask[start: start + len(ref)], atol=1e-12)
+    out = refine_keys(times, o.random_curve(rng, 5), np.ones((5, 3)), scheme, 2, closed=True,
+                      period=period)
+    assert not out.monotone_fallback
+    np.testing.assert_allclose(out.times[:-1], ref, atol=1e-12)
