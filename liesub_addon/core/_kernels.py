@@ -102,6 +102,16 @@ def chunked(kernel, rows, *blocks):
 _TINY = 1e-300  # stands in for a zero angle where only a quotient's limit matters
 
 
+def _dot3(a, b):
+    """``a0 b0 + a1 b1 + a2 b2`` over rows, and the scratch row it used (free for reuse)."""
+    out = a[0] * b[0]
+    tmp = a[1] * b[1]
+    out += tmp
+    np.multiply(a[2], b[2], out=tmp)
+    out += tmp
+    return out, tmp
+
+
 def _rot_rows(w, R):
     """Rodrigues' formula for the rotation vectors ``w`` (3 rows) into the 9 rows ``R``.
 
@@ -115,11 +125,7 @@ def _rot_rows(w, R):
     in relative terms.
     """
     x, y, z = w[0], w[1], w[2]
-    t2 = x * x
-    tmp = y * y
-    t2 += tmp
-    np.multiply(z, z, out=tmp)
-    t2 += tmp
+    t2, tmp = _dot3(w, w)
     theta = np.sqrt(t2)
     ts = np.maximum(theta, _TINY)  # theta = 0 takes the limits of the quotients below
     tau = np.multiply(ts, 0.25)
@@ -305,11 +311,7 @@ def _jinv_rows(w, t, e, d, out):
     """``J(w)^-1 t = E t - (w x t) / 2 + D (w . t) w`` into the 3 rows ``out``."""
     t0, t1, t2 = t[0], t[1], t[2]
     w0, w1, w2 = w[0], w[1], w[2]
-    wt = w0 * t0
-    tmp = w1 * t1
-    wt += tmp
-    np.multiply(w2, t2, out=tmp)
-    wt += tmp
+    wt, tmp = _dot3(w, t)
     wt *= d
     acc = np.empty_like(tmp)
     cr = np.empty_like(tmp)

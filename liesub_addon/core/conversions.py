@@ -187,6 +187,14 @@ def matrix_to_euler(matrix, order: str = "XYZ", reference=None) -> np.ndarray:
     return np.where((d2 < d1)[..., None], e2, e1)
 
 
+def _rotation_sequence(matrices) -> np.ndarray:
+    """``matrices`` as a float64 (n, 3, 3) array, or a ValueError."""
+    r = _asfloat(matrices)
+    if r.ndim != 3 or r.shape[1:] != (3, 3):
+        raise ValueError(f"expected a sequence of rotation matrices (n, 3, 3), got {r.shape}")
+    return r
+
+
 def euler_continuous(matrices, order: str = "XYZ", start=None) -> np.ndarray:
     """A sequence of rotation matrices (n, 3, 3) -> continuous Euler angles (n, 3).
 
@@ -197,9 +205,7 @@ def euler_continuous(matrices, order: str = "XYZ", start=None) -> np.ndarray:
     with ``cumsum``; the 2 pi shifts are an unwrap. Frames in gimbal lock keep the last
     angle of the preceding frame.
     """
-    r = _asfloat(matrices)
-    if r.ndim != 3 or r.shape[1:] != (3, 3):
-        raise ValueError(f"expected a sequence of rotation matrices (n, 3, 3), got {r.shape}")
+    r = _rotation_sequence(matrices)
     n = r.shape[0]
     if n == 0:
         return np.zeros((0, 3))
@@ -421,9 +427,7 @@ def axis_angle_continuous(matrices, start=None) -> np.ndarray:
     a spin about a fixed axis gives a steadily growing angle. Where the axis is undetermined
     (angle 0 mod 2 pi) the previous axis is kept. Vectorized (cumulative products and sums).
     """
-    r = _asfloat(matrices)
-    if r.ndim != 3 or r.shape[1:] != (3, 3):
-        raise ValueError(f"expected a sequence of rotation matrices (n, 3, 3), got {r.shape}")
+    r = _rotation_sequence(matrices)
     n = r.shape[0]
     if n == 0:
         return np.zeros((0, 4))

@@ -129,6 +129,8 @@ class _MatrixGroup:
     kernels' temporaries stay in cache.
     """
 
+    # Each group fills in this table: its shapes, and the layout functions and kernels of
+    # ._kernels it runs on (the subclasses below look alike on purpose).
     name = ""
     dof = 0
     point_shape: tuple = ()

@@ -221,6 +221,7 @@ def _frames(new_t, Q, Sq, W, Ws, group, closed, period, fallback):
     return RefinedKeys(frames.astype(np.float64), Qf, Sf, fallback, None)
 
 
+# The parameters of refine_many, for one sequence: refine_keys is its batch of one.
 def refine_keys(
     times,
     poses,
