@@ -55,7 +55,7 @@ __all__ = [
 KMAX_LIMIT = 16
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class DerivedScheme(MaskMixin):
     """The derived scheme S_order of a scheme (section 3.2); exact mask like a Scheme.
 

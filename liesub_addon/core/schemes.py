@@ -46,6 +46,7 @@ def as_fraction(x, what: str = "value") -> Fraction:
 class MaskMixin:
     """Accessors of a finite Laurent mask ``mask[k] = a_{start + k}``."""
 
+    __slots__ = ()
     mask: tuple[Fraction, ...]
     start: int
 
@@ -64,7 +65,7 @@ class MaskMixin:
         return list(self.mask), self.start
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Scheme(MaskMixin):
     """A linear, affinely invariant subdivision scheme of dilation 2.
 
