@@ -177,7 +177,7 @@ def _initial_differences(G, P, closed, differences, what):
 class _Blocks:
     """Group operations on (D, B, N) blocks: one row per component, B sequences of N points.
 
-    The kernels of :mod:`.groups` work column by column on (D, N) arrays; batches of
+    The kernels of :mod:`._kernels` work column by column on (D, N) arrays; batches of
     sequences are folded into the columns for them. ``trailing`` is the shape of one point.
     """
 
