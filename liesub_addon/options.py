@@ -1,0 +1,208 @@
+"""The one table of refine options; every surface that shows an option is generated from it.
+
+The operator ``anim.liesub_subdivide`` (its properties and its redo panel), the add-on
+preferences and ``WindowManager.liesub`` (their properties and the sidebar panel), and the
+batch command's flags all read :data:`OPTIONS`; ``tests/blender/test_options.py`` walks each
+surface and compares it with this table. No bpy here: the batch entry reads the table before
+Blender is imported, and the table reads the same everywhere.
+
+Tension limit. Both tension schemes share one tension property on the operator, so they share
+one range, 0 to :data:`TENSION_MAX` = 1/4, on every surface (the operator, the preferences
+and ``--tension`` of the batch command). 1/4 is the classical convergence bound of the
+four-point scheme (Dyn, Levin and Gregory: the differences contract for ``|w| < 1/4``; C1
+for ``0 < w < (sqrt(5) - 1)/8 ~ 0.1545``), so every value a four-point user may want is in
+range, and the operator has always accepted it. The dual four-point scheme (C2 at its
+standard 1/128) loses its smoothness guarantee well below 1/4 (Theorem 5 shows continuity up
+to about 0.1); a tighter bound for it alone (0.05 before) cannot be expressed by the one
+operator property, and the Theorem 5 verdict shown beside the value (redo panel, sidebar,
+report) already says what the chosen tension guarantees.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+
+#: Largest tension w of the four-point and the dual four-point scheme (see above).
+TENSION_MAX = 0.25
+
+
+@dataclass(frozen=True, slots=True)
+class EnumItem:
+    """One value of an enum option: ``(identifier, label, description)`` as Blender wants."""
+
+    identifier: str
+    label: str
+    description: str
+
+
+@dataclass(frozen=True, slots=True)
+class Option:
+    """One refine option.
+
+    ``name`` is the operator keyword, the settings property and the :class:`Options` field
+    (``liesub_addon.blender.refine``); ``schemes`` the scheme identifiers it applies to
+    (empty: every scheme). ``flag`` is the batch command's flag; ``help`` its help text
+    (enum values are spelled in lower case there). ``affects_preview``: a change of the
+    setting recomputes the preview.
+    """
+
+    name: str
+    kind: str  # "enum", "int", "float" or "bool"
+    default: object
+    label: str
+    description: str = ""
+    items: tuple[EnumItem, ...] = ()
+    min: float | None = None
+    max: float | None = None
+    soft_max: float | None = None
+    step: float | None = None  # float options: Blender's drag step (in 1/100 units)
+    precision: int | None = None  # float options: digits shown
+    subtype: str = "NONE"
+    schemes: frozenset[str] = frozenset()
+    flag: str = ""
+    help: str = ""
+    affects_preview: bool = True
+
+    def applies_to(self, scheme: str) -> bool:
+        return not self.schemes or scheme in self.schemes
+
+    @property
+    def identifiers(self) -> tuple[str, ...]:
+        return tuple(item.identifier for item in self.items)
+
+
+@dataclass(frozen=True, slots=True)
+class SchemeTension:
+    """A scheme with a tension: its standard value and its settings property.
+
+    The operator has one ``tension`` property; the settings blocks (preferences,
+    ``WindowManager.liesub``) keep one per scheme, so switching schemes keeps each value.
+    """
+
+    scheme: str
+    standard: Fraction
+    setting: str
+    label: str
+    description: str
+
+
+# ------------------------------------------------------------------------------ schemes
+SCHEME_ITEMS = (
+    EnumItem("CUBIC_BSPLINE", "Cubic B-spline",
+             "Approximating cubic B-spline scheme, mask (1,4,6,4,1)/8"),
+    EnumItem("BSPLINE", "B-spline",
+             "Approximating Lane-Riesenfeld B-spline scheme of the chosen degree"),
+    EnumItem("CHAIKIN", "Chaikin",
+             "Dual corner-cutting scheme (quadratic B-spline), mask (1,3,3,1)/4"),
+    EnumItem("FOUR_POINT", "Four-point",
+             "Interpolatory four-point scheme with a tension (Dubuc-Deslauriers at 1/16): "
+             "keeps every original key"),
+    EnumItem("DFH", "Dual four-point",
+             "Dual four-point scheme of Dyn, Floater and Hormann with a tension "
+             "(1/128 standard)"),
+    EnumItem("SIX_POINT", "Six-point",
+             "Interpolatory six-point Deslauriers-Dubuc scheme: keeps every original key"),
+)
+
+#: Operator scheme identifier -> core registry name (``liesub_addon.core.get_scheme``); the
+#: batch command spells the schemes by their registry names.
+CORE_SCHEMES = {item.identifier: item.identifier.lower() for item in SCHEME_ITEMS}
+
+#: Core registry name -> operator scheme identifier.
+SCHEME_IDENTIFIERS = {name: identifier for identifier, name in CORE_SCHEMES.items()}
+
+TENSIONS = (
+    SchemeTension("FOUR_POINT", Fraction(1, 16), "four_point_tension", "Four-point Tension",
+                  "Tension w of the four-point scheme (1/16: Dubuc-Deslauriers)"),
+    SchemeTension("DFH", Fraction(1, 128), "dfh_tension", "Dual Four-point Tension",
+                  "Tension w of the dual four-point scheme (1/128 standard; 0 is Chaikin)"),
+)
+
+#: Scheme identifiers that take a degree / a tension.
+DEGREE_SCHEMES = frozenset({"BSPLINE"})
+TENSION_SCHEMES = frozenset(t.scheme for t in TENSIONS)
+
+#: The standard tension of each scheme that has one (exact).
+STANDARD_TENSION = {t.scheme: t.standard for t in TENSIONS}
+
+# ------------------------------------------------------------------------------ options
+OPTIONS = (
+    Option("scheme", "enum", "CUBIC_BSPLINE", "Scheme", items=SCHEME_ITEMS, flag="--scheme",
+           help="subdivision scheme"),
+    Option("degree", "int", 3, "Degree",
+           "Degree of the B-spline scheme (C^(degree-1) linear limit curves)",
+           min=1, max=15, soft_max=9, schemes=DEGREE_SCHEMES, flag="--degree",
+           help="degree of the 'bspline' scheme"),
+    Option("tension", "float", STANDARD_TENSION["FOUR_POINT"], "Tension",
+           "Tension w of the four-point (standard 1/16) or dual four-point (standard 1/128) "
+           "scheme",
+           min=0.0, max=TENSION_MAX, step=0.01, precision=6, schemes=TENSION_SCHEMES,
+           flag="--tension", help="tension w of 'four_point' or 'dfh'"),
+    Option("rounds", "int", 3, "Rounds",
+           "Subdivision rounds: each round doubles the number of keys",
+           min=1, max=8, flag="--rounds", help="subdivision rounds"),
+    Option("group", "enum", "SE3", "Group", items=(
+        EnumItem("SE3", "SE(3)", "Rotation and translation refined together (screw motions)"),
+        EnumItem("SO3_R3", "SO(3) x R3",
+                 "Rotation and translation refined separately (rotation in SO(3), location "
+                 "linearly)"),
+    ), flag="--group", help="se3: rotation and translation together; so3_r3: separately"),
+    Option("cyclic", "enum", "AUTO", "Cyclic", items=(
+        EnumItem("AUTO", "Auto",
+                 "Periodic when the transform F-curves have a Cycles modifier (or the action "
+                 "is cyclic)"),
+        EnumItem("ON", "On", "Treat the animation as periodic: the last key closes the cycle"),
+        EnumItem("OFF", "Off", "Treat the animation as open: the first and last keys are kept"),
+    ), flag="--cyclic",
+           help="periodic animation: auto (Cycles modifier or cyclic action), on, off"),
+    Option("key_placement", "enum", "SUBDIVISION", "Key Placement", items=(
+        EnumItem("SUBDIVISION", "Subdivision",
+                 "Keys at the refined times (spacing halves each round)"),
+        EnumItem("FRAMES", "Whole Frames",
+                 "The refined motion sampled on every whole frame (geodesic between refined "
+                 "poses)"),
+    ), flag="--key-placement",
+           help="keys at the refined times (subdivision) or on every whole frame (frames)"),
+    Option("keep_original", "bool", True, "Keep Original",
+           "Keep a copy of the original action (with a fake user) before writing",
+           flag="--no-keep-original", help="do not keep a copy of the original actions",
+           affects_preview=False),
+    Option("shortest_rotation", "bool", False, "Shortest Rotation",
+           "Take the short way between consecutive keys. Off: the rotation Blender plays "
+           "between the keys decides, so a keyed spin (0, 360, 720 degrees) stays a spin",
+           flag="--shortest-rotation",
+           help="take the short way between keys (a keyed spin is not kept)"),
+)
+
+#: Settings of the preview, held by the settings blocks only (not refine options).
+PREVIEW_OPTIONS = (
+    Option("preview_size", "float", 0.25, "Tripod Size",
+           "Length of the axes of the preview tripods (scene units)",
+           min=0.0001, soft_max=10.0, subtype="DISTANCE"),
+    Option("preview_keys", "bool", True, "Show Keys",
+           "Draw the original key poses as larger tripods in the preview"),
+)
+
+BY_NAME = {option.name: option for option in OPTIONS}
+
+#: Names of the options every settings block holds under the option's own name (the
+#: tension is held per scheme, see :data:`TENSIONS`).
+SETTING_NAMES = tuple(option.name for option in OPTIONS if option.name != "tension")
+
+
+def shown_options(scheme: str) -> tuple[Option, ...]:
+    """The options that apply to ``scheme``, in the order the panels draw them."""
+    return tuple(option for option in OPTIONS if option.applies_to(scheme))
+
+
+def tension_setting(scheme: str) -> str:
+    """The settings property holding the tension of ``scheme``.
+
+    A scheme without a tension gets the first one's (four-point), the value the operator's
+    unused tension property is given.
+    """
+    for tension in TENSIONS:
+        if tension.scheme == scheme:
+            return tension.setting
+    return TENSIONS[0].setting
