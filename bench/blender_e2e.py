@@ -21,8 +21,8 @@ F-curve, one per frame 1..57, LINEAR):
   F-curves looked up beforehand): the bare cost of writing the keys.
 
 The operator time is split into read / compute / write from inside one operator run, with
-``channels.read_items`` (read), ``operators.plan_items`` (read + compute: spin differences and
-the core refinement) and ``operators.write_plans`` (write) wrapped in timers for that run;
+``channels.read_items`` (read), ``refine.plan_items`` (read + compute: spin differences and
+the core refinement) and ``refine.write_plans`` (write) wrapped in timers for that run;
 the rest of the operator's time (options, selection, report, Theorem 5 verdict) is "other".
 Before every timed call the original 8 keys are put back (untimed). Min of k, interleaved.
 
@@ -196,7 +196,7 @@ def _select(objs):
 def alternatives(keys: Keys, bake_type: str):
     import bpy
 
-    from liesub_addon.blender import channels, operators
+    from liesub_addon.blender import channels, refine
 
     linear = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
     rng = np.random.default_rng(5)
@@ -235,10 +235,10 @@ def alternatives(keys: Keys, bake_type: str):
 
     def run_stages():
         """The operator itself, with its three steps timed from inside:
-        ``channels.read_items``, ``operators.plan_items`` (read + compute) and
-        ``operators.write_plans`` wrapped for this one run."""
+        ``channels.read_items``, ``refine.plan_items`` (read + compute) and
+        ``refine.write_plans`` wrapped for this one run."""
         acc = {"read": 0.0, "plan": 0.0, "write": 0.0}
-        saved = (channels.read_items, operators.plan_items, operators.write_plans)
+        saved = (channels.read_items, refine.plan_items, refine.write_plans)
 
         def timed(fn, key):
             def wrapper(*args, **kwargs):
@@ -250,14 +250,14 @@ def alternatives(keys: Keys, bake_type: str):
             return wrapper
 
         channels.read_items = timed(saved[0], "read")
-        operators.plan_items = timed(saved[1], "plan")
-        operators.write_plans = timed(saved[2], "write")
+        refine.plan_items = timed(saved[1], "plan")
+        refine.write_plans = timed(saved[2], "write")
         try:
             t0 = time.perf_counter()
             run_operator()
             total = time.perf_counter() - t0
         finally:
-            channels.read_items, operators.plan_items, operators.write_plans = saved
+            channels.read_items, refine.plan_items, refine.write_plans = saved
         parts = {"read": acc["read"], "compute": acc["plan"] - acc["read"],
                  "write": acc["write"], "other": total - acc["plan"] - acc["write"]}
         for name, dt in parts.items():

@@ -61,9 +61,9 @@ def operator():
     import blender_e2e as e2e
     import bpy
 
-    from liesub_addon.blender import channels, operators
+    from liesub_addon.blender import channels, refine
 
-    options = operators.Options(scheme="CUBIC_BSPLINE", rounds=3, keep_original=False)
+    options = refine.Options(scheme="CUBIC_BSPLINE", rounds=3, keep_original=False)
     for label, build in (("100 objects", lambda: e2e.build_objects(100)),
                          ("armature, 200 bones", lambda: e2e.build_armature(200))):
         e2e.reset_scene()
@@ -71,11 +71,11 @@ def operator():
         if isinstance(built, list):
             e2e._select(built)
         items = channels.selected_items(bpy.context)
-        plans, _ = operators.plan_items(items, options)
+        plans, _ = refine.plan_items(items, options)
         for step, fn in (
             ("read", lambda items=items: channels.read_items(items)),
-            ("read + compute", lambda items=items: operators.plan_items(items, options)),
-            ("write", lambda plans=plans: operators.write_plans(plans, False)),
+            ("read + compute", lambda items=items: refine.plan_items(items, options)),
+            ("write", lambda plans=plans: refine.write_plans(plans, False)),
         ):
             keys.restore()
             pr = cProfile.Profile()

@@ -1,6 +1,7 @@
 """Add-on preferences: the default options of the refine operator and of the preview.
 
-The same options exist in three places, defined once here:
+The options of :mod:`liesub_addon.options` exist in three places, generated from that
+table (:func:`bpy_property`):
 
 - :class:`LIESUB_AP_preferences` (the add-on preferences, saved with the user preferences)
   holds the defaults; the sidebar panel edits them and the preview uses them;
@@ -13,225 +14,84 @@ The same options exist in three places, defined once here:
 
 from __future__ import annotations
 
-from fractions import Fraction
-
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
+
+from ..options import OPTIONS, PREVIEW_OPTIONS, TENSIONS, shown_options, tension_setting
+from . import preview
 
 #: The add-on's module name: ``liesub_addon`` from a checkout, ``bl_ext.<repo>.liesub``
 #: when installed as an extension (this file lives in its ``blender`` sub-package).
 ADDON_ID = __package__.rpartition(".")[0]
 
-SCHEME_ITEMS = (
-    ("CUBIC_BSPLINE", "Cubic B-spline", "Approximating cubic B-spline scheme, mask (1,4,6,4,1)/8"),
-    ("BSPLINE", "B-spline", "Approximating Lane-Riesenfeld B-spline scheme of the chosen degree"),
-    ("CHAIKIN", "Chaikin", "Dual corner-cutting scheme (quadratic B-spline), mask (1,3,3,1)/4"),
-    (
-        "FOUR_POINT",
-        "Four-point",
-        "Interpolatory four-point scheme with a tension (Dubuc-Deslauriers at 1/16): "
-        "keeps every original key",
-    ),
-    (
-        "DFH",
-        "Dual four-point",
-        "Dual four-point scheme of Dyn, Floater and Hormann with a tension (1/128 standard)",
-    ),
-    (
-        "SIX_POINT",
-        "Six-point",
-        "Interpolatory six-point Deslauriers-Dubuc scheme: keeps every original key",
-    ),
-)
 
-GROUP_ITEMS = (
-    ("SE3", "SE(3)", "Rotation and translation refined together (screw motions)"),
-    (
-        "SO3_R3",
-        "SO(3) x R3",
-        "Rotation and translation refined separately (rotation in SO(3), location linearly)",
-    ),
-)
+def bpy_property(option, **kw):
+    """The bpy property of an option of :mod:`liesub_addon.options`.
 
-CYCLIC_ITEMS = (
-    (
-        "AUTO",
-        "Auto",
-        "Periodic when the transform F-curves have a Cycles modifier (or the action is cyclic)",
-    ),
-    ("ON", "On", "Treat the animation as periodic: the last key closes the cycle"),
-    ("OFF", "Off", "Treat the animation as open: the first and last keys are kept"),
-)
-
-PLACEMENT_ITEMS = (
-    ("SUBDIVISION", "Subdivision", "Keys at the refined times (spacing halves each round)"),
-    (
-        "FRAMES",
-        "Whole Frames",
-        "The refined motion sampled on every whole frame (geodesic between refined poses)",
-    ),
-)
-
-#: Scheme identifiers that take a degree / a tension.
-DEGREE_SCHEMES = frozenset({"BSPLINE"})
-TENSION_SCHEMES = frozenset({"FOUR_POINT", "DFH"})
-
-#: The standard tension of each scheme that has one (exact).
-STANDARD_TENSION = {"FOUR_POINT": Fraction(1, 16), "DFH": Fraction(1, 128)}
-
-#: Option names shared by the operator, the preferences and the fallback settings.
-OPTION_NAMES = (
-    "scheme",
-    "degree",
-    "rounds",
-    "group",
-    "cyclic",
-    "key_placement",
-    "keep_original",
-    "shortest_rotation",
-)
+    ``kw`` adds ``options`` or ``update``; ``name``, ``description``, ``default`` (float
+    for a tension) and the limits may be overridden (the per-scheme tension settings).
+    """
+    args = {"name": option.label, "description": option.description,
+            "default": option.default}
+    if option.kind == "enum":
+        args["items"] = [(i.identifier, i.label, i.description) for i in option.items]
+        args.update(kw)
+        return EnumProperty(**args)
+    if option.kind == "bool":
+        args.update(kw)
+        return BoolProperty(**args)
+    for limit in ("min", "max", "soft_max"):
+        if getattr(option, limit) is not None:
+            args[limit] = getattr(option, limit)
+    if option.kind == "int":
+        args.update(kw)
+        return IntProperty(**args)
+    args["default"] = float(option.default)
+    args["subtype"] = option.subtype
+    for ui in ("step", "precision"):
+        if getattr(option, ui) is not None:
+            args[ui] = getattr(option, ui)
+    args.update(kw)
+    return FloatProperty(**args)
 
 
 def _preview_changed(self, context):
     # The preview follows the settings while it is shown.
-    from . import preview
-
-    preview.refresh(context)
-
-
-def scheme_prop(**kw):
-    return EnumProperty(name="Scheme", items=SCHEME_ITEMS, default="CUBIC_BSPLINE", **kw)
-
-
-def degree_prop(**kw):
-    return IntProperty(
-        name="Degree",
-        description="Degree of the B-spline scheme (C^(degree-1) linear limit curves)",
-        default=3,
-        min=1,
-        max=15,
-        soft_max=9,
-        **kw,
-    )
-
-
-def rounds_prop(**kw):
-    return IntProperty(
-        name="Rounds",
-        description="Subdivision rounds: each round doubles the number of keys",
-        default=3,
-        min=1,
-        max=8,
-        **kw,
-    )
-
-
-def group_prop(**kw):
-    return EnumProperty(name="Group", items=GROUP_ITEMS, default="SE3", **kw)
-
-
-def cyclic_prop(**kw):
-    return EnumProperty(name="Cyclic", items=CYCLIC_ITEMS, default="AUTO", **kw)
-
-
-def placement_prop(**kw):
-    return EnumProperty(name="Key Placement", items=PLACEMENT_ITEMS, default="SUBDIVISION", **kw)
-
-
-def keep_original_prop(**kw):
-    return BoolProperty(
-        name="Keep Original",
-        description="Keep a copy of the original action (with a fake user) before writing",
-        default=True,
-        **kw,
-    )
-
-
-def shortest_rotation_prop(**kw):
-    return BoolProperty(
-        name="Shortest Rotation",
-        description=(
-            "Take the short way between consecutive keys. Off: the rotation Blender plays "
-            "between the keys decides, so a keyed spin (0, 360, 720 degrees) stays a spin"
-        ),
-        default=False,
-        **kw,
-    )
+    preview.refresh(context, settings(context))
 
 
 def _settings_annotations(update=None) -> dict:
-    kw = {"update": update} if update is not None else {}
-    return {
-        "scheme": scheme_prop(**kw),
-        "degree": degree_prop(**kw),
-        "four_point_tension": FloatProperty(
-            name="Four-point Tension",
-            description="Tension w of the four-point scheme (1/16: Dubuc-Deslauriers)",
-            default=float(STANDARD_TENSION["FOUR_POINT"]),
-            min=0.0,
-            max=0.25,
-            step=0.1,
-            precision=5,
-            **kw,
-        ),
-        "dfh_tension": FloatProperty(
-            name="Dual Four-point Tension",
-            description="Tension w of the dual four-point scheme (1/128 standard; 0 is Chaikin)",
-            default=float(STANDARD_TENSION["DFH"]),
-            min=0.0,
-            max=0.05,
-            step=0.01,
-            precision=6,
-            **kw,
-        ),
-        "rounds": rounds_prop(**kw),
-        "group": group_prop(**kw),
-        "cyclic": cyclic_prop(**kw),
-        "key_placement": placement_prop(**kw),
-        "keep_original": keep_original_prop(),
-        "shortest_rotation": shortest_rotation_prop(**kw),
-        "preview_size": FloatProperty(
-            name="Tripod Size",
-            description="Length of the axes of the preview tripods (scene units)",
-            default=0.25,
-            min=0.0001,
-            soft_max=10.0,
-            subtype="DISTANCE",
-            **kw,
-        ),
-        "preview_keys": BoolProperty(
-            name="Show Keys",
-            description="Draw the original key poses as larger tripods in the preview",
-            default=True,
-            **kw,
-        ),
-    }
+    """The properties of a settings block: every option (the tension once per tension
+    scheme), then the preview settings."""
+    annotations = {}
+    for option in (*OPTIONS, *PREVIEW_OPTIONS):
+        kw = {"update": update} if update is not None and option.affects_preview else {}
+        if option.name != "tension":
+            annotations[option.name] = bpy_property(option, **kw)
+            continue
+        for tension in TENSIONS:
+            annotations[tension.setting] = bpy_property(
+                option, name=tension.label, description=tension.description,
+                default=float(tension.standard), **kw,
+            )
+    return annotations
 
 
 def tension_for(settings, scheme: str) -> float:
     """The tension a settings block holds for ``scheme`` (four-point or dual four-point)."""
-    return settings.dfh_tension if scheme == "DFH" else settings.four_point_tension
+    return getattr(settings, tension_setting(scheme))
 
 
-def draw_settings(layout, settings, *, show_keep=True):
+def draw_settings(layout, settings):
     """Draw the options of a settings block (preferences or fallback settings)."""
     col = layout.column()
     col.use_property_split = True
     col.use_property_decorate = False
-    col.prop(settings, "scheme")
-    if settings.scheme in DEGREE_SCHEMES:
-        col.prop(settings, "degree")
-    if settings.scheme == "FOUR_POINT":
-        col.prop(settings, "four_point_tension", text="Tension")
-    elif settings.scheme == "DFH":
-        col.prop(settings, "dfh_tension", text="Tension")
-    col.prop(settings, "rounds")
-    col.prop(settings, "group")
-    col.prop(settings, "cyclic")
-    col.prop(settings, "key_placement")
-    if show_keep:
-        col.prop(settings, "keep_original")
-    col.prop(settings, "shortest_rotation")
+    for option in shown_options(settings.scheme):
+        if option.name == "tension":
+            col.prop(settings, tension_setting(settings.scheme), text="Tension")
+        else:
+            col.prop(settings, option.name)
     return col
 
 
@@ -255,8 +115,8 @@ class LIESUB_AP_preferences(bpy.types.AddonPreferences):
         col.use_property_split = True
         col.use_property_decorate = False
         col.label(text="Preview")
-        col.prop(self, "preview_size")
-        col.prop(self, "preview_keys")
+        for option in PREVIEW_OPTIONS:
+            col.prop(self, option.name)
 
 
 def settings(context=None):

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from . import channels, preferences
+from . import channels, refine
 
 #: The preview's state; the draw handler is the one resource to release.
 _state = {"handle": None, "geometry": None, "batch": None}
@@ -28,7 +28,7 @@ PATH_COLOR = (0.85, 0.85, 0.85, 0.5)
 GHOST_ALPHA = 0.55
 
 
-@dataclass
+@dataclass(slots=True)
 class ItemPreview:
     label: str
     refined: np.ndarray  # (m, 4, 4) world matrices of the refined poses
@@ -60,24 +60,20 @@ def local_matrices(poses: np.ndarray, scales: np.ndarray) -> np.ndarray:
     return out
 
 
-def item_preview(plan) -> ItemPreview:
-    """World matrices of a planned item's refined poses and of its original keys."""
-    parent = parent_matrix(plan.keys.item)
-    refined = parent @ local_matrices(plan.refined.poses, plan.refined.scales)
-    keys = parent @ local_matrices(plan.keys.poses, plan.keys.scales)
-    return ItemPreview(plan.keys.label, refined, keys)
+def item_preview(item) -> ItemPreview:
+    """World matrices of a refined item's refined poses and of its original keys."""
+    parent = parent_matrix(item.keys.item)
+    refined = parent @ local_matrices(item.refined.poses, item.refined.scales)
+    keys = parent @ local_matrices(item.keys.poses, item.keys.scales)
+    return ItemPreview(item.keys.label, refined, keys)
 
 
-def compute(context, options=None) -> list[ItemPreview]:
-    """Preview data for the selected items, refined with ``options`` (default: settings)."""
-    from .operators import Options, plan_items
-
-    if options is None:
-        options = Options.from_settings(preferences.settings(context))
+def compute(context, options) -> list[ItemPreview]:
+    """Preview data for the selected items, refined with ``options`` (a refine.Options)."""
     items = channels.selected_items(context)
-    plans, _skipped = plan_items(items, options)
+    refined, _skipped = refine.plan_items(items, options)
     context.view_layer.update()  # world matrices of the current frame
-    return [item_preview(plan) for plan in plans]
+    return [item_preview(item) for item in refined]
 
 
 def tripod_lines(matrices: np.ndarray, size: float, alpha: float = 1.0):
@@ -137,19 +133,22 @@ def _tag_redraw(context):
             area.tag_redraw()
 
 
-def _update_geometry(context) -> int:
-    settings = preferences.settings(context)
-    previews = compute(context)
+def _update_geometry(context, settings) -> int:
+    previews = compute(context, refine.Options.from_settings(settings))
     _state["geometry"] = geometry(previews, settings.preview_size, settings.preview_keys)
     _state["batch"] = None  # rebuilt in the draw callback, where a GPU context exists
     return len(previews)
 
 
-def enable(context) -> int:
-    """Compute the preview and start drawing it; returns the number of items shown."""
+def enable(context, settings) -> int:
+    """Compute the preview and start drawing it; returns the number of items shown.
+
+    ``settings``: the settings block (add-on preferences or ``WindowManager.liesub``) with
+    the refine options and the preview's size and key tripods.
+    """
     if bpy.app.background:
         raise ValueError("the preview needs a viewport (not available in background mode)")
-    count = _update_geometry(context)
+    count = _update_geometry(context, settings)
     _add_handler()
     _tag_redraw(context)
     return count
@@ -172,12 +171,12 @@ def disable(context=None):
         _tag_redraw(context)
 
 
-def refresh(context):
+def refresh(context, settings):
     """Recompute the preview after a settings change (no-op when it is off)."""
     if not is_active():
         return
     try:
-        _update_geometry(context)
+        _update_geometry(context, settings)
     except (channels.ChannelError, ValueError):
         _state.update(geometry=None, batch=None)
     _tag_redraw(context)

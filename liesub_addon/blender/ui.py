@@ -8,21 +8,21 @@ from __future__ import annotations
 
 import bpy
 
-from . import operators, preferences, preview
-from .preferences import DEGREE_SCHEMES, TENSION_SCHEMES
+from ..options import DEGREE_SCHEMES, PREVIEW_OPTIONS, TENSION_SCHEMES
+from . import channels, operators, preferences, preview, refine
 
 
 def settings_verdict(settings) -> str:
     """Theorem 5 verdict of the scheme a settings block selects (cached in the core)."""
     try:
-        options = operators.Options.from_settings(settings)
-        return operators.scheme_verdict(options.core_scheme())
+        options = refine.Options.from_settings(settings)
+        return refine.scheme_verdict(options.core_scheme())
     except (ValueError, TypeError) as err:
         return f"Bad scheme options: {err}"
 
 
 def selection_text(context) -> str:
-    items = operators.channels.selected_items(context)
+    items = channels.selected_items(context)
     kind = "pose bone" if context.mode == "POSE" else "object"
     n = len(items)
     return f"{n} {kind}{'s' if n != 1 else ''} selected"
@@ -68,8 +68,8 @@ class VIEW3D_PT_liesub(bpy.types.Panel):
             sub = layout.column()
             sub.use_property_split = True
             sub.use_property_decorate = False
-            sub.prop(settings, "preview_size")
-            sub.prop(settings, "preview_keys")
+            for option in PREVIEW_OPTIONS:
+                sub.prop(settings, option.name)
 
 
 def menu_func(self, context):

@@ -4,6 +4,7 @@ F-curve evaluation, an independent expm/logm computation (scipy) and the core.""
 from __future__ import annotations
 
 import math
+import sys
 from fractions import Fraction
 
 import bpy
@@ -566,10 +567,10 @@ def test_report_names_the_scheme_and_its_theorem5_verdict(scene, scheme, kw, lab
     msg = h.last_run().message
     assert msg.startswith("Refined 1 item, ")
     assert f"; {label} " in msg
-    ops = h.operators_module()
+    steps = sys.modules[h.operators_module().__package__ + ".refine"]
     w = kw.get("tension")
-    s = ops.make_scheme(scheme, kw.get("degree", 3),
-                        None if w is None else Fraction(str(w)))
+    s = steps.make_scheme(scheme, kw.get("degree", 3),
+                          None if w is None else Fraction(str(w)))
     assert msg.split(f"{label} ", 1)[1].startswith(verdict(s))
     n_keys = sum(len(fc.keyframe_points) for fc in h.id_fcurves(obj))
     assert f"{n_keys} keys written" in msg

@@ -137,9 +137,9 @@ def test_panel_shows_the_theorem5_verdict_of_the_chosen_scheme(scene, scheme):
     settings.degree = 4
     settings.four_point_tension = 0.05
     settings.dfh_tension = 0.01
-    ops = blender_module("operators")
+    refine = blender_module("refine")
     w = {"FOUR_POINT": "1/20", "DFH": "1/100"}.get(scheme)
-    expected = verdict(ops.make_scheme(scheme, 4, w))
+    expected = verdict(refine.make_scheme(scheme, 4, w))
     layout = FakeLayout()
     bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
     labels = [e[1] for e in layout.log if e[0] == "label"]
@@ -212,8 +212,8 @@ def test_redo_panel_shows_degree_and_tension_only_when_relevant(scheme, shown, h
         assert name in props
     for name in hidden:
         assert name not in props
-    ops = blender_module("operators")
-    assert ("label", verdict(ops.make_scheme(scheme)), "INFO") in fake.layout.log
+    refine = blender_module("refine")
+    assert ("label", verdict(refine.make_scheme(scheme)), "INFO") in fake.layout.log
 
 
 # --------------------------------------------------------------------------- preferences
@@ -287,7 +287,7 @@ def test_preview_cannot_start_in_background_mode(scene):
     assert bpy.app.background
     assert not bpy.ops.anim.liesub_preview.poll()
     with pytest.raises(ValueError, match="background"):
-        preview.enable(bpy.context)
+        preview.enable(bpy.context, bpy.context.window_manager.liesub)
     assert not preview.is_active()
 
 
@@ -314,7 +314,7 @@ def test_tripod_lines_geometry():
 
 def test_preview_poses_are_the_refined_poses_in_world_space(scene):
     preview = blender_module("preview")
-    ops = blender_module("operators")
+    refine = blender_module("refine")
     parent = h.new_object("Parent", "XYZ", location=(5.0, 0.0, 0.0))
     parent.rotation_euler = (0.0, 0.0, 0.7)
     parent.scale = (2.0, 2.0, 2.0)
@@ -326,7 +326,7 @@ def test_preview_poses_are_the_refined_poses_in_world_space(scene):
                   rotation=rots, scale=[(1, 1, 1), (1.5, 1.5, 1.5), (1, 2, 1), (1, 1, 1)])
     h.select_objects([child])
     before = h.snapshot(child)
-    options = ops.Options(scheme="FOUR_POINT", rounds=2)
+    options = refine.Options(scheme="FOUR_POINT", rounds=2)
     (item,) = preview.compute(bpy.context, options)
     assert h.snapshot(child) == before  # the preview writes nothing
     # key tripods sit where Blender puts the child at its key frames

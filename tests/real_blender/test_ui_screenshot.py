@@ -189,7 +189,8 @@ def step():
             report["shader"] = None if batch is None else batch[0]
             size = settings.preview_size
             report["preview_size"] = size
-            (item,) = preview.compute(bpy.context)
+            refine = sys.modules[MODULE + ".blender.refine"]
+            (item,) = preview.compute(bpy.context, refine.Options.from_settings(settings))
             report["n_refined"] = len(item.refined)
             # The key tripods: the object's own world matrix at each key frame.
             keys = []
