@@ -29,10 +29,14 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
+from liesub_addon import options as liesub_options  # noqa: E402 - needs the path above
+
 DEFAULT_OUT = REPO_ROOT / "demo_scenes" / "out"
 
-# Operator enum identifiers of the schemes, by core registry name.
-SCHEMES = ("cubic_bspline", "chaikin", "four_point", "six_point", "dfh")
+# The schemes by core registry name, from the add-on's option table (B-spline of a chosen
+# degree left out: the scenes have no --degree).
+SCHEMES = tuple(name for identifier, name in liesub_options.CORE_SCHEMES.items()
+                if identifier not in liesub_options.DEGREE_SCHEMES)
 
 
 # ----------------------------------------------------------------------------- arguments
@@ -728,7 +732,8 @@ def refine_with_operator(obj, *, rounds: int, scheme: str, group: str, cyclic: s
         other.select_set(False)
     obj.select_set(True)
     bpy.context.view_layer.objects.active = obj
-    result = bpy.ops.anim.liesub_subdivide(scheme=scheme.upper(), rounds=rounds, group=group,
-                                           cyclic=cyclic)
+    result = bpy.ops.anim.liesub_subdivide(
+        scheme=liesub_options.SCHEME_IDENTIFIERS[scheme], rounds=rounds, group=group,
+        cyclic=cyclic)
     if result != {"FINISHED"}:
         raise RuntimeError(f"anim.liesub_subdivide on {obj.name!r} returned {result}")

@@ -20,11 +20,33 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import os
 import sys
 from pathlib import Path
 
-SCHEMES = ("cubic_bspline", "bspline", "chaikin", "four_point", "dfh", "six_point")
+
+def option_table():
+    """The option table (``options.py`` beside this file), without importing Blender.
+
+    Imported as ``liesub_addon.batch`` it is the package's ``options`` module. Run as a
+    script the package may not be importable before Blender is (an installed extension is
+    ``bl_ext.<repo>.liesub``), so ``options.py``, which imports nothing of the package, is
+    loaded from its file.
+    """
+    if __package__:
+        return importlib.import_module(f"{__package__}.options")
+    path = Path(__file__).resolve().with_name("options.py")
+    for mod in list(sys.modules.values()):
+        mod_file = getattr(mod, "__file__", None)
+        if mod_file and Path(mod_file).resolve() == path:
+            return mod
+    name = "_liesub_batch_options"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up while the file runs
+    spec.loader.exec_module(module)
+    return module
 
 
 class BatchError(Exception):
@@ -33,6 +55,45 @@ class BatchError(Exception):
     def __init__(self, message: str, code: int = 2):
         super().__init__(message)
         self.code = code
+
+
+def _number(value) -> str:
+    return f"{value:g}"
+
+
+def _flag_help(option, table) -> str:
+    """The help text of an option's flag: its help, range and default (batch spelling)."""
+    if option.kind == "bool":
+        return option.help
+    text = option.help
+    if option.kind == "enum":
+        return f"{text} (default {option.default.lower()})"
+    text += f", {_number(option.min)}-{_number(option.max)}"
+    if option.name == "tension":
+        defaults = ", ".join(f"{t.standard} for {t.scheme.lower()}" for t in table.TENSIONS)
+        return f"{text} (default {defaults})"
+    return f"{text} (default {option.default})"
+
+
+def add_option_flags(parser: argparse.ArgumentParser, table=None) -> None:
+    """One flag per option of the table (``--scheme``, ``--rounds``, ...).
+
+    Enum values are spelled in lower case (the schemes by their core registry names). An
+    option that applies to some schemes only defaults to None (not given); a bool option
+    whose default is on has a ``--no-...`` flag that switches it off.
+    """
+    table = table or option_table()
+    for option in table.OPTIONS:
+        kw = {"dest": option.name, "help": _flag_help(option, table)}
+        if option.kind == "bool":
+            kw["action"] = "store_false" if option.default else "store_true"
+        elif option.kind == "enum":
+            kw.update(choices=tuple(i.lower() for i in option.identifiers),
+                      default=option.default.lower())
+        else:
+            kw.update(type=int if option.kind == "int" else float,
+                      default=None if option.schemes else option.default)
+        parser.add_argument(option.flag, **kw)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -57,26 +118,28 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ARMATURE:BONE",
         help="pose bones to refine, each as armature object name, colon, bone name",
     )
-    p.add_argument("--scheme", choices=SCHEMES, default="cubic_bspline",
-                   help="subdivision scheme (default cubic_bspline)")
-    p.add_argument("--rounds", type=int, default=3, help="subdivision rounds, 1-8 (default 3)")
-    p.add_argument("--degree", type=int, default=None,
-                   help="degree of the 'bspline' scheme (default 3)")
-    p.add_argument("--tension", type=float, default=None,
-                   help="tension w of 'four_point' (default 1/16) or 'dfh' (default 1/128)")
-    p.add_argument("--group", choices=("se3", "so3_r3"), default="se3",
-                   help="se3: rotation and translation together (default); so3_r3: separately")
-    p.add_argument("--cyclic", choices=("auto", "on", "off"), default="auto",
-                   help="periodic animation: auto (Cycles modifier or cyclic action), on, off")
-    p.add_argument("--key-placement", choices=("subdivision", "frames"), default="subdivision",
-                   help="keys at the refined times (default) or on every whole frame")
-    p.add_argument("--shortest-rotation", action="store_true",
-                   help="take the short way between keys (a keyed spin is not kept)")
-    p.add_argument("--no-keep-original", dest="keep_original", action="store_false",
-                   help="do not keep a copy of the original actions")
+    add_option_flags(p)
     p.add_argument("--output", "-o", required=True, metavar="OUT.blend",
                    help="file to write")
     return p
+
+
+def check_options(parser: argparse.ArgumentParser, args, table=None) -> None:
+    """Refuse option values outside the table's limits, and options that do not apply to
+    the chosen scheme (through ``parser.error``: exit code 2)."""
+    table = table or option_table()
+    scheme = table.SCHEME_IDENTIFIERS[args.scheme]
+    for option in table.OPTIONS:
+        value = getattr(args, option.name)
+        if option.kind not in ("int", "float") or value is None:
+            continue
+        if not option.applies_to(scheme):
+            names = " or ".join(table.CORE_SCHEMES[s] for s in table.CORE_SCHEMES
+                                if s in option.schemes)
+            parser.error(f"{option.flag} applies to --scheme {names} only")
+        if not option.min <= value <= option.max:
+            parser.error(f"{option.flag} must be between {_number(option.min)} and "
+                         f"{_number(option.max)}, got {value}")
 
 
 def parse_args(argv):
@@ -84,20 +147,7 @@ def parse_args(argv):
     args = parser.parse_args(argv)
     if not args.objects and not args.bones:
         parser.error("nothing to refine: give --objects and/or --bones")
-    if not 1 <= args.rounds <= 8:
-        parser.error(f"--rounds must be between 1 and 8, got {args.rounds}")
-    if args.degree is not None:
-        if args.scheme != "bspline":
-            parser.error("--degree applies to --scheme bspline only")
-        if not 1 <= args.degree <= 15:
-            parser.error(f"--degree must be between 1 and 15, got {args.degree}")
-    if args.tension is not None:
-        if args.scheme not in ("four_point", "dfh"):
-            parser.error("--tension applies to --scheme four_point or dfh only")
-        limit = 0.25 if args.scheme == "four_point" else 0.05
-        if not 0.0 <= args.tension <= limit:
-            parser.error(f"--tension for {args.scheme} must be between 0 and {limit}, "
-                         f"got {args.tension}")
+    check_options(parser, args)
     for spec in args.bones:
         arm, sep, bone = spec.partition(":")
         if not sep or not arm or not bone:
@@ -105,20 +155,16 @@ def parse_args(argv):
     return args
 
 
-def operator_kwargs(args) -> dict:
-    kw = {
-        "scheme": args.scheme.upper(),
-        "rounds": args.rounds,
-        "group": args.group.upper(),
-        "cyclic": args.cyclic.upper(),
-        "key_placement": args.key_placement.upper(),
-        "keep_original": args.keep_original,
-        "shortest_rotation": args.shortest_rotation,
-    }
-    if args.degree is not None:
-        kw["degree"] = args.degree
-    if args.tension is not None:
-        kw["tension"] = args.tension
+def operator_kwargs(args, table=None) -> dict:
+    """The keyword arguments of ``bpy.ops.anim.liesub_subdivide`` for parsed arguments
+    (options not given on the command line are left out)."""
+    table = table or option_table()
+    kw = {}
+    for option in table.OPTIONS:
+        value = getattr(args, option.name)
+        if value is None:
+            continue
+        kw[option.name] = value.upper() if option.kind == "enum" else value
     return kw
 
 
