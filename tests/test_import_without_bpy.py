@@ -1,5 +1,6 @@
 """The package and its core import in a Python where Blender's modules cannot be imported."""
 
+import ast
 import os
 import subprocess
 import sys
@@ -83,3 +84,131 @@ def test_core_modules_do_not_mention_blender_modules():
                         ):
                             offenders.append(f"{path}: {s}")
     assert not offenders, offenders
+
+
+def test_option_table_imports_without_bpy():
+    res = run(
+        """
+        from liesub_addon import options
+        from liesub_addon.core import get_scheme
+        assert options.OPTIONS and options.CORE_SCHEMES
+        for name in options.CORE_SCHEMES.values():
+            get_scheme(name)
+        blocked = sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED)
+        assert not blocked, blocked
+        print("ok")
+        """
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip().endswith("ok")
+
+
+# ----------------------------------------------------------------------------- import graph
+def module_names(package_dir):
+    """``{dotted module name: path}`` of every ``.py`` file under ``package_dir``."""
+    root = os.path.dirname(package_dir)
+    names = {}
+    for dirpath, _, files in os.walk(package_dir):
+        for f in files:
+            if f.endswith(".py"):
+                path = os.path.join(dirpath, f)
+                parts = os.path.relpath(path, root)[:-3].split(os.sep)
+                if parts[-1] == "__init__":
+                    parts.pop()
+                names[".".join(parts)] = path
+    return names
+
+
+def import_graph(package_dir):
+    """``{module: set of package modules it imports}``, from the source with ast.
+
+    Every import statement counts, at module level or inside a function. Relative imports
+    are resolved; ``from X import name`` imports ``X.name`` when that is a module, else
+    ``X``. Importing a module also runs its parent packages' ``__init__`` (unless the
+    importer is inside them, when they are already being imported).
+    """
+    modules = module_names(package_dir)
+    graph = {}
+    for name, path in modules.items():
+        with open(path, encoding="utf-8") as fh:
+            tree = ast.parse(fh.read(), path)
+        is_package = path.endswith("__init__.py")
+        here = name if is_package else name.rpartition(".")[0]
+        targets = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                targets.update(alias.name for alias in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = here.split(".")
+                    base = base[: len(base) - (node.level - 1)]
+                    source = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    source = node.module
+                for alias in node.names:
+                    sub = f"{source}.{alias.name}"
+                    targets.add(sub if sub in modules else source)
+        edges = set()
+        for target in targets:
+            parts = target.split(".")
+            for k in range(1, len(parts) + 1):
+                mod = ".".join(parts[:k])
+                if mod in modules and mod != name and not name.startswith(mod + "."):
+                    edges.add(mod)
+        graph[name] = edges
+    return graph
+
+
+def find_cycle(graph):
+    """One import cycle as a list of modules (first == last), or None."""
+    state, stack = {}, []
+
+    def visit(node):
+        state[node] = "open"
+        stack.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == "open":
+                return stack[stack.index(nxt):] + [nxt]
+            if nxt not in state:
+                found = visit(nxt)
+                if found:
+                    return found
+        stack.pop()
+        state[node] = "done"
+        return None
+
+    for node in sorted(graph):
+        if node not in state:
+            found = visit(node)
+            if found:
+                return found
+    return None
+
+
+def test_no_import_cycles_in_the_package():
+    graph = import_graph(os.path.join(ROOT, "liesub_addon"))
+    assert find_cycle(graph) is None, " -> ".join(find_cycle(graph))
+    # the graph sees relative and function-level imports
+    assert "liesub_addon.blender.refine" in graph["liesub_addon.blender.operators"]
+    assert "liesub_addon.options" in graph["liesub_addon.blender.refine"]
+    assert "liesub_addon.blender" in graph["liesub_addon"]  # inside register()
+    # the preview gets its settings passed in: it imports neither of these
+    assert not graph["liesub_addon.blender.preview"] & {
+        "liesub_addon.blender.operators", "liesub_addon.blender.preferences"}
+
+
+def test_import_graph_finds_a_cycle_through_a_function_level_import(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "sub" / "a.py").write_text("from . import b\n")
+    (pkg / "sub" / "b.py").write_text("from ..c import thing\n")
+    (pkg / "c.py").write_text("def thing():\n    from .sub.a import x\n")
+    graph = import_graph(str(pkg))
+    assert graph["pkg.sub.a"] == {"pkg.sub.b"}
+    assert graph["pkg.sub.b"] == {"pkg.c"}
+    assert graph["pkg.c"] == {"pkg.sub", "pkg.sub.a"}
+    assert find_cycle(graph) == ["pkg.c", "pkg.sub.a", "pkg.sub.b", "pkg.c"]
+    (pkg / "c.py").write_text("def thing():\n    pass\n")
+    assert find_cycle(import_graph(str(pkg))) is None

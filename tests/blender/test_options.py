@@ -1,0 +1,321 @@
+"""Every surface that shows the refine options agrees with the option table.
+
+The table is ``liesub_addon/options.py``. The surfaces: the operator's properties, the add-on
+preferences, the ``WindowManager.liesub`` settings, the batch command's flags, the sidebar
+panel, the preferences panel and the redo panel (which options each draws per scheme), and
+the ``Options`` dataclass of the refine steps. Each is read from what Blender registered (RNA)
+or what argparse built, not from the code that generates them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import types
+
+import bpy
+import helpers as h
+import pytest
+
+from liesub_addon import batch
+from liesub_addon import options as table
+
+pytestmark = pytest.mark.bpy
+
+RNA_TYPE = {"enum": "ENUM", "int": "INT", "float": "FLOAT", "bool": "BOOLEAN"}
+SCHEMES = [item.identifier for item in table.SCHEME_ITEMS]
+PREVIEW_NAMES = [option.name for option in table.PREVIEW_OPTIONS]
+TENSION_SETTINGS = {t.setting: t for t in table.TENSIONS}
+
+
+def blender_module(name):
+    return sys.modules[f"liesub_addon.blender.{name}"]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered():
+    h.reset_scene()
+
+
+def operator_rna():
+    return bpy.ops.anim.liesub_subdivide.get_rna_type().properties
+
+
+def settings_rna():
+    return bpy.context.window_manager.liesub.bl_rna.properties
+
+
+def preferences_rna():
+    return blender_module("preferences").LIESUB_AP_preferences.bl_rna.properties
+
+
+def own_names(properties, base) -> set[str]:
+    return set(properties.keys()) - set(base.bl_rna.properties.keys())
+
+
+def assert_property(prop, option, *, label=None, description=None, default=None):
+    """One RNA property against one table entry (label, description and default may be
+    given for the per-scheme tension settings)."""
+    where = prop.identifier
+    assert prop.type == RNA_TYPE[option.kind], where
+    assert prop.name == (option.label if label is None else label), where
+    assert prop.description == (option.description if description is None else description)
+    default = option.default if default is None else default
+    if option.kind == "enum":
+        got = [(i.identifier, i.name, i.description) for i in prop.enum_items]
+        assert got == [(i.identifier, i.label, i.description) for i in option.items], where
+        assert prop.default == default, where
+    elif option.kind == "bool":
+        assert prop.default is default, where
+    elif option.kind == "int":
+        assert prop.default == default, where
+        assert (prop.hard_min, prop.hard_max) == (option.min, option.max), where
+        soft_max = option.max if option.soft_max is None else option.soft_max
+        assert prop.soft_max == soft_max, where
+    else:  # float, stored in single precision
+        assert prop.default == pytest.approx(float(default), rel=1e-7), where
+        assert prop.hard_min == pytest.approx(option.min, rel=1e-7), where
+        if option.max is None:
+            assert prop.hard_max > 1e30, where
+        else:
+            assert prop.hard_max == pytest.approx(option.max, rel=1e-7), where
+        if option.soft_max is not None:
+            assert prop.soft_max == pytest.approx(option.soft_max, rel=1e-7), where
+        if option.precision is not None:
+            assert prop.precision == option.precision, where
+        if option.step is not None:
+            assert prop.step == pytest.approx(option.step, rel=1e-6), where
+        assert prop.subtype == option.subtype, where
+
+
+# ------------------------------------------------------------------------------ operator
+def test_operator_properties_are_the_table():
+    props = operator_rna()
+    assert own_names(props, bpy.types.Operator) == {
+        *(o.name for o in table.OPTIONS), "tension_scheme"}
+    for option in table.OPTIONS:
+        prop = props[option.name]
+        assert_property(prop, option)
+        assert prop.is_skip_save, option.name  # defaults come from invoke, not the last run
+    assert props["tension_scheme"].is_hidden and props["tension_scheme"].is_skip_save
+
+
+def test_operator_tension_default_is_the_first_tension_schemes_standard():
+    assert operator_rna()["tension"].default == pytest.approx(
+        float(table.TENSIONS[0].standard))
+
+
+# ------------------------------------------------------------------------------ settings
+def expected_setting_names() -> set[str]:
+    names = {o.name for o in table.OPTIONS if o.name != "tension"}
+    return names | set(TENSION_SETTINGS) | set(PREVIEW_NAMES)
+
+
+def assert_settings(props):
+    for option in (*table.OPTIONS, *table.PREVIEW_OPTIONS):
+        if option.name != "tension":
+            assert_property(props[option.name], option)
+            continue
+        for setting, tension in TENSION_SETTINGS.items():
+            assert_property(props[setting], option, label=tension.label,
+                            description=tension.description, default=tension.standard)
+
+
+def test_window_manager_settings_are_the_table():
+    props = settings_rna()
+    assert own_names(props, bpy.types.PropertyGroup) == expected_setting_names()
+    assert_settings(props)
+
+
+def test_addon_preferences_are_the_table():
+    props = preferences_rna()
+    assert own_names(props, bpy.types.AddonPreferences) == expected_setting_names()
+    assert_settings(props)
+
+
+def changed_value(settings, name):
+    value = getattr(settings, name)
+    prop = settings.bl_rna.properties[name]
+    if prop.type == "ENUM":
+        return next(i.identifier for i in prop.enum_items if i.identifier != value)
+    if prop.type == "BOOLEAN":
+        return not value
+    if prop.type == "INT":
+        return prop.hard_min if value != prop.hard_min else prop.hard_min + 1
+    return value / 2.0
+
+
+def test_settings_that_change_the_preview_refresh_it(monkeypatch):
+    settings = bpy.context.window_manager.liesub
+    calls = []
+    monkeypatch.setattr(blender_module("preview"), "refresh",
+                        lambda context, block: calls.append(block))
+    affects = {o.name: o.affects_preview for o in (*table.OPTIONS, *table.PREVIEW_OPTIONS)}
+    tension = affects.pop("tension")
+    affects.update(dict.fromkeys(TENSION_SETTINGS, tension))
+    assert set(affects) == expected_setting_names()
+    try:
+        for name, expected in affects.items():
+            calls.clear()
+            setattr(settings, name, changed_value(settings, name))
+            assert bool(calls) == expected, name
+    finally:
+        h.reset_scene()
+
+
+# ------------------------------------------------------------------------------ refine steps
+def test_options_dataclass_fields_are_the_table():
+    refine = blender_module("refine")
+    fields = {f.name: f.default for f in dataclasses.fields(refine.Options)}
+    assert list(fields) == [o.name for o in table.OPTIONS]
+    for option in table.OPTIONS:
+        expected = None if option.name == "tension" else option.default  # None: standard
+        assert fields[option.name] == expected, option.name
+
+
+# ------------------------------------------------------------------------------ batch
+def parser_actions():
+    return {a.dest: a for a in batch.build_parser()._actions}
+
+
+def test_batch_flags_are_the_table():
+    actions = parser_actions()
+    for option in table.OPTIONS:
+        action = actions[option.name]
+        assert action.option_strings == [option.flag], option.name
+        if option.kind == "bool":
+            # on by default: a --no-... flag switches it off; off: the flag switches it on
+            assert action.nargs == 0 and action.const is (not option.default), option.name
+            assert action.default is option.default, option.name
+        elif option.kind == "enum":
+            assert list(action.choices) == [i.lower() for i in option.identifiers]
+            assert action.default == option.default.lower(), option.name
+        else:
+            assert action.type is {"int": int, "float": float}[option.kind], option.name
+            # options of some schemes only: not given unless on the command line
+            assert action.default == (None if option.schemes else option.default)
+    assert list(actions["scheme"].choices) == list(table.CORE_SCHEMES.values())
+
+
+def parse(*argv):
+    return batch.parse_args(["--objects", "A", "--output", "o.blend", *argv])
+
+
+def numeric_options():
+    return [o for o in table.OPTIONS if o.kind in ("int", "float")]
+
+
+@pytest.mark.parametrize("option", numeric_options(), ids=lambda o: o.name)
+def test_batch_limits_are_the_table(option, capsys):
+    schemes = sorted(option.schemes) or ["CUBIC_BSPLINE"]
+    step = 1 if option.kind == "int" else 1e-9
+    for scheme in schemes:
+        core = ["--scheme", table.CORE_SCHEMES[scheme]]
+        for value in (option.min, option.max):
+            args = parse(*core, option.flag, str(value))
+            assert getattr(args, option.name) == value
+            assert batch.operator_kwargs(args)[option.name] == value
+        for value in (option.min - step, option.max + step):
+            with pytest.raises(SystemExit) as exc:
+                parse(*core, f"{option.flag}={value!r}")
+            assert exc.value.code == 2
+            assert f"{option.flag} must be between" in capsys.readouterr().err
+    for scheme in SCHEMES:
+        if option.applies_to(scheme):
+            continue
+        with pytest.raises(SystemExit):
+            parse("--scheme", table.CORE_SCHEMES[scheme], option.flag, str(option.max))
+        assert f"{option.flag} applies to --scheme" in capsys.readouterr().err
+
+
+def test_batch_defaults_reach_the_operator_as_the_table_defaults():
+    kwargs = batch.operator_kwargs(parse())
+    expected = {o.name: o.default for o in table.OPTIONS if not o.schemes}
+    assert kwargs == expected
+    props = operator_rna()
+    for name, value in kwargs.items():
+        assert props[name].default == value, name
+
+
+# ------------------------------------------------------------------------------ panels
+class FakeLayout:
+    """Records the properties a draw function puts in a layout."""
+
+    def __init__(self, log=None):
+        self.log = [] if log is None else log
+
+    def _sub(self, *args, **kw):
+        return FakeLayout(self.log)
+
+    column = row = box = split = _sub
+
+    def prop(self, data, name, **kw):
+        self.log.append(name)
+
+    def operator(self, idname, **kw):
+        return types.SimpleNamespace()
+
+    def label(self, **kw):
+        pass
+
+    def separator(self, **kw):
+        pass
+
+
+def shown(scheme) -> list[str]:
+    """The option names the table says apply to ``scheme``, in table order."""
+    return [o.name for o in table.OPTIONS if not o.schemes or scheme in o.schemes]
+
+
+def as_options(drawn, scheme) -> list[str]:
+    """Drawn settings names as option names (a tension setting is the tension)."""
+    out = []
+    for name in drawn:
+        if name in TENSION_SETTINGS:
+            assert TENSION_SETTINGS[name].scheme == scheme, (name, scheme)
+            name = "tension"
+        out.append(name)
+    return out
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_sidebar_panel_draws_the_options_of_the_scheme(scheme):
+    settings = bpy.context.window_manager.liesub
+    settings.scheme = scheme
+    layout = FakeLayout()
+    bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+    assert as_options(layout.log, scheme) == shown(scheme)  # the preview settings: when on
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_preferences_draw_the_options_of_the_scheme(scheme):
+    layout = FakeLayout()
+    prefs_cls = blender_module("preferences").LIESUB_AP_preferences
+    prefs_cls.draw(types.SimpleNamespace(layout=layout, scheme=scheme), bpy.context)
+    assert as_options(layout.log, scheme) == shown(scheme) + PREVIEW_NAMES
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_redo_panel_draws_the_options_of_the_scheme(scheme):
+    op_cls = bpy.types.ANIM_OT_liesub_subdivide
+    fake = types.SimpleNamespace(**{o.name: o.default for o in table.OPTIONS})
+    fake.tension = float(fake.tension)
+    fake.scheme, fake.tension_scheme, fake.layout = scheme, "", FakeLayout()
+    fake.properties = types.SimpleNamespace(is_property_set=lambda name: False)
+    fake.gather_options = lambda update=True: op_cls.gather_options(fake, update)
+    op_cls.draw(fake, bpy.context)
+    assert fake.layout.log == shown(scheme)
+
+
+def test_every_option_is_drawn_for_some_scheme():
+    # a table entry no scheme shows would pass the draw tests above unnoticed
+    assert {name for s in SCHEMES for name in shown(s)} == {o.name for o in table.OPTIONS}
+    assert all(o.schemes <= set(SCHEMES) for o in table.OPTIONS)
+
+
+def test_batch_is_a_flag_per_option_and_nothing_else():
+    flags = {s for a in batch.build_parser()._actions for s in a.option_strings}
+    option_flags = {o.flag for o in table.OPTIONS}
+    assert option_flags <= flags
+    rest = flags - option_flags
+    assert rest == {"-h", "--help", "--objects", "--bones", "--output", "-o"}

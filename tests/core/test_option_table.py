@@ -1,0 +1,82 @@
+"""The option table (liesub_addon/options.py) is consistent in itself and with the core.
+
+The surfaces generated from it (operator, preferences, panels, batch flags) are compared with
+it in tests/blender/test_options.py; here: no bpy.
+"""
+
+from fractions import Fraction
+
+import pytest
+
+from liesub_addon import options as table
+from liesub_addon.core import get_scheme
+from liesub_addon.core.analysis import theorem5
+from liesub_addon.core.schemes import Scheme, scheme_names
+
+SCHEMES = [item.identifier for item in table.SCHEME_ITEMS]
+
+
+def test_names_and_flags_are_unique():
+    names = [o.name for o in (*table.OPTIONS, *table.PREVIEW_OPTIONS)]
+    settings = [*table.SETTING_NAMES, *(t.setting for t in table.TENSIONS)]
+    assert len(set(names)) == len(names)
+    assert len(set(settings)) == len(settings)
+    flags = [o.flag for o in table.OPTIONS]
+    assert len(set(flags)) == len(flags) and all(f.startswith("--") for f in flags)
+    assert all(o.flag == "" for o in table.PREVIEW_OPTIONS)  # not refine options
+
+
+@pytest.mark.parametrize("option", table.OPTIONS + table.PREVIEW_OPTIONS,
+                         ids=lambda o: o.name)
+def test_defaults_lie_within_the_limits(option):
+    assert option.kind in ("enum", "int", "float", "bool")
+    if option.kind == "enum":
+        assert option.default in option.identifiers
+        assert len(set(option.identifiers)) == len(option.identifiers)
+    elif option.kind == "bool":
+        assert isinstance(option.default, bool)
+        if option.flag:  # on by default: the batch flag switches it off
+            assert option.flag.startswith("--no-") == option.default
+    else:
+        assert option.min <= option.default
+        if option.max is not None:
+            assert option.default <= option.max
+            assert option.soft_max is None or option.min < option.soft_max <= option.max
+    assert option.schemes <= set(SCHEMES)
+
+
+def test_scheme_identifiers_name_core_schemes():
+    assert list(table.CORE_SCHEMES) == SCHEMES
+    assert set(table.CORE_SCHEMES.values()) <= set(scheme_names())
+    for identifier, name in table.CORE_SCHEMES.items():
+        assert table.SCHEME_IDENTIFIERS[name] == identifier
+    assert table.DEGREE_SCHEMES | table.TENSION_SCHEMES <= set(SCHEMES)
+
+
+def test_standard_tensions_are_the_core_defaults_and_within_the_limit():
+    tension = table.BY_NAME["tension"]
+    assert tension.schemes == table.TENSION_SCHEMES
+    for t in table.TENSIONS:
+        assert tension.min <= t.standard <= tension.max
+        assert get_scheme(table.CORE_SCHEMES[t.scheme]) == get_scheme(
+            table.CORE_SCHEMES[t.scheme], w=t.standard)
+    assert table.tension_setting("DFH") == "dfh_tension"
+    assert table.tension_setting("CUBIC_BSPLINE") == table.TENSIONS[0].setting
+
+
+def test_tension_limit_keeps_the_four_point_scheme_convergent():
+    # the reason given for the limit: up to 1/4 the four-point scheme converges, and its
+    # C1 range (0, (sqrt(5) - 1)/8) lies inside
+    w = Fraction(table.TENSION_MAX)
+    assert theorem5(Scheme.four_point(w))["continuous"] is not None
+    assert theorem5(Scheme.four_point(Fraction(3, 20)))["C1"] is not None
+    assert Fraction(3, 20) < (5 ** 0.5 - 1) / 8 < table.TENSION_MAX
+
+
+def test_shown_options_follow_the_schemes_field():
+    for scheme in SCHEMES:
+        shown = [o.name for o in table.shown_options(scheme)]
+        assert ("degree" in shown) == (scheme in table.DEGREE_SCHEMES)
+        assert ("tension" in shown) == (scheme in table.TENSION_SCHEMES)
+        assert [n for n in shown if n not in ("degree", "tension")] == [
+            o.name for o in table.OPTIONS if not o.schemes]
