@@ -13,8 +13,8 @@ four-point scheme (Dyn, Levin and Gregory: the differences contract for ``|w| < 
 for ``0 < w < (sqrt(5) - 1)/8 ~ 0.1545``), so every value a four-point user may want is in
 range, and the operator has always accepted it. The dual four-point scheme (C2 at its
 standard 1/128) loses its smoothness guarantee well below 1/4 (Theorem 5 shows continuity up
-to about 0.1); a tighter bound for it alone (0.05 before) cannot be expressed by the one
-operator property, and the Theorem 5 verdict shown beside the value (redo panel, sidebar,
+to about 0.1); a tighter bound for it alone cannot be expressed by the one operator
+property, and the Theorem 5 verdict shown beside the value (redo panel, sidebar,
 report) already says what the chosen tension guarantees.
 """
 
