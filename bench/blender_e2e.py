@@ -21,7 +21,7 @@ F-curve, one per frame 1..57, LINEAR):
   F-curves looked up beforehand): the bare cost of writing the keys.
 
 The operator time is split into read / compute / write from inside one operator run, with
-``channels.read_items`` (read), ``operators.plan_items`` (read + compute: spin differences and
+``operators.read_items`` (read), ``operators.plan_items`` (read + compute: spin differences and
 the core refinement) and ``operators.write_plans`` (write) wrapped in timers for that run;
 the rest of the operator's time (options, selection, report, Theorem 5 verdict) is "other".
 Before every timed call the original 8 keys are put back (untimed). Min of k, interleaved.
@@ -59,9 +59,9 @@ BONE_REPEATS = 2 if QUICK else 3
 
 # ------------------------------------------------------------------------ scene building
 def _fcurves(id_data):
-    from liesub_addon.blender import channels
+    from liesub_addon.blender import compat
 
-    return list(channels.item_fcurves(id_data))
+    return list(compat.item_fcurves(id_data))
 
 
 class Keys:
@@ -133,6 +133,8 @@ def build_armature(n_bones, seed=4):
     import bpy
     from scipy.spatial.transform import Rotation
 
+    from liesub_addon.blender import compat
+
     rng = np.random.default_rng(seed)
     scene = bpy.context.scene
     data = bpy.data.armatures.new("RigData")
@@ -169,16 +171,9 @@ def build_armature(n_bones, seed=4):
                 keys.add(by_path[(pre + path, j)], frames, vals[:, j])
     keys.restore()
     for pb in arm.pose.bones:
-        _set_bone_select(pb, True)
+        compat.set_bone_selected(pb, True)
     arm.data.bones.active = arm.data.bones[0]
     return arm, keys
-
-
-def _set_bone_select(pb, state):
-    if hasattr(pb, "select"):
-        pb.select = state
-    else:
-        pb.bone.select = state
 
 
 def _select(objs):
@@ -196,7 +191,7 @@ def _select(objs):
 def alternatives(keys: Keys, bake_type: str):
     import bpy
 
-    from liesub_addon.blender import channels, operators
+    from liesub_addon.blender import operators
 
     linear = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
     rng = np.random.default_rng(5)
@@ -235,10 +230,10 @@ def alternatives(keys: Keys, bake_type: str):
 
     def run_stages():
         """The operator itself, with its three steps timed from inside:
-        ``channels.read_items``, ``operators.plan_items`` (read + compute) and
+        ``operators.read_items``, ``operators.plan_items`` (read + compute) and
         ``operators.write_plans`` wrapped for this one run."""
         acc = {"read": 0.0, "plan": 0.0, "write": 0.0}
-        saved = (channels.read_items, operators.plan_items, operators.write_plans)
+        saved = (operators.read_items, operators.plan_items, operators.write_plans)
 
         def timed(fn, key):
             def wrapper(*args, **kwargs):
@@ -249,7 +244,7 @@ def alternatives(keys: Keys, bake_type: str):
                     acc[key] += time.perf_counter() - t
             return wrapper
 
-        channels.read_items = timed(saved[0], "read")
+        operators.read_items = timed(saved[0], "read")
         operators.plan_items = timed(saved[1], "plan")
         operators.write_plans = timed(saved[2], "write")
         try:
@@ -257,7 +252,7 @@ def alternatives(keys: Keys, bake_type: str):
             run_operator()
             total = time.perf_counter() - t0
         finally:
-            channels.read_items, operators.plan_items, operators.write_plans = saved
+            operators.read_items, operators.plan_items, operators.write_plans = saved
         parts = {"read": acc["read"], "compute": acc["plan"] - acc["read"],
                  "write": acc["write"], "other": total - acc["plan"] - acc["write"]}
         for name, dt in parts.items():

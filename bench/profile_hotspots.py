@@ -61,7 +61,7 @@ def operator():
     import blender_e2e as e2e
     import bpy
 
-    from liesub_addon.blender import channels, operators
+    from liesub_addon.blender import items, operators, read
 
     options = operators.Options(scheme="CUBIC_BSPLINE", rounds=3, keep_original=False)
     for label, build in (("100 objects", lambda: e2e.build_objects(100)),
@@ -70,11 +70,11 @@ def operator():
         built, keys = build()
         if isinstance(built, list):
             e2e._select(built)
-        items = channels.selected_items(bpy.context)
-        plans, _ = operators.plan_items(items, options)
+        selected = items.selected_items(bpy.context)
+        plans, _ = operators.plan_items(selected, options)
         for step, fn in (
-            ("read", lambda items=items: channels.read_items(items)),
-            ("read + compute", lambda items=items: operators.plan_items(items, options)),
+            ("read", lambda items=selected: read.read_items(items)),
+            ("read + compute", lambda items=selected: operators.plan_items(items, options)),
             ("write", lambda plans=plans: operators.write_plans(plans, False)),
         ):
             keys.restore()

@@ -29,6 +29,8 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
+from liesub_addon.blender import compat  # noqa: E402  (the path above finds it)
+
 DEFAULT_OUT = REPO_ROOT / "demo_scenes" / "out"
 
 # Operator enum identifiers of the schemes, by core registry name.
@@ -152,8 +154,7 @@ def material(name: str, color, *, roughness: float = 0.5, emission: float = 0.0)
     rgb = srgb(color)
     mat.diffuse_color = (*rgb, 1.0)
     mat.roughness = roughness
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
+    compat.enable_nodes(mat)
     bsdf = mat.node_tree.nodes.get("Principled BSDF") if mat.node_tree else None
     if bsdf is not None:
         bsdf.inputs["Base Color"].default_value = (*rgb, 1.0)
@@ -170,8 +171,7 @@ def set_world(scene, color="#ffffff", strength: float = 1.0) -> None:
     scene.world = world
     rgb = srgb(color)
     world.color = rgb
-    if bpy.app.version < (5, 0, 0):
-        world.use_nodes = True
+    compat.enable_nodes(world)
     bg = world.node_tree.nodes.get("Background") if world.node_tree else None
     if bg is not None:
         bg.inputs["Color"].default_value = (*rgb, 1.0)
@@ -231,8 +231,7 @@ def configure_render(scene, args, *, shadow: bool = True, cavity: bool = True) -
         scene.cycles.max_bounces = 4
         add_lights(scene)
     else:
-        r.engine = "BLENDER_EEVEE_NEXT" if (4, 2, 0) <= bpy.app.version < (5, 0, 0) \
-            else "BLENDER_EEVEE"
+        r.engine = compat.EEVEE_ENGINE
         scene.eevee.taa_render_samples = max(args.samples, 1)
         add_lights(scene)
 
@@ -583,10 +582,8 @@ def spheres(name: str, centers, *, radius: float, mat, coll=None,
     mesh.loops.foreach_set("vertex_index", faces.ravel())
     mesh.polygons.add(len(faces))
     mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3))
-    if bpy.app.version < (4, 0, 0):
-        mesh.polygons.foreach_set("loop_total", np.full(len(faces), 3))
     mesh.update(calc_edges=True)
-    mesh.shade_smooth() if hasattr(mesh, "shade_smooth") else None
+    mesh.shade_smooth()
     mesh.materials.append(mat)
     return link(bpy.data.objects.new(name, mesh), coll)
 
@@ -667,21 +664,9 @@ def key_poses(obj, frames, poses: np.ndarray, *, interpolation: str | None = Non
 
 
 def action_fcurves(obj) -> list:
-    """F-curves of the object's action (slotted actions of Blender 4.4+ and older ones)."""
-    ad = obj.animation_data
-    if ad is None or ad.action is None:
-        return []
-    act = ad.action
-    slot = getattr(ad, "action_slot", None)
-    if getattr(act, "layers", None) and slot is not None:
-        curves = []
-        for layer in act.layers:
-            for strip in layer.strips:
-                bag = strip.channelbag(slot)
-                if bag is not None:
-                    curves.extend(bag.fcurves)
-        return curves
-    return list(act.fcurves)
+    """F-curves of the object's action (its slot's on Blender 4.4+)."""
+    fcurves = compat.item_fcurves(obj)
+    return [] if fcurves is None else list(fcurves)
 
 
 def key_times(obj) -> np.ndarray:

@@ -219,14 +219,6 @@ def find_targets(args):
     return objects, bones
 
 
-def _set_bone_select(pbone, state: bool):
-    # Blender 5.0 keeps the selection on the pose bone, 4.x on the bone.
-    if hasattr(pbone, "select"):
-        pbone.select = state
-    else:
-        pbone.bone.select = state
-
-
 def _object_mode():
     import bpy
 
@@ -262,6 +254,8 @@ def refine(args, summaries):
     objects, bones = find_targets(args)
     kwargs = operator_kwargs(args)
     ops_module = sys.modules[bpy.types.ANIM_OT_liesub_subdivide.__module__]
+    # The version differences of the add-on that registered the operator.
+    compat = importlib.import_module(f"{ops_module.__package__}.compat")
     if objects:
         _object_mode()
         _select_objects(objects, objects[0])
@@ -272,7 +266,7 @@ def refine(args, summaries):
         _select_objects([arm], arm)
         bpy.ops.object.mode_set(mode="POSE")
         for pbone in arm.pose.bones:
-            _set_bone_select(pbone, pbone.name in names)
+            compat.set_bone_selected(pbone, pbone.name in names)
         arm.data.bones.active = arm.data.bones[names[0]]
         _run_operator(kwargs, f"bones {', '.join(names)} of {arm.name}")
         summaries.append(ops_module.LAST_RUN)

@@ -1,7 +1,7 @@
 """The refine operator ``anim.liesub_subdivide`` and the preview toggle ``anim.liesub_preview``.
 
 The operator reads the keyed transforms of the selected objects (Object Mode) or pose bones
-(Pose Mode) through :mod:`.channels`, refines every item with
+(Pose Mode) through :mod:`.read`, refines every item with
 :func:`liesub_addon.core.refine_keys` (the log-exponential scheme T of the paper, (3.6)-(3.7),
 on SE(3) or SO(3) x R^3, scale in the positive-scale group), and only when every item was
 computed without error writes the dense keys back. One undo step; a redo panel.
@@ -21,8 +21,11 @@ from ..core.analysis import verdict as _theorem5_verdict
 from ..core.groups import SE3
 from ..core.schemes import Scheme, as_fraction, get_scheme
 from ..core.subdivide import KeysError, refine_many
-from . import channels, preferences
+from . import preferences
+from .items import ChannelError, selected_items
 from .preferences import DEGREE_SCHEMES, STANDARD_TENSION, TENSION_SCHEMES
+from .read import read_items
+from .write import write_items
 
 #: What the last run of ``anim.liesub_subdivide`` did (for scripts, the batch entry and
 #: tests): a :class:`RunSummary`, or None before the first run.
@@ -110,7 +113,7 @@ class PlanError(ValueError):
 class Plan:
     """One item, read and refined, waiting to be written."""
 
-    keys: object  # channels.ItemKeys
+    keys: object  # read.ItemKeys
     group: str  # core group used: "SE3" or "SO3xR3"
     refined: object  # core.RefinedKeys
     note: str | None = None  # why the group differs from the chosen one
@@ -199,7 +202,7 @@ def refine_batch(batch, options: Options, scheme: Scheme) -> list[Plan]:
 def plan_items(items, options: Options, progress=None):
     """Read and refine every item; returns ``(plans, skipped)``.
 
-    Raises :class:`channels.ChannelError` or :class:`PlanError` for the first item with a
+    Raises :class:`.items.ChannelError` or :class:`PlanError` for the first item with a
     problem (NaN keys, bad scale, linked data, ...). Items with fewer than two keys are left
     out and their messages returned in ``skipped``. ``progress(i)`` is called after item i is
     read. Items of the same kind (key count, cycle, group, spins or not) are refined together
@@ -207,11 +210,11 @@ def plan_items(items, options: Options, progress=None):
     """
     scheme = options.core_scheme()
     read, skipped = [], []
-    results = channels.read_items(
+    results = read_items(
         items, cyclic=options.cyclic, sample_spins=not options.shortest_rotation
     )
     for i, keys in enumerate(results):
-        if isinstance(keys, channels.ChannelError):
+        if isinstance(keys, ChannelError):
             if getattr(keys, "too_few_keys", False):
                 skipped.append(str(keys))
                 continue
@@ -238,7 +241,7 @@ def write_plans(plans, keep_original: bool) -> int:
     so items sharing an action (pose bones of one armature) share one copy that holds all
     of their original keys.
     """
-    return channels.write_items(
+    return write_items(
         [(p.keys, p.refined.times, p.refined.poses, p.refined.scales) for p in plans],
         keep_original=keep_original,
     )
@@ -367,7 +370,7 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
             self.report({"ERROR"}, f"Bad scheme options: {err}")
             return {"CANCELLED"}
 
-        items = channels.selected_items(context)
+        items = selected_items(context)
         if not items:
             where = "pose bones (Pose Mode)" if context.mode == "POSE" else "objects"
             self.report(
@@ -379,7 +382,7 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         wm.progress_begin(0, len(items))
         try:
             plans, skipped = plan_items(items, options, progress=wm.progress_update)
-        except (channels.ChannelError, PlanError) as err:
+        except (ChannelError, PlanError) as err:
             self.report({"ERROR"}, f"Nothing changed: {err}")
             return {"CANCELLED"}
         finally:
@@ -396,7 +399,7 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
 
         try:
             summary.keys_written = write_plans(plans, options.keep_original)
-        except channels.ChannelError as err:
+        except ChannelError as err:
             self.report({"ERROR"}, f"Nothing changed: {err}")
             return {"CANCELLED"}
         summary.items = [plan.keys.label for plan in plans]
@@ -456,7 +459,7 @@ class ANIM_OT_liesub_preview(bpy.types.Operator):
             return {"FINISHED"}
         try:
             count = preview.enable(context)
-        except (channels.ChannelError, PlanError, ValueError) as err:
+        except (ChannelError, PlanError, ValueError) as err:
             self.report({"ERROR"}, f"No preview: {err}")
             return {"CANCELLED"}
         if count == 0:

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from . import channels, preferences
+from . import compat, preferences
+from .items import ChannelError, selected_items
 
 #: The preview's state; the draw handler is the one resource to release.
 _state = {"handle": None, "geometry": None, "batch": None}
@@ -74,7 +75,7 @@ def compute(context, options=None) -> list[ItemPreview]:
 
     if options is None:
         options = Options.from_settings(preferences.settings(context))
-    items = channels.selected_items(context)
+    items = selected_items(context)
     plans, _skipped = plan_items(items, options)
     context.view_layer.update()  # world matrices of the current frame
     return [item_preview(plan) for plan in plans]
@@ -178,20 +179,9 @@ def refresh(context):
         return
     try:
         _update_geometry(context)
-    except (channels.ChannelError, ValueError):
+    except (ChannelError, ValueError):
         _state.update(geometry=None, batch=None)
     _tag_redraw(context)
-
-
-def _shader():
-    import gpu
-
-    for name in ("POLYLINE_SMOOTH_COLOR", "SMOOTH_COLOR"):  # Blender 4.0+ built-in names
-        try:
-            return name, gpu.shader.from_builtin(name)
-        except (ValueError, SystemError):
-            continue
-    raise RuntimeError("no built-in line shader")
 
 
 def _draw():
@@ -202,7 +192,7 @@ def _draw():
     from gpu_extras.batch import batch_for_shader
 
     if _state["batch"] is None:
-        name, shader = _shader()
+        name, shader = compat.line_shader()
         coords, colors = geom
         batch = batch_for_shader(shader, "LINES", {"pos": coords, "color": colors})
         _state["batch"] = (name, shader, batch)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import bpy
 
 from . import operators, preferences, preview
+from .items import selected_items
 from .preferences import DEGREE_SCHEMES, TENSION_SCHEMES
 
 
@@ -22,7 +23,7 @@ def settings_verdict(settings) -> str:
 
 
 def selection_text(context) -> str:
-    items = operators.channels.selected_items(context)
+    items = selected_items(context)
     kind = "pose bone" if context.mode == "POSE" else "object"
     n = len(items)
     return f"{n} {kind}{'s' if n != 1 else ''} selected"

@@ -1,0 +1,471 @@
+"""F-curves -> key times, rigid poses (n, 4, 4), scales (n, 3): reading keyed transforms.
+
+:func:`read_items` reads the transform F-curves of many objects or pose bones as one
+batch; :func:`read_item` is a batch of one. The steps, each over the whole batch:
+
+1. per item (RNA): its label, editability, rotation mode, the static channel values, and
+   each transform F-curve's keys with one ``foreach_get("co")`` (:mod:`.curves`);
+2. masks over all keys of all items: keys that are not finite; the key times of each item
+   (union over its curves); fewer than two key times;
+3. per rotation mode, masks over all key rows: channel values at the key times (a key's own
+   value where it is one, ``FCurve.evaluate`` elsewhere), values that are not finite,
+   scale not positive, zero quaternions; the conversion to poses; the spin bounds
+   (:mod:`.spins`);
+4. per item: cyclic detection, the closing key, spin samples where needed.
+
+An item with a problem gets the :class:`.items.ChannelError` of its first problem (in the
+order above), found by the masks and naming the item; the other items of the batch read
+exactly as they would alone.
+
+Cost: Blender calls (RNA) are the floor, so they are kept few per item and per F-curve; the
+numerical work is a fixed number of numpy calls per batch, no Python loop per key.
+``FCurve.evaluate`` is called only where the values are not the keys' own (frames keyed on
+other curves, value-changing modifiers, keys within Blender's 0.01 frame threshold) and for
+spin samples. The F-curves of a large action (an armature's) are found with
+``FCurves.find``, or one lookup table for its items after a few.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core import conversions as conv
+from . import compat
+from .curves import KEY_GAP, find_fcurves, finite, key_values, read_curve
+from .items import (
+    ChannelError,
+    channel_table,
+    editability_error,
+    first_problem,
+    item_label,
+    rotation_path,
+)
+from .spins import interval_bounds, rotation_boxes, rotation_step, segment_samples, values_to_rigid
+
+__all__ = ["ItemKeys", "read_item", "read_items"]
+
+_TIME_EPS = 1e-6         # key times closer than this (frames) are the same key
+_CLOSE_ANGLE = 1e-4      # tolerance of "the last key repeats the first pose"
+_CLOSE_REL = 1e-4
+_SEARCHES = 16           # items of one large action read by FCurves.find before a lookup dict
+
+
+@dataclass(slots=True)
+class ItemKeys:
+    """The keyed transform of one object or pose bone, as arrays."""
+
+    item: object            # bpy.types.Object or bpy.types.PoseBone
+    label: str              # "Cube" or "Armature: Bone" (used in every message)
+    times: np.ndarray       # (n,) key frames, increasing (union over the transform channels)
+    poses: np.ndarray       # (n, 4, 4) rigid [[R, location], [0, 0, 0, 1]] of the channels
+    scales: np.ndarray      # (n, 3)
+    segment_samples: np.ndarray | None  # (intervals, m, 4, 4) poses along the played motion
+    #                         of each key interval (ends included), for the spin branch;
+    #                         intervals = n - 1 open, n cyclic; None when not needed
+    cyclic: bool            # periodic; times/poses then hold the distinct keys only
+    period: float | None    # cyclic: time from the first key to the closing key
+    rotation_mode: str      # 'QUATERNION', 'AXIS_ANGLE' or an Euler order
+    keyed: dict             # {'location': (x, y, z), 'rotation': per component,
+    #                          'scale': (x, y, z)}: components whose F-curves have keys
+    rotation_values: np.ndarray | None = None   # (n, 3|4) rotation channel values at times
+    static: dict = field(default_factory=dict)  # {(kind, component): value} of all channels'
+    #                                             property values at read time
+
+
+@dataclass(slots=True, eq=False)
+class _Source:
+    """One item's transform channels as read from Blender (step 1)."""
+
+    item: object
+    label: str
+    action: object            # the assigned action or None
+    mode: str
+    table: list               # items.channel_table: the value columns
+    static_values: tuple      # property value of every column
+    curves: list              # curves.Curve of the keyed columns, in column order
+    times: np.ndarray | None = None    # key times (step 2)
+
+    def curve_of_col(self) -> list:
+        out = [None] * len(self.table)
+        for c in self.curves:
+            out[c.col] = c
+        return out
+
+    def keyed(self) -> dict:
+        cols = {c.col for c in self.curves}
+        nr = len(self.table) - 6
+        return {"location": tuple(i in cols for i in range(3)),
+                "rotation": tuple(3 + i in cols for i in range(nr)),
+                "scale": tuple(3 + nr + i in cols for i in range(3))}
+
+    def static(self) -> dict:
+        return {(kind, comp): v for (kind, comp, _, _), v in zip(self.table, self.static_values,
+                                                                strict=True)}
+
+
+# ------------------------------------------------------------------ step 1: per item (RNA)
+
+
+def _source(item, lookups: dict) -> _Source | ChannelError:
+    """The channels of one item, or the ChannelError when its data cannot be changed.
+
+    ``lookups``: shared by the items of one read; the F-curves of a large action (an
+    armature's) are looked up by path once for all its items.
+    """
+    label = item_label(item)
+    id_data = item.id_data
+    ad = id_data.animation_data
+    action = ad.action if ad is not None else None
+    err = editability_error(item, label, action)
+    if err is not None:
+        return err
+    mode = item.rotation_mode
+    table = channel_table(item, mode)
+    static_values = item.location[:] + getattr(item, rotation_path(mode))[:] + item.scale[:]
+    fcurves = compat.item_fcurves(id_data) if action is not None else None
+    found = None
+    if fcurves is not None and len(fcurves) > 2 * len(table):
+        # After a few items of one action, one pass over all its F-curves is cheaper than
+        # Blender's search (linear in the F-curves) for every channel of every item.
+        key = id_data.as_pointer()
+        seen = lookups.get(key, 0)
+        if isinstance(seen, dict):
+            found = seen
+        elif seen >= _SEARCHES:
+            found = lookups[key] = {(fc.data_path, fc.array_index): fc for fc in fcurves}
+        else:
+            lookups[key] = seen + 1
+    if found is None:
+        found = find_fcurves(fcurves, table)
+    curves = []
+    for col, (_, _, path, index) in enumerate(table):
+        fc = found.get((path, index))
+        c = None if fc is None else read_curve(fc, col)
+        if c is not None:
+            curves.append(c)
+    return _Source(item, label, action, mode, table, static_values, curves)
+
+
+def _static_errors(sources) -> list:
+    """A property value that is not finite (Blender keeps it where a channel is unkeyed)."""
+    widths = [len(s.table) for s in sources]
+    values = np.array([v for s in sources for v in s.static_values], dtype=np.float64)
+    bad = first_problem(~finite(values), widths)
+    out = [None] * len(sources)
+    for b in np.flatnonzero(bad >= 0).tolist():
+        kind, comp, _, _ = sources[b].table[bad[b]]
+        out[b] = ChannelError(sources[b].label, f"{kind}[{comp}] is not a finite number",
+                              "not_finite")
+    return out
+
+
+# --------------------------------------------------------------- step 2: masks over keys
+
+
+def _key_times(sources) -> list:
+    """Key times of every item (set on it) and, per item, the ChannelError of keys that
+    are not finite or of fewer than two key times (else None)."""
+    out = [None] * len(sources)
+    curves = [c for s in sources for c in s.curves]
+    per_source = np.array([len(s.curves) for s in sources], dtype=np.intp)
+    lens = np.array([len(c.co) for c in curves], dtype=np.intp)
+    co = np.concatenate([c.co for c in curves]) if curves else np.zeros((0, 2))
+    owner = np.repeat(np.repeat(np.arange(len(sources)), per_source), lens)  # item of a key
+    bad_key = first_problem(~(finite(co).all(axis=1)), lens)
+    bad_curve = first_problem(bad_key >= 0, per_source)
+    first_curve = np.concatenate([[0], np.cumsum(per_source)[:-1]]).astype(np.intp)
+    for b in np.flatnonzero(bad_curve >= 0).tolist():
+        s = sources[b]
+        c = s.curves[bad_curve[b]]
+        _, _, path, index = s.table[c.col]
+        frame, value = c.co[bad_key[first_curve[b] + bad_curve[b]]]
+        out[b] = ChannelError(s.label, f"the F-curve {path}[{index}] has a key that is not "
+                              f"finite (frame {frame}, value {value})", "not_finite")
+    # The union of each item's key times: sorted by item, then time; equal within 1e-6.
+    good = bad_curve < 0
+    kept = good[owner]
+    t, who = co[kept, 0], owner[kept]
+    order = np.lexsort((t, who))
+    t, who = t[order], who[order]
+    new = np.ones(len(t), dtype=bool)
+    new[1:] = (who[1:] != who[:-1]) | (np.diff(t) > _TIME_EPS)
+    counts = np.bincount(who[new], minlength=len(sources))
+    times = np.split(t[new], np.cumsum(counts)[:-1])
+    for b in np.flatnonzero(good).tolist():
+        n = int(counts[b])
+        if n < 2:
+            what = "no keys" if n == 0 else "only one key"
+            out[b] = ChannelError(sources[b].label, f"has {what} on its transform channels; "
+                                  "at least two are needed", "too_few_keys")
+        else:
+            sources[b].times = times[b]
+    # Per curve: keyed at exactly its item's times; its keys are its values (no modifier
+    # but Cycles, keys more than KEY_GAP apart).
+    if curves:
+        start = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
+        n_of = np.array([0 if s.times is None else len(s.times) for s in sources])
+        t_start = np.concatenate([[0], np.cumsum(n_of)[:-1]])
+        t_all = np.concatenate([s.times for s in sources if s.times is not None] or [[]])
+        curve_owner = np.repeat(np.arange(len(sources)), per_source)
+        same_len = lens == n_of[curve_owner]
+        within = np.arange(len(co)) - np.repeat(start, lens)
+        key_same = np.zeros(len(co), dtype=bool)
+        rows = np.repeat(same_len, lens)
+        key_same[rows] = co[rows, 0] == t_all[np.repeat(t_start[curve_owner], lens)[rows]
+                                             + within[rows]]
+        aligned = same_len & np.logical_and.reduceat(key_same, start)
+        step = np.full(len(co), np.inf)
+        step[:-1] = np.diff(co[:, 0])
+        step[start + lens - 1] = np.inf          # a curve's last key: no step
+        spaced = np.minimum.reduceat(step, start) > KEY_GAP
+        for c, a, sp in zip(curves, aligned.tolist(), spaced.tolist(), strict=True):
+            c.aligned = a
+            c.keys_exact = sp and not c.other_modifiers
+    return out
+
+
+# ------------------------------------------------------- step 3: masks over rows, per mode
+
+
+def _values(sources, starts, total) -> np.ndarray:
+    """Channel values (total, columns) at the key times of items of one rotation mode."""
+    lens = np.array([len(s.times) for s in sources])
+    values = np.repeat(np.array([s.static_values for s in sources], dtype=np.float64), lens,
+                       axis=0)
+    rows, cols, vals = [], [], []
+    for s, f in zip(sources, starts.tolist(), strict=True):
+        n = len(s.times)
+        for c in s.curves:
+            if c.aligned and c.keys_exact:      # the usual case: the key values themselves
+                rows.append(f)
+                cols.append(c.col)
+                vals.append(c.co[:, 1])
+            else:
+                key_values(c, s.times, values[f:f + n, c.col])
+    if vals:
+        k = np.array([len(v) for v in vals])
+        within = np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k)
+        values[np.repeat(rows, k) + within, np.repeat(cols, k)] = np.concatenate(vals)
+    return values
+
+
+def _value_errors(sources, values, lens, mode) -> list:
+    """Per item: values that are not finite, scale not positive, a zero quaternion."""
+    out = [None] * len(sources)
+    times = np.concatenate([s.times for s in sources])
+    w = values.shape[1]
+    f0 = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    bad = first_problem(~finite(values).ravel(), lens * w)
+    for b in np.flatnonzero(bad >= 0).tolist():
+        r, c = divmod(int(bad[b]), w)
+        _, _, path, index = sources[b].table[c]
+        out[b] = ChannelError(sources[b].label, f"{path}[{index}] is not finite at frame "
+                              f"{times[f0[b] + r]:g}", "not_finite")
+    scale = values[:, -3:]
+    nonpos = np.stack([first_problem(scale[:, j] <= 0, lens) for j in range(3)], axis=1)
+    for b in np.flatnonzero((nonpos >= 0).any(axis=1)).tolist():
+        if out[b] is None:
+            comp = int(np.argmax(nonpos[b] >= 0))
+            row = f0[b] + nonpos[b, comp]
+            out[b] = ChannelError(
+                sources[b].label, f"scale {'XYZ'[comp]} is {scale[row, comp]:g} at frame "
+                f"{times[row]:g}; scale must be positive", "bad_scale")
+    if mode == "QUATERNION":
+        zero = first_problem(np.linalg.norm(values[:, 3:7], axis=1) == 0, lens)
+        for b in np.flatnonzero(zero >= 0).tolist():
+            if out[b] is None:
+                out[b] = ChannelError(sources[b].label, "the rotation quaternion is zero at "
+                                      f"frame {times[f0[b] + zero[b]]:g}", "zero_quaternion")
+    return out
+
+
+def _same_poses(p0, p1, s0, s1) -> np.ndarray:
+    """Per item: the last key repeats the first pose (within 1e-4)."""
+    ang = rotation_step(p0[:, :3, :3], p1[:, :3, :3])
+    size = np.maximum(1.0, np.maximum(np.abs(p0[:, :3, 3]).max(axis=1),
+                                      np.abs(p1[:, :3, 3]).max(axis=1)))
+    dloc = np.abs(p0[:, :3, 3] - p1[:, :3, 3]).max(axis=1)
+    dscale = np.abs(np.log(s0) - np.log(s1)).max(axis=1)
+    return (ang < _CLOSE_ANGLE) & (dloc <= _CLOSE_REL * size) & (dscale < _CLOSE_REL)
+
+
+def _read_mode(sources, mode, cyclic, sample_spins) -> list:
+    """ItemKeys (or the ChannelError) of items of one rotation mode with key times."""
+    lens = np.array([len(s.times) for s in sources], dtype=np.intp)
+    starts = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
+    values = _values(sources, starts, int(lens.sum()))
+    out = _value_errors(sources, values, lens, mode)
+    good = [b for b, err in enumerate(out) if err is None]
+    if not good:
+        return out
+    if len(good) < len(sources):
+        values = values[np.repeat(np.array([err is None for err in out]), lens)]
+        sources = [sources[b] for b in good]
+        lens = lens[good]
+        starts = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
+    poses, scales, rots = values_to_rigid(values, mode)
+    times = np.concatenate([s.times for s in sources])
+    last = starts + lens - 1
+    bounds = None
+    if sample_spins:
+        # Intervals: every key row but each item's last.
+        iv = np.ones(len(times), dtype=bool)
+        iv[last] = False
+        owner = np.repeat(np.arange(len(sources)), lens - 1)
+        nr = conv.rotation_size(mode)
+        rotations = []
+        for s in sources:
+            by_col = s.curve_of_col()
+            rotations.append([by_col[3 + r] if by_col[3 + r] is not None
+                              else s.static_values[3 + r] for r in range(nr)])
+        start = np.flatnonzero(iv)
+        lo, hi = rotation_boxes(rotations, times[start], times[start + 1], owner)
+        bounds = np.split(interval_bounds(mode, lo, hi, rots[start]),
+                          np.cumsum(lens - 1)[:-1])
+    same = _same_poses(poses[starts], poses[last], scales[starts], scales[last])
+    for j, (b, s) in enumerate(zip(good, sources, strict=True)):
+        f, e = int(starts[j]), int(last[j]) + 1
+        try:
+            out[b] = _item_keys(s, poses[f:e], scales[f:e], rots[f:e], bool(same[j]), cyclic,
+                                None if bounds is None else bounds[j])
+        except ChannelError as err:
+            out[b] = err
+    return out
+
+
+# ------------------------------------------------------------------ step 4: per item
+
+
+def _item_keys(s: _Source, poses, scales, rot_values, same, cyclic, bound) -> ItemKeys:
+    """Cyclic detection, the closing key and the spin samples of one item."""
+    times, action = s.times, s.action
+    n = len(times)
+    frame_range_cyclic = None
+    if cyclic == "AUTO":
+        is_cyclic = any(c.cycles for c in s.curves)
+        if not is_cyclic and action is not None:
+            frame_range_cyclic = bool(action.use_cyclic and action.use_frame_range)
+            is_cyclic = frame_range_cyclic
+    else:
+        is_cyclic = cyclic == "ON"
+    period = None
+    closing_dropped = False
+    if is_cyclic:
+        if same:
+            if n > 2:
+                period = float(times[-1] - times[0])
+                closing_dropped = True
+            else:
+                # One distinct pose (a propeller keyed 0 and 360 degrees): read as open, so
+                # both keys are kept; the Cycles modifier keeps the result looping.
+                is_cyclic = False
+        else:
+            span = float(times[-1] - times[0])
+            period = span * n / (n - 1)
+            if frame_range_cyclic is None and action is not None:
+                frame_range_cyclic = bool(action.use_cyclic and action.use_frame_range)
+            if frame_range_cyclic:
+                rng = float(action.frame_end - action.frame_start)
+                if rng > span + _TIME_EPS:
+                    period = rng
+
+    samples = None
+    if bound is not None:
+        samples = segment_samples(s.label, s.curve_of_col(), s.static_values, times, poses,
+                                  s.mode, closed_extra=is_cyclic and not closing_dropped,
+                                  bound=bound)
+    if closing_dropped:
+        times, poses, scales, rot_values = times[:-1], poses[:-1], scales[:-1], rot_values[:-1]
+    return ItemKeys(
+        item=s.item,
+        label=s.label,
+        times=times.copy(),
+        poses=poses,
+        scales=scales,
+        segment_samples=samples,
+        cyclic=is_cyclic,
+        period=period,
+        rotation_mode=s.mode,
+        keyed=s.keyed(),
+        rotation_values=rot_values.copy(),
+        static=s.static(),
+    )
+
+
+# ---------------------------------------------------------------------------- the entry
+
+
+def read_items(items, *, cyclic="AUTO", sample_spins=True) -> list:
+    """Read the keyed transform channels of objects and pose bones, as one batch.
+
+    Returns a list in the order of ``items``: the item's :class:`ItemKeys` or, for an item
+    that cannot be read, the :class:`.items.ChannelError` of its first problem (nothing is
+    raised for it; too few keys included). See :func:`read_item` for what is read.
+    """
+    if cyclic not in ("AUTO", "ON", "OFF"):
+        raise ValueError(f"cyclic must be 'AUTO', 'ON' or 'OFF', not {cyclic!r}")
+    out: list = [None] * len(items)
+    lookups: dict = {}
+    live = []                          # (index, source) of the items without an error yet
+    for i, item in enumerate(items):
+        res = _source(item, lookups)
+        if isinstance(res, ChannelError):
+            out[i] = res
+        else:
+            live.append((i, res))
+    for step in (_static_errors, _key_times):
+        if not live:
+            break
+        errors = step([s for _, s in live])
+        for (i, _), err in zip(live, errors, strict=True):
+            out[i] = err
+        live = [(i, s) for (i, s), err in zip(live, errors, strict=True) if err is None]
+    by_mode: dict = {}
+    for i, s in live:
+        by_mode.setdefault(s.mode, []).append((i, s))
+    for mode, members in by_mode.items():
+        results = _read_mode([s for _, s in members], mode, cyclic, sample_spins)
+        for (i, _), res in zip(members, results, strict=True):
+            out[i] = res
+    return out
+
+
+def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
+    """Read the keyed transform channels of an object or pose bone (a batch of one).
+
+    Key times are the union of the keyframe times of the transform F-curves (location,
+    rotation in the item's rotation mode, scale); each channel's values there are what
+    ``FCurve.evaluate`` gives (F-modifiers included): a key's own value where a curve has
+    a key at that time and no modifier other than Cycles (which acts only outside the key
+    range) changes values, ``FCurve.evaluate`` everywhere else; a channel without keys
+    contributes its property value. Muted F-curves count as unkeyed.
+
+    Cyclic (``cyclic="AUTO"``): a Cycles modifier on any transform F-curve, or an action
+    marked cyclic with a manual frame range. ``"ON"`` / ``"OFF"`` force it. When cyclic and
+    the last key repeats the first pose (within 1e-4), that closing key is dropped and
+    ``period`` is its distance from the first key. Otherwise the closing interval is taken
+    to be the action's manual cyclic frame range when that is longer than the keys span,
+    else one mean key spacing: ``period = (t_last - t_first) * n / (n - 1)``. A cycle of a
+    single distinct pose (two keys, the second repeating the first, e.g. a propeller keyed 0
+    and 360 degrees) is read as open (``cyclic=False``): both keys are kept and the curves'
+    Cycles modifiers keep the refined motion looping.
+
+    Spins: for every interval (including the closing one when cyclic) whose played rotation
+    cannot be proven below 0.9 pi from the F-curve control values (Bezier convex hull),
+    the F-curves are sampled at m points (ends included) and ``segment_samples`` holds
+    (intervals, m, 4, 4) rigid poses of the played motion; intervals below the bound are
+    sampled too (the array is rectangular). m is at least 16 and grows until consecutive
+    samples are at most pi/4 apart. ``None`` when no interval needs it (or
+    ``sample_spins=False``).
+
+    Raises :class:`.items.ChannelError` (naming the item) for NaN/inf keys or values, zero
+    or negative scale, zero quaternions, linked or non-editable data; with reason
+    ``"too_few_keys"`` (``err.too_few_keys``) when there are fewer than two distinct key
+    times.
+    """
+    result = read_items([item], cyclic=cyclic, sample_spins=sample_spins)[0]
+    if isinstance(result, ChannelError):
+        raise result
+    return result

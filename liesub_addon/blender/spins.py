@@ -1,0 +1,211 @@
+"""Spins: which key intervals Blender may turn by pi or more on, and the motion played there.
+
+The logarithm of a relative rotation has one branch below pi; where Blender's playback
+turns farther between two keys (an Euler spin, a quaternion sign flip played the long way,
+a Bezier handle overshoot, an easing interpolation, a noise modifier), the refinement needs
+the played motion to choose the branch. :func:`rotation_boxes` bounds each rotation
+channel on each key interval from the F-curve control values (Bezier convex hull, the key
+values for LINEAR and CONSTANT), all intervals of all items at once;
+:func:`interval_bounds` turns the boxes into a bound of the rotation angle;
+:func:`segment_samples` evaluates the F-curves along the intervals that cannot be proven
+below 0.9 pi.
+
+Cost: one ``foreach_get("interpolation")`` per rotation F-curve (and the handles of curves
+with Bezier keys); the sampling calls ``FCurve.evaluate`` per sample, only for items with
+such an interval.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core import conversions as conv
+from .curves import BEZIER, CONSTANT, LINEAR, Curve, evaluate, finite
+from .items import ChannelError
+
+__all__ = ["interval_bounds", "rotation_boxes", "rotation_step", "segment_samples",
+           "values_to_rigid"]
+
+# Interval rotations below this bound (radians) are far enough from pi that the principal
+# logarithm is the branch Blender plays; above it the interval is sampled.
+SAFE_ANGLE = 0.9 * np.pi
+_SAMPLES = 16            # samples per sampled interval, ends included
+_MAX_SAMPLES = 1025
+_MAX_SAMPLE_STEP = np.pi / 4   # largest rotation between consecutive samples
+
+
+def values_to_rigid(values, mode):
+    """(poses (..., 4, 4), scales (..., 3), rotation values) of channel values (..., cols)
+    in the column order of :func:`.items.channel_table`."""
+    loc = values[..., 0:3]
+    nr = conv.rotation_size(mode)
+    rot = values[..., 3:3 + nr]
+    scale = values[..., 3 + nr:6 + nr]
+    return conv.compose_rigid(loc, conv.rotation_to_matrix(rot, mode)), scale, rot
+
+
+def rotation_step(ra, rb):
+    """Rotation angle between matrices (...) — for thresholds only."""
+    c = (np.einsum("...ij,...ij->...", ra, rb) - 1.0) / 2.0
+    return np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def rotation_boxes(rotations, t0, t1, owner):
+    """(lo, hi) (k, nr): bounds of each rotation channel on each key interval [t0, t1].
+
+    ``t0``, ``t1`` (k,) the intervals of all items one after the other, ``owner`` (k,) the
+    item of each; ``rotations`` one entry per item, its nr rotation components, each a
+    :class:`.curves.Curve` or the static value of an unkeyed component.
+
+    A curve's bound on an interval comes from the convex hull of the control values of the
+    key segment holding it (the two keys, and the two handles between them when Bezier).
+    Infinite where no such bound is known (easing interpolations, modifiers other than
+    Cycles, extrapolation or cycling outside the key range); the end value outside the key
+    range with constant extrapolation and no Cycles.
+    """
+    k = len(t0)
+    nr = len(rotations[0]) if rotations else 0
+    lo = np.full((k, nr), -np.inf)
+    hi = np.full((k, nr), np.inf)
+    first = np.searchsorted(owner, np.arange(len(rotations)))
+    count = np.bincount(owner, minlength=len(rotations))
+    mid = 0.5 * (t0 + t1)
+    # Every keyed component's intervals and their key segments, gathered for one pass.
+    rows, cols, segs, curves = [], [], [], []
+    for b, comps in enumerate(rotations):
+        f, m = int(first[b]), int(count[b])
+        for r, c in enumerate(comps):
+            if not isinstance(c, Curve):        # the static value of an unkeyed component
+                lo[f:f + m, r] = hi[f:f + m, r] = c
+                continue
+            rows.append(np.arange(f, f + m))
+            cols.append(r)
+            # A curve keyed at the item's times: interval i is key segment i.
+            segs.append(np.arange(m) if c.aligned
+                        else np.searchsorted(c.co[:, 0], mid[f:f + m]) - 1)
+            curves.append(c)
+    if not curves:
+        return lo, hi
+    lens = np.array([len(c.co) for c in curves])
+    start = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    shapes = [c.shape() for c in curves]
+    v = np.concatenate([c.co[:, 1] for c in curves])
+    kt = np.concatenate([c.co[:, 0] for c in curves])
+    hl = np.concatenate([s[0] for s in shapes])
+    hr = np.concatenate([s[1] for s in shapes])
+    ipo = np.concatenate([s[2] for s in shapes])
+    per = np.array([len(s) for s in segs])
+    which = np.repeat(np.arange(len(curves)), per)          # curve of each pair
+    row = np.concatenate(rows)
+    col = np.repeat(np.array(cols), per)
+    seg = np.concatenate(segs)
+    n_keys = lens[which]
+    inside = (seg >= 0) & (seg < n_keys - 1)
+    g = start[which] + np.clip(seg, 0, np.maximum(n_keys - 2, 0))
+    g1 = np.minimum(g + 1, len(v) - 1)
+    a, b = v[g], v[g1]
+    ip = ipo[g]
+    bez = ip == BEZIER
+    simple = (ip == LINEAR) | (ip == CONSTANT)
+    v_lo = np.minimum(a, b)
+    v_hi = np.maximum(a, b)
+    b_lo = np.minimum(v_lo, np.minimum(hr[g], hl[g1]))
+    b_hi = np.maximum(v_hi, np.maximum(hr[g], hl[g1]))
+    ok = inside & (simple | bez) & (n_keys >= 2)
+    c_lo = np.where(ok, np.where(bez, b_lo, v_lo), -np.inf)
+    c_hi = np.where(ok, np.where(bez, b_hi, v_hi), np.inf)
+    # Outside the key range: constant extrapolation without Cycles holds the end value.
+    holds = np.array([not c.cycles and c.fcurve.extrapolation == "CONSTANT" for c in curves])
+    last = start + lens - 1
+    m_mid = mid[row]
+    before = holds[which] & (m_mid < kt[start[which]])
+    after = holds[which] & (m_mid > kt[last[which]])
+    c_lo = np.where(before, v[start[which]], np.where(after, v[last[which]], c_lo))
+    c_hi = np.where(before, v[start[which]], np.where(after, v[last[which]], c_hi))
+    other = np.array([c.other_modifiers for c in curves])[which]
+    c_lo[other] = -np.inf
+    c_hi[other] = np.inf
+    lo[row, col] = c_lo
+    hi[row, col] = c_hi
+    return lo, hi
+
+
+def interval_bounds(mode, lo, hi, start):
+    """Upper bound of the rotation played on each interval from the channel boxes.
+
+    ``lo``, ``hi`` (k, c) per rotation component; ``start`` (k, c) the values at the
+    interval starts. Returns (k,) radians (inf when unknown or not provably below pi).
+    """
+    if mode not in ("QUATERNION", "AXIS_ANGLE"):
+        # Euler: the rotation angle is at most the sum of the axis angle changes.
+        return (hi - lo).sum(axis=1)
+    with np.errstate(invalid="ignore"):
+        if mode == "QUATERNION":
+            # The played quaternion stays in the box; its angle to start's quaternion is
+            # below pi as long as the box lies in start's open hemisphere.
+            d = np.minimum(start * lo, start * hi).sum(axis=1)
+            big = np.sqrt(np.maximum(lo * lo, hi * hi).sum(axis=1))
+            cos_half = d / (np.linalg.norm(start, axis=1) * big)
+            bound = 2.0 * np.arccos(np.clip(cos_half, -1.0, 1.0))
+            return np.where(np.isfinite(d) & (cos_half > 0), bound, np.inf)
+        # Axis-angle.
+        d_angle = hi[:, 0] - lo[:, 0]
+        a0 = start[:, 1:]
+        d = np.minimum(a0 * lo[:, 1:], a0 * hi[:, 1:]).sum(axis=1)
+        big = np.sqrt(np.maximum(lo[:, 1:] ** 2, hi[:, 1:] ** 2).sum(axis=1))
+        cos_phi = d / (np.linalg.norm(a0, axis=1) * big)
+        phi = np.arccos(np.clip(cos_phi, -1.0, 1.0))
+        # d(R(a, n0), R(b, n)) <= |a - b| + 2 angle(n0, n) (bi-invariant metric).
+        return np.where(np.isfinite(d) & (cos_phi > 0), d_angle + 2.0 * phi, np.inf)
+
+
+def segment_samples(label, curve_of_col, static_values, times, poses, mode, closed_extra,
+                    bound):
+    """Poses sampled along the played motion of each key interval, or None.
+
+    ``bound`` (n - 1,): the upper bound of the rotation played on each key interval. When
+    an interval's bound reaches 0.9 pi (or, with ``closed_extra``, the closing interval
+    last key -> first key turns that far), every interval is sampled at m points, ends
+    included, m from 16 until consecutive samples are at most pi/4 apart; the closing
+    interval (a jump in Blender, refined along the short way) is appended as a
+    quaternion nlerp. Returns (intervals, m, 4, 4) with the exact key poses at the ends.
+    """
+    t0, t1 = times[:-1], times[1:]
+    k = len(t0)
+    need = bound >= SAFE_ANGLE
+    extra_need = False
+    if closed_extra:
+        extra_need = rotation_step(poses[-1, :3, :3], poses[0, :3, :3]) >= SAFE_ANGLE
+    if not np.any(need) and not extra_need:
+        return None
+    finite_bound = bound[need & np.isfinite(bound)]
+    m = _SAMPLES
+    if finite_bound.size:
+        m = int(np.clip(np.ceil(finite_bound.max() / _MAX_SAMPLE_STEP) + 1, _SAMPLES,
+                        _MAX_SAMPLES))
+    s = np.linspace(0.0, 1.0, m)
+    while True:
+        tt = (t0[:, None] + s[None, :] * (t1 - t0)[:, None]).ravel()
+        sampled = evaluate(curve_of_col, static_values, tt).reshape(k, m, -1)
+        if not np.all(finite(sampled)):
+            raise ChannelError(label, "a transform F-curve evaluates to a value that is "
+                               "not finite between two keys", "not_finite")
+        rigid, _, _ = values_to_rigid(sampled, mode)
+        steps = rotation_step(rigid[:, :-1, :3, :3], rigid[:, 1:, :3, :3])
+        if m >= _MAX_SAMPLES or steps.max(initial=0.0) <= _MAX_SAMPLE_STEP:
+            break
+        m = min(2 * m - 1, _MAX_SAMPLES)
+        s = np.linspace(0.0, 1.0, m)
+    # The exact key poses at the ends (sampling may differ from them by rounding only).
+    rigid[:, 0] = poses[:-1]
+    rigid[:, -1] = poses[1:]
+    if closed_extra:
+        q0 = conv.matrix_to_quaternion(poses[-1, :3, :3])
+        q1 = conv.matrix_to_quaternion(poses[0, :3, :3])
+        qs = conv.quaternion_nlerp(q0, q1, s)
+        loc = (1 - s)[:, None] * poses[-1, :3, 3] + s[:, None] * poses[0, :3, 3]
+        closing = conv.compose_rigid(loc, conv.quaternion_to_matrix(qs))
+        closing[0] = poses[-1]
+        closing[-1] = poses[0]
+        rigid = np.concatenate([rigid, closing[None]], axis=0)
+    return rigid

@@ -1,0 +1,347 @@
+"""(times, poses, scales) -> F-curves: writing dense keys back, as one batch.
+
+:func:`write_items` writes many items; :func:`write_item` is a batch of one. Planning comes
+first and changes nothing: the shapes of every item's output, then masks over all rows of
+all items (values not finite, key times not increasing, scale not positive), then, per
+rotation mode, one vectorized conversion of every item's rotations to channel values
+(Euler and axis-angle continuous from the first key's values, so spins keep growing;
+quaternions sign-continuous with the sign of the first key). An item with a problem gets
+the :class:`.items.ChannelError` of its first problem; when any item has one, the first
+is raised and nothing is written. The plan of an item is a :class:`ChannelWrites`: the
+(frame, value) pairs of each keyed channel, float32, ready for ``foreach_set``.
+
+Writing is per F-curve ``keyframe_points.clear``, ``add``, ``foreach_set("co")``,
+``foreach_set("interpolation")`` (LINEAR) and ``update()``; F-curves are created when
+missing, and so are the action and, on 4.4+, the slot (:mod:`.compat`). Only keyed
+components are written; other F-curves, modifiers, drivers and NLA tracks are kept.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core import conversions as conv
+from . import compat
+from .curves import KEY_GAP, LINEAR
+from .items import ChannelError, check_editable, first_problem, paths, rotation_path
+from .read import ItemKeys
+
+__all__ = ["ChannelWrites", "plan_writes", "write_item", "write_items"]
+
+
+@dataclass(slots=True, eq=False)
+class ChannelWrites:
+    """What to write for one item: key times and, per keyed channel, its keys."""
+
+    keys: ItemKeys
+    times: np.ndarray        # (m,) key times
+    channels: list           # [(data_path, index)] of the keyed components
+    cos: list                # per channel (2 m,) float32: frame, value of each key
+    group: str               # F-curve group name for new F-curves
+    close: bool              # keys closer than KEY_GAP: no FCurve.update()
+
+
+# ---------------------------------------------------------------------------- planning
+
+
+def _rotation_reference(keys: ItemKeys):
+    if keys.rotation_values is not None and len(keys.rotation_values):
+        return np.asarray(keys.rotation_values[0], dtype=np.float64)
+    return np.array(getattr(keys.item, rotation_path(keys.rotation_mode))[:],
+                    dtype=np.float64)
+
+
+def _euler_axes(order: str):
+    return tuple("XYZ".index(a) for a in order)
+
+
+def _continuous_rotations(mode, rs, lens, starts) -> np.ndarray:
+    """``conv.matrix_to_rotation(R, mode, start)`` for every sequence, vectorized.
+
+    ``rs`` (sum of lens, 3, 3): the sequences one after the other; ``starts`` one reference
+    per sequence. Returns the channel values, the sequences one after the other.
+
+    The sequences are converted as one: quaternion signs and Euler angles are then
+    continuous across the joins too, and each sequence is moved back to its own start.
+    Quaternions: the whole sequence's sign is chosen again (signs are exact). Euler: the
+    first triple is ``matrix_to_euler(R_0, reference=start)`` (what the one-sequence
+    conversion starts with); the rest follows by the sequence's own steps, with the middle
+    angle's steps negated when the joined conversion took the other one of the two Euler
+    solutions ``(a + pi, pi - b, c + pi)``. A sequence that starts in gimbal lock, and
+    axis-angle, are converted one by one.
+    """
+    lens = np.asarray(lens)
+    first = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    if len(lens) == 1 or mode == "AXIS_ANGLE":
+        parts = [conv.matrix_to_rotation(rs[f:f + m], mode, start=st)
+                 for f, m, st in zip(first.tolist(), lens.tolist(), starts, strict=True)]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+    ref = np.stack(starts)
+    if mode == "QUATERNION":
+        q = conv.matrix_to_quaternion(rs)
+        x = conv.quaternion_continuous(q)
+        kept = np.all(x[first] == q[first], axis=1)          # joined sign of each first q
+        flip = np.sum(q[first] * ref, axis=1) < 0            # own sign choice, as one call
+        factor = np.where(kept != flip, 1.0, -1.0)
+        return x * np.repeat(factor, lens)[:, None]
+    i, j, _ = _euler_axes(mode)
+    x = conv.euler_continuous(rs, mode)
+    r0 = rs[first]
+    y0 = conv.matrix_to_euler(r0, mode, reference=ref)
+    x0 = x[first]
+    other = np.abs((x0[:, i] - y0[:, i] + np.pi) % (2 * np.pi) - np.pi) > 0.5 * np.pi
+    steer = np.ones((len(lens), 3))
+    steer[other, j] = -1.0
+    out = np.repeat(y0, lens, axis=0) + (x - np.repeat(x0, lens, axis=0)) * np.repeat(
+        steer, lens, axis=0)
+    # Gimbal lock at a sequence's first matrix: its first angles depend on the start.
+    locked = np.hypot(r0[:, i, i], r0[:, j, i]) < 1e-6
+    for b in np.flatnonzero(locked).tolist():
+        f, m = int(first[b]), int(lens[b])
+        out[f:f + m] = conv.matrix_to_rotation(rs[f:f + m], mode, start=starts[b])
+    return out
+
+
+def _item_channels(keys: ItemKeys, nr: int):
+    """[(data_path, index)], value columns (location 0-2, rotation 3.., scale after) and
+    the F-curve group of the keyed components of an item."""
+    _, prefix, group = paths(keys.item)
+    chans, cols = [], []
+    col = 0
+    for kind, path in (("location", "location"),
+                       ("rotation", rotation_path(keys.rotation_mode)), ("scale", "scale")):
+        size = nr if kind == "rotation" else 3
+        flags = keys.keyed.get(kind, ())
+        for comp in range(size):
+            if comp < len(flags) and flags[comp]:
+                chans.append((prefix + path, comp))
+                cols.append(col + comp)
+        col += size
+    return chans, cols, group
+
+
+def _channel_writes(entries, t, p, s, rot) -> list:
+    """ChannelWrites of items of one rotation mode from their arrays one after the other.
+
+    ``entries`` [(keys, times, poses, scales)]; ``t`` (T,), ``p`` (T, 4, 4), ``s`` (T, 3),
+    ``rot`` (T, nr) their times, poses, scales and rotation channel values. The (frame,
+    value) pairs of every channel are made in one float32 array; each F-curve's keys are a
+    contiguous piece of it.
+    """
+    nr = rot.shape[1]
+    total = len(t)
+    co = np.empty((6 + nr, total, 2), dtype=np.float32)
+    co[:, :, 0] = t
+    co[:, :, 1] = np.concatenate([p[:, :3, 3], rot, s], axis=1).T
+    lens = [len(e[1]) for e in entries]
+    first = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
+    # Smallest key spacing of each item (as stored, float32).
+    step = np.full(total, np.inf, dtype=np.float32)
+    step[:-1] = np.diff(co[0, :, 0])
+    step[first[1:] - 1] = np.inf
+    smallest = np.minimum.reduceat(step, first)
+    out = []
+    for (keys, times, _, _), f, m, gap in zip(entries, first.tolist(), lens, smallest.tolist(),
+                                              strict=True):
+        chans, cols, group = _item_channels(keys, nr)
+        cos = [co[c, f:f + m].reshape(-1) for c in cols]
+        out.append(ChannelWrites(keys, times, chans, cos, group, gap < KEY_GAP))
+    return out
+
+
+def _shape_error(keys, times, poses, scales):
+    """(times, poses, scales) as float64 arrays, or the ChannelError of their shapes."""
+    times = np.asarray(times, dtype=np.float64)
+    poses = np.asarray(poses, dtype=np.float64)
+    scales = np.asarray(scales, dtype=np.float64)
+    m = len(times)
+    if times.ndim != 1 or poses.shape != (m, 4, 4) or scales.shape != (m, 3):
+        return ChannelError(
+            keys.label, f"refined data has inconsistent shapes: times {times.shape}, poses "
+            f"{poses.shape}, scales {scales.shape}", "bad_shape")
+    if m == 0:
+        return ChannelError(keys.label, "no refined keys to write", "no_keys")
+    return times, poses, scales
+
+
+def plan_writes(entries) -> list:
+    """ChannelWrites of every (keys, times, poses, scales) entry, or its ChannelError.
+
+    Checks, in this order, the first problem of each item: shapes, values not finite, key
+    times not strictly increasing, scale not positive, rotation channel values not finite.
+    Nothing in Blender is changed.
+    """
+    out: list = [None] * len(entries)
+    arrays = []                                   # (index, keys, times, poses, scales)
+    for i, (keys, times, poses, scales) in enumerate(entries):
+        res = _shape_error(keys, times, poses, scales)
+        if isinstance(res, ChannelError):
+            out[i] = res
+        else:
+            arrays.append((i, keys, *res))
+    if not arrays:
+        return out
+    lens = np.array([len(a[2]) for a in arrays], dtype=np.intp)
+    first = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
+    t = np.concatenate([a[2] for a in arrays])
+    p = np.concatenate([a[3] for a in arrays])
+    s = np.concatenate([a[4] for a in arrays])
+    step = np.empty(len(t))
+    step[1:] = np.diff(t)
+    step[first] = 1.0                             # an item's first key: no step
+    checks = (
+        (~(np.isfinite(t) & np.isfinite(p).all(axis=(1, 2)) & np.isfinite(s).all(axis=1)),
+         "refined keys contain values that are not finite", "not_finite"),
+        (step <= 0, "refined key times are not strictly increasing", "not_increasing"),
+        ((s <= 0).any(axis=1), "refined scale is not positive", "bad_scale"),
+    )
+    ok = np.ones(len(arrays), dtype=bool)
+    for mask, message, reason in checks:
+        bad = (first_problem(mask, lens) >= 0) & ok
+        for b in np.flatnonzero(bad).tolist():
+            out[arrays[b][0]] = ChannelError(arrays[b][1].label, message, reason)
+        ok &= ~bad
+    by_mode: dict = {}
+    for b in np.flatnonzero(ok).tolist():
+        by_mode.setdefault(arrays[b][1].rotation_mode, []).append(b)
+    for mode, members in by_mode.items():
+        rows = np.concatenate([np.arange(first[b], first[b] + lens[b]) for b in members])
+        m_lens = lens[members]
+        refs = [_rotation_reference(arrays[b][1]) for b in members]
+        rot = _continuous_rotations(mode, p[rows, :3, :3], m_lens, refs)
+        bad = first_problem(~np.isfinite(rot).all(axis=1), m_lens) >= 0
+        # A non-finite item may carry into the next ones through the joined conversion:
+        # the items it flags are converted again alone.
+        m_first = np.concatenate([[0], np.cumsum(m_lens)[:-1]])
+        keep = np.ones(len(members), dtype=bool)
+        for j in np.flatnonzero(bad).tolist():
+            f, m = int(m_first[j]), int(m_lens[j])
+            rot[f:f + m] = _continuous_rotations(mode, p[rows[f:f + m], :3, :3], [m],
+                                                 [refs[j]])
+            if not np.isfinite(rot[f:f + m]).all():
+                b = members[j]
+                out[arrays[b][0]] = ChannelError(arrays[b][1].label,
+                                                 "refined rotation is not finite", "not_finite")
+                keep[j] = False
+        if not keep.all():
+            rows_kept = np.repeat(keep, m_lens)
+            rows, rot = rows[rows_kept], rot[rows_kept]
+            members = [b for b, k in zip(members, keep.tolist(), strict=True) if k]
+        writes = _channel_writes([arrays[b][1:] for b in members], t[rows], p[rows], s[rows],
+                                 rot)
+        for b, w in zip(members, writes, strict=True):
+            out[arrays[b][0]] = w
+    return out
+
+
+# ----------------------------------------------------------------------------- writing
+
+
+def _backup(action, backups):
+    key = action.session_uid
+    if backups is not None and key in backups:
+        return backups[key]
+    copy = action.copy()
+    copy.name = f"{action.name}.liesub_orig"
+    copy.use_fake_user = True
+    if backups is not None:
+        backups[key] = copy
+    return copy
+
+
+def _write(writes, keep_original, backups) -> int:
+    """Write checked plans: per F-curve clear, add, two foreach_set and update()."""
+    targets: dict = {}          # id_data pointer -> (fcurves, channelbag, {(path, index): fc})
+    ipo: dict = {}              # key count -> LINEAR interpolation array
+    written = 0
+    for w in writes:
+        if not w.channels:
+            continue
+        id_data = w.keys.item.id_data
+        ad = id_data.animation_data
+        if keep_original and ad is not None and ad.action is not None:
+            _backup(ad.action, backups)
+        tid = id_data.as_pointer()
+        target = targets.get(tid)
+        if target is None:
+            fcurves, bag = compat.ensure_fcurves(id_data)
+            target = (fcurves, bag, {(fc.data_path, fc.array_index): fc for fc in fcurves})
+            targets[tid] = target
+        fcurves, bag, by_path = target
+        m = len(w.times)
+        lin = ipo.get(m)
+        if lin is None:
+            lin = ipo[m] = np.full(m, LINEAR, dtype=np.int32)
+        # Keys closer than 0.01 frame would be merged by FCurve.update(): then it is not
+        # called (the keys are sorted already) and the handles are put on the keys.
+        close = w.close
+        for (path, index), co in zip(w.channels, w.cos, strict=True):
+            fc = by_path.get((path, index))
+            if fc is None:
+                fc = by_path[(path, index)] = compat.new_fcurve(fcurves, bag, path, index,
+                                                                w.group)
+            # keyframe_points.add gives AUTO_CLAMPED handles (whatever the preferences say)
+            # and tags the animation for re-evaluation; update() places the handles, which
+            # LINEAR playback does not use but the editors and a later switch to Bezier do.
+            kp = fc.keyframe_points
+            kp.clear()
+            kp.add(m)
+            kp.foreach_set("co", co)
+            kp.foreach_set("interpolation", lin)
+            if close:
+                kp.foreach_set("handle_left", co)
+                kp.foreach_set("handle_right", co)
+            else:
+                fc.update()
+            written += m
+    return written
+
+
+def _check_item_editable(keys: ItemKeys):
+    ad = keys.item.id_data.animation_data
+    check_editable(keys.item, keys.label, ad.action if ad is not None else None)
+
+
+def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
+               backups: dict | None = None) -> int:
+    """Write dense keys for the keyed components of one item; returns the keys written.
+
+    ``times`` (m,), ``poses`` (m, 4, 4) rigid, ``scales`` (m, 3). Only the components that
+    ``keys.keyed`` marks as keyed are written (their F-curves' keys are replaced; their
+    modifiers, e.g. Cycles, are kept; F-curves are created when missing, and so are the
+    action and, on 4.4+, the slot). Rotation is written in ``keys.rotation_mode``: Euler
+    and axis-angle continuous starting nearest to the first key's channel values (spins keep
+    growing), quaternions sign-continuous with the sign of the first key. Interpolation is
+    LINEAR, keys are set in bulk (``foreach_set``). Everything is checked before anything is
+    changed: first that the item is editable, then its output.
+
+    ``keep_original``: the item's action is first copied, as "<action>.liesub_orig" with a
+    fake user, so the original keys are kept. ``backups`` (optional dict, shared across the
+    items of one run): an action already copied in this run is not copied again, so items
+    that share an action (pose bones of one armature, objects on slots of one action) get
+    one copy holding the original keys of all of them.
+    """
+    _check_item_editable(keys)
+    plan = plan_writes([(keys, times, poses, scales)])[0]
+    if isinstance(plan, ChannelError):
+        raise plan
+    return _write([plan], keep_original, backups)
+
+
+def write_items(entries, *, keep_original=True) -> int:
+    """Write several items: ``entries`` is an iterable of (keys, times, poses, scales).
+
+    All outputs are checked first (the first item with a problem raises its
+    :class:`.items.ChannelError`), then every item's data is checked to be editable, so
+    nothing is written when one is bad; each action is copied at most once. Returns the
+    total number of keys written.
+    """
+    plans = plan_writes(list(entries))
+    for plan in plans:
+        if isinstance(plan, ChannelError):
+            raise plan
+    for plan in plans:
+        _check_item_editable(plan.keys)
+    return _write(plans, keep_original, {})
