@@ -447,3 +447,115 @@ def test_read_items_of_many_bones_of_one_action(kit):
                               "scale": (False,) * 3}
         poses, _ = kit.played(pb, keys.times)
         np.testing.assert_allclose(keys.poses, poses, atol=5e-6)
+
+
+# --------------------------------------------------------- bad items in one batch (masks)
+
+
+def _bad_batch(kit):
+    """Items with one or two problems each, and good items between them:
+    {name: (item, expected message part, reason)} and the good items."""
+    rng = np.random.default_rng(50)
+
+    def keyed(name, mode="XYZ", frames=(1, 5, 9)):
+        ob = kit.empty(name, mode)
+        kit.key(ob, list(frames), location=[tuple(rng.normal(size=3)) for _ in frames],
+                rotation=random_values(mode, rng, len(frames), 0.4),
+                scale=[tuple(rng.uniform(0.5, 2, 3)) for _ in frames])
+        return ob
+
+    bad = {}
+    good = [keyed("Good0"), keyed("Good1", "QUATERNION"), keyed("Good2", "ZXY", (2, 4, 7, 9))]
+    ob = keyed("NanKey")                        # two bad keys: the first curve's counts
+    kit.fcurve(ob, "scale", 0).keyframe_points[0].co = (1.0, float("nan"))
+    kit.fcurve(ob, "location", 2).keyframe_points[2].co = (9.0, float("inf"))
+    bad["NanKey"] = (ob, "the F-curve location[2] has a key that is not finite "
+                     "(frame 9.0, value", "not_finite")
+    ob = keyed("TwoKeysBad")                    # within one curve: its first bad key
+    co = kit.coords(kit.fcurve(ob, "rotation_euler", 1))
+    co[1, 1], co[2, 1] = np.inf, np.nan
+    kit.fcurve(ob, "rotation_euler", 1).keyframe_points.foreach_set("co", co.ravel())
+    bad["TwoKeysBad"] = (ob, "rotation_euler[1] has a key that is not finite (frame 5.0, "
+                         "value inf)", "not_finite")
+    ob = keyed("Flat")                          # scale X and Z bad: X first, its first frame
+    kit.fcurve(ob, "scale", 2).keyframe_points[0].co = (1.0, -2.0)
+    kit.fcurve(ob, "scale", 0).keyframe_points[2].co = (9.0, 0.0)
+    kit.fcurve(ob, "scale", 0).keyframe_points[1].co = (5.0, -1.0)
+    bad["Flat"] = (ob, "scale X is -1 at frame 5; scale must be positive", "bad_scale")
+    ob = keyed("ZeroQ", "QUATERNION")           # zero quaternion and bad scale: scale first
+    for i in range(4):
+        kit.fcurve(ob, "rotation_quaternion", i).keyframe_points[1].co = (5.0, 0.0)
+    kit.fcurve(ob, "scale", 1).keyframe_points[2].co = (9.0, 0.0)
+    bad["ZeroQ"] = (ob, "scale Y is 0 at frame 9", "bad_scale")
+    ob = keyed("OnlyZeroQ", "QUATERNION")
+    for i in range(4):
+        kit.fcurve(ob, "rotation_quaternion", i).keyframe_points[2].co = (9.0, 0.0)
+    bad["OnlyZeroQ"] = (ob, "the rotation quaternion is zero at frame 9", "zero_quaternion")
+    ob = kit.empty("One")
+    kit.key(ob, [3], location=[(1, 2, 3)])
+    bad["One"] = (ob, "has only one key on its transform channels", "too_few_keys")
+    bad["None"] = (kit.empty("None"), "has no keys on its transform channels",
+                   "too_few_keys")
+    ob = kit.empty("NanStatic")                 # an unkeyed channel that is not finite
+    kit.key(ob, [1, 5], location={0: [0.0, 1.0]})
+    ob.rotation_euler[1] = float("nan")
+    bad["NanStatic"] = (ob, "rotation[1] is not a finite number", "not_finite")
+    ob = kit.empty("Between", "XYZ")            # fine keys, not finite between two of them
+    kit.key(ob, [1, 11], rotation=[(0, 0, 0), (0, 0, 7.0)])
+    gen = kit.fcurve(ob, "rotation_euler", 0).modifiers.new("GENERATOR")
+    gen.coefficients = (1e38, 1e38)             # overflows float32 where it acts
+    gen.use_restricted_range = True
+    gen.frame_start, gen.frame_end = 3.0, 8.0   # not at the keys
+    bad["Between"] = (ob, "evaluates to a value that is not finite between two keys",
+                      "not_finite")
+    return bad, good
+
+
+def test_bad_items_in_one_batch_each_get_their_first_problem(kit):
+    bad, good = _bad_batch(kit)
+    items = [good[0], *[b[0] for b in list(bad.values())[:5]], good[1],
+             *[b[0] for b in list(bad.values())[5:]], good[2]]
+    alone = {}
+    for item in items:
+        try:
+            alone[item.name] = read_item(item)
+        except ChannelError as err:
+            alone[item.name] = err
+    got = read_items(items)
+    for item, res in zip(items, got, strict=True):
+        want = alone[item.name]
+        if item.name in bad:
+            _, text, reason = bad[item.name]
+            assert isinstance(res, ChannelError), item.name
+            assert res.label == item.name and res.reason == reason, (item.name, res)
+            assert text in res.message, (item.name, res.message)
+            assert str(res) == f"{item.name}: {res.message}" == str(want)
+            assert res.too_few_keys == (reason == "too_few_keys")
+        else:
+            assert isinstance(res, ItemKeys), (item.name, res)
+            same_keys(res, want)
+    # The good items read exactly as in a batch of their own, in any order.
+    for res, want in zip(read_items(good[::-1]), [alone[g.name] for g in good[::-1]],
+                         strict=True):
+        same_keys(res, want)
+    for g, res in zip(good, [r for i, r in zip(items, got, strict=True) if i in good],
+                      strict=True):
+        poses, scales = kit.played(g, res.times)
+        np.testing.assert_allclose(res.poses, poses, atol=5e-6)
+        np.testing.assert_allclose(res.scales, scales, rtol=5e-6)
+
+
+def test_linked_item_in_a_batch_is_named_and_the_others_read(kit, tmp_path):
+    ob = kit.empty("Shared")
+    kit.key(ob, [1, 5], location=[(0, 0, 0), (1, 1, 1)])
+    path = str(tmp_path / "lib.blend")
+    bpy.data.libraries.write(path, {ob})
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    with bpy.data.libraries.load(path, link=True) as (_, dst):
+        dst.objects = ["Shared"]
+    kit.scene = bpy.context.scene
+    local = kit.empty("Local")
+    kit.key(local, [1, 5, 9], location=[(0, 0, 0), (2, 0, 0), (2, 1, 0)])
+    got = read_items([bpy.data.objects["Shared"], local])
+    assert got[0].reason == "linked" and str(got[0]).startswith("Shared: is linked")
+    same_keys(got[1], read_item(local))

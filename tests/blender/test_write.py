@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from liesub_addon.blender.items import ChannelError
 from liesub_addon.blender.read import ItemKeys, read_item
-from liesub_addon.blender.write import write_item, write_items
+from liesub_addon.blender.write import ChannelWrites, plan_writes, write_item, write_items
 from liesub_addon.core import conversions as conv
 
 pytestmark = pytest.mark.bpy
@@ -418,3 +418,74 @@ def test_keys_closer_than_a_hundredth_of_a_frame_are_all_written(kit):
     np.testing.assert_allclose(ob.location[:], np.sin(6.0) * np.array([1, 2, 3]), atol=1e-6)
     played, _ = kit.played(ob, times[::16])
     np.testing.assert_allclose(played[:, :3, 3], poses[::16, :3, 3], atol=1e-6)
+
+
+# --------------------------------------------------------- bad items in one batch (masks)
+
+
+def test_bad_outputs_in_one_batch_each_get_their_first_problem(kit):
+    rng = np.random.default_rng(60)
+    entries, expect = [], {}
+    for i, mode in enumerate(("XYZ", "QUATERNION", "AXIS_ANGLE", "ZXY") * 3):
+        ob = kit.empty(f"O{i:02d}", mode)
+        kit.key(ob, [1, 9], location=[(0, 0, 0), (1, 1, 1)],
+                rotation=random_values(mode, rng, 2, 0.5), scale=[(1, 1, 1), (2, 2, 2)])
+        keys = read_item(ob)
+        n = 5 + i
+        times = 1.0 + np.arange(n) * 0.75
+        poses = conv.compose_rigid(rng.normal(size=(n, 3)),
+                                   Rotation.random(n, random_state=i).as_matrix())
+        scales = rng.uniform(0.5, 2.0, (n, 3))
+        entries.append([keys, times, poses, scales])
+    # Problems, some items with two: the first in the order shape, finite, times, scale.
+    e = entries[1]
+    e[2] = e[2][:-1]
+    expect[1] = ("refined data has inconsistent shapes", "bad_shape")
+    e = entries[3]
+    e[1], e[2], e[3] = e[1][:0], e[2][:0], e[3][:0]
+    expect[3] = ("no refined keys to write", "no_keys")
+    e = entries[4]
+    e[2][3, 1, 3] = np.nan
+    e[1][2] = e[1][1]                    # also not increasing: not finite comes first
+    expect[4] = ("refined keys contain values that are not finite", "not_finite")
+    e = entries[6]
+    e[1][-1] = e[1][-2] - 0.1
+    e[3][0, 2] = -1.0                    # also bad scale: the times come first
+    expect[6] = ("refined key times are not strictly increasing", "not_increasing")
+    e = entries[9]
+    e[3][2, 0] = 0.0
+    expect[9] = ("refined scale is not positive", "bad_scale")
+    e = entries[10]
+    e[1][0] = np.inf
+    expect[10] = ("refined keys contain values that are not finite", "not_finite")
+    plans = plan_writes([tuple(e) for e in entries])
+    for i, (e, plan) in enumerate(zip(entries, plans, strict=True)):
+        alone = plan_writes([tuple(e)])[0]
+        if i in expect:
+            text, reason = expect[i]
+            assert isinstance(plan, ChannelError), i
+            assert plan.label == e[0].label and plan.reason == reason, (i, plan)
+            assert plan.message.startswith(text) and str(plan) == str(alone)
+            with pytest.raises(ChannelError, match=f"^{e[0].label}: "):
+                write_item(*e)
+            continue
+        # A good item plans exactly as alone: the same float32 keys for the same channels.
+        assert isinstance(plan, ChannelWrites), (i, plan)
+        assert plan.channels == alone.channels and plan.close == alone.close
+        assert plan.group == "Object Transforms"
+        for a, b in zip(plan.cos, alone.cos, strict=True):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(plan.cos[0][0::2], e[1].astype(np.float32))
+    # write_items raises the first bad item's error and writes nothing.
+    before = {e[0].label: kit.snapshot(e[0].item) for e in entries}
+    with pytest.raises(ChannelError, match=f"^{entries[1][0].label}: refined data has"):
+        write_items([tuple(e) for e in entries])
+    assert {e[0].label: kit.snapshot(e[0].item) for e in entries} == before
+    # Without the bad items, the rest is written as planned.
+    good = [tuple(e) for i, e in enumerate(entries) if i not in expect]
+    assert write_items(good, keep_original=False) == sum(
+        len(e[1]) * (6 + len(e[0].keyed["rotation"])) for e in good)
+    for e in good:
+        played, scales = kit.played(e[0].item, e[1][:3])
+        assert rotation_angle(played[:, :3, :3], e[2][:3, :3, :3]).max() < 5e-6
+        np.testing.assert_allclose(scales, e[3][:3], rtol=5e-6)
