@@ -1,4 +1,11 @@
-"""The Blender layer of LieSub: operators, panel, menus, preferences and the preview."""
+"""The Blender layer of LieSub: operators, panel, menus, preferences and the preview.
+
+Modules, in the direction the data flows (F-curves -> read -> core -> write -> F-curves):
+:mod:`.compat` (every Blender-version difference), :mod:`.items` (selection, labels,
+errors, editability), :mod:`.curves` (F-curves as read), :mod:`.read` (keys -> arrays,
+with :mod:`.spins` for the played motion), :mod:`.write` (arrays -> keys); then the thin
+layers :mod:`.operators`, :mod:`.preview`, :mod:`.preferences`, :mod:`.ui`.
+"""
 
 import bpy
 

@@ -25,8 +25,8 @@ materials and worlds (``use_nodes`` must be set before 5.0; from 5.0 nodes are a
 and the property is deprecated) and the EEVEE engine's name (``BLENDER_EEVEE_NEXT`` on
 4.2 to 4.5, ``BLENDER_EEVEE`` from 5.0).
 
-Cost: every function here is a few RNA calls; F-curve collections are looked up once per
-ID by the callers, never per key.
+Cost: every function here is a few RNA calls (the channelbag lookup walks the action's
+layers and strips); none is called per key.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-__all__ = ["Curve", "find_fcurves", "finite", "key_values", "read_curve"]
+__all__ = ["Curve", "evaluate", "find_fcurves", "finite", "key_values", "read_curve"]
 
 # Blender clamps an infinite value set through RNA to the largest float32: treat as infinite.
 FLT_MAX = float(np.finfo(np.float32).max)
