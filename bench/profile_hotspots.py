@@ -63,7 +63,7 @@ def operator():
     import blender_e2e as e2e
     import bpy
 
-    from liesub_addon.blender import channels, refine
+    from liesub_addon.blender import items, read, refine
 
     options = refine.Options(scheme="CUBIC_BSPLINE", rounds=3, keep_original=False)
     for label, build in (("100 objects", lambda: e2e.build_objects(100)),
@@ -72,11 +72,11 @@ def operator():
         built, keys = build()
         if isinstance(built, list):
             e2e._select(built)
-        items = channels.selected_items(bpy.context)
-        plans, _ = refine.plan_items(items, options)
+        selected = items.selected_items(bpy.context)
+        plans, _ = refine.plan_items(selected, options)
         for step, fn in (
-            ("read", lambda items=items: channels.read_items(items)),
-            ("read + compute", lambda items=items: refine.plan_items(items, options)),
+            ("read", lambda items=selected: read.read_items(items)),
+            ("read + compute", lambda items=selected: refine.plan_items(items, options)),
             ("write", lambda plans=plans: refine.write_plans(plans, False)),
         ):
             keys.restore()

@@ -13,7 +13,8 @@ import bpy
 from bpy.props import StringProperty
 
 from ..options import OPTIONS, SETTING_NAMES, STANDARD_TENSION, TENSION_SCHEMES, shown_options
-from . import channels, preferences, preview, refine
+from . import preferences, preview, refine
+from .items import ChannelError, selected_items
 
 #: What the last run of ``anim.liesub_subdivide`` did (for scripts, the batch entry and
 #: tests): a :class:`~.refine.RunSummary`, or None before the first run.
@@ -105,7 +106,7 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
             self.report({"ERROR"}, f"Bad scheme options: {err}")
             return {"CANCELLED"}
 
-        items = channels.selected_items(context)
+        items = selected_items(context)
         if not items:
             where = "pose bones (Pose Mode)" if context.mode == "POSE" else "objects"
             self.report(
@@ -117,7 +118,7 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         wm.progress_begin(0, len(items))
         try:
             plans, skipped = refine.plan_items(items, options, progress=wm.progress_update)
-        except (channels.ChannelError, refine.PlanError) as err:
+        except (ChannelError, refine.PlanError) as err:
             self.report({"ERROR"}, f"Nothing changed: {err}")
             return {"CANCELLED"}
         finally:
@@ -134,7 +135,7 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
 
         try:
             summary.keys_written = refine.write_plans(plans, options.keep_original)
-        except channels.ChannelError as err:
+        except ChannelError as err:
             self.report({"ERROR"}, f"Nothing changed: {err}")
             return {"CANCELLED"}
         summary.items = [plan.keys.label for plan in plans]
@@ -183,7 +184,7 @@ class ANIM_OT_liesub_preview(bpy.types.Operator):
             return {"FINISHED"}
         try:
             count = preview.enable(context, preferences.settings(context))
-        except (channels.ChannelError, refine.PlanError, ValueError) as err:
+        except (ChannelError, refine.PlanError, ValueError) as err:
             self.report({"ERROR"}, f"No preview: {err}")
             return {"CANCELLED"}
         if count == 0:

@@ -1,7 +1,7 @@
 """The refine steps: read items -> core -> refined items -> write; used by the operator,
 the preview and the batch entry.
 
-:func:`plan_items` reads the keyed transforms of items through :mod:`.channels`, chooses the
+:func:`plan_items` reads the keyed transforms of items through :mod:`.read`, chooses the
 Lie group of each item and refines items of one kind together with
 :func:`liesub_addon.core.refine_many` (the log-exponential scheme T of the paper,
 (3.6)-(3.7), on SE(3) or SO(3) x R^3, scale in the positive-scale group).
@@ -29,7 +29,9 @@ from ..options import (
     TENSION_SCHEMES,
     tension_setting,
 )
-from . import channels
+from .items import ChannelError
+from .read import read_items
+from .write import write_items
 
 
 # ---------------------------------------------------------------------------------- options
@@ -114,7 +116,7 @@ class PlanError(ValueError):
 class RefinedItem:
     """One item, read and refined, waiting to be written."""
 
-    keys: object  # channels.ItemKeys
+    keys: object  # read.ItemKeys
     group: str  # core group used: "SE3" or "SO3xR3"
     refined: object  # core.RefinedKeys
     note: str | None = None  # why the group differs from the chosen one
@@ -204,7 +206,7 @@ def refine_batch(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
 def plan_items(items, options: Options, progress=None):
     """Read and refine every item; returns ``(refined items, skipped)``.
 
-    Raises :class:`channels.ChannelError` or :class:`PlanError` for the first item with a
+    Raises :class:`.items.ChannelError` or :class:`PlanError` for the first item with a
     problem (NaN keys, bad scale, linked data, ...). Items with fewer than two keys are left
     out and their messages returned in ``skipped``. ``progress(i)`` is called after item i is
     read. Items of the same kind (key count, cycle, group, spins or not) are refined together
@@ -212,12 +214,12 @@ def plan_items(items, options: Options, progress=None):
     """
     scheme = options.core_scheme()
     read, skipped = [], []
-    results = channels.read_items(
+    results = read_items(
         items, cyclic=options.cyclic, sample_spins=not options.shortest_rotation
     )
     for i, keys in enumerate(results):
-        if isinstance(keys, channels.ChannelError):
-            if getattr(keys, "too_few_keys", False):
+        if isinstance(keys, ChannelError):
+            if keys.too_few_keys:
                 skipped.append(str(keys))
                 continue
             raise keys
@@ -243,7 +245,7 @@ def write_plans(plans, keep_original: bool) -> int:
     so items sharing an action (pose bones of one armature) share one copy that holds all
     of their original keys.
     """
-    return channels.write_items(
+    return write_items(
         [(p.keys, p.refined.times, p.refined.poses, p.refined.scales) for p in plans],
         keep_original=keep_original,
     )

@@ -9,7 +9,8 @@ from __future__ import annotations
 import bpy
 
 from ..options import DEGREE_SCHEMES, PREVIEW_OPTIONS, TENSION_SCHEMES
-from . import channels, operators, preferences, preview, refine
+from . import operators, preferences, preview, refine
+from .items import selected_items
 
 
 def settings_verdict(settings) -> str:
@@ -22,7 +23,7 @@ def settings_verdict(settings) -> str:
 
 
 def selection_text(context) -> str:
-    items = channels.selected_items(context)
+    items = selected_items(context)
     kind = "pose bone" if context.mode == "POSE" else "object"
     n = len(items)
     return f"{n} {kind}{'s' if n != 1 else ''} selected"
