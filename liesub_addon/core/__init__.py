@@ -5,9 +5,11 @@ Nothing here imports Blender. Public names::
     from liesub_addon.core import subdivide, subdivide_params, get_scheme, Scheme
     from liesub_addon.core import analysis
     from liesub_addon.core import refine_keys, refine_many, resample, path_differences
+    from liesub_addon.core import fit_controls, find_impacts, FitResult, FitPiece
 """
 
 from . import groups
+from .fit import FitPiece, FitResult, find_impacts, fit_controls
 from .schemes import Scheme, get_scheme, scheme_names
 from .subdivide import (
     KeysError,
@@ -21,6 +23,10 @@ from .subdivide import (
 )
 
 __all__ = [
+    "FitPiece",
+    "FitResult",
+    "find_impacts",
+    "fit_controls",
     "KeysError",
     "RefinedKeys",
     "Scheme",

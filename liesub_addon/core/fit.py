@@ -1,0 +1,650 @@
+"""Fitting control poses to dense motion: the inverse of refinement.
+
+Given dense poses ``D_j`` at times ``t_j`` (a simulation, a capture: one key per frame),
+:func:`fit_controls` finds control poses ``C`` at control times ``T`` whose refinement
+(``refine_many`` with the scheme, rounds and group, the refined motion followed along the
+geodesics between refined poses as ``placement="frames"`` does) passes within a tolerance of
+every dense pose.
+
+Model and solver
+    The residual of frame ``j`` is ``r_j = log(D_j^-1 R_j(C))`` taken in SO(3) x R^3, i.e. the
+    rotation vector of ``R_Dj^T R_Rj`` and the translation difference ``t_Rj - t_Dj``, each
+    divided by its tolerance; so ``|r_j| <= 1`` per part means the frame is within tolerance,
+    whichever group refines. Levenberg-Marquardt minimises ``sum |r_j|^2`` over right
+    perturbations ``C_i exp(delta_i)`` in the refining group. The Jacobian is taken by forward
+    differences in one batched ``refine_many`` call: a control influences only the dense
+    frames under its basis function (found from the linear rule on unit impulses, widened by
+    one control on each side, since the log-exp differences ``v_i`` involve ``C_i`` and
+    ``C_{i+1}``), so controls whose influences do not overlap are perturbed in the same
+    sequence of the batch (a banded Jacobian in ``dof * colours`` evaluations, not
+    ``dof * m``).
+Initial guess
+    The dense motion sampled at the control times (geodesics between dense frames). For
+    interpolatory schemes this is (nearly) the answer; for B-splines the controls lie off the
+    motion and the solver moves them there.
+Control times
+    Uniform over the span of each piece (open), or over one period (closed). On an open piece
+    the first and last controls are the first and last dense poses, fixed (refinement keeps
+    them exactly), so pieces share their end poses.
+Control count
+    With ``count=N`` exactly ``N``. Otherwise the count starts at the minimum (2 open, 3
+    closed), doubles the number of intervals until the tolerance holds on every dense frame,
+    then bisects down to the fewest uniform controls that meet it.
+Spins
+    The dense motion's own difference vectors (principal logarithms of consecutive dense
+    steps, or ``differences`` given by the caller) are followed: ``path_differences`` of the
+    dense motion sampled finely over each control interval gives each control difference on
+    the branch of the path, and every iterate's control differences take the branch nearest
+    it (``log_near``), never the principal logarithm across a half turn.
+Impacts
+    :func:`find_impacts` marks frames where the finite-difference linear or angular velocity
+    jumps, beyond its local trend (a running median of the velocity changes, which removes
+    gravity and other smooth accelerations), by more than ``impact_threshold`` times the
+    motion's RMS speed. The motion is split there and each piece fitted on its own, the split
+    frame's pose being the end of both pieces.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .groups import SO3, get_group
+from .schemes import get_scheme
+
+__all__ = ["FitPiece", "FitResult", "fit_controls", "find_impacts"]
+
+_DEFAULT_TOLERANCE = (1e-3, math.radians(0.5))
+
+
+def _api():
+    # Imported at call time from the package, so that this module does not depend on which
+    # module of the core defines the refinement functions.
+    from . import path_differences, refine_many, resample, subdivide, subdivide_params
+
+    return refine_many, resample, path_differences, subdivide, subdivide_params
+
+
+def _engine():
+    """The batched rounds of the subdivision engine, or None (then ``refine_many`` serves).
+
+    ``refine_many`` validates every sequence of a batch one by one, which costs as much as
+    the rounds themselves on the Jacobian's batches of already valid controls.
+    """
+    try:
+        from .subdivide import _plan, _run
+    except ImportError:
+        return None
+    return _plan, _run
+
+
+@dataclass(slots=True)
+class FitPiece:
+    """The controls of one piece between splits (dense frames ``first .. last``, inclusive)."""
+
+    first: int
+    last: int
+    times: np.ndarray
+    poses: np.ndarray
+    differences: np.ndarray
+    iterations: int
+    met: bool
+
+
+@dataclass(slots=True)
+class FitResult:
+    """What :func:`fit_controls` found.
+
+    ``times (m,)``, ``poses (m, 4, 4)`` and ``differences`` (spin-aware, ``p_{i+1} = p_i
+    exp(v_i)``; ``(m-1, 6)`` open, ``(m, 6)`` closed) are the control poses of all pieces in
+    order, each split pose once. Refine each piece of ``pieces`` on its own (open) to get
+    ``refined``, the refined motion at the dense frames. ``error_translation`` /
+    ``error_rotation`` (radians) are the worst errors, at dense frame index
+    ``frame_translation`` / ``frame_rotation`` (times ``time_translation`` /
+    ``time_rotation``); ``errors_translation`` / ``errors_rotation`` hold every frame's.
+    ``splits`` are the dense frame indices where the motion was split at impacts. ``met``:
+    the tolerance holds on every dense frame. ``iterations``: Levenberg-Marquardt steps taken,
+    over every control count tried.
+    """
+
+    times: np.ndarray
+    poses: np.ndarray
+    differences: np.ndarray
+    refined: np.ndarray
+    error_translation: float
+    error_rotation: float
+    frame_translation: int
+    frame_rotation: int
+    time_translation: float
+    time_rotation: float
+    errors_translation: np.ndarray
+    errors_rotation: np.ndarray
+    iterations: int
+    splits: np.ndarray
+    pieces: tuple
+    met: bool
+    closed: bool
+    period: float | None
+
+    @property
+    def count(self) -> int:
+        return len(self.times)
+
+
+# ----------------------------------------------------------------------------- input
+def _check_input(times, poses, G, closed, period, differences):
+    try:
+        t = np.asarray(times, dtype=np.float64)
+        P = np.asarray(poses, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError("times and poses must be arrays of numbers") from exc
+    if t.ndim != 1:
+        raise ValueError(f"dense times must have shape (n,), got {t.shape}")
+    if P.shape != (len(t), 4, 4):
+        raise ValueError(f"dense poses must have shape {(len(t), 4, 4)} for {len(t)} dense "
+                         f"times, got {P.shape}")
+    if not np.all(np.isfinite(t)):
+        raise ValueError(f"dense times contain NaN or infinite values (first at frame "
+                         f"{int(np.argmin(np.isfinite(t)))})")
+    if not np.all(np.isfinite(P)):
+        bad = int(np.argmin(np.isfinite(P).reshape(len(P), -1).all(axis=1)))
+        raise ValueError(f"dense poses contain NaN or infinite values (first at frame {bad})")
+    need = 3 if closed else 2
+    if len(t) < need:
+        raise ValueError(f"fitting {'closed' if closed else 'open'} motion needs at least "
+                         f"{need} dense frames, got {len(t)}")
+    if np.any(np.diff(t) <= 0):
+        i = int(np.argmax(np.diff(t) <= 0))
+        raise ValueError(f"dense times must increase: times[{i + 1}] = {t[i + 1]} <= {t[i]}")
+    G.validate(P, "dense poses")
+    if closed:
+        if period is None:
+            period = t[-1] - t[0] + float(np.median(np.diff(t)))
+        period = float(period)
+        if not math.isfinite(period) or period <= t[-1] - t[0]:
+            raise ValueError(f"period must be longer than the dense times' span "
+                             f"({t[-1] - t[0]}), got {period}")
+    else:
+        period = None
+    rel = G.compose(G.inverse(P[:-1]), P[1:])
+    if closed:
+        rel = np.concatenate((rel, G.compose(G.inverse(P[-1:]), P[:1])))
+    if differences is None:
+        return t, P, G.log(rel), period
+    V = np.asarray(differences, dtype=np.float64)
+    if V.shape != (len(rel), 6):
+        raise ValueError(f"differences must have shape {(len(rel), 6)} for {len(t)} "
+                         f"{'closed' if closed else 'open'} dense frames, got {V.shape}")
+    if not np.all(np.isfinite(V)):
+        raise ValueError("differences contain NaN or infinite values")
+    err = np.abs(G.exp(V) - rel).reshape(len(V), -1).max(axis=1)
+    if np.any(err > 1e-6 * (1.0 + np.abs(rel).reshape(len(V), -1).max(axis=1))):
+        i = int(np.argmax(err))
+        raise ValueError(f"differences[{i}] does not carry dense pose {i} to the next one")
+    return t, P, V, period
+
+
+def _check_tolerance(tolerance):
+    try:
+        tol_t, tol_r = (float(x) for x in tolerance)
+    except (TypeError, ValueError) as exc:
+        raise ValueError("tolerance must be a pair (translation, rotation in radians), got "
+                         f"{tolerance!r}") from exc
+    if not (math.isfinite(tol_t) and math.isfinite(tol_r)) or tol_t <= 0 or tol_r <= 0:
+        raise ValueError(f"tolerance must be positive and finite, got translation {tol_t} "
+                         f"and rotation {tol_r}")
+    return tol_t, tol_r
+
+
+# ----------------------------------------------------------------------------- impacts
+def _velocities(t, P, V):
+    """Per-step world linear and angular velocities (k, 3) each, spin-aware via ``V``."""
+    dt = np.diff(t)[:, None]
+    lin = (P[1:, :3, 3] - P[:-1, :3, 3]) / dt
+    ang = np.einsum("kij,kj->ki", P[:-1, :3, :3], V[: len(P) - 1, :3]) / dt
+    return lin, ang
+
+
+def _excess(dv):
+    """|dv_j - running median of dv over 5 changes| (the jump beyond the local trend)."""
+    pad = np.pad(dv, ((2, 2), (0, 0)), mode="edge")
+    win = np.lib.stride_tricks.sliding_window_view(pad, 5, axis=0)
+    return np.linalg.norm(dv - np.median(win, axis=-1), axis=1)
+
+
+def _impacts(t, P, V, threshold, min_frames):
+    n = len(t)
+    if n < 4:
+        return np.zeros(0, dtype=np.intp)
+    lin, ang = _velocities(t, P, V)
+    score = np.zeros(n)
+    extent = float(np.ptp(P[:, :3, 3], axis=0).max())
+    for vel, floor in ((lin, 1e-9 * max(extent, 1e-12)), (ang, 1e-9)):
+        rms = math.sqrt(float(np.mean(np.sum(vel * vel, axis=1))))
+        if rms <= floor:
+            continue
+        score[1:-1] = np.maximum(score[1:-1], _excess(np.diff(vel, axis=0)) / rms)
+    peak = (score > threshold) & (score >= np.roll(score, 1)) & (score > np.roll(score, -1))
+    cand = np.flatnonzero(peak)
+    keep = []
+    for j in cand[np.argsort(-score[cand], kind="stable")]:  # strongest first
+        if min(j, n - 1 - j) >= min_frames - 1 and all(
+                abs(j - k) >= min_frames - 1 for k in keep):
+            keep.append(int(j))
+    return np.array(sorted(keep), dtype=np.intp)
+
+
+def find_impacts(times, poses, threshold=0.5, group="SE3", differences=None, min_frames=4):
+    """Dense frame indices where the motion's velocity jumps (impacts, contacts).
+
+    At frame ``j`` the velocity changes by ``dv_j = v_j - v_{j-1}`` (finite differences of the
+    world linear and angular velocity over each step). The jump is the part of ``dv_j``
+    beyond the running median of ``dv`` over five frames, relative to the motion's RMS speed
+    (linear and angular each on their own); frames where it exceeds ``threshold`` and is a
+    local maximum are impacts. Impacts closer than ``min_frames - 1`` frames to each other or
+    to the ends are dropped (the weaker first).
+    """
+    G = get_group(group)
+    t, P, V, _ = _check_input(times, poses, G, False, None, differences)
+    return _impacts(t, P, V, float(threshold), int(min_frames))
+
+
+# ----------------------------------------------------------------------------- model
+class _Model:
+    """Control times, reference differences, refined-time sampling and the Jacobian's
+    colouring for one piece and one control count."""
+
+    def __init__(self, ctx, piece, m):
+        refine_many, resample, path_differences, subdivide, _ = ctx.api
+        self.ctx, self.m = ctx, m
+        t, D, Vd, closed = piece["t"], piece["D"], piece["V"], ctx.closed
+        G = ctx.G
+        if closed:  # phased so that the first refined pose falls on the first dense frame
+            lead = ctx.api[4](m, ctx.scheme, ctx.rounds, closed=True)[0]
+            T = t[0] + ctx.period * (np.arange(m) - lead) / m
+            tt = np.append(t, t[0] + ctx.period)
+            DD = np.concatenate((D, D[:1]))
+        else:
+            T = np.linspace(t[0], t[-1], m)
+            tt, DD = t, D
+        self.T = T
+        ends = np.append(T, T[0] + ctx.period) if closed else T
+        # the dense path sampled finely over every control interval: its differences
+        per = np.searchsorted(tt, ends[1:]) - np.searchsorted(tt, ends[:-1])
+        k = 2 * int(per.max()) + 3
+        u = np.linspace(0.0, 1.0, k)
+        st = ends[:-1, None] + (ends[1:] - ends[:-1])[:, None] * u
+        st[:, -1] = ends[1:]
+        st = t[0] + np.mod(st - t[0], ctx.period) if closed else np.clip(st, t[0], t[-1])
+        samples = resample(tt, DD, st.ravel(), G.name, differences=Vd)
+        samples = samples.reshape(len(st), k, 4, 4)
+        self.Vref = path_differences(samples, G.name)
+        self.C0 = np.concatenate((samples[:, 0], samples[-1:, -1])) if not closed \
+            else samples[:, 0]
+        if not closed:
+            self.C0[0], self.C0[-1] = D[0], D[-1]
+        self.free = np.arange(m) if closed else np.arange(1, m - 1)
+        # refined times (shared by every batch member) and where each dense frame falls
+        out = refine_many(T[None], self.C0[None], np.ones((1, m, 3)), ctx.scheme, ctx.rounds,
+                          G.name, closed, None if not closed else [ctx.period],
+                          None, "subdivision")[0]  # the times only
+        nt = out.times
+        local = nt[0] + np.mod(t - nt[0], ctx.period) if closed else t
+        self.idx = np.clip(np.searchsorted(nt, local, side="right") - 1, 0, len(nt) - 2)
+        self.s = np.clip((local - nt[self.idx]) / (nt[self.idx + 1] - nt[self.idx]), 0, 1)
+        self.colour, self.owner = self._colouring(subdivide, len(nt), len(t))
+
+    def _diffs(self, C):
+        G = self.ctx.G
+        rel = G.compose(G.inverse(C[:, :-1]), C[:, 1:])
+        if self.ctx.closed:
+            rel = np.concatenate((rel, G.compose(G.inverse(C[:, -1:]), C[:, :1])), axis=1)
+        return G.log_near(rel, np.broadcast_to(self.Vref, rel.shape[:2] + (6,)))
+
+    def _colouring(self, subdivide, n_refined, n_dense):
+        """Colours of the free controls (no two of a colour influence one dense frame) and
+        ``owner (colours, n_dense)``: the free control of each colour behind each frame."""
+        ctx, m, free = self.ctx, self.m, self.free
+        basis = subdivide(np.eye(m), ctx.scheme, ctx.rounds, "Rn", ctx.closed)
+        mask = np.abs(basis) > 1e-14
+        if ctx.closed:
+            mask = np.concatenate((mask, mask[:1]))
+        dep = mask | np.roll(mask, 1, axis=1) | np.roll(mask, -1, axis=1)
+        if not ctx.closed:  # no wrap-around for open curves
+            dep[:, 0], dep[:, -1] = mask[:, 0] | mask[:, 1], mask[:, -1] | mask[:, -2]
+        S = (dep[self.idx] | dep[self.idx + 1])[:, free].T.astype(np.float64)  # (f, n_dense)
+        overlap = (S @ S.T) > 0
+        f = len(free)
+        if f == 0:
+            return np.zeros(0, np.intp), np.zeros((0, n_dense), np.intp)
+        a, b = np.nonzero(overlap)
+        d = np.abs(a - b)
+        if ctx.closed:
+            d = np.minimum(d, f - d)
+        s = int(d.max()) + 1
+        blocks = f // s
+        if blocks < 2:
+            colour = np.arange(f)
+        else:
+            starts = (np.arange(blocks) * f) // blocks
+            colour = np.arange(f) - starts[np.searchsorted(starts, np.arange(f), "right") - 1]
+        same = (colour[:, None] == colour[None, :]) & ~np.eye(f, dtype=bool)
+        if np.any(same & overlap):  # cannot happen with the block colouring; stay exact
+            colour = np.arange(f)
+        nc = int(colour.max()) + 1
+        owner = np.full((nc, n_dense), -1, dtype=np.intp)
+        ci, jj = np.nonzero(S > 0)
+        owner[colour[ci], jj] = ci
+        return colour, owner
+
+    def refine(self, C):
+        """Refined poses ``(B, M, 4, 4)`` and their differences for controls ``C``."""
+        ctx, B, m = self.ctx, len(C), self.m
+        if ctx.engine is not None:
+            plan, run = ctx.engine
+            Q, W = run(ctx.G, plan(ctx.scheme), C, self._diffs(C), ctx.rounds, ctx.closed,
+                       "difference")
+            if ctx.closed:
+                Q = np.concatenate((Q, Q[:, :1]), axis=1)
+            return Q, W
+        out = ctx.api[0](np.broadcast_to(self.T, (B, m)), C, np.ones((B, m, 3)), ctx.scheme,
+                         ctx.rounds, ctx.G.name, ctx.closed,
+                         None if not ctx.closed else np.full(B, ctx.period), self._diffs(C),
+                         "subdivision")
+        return np.stack([o.poses for o in out]), np.stack([o.differences for o in out])
+
+    def evaluate(self, C):
+        """Refined motion at the dense frames for controls ``C (B, m, 4, 4)``."""
+        G = self.ctx.G
+        Q, W = self.refine(C)
+        R = G.compose(Q[:, self.idx], G.exp(W[:, self.idx] * self.s[None, :, None]))
+        exact = self.s == 0
+        R[:, exact] = Q[:, self.idx[exact]]
+        return R
+
+
+class _Ctx:
+    __slots__ = ("G", "scheme", "rounds", "closed", "period", "tol", "api", "engine",
+                 "max_iterations", "converge")
+
+
+def _residual(ctx, R, D):
+    """Weighted residuals (B, n, 6), translation errors (B, n), rotation errors (B, n)."""
+    rot = SO3.log(np.matmul(np.swapaxes(D[..., :3, :3], -1, -2), R[..., :3, :3]))
+    dtr = R[..., :3, 3] - D[..., :3, 3]
+    r = np.concatenate((rot / ctx.tol[1], dtr / ctx.tol[0]), axis=-1)
+    return r, np.linalg.norm(dtr, axis=-1), np.linalg.norm(rot, axis=-1)
+
+
+def _normal_equations(dR, owner, r, nf):
+    """``J^T J`` and ``J^T r`` from the colour-batched differences ``dR (nc, dof, n, 6)``.
+
+    Frame ``j`` sees, per colour, only the free control ``owner[c, j]`` (or none): its rows of
+    ``J`` have ``nc * dof`` entries, so the products are summed frame by frame (bincount),
+    never through the mostly zero ``(6n, dof * nf)`` matrix.
+    """
+    nc, dof, n, _ = dR.shape
+    P = nf * dof
+    Jl = np.transpose(dR, (2, 3, 0, 1)) * (owner.T >= 0)[:, None, :, None]  # (n, 6, nc, dof)
+    cols = np.where(owner.T[:, :, None] >= 0, owner.T[:, :, None] * dof + np.arange(dof), P)
+    K = nc * dof
+    Jl = Jl.reshape(n, 6, K)
+    cols = cols.reshape(n, K)
+    local = np.matmul(Jl.transpose(0, 2, 1), Jl)
+    pairs = (cols[:, :, None] * (P + 1) + cols[:, None, :]).ravel()
+    A = np.bincount(pairs, local.ravel(), minlength=(P + 1) ** 2).reshape(P + 1, P + 1)
+    g = np.bincount(cols.ravel(), np.matmul(r[:, None, :], Jl)[:, 0].ravel(), minlength=P + 1)
+    return A[:P, :P], g[:P]
+
+
+def _solve(ctx, model, D, C, stop_when_met):
+    """Levenberg-Marquardt on the free controls; returns (C, R, e_t, e_r, iterations)."""
+    G, free, dof = ctx.G, model.free, 6
+    R = model.evaluate(C[None])
+    r, et, er = _residual(ctx, R, D)
+    r, et, er, R = r[0], et[0], er[0], R[0]
+    cost = float(np.sum(r * r))
+    lam, it = 1e-3, 0
+    ext = max(float(np.ptp(D[:, :3, 3], axis=0).max()), ctx.tol[0])
+    h = np.array([1e-6] * 3 + [1e-6 * ext] * 3)
+    nf, n = len(free), len(D)
+    while it < ctx.max_iterations and nf:
+        met = et.max() <= ctx.tol[0] and er.max() <= ctx.tol[1]
+        if met and stop_when_met:
+            break
+        # forward-difference Jacobian, one batch: colour c, axis d perturbs every free
+        # control of colour c along axis d
+        nc = model.owner.shape[0]
+        step = np.zeros((nc, dof, model.m, dof))
+        for d in range(dof):
+            step[model.colour, d, free, d] = h[d]
+        Cb = G.compose(C[None], G.exp(step.reshape(nc * dof, model.m, dof)))
+        dR = (_residual(ctx, model.evaluate(Cb), D)[0] - r).reshape(nc, dof, n, 6)
+        dR /= h[None, :, None, None]
+        A, g = _normal_equations(dR, model.owner, r, nf)
+        diag = np.diag(A).copy() + 1e-12 * (np.trace(A) / len(A) + 1e-300)
+        accepted = False
+        for _ in range(12):
+            try:
+                delta = -np.linalg.solve(A + lam * np.diag(diag), g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            Cn = C.copy()
+            Cn[free] = G.compose(C[free], G.exp(delta.reshape(nf, dof)))
+            Rn = model.evaluate(Cn[None])
+            rn, etn, ern = (x[0] for x in _residual(ctx, Rn, D))
+            cn = float(np.sum(rn * rn))
+            if cn < cost:
+                accepted = True
+                break
+            lam *= 4.0
+        it += 1
+        if not accepted:
+            break
+        gain, small = (cost - cn) / cost, cost - cn <= 1e-18 * n
+        C, R, r, et, er, cost = Cn, Rn[0], rn, etn, ern, cn
+        lam = max(lam / 3.0, 1e-12)
+        if gain < ctx.converge or small:
+            break
+    return C, R, et, er, it
+
+
+def _fit_piece(ctx, piece, count):
+    """Fit one piece; ``count`` None searches the fewest controls meeting the tolerance.
+
+    The search predicts the count from the worst error with a power law in the number of
+    intervals (``error ~ intervals^-p``, ``p`` from the last two failures, 4 at first), grows
+    until the tolerance holds, then closes the bracket between the largest failing and the
+    smallest passing count (the prediction and the midpoint in turn).
+    """
+    t, D = piece["t"], piece["D"]
+    n = len(t)
+    lo = 3 if ctx.closed else 2
+    gap = 0 if ctx.closed else 1  # intervals = m - gap
+    tried = {}
+
+    def attempt(m):
+        if m not in tried:
+            model = _Model(ctx, piece, m)
+            C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), count is None)
+            worst = max(et.max() / ctx.tol[0], er.max() / ctx.tol[1])
+            tried[m] = (model, C, R, et, er, it, bool(worst <= 1.0), worst)
+        return tried[m]
+
+    def predict(a, b):
+        """The count where the power law through (a, e_a) and (b, e_b) reaches 1."""
+        ea, eb = tried[a][7], tried[b][7]
+        ka, kb = a - gap, b - gap
+        p = math.log(ea / eb) / math.log(kb / ka) if ea > 0 and eb > 0 and ea != eb else 4.0
+        p = min(max(p, 1.0), 8.0)
+        return gap + kb * max(eb, 1e-300) ** (1.0 / p)
+
+    if count is not None:
+        best = count
+        attempt(best)
+    else:
+        m = max(lo, _spin_minimum(ctx, piece))
+        prev = None
+        while not attempt(m)[6] and m < n:
+            if prev is None:
+                k = (m - gap) * tried[m][7] ** 0.25
+            else:
+                k = predict(prev, m) - gap
+            prev, m = m, min(n, max(m + 1, min(4 * m, math.ceil(1.1 * k + gap))))
+        fails = [k for k, v in tried.items() if not v[6]]
+        fail, ok = max(fails, default=lo - 1), m
+        turn = 0
+        while tried[ok][6] and ok - fail > 1:
+            if turn % 2 == 0 and fail >= lo:
+                mid = min(max(math.ceil(predict(fail, ok)), fail + 1), ok - 1)
+            else:
+                mid = (ok + fail) // 2
+            turn += 1
+            if attempt(mid)[6]:
+                ok = mid
+            else:
+                fail = mid
+        best = ok
+    model, C, R, et, er = tried[best][:5]
+    iterations = sum(v[5] for v in tried.values())
+    V = model._diffs(C[None])[0]
+    return FitPiece(int(piece["first"]), int(piece["last"]), model.T.copy(), C, V,
+                    iterations, tried[best][6]), R, et, er
+
+
+def _spin_minimum(ctx, piece):
+    """The fewest uniform controls whose intervals each turn by less than 0.9 pi on the path
+    (fewer cannot follow a spin in SE3, whose screws degenerate at whole turns)."""
+    angle = np.linalg.norm(piece["V"][:, :3], axis=1)
+    total = float(angle.sum())
+    return int(math.ceil(total / (0.9 * math.pi))) + (0 if ctx.closed else 1)
+
+
+def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", closed=False,
+                 tolerance=None, count=None, period=None, differences=None, impacts=True,
+                 impact_threshold=0.5, max_iterations=30):
+    """Control poses whose refinement reproduces dense motion (see the module docstring).
+
+    Parameters
+    ----------
+    times, poses : arrays ``(n,)``, ``(n, 4, 4)``
+        The dense motion: increasing times (frames), rigid poses.
+    scheme, rounds, group
+        How the controls are refined (``group`` ``"SE3"`` or ``"SO3xR3"``).
+    closed, period
+        Periodic motion (``period`` defaults to the span plus the median frame step).
+    tolerance : (translation, rotation in radians)
+        Default 1e-3 (1 mm in metres) and 0.5 degrees. Without ``count`` the fewest uniform
+        controls that meet it on every dense frame are sought; with ``count`` it only weights
+        rotation against translation.
+    count : int, optional
+        Exactly this many controls in all (split poses counted once).
+    differences : ``(n-1, 6)`` open or ``(n, 6)`` closed, optional
+        Difference vectors between consecutive dense poses (spins faster than half a turn
+        per frame); default principal logarithms.
+    impacts, impact_threshold
+        Split at velocity jumps (:func:`find_impacts`); ``impacts=False`` never splits.
+    """
+    G = get_group(group)
+    if G.name not in ("SE3", "SO3xR3"):
+        raise ValueError(f"fitting refines rigid poses in SE3 or SO3xR3, not {G.name}")
+    sch = get_scheme(scheme)
+    if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 0:
+        raise ValueError(f"rounds must be an int >= 0, got {rounds!r}")
+    closed = bool(closed)
+    t, P, V, period = _check_input(times, poses, G, closed, period, differences)
+    tol = _check_tolerance(_DEFAULT_TOLERANCE if tolerance is None else tolerance)
+    n = len(t)
+    lo = 3 if closed else 2
+    if count is not None:
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
+            raise ValueError(f"count must be an int, got {count!r}")
+        if not lo <= count <= n:
+            raise ValueError(f"count must lie between {lo} and the number of dense frames "
+                             f"({n}), got {count}")
+    ctx = _Ctx()
+    ctx.G, ctx.scheme, ctx.rounds, ctx.closed, ctx.period = G, sch, int(rounds), closed, period
+    ctx.tol, ctx.api, ctx.engine = tol, _api(), _engine()
+    ctx.max_iterations = int(max_iterations)
+    ctx.converge = 1e-12 if count is not None else 1e-2
+    splits = np.zeros(0, dtype=np.intp)
+    if impacts:
+        splits = (_closed_impacts(t, P, V, period, float(impact_threshold)) if closed
+                  else _impacts(t, P, V, float(impact_threshold), 4))
+    t0 = t
+    if len(splits) == 0:
+        pieces = [dict(t=t, D=P, V=V, first=0, last=n - 1)]
+        counts = [count]
+    else:
+        t, P, V, order = _unroll(t, P, V, closed, period, splits)
+        if closed:  # one open motion from the first split around to it again
+            bounds = np.append(np.sort((splits - splits[0]) % n), n)
+        else:
+            bounds = np.concatenate(([0], splits, [n - 1]))
+        ctx.closed = False
+        pieces = [dict(t=t[a:b + 1], D=P[a:b + 1], V=V[a:b], first=a, last=b)
+                  for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        counts = _share(count, [p["last"] - p["first"] + 1 for p in pieces])
+    fitted = [_fit_piece(ctx, p, c) for p, c in zip(pieces, counts, strict=True)]
+    done = tuple(f[0] for f in fitted)
+    R, et, er = (np.concatenate([f[k][:-1] for f in fitted[:-1]] + [fitted[-1][k]])
+                 for k in (1, 2, 3))
+    if len(splits) and closed:  # back to the original frame order (the closing frame drops)
+        back = np.empty(n, dtype=np.intp)
+        back[order[:-1]] = np.arange(n)
+        R, et, er = R[back], et[back], er[back]
+        done = tuple(FitPiece(int(order[p.first]), int(order[p.last]), p.times, p.poses,
+                              p.differences, p.iterations, p.met) for p in done)
+    cat = [p.times[:-1] for p in done[:-1]] + [done[-1].times]
+    pos = [p.poses[:-1] for p in done[:-1]] + [done[-1].poses]
+    ft, fr = int(np.argmax(et)), int(np.argmax(er))
+    return FitResult(
+        np.concatenate(cat), np.concatenate(pos),
+        np.concatenate([p.differences for p in done]), R, float(et[ft]), float(er[fr]), ft,
+        fr, float(t0[ft]), float(t0[fr]), et, er, sum(p.iterations for p in done),
+        np.asarray(splits, dtype=np.intp), done, all(p.met for p in done),
+        closed and len(splits) == 0, period)
+
+
+def _share(count, sizes):
+    """Split ``count`` controls (shared ends counted once) over pieces of ``sizes`` frames."""
+    if count is None:
+        return [None] * len(sizes)
+    k = len(sizes)
+    total = count + k - 1  # with the shared ends counted in both pieces
+    if total < 2 * k:
+        raise ValueError(f"count {count} is too small for {k} pieces (at least {k + 1})")
+    sizes = np.asarray(sizes)
+    share = np.maximum(2, np.floor(total * sizes / sizes.sum()).astype(int))
+    share = np.minimum(share, sizes)
+    while share.sum() < total:  # hand out the rest to the largest pieces per control
+        room = np.where(share < sizes, sizes / share, -1.0)
+        share[int(np.argmax(room))] += 1
+    while share.sum() > total:
+        room = np.where(share > 2, sizes / share, np.inf)
+        share[int(np.argmin(room))] -= 1
+    return [int(s) for s in share]
+
+
+def _closed_impacts(t, P, V, period, threshold):
+    """Impacts of periodic motion: frames of one period, the seam included."""
+    n = len(t)
+    ext = np.concatenate((np.arange(n), np.arange(n), np.arange(n)))
+    tt = np.concatenate((t - period, t, t + period))
+    PP, VV = P[ext], np.concatenate((V, V, V))[: 3 * n - 1]
+    found = _impacts(tt, PP, VV, threshold, 4)
+    return np.unique(ext[found[(found >= n) & (found < 2 * n)]])
+
+
+def _unroll(t, P, V, closed, period, splits):
+    """Open motion from the first split around to it again (closed), or as it is (open)."""
+    if not closed:
+        return t, P, V, np.arange(len(t))
+    n, s = len(t), int(splits[0])
+    order = np.concatenate((np.arange(s, n), np.arange(0, s + 1)))
+    tt = np.concatenate((t[s:], t[: s + 1] + period))
+    VV = np.concatenate((V[s:], V[:s]))
+    return tt, P[order], VV, order
