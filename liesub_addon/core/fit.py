@@ -366,8 +366,17 @@ class _Model:
 
 
 class _Ctx:
+    """The settings of one fit."""
+
     __slots__ = ("G", "scheme", "rounds", "closed", "period", "tol", "api", "engine",
                  "max_iterations", "converge")
+
+    def __init__(self, G, scheme, rounds, closed, period, tol, exact_count, max_iterations):
+        self.G, self.scheme, self.rounds, self.closed = G, scheme, rounds, closed
+        self.period, self.tol, self.api, self.engine = period, tol, _api(), _engine()
+        self.max_iterations = int(max_iterations)
+        # a given count converges fully; a count search stops once a count is judged
+        self.converge = 1e-12 if exact_count else 1e-2
 
 
 def _residual(ctx, R, D):
@@ -565,11 +574,7 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         if not lo <= count <= n:
             raise ValueError(f"count must lie between {lo} and the number of dense frames "
                              f"({n}), got {count}")
-    ctx = _Ctx()
-    ctx.G, ctx.scheme, ctx.rounds, ctx.closed, ctx.period = G, sch, int(rounds), closed, period
-    ctx.tol, ctx.api, ctx.engine = tol, _api(), _engine()
-    ctx.max_iterations = int(max_iterations)
-    ctx.converge = 1e-12 if count is not None else 1e-2
+    ctx = _Ctx(G, sch, int(rounds), closed, period, tol, count is not None, max_iterations)
     splits = np.zeros(0, dtype=np.intp)
     if impacts:
         splits = (_closed_impacts(t, P, V, period, float(impact_threshold)) if closed

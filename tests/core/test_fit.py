@@ -1,0 +1,312 @@
+"""fit_controls / find_impacts: control poses fitted to dense motion."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from liesub_addon.core import FitResult, find_impacts, fit_controls, refine_keys
+from liesub_addon.core import fit as fitmod
+from liesub_addon.core.groups import get_group
+
+H = 8.0  # frames between generating controls: 3 rounds put the refined poses on frames
+TOL = (1e-3, np.radians(0.5))
+
+
+def rigid(R, p):
+    P = np.zeros((len(p), 4, 4))
+    P[:, :3, :3], P[:, :3, 3], P[:, 3, 3] = R, p, 1.0
+    return P
+
+
+def controls(rng, m, group, closed, spin):
+    """Random controls and their difference vectors; ``spin``: about 270 degrees a step."""
+    G = get_group(group)
+    k = m if closed else m - 1
+    V = rng.normal(size=(k, 6)) * [0.25, 0.25, 0.25, 1.0, 1.0, 1.0]
+    if spin:
+        V[:, 2] += np.radians(270.0)
+    C = [np.eye(4)]
+    for v in V[: m - 1]:
+        C.append(G.compose(C[-1], G.exp(v)))
+    C = np.array(C)
+    if closed:  # the closing step on the branch nearest the others
+        V[-1] = G.log_near(G.compose(G.inverse(C[-1]), C[0]), V[-2])
+    return C, V
+
+
+def dense_of(T, C, V, scheme, group, closed, rounds=3):
+    m = len(T)
+    out = refine_keys(T, C, np.ones((m, 3)), scheme, rounds, group, closed,
+                      period=m * H if closed else None, differences=V, placement="frames")
+    if closed:  # one period: the closing frame repeats the first
+        return out.times[:-1], out.poses[:-1]
+    return out.times, out.poses
+
+
+def pose_errors(A, B):
+    """Translation distances and rotation angles (scipy) between pose arrays."""
+    dt = np.linalg.norm(A[:, :3, 3] - B[:, :3, 3], axis=1)
+    rel = Rotation.from_matrix(A[:, :3, :3]).inv() * Rotation.from_matrix(B[:, :3, :3])
+    return dt, rel.magnitude()
+
+
+def angles(V):
+    return np.linalg.norm(V[:, :3], axis=1)
+
+
+# --------------------------------------------------------------------------- recovery
+
+
+@pytest.mark.parametrize("group", ["SE3", "SO3xR3"])
+@pytest.mark.parametrize("closed", [False, True])
+@pytest.mark.parametrize("scheme", ["four_point", "six_point", "cubic_bspline"])
+@pytest.mark.parametrize("spin", [False, True])
+def test_fit_recovers_known_controls(rng, scheme, closed, group, spin):
+    m = 7
+    T = H * np.arange(m)
+    C, V = controls(rng, m, group, closed, spin)
+    t, D = dense_of(T, C, V, scheme, group, closed)
+    r = fit_controls(t, D, scheme, 3, group, closed, count=m, impacts=False,
+                     period=m * H if closed else None)
+    assert isinstance(r, FitResult) and r.count == m and r.met
+    np.testing.assert_allclose(r.times, T, atol=1e-12)
+    np.testing.assert_allclose(r.poses, C, atol=1e-7)
+    # spins stay spins: the fitted differences take the branch of the generating ones
+    np.testing.assert_allclose(r.differences, V, atol=1e-6)
+    if spin:
+        assert np.all(angles(r.differences[: m - 1]) > np.radians(200))
+    np.testing.assert_allclose(r.refined, D, atol=1e-7)
+    assert r.error_translation < 1e-7 and r.error_rotation < 1e-7
+    if scheme == "cubic_bspline":
+        # the B-spline's controls lie off its motion: the fit had to move them there
+        inner = slice(None) if closed else slice(1, -1)
+        dt, _ = pose_errors(C[inner], D[np.searchsorted(t, T)][inner])
+        assert dt.min() > 1e-3
+
+
+@settings(max_examples=8)
+@given(seed=st.integers(0, 2**32 - 1), m=st.integers(3, 9), rounds=st.integers(2, 4))
+def test_fit_recovers_four_point_controls_any_count(seed, m, rounds):
+    rng = np.random.default_rng(seed)
+    h = 2.0**rounds
+    T = h * np.arange(m)
+    C, V = controls(rng, m, "SE3", False, False)
+    out = refine_keys(T, C, np.ones((m, 3)), "four_point", rounds, differences=V,
+                      placement="frames")
+    r = fit_controls(out.times, out.poses, "four_point", rounds, count=m, impacts=False)
+    np.testing.assert_allclose(r.poses, C, atol=1e-7)
+
+
+# --------------------------------------------------------------------------- tolerance
+
+
+def camera(n):
+    u = np.linspace(0.0, 1.0, n)
+    p = np.stack([4 * np.sin(2 * np.pi * u) + 0.5 * np.sin(6 * np.pi * u),
+                  3 * np.cos(2 * np.pi * u), 1.5 + 0.3 * np.sin(4 * np.pi * u)], axis=1)
+    ang = np.stack([0.3 * np.sin(2 * np.pi * u), 0.2 * np.cos(4 * np.pi * u),
+                    1.6 * np.pi * u], axis=1)
+    return np.arange(n, dtype=np.float64), rigid(Rotation.from_euler("xyz", ang).as_matrix(), p)
+
+
+@pytest.mark.parametrize("scheme,group,tol", [
+    ("cubic_bspline", "SE3", (1e-2, np.radians(0.5))),
+    ("four_point", "SO3xR3", (5e-3, np.radians(0.2))),
+])
+def test_tolerance_holds_on_every_dense_frame(scheme, group, tol):
+    t, D = camera(240)
+    r = fit_controls(t, D, scheme, 3, group, tolerance=tol)
+    assert r.met and len(r.splits) == 0
+    assert 4 <= r.count < len(t) // 4
+    # refine the controls independently, at every frame, and compare with scipy
+    out = refine_keys(r.times, r.poses, np.ones((r.count, 3)), scheme, 3, group,
+                      differences=r.differences, placement="frames")
+    np.testing.assert_array_equal(out.times, t)
+    np.testing.assert_allclose(out.poses, r.refined, atol=1e-9)
+    dt, da = pose_errors(out.poses, D)
+    assert dt.max() <= tol[0] * (1 + 1e-9) and da.max() <= tol[1] * (1 + 1e-9)
+    np.testing.assert_allclose(r.errors_translation, dt, atol=1e-9)
+    np.testing.assert_allclose(r.errors_rotation, da, atol=1e-9)
+    assert r.error_translation == pytest.approx(dt.max(), abs=1e-12)
+    assert r.frame_translation == int(np.argmax(r.errors_translation))
+    assert r.frame_rotation == int(np.argmax(r.errors_rotation))
+    assert r.time_rotation == t[r.frame_rotation]
+    # the ends are the dense ends, exactly
+    np.testing.assert_array_equal(r.poses[0], D[0])
+    np.testing.assert_array_equal(r.poses[-1], D[-1])
+
+
+def test_tighter_tolerance_needs_more_controls():
+    t, D = camera(240)
+    loose = fit_controls(t, D, "cubic_bspline", 3, tolerance=(2e-2, np.radians(1.0)))
+    tight = fit_controls(t, D, "cubic_bspline", 3, tolerance=(2e-3, np.radians(0.1)))
+    assert loose.met and tight.met and tight.count > loose.count
+
+
+def test_closed_spinning_prop_within_tolerance():
+    n, turns = 180, 3
+    u = np.arange(n) / n
+    rv = np.stack([0.2 * np.sin(2 * np.pi * u), 0.1 * np.cos(2 * np.pi * u),
+                   2 * np.pi * turns * u], axis=1)
+    p = np.stack([np.cos(2 * np.pi * u), np.sin(2 * np.pi * u), 0 * u], axis=1)
+    D = rigid(Rotation.from_euler("xyz", rv).as_matrix(), p)
+    t = np.arange(n, dtype=np.float64)
+    tol = (2e-3, np.radians(0.5))
+    r = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", closed=True, tolerance=tol)
+    assert r.met and r.closed and r.differences.shape == (r.count, 6)
+    # three turns in all, not the principal rotations of the control steps
+    assert np.sum(r.differences[:, 2]) == pytest.approx(2 * np.pi * turns, abs=0.2)
+    dt, da = pose_errors(r.refined, D)
+    assert dt.max() <= tol[0] * (1 + 1e-9) and da.max() <= tol[1] * (1 + 1e-9)
+
+
+# --------------------------------------------------------------------------- the Jacobian
+
+
+@pytest.mark.parametrize("scheme,closed", [("cubic_bspline", False), ("six_point", True),
+                                           ("chaikin", False), ("four_point", True)])
+def test_shared_perturbations_never_meet_on_a_frame(rng, scheme, closed):
+    """Controls perturbed in one batched evaluation influence disjoint dense frames, and
+    each frame's change is credited to the control that caused it."""
+    m, group = 24, "SE3"
+    T = H * np.arange(m)
+    C, V = controls(rng, m, group, closed, False)
+    t, D = dense_of(T, C, V, scheme, group, closed)
+    G = get_group(group)
+    ctx = fitmod._Ctx(G, fitmod.get_scheme(scheme), 3, closed, m * H if closed else None,
+                      TOL, True, 5)
+    piece = dict(t=t, D=D, V=G.log(G.compose(G.inverse(D[:-1]), D[1:])) if not closed else
+                 G.log(G.compose(G.inverse(D), np.roll(D, -1, axis=0))), first=0,
+                 last=len(t) - 1)
+    model = fitmod._Model(ctx, piece, m)
+    base = model.evaluate(model.C0[None])[0]
+    assert model.owner.shape[0] < len(model.free)  # some sharing happens
+    for k, i in enumerate(model.free):
+        Cp = model.C0.copy()
+        Cp[i] = Cp[i] @ G.exp(np.array([1e-3, -1e-3, 1e-3, 1e-2, 1e-2, -1e-2]))
+        moved = np.flatnonzero(np.abs(model.evaluate(Cp[None])[0] - base).max(axis=(1, 2))
+                               > 1e-13)
+        assert moved.size
+        assert np.all(model.owner[model.colour[k], moved] == k)
+
+
+# --------------------------------------------------------------------------- impacts
+
+
+def bounce(n=160, contacts=(30, 75, 110, 135), g=0.02):
+    """A body thrown along x: parabolic arcs touching z = 0 at the contact frames, spinning
+    about y more slowly after each contact."""
+    t = np.arange(n, dtype=np.float64)
+    c = np.concatenate(([-contacts[0]], contacts, [2 * (n - 1) - contacts[-1]]))
+    k = np.clip(np.searchsorted(c, t, side="right") - 1, 0, len(c) - 2)
+    z = 0.5 * g * (t - c[k]) * (c[k + 1] - t)
+    spin = np.linspace(0.08, 0.02, len(c) - 1)[k]
+    ang = np.concatenate(([0.0], np.cumsum(spin[:-1])))
+    R = Rotation.from_rotvec(np.stack([0 * t, ang, 0 * t], axis=1)).as_matrix()
+    return t, rigid(R, np.stack([0.05 * t, 0 * t, z], axis=1))
+
+
+def test_impacts_are_found_where_they_are():
+    t, D = bounce()
+    np.testing.assert_array_equal(find_impacts(t, D), [30, 75, 110, 135])
+
+
+def test_smooth_motion_has_no_impacts():
+    t, D = camera(300)
+    assert find_impacts(t, D).size == 0
+    # a throw under gravity without contact: constant acceleration is no impact
+    tt = np.arange(100, dtype=np.float64)
+    p = np.stack([0.1 * tt, 0 * tt, 3 + 0.5 * tt - 0.01 * tt**2], axis=1)
+    R = Rotation.from_rotvec(np.outer(0.05 * tt, [1.0, 0.0, 0.0])).as_matrix()
+    assert find_impacts(tt, rigid(R, p)).size == 0
+
+
+def test_fit_splits_at_impacts_with_shared_end_poses():
+    t, D = bounce()
+    tol = (2e-3, np.radians(0.5))
+    r = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", tolerance=tol)
+    np.testing.assert_array_equal(r.splits, [30, 75, 110, 135])
+    assert r.met and len(r.pieces) == 5
+    assert [(p.first, p.last) for p in r.pieces] == [(0, 30), (30, 75), (75, 110),
+                                                     (110, 135), (135, 159)]
+    for a, b in zip(r.pieces[:-1], r.pieces[1:], strict=True):
+        np.testing.assert_array_equal(a.poses[-1], D[a.last])
+        np.testing.assert_array_equal(b.poses[0], D[b.first])
+        assert a.times[-1] == b.times[0] == t[a.last]
+    assert r.count == sum(len(p.times) for p in r.pieces) - 4
+    np.testing.assert_array_equal(r.refined[r.splits], D[r.splits])
+    # every piece refined on its own reproduces its frames within tolerance
+    for p in r.pieces:
+        out = refine_keys(p.times, p.poses, np.ones((len(p.times), 3)), "cubic_bspline", 3,
+                          "SO3xR3", differences=p.differences, placement="frames")
+        np.testing.assert_allclose(out.poses, r.refined[p.first:p.last + 1], atol=1e-9)
+    dt, da = pose_errors(r.refined, D)
+    assert dt.max() <= tol[0] * (1 + 1e-9) and da.max() <= tol[1] * (1 + 1e-9)
+    # without the split the same tolerance takes far more controls
+    whole = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", tolerance=tol, impacts=False)
+    assert whole.splits.size == 0 and whole.count > r.count
+
+
+def test_closed_bounce_splits_at_the_seam_too():
+    L = 40
+    t = np.arange(2 * L, dtype=np.float64)
+    s = np.mod(t, L)
+    z = 0.01 * s * (L - s)
+    D = rigid(np.broadcast_to(np.eye(3), (2 * L, 3, 3)), np.stack([0 * t, 0 * t, z], axis=1))
+    r = fit_controls(t, D, "four_point", 3, "SE3", closed=True, tolerance=(1e-3, 1e-3))
+    np.testing.assert_array_equal(r.splits, [0, L])
+    assert [(p.first, p.last) for p in r.pieces] == [(0, L), (L, 0)]
+    assert r.met and not r.closed
+    np.testing.assert_allclose(r.refined, D, atol=1e-3)
+    np.testing.assert_array_equal(r.refined[[0, L]], D[[0, L]])
+
+
+def test_count_is_shared_among_pieces():
+    t, D = bounce()
+    r = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", count=21)
+    assert r.count == 21 and len(r.pieces) == 5
+    assert all(len(p.times) >= 2 for p in r.pieces)
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_bad_input():
+    t, D = camera(30)
+    with pytest.raises(ValueError, match="at least 2 dense frames"):
+        fit_controls(t[:1], D[:1])
+    with pytest.raises(ValueError, match="at least 3 dense frames"):
+        fit_controls(t[:2], D[:2], closed=True)
+    bad = D.copy()
+    bad[7, 1, 3] = np.nan
+    with pytest.raises(ValueError, match="NaN.*frame 7"):
+        fit_controls(t, bad)
+    tn = t.copy()
+    tn[4] = np.nan
+    with pytest.raises(ValueError, match="times contain NaN"):
+        fit_controls(tn, D)
+    for tol in [(0.0, 0.01), (1e-3, -1.0), (np.inf, 0.1)]:
+        with pytest.raises(ValueError, match="tolerance must be positive"):
+            fit_controls(t, D, tolerance=tol)
+    with pytest.raises(ValueError, match="tolerance must be a pair"):
+        fit_controls(t, D, tolerance=0.1)
+    with pytest.raises(ValueError, match=r"shape \(30, 4, 4\)"):
+        fit_controls(t, D[:-1])
+    with pytest.raises(ValueError, match="count must lie between 2"):
+        fit_controls(t, D, count=31)
+    with pytest.raises(ValueError, match="count must lie between 3"):
+        fit_controls(t, D, closed=True, count=2)
+    with pytest.raises(ValueError, match="must increase"):
+        fit_controls(t[::-1], D)
+    with pytest.raises(ValueError, match="SE3 or SO3xR3"):
+        fit_controls(t, D, group="SO3")
+    with pytest.raises(ValueError, match="differences must have shape"):
+        fit_controls(t, D, differences=np.zeros((30, 6)))
+    with pytest.raises(ValueError, match="period"):
+        fit_controls(t, D, closed=True, period=10.0)
+    with pytest.raises(ValueError, match="rigid"):
+        skew = D.copy()
+        skew[3, :3, :3] *= 2.0
+        fit_controls(t, skew)
