@@ -256,8 +256,9 @@ class _Model:
     """Control times, reference differences, refined-time sampling and the Jacobian's
     colouring for one piece and one control count."""
 
-    def __init__(self, ctx, piece, m):
+    def __init__(self, ctx, piece, m, T=None):
         refine_many, resample, path_differences, subdivide, _ = ctx.api
+        m = m if T is None else len(T)
         self.ctx, self.m = ctx, m
         t, D, Vd, closed = piece["t"], piece["D"], piece["V"], ctx.closed
         G = ctx.G
@@ -267,7 +268,7 @@ class _Model:
             tt = np.append(t, t[0] + ctx.period)
             DD = np.concatenate((D, D[:1]))
         else:
-            T = np.linspace(t[0], t[-1], m)
+            T = np.linspace(t[0], t[-1], m) if T is None else T
             tt, DD = t, D
         self.T = T
         ends = np.append(T, T[0] + ctx.period) if closed else T
@@ -369,7 +370,7 @@ class _Ctx:
     """The settings of one fit."""
 
     __slots__ = ("G", "scheme", "rounds", "closed", "period", "tol", "api", "engine",
-                 "max_iterations", "converge")
+                 "max_iterations", "converge", "spacing")
 
     def __init__(self, G, scheme, rounds, closed, period, tol, exact_count, max_iterations):
         self.G, self.scheme, self.rounds, self.closed = G, scheme, rounds, closed
@@ -377,6 +378,7 @@ class _Ctx:
         self.max_iterations = int(max_iterations)
         # a given count converges fully; a count search stops once a count is judged
         self.converge = 1e-12 if exact_count else 1e-2
+        self.spacing = "uniform"
 
 
 def _residual(ctx, R, D):
@@ -390,22 +392,29 @@ def _residual(ctx, R, D):
 def _normal_equations(dR, owner, r, nf):
     """``J^T J`` and ``J^T r`` from the colour-batched differences ``dR (nc, dof, n, 6)``.
 
-    Frame ``j`` sees, per colour, only the free control ``owner[c, j]`` (or none): its rows of
-    ``J`` have ``nc * dof`` entries, so the products are summed frame by frame (bincount),
-    never through the mostly zero ``(6n, dof * nf)`` matrix.
+    Frame ``j`` sees, per colour, only the free control ``owner[c, j]`` (or none), so its
+    rows of ``J`` have ``nc * dof`` entries. ``J^T J`` is summed over chunks of consecutive
+    frames, each touching a few controls only (one small dense product per chunk), never
+    through the mostly zero ``(6n, dof * nf)`` matrix.
     """
     nc, dof, n, _ = dR.shape
     P = nf * dof
-    Jl = np.transpose(dR, (2, 3, 0, 1)) * (owner.T >= 0)[:, None, :, None]  # (n, 6, nc, dof)
+    Jl = np.transpose(dR, (2, 0, 1, 3)) * (owner.T >= 0)[:, :, None, None]  # (n, nc, dof, 6)
     cols = np.where(owner.T[:, :, None] >= 0, owner.T[:, :, None] * dof + np.arange(dof), P)
-    K = nc * dof
-    Jl = Jl.reshape(n, 6, K)
-    cols = cols.reshape(n, K)
-    local = np.matmul(Jl.transpose(0, 2, 1), Jl)
-    pairs = (cols[:, :, None] * (P + 1) + cols[:, None, :]).ravel()
-    A = np.bincount(pairs, local.ravel(), minlength=(P + 1) ** 2).reshape(P + 1, P + 1)
-    g = np.bincount(cols.ravel(), np.matmul(r[:, None, :], Jl)[:, 0].ravel(), minlength=P + 1)
-    return A[:P, :P], g[:P]
+    Jl = Jl.reshape(n, nc * dof, 6)
+    cols = cols.reshape(n, nc * dof)
+    g = np.bincount(cols.ravel(), np.matmul(Jl, r[:, :, None])[:, :, 0].ravel(),
+                    minlength=P + 1)[:P]
+    A = np.zeros((P + 1, P + 1))
+    chunks = max(1, min(n, nf // max(1, nc)))
+    for a, b in zip(*(lambda e: (e[:-1], e[1:]))(np.linspace(0, n, chunks + 1).astype(int)),
+                    strict=True):
+        idx, pos = np.unique(cols[a:b], return_inverse=True)
+        Jd = np.zeros((b - a, len(idx), 6))
+        Jd[np.arange(b - a)[:, None], pos.reshape(b - a, -1)] = Jl[a:b]
+        Jd = Jd.transpose(0, 2, 1).reshape(-1, len(idx))
+        A[np.ix_(idx, idx)] += Jd.T @ Jd
+    return A[:P, :P], g
 
 
 def _solve(ctx, model, D, C, stop_when_met):
@@ -491,6 +500,8 @@ def _fit_piece(ctx, piece, count):
         p = min(max(p, 1.0), 8.0)
         return gap + kb * max(eb, 1e-300) ** (1.0 / p)
 
+    if count is None and not ctx.closed and ctx.spacing == "adaptive":
+        return _fit_adaptive(ctx, piece)
     if count is not None:
         best = count
         attempt(best)
@@ -524,6 +535,28 @@ def _fit_piece(ctx, piece, count):
                     iterations, tried[best][6]), R, et, er
 
 
+def _fit_adaptive(ctx, piece):
+    """Open piece, control times placed where needed: from uniform controls (the fewest that
+    follow a spin), every control interval holding a frame out of tolerance is halved
+    until every frame is within it (or every frame is a control)."""
+    t, D = piece["t"], piece["D"]
+    T = np.linspace(t[0], t[-1], max(2, _spin_minimum(ctx, piece)))
+    iterations = 0
+    while True:
+        model = _Model(ctx, piece, 0, T)
+        C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), True)
+        iterations += it
+        bad = (et > ctx.tol[0]) | (er > ctx.tol[1])
+        if not bad.any() or len(T) >= len(t):
+            break
+        gaps = np.unique(np.clip(np.searchsorted(T, t[bad], side="right") - 1, 0, len(T) - 2))
+        new = 0.5 * (T[gaps] + T[gaps + 1])
+        T = np.union1d(T, new[: len(t) - len(T)])
+    V = model._diffs(C[None])[0]
+    return FitPiece(int(piece["first"]), int(piece["last"]), T.copy(), C, V, iterations,
+                    not bad.any()), R, et, er
+
+
 def _spin_minimum(ctx, piece):
     """The fewest uniform controls whose intervals each turn by less than 0.9 pi on the path
     (fewer cannot follow a spin in SE3, whose screws degenerate at whole turns)."""
@@ -534,7 +567,7 @@ def _spin_minimum(ctx, piece):
 
 def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", closed=False,
                  tolerance=None, count=None, period=None, differences=None, impacts=True,
-                 impact_threshold=0.5, max_iterations=30):
+                 impact_threshold=0.5, spacing="uniform", max_iterations=30):
     """Control poses whose refinement reproduces dense motion (see the module docstring).
 
     Parameters
@@ -574,7 +607,10 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         if not lo <= count <= n:
             raise ValueError(f"count must lie between {lo} and the number of dense frames "
                              f"({n}), got {count}")
+    if spacing not in ("adaptive", "uniform"):
+        raise ValueError(f"spacing must be 'adaptive' or 'uniform', got {spacing!r}")
     ctx = _Ctx(G, sch, int(rounds), closed, period, tol, count is not None, max_iterations)
+    ctx.spacing = spacing
     splits = np.zeros(0, dtype=np.intp)
     if impacts:
         splits = (_closed_impacts(t, P, V, period, float(impact_threshold)) if closed
