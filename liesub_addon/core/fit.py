@@ -1,47 +1,34 @@
 """Fitting control poses to dense motion: the inverse of refinement.
 
-Given dense poses ``D_j`` at times ``t_j`` (a simulation, a capture: one key per frame),
-:func:`fit_controls` finds control poses ``C`` at control times ``T`` whose refinement
-(``refine_many`` with the scheme, rounds and group, the refined motion followed along the
-geodesics between refined poses as ``placement="frames"`` does) passes within a tolerance of
-every dense pose.
+:func:`fit_controls` finds control poses ``C`` at control times ``T`` whose refinement (the
+scheme, rounds and group of ``refine_many``, followed along the geodesics between refined
+poses as ``placement="frames"`` does) passes within a tolerance of every dense pose ``D_j``.
 
-Model and solver
-    The residual of frame ``j`` is ``r_j = log(D_j^-1 R_j(C))`` taken in SO(3) x R^3, i.e. the
-    rotation vector of ``R_Dj^T R_Rj`` and the translation difference ``t_Rj - t_Dj``, each
-    divided by its tolerance; so ``|r_j| <= 1`` per part means the frame is within tolerance,
-    whichever group refines. Levenberg-Marquardt minimises ``sum |r_j|^2`` over right
-    perturbations ``C_i exp(delta_i)`` in the refining group. The Jacobian is taken by forward
-    differences in one batched ``refine_many`` call: a control influences only the dense
-    frames under its basis function (found from the linear rule on unit impulses, widened by
-    one control on each side, since the log-exp differences ``v_i`` involve ``C_i`` and
-    ``C_{i+1}``), so controls whose influences do not overlap are perturbed in the same
-    sequence of the batch (a banded Jacobian in ``dof * colours`` evaluations, not
-    ``dof * m``).
-Initial guess
-    The dense motion sampled at the control times (geodesics between dense frames). For
-    interpolatory schemes this is (nearly) the answer; for B-splines the controls lie off the
-    motion and the solver moves them there.
-Control times
-    Uniform over the span of each piece (open), or over one period (closed). On an open piece
-    the first and last controls are the first and last dense poses, fixed (refinement keeps
-    them exactly), so pieces share their end poses.
-Control count
-    With ``count=N`` exactly ``N``. Otherwise the count starts at the minimum (2 open, 3
-    closed), doubles the number of intervals until the tolerance holds on every dense frame,
-    then bisects down to the fewest uniform controls that meet it.
-Spins
-    The dense motion's own difference vectors (principal logarithms of consecutive dense
-    steps, or ``differences`` given by the caller) are followed: ``path_differences`` of the
-    dense motion sampled finely over each control interval gives each control difference on
-    the branch of the path, and every iterate's control differences take the branch nearest
-    it (``log_near``), never the principal logarithm across a half turn.
-Impacts
-    :func:`find_impacts` marks frames where the finite-difference linear or angular velocity
-    jumps, beyond its local trend (a running median of the velocity changes, which removes
-    gravity and other smooth accelerations), by more than ``impact_threshold`` times the
-    motion's RMS speed. The motion is split there and each piece fitted on its own, the split
-    frame's pose being the end of both pieces.
+- Residuals: ``r_j = log(D_j^-1 R_j(C))`` in SO(3) x R^3 (the rotation vector of
+  ``R_Dj^T R_Rj`` and ``t_Rj - t_Dj``), each part divided by its tolerance, whatever group
+  refines. Levenberg-Marquardt over right perturbations ``C_i exp(delta_i)``.
+- Jacobian: forward differences in one batched refinement. A control moves only the frames
+  under its basis function (the linear rule on unit impulses, widened by one control on each
+  side because ``v_i`` involves ``C_i`` and ``C_{i+1}``); controls whose frames do not
+  overlap share one sequence of the batch ("colours"): ``6 * colours`` evaluations.
+- Initial guess: the dense motion at the control times. Interpolatory schemes start (nearly)
+  at the answer; B-spline controls lie off the motion and the solver moves them there.
+- Control times: uniform over each piece (open) or one period (closed, phased so that the
+  first refined pose falls on the first dense frame). Open pieces keep the first and last
+  dense poses as fixed end controls, so pieces share their end poses. ``spacing="adaptive"``
+  (open pieces): start uniform and halve every control interval holding a frame out of
+  tolerance; this helps B-splines near the ends, while interpolatory schemes on uneven times
+  wiggle and need more controls.
+- Control count: ``count=N`` exactly; otherwise the fewest uniform controls meeting the
+  tolerance on every frame, by a power-law prediction from the worst errors, then a bracket.
+- Spins: the dense motion's difference vectors (principal logs of consecutive dense steps, or
+  ``differences``) are followed: ``path_differences`` of the dense motion over each control
+  interval fixes that control difference's branch, and every iterate takes the branch nearest
+  it (``log_near``), never the principal logarithm across a half turn.
+- Impacts (:func:`find_impacts`): frames where the finite-difference linear or angular
+  velocity jumps beyond its local trend (a running median of the changes, which removes
+  gravity) by more than ``impact_threshold`` times the RMS speed. Each piece between impacts
+  is fitted on its own, the split pose ending one piece and starting the next.
 """
 
 from __future__ import annotations
@@ -106,7 +93,9 @@ class FitResult:
     ``time_rotation``); ``errors_translation`` / ``errors_rotation`` hold every frame's.
     ``splits`` are the dense frame indices where the motion was split at impacts. ``met``:
     the tolerance holds on every dense frame. ``iterations``: Levenberg-Marquardt steps taken,
-    over every control count tried.
+    over every control count tried. ``closed``: the controls form one periodic sequence of
+    ``period``; a periodic motion split at impacts gives open pieces instead, from the first
+    split around to it again (times past the period continue by ``period``).
     """
 
     times: np.ndarray
@@ -295,7 +284,7 @@ class _Model:
         local = nt[0] + np.mod(t - nt[0], ctx.period) if closed else t
         self.idx = np.clip(np.searchsorted(nt, local, side="right") - 1, 0, len(nt) - 2)
         self.s = np.clip((local - nt[self.idx]) / (nt[self.idx + 1] - nt[self.idx]), 0, 1)
-        self.colour, self.owner = self._colouring(subdivide, len(nt), len(t))
+        self.colour, self.owner = self._colouring(subdivide, len(t))
 
     def _diffs(self, C):
         G = self.ctx.G
@@ -304,7 +293,7 @@ class _Model:
             rel = np.concatenate((rel, G.compose(G.inverse(C[:, -1:]), C[:, :1])), axis=1)
         return G.log_near(rel, np.broadcast_to(self.Vref, rel.shape[:2] + (6,)))
 
-    def _colouring(self, subdivide, n_refined, n_dense):
+    def _colouring(self, subdivide, n_dense):
         """Colours of the free controls (no two of a colour influence one dense frame) and
         ``owner (colours, n_dense)``: the free control of each colour behind each frame."""
         ctx, m, free = self.ctx, self.m, self.free
@@ -406,9 +395,8 @@ def _normal_equations(dR, owner, r, nf):
     g = np.bincount(cols.ravel(), np.matmul(Jl, r[:, :, None])[:, :, 0].ravel(),
                     minlength=P + 1)[:P]
     A = np.zeros((P + 1, P + 1))
-    chunks = max(1, min(n, nf // max(1, nc)))
-    for a, b in zip(*(lambda e: (e[:-1], e[1:]))(np.linspace(0, n, chunks + 1).astype(int)),
-                    strict=True):
+    edges = np.linspace(0, n, max(1, min(n, nf // max(1, nc))) + 1).astype(int)
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
         idx, pos = np.unique(cols[a:b], return_inverse=True)
         Jd = np.zeros((b - a, len(idx), 6))
         Jd[np.arange(b - a)[:, None], pos.reshape(b - a, -1)] = Jl[a:b]
@@ -589,6 +577,11 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         per frame); default principal logarithms.
     impacts, impact_threshold
         Split at velocity jumps (:func:`find_impacts`); ``impacts=False`` never splits.
+    spacing : {"uniform", "adaptive"}
+        Control times of an open piece searched for a tolerance: uniform, or halving the
+        control intervals that hold frames out of tolerance.
+    max_iterations : int
+        Levenberg-Marquardt steps per control count tried.
     """
     G = get_group(group)
     if G.name not in ("SE3", "SO3xR3"):

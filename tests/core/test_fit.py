@@ -138,6 +138,18 @@ def test_tolerance_holds_on_every_dense_frame(scheme, group, tol):
     np.testing.assert_array_equal(r.poses[-1], D[-1])
 
 
+def test_adaptive_spacing_meets_the_tolerance_with_uneven_times():
+    t, D = camera(240)
+    tol = (5e-3, np.radians(0.5))
+    r = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", tolerance=tol, spacing="adaptive")
+    gaps = np.diff(r.times)
+    assert r.met and gaps.max() > 1.5 * gaps.min()
+    out = refine_keys(r.times, r.poses, np.ones((r.count, 3)), "cubic_bspline", 3, "SO3xR3",
+                      differences=r.differences, placement="frames")
+    dt, da = pose_errors(out.poses, D)
+    assert dt.max() <= tol[0] * (1 + 1e-9) and da.max() <= tol[1] * (1 + 1e-9)
+
+
 def test_tighter_tolerance_needs_more_controls():
     t, D = camera(240)
     loose = fit_controls(t, D, "cubic_bspline", 3, tolerance=(2e-2, np.radians(1.0)))
@@ -306,6 +318,8 @@ def test_bad_input():
         fit_controls(t, D, differences=np.zeros((30, 6)))
     with pytest.raises(ValueError, match="period"):
         fit_controls(t, D, closed=True, period=10.0)
+    with pytest.raises(ValueError, match="spacing"):
+        fit_controls(t, D, spacing="chebyshev")
     with pytest.raises(ValueError, match="rigid"):
         skew = D.copy()
         skew[3, :3, :3] *= 2.0
