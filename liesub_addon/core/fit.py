@@ -301,9 +301,7 @@ class _Model:
         mask = np.abs(basis) > 1e-14
         if ctx.closed:
             mask = np.concatenate((mask, mask[:1]))
-        dep = mask | np.roll(mask, 1, axis=1) | np.roll(mask, -1, axis=1)
-        if not ctx.closed:  # no wrap-around for open curves
-            dep[:, 0], dep[:, -1] = mask[:, 0] | mask[:, 1], mask[:, -1] | mask[:, -2]
+        dep = mask  # the log-exp rule has the linear rule's dependencies (tested)
         S = (dep[self.idx] | dep[self.idx + 1])[:, free].T.astype(np.float64)  # (f, n_dense)
         overlap = (S @ S.T) > 0
         f = len(free)

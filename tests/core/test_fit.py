@@ -177,8 +177,9 @@ def test_closed_spinning_prop_within_tolerance():
 # --------------------------------------------------------------------------- the Jacobian
 
 
-@pytest.mark.parametrize("scheme,closed", [("cubic_bspline", False), ("six_point", True),
-                                           ("chaikin", False), ("four_point", True)])
+@pytest.mark.parametrize("closed", [False, True])
+@pytest.mark.parametrize("scheme", ["cubic_bspline", "chaikin", "four_point", "six_point",
+                                    "dfh"])
 def test_shared_perturbations_never_meet_on_a_frame(rng, scheme, closed):
     """Controls perturbed in one batched evaluation influence disjoint dense frames, and
     each frame's change is credited to the control that caused it."""
