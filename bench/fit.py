@@ -6,7 +6,8 @@ arcs between contacts, then at rest; generated here, not by Blender's rigid-body
 frames. The tolerance is 1 mm (the motions are in metres) and 0.5 degrees.
 
 - LieSub: ``fit_controls`` with the cubic B-spline and the four-point scheme, 3 rounds, in
-  SE(3) and SO(3) x R^3: the number of control poses (one pose = all channels), the worst
+  SE(3) and SO(3) x R^3, uniform control times (and the cubic B-spline with
+  ``spacing="adaptive"``): the number of control poses (one pose = all channels), the worst
   translation and rotation errors over every frame, the fit time.
 - Baseline: per-channel decimation, as a curve editor does it: each of the 7 channels
   (location x, y, z and the sign-continuous quaternion w, x, y, z) alone keeps the fewest
@@ -145,10 +146,12 @@ def run(results=None):
     rows, data = [], {}
     for name, (t, D) in (("(a) die", die()), ("(b) camera", camera()), ("(c) prop", prop())):
         alts = {"decimate": lambda t=t, D=D: decimate(t, D)}
-        for scheme in ("cubic_bspline", "four_point"):
+        for scheme, spacing in (("cubic_bspline", "uniform"), ("four_point", "uniform"),
+                                ("cubic_bspline", "adaptive")):
             for group in ("SE3", "SO3xR3"):
-                alts[f"{scheme} {group}"] = (lambda t=t, D=D, s=scheme, g=group:
-                                             fit_controls(t, D, s, 3, g, tolerance=TOL))
+                alts[f"{scheme} {group} {spacing}"] = (
+                    lambda t=t, D=D, s=scheme, g=group, sp=spacing:
+                    fit_controls(t, D, s, 3, g, tolerance=TOL, spacing=sp))
         keep = {}
         secs = interleaved(alts, REPEATS, keep=keep)
         kept, Pd = keep["decimate"]

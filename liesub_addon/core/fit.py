@@ -544,8 +544,11 @@ def _fit_adaptive(ctx, piece):
 
 
 def _spin_minimum(ctx, piece):
-    """The fewest uniform controls whose intervals each turn by less than 0.9 pi on the path
-    (fewer cannot follow a spin in SE3, whose screws degenerate at whole turns)."""
+    """SE3: the fewest uniform controls whose intervals each turn by less than 0.9 pi on the
+    path (a screw with sideways travel degenerates at whole turns). SO3xR3 follows any
+    turn, the rotation apart."""
+    if ctx.G.name != "SE3":
+        return 0
     angle = np.linalg.norm(piece["V"][:, :3], axis=1)
     total = float(angle.sum())
     return int(math.ceil(total / (0.9 * math.pi))) + (0 if ctx.closed else 1)
