@@ -537,10 +537,23 @@ def _fit_adaptive(ctx, piece):
             break
         gaps = np.unique(np.clip(np.searchsorted(T, t[bad], side="right") - 1, 0, len(T) - 2))
         new = 0.5 * (T[gaps] + T[gaps + 1])
-        T = np.union1d(T, new[: len(t) - len(T)])
+        T = _graded(np.union1d(T, new[: len(t) - len(T)]), len(t))
     V = model._diffs(C[None])[0]
     return FitPiece(int(piece["first"]), int(piece["last"]), T.copy(), C, V, iterations,
                     not bad.any()), R, et, er
+
+
+def _graded(T, most):
+    """Halve every interval more than twice as long as a neighbour, until none is."""
+    while len(T) < most:
+        h = np.diff(T)
+        long = np.zeros(len(h), dtype=bool)
+        long[1:] |= h[1:] > 2.0 * h[:-1] * (1 + 1e-9)
+        long[:-1] |= h[:-1] > 2.0 * h[1:] * (1 + 1e-9)
+        if not long.any():
+            break
+        T = np.union1d(T, (0.5 * (T[:-1] + T[1:]))[long][: most - len(T)])
+    return T
 
 
 def _spin_minimum(ctx, piece):
