@@ -55,11 +55,8 @@ def _api():
 
 
 def _engine():
-    """The batched rounds of the subdivision engine, or None (then ``refine_many`` serves).
-
-    ``refine_many`` validates every sequence of a batch one by one, which costs as much as
-    the rounds themselves on the Jacobian's batches of already valid controls.
-    """
+    """The engine's batched rounds, or None (then ``refine_many`` serves, which validates
+    every sequence one by one: as costly as the rounds on the Jacobian's valid batches)."""
     try:
         from .subdivide import _plan, _run
     except ImportError:
@@ -124,9 +121,9 @@ class FitResult:
 
 # ----------------------------------------------------------------------------- input
 def _check_input(times, poses, G, closed, period, differences):
+    """Validated ``t, P, V`` (dense step differences) and ``period``; ValueError otherwise."""
     try:
-        t = np.asarray(times, dtype=np.float64)
-        P = np.asarray(poses, dtype=np.float64)
+        t, P = np.asarray(times, dtype=np.float64), np.asarray(poses, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise ValueError("times and poses must be arrays of numbers") from exc
     if t.ndim != 1:
@@ -134,12 +131,11 @@ def _check_input(times, poses, G, closed, period, differences):
     if P.shape != (len(t), 4, 4):
         raise ValueError(f"dense poses must have shape {(len(t), 4, 4)} for {len(t)} dense "
                          f"times, got {P.shape}")
-    if not np.all(np.isfinite(t)):
-        raise ValueError(f"dense times contain NaN or infinite values (first at frame "
-                         f"{int(np.argmin(np.isfinite(t)))})")
-    if not np.all(np.isfinite(P)):
-        bad = int(np.argmin(np.isfinite(P).reshape(len(P), -1).all(axis=1)))
-        raise ValueError(f"dense poses contain NaN or infinite values (first at frame {bad})")
+    for arr, what in ((t, "times"), (P.reshape(len(P), -1), "poses")):
+        ok = np.isfinite(arr).reshape(len(arr), -1).all(axis=1)
+        if not ok.all():
+            raise ValueError(f"dense {what} contain NaN or infinite values (first at frame "
+                             f"{int(np.argmin(ok))})")
     need = 3 if closed else 2
     if len(t) < need:
         raise ValueError(f"fitting {'closed' if closed else 'open'} motion needs at least "
@@ -149,25 +145,21 @@ def _check_input(times, poses, G, closed, period, differences):
         raise ValueError(f"dense times must increase: times[{i + 1}] = {t[i + 1]} <= {t[i]}")
     G.validate(P, "dense poses")
     if closed:
-        if period is None:
-            period = t[-1] - t[0] + float(np.median(np.diff(t)))
+        period = t[-1] - t[0] + float(np.median(np.diff(t))) if period is None else period
         period = float(period)
         if not math.isfinite(period) or period <= t[-1] - t[0]:
             raise ValueError(f"period must be longer than the dense times' span "
                              f"({t[-1] - t[0]}), got {period}")
     else:
         period = None
-    rel = G.compose(G.inverse(P[:-1]), P[1:])
-    if closed:
-        rel = np.concatenate((rel, G.compose(G.inverse(P[-1:]), P[:1])))
+    rel = G.compose(G.inverse(P), np.roll(P, -1, axis=0))[: None if closed else -1]
     if differences is None:
         return t, P, G.log(rel), period
     V = np.asarray(differences, dtype=np.float64)
-    if V.shape != (len(rel), 6):
+    if V.shape != (len(rel), 6) or not np.all(np.isfinite(V)):
         raise ValueError(f"differences must have shape {(len(rel), 6)} for {len(t)} "
-                         f"{'closed' if closed else 'open'} dense frames, got {V.shape}")
-    if not np.all(np.isfinite(V)):
-        raise ValueError("differences contain NaN or infinite values")
+                         f"{'closed' if closed else 'open'} dense frames and be finite, got "
+                         f"{V.shape}")
     err = np.abs(G.exp(V) - rel).reshape(len(V), -1).max(axis=1)
     if np.any(err > 1e-6 * (1.0 + np.abs(rel).reshape(len(V), -1).max(axis=1))):
         i = int(np.argmax(err))
@@ -188,14 +180,6 @@ def _check_tolerance(tolerance):
 
 
 # ----------------------------------------------------------------------------- impacts
-def _velocities(t, P, V):
-    """Per-step world linear and angular velocities (k, 3) each, spin-aware via ``V``."""
-    dt = np.diff(t)[:, None]
-    lin = (P[1:, :3, 3] - P[:-1, :3, 3]) / dt
-    ang = np.einsum("kij,kj->ki", P[:-1, :3, :3], V[: len(P) - 1, :3]) / dt
-    return lin, ang
-
-
 def _excess(dv):
     """|dv_j - running median of dv over 5 changes| (the jump beyond the local trend)."""
     pad = np.pad(dv, ((2, 2), (0, 0)), mode="edge")
@@ -207,7 +191,9 @@ def _impacts(t, P, V, threshold, min_frames):
     n = len(t)
     if n < 4:
         return np.zeros(0, dtype=np.intp)
-    lin, ang = _velocities(t, P, V)
+    dt = np.diff(t)[:, None]  # world linear and angular velocities per step (spin-aware)
+    lin = (P[1:, :3, 3] - P[:-1, :3, 3]) / dt
+    ang = np.einsum("kij,kj->ki", P[:-1, :3, :3], V[: n - 1, :3]) / dt
     score = np.zeros(n)
     extent = float(np.ptp(P[:, :3, 3], axis=0).max())
     for vel, floor in ((lin, 1e-9 * max(extent, 1e-12)), (ang, 1e-9)):
@@ -627,9 +613,12 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         pieces = [dict(t=t, D=P, V=V, first=0, last=n - 1)]
         counts = [count]
     else:
-        t, P, V, order = _unroll(t, P, V, closed, period, splits)
         if closed:  # one open motion from the first split around to it again
-            bounds = np.append(np.sort((splits - splits[0]) % n), n)
+            s0 = int(splits[0])
+            order = np.concatenate((np.arange(s0, n), np.arange(0, s0 + 1)))
+            t = np.concatenate((t[s0:], t[: s0 + 1] + period))
+            P, V = P[order], np.concatenate((V[s0:], V[:s0]))
+            bounds = np.append(np.sort((splits - s0) % n), n)
         else:
             bounds = np.concatenate(([0], splits, [n - 1]))
         ctx.closed = False
@@ -658,23 +647,20 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
 
 
 def _share(count, sizes):
-    """Split ``count`` controls (shared ends counted once) over pieces of ``sizes`` frames."""
+    """Split ``count`` controls (shared ends counted once) over pieces of ``sizes`` frames,
+    in proportion to their frames, at least 2 and at most ``sizes`` each."""
     if count is None:
         return [None] * len(sizes)
-    k = len(sizes)
-    total = count + k - 1  # with the shared ends counted in both pieces
+    k, sizes = len(sizes), np.asarray(sizes)
+    total = count + k - 1  # the shared ends counted in both pieces
     if total < 2 * k:
         raise ValueError(f"count {count} is too small for {k} pieces (at least {k + 1})")
-    sizes = np.asarray(sizes)
-    share = np.maximum(2, np.floor(total * sizes / sizes.sum()).astype(int))
-    share = np.minimum(share, sizes)
-    while share.sum() < total:  # hand out the rest to the largest pieces per control
-        room = np.where(share < sizes, sizes / share, -1.0)
-        share[int(np.argmax(room))] += 1
-    while share.sum() > total:
-        room = np.where(share > 2, sizes / share, np.inf)
-        share[int(np.argmin(room))] -= 1
-    return [int(s) for s in share]
+    share = np.minimum(np.maximum(2, (total * sizes) // sizes.sum()), sizes)
+    while share.sum() != total:  # one control at a time to or from the best-suited piece
+        up = share.sum() < total
+        room = np.where(share < sizes if up else share > 2, sizes / share, np.nan)
+        share[int(np.nanargmax(room) if up else np.nanargmin(room))] += 1 if up else -1
+    return share.tolist()
 
 
 def _closed_impacts(t, P, V, period, threshold):
@@ -685,14 +671,3 @@ def _closed_impacts(t, P, V, period, threshold):
     PP, VV = P[ext], np.concatenate((V, V, V))[: 3 * n - 1]
     found = _impacts(tt, PP, VV, threshold, 4)
     return np.unique(ext[found[(found >= n) & (found < 2 * n)]])
-
-
-def _unroll(t, P, V, closed, period, splits):
-    """Open motion from the first split around to it again (closed), or as it is (open)."""
-    if not closed:
-        return t, P, V, np.arange(len(t))
-    n, s = len(t), int(splits[0])
-    order = np.concatenate((np.arange(s, n), np.arange(0, s + 1)))
-    tt = np.concatenate((t[s:], t[: s + 1] + period))
-    VV = np.concatenate((V[s:], V[:s]))
-    return tt, P[order], VV, order
