@@ -448,7 +448,7 @@ def _fit_piece(ctx, piece, count):
     The search predicts the count from the worst error with a power law in the number of
     intervals (``error ~ intervals^-p``, ``p`` from the last two failures, 4 at first), grows
     until the tolerance holds, then closes the bracket between the largest failing and the
-    smallest passing count (the prediction and the midpoint in turn).
+    smallest passing count by the prediction (the midpoint when one end moved twice running).
     """
     t, D = piece["t"], piece["D"]
     n = len(t)
@@ -488,14 +488,14 @@ def _fit_piece(ctx, piece, count):
             prev, m = m, min(n, max(m + 1, min(4 * m, math.ceil(1.1 * k + gap))))
         fails = [k for k, v in tried.items() if not v[6]]
         fail, ok = max(fails, default=lo - 1), m
-        turn = 0
+        sides = []  # which end of the bracket moved: twice the same end, bisect
         while tried[ok][6] and ok - fail > 1:
-            if turn % 2 == 0 and fail >= lo:
+            if fail >= lo and sides[-2:] not in ([True, True], [False, False]):
                 mid = min(max(math.ceil(predict(fail, ok)), fail + 1), ok - 1)
             else:
                 mid = (ok + fail) // 2
-            turn += 1
-            if attempt(mid)[6]:
+            sides.append(attempt(mid)[6])
+            if sides[-1]:
                 ok = mid
             else:
                 fail = mid
