@@ -5,15 +5,21 @@ Nothing here imports Blender. Public names::
     from liesub_addon.core import subdivide, subdivide_params, get_scheme, Scheme
     from liesub_addon.core import analysis
     from liesub_addon.core import refine_keys, refine_many, resample, path_differences
+    from liesub_addon.core import fit_controls, find_impacts, FitResult, FitPiece
 """
 
 from . import groups
+from .fit import FitPiece, FitResult, find_impacts, fit_controls
 from .keys import KeysError, RefinedKeys, refine_keys, refine_many
 from .paths import path_differences, resample
 from .schemes import Scheme, get_scheme, scheme_names
 from .subdivide import subdivide, subdivide_params
 
 __all__ = [
+    "FitPiece",
+    "FitResult",
+    "find_impacts",
+    "fit_controls",
     "KeysError",
     "RefinedKeys",
     "Scheme",

@@ -1,0 +1,614 @@
+"""Fitting control poses to dense motion: the inverse of refinement.
+
+:func:`fit_controls` finds control poses ``C`` at control times ``T`` whose refinement (the
+scheme, rounds and group of ``refine_many``, followed along the geodesics between refined
+poses as ``placement="frames"`` does) passes within a tolerance of every dense pose ``D_j``.
+
+- Residuals: ``r_j = log(D_j^-1 R_j(C))`` in SO(3) x R^3 (the rotation vector of
+  ``R_Dj^T R_Rj`` and ``t_Rj - t_Dj``), each part divided by its tolerance, whatever group
+  refines. Levenberg-Marquardt over right perturbations ``C_i exp(delta_i)``.
+- Jacobian: forward differences in one batched refinement. A control moves only the frames
+  under its basis function (the linear rule on unit impulses, widened by one control on each
+  side because ``v_i`` involves ``C_i`` and ``C_{i+1}``); controls whose frames do not
+  overlap share one sequence of the batch ("colours"): ``6 * colours`` evaluations.
+- Initial guess: the dense motion at the control times. Interpolatory schemes start (nearly)
+  at the answer; B-spline controls lie off the motion and the solver moves them there.
+- Control times: uniform over each piece (open) or one period (closed, phased so that the
+  first refined pose falls on the first dense frame). Open pieces keep the first and last
+  dense poses as fixed end controls, so pieces share their end poses. ``spacing="adaptive"``
+  (open pieces): start uniform and halve every control interval holding a frame out of
+  tolerance; this helps B-splines near the ends, while interpolatory schemes on uneven times
+  wiggle and need more controls.
+- Control count: ``count=N`` exactly; otherwise the fewest uniform controls meeting the
+  tolerance on every frame, by a power-law prediction from the worst errors, then a bracket.
+- Spins: the dense motion's difference vectors (principal logs of consecutive dense steps, or
+  ``differences``) are followed: ``path_differences`` of the dense motion over each control
+  interval fixes that control difference's branch, and every iterate takes the branch nearest
+  it (``log_near``), never the principal logarithm across a half turn.
+- Impacts (:func:`find_impacts`): frames where the finite-difference linear or angular
+  velocity jumps beyond its local trend (a running median of the changes, which removes
+  gravity) by more than ``impact_threshold`` times the RMS speed. Each piece between impacts
+  is fitted on its own, the split pose ending one piece and starting the next.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .groups import SO3, get_group
+from .impacts import closed_velocity_jumps, velocity_jumps
+from .keys import refine_many
+from .paths import path_differences, resample
+from .schemes import get_scheme
+from .subdivide import _rules, _run, subdivide, subdivide_params
+
+__all__ = ["FitPiece", "FitResult", "fit_controls", "find_impacts"]
+
+_DEFAULT_TOLERANCE = (1e-3, math.radians(0.5))
+
+
+@dataclass(slots=True)
+class FitPiece:
+    """The controls of one piece between splits (dense frames ``first .. last``, inclusive)."""
+
+    first: int
+    last: int
+    times: np.ndarray
+    poses: np.ndarray
+    differences: np.ndarray
+    iterations: int
+    met: bool
+
+
+@dataclass(slots=True)
+class FitResult:
+    """What :func:`fit_controls` found.
+
+    ``times (m,)``, ``poses (m, 4, 4)`` and ``differences`` (spin-aware, ``p_{i+1} = p_i
+    exp(v_i)``; ``(m-1, 6)`` open, ``(m, 6)`` closed) are the control poses of all pieces in
+    order, each split pose once. Refine each piece of ``pieces`` on its own (open) to get
+    ``refined``, the refined motion at the dense frames. ``error_translation`` /
+    ``error_rotation`` (radians) are the worst errors, at dense frame index
+    ``frame_translation`` / ``frame_rotation`` (times ``time_translation`` /
+    ``time_rotation``); ``errors_translation`` / ``errors_rotation`` hold every frame's.
+    ``splits`` are the dense frame indices where the motion was split at impacts. ``met``:
+    the tolerance holds on every dense frame. ``iterations``: Levenberg-Marquardt steps taken,
+    over every control count tried. ``closed``: the controls form one periodic sequence of
+    ``period``; a periodic motion split at impacts gives open pieces instead, from the first
+    split around to it again (times past the period continue by ``period``).
+    """
+
+    times: np.ndarray
+    poses: np.ndarray
+    differences: np.ndarray
+    refined: np.ndarray
+    error_translation: float
+    error_rotation: float
+    frame_translation: int
+    frame_rotation: int
+    time_translation: float
+    time_rotation: float
+    errors_translation: np.ndarray
+    errors_rotation: np.ndarray
+    iterations: int
+    splits: np.ndarray
+    pieces: tuple
+    met: bool
+    closed: bool
+    period: float | None
+
+    @property
+    def count(self) -> int:
+        return len(self.times)
+
+
+# ----------------------------------------------------------------------------- input
+def _check_input(times, poses, G, closed, period, differences):
+    """Validated ``t, P, V`` (dense step differences) and ``period``; ValueError otherwise."""
+    try:
+        t, P = np.asarray(times, dtype=np.float64), np.asarray(poses, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError("times and poses must be arrays of numbers") from exc
+    if t.ndim != 1:
+        raise ValueError(f"dense times must have shape (n,), got {t.shape}")
+    if P.shape != (len(t), 4, 4):
+        raise ValueError(f"dense poses must have shape {(len(t), 4, 4)} for {len(t)} dense "
+                         f"times, got {P.shape}")
+    for arr, what in ((t, "times"), (P.reshape(len(P), -1), "poses")):
+        ok = np.isfinite(arr).reshape(len(arr), -1).all(axis=1)
+        if not ok.all():
+            raise ValueError(f"dense {what} contain NaN or infinite values (first at frame "
+                             f"{int(np.argmin(ok))})")
+    need = 3 if closed else 2
+    if len(t) < need:
+        raise ValueError(f"fitting {'closed' if closed else 'open'} motion needs at least "
+                         f"{need} dense frames, got {len(t)}")
+    if np.any(np.diff(t) <= 0):
+        i = int(np.argmax(np.diff(t) <= 0))
+        raise ValueError(f"dense times must increase: times[{i + 1}] = {t[i + 1]} <= {t[i]}")
+    G.validate(P, "dense poses")
+    if closed:
+        period = t[-1] - t[0] + float(np.median(np.diff(t))) if period is None else period
+        period = float(period)
+        if not math.isfinite(period) or period <= t[-1] - t[0]:
+            raise ValueError(f"period must be longer than the dense times' span "
+                             f"({t[-1] - t[0]}), got {period}")
+    else:
+        period = None
+    rel = G.compose(G.inverse(P), np.roll(P, -1, axis=0))[: None if closed else -1]
+    if differences is None:
+        return t, P, G.log(rel), period
+    V = np.asarray(differences, dtype=np.float64)
+    if V.shape != (len(rel), 6) or not np.all(np.isfinite(V)):
+        raise ValueError(f"differences must have shape {(len(rel), 6)} for {len(t)} "
+                         f"{'closed' if closed else 'open'} dense frames and be finite, got "
+                         f"{V.shape}")
+    err = np.abs(G.exp(V) - rel).reshape(len(V), -1).max(axis=1)
+    if np.any(err > 1e-6 * (1.0 + np.abs(rel).reshape(len(V), -1).max(axis=1))):
+        i = int(np.argmax(err))
+        raise ValueError(f"differences[{i}] does not carry dense pose {i} to the next one")
+    return t, P, V, period
+
+
+def _check_tolerance(tolerance):
+    try:
+        tol_t, tol_r = (float(x) for x in tolerance)
+    except (TypeError, ValueError) as exc:
+        raise ValueError("tolerance must be a pair (translation, rotation in radians), got "
+                         f"{tolerance!r}") from exc
+    if not (math.isfinite(tol_t) and math.isfinite(tol_r)) or tol_t <= 0 or tol_r <= 0:
+        raise ValueError(f"tolerance must be positive and finite, got translation {tol_t} "
+                         f"and rotation {tol_r}")
+    return tol_t, tol_r
+
+
+# ----------------------------------------------------------------------------- impacts
+def find_impacts(times, poses, threshold=0.5, group="SE3", differences=None, min_frames=4):
+    """Dense frame indices where the motion's velocity jumps (impacts, contacts).
+
+    At frame ``j`` the velocity changes by ``dv_j = v_j - v_{j-1}`` (finite differences of the
+    world linear and angular velocity over each step). The jump is the part of ``dv_j``
+    beyond the running median of ``dv`` over five frames, relative to the motion's RMS speed
+    (linear and angular each on their own); frames where it exceeds ``threshold`` and is a
+    local maximum are impacts. Impacts closer than ``min_frames - 1`` frames to each other or
+    to the ends are dropped (the weaker first).
+    """
+    G = get_group(group)
+    t, P, V, _ = _check_input(times, poses, G, False, None, differences)
+    return velocity_jumps(t, P, V, float(threshold), int(min_frames))
+
+
+# ----------------------------------------------------------------------------- model
+class _Model:
+    """Control times, reference differences, refined-time sampling and the Jacobian's
+    colouring for one piece and one control count."""
+
+    def __init__(self, ctx, piece, m, T=None):
+        refine_many, resample, path_differences, subdivide, _ = ctx.api
+        m = m if T is None else len(T)
+        self.ctx, self.m = ctx, m
+        t, D, Vd, closed = piece["t"], piece["D"], piece["V"], ctx.closed
+        G = ctx.G
+        if closed:  # phased so that the first refined pose falls on the first dense frame
+            lead = ctx.api[4](m, ctx.scheme, ctx.rounds, closed=True)[0]
+            T = t[0] + ctx.period * (np.arange(m) - lead) / m
+            tt = np.append(t, t[0] + ctx.period)
+            DD = np.concatenate((D, D[:1]))
+        else:
+            T = np.linspace(t[0], t[-1], m) if T is None else T
+            tt, DD = t, D
+        self.T = T
+        ends = np.append(T, T[0] + ctx.period) if closed else T
+        # the dense path sampled finely over every control interval: its differences
+        per = np.searchsorted(tt, ends[1:]) - np.searchsorted(tt, ends[:-1])
+        k = 2 * int(per.max()) + 3
+        u = np.linspace(0.0, 1.0, k)
+        st = ends[:-1, None] + (ends[1:] - ends[:-1])[:, None] * u
+        st[:, -1] = ends[1:]
+        st = t[0] + np.mod(st - t[0], ctx.period) if closed else np.clip(st, t[0], t[-1])
+        samples = resample(tt, DD, st.ravel(), G.name, differences=Vd)
+        samples = samples.reshape(len(st), k, 4, 4)
+        self.Vref = path_differences(samples, G.name)
+        self.C0 = np.concatenate((samples[:, 0], samples[-1:, -1])) if not closed \
+            else samples[:, 0]
+        if not closed:
+            self.C0[0], self.C0[-1] = D[0], D[-1]
+        self.free = np.arange(m) if closed else np.arange(1, m - 1)
+        # refined times (shared by every batch member) and where each dense frame falls
+        out = refine_many(T[None], self.C0[None], np.ones((1, m, 3)), ctx.scheme, ctx.rounds,
+                          G.name, closed, None if not closed else [ctx.period],
+                          None, "subdivision")[0]  # the times only
+        nt = out.times
+        local = nt[0] + np.mod(t - nt[0], ctx.period) if closed else t
+        self.idx = np.clip(np.searchsorted(nt, local, side="right") - 1, 0, len(nt) - 2)
+        self.s = np.clip((local - nt[self.idx]) / (nt[self.idx + 1] - nt[self.idx]), 0, 1)
+        self.colour, self.owner = self._colouring(subdivide, len(t))
+
+    def _diffs(self, C):
+        G = self.ctx.G
+        rel = G.compose(G.inverse(C[:, :-1]), C[:, 1:])
+        if self.ctx.closed:
+            rel = np.concatenate((rel, G.compose(G.inverse(C[:, -1:]), C[:, :1])), axis=1)
+        return G.log_near(rel, np.broadcast_to(self.Vref, rel.shape[:2] + (6,)))
+
+    def _colouring(self, subdivide, n_dense):
+        """Colours of the free controls (no two of a colour influence one dense frame) and
+        ``owner (colours, n_dense)``: the free control of each colour behind each frame."""
+        ctx, m, free = self.ctx, self.m, self.free
+        basis = subdivide(np.eye(m), ctx.scheme, ctx.rounds, "Rn", ctx.closed)
+        mask = np.abs(basis) > 1e-14
+        if ctx.closed:
+            mask = np.concatenate((mask, mask[:1]))
+        dep = mask  # the log-exp rule has the linear rule's dependencies (tested)
+        S = (dep[self.idx] | dep[self.idx + 1])[:, free].T.astype(np.float64)  # (f, n_dense)
+        overlap = (S @ S.T) > 0
+        f = len(free)
+        if f == 0:
+            return np.zeros(0, np.intp), np.zeros((0, n_dense), np.intp)
+        a, b = np.nonzero(overlap)
+        d = np.abs(a - b)
+        if ctx.closed:
+            d = np.minimum(d, f - d)
+        s = int(d.max()) + 1
+        blocks = f // s
+        if blocks < 2:
+            colour = np.arange(f)
+        else:
+            starts = (np.arange(blocks) * f) // blocks
+            colour = np.arange(f) - starts[np.searchsorted(starts, np.arange(f), "right") - 1]
+        same = (colour[:, None] == colour[None, :]) & ~np.eye(f, dtype=bool)
+        if np.any(same & overlap):  # cannot happen with the block colouring; stay exact
+            colour = np.arange(f)
+        nc = int(colour.max()) + 1
+        owner = np.full((nc, n_dense), -1, dtype=np.intp)
+        ci, jj = np.nonzero(S > 0)
+        owner[colour[ci], jj] = ci
+        return colour, owner
+
+    def refine(self, C):
+        """Refined poses ``(B, M, 4, 4)`` and their differences for controls ``C``."""
+        ctx = self.ctx
+        # The engine's batched rounds: the controls of a Jacobian's batch are valid by
+        # construction, so refine_many's per-sequence checks are not repeated here.
+        Q, W = _run(ctx.G, _rules(ctx.scheme), C, self._diffs(C), ctx.rounds, ctx.closed,
+                    "difference")
+        if ctx.closed:
+            Q = np.concatenate((Q, Q[:, :1]), axis=1)
+        return Q, W
+
+    def evaluate(self, C):
+        """Refined motion at the dense frames for controls ``C (B, m, 4, 4)``."""
+        G = self.ctx.G
+        Q, W = self.refine(C)
+        R = G.compose(Q[:, self.idx], G.exp(W[:, self.idx] * self.s[None, :, None]))
+        exact = self.s == 0
+        R[:, exact] = Q[:, self.idx[exact]]
+        return R
+
+
+class _Ctx:
+    """The settings of one fit."""
+
+    __slots__ = ("G", "scheme", "rounds", "closed", "period", "tol", "api",
+                 "max_iterations", "converge", "spacing")
+
+    def __init__(self, G, scheme, rounds, closed, period, tol, exact_count, max_iterations):
+        self.G, self.scheme, self.rounds, self.closed = G, scheme, rounds, closed
+        self.period, self.tol = period, tol
+        self.api = (refine_many, resample, path_differences, subdivide, subdivide_params)
+        self.max_iterations = int(max_iterations)
+        # a given count converges fully; a count search stops once a count is judged
+        self.converge = 1e-12 if exact_count else 1e-2
+        self.spacing = "uniform"
+
+
+def _residual(ctx, R, D):
+    """Weighted residuals (B, n, 6), translation errors (B, n), rotation errors (B, n)."""
+    rot = SO3.log(np.matmul(np.swapaxes(D[..., :3, :3], -1, -2), R[..., :3, :3]))
+    dtr = R[..., :3, 3] - D[..., :3, 3]
+    r = np.concatenate((rot / ctx.tol[1], dtr / ctx.tol[0]), axis=-1)
+    return r, np.linalg.norm(dtr, axis=-1), np.linalg.norm(rot, axis=-1)
+
+
+def _normal_equations(dR, owner, r, nf):
+    """``J^T J`` and ``J^T r`` from the colour-batched differences ``dR (nc, dof, n, 6)``.
+
+    Frame ``j`` sees, per colour, only the free control ``owner[c, j]`` (or none), so its
+    rows of ``J`` have ``nc * dof`` entries. ``J^T J`` is summed over chunks of consecutive
+    frames, each touching a few controls only (one small dense product per chunk), never
+    through the mostly zero ``(6n, dof * nf)`` matrix.
+    """
+    nc, dof, n, _ = dR.shape
+    P = nf * dof
+    Jl = np.transpose(dR, (2, 0, 1, 3)) * (owner.T >= 0)[:, :, None, None]  # (n, nc, dof, 6)
+    cols = np.where(owner.T[:, :, None] >= 0, owner.T[:, :, None] * dof + np.arange(dof), P)
+    Jl = Jl.reshape(n, nc * dof, 6)
+    cols = cols.reshape(n, nc * dof)
+    g = np.bincount(cols.ravel(), np.matmul(Jl, r[:, :, None])[:, :, 0].ravel(),
+                    minlength=P + 1)[:P]
+    A = np.zeros((P + 1, P + 1))
+    edges = np.linspace(0, n, max(1, min(n, nf // max(1, nc))) + 1).astype(int)
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        idx, pos = np.unique(cols[a:b], return_inverse=True)
+        Jd = np.zeros((b - a, len(idx), 6))
+        Jd[np.arange(b - a)[:, None], pos.reshape(b - a, -1)] = Jl[a:b]
+        Jd = Jd.transpose(0, 2, 1).reshape(-1, len(idx))
+        A[np.ix_(idx, idx)] += Jd.T @ Jd
+    return A[:P, :P], g
+
+
+def _solve(ctx, model, D, C, stop_when_met):
+    """Levenberg-Marquardt on the free controls; returns (C, R, e_t, e_r, iterations)."""
+    G, free, dof = ctx.G, model.free, 6
+    R = model.evaluate(C[None])
+    r, et, er = _residual(ctx, R, D)
+    r, et, er, R = r[0], et[0], er[0], R[0]
+    cost = float(np.sum(r * r))
+    lam, it = 1e-3, 0
+    ext = max(float(np.ptp(D[:, :3, 3], axis=0).max()), ctx.tol[0])
+    h = np.array([1e-6] * 3 + [1e-6 * ext] * 3)
+    nf, n = len(free), len(D)
+    while it < ctx.max_iterations and nf:
+        met = et.max() <= ctx.tol[0] and er.max() <= ctx.tol[1]
+        if met and stop_when_met:
+            break
+        # forward-difference Jacobian, one batch: colour c, axis d perturbs every free
+        # control of colour c along axis d
+        nc = model.owner.shape[0]
+        step = np.zeros((nc, dof, model.m, dof))
+        for d in range(dof):
+            step[model.colour, d, free, d] = h[d]
+        Cb = G.compose(C[None], G.exp(step.reshape(nc * dof, model.m, dof)))
+        dR = (_residual(ctx, model.evaluate(Cb), D)[0] - r).reshape(nc, dof, n, 6)
+        dR /= h[None, :, None, None]
+        A, g = _normal_equations(dR, model.owner, r, nf)
+        diag = np.diag(A).copy() + 1e-12 * (np.trace(A) / len(A) + 1e-300)
+        accepted = False
+        for _ in range(12):
+            try:
+                delta = -np.linalg.solve(A + lam * np.diag(diag), g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            Cn = C.copy()
+            Cn[free] = G.compose(C[free], G.exp(delta.reshape(nf, dof)))
+            Rn = model.evaluate(Cn[None])
+            rn, etn, ern = (x[0] for x in _residual(ctx, Rn, D))
+            cn = float(np.sum(rn * rn))
+            if cn < cost:
+                accepted = True
+                break
+            lam *= 4.0
+        it += 1
+        if not accepted:
+            break
+        gain, small = (cost - cn) / cost, cost - cn <= 1e-18 * n
+        C, R, r, et, er, cost = Cn, Rn[0], rn, etn, ern, cn
+        lam = max(lam / 3.0, 1e-12)
+        if gain < ctx.converge or small:
+            break
+    return C, R, et, er, it
+
+
+def _fit_piece(ctx, piece, count):
+    """Fit one piece; ``count`` None searches the fewest controls meeting the tolerance.
+
+    The search predicts the count from the worst error with a power law in the number of
+    intervals (``error ~ intervals^-p``, ``p`` from the last two failures, 4 at first), grows
+    until the tolerance holds, then closes the bracket between the largest failing and the
+    smallest passing count by the prediction (the midpoint when one end moved twice running).
+    """
+    t, D = piece["t"], piece["D"]
+    n = len(t)
+    lo = 3 if ctx.closed else 2
+    gap = 0 if ctx.closed else 1  # intervals = m - gap
+    tried = {}
+
+    def attempt(m):
+        if m not in tried:
+            model = _Model(ctx, piece, m)
+            C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), count is None)
+            worst = max(et.max() / ctx.tol[0], er.max() / ctx.tol[1])
+            tried[m] = (model, C, R, et, er, it, bool(worst <= 1.0), worst)
+        return tried[m]
+
+    def predict(a, b):
+        """The count where the power law through (a, e_a) and (b, e_b) reaches 1."""
+        ea, eb = tried[a][7], tried[b][7]
+        ka, kb = a - gap, b - gap
+        p = math.log(ea / eb) / math.log(kb / ka) if ea > 0 and eb > 0 and ea != eb else 4.0
+        p = min(max(p, 1.0), 8.0)
+        return gap + kb * max(eb, 1e-300) ** (1.0 / p)
+
+    if count is None and not ctx.closed and ctx.spacing == "adaptive":
+        return _fit_adaptive(ctx, piece)
+    if count is not None:
+        best = count
+        attempt(best)
+    else:
+        m = max(lo, _spin_minimum(ctx, piece))
+        prev = None
+        while not attempt(m)[6] and m < n:
+            if prev is None:
+                k = (m - gap) * tried[m][7] ** 0.25
+            else:
+                k = predict(prev, m) - gap
+            prev, m = m, min(n, max(m + 1, min(4 * m, math.ceil(1.1 * k + gap))))
+        fails = [k for k, v in tried.items() if not v[6]]
+        fail, ok = max(fails, default=lo - 1), m
+        sides = []  # which end of the bracket moved: twice the same end, bisect
+        while tried[ok][6] and ok - fail > 1:
+            if fail >= lo and sides[-2:] not in ([True, True], [False, False]):
+                mid = min(max(math.ceil(predict(fail, ok)), fail + 1), ok - 1)
+            else:
+                mid = (ok + fail) // 2
+            sides.append(attempt(mid)[6])
+            if sides[-1]:
+                ok = mid
+            else:
+                fail = mid
+        best = ok
+    model, C, R, et, er = tried[best][:5]
+    iterations = sum(v[5] for v in tried.values())
+    V = model._diffs(C[None])[0]
+    return FitPiece(int(piece["first"]), int(piece["last"]), model.T.copy(), C, V,
+                    iterations, tried[best][6]), R, et, er
+
+
+def _fit_adaptive(ctx, piece):
+    """Open piece, control times placed where needed: from uniform controls (the fewest that
+    follow a spin), every control interval holding a frame out of tolerance is halved
+    until every frame is within it (or every frame is a control)."""
+    t, D = piece["t"], piece["D"]
+    T = np.linspace(t[0], t[-1], max(2, _spin_minimum(ctx, piece)))
+    iterations = 0
+    while True:
+        model = _Model(ctx, piece, 0, T)
+        C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), True)
+        iterations += it
+        bad = (et > ctx.tol[0]) | (er > ctx.tol[1])
+        if not bad.any() or len(T) >= len(t):
+            break
+        gaps = np.unique(np.clip(np.searchsorted(T, t[bad], side="right") - 1, 0, len(T) - 2))
+        new = 0.5 * (T[gaps] + T[gaps + 1])
+        T = _graded(np.union1d(T, new[: len(t) - len(T)]), len(t))
+    V = model._diffs(C[None])[0]
+    return FitPiece(int(piece["first"]), int(piece["last"]), T.copy(), C, V, iterations,
+                    not bad.any()), R, et, er
+
+
+def _graded(T, most):
+    """Halve every interval more than twice as long as a neighbour, until none is."""
+    while len(T) < most:
+        h = np.diff(T)
+        long = np.zeros(len(h), dtype=bool)
+        long[1:] |= h[1:] > 2.0 * h[:-1] * (1 + 1e-9)
+        long[:-1] |= h[:-1] > 2.0 * h[1:] * (1 + 1e-9)
+        if not long.any():
+            break
+        T = np.union1d(T, (0.5 * (T[:-1] + T[1:]))[long][: most - len(T)])
+    return T
+
+
+def _spin_minimum(ctx, piece):
+    """SE3: the fewest uniform controls whose intervals each turn by less than 0.9 pi on the
+    path (a screw with sideways travel degenerates at whole turns). SO3xR3 follows any
+    turn, the rotation apart."""
+    if ctx.G.name != "SE3":
+        return 0
+    angle = np.linalg.norm(piece["V"][:, :3], axis=1)
+    total = float(angle.sum())
+    return int(math.ceil(total / (0.9 * math.pi))) + (0 if ctx.closed else 1)
+
+
+def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", closed=False,
+                 tolerance=None, count=None, period=None, differences=None, impacts=True,
+                 impact_threshold=0.5, spacing="uniform", max_iterations=30):
+    """Control poses whose refinement reproduces dense motion (see the module docstring).
+
+    Parameters
+    ----------
+    times, poses : arrays ``(n,)``, ``(n, 4, 4)``
+        The dense motion: increasing times (frames), rigid poses.
+    scheme, rounds, group
+        How the controls are refined (``group`` ``"SE3"`` or ``"SO3xR3"``).
+    closed, period
+        Periodic motion (``period`` defaults to the span plus the median frame step).
+    tolerance : (translation, rotation in radians)
+        Default 1e-3 (1 mm in metres) and 0.5 degrees. Without ``count`` the fewest uniform
+        controls that meet it on every dense frame are sought; with ``count`` it only weights
+        rotation against translation.
+    count : int, optional
+        Exactly this many controls in all (split poses counted once).
+    differences : ``(n-1, 6)`` open or ``(n, 6)`` closed, optional
+        Difference vectors between consecutive dense poses (spins faster than half a turn
+        per frame); default principal logarithms.
+    impacts, impact_threshold
+        Split at velocity jumps (:func:`find_impacts`); ``impacts=False`` never splits.
+    spacing : {"uniform", "adaptive"}
+        Control times of an open piece searched for a tolerance: uniform, or halving the
+        control intervals that hold frames out of tolerance.
+    max_iterations : int
+        Levenberg-Marquardt steps per control count tried.
+    """
+    G = get_group(group)
+    if G.name not in ("SE3", "SO3xR3"):
+        raise ValueError(f"fitting refines rigid poses in SE3 or SO3xR3, not {G.name}")
+    sch = get_scheme(scheme)
+    if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 0:
+        raise ValueError(f"rounds must be an int >= 0, got {rounds!r}")
+    closed = bool(closed)
+    t, P, V, period = _check_input(times, poses, G, closed, period, differences)
+    tol = _check_tolerance(_DEFAULT_TOLERANCE if tolerance is None else tolerance)
+    n = len(t)
+    lo = 3 if closed else 2
+    if count is not None:
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
+            raise ValueError(f"count must be an int, got {count!r}")
+        if not lo <= count <= n:
+            raise ValueError(f"count must lie between {lo} and the number of dense frames "
+                             f"({n}), got {count}")
+    if spacing not in ("adaptive", "uniform"):
+        raise ValueError(f"spacing must be 'adaptive' or 'uniform', got {spacing!r}")
+    ctx = _Ctx(G, sch, int(rounds), closed, period, tol, count is not None, max_iterations)
+    ctx.spacing = spacing
+    splits = np.zeros(0, dtype=np.intp)
+    if impacts:
+        splits = (closed_velocity_jumps(t, P, V, period, float(impact_threshold)) if closed
+                  else velocity_jumps(t, P, V, float(impact_threshold), 4))
+    t0 = t
+    if len(splits) == 0:
+        pieces = [dict(t=t, D=P, V=V, first=0, last=n - 1)]
+        counts = [count]
+    else:
+        if closed:  # one open motion from the first split around to it again
+            s0 = int(splits[0])
+            order = np.concatenate((np.arange(s0, n), np.arange(0, s0 + 1)))
+            t = np.concatenate((t[s0:], t[: s0 + 1] + period))
+            P, V = P[order], np.concatenate((V[s0:], V[:s0]))
+            bounds = np.append(np.sort((splits - s0) % n), n)
+        else:
+            bounds = np.concatenate(([0], splits, [n - 1]))
+        ctx.closed = False
+        pieces = [dict(t=t[a:b + 1], D=P[a:b + 1], V=V[a:b], first=a, last=b)
+                  for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        counts = _share(count, [p["last"] - p["first"] + 1 for p in pieces])
+    fitted = [_fit_piece(ctx, p, c) for p, c in zip(pieces, counts, strict=True)]
+    done = tuple(f[0] for f in fitted)
+    R, et, er = (np.concatenate([f[k][:-1] for f in fitted[:-1]] + [fitted[-1][k]])
+                 for k in (1, 2, 3))
+    if len(splits) and closed:  # back to the original frame order (the closing frame drops)
+        back = np.empty(n, dtype=np.intp)
+        back[order[:-1]] = np.arange(n)
+        R, et, er = R[back], et[back], er[back]
+        done = tuple(FitPiece(int(order[p.first]), int(order[p.last]), p.times, p.poses,
+                              p.differences, p.iterations, p.met) for p in done)
+    cat = [p.times[:-1] for p in done[:-1]] + [done[-1].times]
+    pos = [p.poses[:-1] for p in done[:-1]] + [done[-1].poses]
+    ft, fr = int(np.argmax(et)), int(np.argmax(er))
+    return FitResult(
+        np.concatenate(cat), np.concatenate(pos),
+        np.concatenate([p.differences for p in done]), R, float(et[ft]), float(er[fr]), ft,
+        fr, float(t0[ft]), float(t0[fr]), et, er, sum(p.iterations for p in done),
+        np.asarray(splits, dtype=np.intp), done, all(p.met for p in done),
+        closed and len(splits) == 0, period)
+
+
+def _share(count, sizes):
+    """Split ``count`` controls (shared ends counted once) over pieces of ``sizes`` frames,
+    in proportion to their frames, at least 2 and at most ``sizes`` each."""
+    if count is None:
+        return [None] * len(sizes)
+    k, sizes = len(sizes), np.asarray(sizes)
+    total = count + k - 1  # the shared ends counted in both pieces
+    if total < 2 * k:
+        raise ValueError(f"count {count} is too small for {k} pieces (at least {k + 1})")
+    share = np.minimum(np.maximum(2, (total * sizes) // sizes.sum()), sizes)
+    while share.sum() != total:  # one control at a time to or from the best-suited piece
+        up = share.sum() < total
+        room = np.where(share < sizes if up else share > 2, sizes / share, np.nan)
+        share[int(np.nanargmax(room) if up else np.nanargmin(room))] += 1 if up else -1
+    return share.tolist()

@@ -1,0 +1,53 @@
+"""Impacts: frames where a dense rigid motion's velocity jumps (contacts, bounces).
+
+Used by :mod:`.fit` to split a motion before fitting control poses to each piece.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _excess(dv):
+    """|dv_j - running median of dv over 5 changes| (the jump beyond the local trend)."""
+    pad = np.pad(dv, ((2, 2), (0, 0)), mode="edge")
+    win = np.lib.stride_tricks.sliding_window_view(pad, 5, axis=0)
+    return np.linalg.norm(dv - np.median(win, axis=-1), axis=1)
+
+
+def velocity_jumps(t, P, V, threshold, min_frames):
+    """Frames of ``t`` (n,) / poses ``P`` (n, 4, 4) with differences ``V`` where the velocity
+    jumps (see :func:`liesub_addon.core.fit.find_impacts` for the rule)."""
+    n = len(t)
+    if n < 4:
+        return np.zeros(0, dtype=np.intp)
+    dt = np.diff(t)[:, None]  # world linear and angular velocities per step (spin-aware)
+    lin = (P[1:, :3, 3] - P[:-1, :3, 3]) / dt
+    ang = np.einsum("kij,kj->ki", P[:-1, :3, :3], V[: n - 1, :3]) / dt
+    score = np.zeros(n)
+    extent = float(np.ptp(P[:, :3, 3], axis=0).max())
+    for vel, floor in ((lin, 1e-9 * max(extent, 1e-12)), (ang, 1e-9)):
+        rms = math.sqrt(float(np.mean(np.sum(vel * vel, axis=1))))
+        if rms <= floor:
+            continue
+        score[1:-1] = np.maximum(score[1:-1], _excess(np.diff(vel, axis=0)) / rms)
+    peak = (score > threshold) & (score >= np.roll(score, 1)) & (score > np.roll(score, -1))
+    cand = np.flatnonzero(peak)
+    keep = []
+    for j in cand[np.argsort(-score[cand], kind="stable")]:  # strongest first
+        if min(j, n - 1 - j) >= min_frames - 1 and all(
+                abs(j - k) >= min_frames - 1 for k in keep):
+            keep.append(int(j))
+    return np.array(sorted(keep), dtype=np.intp)
+
+
+def closed_velocity_jumps(t, P, V, period, threshold):
+    """Impacts of periodic motion: frames of one period, the seam included."""
+    n = len(t)
+    ext = np.concatenate((np.arange(n), np.arange(n), np.arange(n)))
+    tt = np.concatenate((t - period, t, t + period))
+    PP, VV = P[ext], np.concatenate((V, V, V))[: 3 * n - 1]
+    found = velocity_jumps(tt, PP, VV, threshold, 4)
+    return np.unique(ext[found[(found >= n) & (found < 2 * n)]])
