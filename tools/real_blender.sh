@@ -1,24 +1,36 @@
 #!/usr/bin/env bash
-# A real Blender binary as users run it: Debian trixie's `blender` package in a debootstrap
-# chroot, cached under .cache/trixie-blender.
+# Real Blender binaries as users run them: Debian's `blender` package in a debootstrap chroot,
+# one per Debian suite, cached under .cache/<suite>-blender. The suites the tests use:
+#   trixie  Debian 13, blender 4.3
+#   sid     Debian unstable, blender 5.2
 #
 #   tools/real_blender.sh setup             create the chroot (idempotent; fast when cached)
 #   tools/real_blender.sh run CMD [ARG...]  run CMD inside the chroot, e.g. `run blender -v`
 #   tools/real_blender.sh path              print the chroot directory
+#
+# The suite is $LIESUB_SUITE (default trixie): `LIESUB_SUITE=sid tools/real_blender.sh setup`.
 #
 # `run` uses a private mount namespace (unshare): /proc, /dev, /tmp and the repository are
 # bind-mounted at their host paths, so host paths (the built zip, pytest's temporary
 # directories under /tmp) are valid inside, and every mount disappears when CMD exits.
 # The environment is passed through (BLENDER_USER_RESOURCES etc.), HOME is the chroot's /root.
 #
-# Needs root. Mirror and suite can be overridden with LIESUB_MIRROR and LIESUB_SUITE.
+# Needs root. The mirror can be overridden with LIESUB_MIRROR, the directory holding the
+# chroots with LIESUB_CACHE (default .cache in the repository), one chroot's path with
+# LIESUB_CHROOT.
 set -euo pipefail
 
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-ROOT="${LIESUB_CHROOT:-$REPO/.cache/trixie-blender}"
 MIRROR="${LIESUB_MIRROR:-http://deb.debian.org/debian}"
 SUITE="${LIESUB_SUITE:-trixie}"
+CACHE="${LIESUB_CACHE:-$REPO/.cache}"
+ROOT="${LIESUB_CHROOT:-$CACHE/$SUITE-blender}"
 PACKAGES="blender libegl1 libegl-mesa0 python3-numpy"
+case "$SUITE" in
+    # Blender 5.2's extension manager imports cattrs and requests when it starts: without them
+    # it prints a traceback (installing a zip still works).
+    sid | unstable) PACKAGES="$PACKAGES python3-cattr python3-requests" ;;
+esac
 STAMP="$ROOT/.liesub-ready"
 
 log() { echo "real_blender: $*" >&2; }
@@ -57,10 +69,15 @@ in_chroot() {
     ' in_chroot "$root" "$REPO" "$@"
 }
 
-# Small fixes applied to every tree (new or cached): Blender reads the mount table.
+# Small fixes applied to every tree (new or cached): Blender reads the mount table; apt in
+# the chroot accepts a Release file past its Valid-Until date (a mirror's sid can be, and the
+# tests install more packages later, see tests/real_blender/test_ui_screenshot.py). The
+# signatures are still checked.
 fixups() {
     local root="$1"
     [ -e "$root/etc/mtab" ] || [ -L "$root/etc/mtab" ] || ln -s ../proc/self/mounts "$root/etc/mtab"
+    local conf="$root/etc/apt/apt.conf.d/99liesub-valid-until"
+    [ -f "$conf" ] || echo 'Acquire::Check-Valid-Until "false";' >"$conf"
 }
 
 ready() {
@@ -88,6 +105,7 @@ setup() {
         log "debootstrap failed (full log: $work.log)"
         exit 1
     }
+    fixups "$work"
     log "apt-get install --no-install-recommends $PACKAGES"
     in_chroot "$work" /bin/sh -c "
         set -e
@@ -97,7 +115,6 @@ setup() {
         apt-get clean
         rm -rf /var/lib/apt/lists/*
     "
-    fixups "$work"
     local version
     version="$(in_chroot "$work" blender --version 2>/dev/null | head -n 1)"
     case "$version" in
