@@ -1,10 +1,13 @@
-"""Fixtures for the tests that run Debian trixie's real Blender binary in a chroot.
+"""Fixtures for the tests that run Debian's real Blender binaries in chroots.
 
-The chroot is created (or found cached) by ``tools/real_blender.sh setup``, so these tests
+Every test runs once per binary: the session fixture ``suite`` is parametrized over the
+Debian suites in ``realblender.SUITES`` (trixie's Blender 4.3, sid's 5.2; the test ids say
+which, e.g. ``[blender5.2-sid]``); ``LIESUB_REAL_SUITES="sid"`` picks some of them.
+Each chroot is created (or found cached) by ``tools/real_blender.sh setup``, so these tests
 work on a fresh machine (as root). The extension zip is ``$LIESUB_ZIP`` when set (the
 Makefile passes the one ``make build`` wrote), otherwise it is built here. Every Blender run
 gets ``BLENDER_USER_RESOURCES`` pointing at a private directory under /tmp (bind-mounted
-into the chroot at the same path), so nothing outside it is touched.
+into the chroot at the same path), one per binary, so nothing outside it is touched.
 """
 
 from __future__ import annotations
@@ -17,18 +20,17 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from realblender import REPO, SCRIPTS, TOOL, RealBlender, describe
+from realblender import REPO, SCRIPTS, RealBlender, describe, suite_id, suites
+
+
+@pytest.fixture(scope="session", params=suites(), ids=suite_id)
+def suite(request) -> str:
+    """The Debian suite whose Blender binary runs the test."""
+    return request.param
 
 
 @pytest.fixture(scope="session")
-def chroot_ready() -> str:
-    proc = subprocess.run([str(TOOL), "setup"], capture_output=True, text=True)
-    assert proc.returncode == 0, describe(proc)
-    return proc.stderr
-
-
-@pytest.fixture(scope="session")
-def workdir():
+def scratch():
     # Under /tmp: tools/real_blender.sh bind-mounts /tmp into the chroot at the same path.
     path = Path(tempfile.mkdtemp(prefix="liesub-real-blender-", dir="/tmp"))
     yield path
@@ -36,13 +38,21 @@ def workdir():
 
 
 @pytest.fixture(scope="session")
-def extension_zip(workdir) -> Path:
+def workdir(scratch, suite) -> Path:
+    """The directory of one binary's files (its user resources, scenes, outputs)."""
+    path = scratch / suite
+    path.mkdir()
+    return path
+
+
+@pytest.fixture(scope="session")
+def extension_zip(scratch) -> Path:
     given = os.environ.get("LIESUB_ZIP")
     if given:
         path = Path(given).resolve()
         assert path.is_file(), f"LIESUB_ZIP={given} does not exist"
         # Copied under /tmp so the chroot sees it whatever the caller's path.
-        copy = workdir / "given" / path.name
+        copy = scratch / "given" / path.name
         copy.parent.mkdir()
         shutil.copy2(path, copy)
         return copy
@@ -51,14 +61,18 @@ def extension_zip(workdir) -> Path:
     )
     build_tool = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(build_tool)
-    return build_tool.build(output_dir=workdir / "dist", staging=workdir / "staging")
+    return build_tool.build(output_dir=scratch / "dist", staging=scratch / "staging")
 
 
 @pytest.fixture(scope="session")
-def blender(chroot_ready, workdir) -> RealBlender:
+def blender(suite, workdir) -> RealBlender:
+    """The suite's Blender, its chroot created first (or found cached)."""
     resources = workdir / "user_resources"
     resources.mkdir()
-    return RealBlender(user_resources=resources, workdir=workdir)
+    binary = RealBlender(suite=suite, user_resources=resources, workdir=workdir)
+    proc = binary.tool("setup")
+    assert proc.returncode == 0, describe(proc)
+    return binary
 
 
 @pytest.fixture(scope="session")

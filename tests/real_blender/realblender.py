@@ -1,4 +1,4 @@
-"""Running Debian's Blender binary in the chroot made by tools/real_blender.sh."""
+"""Running Debian's Blender binaries in the chroots made by tools/real_blender.sh."""
 
 from __future__ import annotations
 
@@ -13,19 +13,53 @@ TOOL = REPO / "tools" / "real_blender.sh"
 SCRIPTS = Path(__file__).resolve().parent / "scripts"
 EXTENSION_MODULE = "bl_ext.user_default.liesub"
 
+#: The Debian suites whose ``blender`` the tests run (one chroot each, .cache/<suite>-blender)
+#: and the Blender release each ships. sid moves on: when it ships a newer Blender, its entry
+#: here changes with it.
+SUITES = {"trixie": "4.3", "sid": "5.2"}
+
+
+def suites() -> list[str]:
+    """The suites to test: ``$LIESUB_REAL_SUITES`` (space-separated), else all of SUITES."""
+    chosen = os.environ.get("LIESUB_REAL_SUITES", "").split() or list(SUITES)
+    unknown = [s for s in chosen if s not in SUITES]
+    if unknown:
+        raise ValueError(f"LIESUB_REAL_SUITES: unknown suite(s) {unknown}; known: {list(SUITES)}")
+    return chosen
+
+
+def suite_id(suite: str) -> str:
+    """Test id of a suite's binary, e.g. ``blender4.3-trixie``."""
+    return f"blender{SUITES[suite]}-{suite}"
+
 
 @dataclass
 class RealBlender:
-    """Runs ``blender`` inside the chroot with an isolated user resources directory."""
+    """Runs ``blender`` inside one suite's chroot with an isolated user resources directory."""
 
+    suite: str
     user_resources: Path
     workdir: Path
 
-    def run(self, *args: str) -> subprocess.CompletedProcess:
-        env = dict(os.environ, BLENDER_USER_RESOURCES=str(self.user_resources))
+    @property
+    def version(self) -> str:
+        """The Blender release the suite ships, e.g. ``"5.2"``."""
+        return SUITES[self.suite]
+
+    def tool(self, *args: str, env: dict | None = None, cwd: Path | None = None
+             ) -> subprocess.CompletedProcess:
+        """``tools/real_blender.sh ARGS`` for this suite (``setup``, ``run CMD ...``)."""
+        full = dict(os.environ, **(env or {}), LIESUB_SUITE=self.suite)
+        # The chroot is chosen by suite (LIESUB_CACHE still moves them all).
+        full.pop("LIESUB_CHROOT", None)
         return subprocess.run(
-            [str(TOOL), "run", "blender", *map(str, args)],
-            capture_output=True, text=True, env=env, cwd=str(self.workdir),
+            [str(TOOL), *map(str, args)],
+            capture_output=True, text=True, env=full, cwd=str(cwd or self.workdir),
+        )
+
+    def run(self, *args: str) -> subprocess.CompletedProcess:
+        return self.tool(
+            "run", "blender", *args, env={"BLENDER_USER_RESOURCES": str(self.user_resources)}
         )
 
     @property

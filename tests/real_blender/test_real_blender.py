@@ -1,5 +1,6 @@
-"""Debian trixie's Blender 4.3 binary, as users run it: install the zip, run the operator
-in background mode, run the headless batch script from inside the installed extension.
+"""Debian's Blender binaries (trixie's 4.3, sid's 5.2), as users run them: install the zip,
+run the operator in background mode, run the headless batch script from inside the installed
+extension. Each test runs on each binary (the ``suite`` fixture in conftest.py).
 
 The expected keys are computed independently: the test scenes keep rotation static while
 location moves (the SE(3) rule then reduces to the linear rule on translations) or rotate
@@ -83,10 +84,10 @@ def assert_spinner_refined(data: dict, rounds: int = 3) -> None:
             np.testing.assert_allclose(values, SPINNER_LOCATION[axis], atol=1e-6)
 
 
-def test_binary_is_debians_blender_4_3(blender):
+def test_binary_is_the_suites_blender(blender):
     proc = blender.run("--version")
     assert proc.returncode == 0, describe(proc)
-    assert proc.stdout.startswith("Blender 4.3"), proc.stdout
+    assert proc.stdout.startswith(f"Blender {blender.version}."), proc.stdout
 
 
 def test_blenders_validator_accepts_the_zip(blender, extension_zip):
@@ -107,13 +108,21 @@ def test_install_file_installs_the_zip_contents(installed, blender, extension_zi
     assert (ext / "batch.py").is_file()
 
 
+def test_install_file_prints_no_traceback(installed):
+    # Blender 5.2's extension manager (bl_pkg) imports cattrs and requests when it registers:
+    # without Debian's python3-cattr and python3-requests it prints a traceback.
+    out = installed.stdout + installed.stderr
+    assert "Traceback" not in out, describe(installed)
+    assert 'Installed "liesub"' in out, describe(installed)
+
+
 def test_install_file_enable_saves_the_preferences(installed, blender, workdir):
     out = workdir / "addon_state.json"
     _, data = blender.run_json(
         "-b", "--python-exit-code", "1", "--python", SCRIPTS / "addon_state.py", "--", out,
         out=out,
     )
-    assert data["version"][:2] == [4, 3]
+    assert data["version"][:2] == [int(n) for n in blender.version.split(".")]
     assert EXTENSION_MODULE in data["addons"]
     assert data["op_module"].startswith(EXTENSION_MODULE + ".")
 

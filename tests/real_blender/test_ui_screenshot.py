@@ -1,6 +1,7 @@
 """The sidebar panel, the viewport preview and the menu entries in a real Blender window.
 
-Debian's Blender 4.3 runs with its normal UI on an Xvfb display (Mesa llvmpipe, OpenGL 4.5).
+Each Debian Blender binary (4.3, 5.2) runs with its normal UI on an Xvfb display (Mesa
+llvmpipe, OpenGL 4.5).
 A script in the window builds a keyed cube, opens the sidebar's Animation tab by clicking
 it, switches the preview on and grabs the X screen with ``xwd`` before and after
 (``screen.screenshot`` reads the front buffer, which is black under Xvfb). The test checks
@@ -8,17 +9,19 @@ the pictures: tripod colors appear where the keys' and the refined poses' axes p
 to, and only once the preview is on.
 
 The X server and ``xwd`` are installed into the chroot on first use.
+``LIESUB_UI_SCREENSHOT=docs/ui.png`` keeps the picture after the preview (``{suite}`` and
+``{version}`` in the path are replaced, e.g. ``ui-{version}.png``; without them the last
+binary's picture is kept).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import subprocess
 
 import numpy as np
 import pytest
-from realblender import EXTENSION_MODULE, TOOL, describe
+from realblender import EXTENSION_MODULE, describe
 
 pytestmark = pytest.mark.real_blender
 
@@ -229,15 +232,14 @@ bpy.app.timers.register(watchdog, first_interval=300.0)
 
 
 @pytest.fixture(scope="session")
-def gui_ready(chroot_ready) -> None:
+def gui_ready(blender) -> None:
     """Xvfb, xauth, xwd and Mesa's OpenGL drivers in the chroot."""
-    proc = subprocess.run(
-        [str(TOOL), "run", "/bin/sh", "-c",
-         "command -v xvfb-run >/dev/null && command -v xwd >/dev/null || "
-         "{ export DEBIAN_FRONTEND=noninteractive; apt-get update -qq && "
-         f"apt-get install -y -qq --no-install-recommends {GUI_PACKAGES} >/dev/null && "
-         "apt-get clean; }"],
-        capture_output=True, text=True,
+    proc = blender.tool(
+        "run", "/bin/sh", "-c",
+        "command -v xvfb-run >/dev/null && command -v xwd >/dev/null || "
+        "{ export DEBIAN_FRONTEND=noninteractive; apt-get update -qq && "
+        f"apt-get install -y -qq --no-install-recommends {GUI_PACKAGES} >/dev/null && "
+        "apt-get clean; }",
     )
     assert proc.returncode == 0, describe(proc)
 
@@ -249,13 +251,13 @@ def gui_run(gui_ready, installed, blender, workdir):
     out.mkdir()
     (out / "gui_shot.py").write_text(GUI_SCRIPT)
     # TMPDIR: xvfb-run's auth file and Blender's quit.blend stay in the test's directory.
-    env = dict(os.environ, BLENDER_USER_RESOURCES=str(blender.user_resources), TMPDIR=str(out))
-    proc = subprocess.run(
-        [str(TOOL), "run", "xvfb-run", "-a", "-s", "-screen 0 1600x900x24",
-         "blender", "--factory-startup", "--enable-event-simulate",
-         "--addons", EXTENSION_MODULE, "--python", str(out / "gui_shot.py"),
-         "--", str(out), json.dumps(POSES)],
-        capture_output=True, text=True, env=env, cwd=str(out),
+    env = {"BLENDER_USER_RESOURCES": str(blender.user_resources), "TMPDIR": str(out)}
+    proc = blender.tool(
+        "run", "xvfb-run", "-a", "-s", "-screen 0 1600x900x24",
+        "blender", "--factory-startup", "--enable-event-simulate",
+        "--addons", EXTENSION_MODULE, "--python", out / "gui_shot.py",
+        "--", out, json.dumps(POSES),
+        env=env, cwd=out,
     )
     assert proc.returncode == 0, describe(proc)
     report_path = out / "report.json"
@@ -264,10 +266,11 @@ def gui_run(gui_ready, installed, blender, workdir):
     assert not report["errors"], "\n".join(report["errors"]) + describe(proc)
     before = np.load(out / "before.npy")
     after = np.load(out / "after.npy")
-    if os.environ.get("LIESUB_UI_SCREENSHOT"):
+    keep = os.environ.get("LIESUB_UI_SCREENSHOT")
+    if keep:
         import shutil
 
-        shutil.copy2(out / "after.png", os.environ["LIESUB_UI_SCREENSHOT"])
+        shutil.copy2(out / "after.png", keep.format(suite=blender.suite, version=blender.version))
     return proc, report, before, after
 
 
