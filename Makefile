@@ -64,7 +64,8 @@ test-bpy44: $(VENV44)/.done
 	$(PY44) -m pytest -q tests/blender -m "not real_blender"
 
 # The whole suite: lint, core, Blender layer on bpy 5.0, 4.2 and 4.4 (including the built zip's
-# install test), and the zip in Debian's real Blender binary (needs root for the chroot).
+# install test), and the zip in Debian's real Blender binaries 4.3 and 5.2 (needs root for the
+# chroots).
 test: lint test-core test-blender test-bpy42 test-bpy44 test-real
 
 # The demo scenes, rendered headless (Workbench) into demo_scenes/out/, with their .blend
@@ -85,13 +86,16 @@ bench: $(VENV)/.done
 build: $(VENV)/.done
 	$(PY) tools/build_extension.py
 
-# Debian trixie's blender (4.3) in a debootstrap chroot, cached in .cache/trixie-blender (root).
+# Debian's blender in debootstrap chroots, one per suite, cached in .cache/<suite>-blender
+# (root): trixie ships Blender 4.3, sid 5.2 (tests/real_blender/realblender.py, SUITES).
+REAL_SUITES := trixie sid
 real-blender:
-	tools/real_blender.sh setup
+	for suite in $(REAL_SUITES); do LIESUB_SUITE=$$suite tools/real_blender.sh setup || exit 1; done
 
-# The built zip installed into and run by the real Blender binary.
+# The built zip installed into and run by each real Blender binary (every test once per binary).
 test-real: build real-blender
-	LIESUB_ZIP=dist/liesub-$(VERSION).zip $(PY) -m pytest -q tests/real_blender
+	LIESUB_REAL_SUITES="$(REAL_SUITES)" LIESUB_ZIP=dist/liesub-$(VERSION).zip \
+		$(PY) -m pytest -q tests/real_blender
 
 clean:
 	rm -rf $(VENV) $(VENV42) $(VENV44) dist build .pytest_cache .ruff_cache demo_scenes/out
