@@ -40,6 +40,7 @@ import bpy
 
 repo, junit, *args = sys.argv[sys.argv.index("--") + 1:]
 sys.path.insert(0, repo)
+sys.dont_write_bytecode = True  # no __pycache__ of the binary's Python in the checkout
 import pytest
 
 print("liesub layer tests in Blender", ".".join(map(str, bpy.app.version)), flush=True)
