@@ -71,8 +71,8 @@ in_chroot() {
 
 # Small fixes applied to every tree (new or cached): Blender reads the mount table; apt in
 # the chroot accepts a Release file past its Valid-Until date (a mirror's sid can be, and the
-# tests install more packages later, see tests/real_blender/test_ui_screenshot.py). The
-# signatures are still checked.
+# tests install more packages later: Xvfb, pytest). The signatures are still checked;
+# debootstrap itself checks them and not Valid-Until.
 fixups() {
     local root="$1"
     [ -e "$root/etc/mtab" ] || [ -L "$root/etc/mtab" ] || ln -s ../proc/self/mounts "$root/etc/mtab"
