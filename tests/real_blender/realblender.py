@@ -33,6 +33,10 @@ def suite_id(suite: str) -> str:
     return f"blender{SUITES[suite]}-{suite}"
 
 
+#: Release reported by each suite's binary, asked once per test session.
+_VERSIONS: dict[str, str] = {}
+
+
 @dataclass
 class RealBlender:
     """Runs ``blender`` inside one suite's chroot with an isolated user resources directory."""
@@ -42,9 +46,22 @@ class RealBlender:
     workdir: Path
 
     @property
-    def version(self) -> str:
-        """The Blender release the suite ships, e.g. ``"5.2"``."""
+    def minimum(self) -> str:
+        """The Blender release the suite is tested at, e.g. ``"5.2"`` (SUITES)."""
         return SUITES[self.suite]
+
+    @property
+    def version(self) -> str:
+        """The release (major.minor) the chroot's binary reports, e.g. ``"5.2"``: the
+        suite's own, or newer once Debian sid moves on (test_real_blender checks which)."""
+        cached = _VERSIONS.get(self.suite)
+        if cached is None:
+            proc = self.run("--version")
+            words = proc.stdout.split()
+            if proc.returncode != 0 or len(words) < 2 or words[0] != "Blender":
+                raise RuntimeError(f"blender --version in {self.suite}: {proc.stdout!r}")
+            cached = _VERSIONS[self.suite] = ".".join(words[1].split(".")[:2])
+        return cached
 
     def tool(self, *args: str, env: dict | None = None, cwd: Path | None = None
              ) -> subprocess.CompletedProcess:

@@ -87,7 +87,14 @@ def assert_spinner_refined(data: dict, rounds: int = 3) -> None:
 def test_binary_is_the_suites_blender(blender):
     proc = blender.run("--version")
     assert proc.returncode == 0, describe(proc)
-    assert proc.stdout.startswith(f"Blender {blender.version}."), proc.stdout
+    # The suite's Blender or a newer one (Debian sid moves on; trixie stays at 4.3).
+    head = proc.stdout.split()
+    assert head[0] == "Blender", proc.stdout
+    found = tuple(int(x) for x in head[1].split(".")[:2])
+    wanted = tuple(int(x) for x in blender.minimum.split("."))
+    assert found >= wanted, proc.stdout
+    if blender.suite == "trixie":
+        assert found == wanted, proc.stdout
 
 
 def test_blenders_validator_accepts_the_zip(blender, extension_zip):
