@@ -206,3 +206,88 @@ def tension_setting(scheme: str) -> str:
         if tension.scheme == scheme:
             return tension.setting
     return TENSIONS[0].setting
+
+
+# ------------------------------------------------------------------------------ validation
+class OptionError(ValueError):
+    """A refine option with an unknown name or a bad value; ``name`` is the option's name
+    and ``message`` what is wrong with it."""
+
+    def __init__(self, name: str, message: str):
+        super().__init__(f"option {name!r}: {message}")
+        self.name = name
+        self.message = message
+
+
+def _as_fraction(name: str, value) -> Fraction:
+    """A float option's value as an exact fraction (a float by its shortest decimal form, so
+    0.05 is 1/20; strings such as ``"1/16"`` are read exactly)."""
+    if isinstance(value, bool):
+        raise OptionError(name, f"must be a number, got {value!r}")
+    try:
+        if isinstance(value, str):
+            result = Fraction(value.strip())
+        elif isinstance(value, Fraction | int):
+            result = Fraction(value)
+        else:
+            number = float(value)
+            if number != number or number in (float("inf"), float("-inf")):
+                raise OptionError(name, f"must be finite, got {value!r}")
+            result = Fraction(repr(number))
+    except (TypeError, ValueError, ZeroDivisionError) as err:
+        if isinstance(err, OptionError):
+            raise
+        raise OptionError(name, f"must be a number, got {value!r}") from err
+    return result
+
+
+def check_value(option: Option, value):
+    """``value`` checked against ``option`` and normalized: an enum value as its identifier
+    (any case accepted: ``"four_point"`` is ``"FOUR_POINT"``), an int as ``int``, a float
+    option as an exact :class:`~fractions.Fraction`, a bool as ``bool``. Raises
+    :class:`OptionError` naming the option."""
+    name = option.name
+    if option.kind == "enum":
+        if not isinstance(value, str) or value.upper() not in option.identifiers:
+            choices = ", ".join(repr(i) for i in option.identifiers)
+            raise OptionError(name, f"must be one of {choices}, got {value!r}")
+        return value.upper()
+    if option.kind == "bool":
+        if not isinstance(value, bool):
+            raise OptionError(name, f"must be True or False, got {value!r}")
+        return value
+    if option.kind == "int":
+        if isinstance(value, bool) or not hasattr(value, "__index__"):
+            raise OptionError(name, f"must be an integer, got {value!r}")
+        number = value.__index__()
+    else:
+        number = _as_fraction(name, value)
+    if (option.min is not None and number < option.min) or (
+            option.max is not None and number > option.max):
+        raise OptionError(name, f"must be between {option.min:g} and {option.max:g}, "
+                                f"got {value!r}")
+    return number
+
+
+def check_options(values) -> dict:
+    """Refine options given by name (a mapping), checked against the table.
+
+    Returns ``{name: normalized value}`` (see :func:`check_value`) for the options given.
+    Unknown names, bad values and options that do not apply to the scheme (given, or the
+    default one) raise :class:`OptionError` naming the option. ``tension=None`` means the
+    scheme's standard tension and is kept as None.
+    """
+    out = {}
+    for name, value in values.items():
+        option = BY_NAME.get(name)
+        if option is None:
+            known = ", ".join(o.name for o in OPTIONS)
+            raise OptionError(name, f"unknown option (the options are {known})")
+        out[name] = None if name == "tension" and value is None else check_value(option, value)
+    scheme = out.get("scheme", BY_NAME["scheme"].default)
+    for name, value in out.items():
+        option = BY_NAME[name]
+        if value is not None and not option.applies_to(scheme):
+            names = " or ".join(sorted(option.schemes))
+            raise OptionError(name, f"applies to scheme {names} only, not {scheme}")
+    return out

@@ -1,10 +1,11 @@
 """The refine operator ``anim.liesub_subdivide`` and the preview toggle ``anim.liesub_preview``.
 
-The operator refines the selected objects (Object Mode) or pose bones (Pose Mode) with the
-steps of :mod:`.refine` (read, the log-exponential scheme T of the paper, (3.6)-(3.7), on
-SE(3) or SO(3) x R^3, scale in the positive-scale group), and only when every item was
-computed without error writes the dense keys back. One undo step; a redo panel. Its
-properties are generated from :mod:`liesub_addon.options`.
+The operator refines the selected objects (Object Mode) or pose bones (Pose Mode) through
+:func:`.run.refine_with`, the function behind :mod:`liesub_addon.api` (read, the
+log-exponential scheme T of the paper, (3.6)-(3.7), on SE(3) or SO(3) x R^3, scale in the
+positive-scale group; only when every item was computed without error are the dense keys
+written back). It is the UI around it: selection, progress, the report, one undo step and
+a redo panel. Its properties are generated from :mod:`liesub_addon.options`.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import bpy
 from bpy.props import StringProperty
 
 from ..options import OPTIONS, SETTING_NAMES, STANDARD_TENSION, TENSION_SCHEMES, shown_options
-from . import channels, preferences, preview, refine
+from . import channels, preferences, preview, refine, run
 
 #: What the last run of ``anim.liesub_subdivide`` did (for scripts, the batch entry and
 #: tests): a :class:`~.refine.RunSummary`, or None before the first run.
@@ -100,7 +101,7 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         LAST_RUN = None
         options = self.gather_options()
         try:
-            scheme = options.core_scheme()
+            options.core_scheme()
         except (ValueError, TypeError) as err:
             self.report({"ERROR"}, f"Bad scheme options: {err}")
             return {"CANCELLED"}
@@ -116,37 +117,27 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         wm = context.window_manager
         wm.progress_begin(0, len(items))
         try:
-            plans, skipped = refine.plan_items(items, options, progress=wm.progress_update)
-        except (channels.ChannelError, refine.PlanError) as err:
-            self.report({"ERROR"}, f"Nothing changed: {err}")
-            return {"CANCELLED"}
+            report = run.refine_with(items, options, progress=wm.progress_update)
         finally:
             wm.progress_end()
+        if report.status == "failed":
+            self.report({"ERROR"}, report.message)
+            return {"CANCELLED"}
 
-        summary = refine.RunSummary(skipped=skipped)
-        for message in skipped:
+        summary = refine.RunSummary(
+            items=[item.label for item in report.refined],
+            keys_written=report.keys_written,
+            skipped=[w for item in report.skipped for w in item.warnings],
+            notes=list(report.notes),
+            message=report.message,
+            report=report,
+        )
+        for message in summary.skipped:
             self.report({"WARNING"}, f"Skipped {message}")
-        if not plans:
-            summary.message = "Nothing refined: no selected item has two or more keys"
-            LAST_RUN = summary
+        LAST_RUN = summary
+        if report.status == "nothing":
             self.report({"WARNING"}, summary.message)
             return {"CANCELLED"}
-
-        try:
-            summary.keys_written = refine.write_plans(plans, options.keep_original)
-        except channels.ChannelError as err:
-            self.report({"ERROR"}, f"Nothing changed: {err}")
-            return {"CANCELLED"}
-        summary.items = [plan.keys.label for plan in plans]
-        fallback = [plan.keys.label for plan in plans if plan.refined.monotone_fallback]
-        if fallback:
-            summary.notes.append(
-                "monotone time fallback used for " + ", ".join(fallback)
-                + " (very uneven key spacing)"
-            )
-        summary.notes.extend(plan.note for plan in plans if plan.note)
-        summary.message = refine.summary_message(summary, options, scheme)
-        LAST_RUN = summary
         self.report({"INFO"}, summary.message)
         return {"FINISHED"}
 

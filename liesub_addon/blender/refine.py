@@ -129,6 +129,7 @@ class RunSummary:
     skipped: list[str] = field(default_factory=list)  # messages of items left alone
     notes: list[str] = field(default_factory=list)
     message: str = ""
+    report: object = None  # the run's liesub_addon.api.Report
 
 
 def choose_group(keys, group: str) -> tuple[str, str | None]:
@@ -201,39 +202,74 @@ def refine_batch(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
             for (k, g, _, note), r in zip(batch, refined, strict=True)]
 
 
+def plan_each(items, options: Options, progress=None, *, stop_at_error=False) -> list:
+    """Read and refine every item; returns one outcome per item, in the order of ``items``:
+    its :class:`RefinedItem`, or the :class:`channels.ChannelError` / :class:`PlanError`
+    that names its problem (``too_few_keys`` set on the error of an item with fewer than
+    two keys).
+
+    ``stop_at_error``: raise the first read error (other than too few keys) at once,
+    before anything is refined. ``progress(i)`` is called after item i is read. Items of
+    the same kind (key count, cycle, group, spins or not) are refined together in one
+    vectorized core call; when such a call fails, its items are refined one by one so that
+    each outcome names its own item.
+    """
+    scheme = options.core_scheme()
+    outcomes: list = [None] * len(items)
+    read = []
+    results = channels.read_items(
+        items, cyclic=options.cyclic, sample_spins=not options.shortest_rotation
+    )
+    for i, keys in enumerate(results):
+        if isinstance(keys, channels.ChannelError):
+            if stop_at_error and not getattr(keys, "too_few_keys", False):
+                raise keys
+            outcomes[i] = keys
+            continue
+        read.append((i, (keys, *item_group(keys, options))))
+        if progress is not None:
+            progress(i + 1)
+    batches: dict[tuple, list] = {}
+    for i, entry in read:
+        keys, group, differences, _ = entry
+        kind = (len(keys.times), bool(keys.cyclic), group, differences is None)
+        batches.setdefault(kind, []).append((i, entry))
+    for batch in batches.values():
+        entries = [entry for _, entry in batch]
+        try:
+            refined = refine_batch(entries, options, scheme)
+        except PlanError as err:
+            if stop_at_error or len(batch) == 1:
+                if stop_at_error:
+                    raise
+                outcomes[batch[0][0]] = err
+                continue
+            refined = []
+            for entry in entries:
+                try:
+                    refined.extend(refine_batch([entry], options, scheme))
+                except PlanError as one:
+                    refined.append(one)
+        for (i, _), item in zip(batch, refined, strict=True):
+            outcomes[i] = item
+    return outcomes
+
+
 def plan_items(items, options: Options, progress=None):
     """Read and refine every item; returns ``(refined items, skipped)``.
 
     Raises :class:`channels.ChannelError` or :class:`PlanError` for the first item with a
     problem (NaN keys, bad scale, linked data, ...). Items with fewer than two keys are left
     out and their messages returned in ``skipped``. ``progress(i)`` is called after item i is
-    read. Items of the same kind (key count, cycle, group, spins or not) are refined together
-    in one vectorized core call.
+    read. See :func:`plan_each`.
     """
-    scheme = options.core_scheme()
-    read, skipped = [], []
-    results = channels.read_items(
-        items, cyclic=options.cyclic, sample_spins=not options.shortest_rotation
-    )
-    for i, keys in enumerate(results):
-        if isinstance(keys, channels.ChannelError):
-            if getattr(keys, "too_few_keys", False):
-                skipped.append(str(keys))
-                continue
-            raise keys
-        read.append((keys, *item_group(keys, options)))
-        if progress is not None:
-            progress(i + 1)
-    batches: dict[tuple, list] = {}
-    for entry in read:
-        keys, group, differences, _ = entry
-        kind = (len(keys.times), bool(keys.cyclic), group, differences is None)
-        batches.setdefault(kind, []).append(entry)
-    planned = {}
-    for batch in batches.values():
-        for entry, item in zip(batch, refine_batch(batch, options, scheme), strict=True):
-            planned[id(entry)] = item
-    return [planned[id(entry)] for entry in read], skipped
+    plans, skipped = [], []
+    for outcome in plan_each(items, options, progress, stop_at_error=True):
+        if isinstance(outcome, RefinedItem):
+            plans.append(outcome)
+        else:
+            skipped.append(str(outcome))
+    return plans, skipped
 
 
 def write_plans(plans, keep_original: bool) -> int:

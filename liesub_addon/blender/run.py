@@ -1,0 +1,399 @@
+"""One refinement run: items and options -> read, refine, write -> a :class:`Report`.
+
+The implementation of :mod:`liesub_addon.api` (which documents it for scripts); the operator
+and the batch command call :func:`refine_with`. The report's dictionary form and its schema
+(:data:`REPORT_SCHEMA`) are the JSON report of the batch command.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+
+from ..options import BY_NAME, OPTIONS, OptionError, check_options
+from . import channels
+from . import refine as steps
+
+#: Version of the report's dictionary form (:meth:`Report.to_dict`); it changes when a
+#: field is renamed, removed or changes meaning (new fields keep it).
+SCHEMA_VERSION = 1
+
+#: The note of an item whose key times were refined by the monotone fallback rule.
+FALLBACK_NOTE = "monotone time fallback used (very uneven key spacing)"
+
+_ITEM_STATUSES = ("refined", "skipped", "failed", "not_written")
+_RUN_STATUSES = ("refined", "skipped", "failed", "nothing")
+
+_STRINGS = {"type": "array", "items": {"type": "string"}}
+
+#: The schema of :meth:`ItemReport.to_dict` (a JSON-schema subset: type, properties,
+#: required, additionalProperties, items, enum, minimum).
+ITEM_SCHEMA = {
+    "type": "object",
+    "required": ["label", "kind", "object", "bone", "status", "keys_read", "rotation_mode",
+                 "cyclic", "keys_written", "group", "notes", "warnings", "errors"],
+    "additionalProperties": False,
+    "properties": {
+        "label": {"type": "string"},
+        "kind": {"enum": ["object", "bone"]},
+        "object": {"type": "string"},
+        "bone": {"type": ["string", "null"]},
+        "status": {"enum": list(_ITEM_STATUSES)},
+        "keys_read": {"type": ["integer", "null"], "minimum": 0},
+        "rotation_mode": {"type": ["string", "null"]},
+        "cyclic": {"type": ["boolean", "null"]},
+        "keys_written": {"type": "integer", "minimum": 0},
+        "group": {"enum": ["SE3", "SO3xR3", None]},
+        "notes": _STRINGS,
+        "warnings": _STRINGS,
+        "errors": _STRINGS,
+    },
+}
+
+#: The schema of :meth:`Report.to_dict`.
+REPORT_SCHEMA = {
+    "type": "object",
+    "required": ["schema", "version", "status", "message", "scheme", "scheme_label",
+                 "options", "rounds", "group", "verdict", "keys_written", "seconds", "notes",
+                 "items"],
+    "additionalProperties": False,
+    "properties": {
+        "schema": {"enum": ["liesub.report"]},
+        "version": {"enum": [SCHEMA_VERSION]},
+        "status": {"enum": list(_RUN_STATUSES)},
+        "message": {"type": "string"},
+        "scheme": {"type": "string"},
+        "scheme_label": {"type": "string"},
+        "options": {
+            "type": "object",
+            "required": [o.name for o in OPTIONS],
+            "additionalProperties": False,
+            "properties": {
+                o.name: {"type": {"enum": "string", "int": "integer", "bool": "boolean"}.get(
+                    o.kind, ["string", "null"])}
+                for o in OPTIONS
+            },
+        },
+        "rounds": {"type": "integer", "minimum": 1},
+        "group": {"enum": list(BY_NAME["group"].identifiers)},
+        "verdict": {"type": "string"},
+        "keys_written": {"type": "integer", "minimum": 0},
+        "seconds": {"type": "number", "minimum": 0},
+        "notes": _STRINGS,
+        "items": {"type": "array", "items": ITEM_SCHEMA},
+    },
+}
+
+
+@dataclass(slots=True)
+class ItemReport:
+    """What happened to one item.
+
+    ``status``: ``"refined"`` (written), ``"skipped"`` (fewer than two keys; a warning),
+    ``"failed"`` (an error; nothing of the run was written) or ``"not_written"`` (it could
+    be refined but another item failed). ``keys_read`` is the number of distinct key times
+    read (a cycle's closing key not counted), ``keys_written`` the keys written on all its
+    F-curves, ``group`` the core group used (``"SE3"`` or ``"SO3xR3"``).
+    """
+
+    label: str
+    kind: str  # "object" or "bone"
+    object: str  # the object's name (the armature's for a bone)
+    bone: str | None
+    status: str = "refined"
+    keys_read: int | None = None
+    rotation_mode: str | None = None
+    cyclic: bool | None = None
+    keys_written: int = 0
+    group: str | None = None
+    notes: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    errors: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {name: (list(v) if isinstance(v, list) else v)
+                for name in ITEM_SCHEMA["required"] for v in [getattr(self, name)]}
+
+
+@dataclass(slots=True)
+class Report:
+    """What one refinement did (:func:`refine`); :meth:`to_dict` is its JSON form.
+
+    ``status``: ``"refined"`` every item was refined; ``"skipped"`` some items were skipped
+    and the others refined; ``"failed"`` an item failed and nothing was written;
+    ``"nothing"`` no item was given, or every item was skipped. ``scheme`` is the core
+    registry name, ``scheme_label`` with its tension or degree, ``verdict`` the Theorem 5
+    smoothness verdict of the scheme, ``options`` the options used (the tension as a
+    fraction string, None for the standard one), ``seconds`` the time taken.
+    """
+
+    status: str
+    message: str
+    scheme: str
+    scheme_label: str
+    options: dict
+    rounds: int
+    group: str
+    verdict: str
+    keys_written: int = 0
+    seconds: float = 0.0
+    items: list[ItemReport] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # the items' notes, as the message has them
+
+    @property
+    def ok(self) -> bool:
+        """True when nothing failed (skipped items allowed)."""
+        return self.status != "failed"
+
+    def with_status(self, status: str) -> list[ItemReport]:
+        return [item for item in self.items if item.status == status]
+
+    @property
+    def refined(self) -> list[ItemReport]:
+        return self.with_status("refined")
+
+    @property
+    def skipped(self) -> list[ItemReport]:
+        return self.with_status("skipped")
+
+    @property
+    def failed(self) -> list[ItemReport]:
+        return self.with_status("failed")
+
+    @property
+    def errors(self) -> list[str]:
+        return [e for item in self.items for e in item.errors]
+
+    @property
+    def warnings(self) -> list[str]:
+        return [w for item in self.items for w in item.warnings]
+
+    def to_dict(self) -> dict:
+        """The report as JSON-ready data, with ``schema`` and ``version``
+        (:data:`REPORT_SCHEMA`)."""
+        return {
+            "schema": "liesub.report",
+            "version": SCHEMA_VERSION,
+            "status": self.status,
+            "message": self.message,
+            "scheme": self.scheme,
+            "scheme_label": self.scheme_label,
+            "options": dict(self.options),
+            "rounds": self.rounds,
+            "group": self.group,
+            "verdict": self.verdict,
+            "keys_written": self.keys_written,
+            "seconds": self.seconds,
+            "notes": list(self.notes),
+            "items": [item.to_dict() for item in self.items],
+        }
+
+
+# ------------------------------------------------------------------------------ options
+def make_options(**options) -> steps.Options:
+    """:class:`liesub_addon.blender.refine.Options` from options given by name, checked
+    against the table (:func:`liesub_addon.options.check_options`); the others take the
+    table's defaults. Raises :class:`~liesub_addon.options.OptionError` (a ValueError)
+    naming a bad or unknown option."""
+    values = check_options(options)
+    options_ = steps.Options(**values)
+    try:
+        options_.core_scheme()
+    except (ValueError, TypeError) as err:
+        name = "tension" if options_.scheme in ("FOUR_POINT", "DFH") else "scheme"
+        raise OptionError(name, str(err)) from err
+    return options_
+
+
+def _options_dict(options: steps.Options) -> dict:
+    out = {}
+    for option in OPTIONS:
+        value = getattr(options, option.name)
+        out[option.name] = None if value is None else (
+            str(value) if option.kind == "float" else value)
+    return out
+
+
+# ------------------------------------------------------------------------------ items
+def resolve_items(items) -> list:
+    """Objects and pose bones from ``items``: objects, pose bones, or ``(armature object,
+    bone name)`` pairs; duplicates dropped (first kept). Raises TypeError / ValueError
+    naming a bad entry."""
+    out, seen = [], set()
+    for entry in items:
+        if isinstance(entry, tuple):
+            if len(entry) != 2 or not isinstance(entry[1], str):
+                raise TypeError(f"item {entry!r}: a pair must be (armature object, bone name)")
+            arm, bone = entry
+            if not isinstance(arm, bpy.types.Object) or arm.type != "ARMATURE":
+                raise ValueError(f"item {entry!r}: {arm!r} is not an armature object")
+            pbone = arm.pose.bones.get(bone)
+            if pbone is None:
+                raise ValueError(f"bone {bone!r} not found in armature {arm.name!r}")
+            entry = pbone
+        elif not isinstance(entry, bpy.types.Object | bpy.types.PoseBone):
+            raise TypeError(f"item {entry!r}: give objects, pose bones or (armature, bone "
+                            "name) pairs")
+        key = (entry.id_data.as_pointer(),
+               entry.name if isinstance(entry, bpy.types.PoseBone) else None)
+        if key not in seen:
+            seen.add(key)
+            out.append(entry)
+    return out
+
+
+_ROTATION_PATHS = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
+
+
+def _transform_paths(item, prefix: str) -> tuple[str, ...]:
+    rot = _ROTATION_PATHS.get(item.rotation_mode, "rotation_euler")
+    return tuple(prefix + p for p in ("location", rot, "scale"))
+
+
+def animated_items(objects=None) -> list:
+    """Every object and pose bone with keys at two or more frames on its transform
+    channels (location, rotation in its rotation mode, scale; muted F-curves not counted).
+
+    ``objects``: where to look (default: every object of the file that is not linked from
+    a library). Objects come in the order given, each followed by its pose bones in
+    ``pose.bones`` order.
+    """
+    if objects is None:
+        objects = [ob for ob in bpy.data.objects if ob.library is None]
+    out = []
+    for ob in objects:
+        fcurves = channels.item_fcurves(ob)
+        if fcurves is None:
+            continue
+        spans: dict[str, list] = {}
+        for fc in fcurves:
+            n = len(fc.keyframe_points)
+            if fc.mute or n == 0:
+                continue
+            co = np.empty(2 * n, dtype=np.float64)
+            fc.keyframe_points.foreach_get("co", co)
+            span = spans.setdefault(fc.data_path, [np.inf, -np.inf])
+            span[0] = min(span[0], co[0::2].min())
+            span[1] = max(span[1], co[0::2].max())
+        candidates = [(ob, "")]
+        if ob.pose is not None:
+            candidates += [(pb, f'pose.bones["{bpy.utils.escape_identifier(pb.name)}"].')
+                           for pb in ob.pose.bones]
+        for item, prefix in candidates:
+            found = [spans[p] for p in _transform_paths(item, prefix) if p in spans]
+            if found and max(s[1] for s in found) - min(s[0] for s in found) > 1e-6:
+                out.append(item)
+    return out
+
+
+def _item_report(item) -> ItemReport:
+    if isinstance(item, bpy.types.PoseBone):
+        return ItemReport(label=channels.item_label(item), kind="bone",
+                          object=item.id_data.name, bone=item.name,
+                          rotation_mode=item.rotation_mode)
+    return ItemReport(label=channels.item_label(item), kind="object", object=item.name,
+                      bone=None, rotation_mode=item.rotation_mode)
+
+
+def _keyed_components(keys) -> int:
+    """How many F-curves of an item are written: its keyed components."""
+    sizes = {"location": 3, "rotation": 4 if keys.rotation_mode in _ROTATION_PATHS else 3,
+             "scale": 3}
+    return sum(sum(bool(f) for f in keys.keyed.get(kind, ())[:size])
+               for kind, size in sizes.items())
+
+
+# ------------------------------------------------------------------------------ refining
+def refine(items, **options) -> Report:
+    """Refine ``items`` (objects, pose bones or ``(armature, bone name)`` pairs) with the
+    options given by name (``scheme="four_point"``, ``rounds=2``, ``tension=0.05``, ...:
+    the option table; enum values in any case); the others take the table's defaults.
+
+    Returns a :class:`Report`. Raises ValueError naming a bad or unknown option, and
+    TypeError / ValueError for a bad item, before anything is read.
+    """
+    opts = make_options(**options)
+    return refine_with(resolve_items(items), opts)
+
+
+def refine_with(items, options: steps.Options, *, progress=None) -> Report:
+    """Refine objects and pose bones with :class:`~liesub_addon.blender.refine.Options`
+    (not checked against the table again); ``progress(i)`` is called after item i is read.
+    See :func:`refine`."""
+    start = time.perf_counter()
+    scheme = options.core_scheme()
+    reports = [_item_report(item) for item in items]
+    report = Report(
+        status="nothing", message="", scheme=steps.CORE_SCHEMES[options.scheme],
+        scheme_label=steps.scheme_label(options), options=_options_dict(options),
+        rounds=options.rounds, group=options.group, verdict=steps.scheme_verdict(scheme),
+        items=reports,
+    )
+    plans = []
+    if items:
+        outcomes = steps.plan_each(items, options, progress)
+        for rep, outcome in zip(reports, outcomes, strict=True):
+            if isinstance(outcome, steps.RefinedItem):
+                keys = outcome.keys
+                rep.keys_read = len(keys.times)
+                rep.rotation_mode = keys.rotation_mode
+                rep.cyclic = bool(keys.cyclic)
+                rep.group = outcome.group
+                if outcome.note:
+                    rep.notes.append(outcome.note)
+                if outcome.refined.monotone_fallback:
+                    rep.notes.append(FALLBACK_NOTE)
+                plans.append((rep, outcome))
+            elif getattr(outcome, "too_few_keys", False):
+                rep.status = "skipped"
+                rep.warnings.append(str(outcome))
+            else:
+                rep.status = "failed"
+                rep.errors.append(str(outcome))
+    if report.failed:
+        for rep, _ in plans:
+            rep.status = "not_written"
+    elif plans:
+        try:
+            report.keys_written = steps.write_plans([p for _, p in plans],
+                                                    options.keep_original)
+        except channels.ChannelError as err:
+            for rep, _ in plans:
+                rep.status = "not_written"
+                if rep.label == getattr(err, "label", None):
+                    rep.status = "failed"
+                    rep.errors.append(str(err))
+            if not report.failed:  # the error names no item of the run
+                plans[0][0].status = "failed"
+                plans[0][0].errors.append(str(err))
+        else:
+            for rep, plan in plans:
+                rep.keys_written = len(plan.refined.times) * _keyed_components(plan.keys)
+    _finish(report, options, scheme)
+    report.seconds = time.perf_counter() - start
+    return report
+
+
+def _finish(report: Report, options, scheme) -> None:
+    if report.failed:
+        report.status = "failed"
+        report.message = "Nothing changed: " + "; ".join(report.errors)
+        return
+    refined = report.refined
+    if not refined:
+        report.status = "nothing"
+        report.message = ("Nothing refined: no item given" if not report.items else
+                          "Nothing refined: no selected item has two or more keys")
+        return
+    report.status = "skipped" if report.skipped else "refined"
+    fallback = [r.label for r in refined if FALLBACK_NOTE in r.notes]
+    if fallback:
+        report.notes.append("monotone time fallback used for " + ", ".join(fallback)
+                            + " (very uneven key spacing)")
+    report.notes.extend(n for r in refined for n in r.notes if n != FALLBACK_NOTE)
+    summary = steps.RunSummary(items=[r.label for r in refined],
+                               keys_written=report.keys_written, notes=report.notes)
+    report.message = steps.summary_message(summary, options, scheme)
