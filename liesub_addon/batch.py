@@ -1,28 +1,37 @@
-"""Headless refinement of keyed rigid-body animation in a .blend file.
+"""Headless refinement of keyed rigid-body animation in .blend files.
 
 With the ``bpy`` module::
 
-    python -m liesub_addon.batch IN.blend --objects Cube Cone --bones Rig:Hand \\
-        --scheme cubic_bspline --rounds 3 --output OUT.blend
+    python -m liesub_addon.batch shots/*.blend --all-animated --output-dir out/ \
+        --report out/report.json
+    python -m liesub_addon.batch IN.blend --objects "Cam*" --bones "Rig:*" --output OUT.blend
 
 With a Blender binary (the file is opened by Blender; IN.blend may be left out)::
 
     blender -b IN.blend --python path/to/liesub/batch.py -- --objects Cube --output OUT.blend
 
-The named objects (Object Mode) and pose bones (Pose Mode, ``ARMATURE:BONE``) are selected
-and refined by ``bpy.ops.anim.liesub_subdivide`` with the given options; the result is saved
-to OUT.blend (IN.blend is not changed). Exit code 0 on success, 1 when the refinement fails
-or nothing could be refined, 2 for bad arguments or missing objects/bones; the reason is
-written to stderr.
+Each input is opened in turn in this one process; the chosen objects and pose bones are
+refined with :func:`liesub_addon.api.refine_with` (the operator's steps, without
+``bpy.ops``) and the file is saved whole to its output (``--output`` for one input,
+``--output-dir`` keeps each file's name), never to an input. ``--report`` writes the JSON
+report (:data:`BATCH_SCHEMA`). Exit codes: 0 every requested item was refined, 3 some were
+skipped (fewer than two keys; listed on stderr), 1 a refinement or a save failed, 2 bad
+arguments, missing files, objects, bones or collections (named on stderr).
+
+Layout of this file: the option table and the flags; arguments and paths; the add-on;
+one file (open, select, refine, save); the report; ``main``.
 """
 
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import importlib
 import importlib.util
+import json
 import os
 import sys
+import time
 from pathlib import Path
 
 
@@ -100,27 +109,44 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m liesub_addon.batch",
         description=(
-            "Refine the keyed transforms of objects and pose bones in a .blend file by Lie "
-            "group subdivision (LieSub) and save the result to another file."
+            "Refine the keyed transforms of objects and pose bones in .blend files by Lie "
+            "group subdivision (LieSub) and save the results to other files."
         ),
     )
     p.add_argument(
-        "input",
-        nargs="?",
+        "inputs",
+        nargs="*",
         metavar="IN.blend",
-        help="file to read (optional when Blender already opened it: blender -b IN.blend ...)",
+        help="files to read (optional when Blender already opened one: blender -b IN.blend "
+             "...)",
     )
-    p.add_argument("--objects", nargs="+", default=[], metavar="NAME", help="objects to refine")
-    p.add_argument(
+    sel = p.add_argument_group("selection (the selections add up)")
+    sel.add_argument("--objects", nargs="+", default=[], metavar="NAME",
+                     help="objects to refine; shell-style patterns allowed ('Cam*')")
+    sel.add_argument(
         "--bones",
         nargs="+",
         default=[],
         metavar="ARMATURE:BONE",
-        help="pose bones to refine, each as armature object name, colon, bone name",
+        help="pose bones to refine, each as armature object name, colon, bone name; "
+             "shell-style patterns allowed ('Rig:*', 'Rig:Finger*')",
     )
+    sel.add_argument("--collection", nargs="+", default=[], metavar="NAME",
+                     help="the objects of these collections (child collections included)")
+    sel.add_argument("--all-animated", action="store_true",
+                     help="every object and pose bone with keys at two or more frames on "
+                          "its transform channels (of the --collection given, else of the "
+                          "file)")
     add_option_flags(p)
-    p.add_argument("--output", "-o", required=True, metavar="OUT.blend",
-                   help="file to write")
+    out = p.add_argument_group("output")
+    out.add_argument("--output", "-o", metavar="OUT.blend", help="file to write (one input)")
+    out.add_argument("--output-dir", metavar="DIR",
+                     help="folder to write each input to under its own file name")
+    out.add_argument("--report", metavar="FILE.json",
+                     help="write the JSON report there ('-': to stdout, the text to stderr)")
+    out.add_argument("--keep-going", action="store_true",
+                     help="with several inputs: a failing file is reported and the others "
+                          "still run")
     return p
 
 
@@ -145,13 +171,20 @@ def check_options(parser: argparse.ArgumentParser, args, table=None) -> None:
 def parse_args(argv):
     parser = build_parser()
     args = parser.parse_args(argv)
-    if not args.objects and not args.bones:
-        parser.error("nothing to refine: give --objects and/or --bones")
+    if not (args.objects or args.bones or args.collection or args.all_animated):
+        parser.error("nothing to refine: give --objects, --bones, --collection and/or "
+                     "--all-animated")
     check_options(parser, args)
     for spec in args.bones:
         arm, sep, bone = spec.partition(":")
         if not sep or not arm or not bone:
             parser.error(f"--bones entry {spec!r} must be ARMATURE:BONE")
+    if (args.output is None) == (args.output_dir is None):
+        parser.error("give --output OUT.blend (one input) or --output-dir DIR")
+    if args.output is not None and len(args.inputs) > 1:
+        parser.error(f"--output takes one input, got {len(args.inputs)}: use --output-dir")
+    if args.report not in (None, "-") and not Path(args.report).resolve().parent.is_dir():
+        parser.error(f"--report: folder does not exist: {Path(args.report).parent}")
     return args
 
 
@@ -166,6 +199,52 @@ def operator_kwargs(args, table=None) -> dict:
             continue
         kw[option.name] = value.upper() if option.kind == "enum" else value
     return kw
+
+
+# --------------------------------------------------------------------------- paths
+def plan_files(args, current: str = "") -> list[tuple[Path, Path]]:
+    """``[(input, output)]`` of resolved paths, checked before anything is opened.
+
+    No input given: the file Blender has open (``current``). Refused (exit 2): a missing
+    input, an input given twice, two inputs with one output, an output that is an input,
+    a missing folder of ``--output``. ``--output-dir`` is created when missing.
+    """
+    if args.inputs:
+        inputs = [Path(p) for p in args.inputs]
+    elif current:
+        inputs = [Path(current)]
+    else:
+        raise BatchError("no input file: give IN.blend")
+    missing = [str(p) for p in inputs if not p.is_file()]
+    if missing:
+        raise BatchError("input file not found: " + ", ".join(missing))
+    inputs = [p.resolve() for p in inputs]
+    if args.output is not None:
+        outputs = [Path(args.output).resolve()]
+        if not outputs[0].parent.is_dir():
+            raise BatchError(f"output folder does not exist: {outputs[0].parent}")
+    else:
+        out_dir = Path(args.output_dir).resolve()
+        outputs = [out_dir / p.name for p in inputs]
+    seen_in = set()
+    for p in inputs:
+        if p in seen_in:
+            raise BatchError(f"input given twice: {p}")
+        seen_in.add(p)
+    seen_out: dict = {}
+    for src, dst in zip(inputs, outputs, strict=True):
+        if dst in seen_in:
+            raise BatchError(f"output {dst} is an input file; inputs are never changed "
+                             "(choose another --output or --output-dir)")
+        if dst in seen_out:
+            raise BatchError(f"inputs {seen_out[dst]} and {src} would both be saved to {dst}")
+        seen_out[dst] = src
+    if args.output_dir is not None:
+        try:
+            Path(args.output_dir).mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise BatchError(f"cannot create --output-dir {args.output_dir}: {err}") from err
+    return list(zip(inputs, outputs, strict=True))
 
 
 # --------------------------------------------------------------------------- add-on
@@ -199,70 +278,90 @@ def addon_module():
     return importlib.import_module(pkg_dir.name)
 
 
-def ensure_registered():
-    """Import the add-on and register its classes unless the operator already exists."""
-    import bpy
-
-    mod = addon_module()
-    if getattr(bpy.types, "ANIM_OT_liesub_subdivide", None) is None:
-        mod.register()
-    return mod
-
-
-# --------------------------------------------------------------------------- scene
-def open_input(path):
+# --------------------------------------------------------------------------- one file
+def open_input(path: Path):
     import bpy
 
     current = bpy.data.filepath
-    if path is None:
-        if not current:
-            raise BatchError("no input file: give IN.blend")
-        return
-    p = Path(path)
-    if not p.is_file():
-        raise BatchError(f"input file not found: {path}")
-    if current and Path(current).exists() and p.resolve() == Path(current).resolve():
+    if current and Path(current).exists() and path == Path(current).resolve():
         return
     try:
-        bpy.ops.wm.open_mainfile(filepath=str(p.resolve()), load_ui=False)
+        bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
     except RuntimeError as err:
         raise BatchError(f"cannot open {path}: {err}") from err
 
 
-def find_targets(args):
-    """``(objects, {armature: [bone names]})``; every missing name reported at once."""
+def _is_pattern(name: str) -> bool:
+    return any(c in name for c in "*?[")
+
+
+def _match(names, pattern: str) -> list:
+    return [n for n in names if fnmatch.fnmatchcase(n, pattern)]
+
+
+def find_items(args, api) -> list:
+    """The objects and pose bones the selection flags name in the open file, in the order
+    of the flags (duplicates dropped); every missing name reported at once (exit 2).
+
+    Patterns (``*``, ``?``, ``[...]``) match the names of the file's own objects (not those
+    linked from libraries) and of pose bones; a pattern that matches nothing is missing.
+    """
     import bpy
 
-    view_layer = bpy.context.view_layer
-    problems = []
-    objects = []
+    problems, items = [], []
+    local = [ob.name for ob in bpy.data.objects if ob.library is None]
     for name in args.objects:
-        obj = bpy.data.objects.get(name)
-        if obj is None:
+        if _is_pattern(name):
+            found = _match(local, name)
+            if not found:
+                problems.append(f"no object matches {name!r}")
+            items.extend(bpy.data.objects[n] for n in found)
+        elif bpy.data.objects.get(name) is None:
             problems.append(f"object {name!r} not found")
-        elif view_layer.objects.get(name) is None:
-            problems.append(f"object {name!r} is not in view layer {view_layer.name!r}")
         else:
-            objects.append(obj)
-    bones = {}
+            items.append(bpy.data.objects[name])
     for spec in args.bones:
         arm_name, _, bone_name = spec.partition(":")
-        arm = bpy.data.objects.get(arm_name)
-        if arm is None:
-            problems.append(f"armature object {arm_name!r} (of --bones {spec!r}) not found")
-        elif arm.type != "ARMATURE":
-            problems.append(f"object {arm_name!r} (of --bones {spec!r}) is not an armature")
-        elif view_layer.objects.get(arm_name) is None:
-            problems.append(f"armature {arm_name!r} is not in view layer {view_layer.name!r}")
-        elif arm.pose.bones.get(bone_name) is None:
-            problems.append(f"bone {bone_name!r} not found in armature {arm_name!r}")
+        if _is_pattern(arm_name):
+            arms = [bpy.data.objects[n] for n in _match(local, arm_name)
+                    if bpy.data.objects[n].type == "ARMATURE"]
+            if not arms:
+                problems.append(f"no armature matches {arm_name!r} (of --bones {spec!r})")
         else:
-            names = bones.setdefault(arm, [])
-            if bone_name not in names:
-                names.append(bone_name)
+            arm = bpy.data.objects.get(arm_name)
+            arms = []
+            if arm is None:
+                problems.append(f"armature object {arm_name!r} (of --bones {spec!r}) not found")
+            elif arm.type != "ARMATURE":
+                problems.append(f"object {arm_name!r} (of --bones {spec!r}) is not an armature")
+            else:
+                arms = [arm]
+        found = []
+        for arm in arms:
+            names = [pb.name for pb in arm.pose.bones]
+            found.extend(arm.pose.bones[n] for n in (
+                _match(names, bone_name) if _is_pattern(bone_name) else
+                [bone_name] if bone_name in names else []))
+        if arms and not found:
+            where = ", ".join(repr(a.name) for a in arms)
+            problems.append(f"no bone matches {bone_name!r} in armature {where}"
+                            if _is_pattern(bone_name) else
+                            f"bone {bone_name!r} not found in armature {where}")
+        items.extend(found)
+    scope = []
+    for name in args.collection:
+        coll = bpy.data.collections.get(name)
+        if coll is None:
+            problems.append(f"collection {name!r} not found")
+        else:
+            scope.extend(sorted(coll.all_objects, key=lambda ob: ob.name))
+    if args.all_animated:
+        items.extend(api.animated_items(scope if args.collection else None))
+    else:
+        items.extend(scope)
     if problems:
         raise BatchError("; ".join(problems))
-    return objects, bones
+    return api.resolve_items(items)
 
 
 def _set_bone_select(pbone, state: bool):
@@ -273,70 +372,127 @@ def _set_bone_select(pbone, state: bool):
         pbone.bone.select = state
 
 
-def _object_mode():
+def save_output(path: Path):
+    """Save the open file to ``path`` whole or not at all: to a temporary file beside it,
+    then renamed over it."""
     import bpy
 
-    if bpy.context.mode != "OBJECT":
-        bpy.ops.object.mode_set(mode="OBJECT")
-
-
-def _select_objects(objects, active):
-    import bpy
-
-    view_layer = bpy.context.view_layer
-    for obj in view_layer.objects:
-        obj.select_set(False)
-    for obj in objects:
-        obj.select_set(True)
-    view_layer.objects.active = active
-
-
-def _run_operator(kwargs, what):
-    import bpy
-
+    tmp = path.with_name(f".{path.stem}.liesub-{os.getpid()}.blend")
     try:
-        result = bpy.ops.anim.liesub_subdivide("EXEC_DEFAULT", **kwargs)
-    except RuntimeError as err:
-        raise BatchError(f"refining {what} failed: {str(err).strip()}", code=1) from err
-    if "FINISHED" not in result:
-        raise BatchError(f"refining {what} did nothing (no item has two or more keys)", code=1)
-
-
-def refine(args, summaries):
-    import bpy
-
-    objects, bones = find_targets(args)
-    kwargs = operator_kwargs(args)
-    ops_module = sys.modules[bpy.types.ANIM_OT_liesub_subdivide.__module__]
-    if objects:
-        _object_mode()
-        _select_objects(objects, objects[0])
-        _run_operator(kwargs, "objects " + ", ".join(o.name for o in objects))
-        summaries.append(ops_module.LAST_RUN)
-    for arm, names in bones.items():
-        _object_mode()
-        _select_objects([arm], arm)
-        bpy.ops.object.mode_set(mode="POSE")
-        for pbone in arm.pose.bones:
-            _set_bone_select(pbone, pbone.name in names)
-        arm.data.bones.active = arm.data.bones[names[0]]
-        _run_operator(kwargs, f"bones {', '.join(names)} of {arm.name}")
-        summaries.append(ops_module.LAST_RUN)
-        bpy.ops.object.mode_set(mode="OBJECT")
-
-
-def save_output(path):
-    import bpy
-
-    out = Path(path).resolve()
-    if not out.parent.is_dir():
-        raise BatchError(f"output folder does not exist: {out.parent}")
-    try:
-        bpy.ops.wm.save_as_mainfile(filepath=str(out), copy=True)
-    except RuntimeError as err:
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True)
+        os.replace(tmp, path)
+    except (RuntimeError, OSError) as err:
         raise BatchError(f"cannot save {path}: {err}", code=1) from err
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
+class Console:
+    """Where the text goes: the human text to stdout (to stderr when the JSON report goes
+    to stdout); progress, warnings and errors to stderr."""
+
+    def __init__(self, report_to_stdout: bool):
+        self.text = sys.stderr if report_to_stdout else sys.stdout
+
+    def say(self, message: str):
+        print(f"liesub batch: {message}", file=self.text, flush=True)
+
+    def note(self, message: str):
+        print(f"liesub batch: {message}", file=sys.stderr, flush=True)
+
+    def error(self, message: str):
+        self.note(f"error: {message}")
+
+
+def run_file(api, args, options, src: Path, dst: Path, where: str, console) -> dict:
+    """Open, select, refine and save one file; returns its record of the report."""
+    start = time.perf_counter()
+    record = {"input": str(src), "output": str(dst), "status": "error", "exit_code": 2,
+              "written": False, "error": None, "seconds": 0.0, "report": None}
+    try:
+        open_input(src)
+        items = find_items(args, api)
+        console.note(f"{where} {src.name}: {len(items)} item{'s' if len(items) != 1 else ''}")
+        report = api.refine_with(items, options)
+        record["report"] = report.to_dict()
+        if report.status == "failed":
+            raise BatchError(report.message, code=1)
+        for item in report.skipped:
+            console.note("skipped " + "; ".join(item.warnings))
+        save_output(dst)
+    except BatchError as err:
+        record.update(status="error" if err.code == 2 else "failed", exit_code=err.code,
+                      error=f"{src.name}: {err}")
+        console.error(record["error"])
+    else:
+        code = 0 if report.status == "refined" else 3
+        record.update(status=report.status, exit_code=code, written=True)
+        console.say(report.message)
+        console.say(f"saved {dst}")
+    record["seconds"] = time.perf_counter() - start
+    console.note(f"{where} {src.name}: {record['status']}")
+    return record
+
+
+# --------------------------------------------------------------------------- the report
+#: Exit codes from the least to the most severe: the run's exit code is its files' worst.
+SEVERITY = (0, 3, 1, 2)
+
+BATCH_SCHEMA_VERSION = 1
+
+
+def batch_schema(api) -> dict:
+    """The schema of the JSON report (a JSON-schema subset; :data:`liesub_addon.api.
+    REPORT_SCHEMA` for each file's refinement)."""
+    file_schema = {
+        "type": "object",
+        "required": ["input", "output", "status", "exit_code", "written", "error", "seconds",
+                     "report"],
+        "additionalProperties": False,
+        "properties": {
+            "input": {"type": "string"},
+            "output": {"type": "string"},
+            "status": {"enum": ["refined", "skipped", "nothing", "failed", "error",
+                                "not_run"]},
+            "exit_code": {"enum": [0, 1, 2, 3, None]},
+            "written": {"type": "boolean"},
+            "error": {"type": ["string", "null"]},
+            "seconds": {"type": "number", "minimum": 0},
+            "report": {"anyOf": [{"type": "null"}, api.REPORT_SCHEMA]},
+        },
+    }
+    return {
+        "type": "object",
+        "required": ["schema", "version", "exit_code", "options", "files_done", "files_total",
+                     "seconds", "files"],
+        "additionalProperties": False,
+        "properties": {
+            "schema": {"enum": ["liesub.batch"]},
+            "version": {"enum": [BATCH_SCHEMA_VERSION]},
+            "exit_code": {"enum": [0, 1, 2, 3]},
+            "options": api.REPORT_SCHEMA["properties"]["options"],
+            "files_done": {"type": "integer", "minimum": 0},
+            "files_total": {"type": "integer", "minimum": 0},
+            "seconds": {"type": "number", "minimum": 0},
+            "files": {"type": "array", "items": file_schema},
+        },
+    }
+
+
+def write_report(target: str, report: dict):
+    text = json.dumps(report, indent=2) + "\n"
+    if target == "-":
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        return
+    path = Path(target).resolve()
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+# --------------------------------------------------------------------------- main
 def main(argv=None) -> int:
     if argv is None:
         argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
@@ -344,24 +500,48 @@ def main(argv=None) -> int:
         args = parse_args(argv)
     except SystemExit as exc:  # argparse: message already on stderr
         return int(exc.code or 0)
+    console = Console(args.report == "-")
+    start = time.perf_counter()
     try:
         import bpy  # the bpy module or Blender's own
 
-        open_input(args.input)
-        ensure_registered()
-        op_module = bpy.types.ANIM_OT_liesub_subdivide.__module__
-        print(f"liesub batch: add-on {op_module.rsplit('.', 2)[0]}")
-        summaries = []
-        refine(args, summaries)
-        save_output(args.output)
-    except BatchError as err:
-        print(f"liesub batch: error: {err}", file=sys.stderr)
-        return err.code
-    for summary in summaries:
-        if summary is not None:
-            print(f"liesub batch: {summary.message}")
-    print(f"liesub batch: saved {args.output}")
-    return 0
+        files = plan_files(args, bpy.data.filepath)
+        mod = addon_module()
+        api = importlib.import_module(f"{mod.__name__}.api")
+        options = api.make_options(**operator_kwargs(args))
+    except (BatchError, ValueError) as err:
+        console.error(str(err))
+        return getattr(err, "code", 2)
+    console.say(f"add-on {mod.__name__}")
+    records = []
+    for k, (src, dst) in enumerate(files, 1):
+        record = run_file(api, args, options, src, dst, f"[{k}/{len(files)}]", console)
+        records.append(record)
+        if record["exit_code"] in (1, 2) and not args.keep_going and k < len(files):
+            console.note(f"stopped after {src.name} (--keep-going runs the other files)")
+            break
+    for src, dst in files[len(records):]:
+        records.append({"input": str(src), "output": str(dst), "status": "not_run",
+                        "exit_code": None, "written": False, "error": None, "seconds": 0.0,
+                        "report": None})
+    code = max((r["exit_code"] for r in records if r["exit_code"] is not None),
+               key=SEVERITY.index)
+    done = sum(r["status"] != "not_run" for r in records)
+    if len(files) > 1:
+        written = sum(r["written"] for r in records)
+        console.say(f"{done}/{len(files)} files done, {written} written, exit code {code}")
+    if args.report is not None:
+        write_report(args.report, {
+            "schema": "liesub.batch",
+            "version": BATCH_SCHEMA_VERSION,
+            "exit_code": code,
+            "options": api.options_dict(options),
+            "files_done": done,
+            "files_total": len(files),
+            "seconds": time.perf_counter() - start,
+            "files": records,
+        })
+    return code
 
 
 def _exit(code: int):

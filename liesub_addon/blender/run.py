@@ -208,7 +208,9 @@ def make_options(**options) -> steps.Options:
     return options_
 
 
-def _options_dict(options: steps.Options) -> dict:
+def options_dict(options: steps.Options) -> dict:
+    """The options as JSON-ready data (the tension as a fraction string, None for the
+    scheme's standard one)."""
     out = {}
     for option in OPTIONS:
         value = getattr(options, option.name)
@@ -328,7 +330,7 @@ def refine_with(items, options: steps.Options, *, progress=None) -> Report:
     reports = [_item_report(item) for item in items]
     report = Report(
         status="nothing", message="", scheme=steps.CORE_SCHEMES[options.scheme],
-        scheme_label=steps.scheme_label(options), options=_options_dict(options),
+        scheme_label=steps.scheme_label(options), options=options_dict(options),
         rounds=options.rounds, group=options.group, verdict=steps.scheme_verdict(scheme),
         items=reports,
     )
