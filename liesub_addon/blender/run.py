@@ -209,13 +209,17 @@ def make_options(**options) -> steps.Options:
 
 
 def options_dict(options: steps.Options) -> dict:
-    """The options as JSON-ready data (the tension as a fraction string, None for the
-    scheme's standard one)."""
+    """The options as JSON-ready data: the tension as a fraction string (the standard one
+    when none was given; None for a scheme without a tension)."""
     out = {}
     for option in OPTIONS:
         value = getattr(options, option.name)
-        out[option.name] = None if value is None else (
-            str(value) if option.kind == "float" else value)
+        if option.name == "tension":
+            if options.scheme in steps.STANDARD_TENSION:
+                value = str(steps.STANDARD_TENSION[options.scheme] if value is None else value)
+            else:
+                value = None
+        out[option.name] = value
     return out
 
 
