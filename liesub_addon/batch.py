@@ -183,8 +183,6 @@ def parse_args(argv):
         parser.error("give --output OUT.blend (one input) or --output-dir DIR")
     if args.output is not None and len(args.inputs) > 1:
         parser.error(f"--output takes one input, got {len(args.inputs)}: use --output-dir")
-    if args.report not in (None, "-") and not Path(args.report).resolve().parent.is_dir():
-        parser.error(f"--report: folder does not exist: {Path(args.report).parent}")
     return args
 
 
@@ -207,7 +205,8 @@ def plan_files(args, current: str = "") -> list[tuple[Path, Path]]:
 
     No input given: the file Blender has open (``current``). Refused (exit 2): a missing
     input, an input given twice, two inputs with one output, an output that is an input,
-    a missing folder of ``--output``. ``--output-dir`` is created when missing.
+    a missing folder of ``--output`` or ``--report``. ``--output-dir`` is created when
+    missing (before the report's folder is checked, so the report may go into it).
     """
     if args.inputs:
         inputs = [Path(p) for p in args.inputs]
@@ -244,6 +243,8 @@ def plan_files(args, current: str = "") -> list[tuple[Path, Path]]:
             Path(args.output_dir).mkdir(parents=True, exist_ok=True)
         except OSError as err:
             raise BatchError(f"cannot create --output-dir {args.output_dir}: {err}") from err
+    if args.report not in (None, "-") and not Path(args.report).resolve().parent.is_dir():
+        raise BatchError(f"--report: folder does not exist: {Path(args.report).parent}")
     return list(zip(inputs, outputs, strict=True))
 
 
@@ -480,11 +481,22 @@ def batch_schema(api) -> dict:
     }
 
 
-def write_report(target: str, report: dict):
+def stdout_to_stderr() -> int:
+    """Send everything written to stdout (Blender's own messages included, which it writes
+    to file descriptor 1) to stderr; returns a descriptor of the real stdout."""
+    sys.stdout.flush()
+    real = os.dup(1)
+    os.dup2(2, 1)
+    return real
+
+
+def write_report(target: str, report: dict, stdout_fd: int | None = None):
+    """Write the report to a file (replaced whole) or, ``"-"``, to ``stdout_fd``."""
     text = json.dumps(report, indent=2) + "\n"
     if target == "-":
-        sys.stdout.write(text)
         sys.stdout.flush()
+        with os.fdopen(stdout_fd if stdout_fd is not None else os.dup(1), "w") as out:
+            out.write(text)
         return
     path = Path(target).resolve()
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -501,6 +513,7 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # argparse: message already on stderr
         return int(exc.code or 0)
     console = Console(args.report == "-")
+    stdout_fd = stdout_to_stderr() if args.report == "-" else None
     start = time.perf_counter()
     try:
         import bpy  # the bpy module or Blender's own
@@ -540,7 +553,7 @@ def main(argv=None) -> int:
             "files_total": len(files),
             "seconds": time.perf_counter() - start,
             "files": records,
-        })
+        }, stdout_fd)
     return code
 
 

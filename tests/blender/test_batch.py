@@ -301,3 +301,250 @@ def test_parse_args_maps_options_to_operator_properties():
             "scheme": "CUBIC_BSPLINE", "rounds": 3, "group": "SE3", "cyclic": "AUTO",
             "key_placement": "SUBDIVISION", "keep_original": True,
             "shortest_rotation": False}, sort_keys=True)
+
+
+# --------------------------------------------------------------------------- many files
+# A shot: Cam (4 keys), Prop (3 keys) and Static (1 key) in collection "Props", Rig with
+# keyed bones A, B and an unkeyed bone C; with BROKEN, an object with a NaN key too.
+SHOT = r"""
+h.reset_scene()
+props = bpy.data.collections.new("Props")
+bpy.context.scene.collection.children.link(props)
+cam = h.new_object("Cam", "XYZ")
+h.insert_keys(cam, [1, 9, 17, 25], location=[(0, 0, 0), (1, 2, 0), (3, 0, 1), (4, 4, 2)],
+              rotation=[(0, 0, 0), (0.3, 0.1, 0), (0.5, 0.4, 0.2), (0.9, 0.5, 0.3)])
+prop = h.new_object("Prop", "QUATERNION")
+h.insert_keys(prop, [1, 5, 9], location=[(0, 0, 0), (0, 1, 0), (1, 1, 0)])
+static = h.new_object("Static")
+h.insert_keys(static, [1], location=[(0, 0, 0)])
+for ob in (prop, static):
+    props.objects.link(ob)
+arm = h.new_armature("Rig", ["A", "B", "C"])
+for pb in arm.pose.bones[:2]:
+    h.insert_keys(pb, [1, 11, 21], location=[(0, 0, 0), (1, 0, 0), (1, 1, 0)])
+bpy.ops.object.mode_set(mode="OBJECT")
+if BROKEN:
+    broken = h.new_object("Broken", "XYZ")
+    h.insert_keys(broken, [1, 11, 21], location=[(0, 0, 0), (1, 0, 0), (2, 0, 0)])
+    h.fcurve(broken, "location", 0).keyframe_points[1].co.y = float("nan")
+"""
+
+BUILD_SHOTS = r"""
+import os, sys
+sys.path.insert(0, sys.argv[1])
+import bpy
+import helpers as h
+for spec in sys.argv[3:]:
+    path, _, broken = spec.partition("=")
+    exec(sys.argv[2], {"h": h, "bpy": bpy, "BROKEN": broken == "broken"})
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+h._unregister_at_exit()
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory):
+    """shots/a.blend, shots/b.blend (good) and shots/c_broken.blend (a NaN key)."""
+    folder = tmp_path_factory.mktemp("shots")
+    paths = [folder / "a.blend", folder / "b.blend", folder / "c_broken.blend"]
+    specs = [str(paths[0]), str(paths[1]), f"{paths[2]}=broken"]
+    proc = subprocess.run(
+        [sys.executable, "-c", BUILD_SHOTS, str(h.REPO / "tests" / "blender"), SHOT, *specs],
+        capture_output=True, text=True, cwd=h.REPO, env=dict(os.environ, PYTHONPATH=str(h.REPO)))
+    assert all(p.is_file() for p in paths), proc.stdout + proc.stderr
+    return paths
+
+
+def batch_schema():
+    from liesub_addon import api, batch
+
+    return batch.batch_schema(api)
+
+
+def items_of(record):
+    return {i["label"]: i for i in record["report"]["items"]}
+
+
+def test_many_files_all_animated_with_a_report(shots, tmp_path):
+    import schema_check
+
+    a, b, _ = shots
+    before = {p: p.read_bytes() for p in (a, b)}
+    out, report = tmp_path / "out" / "nested", tmp_path / "report.json"
+    proc = batch_module(a, b, "--all-animated", "--rounds", "1", "--output-dir", out,
+                        "--report", report)
+    assert proc.returncode == 0, describe(proc)
+    data = json.loads(report.read_text())
+    schema_check.assert_valid(data, batch_schema())
+    assert (data["exit_code"], data["files_done"], data["files_total"]) == (0, 2, 2)
+    assert data["options"]["rounds"] == 1 and data["options"]["scheme"] == "CUBIC_BSPLINE"
+    assert [f["output"] for f in data["files"]] == [str(out / "a.blend"), str(out / "b.blend")]
+    for record in data["files"]:
+        assert (record["status"], record["exit_code"], record["written"]) == ("refined", 0, True)
+        items = items_of(record)
+        assert set(items) == {"Cam", "Prop", "Rig: A", "Rig: B"}  # Static: one key
+        assert items["Cam"]["keys_read"] == 4 and items["Rig: A"]["kind"] == "bone"
+        assert items["Prop"]["rotation_mode"] == "QUATERNION"
+        assert record["report"]["keys_written"] == sum(i["keys_written"] for i in items.values())
+    # progress on stderr, the summaries on stdout
+    assert "[1/2] a.blend: 4 items" in proc.stderr and "[2/2] b.blend: refined" in proc.stderr
+    assert proc.stdout.count("Refined 4 items") == 2 and "2/2 files done" in proc.stdout
+    dump = h.dump_keys(out / "b.blend")
+    assert len(dump["Cam"]["location[0]"]) == 7
+    assert len(dump["Rig"]['pose.bones["A"].location[0]']) == 5
+    assert len(dump["Static"]["location[0]"]) == 1
+    assert {p: p.read_bytes() for p in (a, b)} == before  # inputs never changed
+    assert sorted(p.name for p in out.iterdir()) == ["a.blend", "b.blend"]  # no temp files
+
+
+def test_patterns_report_to_stdout_and_exit_3_for_skipped(shots, tmp_path):
+    import schema_check
+
+    out = tmp_path / "one.blend"
+    proc = batch_module(shots[0], "--objects", "*a*", "--bones", "Rig:[AC]", "--scheme",
+                        "chaikin", "--report", "-", "--output", out)
+    assert proc.returncode == 3, describe(proc)
+    data = json.loads(proc.stdout)  # nothing else on stdout
+    schema_check.assert_valid(data, batch_schema())
+    record = data["files"][0]
+    assert (data["exit_code"], record["status"], record["written"]) == (3, "skipped", True)
+    items = items_of(record)
+    assert set(items) == {"Cam", "Static", "Rig: A", "Rig: C"}  # Prop, Rig, Rig: B unmatched
+    assert items["Static"]["status"] == items["Rig: C"]["status"] == "skipped"
+    assert items["Cam"]["status"] == "refined"
+    assert "skipped Static" in proc.stderr and "skipped Rig: C" in proc.stderr
+    assert "Refined 2 items" in proc.stderr and "saved" in proc.stderr
+    dump = h.dump_keys(out)
+    assert len(dump["Cam"]["location[0]"]) == 4 * 2**3  # chaikin, open: 2n per round
+    assert len(dump["Prop"]["location[0]"]) == 3
+
+
+def run_script(*args):
+    """As ``blender -b --python batch.py -- ...`` runs it: the arguments after "--"."""
+    return subprocess.run([sys.executable, str(BATCH), "--", *map(str, args)],
+                          capture_output=True, text=True,
+                          env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+
+
+def test_keep_going_and_each_file_atomic(shots, tmp_path):
+    a, b, broken = shots
+    stop, keep = tmp_path / "stop", tmp_path / "keep"
+    proc = run_script(a, broken, b, "--all-animated", "--rounds", "1", "--output-dir", stop,
+                      "--report", stop / "r.json")
+    assert proc.returncode == 1, describe(proc)
+    data = json.loads((stop / "r.json").read_text())
+    assert [f["status"] for f in data["files"]] == ["refined", "failed", "not_run"]
+    assert data["files_done"] == 2 and data["exit_code"] == 1
+    assert sorted(p.name for p in stop.iterdir()) == ["a.blend", "r.json"]
+    assert "c_broken.blend" in proc.stderr and "Broken" in proc.stderr
+    assert "--keep-going" in proc.stderr
+
+    proc = run_script(a, broken, b, "--all-animated", "--rounds", "1", "--output-dir", keep,
+                      "--keep-going", "--report", keep / "r.json")
+    assert proc.returncode == 1, describe(proc)
+    data = json.loads((keep / "r.json").read_text())
+    files = data["files"]
+    assert [f["status"] for f in files] == ["refined", "failed", "refined"]
+    assert [f["written"] for f in files] == [True, False, True]
+    failed = items_of(files[1])
+    assert failed["Broken"]["status"] == "failed" and "not finite" in failed["Broken"]["errors"][0]
+    assert failed["Cam"]["status"] == "not_written"
+    assert sorted(p.name for p in keep.iterdir()) == ["a.blend", "b.blend", "r.json"]
+    assert "[3/3] b.blend: refined" in proc.stderr
+
+
+def test_output_equal_to_an_input_is_refused(shots):
+    a = shots[0]
+    before = a.read_bytes()
+    same = f"{a.parent}/../{a.parent.name}/./a.blend"
+    proc = batch_module(a, "--objects", "Cam", "--output", same)
+    assert proc.returncode == 2, describe(proc)
+    assert "is an input file" in proc.stderr
+    assert a.read_bytes() == before
+
+
+# --------------------------------------------------------------------------- in process
+def parse(*argv):
+    from liesub_addon import batch
+
+    return batch.parse_args(list(map(str, argv)))
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["a.blend", "b.blend", "--objects", "A", "--output", "o.blend"], ["--output-dir"]),
+    (["a.blend", "--objects", "A"], ["--output", "--output-dir"]),
+    (["a.blend", "--objects", "A", "--output", "o.blend", "--output-dir", "d"], ["--output"]),
+    (["a.blend", "--output", "o.blend"], ["nothing to refine", "--all-animated"]),
+])
+def test_bad_argument_combinations(argv, words, capsys):
+    with pytest.raises(SystemExit) as exc:
+        parse(*argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert all(w in err for w in words), err
+
+
+def test_plan_files_refuses_collisions(tmp_path):
+    from liesub_addon import batch
+
+    one, two = tmp_path / "x" / "s.blend", tmp_path / "y" / "s.blend"
+    for p in (one, two):
+        p.parent.mkdir()
+        p.write_bytes(b"")
+    out = tmp_path / "out"
+    plan = batch.plan_files(parse(one, "--all-animated", "--output-dir", out))
+    assert plan == [(one.resolve(), (out / "s.blend").resolve())] and out.is_dir()
+    cases = [
+        ([one, two, "--output-dir", out], "would both be saved"),
+        ([one, one, "--output-dir", out], "given twice"),
+        ([one, "--output-dir", one.parent], "is an input file"),
+        ([one, "--output", one.parent / ".." / "x" / "s.blend"], "is an input file"),
+        ([one, "--output", tmp_path / "nope" / "o.blend"], "output folder does not exist"),
+        ([tmp_path / "missing.blend", "--output-dir", out], "missing.blend"),
+        (["--output-dir", out], "no input file"),
+        ([one, "--output-dir", out, "--report", tmp_path / "no" / "r.json"], "--report"),
+    ]
+    for argv, words in cases:
+        with pytest.raises(batch.BatchError, match=words) as exc:
+            batch.plan_files(parse(*argv, "--all-animated"))
+        assert exc.value.code == 2
+    # no input given: the file Blender has open
+    assert batch.plan_files(parse("--all-animated", "--output-dir", out), str(two)) == [
+        (two.resolve(), (out / "s.blend").resolve())]
+
+
+def test_selection_flags(tmp_path):
+    import bpy
+
+    from liesub_addon import api, batch
+    from liesub_addon.blender.channels import item_label
+
+    exec(SHOT, {"h": h, "bpy": bpy, "BROKEN": False})
+
+    def labels(*flags):
+        args = parse("x.blend", *flags, "--output", "o.blend")
+        return [item_label(i) for i in batch.find_items(args, api)]
+
+    assert labels("--objects", "Cam*", "Prop") == ["Cam", "Prop"]
+    assert labels("--objects", "?a*") == ["Cam"]
+    assert labels("--bones", "Rig:*") == ["Rig: A", "Rig: B", "Rig: C"]
+    assert labels("--bones", "R*:B", "Rig:A") == ["Rig: B", "Rig: A"]
+    assert labels("--collection", "Props") == ["Prop", "Static"]
+    assert labels("--collection", "Props", "--all-animated") == ["Prop"]
+    assert labels("--all-animated") == ["Cam", "Prop", "Rig: A", "Rig: B"]
+    assert labels("--objects", "Rig", "Cam", "--all-animated") == [
+        "Rig", "Cam", "Prop", "Rig: A", "Rig: B"]  # added up, duplicates dropped
+    for flags, words in [
+        (["--objects", "Nobody", "Z*"], ["'Nobody' not found", "no object matches 'Z*'"]),
+        (["--bones", "Cam:A", "Rig:D", "Rig:X*", "No*:A"],
+         ["'Cam' (of --bones 'Cam:A') is not an armature", "bone 'D' not found in armature",
+          "no bone matches 'X*'", "no armature matches 'No*'"]),
+        (["--collection", "Nope"], ["collection 'Nope' not found"]),
+    ]:
+        with pytest.raises(batch.BatchError) as exc:
+            batch.find_items(parse("x.blend", *flags, "--output", "o.blend"), api)
+        assert exc.value.code == 2
+        assert all(w in str(exc.value) for w in words), str(exc.value)
+
