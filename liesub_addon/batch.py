@@ -465,14 +465,16 @@ def batch_schema(api) -> dict:
     }
     return {
         "type": "object",
-        "required": ["schema", "version", "exit_code", "options", "files_done", "files_total",
-                     "seconds", "files"],
+        "required": ["schema", "version", "exit_code", "error", "options", "files_done",
+                     "files_total", "seconds", "files"],
         "additionalProperties": False,
         "properties": {
             "schema": {"enum": ["liesub.batch"]},
             "version": {"enum": [BATCH_SCHEMA_VERSION]},
             "exit_code": {"enum": [0, 1, 2, 3]},
-            "options": api.REPORT_SCHEMA["properties"]["options"],
+            "error": {"type": ["string", "null"]},
+            "options": {"anyOf": [{"type": "null"},
+                                  api.REPORT_SCHEMA["properties"]["options"]]},
             "files_done": {"type": "integer", "minimum": 0},
             "files_total": {"type": "integer", "minimum": 0},
             "seconds": {"type": "number", "minimum": 0},
@@ -524,7 +526,16 @@ def main(argv=None) -> int:
         options = api.make_options(**operator_kwargs(args))
     except (BatchError, ValueError) as err:
         console.error(str(err))
-        return getattr(err, "code", 2)
+        code = getattr(err, "code", 2)
+        if args.report == "-" or (args.report is not None
+                                  and Path(args.report).resolve().parent.is_dir()):
+            write_report(args.report, {
+                "schema": "liesub.batch", "version": BATCH_SCHEMA_VERSION, "exit_code": code,
+                "error": str(err), "options": None, "files_done": 0,
+                "files_total": len(args.inputs), "seconds": time.perf_counter() - start,
+                "files": [],
+            }, stdout_fd)
+        return code
     console.say(f"add-on {mod.__name__}")
     records = []
     for k, (src, dst) in enumerate(files, 1):
@@ -548,6 +559,7 @@ def main(argv=None) -> int:
             "schema": "liesub.batch",
             "version": BATCH_SCHEMA_VERSION,
             "exit_code": code,
+            "error": None,
             "options": api.options_dict(options),
             "files_done": done,
             "files_total": len(files),

@@ -14,6 +14,7 @@ import sys
 import helpers as h
 import numpy as np
 import pytest
+import schema_check
 
 pytestmark = pytest.mark.bpy
 
@@ -368,8 +369,6 @@ def items_of(record):
 
 
 def test_many_files_all_animated_with_a_report(shots, tmp_path):
-    import schema_check
-
     a, b, _ = shots
     before = {p: p.read_bytes() for p in (a, b)}
     out, report = tmp_path / "out" / "nested", tmp_path / "report.json"
@@ -400,8 +399,6 @@ def test_many_files_all_animated_with_a_report(shots, tmp_path):
 
 
 def test_patterns_report_to_stdout_and_exit_3_for_skipped(shots, tmp_path):
-    import schema_check
-
     out = tmp_path / "one.blend"
     proc = batch_module(shots[0], "--objects", "*a*", "--bones", "Rig:[AC]", "--scheme",
                         "chaikin", "--report", "-", "--output", out)
@@ -459,10 +456,14 @@ def test_output_equal_to_an_input_is_refused(shots):
     a = shots[0]
     before = a.read_bytes()
     same = f"{a.parent}/../{a.parent.name}/./a.blend"
-    proc = batch_module(a, "--objects", "Cam", "--output", same)
+    proc = batch_module(a, "--objects", "Cam", "--output", same, "--report", "-")
     assert proc.returncode == 2, describe(proc)
     assert "is an input file" in proc.stderr
     assert a.read_bytes() == before
+    data = json.loads(proc.stdout)  # the report says why nothing ran
+    schema_check.assert_valid(data, batch_schema())
+    assert data["exit_code"] == 2 and "is an input file" in data["error"]
+    assert data["files"] == [] and data["options"] is None
 
 
 # --------------------------------------------------------------------------- in process
