@@ -114,8 +114,10 @@ class ItemReport:
     errors: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        return {name: (list(v) if isinstance(v, list) else v)
-                for name in ITEM_SCHEMA["required"] for v in [getattr(self, name)]}
+        out = {name: getattr(self, name) for name in ITEM_SCHEMA["required"]}
+        for name in ("notes", "warnings", "errors"):
+            out[name] = list(out[name])
+        return out
 
 
 @dataclass(slots=True)
