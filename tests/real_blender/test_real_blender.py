@@ -9,7 +9,9 @@ the cubic B-spline's linear rule is written out below.
 
 from __future__ import annotations
 
+import json
 import math
+import shutil
 import zipfile
 
 import numpy as np
@@ -173,6 +175,39 @@ def test_batch_script_refines_and_saves(installed, blender, in_blend, workdir):
     )
     assert curve(original, "Mover", "location[0]").shape == (4, 2)
     assert curve(original, "Spinner", "rotation_euler[2]").shape == (3, 2)
+
+
+def test_batch_script_many_files_with_a_report(installed, blender, in_blend, workdir):
+    # As a pipeline runs it: Blender opens each file itself, one process for all of them.
+    shots = workdir / "shots"
+    shots.mkdir()
+    inputs = [shots / f"shot_{i}.blend" for i in (10, 20, 30)]
+    for path in inputs:
+        shutil.copy2(in_blend, path)
+    out, report = workdir / "refined", workdir / "refined" / "report.json"
+    proc = blender.run("-b", "--python", blender.extension_dir / "batch.py", "--", *inputs,
+                       "--all-animated", "--rounds", "2", "--output-dir", out,
+                       "--report", report)
+    assert proc.returncode == 0, describe(proc)
+    data = json.loads(report.read_text())
+    assert (data["schema"], data["version"], data["exit_code"]) == ("liesub.batch", 1, 0)
+    assert (data["files_done"], data["files_total"]) == (3, 3)
+    for path, record in zip(inputs, data["files"], strict=True):
+        assert (record["status"], record["written"]) == ("refined", True)
+        assert record["output"] == str(out / path.name)
+        items = {i["label"]: i for i in record["report"]["items"]}
+        assert set(items) == {"Mover", "Spinner"}
+        assert (items["Mover"]["keys_read"], items["Spinner"]["keys_read"]) == (4, 3)
+    assert "[3/3] shot_30.blend: refined" in proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [p.name for p in inputs] + ["report.json"])
+    dump = workdir / "batch_many.json"
+    _, data = blender.run_json(
+        "-b", "--factory-startup", out / "shot_20.blend", "--python-exit-code", "1",
+        "--python", SCRIPTS / "dump_keys.py", "--", dump, out=dump,
+    )
+    assert_mover_refined(data, rounds=2)
+    assert_spinner_refined(data, rounds=2)
 
 
 def test_batch_script_missing_object_exits_nonzero(installed, blender, in_blend, workdir):
