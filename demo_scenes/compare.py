@@ -1,5 +1,5 @@
 """The same keyed poses played three ways: Blender's own interpolation, LieSub in SE(3),
-LieSub in SO(3) x R^3.
+LieSub in SO(3) x R3.
 
 Four keys of a small aircraft with large rotations between them (120 to 150 degrees, with
 translation) are keyed three times, side by side:

@@ -2,7 +2,7 @@
 
 The operator refines the selected objects (Object Mode) or pose bones (Pose Mode) with the
 steps of :mod:`.refine` (read, the log-exponential scheme T of the paper, (3.6)-(3.7), on
-SE(3) or SO(3) x R^3, scale in the positive-scale group), and only when every item was
+SE(3) or SO(3) x R3, scale in the positive-scale group), and only when every item was
 computed without error writes the dense keys back. One undo step; a redo panel. Its
 properties are generated from :mod:`liesub_addon.options`.
 """

@@ -4,7 +4,7 @@ the preview and the batch entry.
 :func:`plan_items` reads the keyed transforms of items through :mod:`.read`, chooses the
 Lie group of each item and refines items of one kind together with
 :func:`liesub_addon.core.refine_many` (the log-exponential scheme T of the paper,
-(3.6)-(3.7), on SE(3) or SO(3) x R^3, scale in the positive-scale group).
+(3.6)-(3.7), on SE(3) or SO(3) x R3, scale in the positive-scale group).
 :func:`write_plans` writes the refined keys back once every item was computed.
 """
 
@@ -137,9 +137,9 @@ def choose_group(keys, group: str) -> tuple[str, str | None]:
     """The core group for an item, from the chosen group and which channels are keyed.
 
     SE(3) couples rotation and translation; it is used only when every location component
-    is keyed. Location partly keyed: SO(3) x R^3, where each location component follows the
+    is keyed. Location partly keyed: SO(3) x R3, where each location component follows the
     linear rule on its own, so an unkeyed component stays exactly constant. Location not
-    keyed at all: SO(3) x R^3 too (the translation is constant and is not written).
+    keyed at all: SO(3) x R3 too (the translation is constant and is not written).
     """
     if group == "SO3_R3":
         return "SO3xR3", None

@@ -324,16 +324,21 @@ def theorem5(scheme, kmax: int = 8) -> dict:
 def _verdict(mask: tuple[Fraction, ...], start: int, kmax: int) -> str:
     result = dict(_theorem5(mask, start, kmax))
     if result["C2"] is not None:
-        return f"C2 guaranteed (Theorem 5, k = {result['C2']})"
+        return f"C2 for dense keys (Theorem 5, k = {result['C2']})"
     if result["C1"] is not None:
-        return f"C1 guaranteed (Theorem 5, k = {result['C1']}); C2 not shown"
+        return f"C1 for dense keys (Theorem 5, k = {result['C1']}); C2 not shown"
     if result["continuous"] is not None:
-        return f"continuous (Theorem 5, k = {result['continuous']}); C1 not shown"
+        k = result["continuous"]
+        return f"continuous for dense keys (Theorem 5, k = {k}); C1 not shown"
     return "continuity not shown"
 
 
 def verdict(scheme, kmax: int = 8) -> str:
-    """A one-line summary of :func:`theorem5`, e.g. ``"C2 guaranteed (Theorem 5, k = 1)"``."""
+    """A one-line summary of :func:`theorem5`, e.g. ``"C2 for dense keys (Theorem 5, k = 1)"``.
+
+    Theorem 5 proves smoothness of the log-exponential analogue for poses close enough
+    together ("dense keys"), not for every input: the words say so.
+    """
     s = _as_scheme(scheme, "Theorem 5")
     kmax = _check_int(kmax, "kmax", 1, KMAX_LIMIT)
     return _verdict(s.mask, s.start, kmax)

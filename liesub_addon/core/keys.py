@@ -1,6 +1,6 @@
 """Key animation: refine keyed rigid-body motion (key times, poses and scales together).
 
-Poses are refined by :mod:`.subdivide` in SE(3) or SO(3) x R^3, scales in the positive-scale
+Poses are refined by :mod:`.subdivide` in SE(3) or SO(3) x R3, scales in the positive-scale
 group, and key times by the scheme's linear rule on the same parameters (with a monotone
 fallback where that rule would make them go backwards). ``refine_many`` refines a batch of
 sequences with the same number of keys in one set of array operations per round;

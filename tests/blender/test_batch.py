@@ -85,7 +85,7 @@ def test_objects_refined_and_saved(in_blend, original, tmp_path):
     assert proc.returncode == 0, describe(proc)
     assert out.is_file()
     assert "Refined 2 items" in proc.stdout
-    assert "cubic_bspline C2 guaranteed (Theorem 5, k = 1)" in proc.stdout
+    assert "cubic_bspline C2 for dense keys (Theorem 5, k = 1)" in proc.stdout
     data = h.dump_keys(out)
     for j in range(3):
         co = curve(data, "Mover", f"location[{j}]")

@@ -581,7 +581,7 @@ def test_cubic_report_says_c2(scene):
     obj = keyed_object("C2", "XYZ", [1.0, 11.0, 21.0], rng)
     h.select_objects([obj])
     refine(scheme="CUBIC_BSPLINE", rounds=1)
-    assert "cubic_bspline C2 guaranteed (Theorem 5, k = 1)" in h.last_run().message
+    assert "cubic_bspline C2 for dense keys (Theorem 5, k = 1)" in h.last_run().message
 
 
 def test_dual_scheme_chaikin_and_dfh_keep_the_ends(scene):

@@ -156,10 +156,10 @@ def test_verdicts_differ_between_schemes(scene):
     settings = bpy.context.window_manager.liesub
     ui = blender_module("ui")
     settings.scheme = "CUBIC_BSPLINE"
-    assert ui.settings_verdict(settings) == "C2 guaranteed (Theorem 5, k = 1)"
+    assert ui.settings_verdict(settings) == "C2 for dense keys (Theorem 5, k = 1)"
     settings.scheme = "FOUR_POINT"
     settings.four_point_tension = 0.0625
-    assert ui.settings_verdict(settings).startswith("C1 guaranteed")
+    assert ui.settings_verdict(settings).startswith("C1 for dense keys")
 
 
 class FakeOperator(types.SimpleNamespace):

@@ -240,7 +240,7 @@ def test_cubic_bspline_all_derived_norms_one_and_c2_at_k1():
         for k in range(1, 9):
             assert analysis.iterate_norm(s, j, k) == 1
     assert analysis.theorem5(s) == {"continuous": 1, "C1": 1, "C2": 1, "condition_4_12": True}
-    assert analysis.verdict(s) == "C2 guaranteed (Theorem 5, k = 1)"
+    assert analysis.verdict(s) == "C2 for dense keys (Theorem 5, k = 1)"
 
 
 def test_norms_do_not_depend_on_the_mask_shift():
@@ -334,9 +334,9 @@ def test_theorem5_verdicts(name, c2):
     assert (result["C2"] is not None) == c2
     text = analysis.verdict(s)
     if c2:
-        assert text == f"C2 guaranteed (Theorem 5, k = {result['C2']})"
+        assert text == f"C2 for dense keys (Theorem 5, k = {result['C2']})"
     else:
-        assert text == f"C1 guaranteed (Theorem 5, k = {result['C1']}); C2 not shown"
+        assert text == f"C1 for dense keys (Theorem 5, k = {result['C1']}); C2 not shown"
 
 
 def test_four_point_c2_never_shown():
@@ -353,7 +353,7 @@ def test_chaikin_c1():
     s = get_scheme("chaikin")
     result = analysis.theorem5(s)
     assert result["C1"] == 1 and result["C2"] is None
-    assert analysis.verdict(s) == "C1 guaranteed (Theorem 5, k = 1); C2 not shown"
+    assert analysis.verdict(s) == "C1 for dense keys (Theorem 5, k = 1); C2 not shown"
 
 
 def test_linear_bspline_only_continuous():
@@ -362,7 +362,7 @@ def test_linear_bspline_only_continuous():
         "continuous": 1, "C1": None, "C2": None, "condition_4_12": False,
     }  # fmt: skip
     assert moment_form_4_12(s) is False
-    assert analysis.verdict(s) == "continuous (Theorem 5, k = 1); C1 not shown"
+    assert analysis.verdict(s) == "continuous for dense keys (Theorem 5, k = 1); C1 not shown"
 
 
 def test_continuity_not_shown_for_a_divergent_scheme():
@@ -431,7 +431,7 @@ def run_cli(*args):
 def test_cli_prints_table_and_verdict():
     out = run_cli("four_point", "--kmax", "3")
     assert out.returncode == 0, out.stderr
-    assert "verdict: C1 guaranteed (Theorem 5, k = 2); C2 not shown" in out.stdout
+    assert "verdict: C1 for dense keys (Theorem 5, k = 2); C2 not shown" in out.stdout
     norm = analysis.iterate_norm(get_scheme("four_point"), 1, 2)
     row = [line.split() for line in out.stdout.splitlines() if line.split()[:2] == ["1", "2"]]
     assert row and row[0][2] == str(norm)
@@ -441,11 +441,11 @@ def test_cli_prints_table_and_verdict():
 def test_cli_custom_mask_and_parameters():
     out = run_cli("--mask", "1/8, 1/2, 3/4, 1/2, 1/8", "--start", "-2", "--kmax", "2")
     assert out.returncode == 0, out.stderr
-    assert "verdict: C2 guaranteed (Theorem 5, k = 1)" in out.stdout
+    assert "verdict: C2 for dense keys (Theorem 5, k = 1)" in out.stdout
     out = run_cli("bspline", "--degree", "1", "--kmax", "2")
     assert out.returncode == 0, out.stderr
     assert "S_3 does not exist" in out.stdout
-    assert "verdict: continuous (Theorem 5, k = 1); C1 not shown" in out.stdout
+    assert "verdict: continuous for dense keys (Theorem 5, k = 1); C1 not shown" in out.stdout
     out = run_cli("four_point", "--tension", "1/32", "--kmax", "4")
     assert out.returncode == 0, out.stderr
     assert "condition (4.12): fails" in out.stdout
