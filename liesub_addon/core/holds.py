@@ -1,0 +1,210 @@
+"""Holds and frame ranges: refine keyed motion piece by piece.
+
+A *hold* is a run of two or more consecutive keys with the same pose and scale (within
+:data:`HOLD_TOL`). With ``holds=True`` a hold stays exactly still: its keys all get the
+hold's first pose, and each *moving stretch* between holds (and the ends) is refined on its
+own as an open sequence, so it starts and ends exactly at the poses around it.
+
+A *span* ``(lo, hi)`` limits the refinement to the keys with ``lo <= t <= hi``. The keys
+just outside it (up to :data:`NEIGHBOURS` on each side, never across a hold) are refined
+with the keys inside, so the scheme sees the motion on both sides; the result keeps the
+refined keys strictly inside the span, and is then bent back, by a correction that fades
+across the span (a log-linear blend in the group), so that its first and last keys are the
+first and last keys inside the span exactly. The keys outside the span are not part of the
+result: the caller keeps them as they are.
+
+:func:`refine_pieces` refines many sequences (of any lengths) this way: every piece of
+every sequence is cut out with array operations, the pieces with the same number of keys
+are refined together by :func:`.keys.refine_many`, and each sequence's result is put
+together from its pieces. Only open sequences: a cyclic sequence is opened by the caller
+(its closing key appended).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .groups import get_group
+from .keys import KeysError, RefinedKeys, refine_many
+from .paths import resample
+
+__all__ = ["HOLD_TOL", "NEIGHBOURS", "Piece", "hold_intervals", "pieces", "refine_pieces",
+           "span_indices"]
+
+#: Two keys are the same pose when the rotation between them is below this angle (radians),
+#: their locations differ by at most this times max(1, |location|), and their scales by at
+#: most this ratio (log).
+HOLD_TOL = 1e-6
+
+#: Keys outside a span refined with it on each side (the reach of the widest common mask,
+#: the six-point scheme's, is three keys).
+NEIGHBOURS = 4
+
+
+def hold_intervals(poses, scales, differences=None, tol=HOLD_TOL) -> np.ndarray:
+    """Per key interval, whether its two keys are the same pose: ``(..., n - 1)`` bool.
+
+    ``poses (..., n, 4, 4)``, ``scales (..., n, 3)``. With ``differences (..., n - 1, 6)``
+    (the motion between the keys, e.g. a keyed whole turn) an interval is still only when
+    its difference is zero too, so a keyed 360 degree spin is not a hold.
+    """
+    P = np.asarray(poses, dtype=np.float64)
+    S = np.asarray(scales, dtype=np.float64)
+    R0, R1 = P[..., :-1, :3, :3], P[..., 1:, :3, :3]
+    cos = (np.einsum("...ij,...ij->...", R0, R1) - 1.0) / 2.0
+    # 1 - cos(a) ~ a^2 / 2: compare in that form (the angle itself is lost below 1e-8).
+    still = (1.0 - cos) <= 0.5 * tol * tol
+    t0, t1 = P[..., :-1, :3, 3], P[..., 1:, :3, 3]
+    size = np.maximum(1.0, np.maximum(np.abs(t0).max(axis=-1), np.abs(t1).max(axis=-1)))
+    still &= np.abs(t1 - t0).max(axis=-1) <= tol * size
+    still &= np.abs(np.log(S[..., 1:, :]) - np.log(S[..., :-1, :])).max(axis=-1) <= tol
+    if differences is not None:
+        V = np.asarray(differences, dtype=np.float64)[..., : P.shape[-3] - 1, :]
+        still &= np.abs(V).max(axis=-1) <= tol
+    return still
+
+
+def span_indices(times, lo, hi, eps=1e-6):
+    """``(first, last)`` index of the keys inside ``[lo, hi]`` (``last < first``: none)."""
+    t = np.asarray(times, dtype=np.float64)
+    return (int(np.searchsorted(t, lo - eps, side="left")),
+            int(np.searchsorted(t, hi + eps, side="right")) - 1)
+
+
+@dataclass(frozen=True, slots=True)
+class Piece:
+    """Keys ``start..end`` (inclusive) of one sequence: a hold, or a stretch to refine."""
+
+    start: int
+    end: int
+    hold: bool
+
+
+def pieces(still, first, last, neighbours=NEIGHBOURS) -> list[Piece]:
+    """The pieces covering keys ``first..last`` of one sequence.
+
+    ``still (n - 1,)`` marks the hold intervals (all False: no holds). Holds are the runs of
+    still intervals; stretches the runs of moving ones, the first and the last extended by
+    up to ``neighbours`` keys outside ``first..last`` (never into a hold). Runs are found
+    with array operations; the list has one entry per run.
+    """
+    still = np.asarray(still, dtype=bool)
+    n = len(still) + 1
+    lo = first
+    while lo > 0 and first - lo < neighbours and not still[lo - 1]:
+        lo -= 1
+    hi = last
+    while hi < n - 1 and hi - last < neighbours and not still[hi]:
+        hi += 1
+    s = still[lo:hi]
+    if s.size == 0:
+        return []
+    change = np.flatnonzero(s[1:] != s[:-1]) + 1
+    starts = np.concatenate(([0], change))
+    ends = np.concatenate((change, [len(s)]))
+    return [Piece(lo + int(a), lo + int(b), bool(s[a]))
+            for a, b in zip(starts.tolist(), ends.tolist(), strict=True)]
+
+
+def _blend(G, times, Q, S, t0, t1, fix0, fix1, sfix0, sfix1):
+    """Bend refined keys by a correction fading from ``fix0`` at ``t0`` to ``fix1`` at
+    ``t1`` (log-linear in the group; scales likewise in log-scale)."""
+    u = np.clip((times - t0) / (t1 - t0), 0.0, 1.0)
+    x = (1.0 - u)[:, None] * G.log(fix0)[None] + u[:, None] * G.log(fix1)[None]
+    xs = (1.0 - u)[:, None] * np.log(sfix0)[None] + u[:, None] * np.log(sfix1)[None]
+    return G.compose(G.exp(x), Q), S * np.exp(xs)
+
+
+def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision",
+                  holds=True, spans=None, neighbours=NEIGHBOURS, tol=HOLD_TOL):
+    """Refine open sequences piece by piece: holds stay still, spans keep their ends.
+
+    ``sequences``: a list of ``(times (n,), poses (n, 4, 4), scales (n, 3), differences
+    (n - 1, 6) or None)``, lengths may differ; ``spans``: None, or one ``(lo, hi)`` or None
+    per sequence. Returns one :class:`~.keys.RefinedKeys` per sequence covering the keys
+    inside its span (all keys when None): it starts and ends at the first and last of them
+    exactly, and every hold inside it is written as its first pose at each of its key
+    times. Raises :class:`~.keys.KeysError` whose ``index`` names the sequence (fewer than
+    two keys inside its span: ``"too_few_keys"``).
+    """
+    G = get_group(group)
+    work = []           # (sequence, piece, times, poses, scales, differences)
+    plans = []          # per sequence: (first, last, [pieces])
+    for b, (t, P, S, V) in enumerate(sequences):
+        t = np.asarray(t, dtype=np.float64)
+        P = np.asarray(P, dtype=np.float64)
+        S = np.asarray(S, dtype=np.float64)
+        n = len(t)
+        span = None if spans is None else spans[b]
+        first, last = (0, n - 1) if span is None else span_indices(t, *span)
+        if last - first < 1:
+            raise KeysError(b, "too_few_keys",
+                            "fewer than 2 keys inside the frame range "
+                            f"{span[0]:g}..{span[1]:g}" if span is not None else
+                            f"refining keys needs at least 2 keys, got {n}")
+        still = (hold_intervals(P, S, V, tol) if holds and n > 1
+                 else np.zeros(max(n - 1, 0), dtype=bool))
+        parts = pieces(still, first, last, neighbours)
+        plans.append((t, P, S, first, last, parts))
+        for piece in parts:
+            if not piece.hold:
+                a, e = piece.start, piece.end
+                work.append((b, piece, t[a:e + 1], P[a:e + 1], S[a:e + 1],
+                             None if V is None else np.asarray(V)[a:e]))
+    # Stretches with the same key count (and differences or not) in one core call.
+    refined = {}
+    kinds: dict = {}
+    for w in work:
+        kinds.setdefault((len(w[2]), w[5] is None), []).append(w)
+    for members in kinds.values():
+        diffs = None if members[0][5] is None else np.stack([w[5] for w in members])
+        try:
+            out = refine_many(np.stack([w[2] for w in members]),
+                              np.stack([w[3] for w in members]),
+                              np.stack([w[4] for w in members]), scheme, rounds,
+                              group=group, differences=diffs, placement=placement)
+        except KeysError as err:
+            index = members[err.index][0] if err.index is not None else members[0][0]
+            raise KeysError(index, err.reason, err.message) from err
+        for w, r in zip(members, out, strict=True):
+            refined[(w[0], w[1].start)] = r
+    results = []
+    for b, (t, P, S, first, last, parts) in enumerate(plans):
+        t0, t1 = t[first], t[last]
+        ts, Ps, Ss = [t[first:first + 1]], [P[first:first + 1]], [S[first:first + 1]]
+        fallback = False
+        for piece in parts:
+            if piece.hold:
+                a, e = max(piece.start, first), min(piece.end, last)
+                if e <= a:
+                    continue
+                ts.append(t[a + 1:e + 1])
+                Ps.append(np.broadcast_to(P[a], (e - a, 4, 4)))
+                Ss.append(np.broadcast_to(S[a], (e - a, 3)))
+                continue
+            r = refined[(b, piece.start)]
+            fallback |= r.monotone_fallback
+            rt, rQ, rS = r.times, r.poses, r.scales
+            lo = max(t[piece.start], t0)
+            hi = min(t[piece.end], t1)
+            if piece.start < first or piece.end > last:
+                # The ends of the span lie inside this stretch: bend it onto them.
+                ends = np.array([lo, hi])
+                at = resample(rt, rQ, ends, G.name)
+                sat = resample(rt, rS, ends, "scale")
+                e0 = first if piece.start < first else piece.start
+                e1 = last if piece.end > last else piece.end
+                fix0 = G.compose(P[e0], G.inverse(at[0]))
+                fix1 = G.compose(P[e1], G.inverse(at[1]))
+                rQ, rS = _blend(G, rt, rQ, rS, lo, hi, fix0, fix1, S[e0] / sat[0],
+                                S[e1] / sat[1])
+            inside = (rt > lo) & (rt < hi)
+            ts += [rt[inside], [hi]]
+            e1 = last if piece.end > last else piece.end
+            Ps += [rQ[inside], P[e1:e1 + 1]]
+            Ss += [rS[inside], S[e1:e1 + 1]]
+        results.append(RefinedKeys(np.concatenate(ts).astype(np.float64), np.concatenate(Ps),
+                                   np.concatenate(Ss), fallback, None))
+    return results
