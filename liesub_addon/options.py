@@ -26,6 +26,9 @@ from fractions import Fraction
 #: Largest tension w of the four-point and the dual four-point scheme (see above).
 TENSION_MAX = 0.25
 
+#: Largest frame number Blender accepts (MAXFRAME), the limit of the custom frame range.
+MAX_FRAME = 1048574
+
 
 @dataclass(frozen=True, slots=True)
 class EnumItem:
@@ -173,6 +176,31 @@ OPTIONS = (
            "between the keys decides, so a keyed spin (0, 360, 720 degrees) stays a spin",
            flag="--shortest-rotation",
            help="take the short way between keys (a keyed spin is not kept)"),
+    # -- what is refined and what is written (holds, shared actions, frame range)
+    Option("keep_holds", "bool", True, "Keep Holds",
+           "Two or more consecutive keys with the same pose stay exactly still; the motion "
+           "on either side is refined up to them",
+           flag="--no-keep-holds", help="refine through holds (a hold may drift)"),
+    Option("single_user", "bool", False, "Single User",
+           "When another object uses the same action (and slot), first give each selected "
+           "item its own copy of the action. Off: such items are refused",
+           flag="--single-user",
+           help="give items whose action is shared their own copy first"),
+    Option("frame_range", "enum", "ALL", "Frame Range", items=(
+        EnumItem("ALL", "All Keys", "Refine every key"),
+        EnumItem("SELECTED_KEYS", "Selected Keys",
+                 "Refine the span of the selected keys of each item's transform F-curves"),
+        EnumItem("PREVIEW", "Preview Range", "Refine the keys inside the scene's preview range"),
+        EnumItem("CUSTOM", "Custom", "Refine the keys from Start to End"),
+    ), flag="--frame-range",
+           help="keys to refine: all, selected_keys, preview (range), custom (start, end); "
+                "keys outside stay as they are"),
+    Option("frame_start", "int", 1, "Start", "First frame of the custom frame range",
+           min=-MAX_FRAME, max=MAX_FRAME, flag="--frame-start",
+           help="first frame of --frame-range custom"),
+    Option("frame_end", "int", 250, "End", "Last frame of the custom frame range",
+           min=-MAX_FRAME, max=MAX_FRAME, flag="--frame-end",
+           help="last frame of --frame-range custom"),
 )
 
 #: Settings of the preview, held by the settings blocks only (not refine options).

@@ -36,6 +36,10 @@ import bpy
 __all__ = [
     "EEVEE_ENGINE",
     "SLOTTED_ACTIONS",
+    "action_players",
+    "assign_action",
+    "channels_key",
+    "slot_identifier",
     "bone_selected",
     "enable_nodes",
     "ensure_fcurves",
@@ -135,6 +139,62 @@ def new_fcurve(fcurves, bag, data_path: str, index: int, group: str):
         except (AttributeError, TypeError, RuntimeError):
             pass
         return fc
+
+
+# ------------------------------------------------------------------------ action users
+
+
+def channels_key(id_data):
+    """What decides which F-curves animate ``id_data``: ``(action, slot handle)``; the slot
+    is None before 4.4 (an action is one set of F-curves). None without an action."""
+    ad = id_data.animation_data
+    if ad is None or ad.action is None:
+        return None
+    if not SLOTTED_ACTIONS:
+        return (ad.action.as_pointer(), None)
+    slot = ad.action_slot
+    return (ad.action.as_pointer(), None if slot is None else slot.handle)
+
+
+def action_players(actions) -> dict:
+    """``{channels_key: [ID, ...]}``: every ID that plays each of ``actions`` through its
+    ``animation_data.action`` (and, on 4.4+, on which slot). One ``bpy.data.user_map``
+    call; NLA strips and the fake user of a copy do not play an action as its active one
+    and are not counted."""
+    out: dict = {}
+    actions = list({a.as_pointer(): a for a in actions}.values())
+    if not actions:
+        return out
+    users = bpy.data.user_map(subset=actions)
+    for action in actions:
+        for user in users.get(action, ()):
+            ad = getattr(user, "animation_data", None)
+            if ad is None or ad.action is None or ad.action.as_pointer() != action.as_pointer():
+                continue
+            key = channels_key(user)
+            if key is not None and (not SLOTTED_ACTIONS or key[1] is not None):
+                out.setdefault(key, []).append(user)
+    return out
+
+
+def assign_action(id_data, action, slot_identifier=None):
+    """Make ``action`` the active action of ``id_data``; on 4.4+ on the slot with
+    ``slot_identifier`` (the slot it had in the action it was copied from)."""
+    ad = id_data.animation_data
+    ad.action = action
+    if SLOTTED_ACTIONS and slot_identifier is not None:
+        slot = action.slots.get(slot_identifier)
+        if slot is not None:
+            ad.action_slot = slot
+
+
+def slot_identifier(id_data):
+    """The identifier of the slot ``id_data`` plays (None before 4.4 or without one)."""
+    if not SLOTTED_ACTIONS:
+        return None
+    ad = id_data.animation_data
+    slot = None if ad is None else ad.action_slot
+    return None if slot is None else slot.identifier
 
 
 # ---------------------------------------------------------------------------- selection

@@ -13,7 +13,7 @@ import bpy
 from bpy.props import StringProperty
 
 from ..options import OPTIONS, SETTING_NAMES, STANDARD_TENSION, TENSION_SCHEMES, shown_options
-from . import preferences, preview, refine
+from . import preferences, preview, refine, scope
 from .items import ChannelError, selected_items
 
 #: What the last run of ``anim.liesub_subdivide`` did (for scripts, the batch entry and
@@ -67,6 +67,8 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         if not props.is_property_set("tension"):
             self.tension = preferences.tension_for(prefs, self.scheme)
             self.tension_scheme = self.scheme
+        if not props.is_property_set("frame_range"):
+            self.frame_range = scope.menu_frame_range(context, self.frame_range)
         return self.execute(context)
 
     def gather_options(self, update: bool = True) -> refine.Options:
@@ -117,7 +119,8 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         wm = context.window_manager
         wm.progress_begin(0, len(items))
         try:
-            plans, skipped = refine.plan_items(items, options, progress=wm.progress_update)
+            plans, skipped = refine.plan_items(items, options, progress=wm.progress_update,
+                                               prepare=True, scene=context.scene)
         except (ChannelError, refine.PlanError) as err:
             self.report({"ERROR"}, f"Nothing changed: {err}")
             return {"CANCELLED"}
@@ -138,7 +141,8 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         except ChannelError as err:
             self.report({"ERROR"}, f"Nothing changed: {err}")
             return {"CANCELLED"}
-        summary.items = [plan.keys.label for plan in plans]
+        summary.items = [label for plan in plans for label in (plan.keys.label,
+                                                                *plan.shared_with)]
         fallback = [plan.keys.label for plan in plans if plan.refined.monotone_fallback]
         if fallback:
             summary.notes.append(
@@ -146,6 +150,9 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
                 + " (very uneven key spacing)"
             )
         summary.notes.extend(plan.note for plan in plans if plan.note)
+        summary.notes.extend(f"{plan.keys.label} refined once for "
+                             f"{', '.join(plan.shared_with)} (one action)"
+                             for plan in plans if plan.shared_with)
         summary.message = refine.summary_message(summary, options, scheme)
         LAST_RUN = summary
         self.report({"INFO"}, summary.message)

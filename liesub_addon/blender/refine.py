@@ -18,6 +18,7 @@ import numpy as np
 from ..core import path_differences
 from ..core.analysis import verdict as _theorem5_verdict
 from ..core.groups import SE3
+from ..core.holds import hold_intervals, refine_pieces, span_indices
 from ..core.keys import KeysError, refine_many
 from ..core.schemes import Scheme, as_fraction, get_scheme
 from ..options import (
@@ -31,6 +32,7 @@ from ..options import (
 )
 from .items import ChannelError
 from .read import read_items
+from .scope import RangeError, frame_spans, resolve_shared
 from .write import write_items
 
 
@@ -52,6 +54,11 @@ class Options:
     key_placement: str = BY_NAME["key_placement"].default
     keep_original: bool = BY_NAME["keep_original"].default
     shortest_rotation: bool = BY_NAME["shortest_rotation"].default
+    keep_holds: bool = BY_NAME["keep_holds"].default
+    single_user: bool = BY_NAME["single_user"].default
+    frame_range: str = BY_NAME["frame_range"].default
+    frame_start: int = BY_NAME["frame_start"].default
+    frame_end: int = BY_NAME["frame_end"].default
 
     @classmethod
     def from_settings(cls, settings) -> Options:
@@ -120,6 +127,9 @@ class RefinedItem:
     group: str  # core group used: "SE3" or "SO3xR3"
     refined: object  # core.RefinedKeys
     note: str | None = None  # why the group differs from the chosen one
+    span: tuple | None = None  # (first, last) key frames replaced; None: every key
+    shared_with: list = field(default_factory=list)  # labels of items sharing the result
+    copies: object = None  # scope.Copies of the run (undone when the write fails)
 
 
 @dataclass(slots=True)
@@ -203,29 +213,107 @@ def refine_batch(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
             for (k, g, _, note), r in zip(batch, refined, strict=True)]
 
 
-def plan_items(items, options: Options, progress=None):
+def plan_items(items, options: Options, progress=None, *, prepare=False, scene=None):
     """Read and refine every item; returns ``(refined items, skipped)``.
 
     Raises :class:`.items.ChannelError` or :class:`PlanError` for the first item with a
-    problem (NaN keys, bad scale, linked data, ...). Items with fewer than two keys are left
-    out and their messages returned in ``skipped``. ``progress(i)`` is called after item i is
-    read. Items of the same kind (key count, cycle, group, spins or not) are refined together
-    in one vectorized core call.
+    problem (NaN keys, bad scale, linked data, a shared action, ...). Items with fewer than
+    two keys (in the frame range) are left out and their messages returned in ``skipped``.
+    ``progress(i)`` is called after item i is read. Items of the same kind (key count,
+    cycle, group, spins or not) are refined together in one vectorized core call; items
+    with holds (``keep_holds``) or a frame range are refined piece by piece
+    (:func:`liesub_addon.core.holds.refine_pieces`), their pieces of equal key counts
+    together.
+
+    ``prepare``: the run will write (the operator): items whose action is shared with
+    unselected IDs are refused, or with ``single_user`` given their own copies first
+    (:func:`.scope.resolve_shared`; the copies are undone when planning fails). Without it
+    (the preview) nothing is changed. ``scene``: for the ``PREVIEW`` frame range.
     """
+    shared = resolve_shared(items, options.single_user, refuse=prepare)
+    try:
+        plans, skipped = _plan(shared.items, options, progress, scene)
+    except Exception:
+        shared.copies.undo()
+        raise
+    by_label = {id(p.keys.item): p for p in plans}
+    for index, labels in shared.followers.items():
+        plan = by_label.get(id(shared.items[index]))
+        if plan is not None:
+            plan.shared_with.extend(labels)
+    for plan in plans:
+        plan.copies = shared.copies
+    return plans, skipped
+
+
+def _opened(keys, differences):
+    """(times, poses, scales, differences) of an item as an open sequence: a cyclic one
+    gets its closing key (the first pose one period later)."""
+    if not keys.cyclic:
+        return keys.times, keys.poses, keys.scales, differences
+    return (np.append(keys.times, keys.times[0] + keys.period),
+            np.concatenate((keys.poses, keys.poses[:1])),
+            np.concatenate((keys.scales, keys.scales[:1])), differences)
+
+
+def _holds(entries) -> np.ndarray:
+    """Per entry, whether its keys have a hold (batched by key count)."""
+    out = np.zeros(len(entries), dtype=bool)
+    by_len: dict = {}
+    for i, e in enumerate(entries):
+        by_len.setdefault((len(e[4][0]), e[4][3] is None), []).append(i)
+    for members in by_len.values():
+        seqs = [entries[i][4] for i in members]
+        V = None if seqs[0][3] is None else np.stack([q[3] for q in seqs])
+        still = hold_intervals(np.stack([q[1] for q in seqs]), np.stack([q[2] for q in seqs]),
+                               V)
+        out[members] = still.any(axis=1)
+    return out
+
+
+def _plan(items, options: Options, progress, scene):
     scheme = options.core_scheme()
+    try:
+        spans = frame_spans(items, options, scene)
+    except RangeError as err:
+        raise PlanError(f"Frame range: {err}") from err
     read, skipped = [], []
+    live = [(item, span) for item, span in zip(items, spans, strict=True)
+            if not isinstance(span, ChannelError)]
+    skipped.extend(str(span) for span in spans if isinstance(span, ChannelError))
     results = read_items(
-        items, cyclic=options.cyclic, sample_spins=not options.shortest_rotation
+        [item for item, _ in live], cyclic=options.cyclic,
+        sample_spins=not options.shortest_rotation
     )
-    for i, keys in enumerate(results):
+    split = []                     # (keys, group, differences, note, open sequence, span)
+    for i, (keys, (_, span)) in enumerate(zip(results, live, strict=True)):
         if isinstance(keys, ChannelError):
             if keys.too_few_keys:
                 skipped.append(str(keys))
                 continue
             raise keys
-        read.append((keys, *item_group(keys, options)))
+        entry = (keys, *item_group(keys, options))
         if progress is not None:
             progress(i + 1)
+        if span is not None:
+            seq = _opened(keys, entry[2])
+            first, last = span_indices(seq[0], *span)
+            if last - first < 1:
+                skipped.append(f"{keys.label}: has fewer than two keys in the frame range "
+                               f"{span[0]:g} to {span[1]:g}")
+                continue
+            if first > 0 or last < len(seq[0]) - 1:
+                split.append((*entry, seq, (float(seq[0][first]), float(seq[0][last]))))
+                continue
+        if options.keep_holds:
+            split.append((*entry, _opened(keys, entry[2]), None))
+        else:
+            read.append(entry)
+    if split:
+        holds = _holds(split)
+        read += [e[:4] for e, h in zip(split, holds.tolist(), strict=True)
+                 if not h and e[5] is None]
+        split = [e for e, h in zip(split, holds.tolist(), strict=True) if h or e[5] is not None]
     batches: dict[tuple, list] = {}
     for entry in read:
         keys, group, differences, _ = entry
@@ -234,8 +322,33 @@ def plan_items(items, options: Options, progress=None):
     planned = {}
     for batch in batches.values():
         for entry, item in zip(batch, refine_batch(batch, options, scheme), strict=True):
-            planned[id(entry)] = item
-    return [planned[id(entry)] for entry in read], skipped
+            planned[id(entry[0])] = item
+    kinds: dict = {}
+    for entry in split:
+        kinds.setdefault((entry[1], entry[4][3] is None), []).append(entry)
+    for batch in kinds.values():
+        for entry, item in zip(batch, refine_split(batch, options, scheme), strict=True):
+            planned[id(entry[0])] = item
+    order = [keys for keys in results if not isinstance(keys, ChannelError)]
+    return [planned[id(k)] for k in order if id(k) in planned], skipped
+
+
+def refine_split(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
+    """Refine items with holds or a frame range piece by piece (one group, differences
+    for all or none); ``batch`` entries are ``(keys, group, differences, note, open
+    sequence, span)``."""
+    group = batch[0][1]
+    try:
+        refined = refine_pieces([e[4] for e in batch], scheme, options.rounds, group=group,
+                                placement=options.key_placement.lower(),
+                                holds=options.keep_holds, spans=[e[5] for e in batch])
+    except KeysError as err:
+        label = batch[err.index][0].label if err.index is not None else batch[0][0].label
+        raise PlanError(f"{label}: {err.message}") from err
+    except (ValueError, FloatingPointError) as err:
+        raise PlanError(f"{batch[0][0].label}: {err}") from err
+    return [RefinedItem(keys=e[0], group=e[1], refined=r, note=e[3], span=e[5])
+            for e, r in zip(batch, refined, strict=True)]
 
 
 def write_plans(plans, keep_original: bool) -> int:
@@ -243,12 +356,19 @@ def write_plans(plans, keep_original: bool) -> int:
 
     With ``keep_original`` each action is copied once, before its first item is written,
     so items sharing an action (pose bones of one armature) share one copy that holds all
-    of their original keys.
+    of their original keys. An item with a span has only the keys in it replaced. When the
+    write is refused, the run's single-user copies are undone.
     """
-    return write_items(
-        [(p.keys, p.refined.times, p.refined.poses, p.refined.scales) for p in plans],
-        keep_original=keep_original,
-    )
+    try:
+        return write_items(
+            [(p.keys, p.refined.times, p.refined.poses, p.refined.scales, p.span)
+             for p in plans],
+            keep_original=keep_original,
+        )
+    except ChannelError:
+        if plans and plans[0].copies is not None:
+            plans[0].copies.undo()
+        raise
 
 
 def summary_message(summary: RunSummary, options: Options, scheme: Scheme) -> str:

@@ -10,10 +10,13 @@ the :class:`.items.ChannelError` of its first problem; when any item has one, th
 is raised and nothing is written. The plan of an item is a :class:`ChannelWrites`: the
 (frame, value) pairs of each keyed channel, float32, ready for ``foreach_set``.
 
-Writing is per F-curve ``keyframe_points.clear``, ``add``, ``foreach_set("co")``,
-``foreach_set("interpolation")`` (LINEAR) and ``update()``; F-curves are created when
-missing, and so are the action and, on 4.4+, the slot (:mod:`.compat`). Only keyed
-components are written; other F-curves, modifiers, drivers and NLA tracks are kept.
+Writing is per F-curve (:func:`.keyframes.write_keys`): ``keyframe_points.clear``,
+``add``, ``foreach_set`` of the keys (LINEAR; key types kept at the F-curve's own key
+times, ``GENERATED`` elsewhere) and ``update()``; with a span only the keys inside it are
+replaced. F-curves are created when missing, and so are the action and, on 4.4+, the slot
+(:mod:`.compat`). Only keyed components are written, and of those not the static ones
+(an F-curve whose keys are all equal and whose new values equal them keeps its keys);
+other F-curves, modifiers, drivers and NLA tracks are kept.
 """
 
 from __future__ import annotations
@@ -24,8 +27,9 @@ import numpy as np
 
 from ..core import conversions as conv
 from . import compat
-from .curves import KEY_GAP, LINEAR
+from .curves import KEY_GAP
 from .items import ChannelError, check_editable, first_problem, paths, rotation_path
+from .keyframes import write_keys
 from .read import ItemKeys
 
 __all__ = ["ChannelWrites", "plan_writes", "write_item", "write_items"]
@@ -41,14 +45,21 @@ class ChannelWrites:
     cos: list                # per channel (2 m,) float32: frame, value of each key
     group: str               # F-curve group name for new F-curves
     close: bool              # keys closer than KEY_GAP: no FCurve.update()
+    span: tuple | None = None  # (first, last): only the keys in it are replaced
 
 
 # ---------------------------------------------------------------------------- planning
 
 
-def _rotation_reference(keys: ItemKeys):
+def _rotation_reference(keys: ItemKeys, span=None):
+    """The rotation channel values the written rotations continue from: the first key's,
+    or, for a span, those of the key where the span starts."""
     if keys.rotation_values is not None and len(keys.rotation_values):
-        return np.asarray(keys.rotation_values[0], dtype=np.float64)
+        i = 0
+        if span is not None:
+            i = min(int(np.searchsorted(keys.times, span[0] - 1e-6)),
+                    len(keys.rotation_values) - 1)
+        return np.asarray(keys.rotation_values[i], dtype=np.float64)
     return np.array(getattr(keys.item, rotation_path(keys.rotation_mode))[:],
                     dtype=np.float64)
 
@@ -125,10 +136,10 @@ def _item_channels(keys: ItemKeys, nr: int):
 def _channel_writes(entries, t, p, s, rot) -> list:
     """ChannelWrites of items of one rotation mode from their arrays one after the other.
 
-    ``entries`` [(keys, times, poses, scales)]; ``t`` (T,), ``p`` (T, 4, 4), ``s`` (T, 3),
-    ``rot`` (T, nr) their times, poses, scales and rotation channel values. The (frame,
-    value) pairs of every channel are made in one float32 array; each F-curve's keys are a
-    contiguous piece of it.
+    ``entries`` [(keys, times, poses, scales, span)]; ``t`` (T,), ``p`` (T, 4, 4), ``s``
+    (T, 3), ``rot`` (T, nr) their times, poses, scales and rotation channel values. The
+    (frame, value) pairs of every channel are made in one float32 array; each F-curve's
+    keys are a contiguous piece of it.
     """
     nr = rot.shape[1]
     total = len(t)
@@ -143,11 +154,11 @@ def _channel_writes(entries, t, p, s, rot) -> list:
     step[first[1:] - 1] = np.inf
     smallest = np.minimum.reduceat(step, first)
     out = []
-    for (keys, times, _, _), f, m, gap in zip(entries, first.tolist(), lens, smallest.tolist(),
-                                              strict=True):
+    for (keys, times, _, _, span), f, m, gap in zip(entries, first.tolist(), lens,
+                                                    smallest.tolist(), strict=True):
         chans, cols, group = _item_channels(keys, nr)
         cos = [co[c, f:f + m].reshape(-1) for c in cols]
-        out.append(ChannelWrites(keys, times, chans, cos, group, gap < KEY_GAP))
+        out.append(ChannelWrites(keys, times, chans, cos, group, gap < KEY_GAP, span))
     return out
 
 
@@ -167,20 +178,24 @@ def _shape_error(keys, times, poses, scales):
 
 
 def plan_writes(entries) -> list:
-    """ChannelWrites of every (keys, times, poses, scales) entry, or its ChannelError.
+    """ChannelWrites of every (keys, times, poses, scales[, span]) entry, or its
+    ChannelError. ``span`` (first, last) or None: the keys in it are replaced, the others
+    kept (the refined keys then cover that span).
 
     Checks, in this order, the first problem of each item: shapes, values not finite, key
     times not strictly increasing, scale not positive, rotation channel values not finite.
     Nothing in Blender is changed.
     """
     out: list = [None] * len(entries)
-    arrays = []                                   # (index, keys, times, poses, scales)
-    for i, (keys, times, poses, scales) in enumerate(entries):
+    arrays = []                            # (index, keys, times, poses, scales, span)
+    for i, entry in enumerate(entries):
+        keys, times, poses, scales = entry[:4]
+        span = entry[4] if len(entry) > 4 else None
         res = _shape_error(keys, times, poses, scales)
         if isinstance(res, ChannelError):
             out[i] = res
         else:
-            arrays.append((i, keys, *res))
+            arrays.append((i, keys, *res, span))
     if not arrays:
         return out
     lens = np.array([len(a[2]) for a in arrays], dtype=np.intp)
@@ -209,7 +224,7 @@ def plan_writes(entries) -> list:
     for mode, members in by_mode.items():
         rows = np.concatenate([np.arange(first[b], first[b] + lens[b]) for b in members])
         m_lens = lens[members]
-        refs = [_rotation_reference(arrays[b][1]) for b in members]
+        refs = [_rotation_reference(arrays[b][1], arrays[b][5]) for b in members]
         rot = _continuous_rotations(mode, p[rows, :3, :3], m_lens, refs)
         bad = first_problem(~np.isfinite(rot).all(axis=1), m_lens) >= 0
         # A non-finite item may carry into the next ones through the joined conversion:
@@ -254,7 +269,6 @@ def _backup(action, backups):
 def _write(writes, keep_original, backups) -> int:
     """Write checked plans: per F-curve clear, add, two foreach_set and update()."""
     targets: dict = {}          # id_data pointer -> (fcurves, channelbag, {(path, index): fc})
-    ipo: dict = {}              # key count -> LINEAR interpolation array
     written = 0
     for w in writes:
         if not w.channels:
@@ -270,13 +284,8 @@ def _write(writes, keep_original, backups) -> int:
             target = (fcurves, bag, {(fc.data_path, fc.array_index): fc for fc in fcurves})
             targets[tid] = target
         fcurves, bag, by_path = target
-        m = len(w.times)
-        lin = ipo.get(m)
-        if lin is None:
-            lin = ipo[m] = np.full(m, LINEAR, dtype=np.int32)
         # Keys closer than 0.01 frame would be merged by FCurve.update(): then it is not
         # called (the keys are sorted already) and the handles are put on the keys.
-        close = w.close
         for (path, index), co in zip(w.channels, w.cos, strict=True):
             fc = by_path.get((path, index))
             if fc is None:
@@ -285,17 +294,7 @@ def _write(writes, keep_original, backups) -> int:
             # keyframe_points.add gives AUTO_CLAMPED handles (whatever the preferences say)
             # and tags the animation for re-evaluation; update() places the handles, which
             # LINEAR playback does not use but the editors and a later switch to Bezier do.
-            kp = fc.keyframe_points
-            kp.clear()
-            kp.add(m)
-            kp.foreach_set("co", co)
-            kp.foreach_set("interpolation", lin)
-            if close:
-                kp.foreach_set("handle_left", co)
-                kp.foreach_set("handle_right", co)
-            else:
-                fc.update()
-            written += m
+            written += write_keys(fc, co, w.span, w.close)
     return written
 
 
@@ -331,7 +330,8 @@ def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
 
 
 def write_items(entries, *, keep_original=True) -> int:
-    """Write several items: ``entries`` is an iterable of (keys, times, poses, scales).
+    """Write several items: ``entries`` is an iterable of (keys, times, poses, scales) or
+    (keys, times, poses, scales, span) (see :func:`plan_writes`).
 
     All outputs are checked first (the first item with a problem raises its
     :class:`.items.ChannelError`), then every item's data is checked to be editable, so

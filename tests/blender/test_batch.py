@@ -149,11 +149,13 @@ def test_options_reach_the_operator(in_blend, original, tmp_path):
 def test_bspline_degree_and_shortest_rotation(in_blend, tmp_path):
     out = tmp_path / "degree.blend"
     proc = batch_module(in_blend, "--objects", "Spinner", "--scheme", "bspline", "--degree", "5",
-                        "--rounds", "1", "--shortest-rotation", "--output", out)
+                        "--rounds", "1", "--shortest-rotation", "--no-keep-holds",
+                        "--output", out)
     assert proc.returncode == 0, describe(proc)
     assert "bspline (degree 5)" in proc.stdout
     data = h.dump_keys(out)
     # the keys 0, 360, 720 degrees are one orientation: the short way is no turn at all
+    # (refined through, as --no-keep-holds asks; kept as a hold it would keep its 3 keys)
     spin = curve(data, "Spinner", "rotation_euler[2]")
     assert len(spin) == 5
     np.testing.assert_allclose(np.mod(spin[:, 1] + 1e-3, 2 * math.pi), 1e-3, atol=1e-4)
@@ -294,10 +296,21 @@ def test_parse_args_maps_options_to_operator_properties():
     assert batch.operator_kwargs(args) == {
         "scheme": "DFH", "rounds": 4, "group": "SO3_R3", "cyclic": "ON",
         "key_placement": "FRAMES", "keep_original": False, "shortest_rotation": True,
-        "tension": 0.01,
+        "tension": 0.01, **SCOPE_DEFAULTS,
     }
     assert json.dumps(batch.operator_kwargs(batch.parse_args(
         ["--objects", "A", "--output", "o.blend"])), sort_keys=True) == json.dumps({
             "scheme": "CUBIC_BSPLINE", "rounds": 3, "group": "SE3", "cyclic": "AUTO",
             "key_placement": "SUBDIVISION", "keep_original": True,
-            "shortest_rotation": False}, sort_keys=True)
+            "shortest_rotation": False, **SCOPE_DEFAULTS}, sort_keys=True)
+    args = batch.parse_args(["--objects", "A", "--output", "o.blend", "--no-keep-holds",
+                             "--single-user", "--frame-range", "custom", "--frame-start",
+                             "-5", "--frame-end", "40"])
+    assert {k: v for k, v in batch.operator_kwargs(args).items() if k in SCOPE_DEFAULTS} == {
+        "keep_holds": False, "single_user": True, "frame_range": "CUSTOM",
+        "frame_start": -5, "frame_end": 40}
+
+
+#: The operator keywords of the holds, shared-action and frame-range flags by default.
+SCOPE_DEFAULTS = {"keep_holds": True, "single_user": False, "frame_range": "ALL",
+                  "frame_start": 1, "frame_end": 250}

@@ -261,7 +261,9 @@ def test_euler_spin_stays_a_spin(scene):
 def test_shortest_rotation_takes_the_short_way(scene):
     obj = spin_object()
     h.select_objects([obj])
-    assert refine(scheme="CUBIC_BSPLINE", rounds=2, shortest_rotation=True) == {"FINISHED"}
+    # The keys are one pose the short way: a hold, unless keep_holds is off.
+    assert refine(scheme="CUBIC_BSPLINE", rounds=2, shortest_rotation=True,
+                  keep_holds=False) == {"FINISHED"}
     co = h.key_coords(h.fcurve(obj, "rotation_euler", 2))
     assert len(co) == 9
     # every key is the same orientation: no turn at all
@@ -283,9 +285,10 @@ def test_quaternion_half_turn_steps_follow_the_played_motion(scene):
         angle = math.pi * (t - 1.0) / 10.0
         np.testing.assert_allclose(M[:3, :3], np.array(Matrix.Rotation(angle, 3, "Z")),
                                    atol=1e-5)
-    # written quaternions are sign-continuous
-    q = np.stack([h.key_coords(h.fcurve(obj, "rotation_quaternion", j))[:, 1]
-                  for j in range(4)], axis=1)
+    # written quaternions are sign-continuous (x and y stay 0: static, their keys are kept)
+    assert len(h.key_coords(h.fcurve(obj, "rotation_quaternion", 1))) == 3
+    q = np.stack([[h.fcurve(obj, "rotation_quaternion", j).evaluate(t) for j in range(4)]
+                  for t in times])
     assert np.all(np.sum(q[1:] * q[:-1], axis=1) > 0)
 
 

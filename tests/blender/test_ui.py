@@ -168,7 +168,8 @@ class FakeOperator(types.SimpleNamespace):
     there is no window event and Blender calls execute directly)."""
 
     PROPS = ("scheme", "degree", "tension", "tension_scheme", "rounds", "group", "cyclic",
-             "key_placement", "keep_original", "shortest_rotation")
+             "key_placement", "keep_original", "shortest_rotation", "keep_holds",
+             "single_user", "frame_range", "frame_start", "frame_end")
 
     def __setattr__(self, name, value):
         if name in self.PROPS and "is_set" in self.__dict__:
@@ -180,7 +181,8 @@ def _fake_operator(scheme="CUBIC_BSPLINE", set_names=(), **values):
     op_cls = bpy.types.ANIM_OT_liesub_subdivide
     defaults = dict(scheme=scheme, degree=3, tension=0.0625, tension_scheme="", rounds=3,
                     group="SE3", cyclic="AUTO", key_placement="SUBDIVISION",
-                    keep_original=True, shortest_rotation=False)
+                    keep_original=True, shortest_rotation=False, keep_holds=True,
+                    single_user=False, frame_range="ALL", frame_start=1, frame_end=250)
     defaults.update(values)
     fake = FakeOperator(**defaults)
     fake.is_set = set(set_names)

@@ -1,0 +1,164 @@
+"""The keys of one F-curve, rewritten in bulk: key types kept, a frame span spliced in.
+
+A static F-curve (keys all equal, e.g. scale keyed at 1 by the I key) whose new values are
+that value again is left as it is (:func:`is_static`).
+
+:func:`write_keys` replaces an F-curve's keys with new LINEAR keys. Keys at the times of the
+F-curve's own keys (within :data:`TIME_TOL`) keep their key type (KEYFRAME, BREAKDOWN,
+EXTREME, JITTER, MOVING_HOLD); the other keys are ``GENERATED``, so the keyed controls and
+the refined keys can be told apart in the Dope Sheet.
+
+With a span ``(first, last)`` only the keys inside it are replaced: the keys before and
+after it are kept with every property (value, handles and their types, interpolation,
+easing, key type, selection), and the new keys at ``first`` and ``last`` take the values
+and properties of the F-curve's own keys there, when it has them; only the interpolation
+of the key at ``first`` becomes LINEAR (it leads into the new keys). Everything is set with
+``foreach_get`` / ``foreach_set``, no Python loop per key.
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from .curves import LINEAR
+
+__all__ = ["GENERATED", "STATIC_TOL", "TIME_TOL", "is_static", "key_types", "write_keys"]
+
+_PROPS = bpy.types.Keyframe.bl_rna.properties
+#: The key type of inserted keys (Blender 4.2+).
+GENERATED = _PROPS["type"].enum_items["GENERATED"].value
+
+#: Relative tolerance of "the new values equal the static keys" (float32 keys).
+STATIC_TOL = 1e-6
+
+#: A new key within this many frames of one of the F-curve's keys is at its time.
+TIME_TOL = 1e-4
+
+# Keyframe properties kept on the keys outside a span: (name, values per key, dtype).
+_KEPT = (
+    ("co", 2, np.float32), ("handle_left", 2, np.float32), ("handle_right", 2, np.float32),
+    ("interpolation", 1, np.int32), ("easing", 1, np.int32),
+    ("handle_left_type", 1, np.int32), ("handle_right_type", 1, np.int32),
+    ("type", 1, np.int32), ("back", 1, np.float32), ("amplitude", 1, np.float32),
+    ("period", 1, np.float32), ("select_control_point", 1, bool),
+    ("select_left_handle", 1, bool), ("select_right_handle", 1, bool),
+)
+
+
+def _get(kp, n, names) -> dict:
+    out = {}
+    for name, width, dtype in _KEPT:
+        if name in names:
+            a = np.empty(n * width, dtype=dtype)
+            kp.foreach_get(name, a)
+            out[name] = a.reshape(n, width) if width > 1 else a
+    return out
+
+
+def _matches(old_t, new_t):
+    """For each new time, the index of the old key at that time, or -1."""
+    n = len(old_t)
+    if n == 0:
+        return np.full(len(new_t), -1, dtype=np.intp)
+    i = np.searchsorted(old_t, new_t)
+    left, right = np.clip(i - 1, 0, n - 1), np.clip(i, 0, n - 1)
+    pick = np.where(np.abs(old_t[left] - new_t) <= np.abs(old_t[right] - new_t), left, right)
+    return np.where(np.abs(old_t[pick] - new_t) <= TIME_TOL, pick, -1)
+
+
+def is_static(old_values, new_values) -> bool:
+    """A static channel: the F-curve's keys are all equal and the new values stay within
+    :data:`STATIC_TOL` (times max(1, |value|)) of them; its keys are then kept."""
+    v = old_values[0]
+    if not np.all(old_values == v):
+        return False
+    tol = STATIC_TOL * max(1.0, abs(float(v)))
+    return bool(np.all(np.abs(new_values.astype(np.float64) - float(v)) <= tol))
+
+
+def key_types(old_t, old_types, new_t) -> np.ndarray:
+    """The key type of each new key: the old key's at its time, else GENERATED."""
+    j = _matches(old_t, new_t)
+    return np.where(j >= 0, old_types[np.maximum(j, 0)], GENERATED).astype(np.int32)
+
+
+def write_keys(fc, co, span=None, close=False) -> int:
+    """Write ``co`` ((2 m,) float32: frame, value of each key) to the F-curve ``fc``.
+
+    ``span`` None: every key is replaced. ``(first, last)``: only the keys with
+    ``first <= t <= last`` (see the module docstring); ``co`` covers that span. ``close``:
+    keys closer than Blender's merge threshold, so ``FCurve.update()`` is not called and
+    the new keys' handles are put on the keys. Returns the number of keys written.
+    """
+    kp = fc.keyframe_points
+    n_old = len(kp)
+    new = co.reshape(-1, 2)
+    m = len(new)
+    names = {"co", "type"} if span is None else {name for name, _, _ in _KEPT}
+    old = _get(kp, n_old, names) if n_old else None
+    if old is not None and is_static(old["co"][:, 1], new[:, 1]):
+        return 0
+    old_t = old["co"][:, 0].astype(np.float64) if old else np.zeros(0)
+    j = _matches(old_t, new[:, 0].astype(np.float64))
+    types = (np.where(j >= 0, old["type"][np.maximum(j, 0)], GENERATED) if old
+             else np.full(m, GENERATED)).astype(np.int32)
+    if span is None or not n_old:
+        kp.clear()
+        kp.add(m)
+        kp.foreach_set("co", co)
+        kp.foreach_set("interpolation", np.full(m, LINEAR, dtype=np.int32))
+        kp.foreach_set("type", types)
+        if close:
+            kp.foreach_set("handle_left", co)
+            kp.foreach_set("handle_right", co)
+        else:
+            fc.update()
+        return m
+    lo, hi = span
+    before = np.flatnonzero(old_t < lo - TIME_TOL)
+    after = np.flatnonzero(old_t > hi + TIME_TOL)
+    nb, total = len(before), len(before) + m + len(after)
+    kp.clear()
+    kp.add(total)
+    rows_new = np.arange(nb, nb + m)
+    fresh = _get(kp, total, names)                 # what new keys get by default
+    # Rows taken from an old key: the kept ones, and the span's ends where the curve has
+    # a key (their values stay exactly; the first one leads into LINEAR keys).
+    src = np.full(total, -1, dtype=np.intp)
+    src[:nb] = before
+    src[nb + m:] = after
+    ends = [k for k in (0, m - 1) if j[k] >= 0]
+    for k in ends:
+        src[nb + k] = j[k]
+    taken = src >= 0
+    for name, arr in fresh.items():
+        if name == "co":
+            arr[rows_new] = new
+        elif name == "interpolation":
+            arr[rows_new] = LINEAR
+        elif name == "type":
+            arr[rows_new] = types
+        arr[taken] = old[name][src[taken]]
+    if m and j[0] >= 0:
+        fresh["interpolation"][nb] = LINEAR
+    for name, arr in fresh.items():
+        kp.foreach_set(name, arr.reshape(-1))
+    if close:
+        hl, hr = fresh["handle_left"], fresh["handle_right"]
+        hl[rows_new] = new
+        hr[rows_new] = new
+        hl[taken] = old["handle_left"][src[taken]]
+        hr[taken] = old["handle_right"][src[taken]]
+        kp.foreach_set("handle_left", hl.reshape(-1))
+        kp.foreach_set("handle_right", hr.reshape(-1))
+        return m
+    fc.update()
+    # update() places every handle; the kept keys get theirs back, so the motion outside
+    # the span stays exactly as it was.
+    placed = _get(kp, total, {"handle_left", "handle_right"})
+    for name in ("handle_left", "handle_right"):
+        arr = placed[name]
+        arr[taken] = old[name][src[taken]]
+        kp.foreach_set(name, arr.reshape(-1))
+    return m
