@@ -92,10 +92,10 @@ def resolve_shared(items, single_user: bool, *, refuse: bool = True) -> SharedPl
         if not single_user:
             raise ChannelError(
                 item_label(item),
-                f"its action '{action.name}' is also played by {_names(others)}, which "
-                "are not selected: refining it would change their motion too. Select them "
-                "as well to refine them together, or turn on Single User to give each "
-                "selected item its own copy of the action", "shared_action")
+                f"its action '{action.name}' is also played by {_names(others)} (not "
+                "selected): refining it would change that motion too. Select every user "
+                "to refine them together, or turn on Single User to give each selected "
+                "item its own copy of the action first", "shared_action")
         for it in group:
             to_copy.setdefault(it.id_data.as_pointer(), it.id_data)
     for id_data in to_copy.values():
