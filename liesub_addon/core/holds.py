@@ -38,8 +38,10 @@ __all__ = ["HOLD_TOL", "NEIGHBOURS", "Piece", "hold_intervals", "pieces", "refin
 #: most this ratio (log).
 HOLD_TOL = 1e-6
 
-#: Keys outside a span refined with it on each side (the reach of the widest common mask,
-#: the six-point scheme's, is three keys).
+#: Keys outside a span refined with it on each side. With 4, the keys that the four-point
+#: and the six-point scheme give strictly inside a span are exactly those of refining the
+#: whole sequence (their end rule no longer reaches them); approximating schemes are then
+#: bent onto the span's end keys (see the module docstring).
 NEIGHBOURS = 4
 
 

@@ -79,6 +79,7 @@ def test_pieces_are_runs():
 def test_pieces_take_neighbours_but_not_across_a_hold():
     still = np.zeros(20, dtype=bool)
     assert pieces(still, 8, 12) == [Piece(8 - NEIGHBOURS, 12 + NEIGHBOURS, False)]
+    assert pieces(still, 1, 12) == [Piece(0, 12 + NEIGHBOURS, False)]
     still[13] = True
     assert pieces(still, 8, 12) == [Piece(8 - NEIGHBOURS, 13, False)]
     assert pieces(still, 0, 20) == [Piece(0, 13, False), Piece(13, 14, True),
@@ -153,12 +154,13 @@ def test_span_keeps_its_end_keys_and_stays_inside(rng):
     assert max(ang[0], ang[-1]) <= 2.0 * np.median(ang) + 1e-12
 
 
-def test_span_of_an_interpolatory_scheme_is_the_whole_refinement_inside(rng):
-    """Four-point's reach is 3 keys: with 4 neighbours the keys inside the span are the
-    same as refining the whole sequence, so the joins are as smooth as elsewhere."""
+@pytest.mark.parametrize("scheme", ["four_point", "six_point"])
+def test_span_of_an_interpolatory_scheme_is_the_whole_refinement_inside(rng, scheme):
+    """With 4 neighbours the keys inside the span are the same as refining the whole
+    sequence (the end rule does not reach them), so the joins are as smooth as elsewhere."""
     t, P, S = _motion(rng, 20)
-    out = refine_pieces([(t, P, S, None)], "four_point", 3, spans=[(t[7], t[12])])[0]
-    whole = refine_keys(t, P, S, "four_point", 3)
+    out = refine_pieces([(t, P, S, None)], scheme, 3, spans=[(t[7], t[12])])[0]
+    whole = refine_keys(t, P, S, scheme, 3)
     inside = (whole.times >= t[7]) & (whole.times <= t[12])
     np.testing.assert_allclose(out.times, whole.times[inside], atol=1e-12)
     np.testing.assert_allclose(out.poses, whole.poses[inside], atol=1e-9)
