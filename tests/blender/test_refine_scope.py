@@ -384,3 +384,74 @@ def test_batch_single_user_and_frame_range(tmp_path):
             outside_new = new[(new[:, 0] < 9) | (new[:, 0] > 29)]
             np.testing.assert_array_equal(outside_new, outside_old)
             assert np.sum((new[:, 0] >= 9) & (new[:, 0] <= 29)) == 8 * 5 + 1
+
+
+# ---------------------------------------------------------------- cycles, modes, bones
+def test_a_cyclic_item_with_a_hold_stays_periodic(scene):
+    obj = moving("Looper", frames=FRAMES[:6], hold=(1, 2))       # frames 5 .. 9 held
+    last = FRAMES[5]
+    for fc in h.curves(obj):                                     # the last key closes it
+        fc.keyframe_points[5].co.y = fc.keyframe_points[0].co.y
+        fc.modifiers.new("CYCLES")
+    h.select_objects([obj])
+    assert refine(rounds=2) == {"FINISHED"}
+    for fc in h.curves(obj):
+        co = h.key_coords(fc)
+        assert co[0, 0] == FRAMES[0] and co[-1, 0] == last
+        assert co[0, 1] == co[-1, 1]
+        held = co[(co[:, 0] >= 5) & (co[:, 0] <= 9), 1]
+        assert np.all(held == held[0])
+
+
+def test_range_on_a_cyclic_item_keeps_the_keys_outside(scene):
+    obj = moving("Cycler")
+    for fc in h.curves(obj):
+        fc.modifiers.new("CYCLES")
+    before = states(obj)
+    h.select_objects([obj])
+    assert refine(frame_range="CUSTOM", frame_start=9, frame_end=29) == {"FINISHED"}
+    _check_range(obj, before, 9, 29)
+
+
+def test_quaternion_range_continues_the_keyed_signs(scene):
+    obj = h.new_object("Quat", "QUATERNION")
+    rng = np.random.default_rng(11)
+    Rs = h.random_rotations(rng, len(FRAMES), 0.5)
+    qs = []
+    for R in Rs:
+        q = np.array(R.to_quaternion())
+        qs.append(-q)                                   # the keyed sign: w < 0 here
+    h.insert_keys(obj, FRAMES, rotation=[tuple(q) for q in qs],
+                  location=[(float(i), 0.0, 0.0) for i in range(len(FRAMES))])
+    before = states(obj)
+    h.select_objects([obj])
+    assert refine(frame_range="CUSTOM", frame_start=13, frame_end=33) == {"FINISHED"}
+    _check_range(obj, before, 13, 33)
+    w = h.key_coords(h.fcurve(obj, "rotation_quaternion", 0))[:, 1]
+    assert np.all(w < 0)
+
+
+def test_selected_keys_of_a_pose_bone(scene):
+    arm = h.new_armature("Rig", ["Root", "Arm"])
+    rng = np.random.default_rng(2)
+    for pb in arm.pose.bones:
+        pb.rotation_mode = "XYZ"
+        h.insert_keys(pb, FRAMES, location=[tuple(v) for v in rng.uniform(-1, 1, (11, 3))],
+                      rotation=[tuple(v) for v in rng.uniform(-0.5, 0.5, (11, 3))])
+    bone = arm.pose.bones["Arm"]
+    for fc in h.id_fcurves(arm):
+        for k in fc.keyframe_points:
+            k.select_control_point = False
+    h.item_fcurve(bone, "location", 2).keyframe_points[2].select_control_point = True
+    h.item_fcurve(bone, "location", 2).keyframe_points[6].select_control_point = True
+    root_before = {j: key_state(h.item_fcurve(arm.pose.bones["Root"], "location", j))
+                   for j in range(3)}
+    before = {(fc.data_path, fc.array_index): key_state(fc) for fc in h.curves(bone)}
+    bpy.ops.object.mode_set(mode="POSE")
+    h.select_bones(arm, ["Root", "Arm"])
+    assert refine(frame_range="SELECTED_KEYS") == {"FINISHED"}
+    assert h.last_run().items == ["Rig: Arm"]              # Root has no selected keys
+    for j in range(3):
+        assert key_state(h.item_fcurve(arm.pose.bones["Root"], "location", j)) == \
+            root_before[j]
+    _check_range(bone, before, 9, 25)
