@@ -2,9 +2,10 @@
 
 Modules, in the direction the data flows (F-curves -> read -> core -> write -> F-curves):
 :mod:`.compat` (every Blender-version difference), :mod:`.items` (selection, labels,
-errors, editability), :mod:`.curves` (F-curves as read), :mod:`.read` (keys -> arrays,
-with :mod:`.spins` for the played motion), :mod:`.write` (arrays -> keys); then the thin
-layers :mod:`.operators`, :mod:`.preview`, :mod:`.preferences`, :mod:`.ui`.
+errors, editability), :mod:`.scope` (shared actions, frame ranges), :mod:`.curves`
+(F-curves as read), :mod:`.read` (keys -> arrays, with :mod:`.spins` for the played
+motion), :mod:`.write` (arrays -> keys, with :mod:`.keyframes` for one F-curve's keys);
+then the thin layers :mod:`.operators`, :mod:`.preview`, :mod:`.preferences`, :mod:`.ui`.
 """
 
 import bpy

@@ -236,9 +236,9 @@ def plan_items(items, options: Options, progress=None, *, prepare=False, scene=N
     except Exception:
         shared.copies.undo()
         raise
-    by_label = {id(p.keys.item): p for p in plans}
+    by_item = {id(p.keys.item): p for p in plans}
     for index, labels in shared.followers.items():
-        plan = by_label.get(id(shared.items[index]))
+        plan = by_item.get(id(shared.items[index]))
         if plan is not None:
             plan.shared_with.extend(labels)
     for plan in plans:
