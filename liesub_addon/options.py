@@ -185,7 +185,8 @@ OPTIONS = (
            "When another object uses the same action (and slot), first give each selected "
            "item its own copy of the action. Off: such items are refused",
            flag="--single-user",
-           help="give items whose action is shared their own copy first"),
+           help="give items whose action is shared their own copy first",
+           affects_preview=False),
     Option("frame_range", "enum", "ALL", "Frame Range", items=(
         EnumItem("ALL", "All Keys", "Refine every key"),
         EnumItem("SELECTED_KEYS", "Selected Keys",
