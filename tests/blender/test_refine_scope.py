@@ -455,3 +455,42 @@ def test_selected_keys_of_a_pose_bone(scene):
         assert key_state(h.item_fcurve(arm.pose.bones["Root"], "location", j)) == \
             root_before[j]
     _check_range(bone, before, 9, 25)
+
+
+def test_invoke_from_the_graph_editor_refines_the_selected_keys(scene):
+    """invoke() as the Key menu of the Graph Editor runs it (a stand-in operator and
+    context: background mode has no editors)."""
+    obj = moving("Invoked")
+    for fc in h.curves(obj):
+        for k in fc.keyframe_points:
+            k.select_control_point = k.co.x in (9.0, 21.0)
+    h.select_objects([obj])
+    op = types.SimpleNamespace(frame_range="ALL", scheme="CUBIC_BSPLINE")
+    op.properties = types.SimpleNamespace(is_property_set=lambda name: name != "frame_range"
+                                          and name != "tension")
+    op.tension, op.tension_scheme = 0.0625, ""
+    op.execute = lambda context: {"ran": op.frame_range}
+    ctx = types.SimpleNamespace(preferences=bpy.context.preferences,
+                                window_manager=bpy.context.window_manager, mode="OBJECT",
+                                selected_objects=[obj],
+                                area=types.SimpleNamespace(type="GRAPH_EDITOR"))
+    assert bpy.types.ANIM_OT_liesub_subdivide.invoke(op, ctx, None) == {"ran": "SELECTED_KEYS"}
+    op.frame_range = "ALL"
+    ctx.area = types.SimpleNamespace(type="VIEW_3D")
+    assert bpy.types.ANIM_OT_liesub_subdivide.invoke(op, ctx, None) == {"ran": "ALL"}
+
+
+def test_a_hold_after_a_keyed_spin_keeps_the_spun_angle(scene):
+    obj = h.new_object("Spin", "XYZ")
+    turn = 2 * np.pi
+    h.insert_keys(obj, [1, 11, 21, 31, 41],
+                  rotation=[(0, 0, 0), (0, 0, turn), (0, 0, turn), (0, 0, 2 * turn),
+                            (0, 0, 2.5 * turn)])
+    h.select_objects([obj])
+    assert refine(scheme="CUBIC_BSPLINE", rounds=2) == {"FINISHED"}
+    co = h.key_coords(h.fcurve(obj, "rotation_euler", 2))
+    held = co[(co[:, 0] >= 11) & (co[:, 0] <= 21), 1]
+    np.testing.assert_allclose(held, turn, atol=1e-5)
+    assert np.all(held == held[0])
+    assert np.all(np.diff(co[:, 1]) >= -1e-6)            # the spins still turn one way
+    assert co[-1, 1] == pytest.approx(2.5 * turn, abs=1e-5)
