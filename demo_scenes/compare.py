@@ -8,7 +8,7 @@ translation) are keyed three times, side by side:
   location and XYZ Euler angles;
 - "LieSub SE(3)": refined by ``anim.liesub_subdivide(group='SE3')``: rotation and
   translation together, so between keys the body follows screw motions;
-- "LieSub SO(3)xR3": refined by ``anim.liesub_subdivide(group='SO3_R3')``: the rotation on
+- "LieSub SO(3) x R3": refined by ``anim.liesub_subdivide(group='SO3_R3')``: the rotation on
   its own and the location by the linear rule, as two separate curves.
 
 The default scheme is the interpolatory four-point scheme, so all three pass through the
@@ -48,7 +48,7 @@ PANEL_GAP = 7.5
 PANELS = (
     ("Blender", "Bezier per channel (location, Euler XYZ)", None, "#7c3aed"),
     ("LieSub SE(3)", "screw motions", "SE3", "#1d4ed8"),
-    ("LieSub SO(3)xR3", "rotation and location apart", "SO3_R3", "#e0590b"),
+    ("LieSub SO(3) x R3", "rotation and location apart", "SO3_R3", "#e0590b"),
 )
 
 KEY_COLORS = ("#26364f", "#d62828", "#1f9d55", "#f2a900")
