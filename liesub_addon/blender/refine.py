@@ -302,7 +302,8 @@ def _plan(items, options: Options, progress, scene):
                 skipped.append(f"{keys.label}: has fewer than two keys in the frame range "
                                f"{span[0]:g} to {span[1]:g}")
                 continue
-            if first > 0 or last < len(seq[0]) - 1:
+            # Every key inside (a cyclic item's closing key need not be): refined whole.
+            if first > 0 or last < len(keys.times) - 1:
                 split.append((*entry, seq, (float(seq[0][first]), float(seq[0][last]))))
                 continue
         if options.keep_holds:

@@ -494,3 +494,16 @@ def test_a_hold_after_a_keyed_spin_keeps_the_spun_angle(scene):
     assert np.all(held == held[0])
     assert np.all(np.diff(co[:, 1]) >= -1e-6)            # the spins still turn one way
     assert co[-1, 1] == pytest.approx(2.5 * turn, abs=1e-5)
+
+
+def test_a_range_over_every_key_of_a_cyclic_item_refines_the_cycle(scene):
+    a, b = moving("CycleAll", frames=FRAMES[:6]), moving("CycleRef", frames=FRAMES[:6])
+    for obj in (a, b):
+        for fc in h.curves(obj):
+            fc.modifiers.new("CYCLES")
+    h.select_objects([a])
+    assert refine(frame_range="CUSTOM", frame_start=1, frame_end=21) == {"FINISHED"}
+    h.select_objects([b])
+    assert refine() == {"FINISHED"}
+    for fa, fb in zip(h.curves(a), h.curves(b), strict=True):
+        np.testing.assert_array_equal(h.key_coords(fa), h.key_coords(fb))
