@@ -227,7 +227,8 @@ def plan_items(items, options: Options, progress=None, *, prepare=False, scene=N
 
     ``prepare``: the run will write (the operator): items whose action is shared with
     unselected IDs are refused, or with ``single_user`` given their own copies first
-    (:func:`.scope.resolve_shared`; the copies are undone when planning fails). Without it
+    (:func:`.scope.resolve_shared`; the copies are undone when planning fails or nothing is
+    left to refine). Without it
     (the preview) nothing is changed. ``scene``: for the ``PREVIEW`` frame range.
     """
     shared = resolve_shared(items, options.single_user, refuse=prepare)
@@ -236,6 +237,8 @@ def plan_items(items, options: Options, progress=None, *, prepare=False, scene=N
     except Exception:
         shared.copies.undo()
         raise
+    if not plans:                       # nothing to write: no copy either
+        shared.copies.undo()
     by_item = {id(p.keys.item): p for p in plans}
     for index, labels in shared.followers.items():
         plan = by_item.get(id(shared.items[index]))

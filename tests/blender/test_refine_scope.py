@@ -125,6 +125,18 @@ def test_single_user_copies_are_undone_when_the_run_fails(scene):
     assert set(bpy.data.actions.keys()) == names
 
 
+def test_single_user_makes_no_copy_when_nothing_is_refined(scene):
+    a, b = moving("A"), h.new_object("B")
+    share(a, b)
+    action = a.animation_data.action
+    names = set(bpy.data.actions.keys())
+    h.select_objects([a])
+    assert refine(single_user=True, frame_range="CUSTOM", frame_start=2,
+                  frame_end=4) == {"CANCELLED"}
+    assert a.animation_data.action == action
+    assert set(bpy.data.actions.keys()) == names
+
+
 def test_all_users_selected_are_refined_once(scene):
     a, b = moving("A"), h.new_object("B")
     share(a, b)
