@@ -100,9 +100,10 @@ def write_keys(fc, co, span=None, close=False) -> int:
     if old is not None and is_static(old["co"][:, 1], new[:, 1]):
         return 0
     old_t = old["co"][:, 0].astype(np.float64) if old else np.zeros(0)
-    j = _matches(old_t, new[:, 0].astype(np.float64))
-    types = (np.where(j >= 0, old["type"][np.maximum(j, 0)], GENERATED) if old
-             else np.full(m, GENERATED)).astype(np.int32)
+    new_t = new[:, 0].astype(np.float64)
+    j = _matches(old_t, new_t)
+    types = (key_types(old_t, old["type"], new_t) if old
+             else np.full(m, GENERATED, dtype=np.int32))
     if span is None or not n_old:
         kp.clear()
         kp.add(m)

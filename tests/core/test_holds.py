@@ -194,3 +194,21 @@ def test_too_few_keys_in_a_span_names_the_sequence(rng):
     with pytest.raises(KeysError) as info:
         refine_pieces(seqs, "cubic_bspline", 2, spans=[None, (4.5, 7.5)])
     assert info.value.index == 1 and info.value.reason == "too_few_keys"
+
+
+def test_stretches_of_equal_key_counts_are_one_core_call(rng, monkeypatch):
+    from liesub_addon.core import holds
+
+    calls = []
+    real = holds.refine_many
+
+    def counting(times, *args, **kw):
+        calls.append(np.shape(times))
+        return real(times, *args, **kw)
+
+    monkeypatch.setattr(holds, "refine_many", counting)
+    # three sequences, each: a stretch of 5 keys, a hold, a stretch of 5 keys
+    seqs = [(*_with_hold(rng, 11, 4, 6), None) for _ in range(3)]
+    seqs.append((*_motion(rng, 7), None))                  # one stretch of 7 keys
+    refine_pieces(seqs, "cubic_bspline", 2)
+    assert sorted(calls) == [(1, 7), (6, 5)]
