@@ -2,7 +2,7 @@
 
 The operator refines the selected objects (Object Mode) or pose bones (Pose Mode) through
 :func:`.run.refine_with`, the function behind :mod:`liesub_addon.api` (read, the
-log-exponential scheme T of the paper, (3.6)-(3.7), on SE(3) or SO(3) x R^3, scale in the
+log-exponential scheme T of the paper, (3.6)-(3.7), on SE(3) or SO(3) x R3, scale in the
 positive-scale group; only when every item was computed without error are the dense keys
 written back). It is the UI around it: selection, progress, the report, one undo step and
 a redo panel. Its properties are generated from :mod:`liesub_addon.options`.
@@ -14,7 +14,7 @@ import bpy
 from bpy.props import StringProperty
 
 from ..options import OPTIONS, SETTING_NAMES, STANDARD_TENSION, TENSION_SCHEMES, shown_options
-from . import preferences, preview, refine, run
+from . import preferences, preview, refine, run, scope
 from .items import ChannelError, selected_items
 
 #: What the last run of ``anim.liesub_subdivide`` did (for scripts, the batch entry and
@@ -68,6 +68,8 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         if not props.is_property_set("tension"):
             self.tension = preferences.tension_for(prefs, self.scheme)
             self.tension_scheme = self.scheme
+        if not props.is_property_set("frame_range"):
+            self.frame_range = scope.menu_frame_range(context, self.frame_range)
         return self.execute(context)
 
     def gather_options(self, update: bool = True) -> refine.Options:
@@ -118,7 +120,8 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         wm = context.window_manager
         wm.progress_begin(0, len(items))
         try:
-            report = run.refine_with(items, options, progress=wm.progress_update)
+            report = run.refine_with(items, options, progress=wm.progress_update,
+                                     scene=context.scene)
         finally:
             wm.progress_end()
         if report.status == "failed":

@@ -4,7 +4,7 @@ the preview and the batch entry.
 :func:`plan_items` reads the keyed transforms of items through :mod:`.read`, chooses the
 Lie group of each item and refines items of one kind together with
 :func:`liesub_addon.core.refine_many` (the log-exponential scheme T of the paper,
-(3.6)-(3.7), on SE(3) or SO(3) x R^3, scale in the positive-scale group).
+(3.6)-(3.7), on SE(3) or SO(3) x R3, scale in the positive-scale group).
 :func:`write_plans` writes the refined keys back once every item was computed.
 """
 
@@ -18,6 +18,7 @@ import numpy as np
 from ..core import path_differences
 from ..core.analysis import verdict as _theorem5_verdict
 from ..core.groups import SE3
+from ..core.holds import hold_intervals, refine_pieces, span_indices
 from ..core.keys import KeysError, refine_many
 from ..core.schemes import Scheme, as_fraction, get_scheme
 from ..options import (
@@ -29,8 +30,9 @@ from ..options import (
     TENSION_SCHEMES,
     tension_setting,
 )
-from .items import ChannelError
+from .items import ChannelError, item_label
 from .read import read_items
+from .scope import RangeError, frame_spans, resolve_shared
 from .write import write_items
 
 
@@ -52,6 +54,11 @@ class Options:
     key_placement: str = BY_NAME["key_placement"].default
     keep_original: bool = BY_NAME["keep_original"].default
     shortest_rotation: bool = BY_NAME["shortest_rotation"].default
+    keep_holds: bool = BY_NAME["keep_holds"].default
+    single_user: bool = BY_NAME["single_user"].default
+    frame_range: str = BY_NAME["frame_range"].default
+    frame_start: int = BY_NAME["frame_start"].default
+    frame_end: int = BY_NAME["frame_end"].default
 
     @classmethod
     def from_settings(cls, settings) -> Options:
@@ -120,6 +127,9 @@ class RefinedItem:
     group: str  # core group used: "SE3" or "SO3xR3"
     refined: object  # core.RefinedKeys
     note: str | None = None  # why the group differs from the chosen one
+    span: tuple | None = None  # (first, last) key frames replaced; None: every key
+    shared_with: list = field(default_factory=list)  # labels of items sharing the result
+    copies: object = None  # scope.Copies of the run (undone when the write fails)
 
 
 @dataclass(slots=True)
@@ -138,9 +148,9 @@ def choose_group(keys, group: str) -> tuple[str, str | None]:
     """The core group for an item, from the chosen group and which channels are keyed.
 
     SE(3) couples rotation and translation; it is used only when every location component
-    is keyed. Location partly keyed: SO(3) x R^3, where each location component follows the
+    is keyed. Location partly keyed: SO(3) x R3, where each location component follows the
     linear rule on its own, so an unkeyed component stays exactly constant. Location not
-    keyed at all: SO(3) x R^3 too (the translation is constant and is not written).
+    keyed at all: SO(3) x R3 too (the translation is constant and is not written).
     """
     if group == "SO3_R3":
         return "SO3xR3", None
@@ -204,87 +214,235 @@ def refine_batch(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
             for (k, g, _, note), r in zip(batch, refined, strict=True)]
 
 
-def plan_each(items, options: Options, progress=None, *, stop_at_error=False) -> list:
-    """Read and refine every item; returns one outcome per item, in the order of ``items``:
-    its :class:`RefinedItem`, or the :class:`.items.ChannelError` / :class:`PlanError`
-    that names its problem (``too_few_keys`` set on the error of an item with fewer than
-    two keys).
+@dataclass(slots=True)
+class SharedResult:
+    """The outcome of an item whose F-curves are another selected item's (all users of
+    one action selected): refined once, as ``leader``."""
 
-    ``stop_at_error``: raise the first read error (other than too few keys) at once,
-    before anything is refined. ``progress(i)`` is called after item i is read. Items of
-    the same kind (key count, cycle, group, spins or not) are refined together in one
-    vectorized core call; when such a call fails, its items are refined one by one so that
-    each outcome names its own item.
+    leader: RefinedItem
+
+
+def plan_each(items, options: Options, progress=None, *, stop_at_error=False,
+              prepare=False, scene=None) -> list:
+    """Read and refine every item; returns one outcome per item, in the order of ``items``:
+    its :class:`RefinedItem`, a :class:`SharedResult` (it plays another item's F-curves),
+    or the :class:`.items.ChannelError` / :class:`PlanError` that names its problem
+    (``too_few_keys`` set on the error of an item with fewer than two keys, in the frame
+    range when there is one).
+
+    ``stop_at_error``: raise the first error (other than too few keys) at once. Errors of
+    the whole run (a shared action refused, a frame range that cannot be used) are raised
+    in any case. ``prepare``: the run will write (the operator, the API): items whose
+    action is shared with unselected IDs are refused, or with ``single_user`` given their
+    own copies first (:func:`.scope.resolve_shared`); the copies are undone when planning
+    fails, when an item fails or when nothing is left to refine, and else travel with the
+    refined items (``RefinedItem.copies``) so that a refused write undoes them. Without it
+    (the preview) nothing is changed. ``scene``: for the ``PREVIEW`` frame range.
+    ``progress(i)`` is called after item i is read. Items of the same kind (key count,
+    cycle, group, spins or not) are refined together in one vectorized core call; items
+    with holds (``keep_holds``) or a partial frame range piece by piece
+    (:func:`liesub_addon.core.holds.refine_pieces`), pieces of equal key counts together.
+    When a batched call fails, its items are refined one by one so that each outcome names
+    its own item.
     """
+    shared = resolve_shared(items, options.single_user, refuse=prepare)
+    try:
+        inner = _plan(shared.items, options, progress, scene, stop_at_error)
+    except Exception:
+        shared.copies.undo()
+        raise
+    refined = [o for o in inner if isinstance(o, RefinedItem)]
+    failed = any(_is_failure(o) for o in inner)
+    if failed or not refined:          # nothing will be written: no copy either
+        shared.copies.undo()
+    else:
+        for item in refined:
+            item.copies = shared.copies
+    by_item = {id(i): o for i, o in zip(shared.items, inner, strict=True)}
+    for index, labels in shared.followers.items():
+        outcome = inner[index]
+        if isinstance(outcome, RefinedItem):
+            outcome.shared_with.extend(labels)
+    outcomes = []
+    for item in items:
+        outcome = by_item.get(id(item))
+        if outcome is None:           # a follower: find the leader it shares with
+            label = item_label(item)
+            leader = next(inner[i] for i, labels in shared.followers.items()
+                          if label in labels)
+            outcome = SharedResult(leader) if isinstance(leader, RefinedItem) else leader
+        outcomes.append(outcome)
+    return outcomes
+
+
+def _is_failure(outcome) -> bool:
+    """An outcome that stops the run from writing (anything but refined or skipped)."""
+    if isinstance(outcome, ChannelError):
+        return not outcome.too_few_keys
+    return not isinstance(outcome, (RefinedItem, SharedResult))
+
+
+def plan_items(items, options: Options, progress=None, *, prepare=False, scene=None):
+    """Read and refine every item; returns ``(refined items, skipped)``.
+
+    Raises :class:`.items.ChannelError` or :class:`PlanError` for the first item with a
+    problem (NaN keys, bad scale, linked data, a shared action, ...). Items with fewer than
+    two keys (in the frame range) are left out and their messages returned in ``skipped``;
+    items that share another item's F-curves are refined once, with it. See
+    :func:`plan_each`.
+    """
+    plans, skipped = [], []
+    for outcome in plan_each(items, options, progress, stop_at_error=True,
+                             prepare=prepare, scene=scene):
+        if isinstance(outcome, RefinedItem):
+            plans.append(outcome)
+        elif isinstance(outcome, ChannelError):
+            skipped.append(str(outcome))
+    return plans, skipped
+
+
+def _opened(keys, differences):
+    """(times, poses, scales, differences) of an item as an open sequence: a cyclic one
+    gets its closing key (the first pose one period later)."""
+    if not keys.cyclic:
+        return keys.times, keys.poses, keys.scales, differences
+    return (np.append(keys.times, keys.times[0] + keys.period),
+            np.concatenate((keys.poses, keys.poses[:1])),
+            np.concatenate((keys.scales, keys.scales[:1])), differences)
+
+
+def _holds(entries) -> np.ndarray:
+    """Per entry, whether its keys have a hold (batched by key count)."""
+    out = np.zeros(len(entries), dtype=bool)
+    by_len: dict = {}
+    for i, e in enumerate(entries):
+        by_len.setdefault((len(e[4][0]), e[4][3] is None), []).append(i)
+    for members in by_len.values():
+        seqs = [entries[i][4] for i in members]
+        V = None if seqs[0][3] is None else np.stack([q[3] for q in seqs])
+        still = hold_intervals(np.stack([q[1] for q in seqs]), np.stack([q[2] for q in seqs]),
+                               V)
+        out[members] = still.any(axis=1)
+    return out
+
+
+def _refined(batch, refine, options, scheme, stop_at_error) -> list:
+    """``refine(batch, options, scheme)``; when it fails, each entry alone, so that every
+    outcome names its own item (a RefinedItem or the PlanError)."""
+    try:
+        return refine(batch, options, scheme)
+    except PlanError as err:
+        if stop_at_error:
+            raise
+        if len(batch) == 1:
+            return [err]
+    out = []
+    for entry in batch:
+        try:
+            out.extend(refine([entry], options, scheme))
+        except PlanError as err:
+            out.append(err)
+    return out
+
+
+def _plan(items, options: Options, progress, scene, stop_at_error) -> list:
+    """One outcome per item of ``items`` (see :func:`plan_each`; no shared actions here)."""
     scheme = options.core_scheme()
+    try:
+        spans = frame_spans(items, options, scene)
+    except RangeError as err:
+        raise PlanError(f"Frame range: {err}") from err
     outcomes: list = [None] * len(items)
-    read = []
-    results = read_items(
-        items, cyclic=options.cyclic, sample_spins=not options.shortest_rotation
-    )
-    for i, keys in enumerate(results):
+    live = []
+    for i, span in enumerate(spans):
+        if isinstance(span, ChannelError):
+            outcomes[i] = span
+        else:
+            live.append((i, span))
+    results = read_items([items[i] for i, _ in live], cyclic=options.cyclic,
+                         sample_spins=not options.shortest_rotation)
+    whole, split = [], []   # (index, entry); split entries: (*entry, open sequence, span)
+    for n, (keys, (i, span)) in enumerate(zip(results, live, strict=True)):
         if isinstance(keys, ChannelError):
             if stop_at_error and not keys.too_few_keys:
                 raise keys
             outcomes[i] = keys
             continue
-        read.append((i, (keys, *item_group(keys, options))))
+        entry = (keys, *item_group(keys, options))
         if progress is not None:
-            progress(i + 1)
+            progress(n + 1)
+        if span is not None:
+            seq = _opened(keys, entry[2])
+            first, last = span_indices(seq[0], *span)
+            if last - first < 1:
+                outcomes[i] = ChannelError(
+                    keys.label, f"has fewer than two keys in the frame range {span[0]:g} to "
+                    f"{span[1]:g}", "too_few_keys")
+                continue
+            # Every key inside (a cyclic item's closing key need not be): refined whole.
+            if first > 0 or last < len(keys.times) - 1:
+                split.append((i, (*entry, seq, (float(seq[0][first]), float(seq[0][last])))))
+                continue
+        if options.keep_holds:
+            split.append((i, (*entry, _opened(keys, entry[2]), None)))
+        else:
+            whole.append((i, entry))
+    if split:
+        holds = _holds([e for _, e in split]).tolist()
+        whole += [(i, e[:4]) for (i, e), h in zip(split, holds, strict=True)
+                  if not h and e[5] is None]
+        split = [(i, e) for (i, e), h in zip(split, holds, strict=True) if h or e[5] is not None]
     batches: dict[tuple, list] = {}
-    for i, entry in read:
+    for i, entry in whole:
         keys, group, differences, _ = entry
         kind = (len(keys.times), bool(keys.cyclic), group, differences is None)
         batches.setdefault(kind, []).append((i, entry))
-    for batch in batches.values():
-        entries = [entry for _, entry in batch]
-        try:
-            refined = refine_batch(entries, options, scheme)
-        except PlanError as err:
-            if stop_at_error or len(batch) == 1:
-                if stop_at_error:
-                    raise
-                outcomes[batch[0][0]] = err
-                continue
-            refined = []
-            for entry in entries:
-                try:
-                    refined.extend(refine_batch([entry], options, scheme))
-                except PlanError as one:
-                    refined.append(one)
-        for (i, _), item in zip(batch, refined, strict=True):
-            outcomes[i] = item
+    for entry in split:
+        batches.setdefault(("split", entry[1][1], entry[1][4][3] is None), []).append(entry)
+    for kind, batch in batches.items():
+        refine = refine_split if kind[0] == "split" else refine_batch
+        done = _refined([e for _, e in batch], refine, options, scheme, stop_at_error)
+        for (i, _), outcome in zip(batch, done, strict=True):
+            outcomes[i] = outcome
     return outcomes
 
 
-def plan_items(items, options: Options, progress=None):
-    """Read and refine every item; returns ``(refined items, skipped)``.
+def refine_split(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
+    """Refine items with holds or a frame range piece by piece (one group, differences
+    for all or none); ``batch`` entries are ``(keys, group, differences, note, open
+    sequence, span)``."""
+    group = batch[0][1]
+    try:
+        refined = refine_pieces([e[4] for e in batch], scheme, options.rounds, group=group,
+                                placement=options.key_placement.lower(),
+                                holds=options.keep_holds, spans=[e[5] for e in batch])
+    except KeysError as err:
+        label = batch[err.index][0].label if err.index is not None else batch[0][0].label
+        raise PlanError(f"{label}: {err.message}") from err
+    except (ValueError, FloatingPointError) as err:
+        raise PlanError(f"{batch[0][0].label}: {err}") from err
+    return [RefinedItem(keys=e[0], group=e[1], refined=r, note=e[3], span=e[5])
+            for e, r in zip(batch, refined, strict=True)]
 
-    Raises :class:`.items.ChannelError` or :class:`PlanError` for the first item with a
-    problem (NaN keys, bad scale, linked data, ...). Items with fewer than two keys are left
-    out and their messages returned in ``skipped``. ``progress(i)`` is called after item i is
-    read. See :func:`plan_each`.
-    """
-    plans, skipped = [], []
-    for outcome in plan_each(items, options, progress, stop_at_error=True):
-        if isinstance(outcome, RefinedItem):
-            plans.append(outcome)
-        else:
-            skipped.append(str(outcome))
-    return plans, skipped
 
-
-def write_plans(plans, keep_original: bool) -> int:
+def write_plans(plans, keep_original: bool, counts=None) -> int:
     """Write every refined item's dense keys (all outputs are checked before the first write).
 
     With ``keep_original`` each action is copied once, before its first item is written,
     so items sharing an action (pose bones of one armature) share one copy that holds all
-    of their original keys.
+    of their original keys. An item with a span has only the keys in it replaced. When the
+    write is refused, the run's single-user copies are undone.
     """
-    return write_items(
-        [(p.keys, p.refined.times, p.refined.poses, p.refined.scales) for p in plans],
-        keep_original=keep_original,
-    )
+    try:
+        return write_items(
+            [(p.keys, p.refined.times, p.refined.poses, p.refined.scales, p.span)
+             for p in plans],
+            keep_original=keep_original, counts=counts,
+        )
+    except ChannelError:
+        if plans and plans[0].copies is not None:
+            plans[0].copies.undo()
+        raise
 
 
 def summary_message(summary: RunSummary, options: Options, scheme: Scheme) -> str:

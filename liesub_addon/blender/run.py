@@ -307,15 +307,6 @@ def _item_report(item) -> ItemReport:
                       bone=None, rotation_mode=item.rotation_mode)
 
 
-def _keyed_components(keys) -> int:
-    """How many F-curves of an item are written: its keyed components."""
-    sizes = {"location": 3, "rotation": 4 if keys.rotation_mode in _ROTATION_PATHS else 3,
-             "scale": 3}
-    return sum(sum(bool(f) for f in keys.keyed.get(kind, ())[:size])
-               for kind, size in sizes.items())
-
-
-# ------------------------------------------------------------------------------ refining
 def refine(items, **options) -> Report:
     """Refine ``items`` (objects, pose bones or ``(armature, bone name)`` pairs) with the
     options given by name (``scheme="four_point"``, ``rounds=2``, ``tension=0.05``, ...:
@@ -328,10 +319,11 @@ def refine(items, **options) -> Report:
     return refine_with(resolve_items(items), opts)
 
 
-def refine_with(items, options: steps.Options, *, progress=None) -> Report:
+def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> Report:
     """Refine objects and pose bones with :class:`~liesub_addon.blender.refine.Options`
-    (not checked against the table again); ``progress(i)`` is called after item i is read.
-    See :func:`refine`."""
+    (not checked against the table again); ``progress(i)`` is called after item i is read;
+    ``scene`` for the ``PREVIEW`` frame range (default: the context's scene). See
+    :func:`refine`."""
     start = time.perf_counter()
     scheme = options.core_scheme()
     reports = [_item_report(item) for item in items]
@@ -343,9 +335,19 @@ def refine_with(items, options: steps.Options, *, progress=None) -> Report:
     )
     plans = []
     if items:
-        outcomes = steps.plan_each(items, options, progress)
+        try:
+            outcomes = steps.plan_each(items, options, progress, prepare=True, scene=scene)
+        except (ChannelError, steps.PlanError) as err:
+            # A refusal of the whole run (a shared action, an unusable frame range): the
+            # item it names fails (else the first), the others are not written.
+            named = [rep for rep in reports if str(err).startswith(rep.label + ": ")]
+            outcomes = [err if rep is (named or reports)[0] else None for rep in reports]
         for rep, outcome in zip(reports, outcomes, strict=True):
-            if isinstance(outcome, steps.RefinedItem):
+            if outcome is None:
+                rep.status = "not_written"
+            elif isinstance(outcome, steps.SharedResult):
+                rep.notes.append(f"refined once with {outcome.leader.keys.label} (one action)")
+            elif isinstance(outcome, steps.RefinedItem):
                 keys = outcome.keys
                 rep.keys_read = len(keys.times)
                 rep.rotation_mode = keys.rotation_mode
@@ -355,6 +357,9 @@ def refine_with(items, options: steps.Options, *, progress=None) -> Report:
                     rep.notes.append(outcome.note)
                 if outcome.refined.monotone_fallback:
                     rep.notes.append(FALLBACK_NOTE)
+                if outcome.shared_with:
+                    rep.notes.append(f"refined once for {', '.join(outcome.shared_with)} "
+                                     "(one action)")
                 plans.append((rep, outcome))
             elif isinstance(outcome, ChannelError) and outcome.too_few_keys:
                 rep.status = "skipped"
@@ -362,13 +367,11 @@ def refine_with(items, options: steps.Options, *, progress=None) -> Report:
             else:
                 rep.status = "failed"
                 rep.errors.append(str(outcome))
-    if report.failed:
-        for rep, _ in plans:
-            rep.status = "not_written"
-    elif plans:
+    if plans and not report.failed:
         try:
+            counts: list = []
             report.keys_written = steps.write_plans([p for _, p in plans],
-                                                    options.keep_original)
+                                                    options.keep_original, counts)
         except ChannelError as err:
             for rep, _ in plans:
                 rep.status = "not_written"
@@ -379,8 +382,12 @@ def refine_with(items, options: steps.Options, *, progress=None) -> Report:
                 plans[0][0].status = "failed"
                 plans[0][0].errors.append(str(err))
         else:
-            for rep, plan in plans:
-                rep.keys_written = len(plan.refined.times) * _keyed_components(plan.keys)
+            for (rep, _), count in zip(plans, counts, strict=True):
+                rep.keys_written = count
+    if report.failed:  # items sharing a refined item's result were not written either
+        for rep in reports:
+            if rep.status == "refined":
+                rep.status = "not_written"
     _finish(report, options, scheme)
     report.seconds = time.perf_counter() - start
     return report

@@ -79,7 +79,7 @@ def test_objects_and_bones_refined_as_the_operator_does(scene):
         np.testing.assert_array_equal(co, h.key_coords(h.item_fcurve(b, path, index)))
     assert "four_point (w = 1/16)" in report.message
     assert report.scheme == "four_point" and report.scheme_label == "four_point (w = 1/16)"
-    assert report.verdict == "C1 guaranteed (Theorem 5, k = 2); C2 not shown"
+    assert report.verdict == "C1 for dense keys (Theorem 5, k = 2); C2 not shown"
     assert (report.rounds, report.group, report.options["tension"]) == (2, "SE3", "1/16")
     assert report.seconds > 0
     schema_check.assert_valid(report.to_dict(), api.REPORT_SCHEMA)
@@ -215,7 +215,9 @@ def test_report_fields_for_cycles_and_notes(scene):
     assert item.cyclic is True and item.keys_read == 3  # the closing key repeats the first
     assert item.group == "SO3xR3" and "partly keyed" in item.notes[0]
     assert report.notes == item.notes
-    assert item.keys_written == 5 * (2 * 3 + 1)  # x and 4 quaternion curves, 2n + closing
+    # x and the quaternion's w, x, y curves, 2n + closing each; z is 0 at every key, a
+    # static channel that keeps its keys (none written)
+    assert item.keys_written == 4 * (2 * 3 + 1)
 
 
 def test_report_is_a_slots_dataclass_with_the_documented_dict():
