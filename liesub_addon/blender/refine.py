@@ -435,7 +435,8 @@ def write_plans(plans, keep_original: bool, counts=None) -> int:
     """
     try:
         return write_items(
-            [(p.keys, p.refined.times, p.refined.poses, p.refined.scales, p.span)
+            [(p.keys, p.refined.times, p.refined.poses, p.refined.scales, p.span,
+              p.refined.differences)
              for p in plans],
             keep_original=keep_original, counts=counts,
         )

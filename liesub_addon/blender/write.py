@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core import conversions as conv
+from ..core.groups import SO3
 from . import compat
 from .curves import KEY_GAP
 from .items import ChannelError, check_editable, first_problem, paths, rotation_path
@@ -177,10 +178,36 @@ def _shape_error(keys, times, poses, scales):
     return times, poses, scales
 
 
+#: Largest rotation between two consecutive matrices that the continuous rotation channels
+#: are converted across in one step; larger refined steps (spins) are subdivided first.
+_STEP_ANGLE = 0.25 * np.pi
+
+
+def _spin_rotations(mode, rs, steps, start) -> np.ndarray:
+    """Rotation channel values of one item whose refined steps turn by more than
+    :data:`_STEP_ANGLE`: ``steps`` (m - 1, 3) are the rotation parts of the refined
+    differences (``R_{k+1} = R_k exp(steps_k)``, spin-aware). Between two written keys the
+    conversion follows ``R_k exp(s steps_k)`` at sub-steps small enough that the nearest
+    Euler triple (or quaternion sign) is the one the spin turns to; every sub-step's
+    values are dropped again. Without this, a step of exactly half a turn is ambiguous and
+    a larger one is read the short way round."""
+    m = len(rs)
+    k = int(np.ceil(np.linalg.norm(steps, axis=1).max() / _STEP_ANGLE))
+    s = np.arange(k) / k
+    fine = np.empty(((m - 1) * k + 1, 3, 3))
+    fine[:-1] = np.einsum("mij,mkjl->mkil", rs[:-1],
+                          SO3.exp(s[None, :, None] * steps[:, None, :])).reshape(-1, 3, 3)
+    fine[-1] = rs[-1]
+    fine[::k] = rs                       # the written keys exactly
+    return conv.matrix_to_rotation(fine, mode, start=start)[::k]
+
+
 def plan_writes(entries) -> list:
-    """ChannelWrites of every (keys, times, poses, scales[, span]) entry, or its
-    ChannelError. ``span`` (first, last) or None: the keys in it are replaced, the others
-    kept (the refined keys then cover that span).
+    """ChannelWrites of every (keys, times, poses, scales[, span[, differences]]) entry, or
+    its ChannelError. ``span`` (first, last) or None: the keys in it are replaced, the
+    others kept (the refined keys then cover that span). ``differences`` (optional, (m - 1,
+    dof) or (m, dof), rotation first): the refined poses' difference vectors; where a step
+    turns by more than a quarter turn the rotation channels follow it (spins).
 
     Checks, in this order, the first problem of each item: shapes, values not finite, key
     times not strictly increasing, scale not positive, rotation channel values not finite.
@@ -191,11 +218,12 @@ def plan_writes(entries) -> list:
     for i, entry in enumerate(entries):
         keys, times, poses, scales = entry[:4]
         span = entry[4] if len(entry) > 4 else None
+        diffs = entry[5] if len(entry) > 5 else None
         res = _shape_error(keys, times, poses, scales)
         if isinstance(res, ChannelError):
             out[i] = res
         else:
-            arrays.append((i, keys, *res, span))
+            arrays.append((i, keys, *res, span, diffs))
     if not arrays:
         return out
     lens = np.array([len(a[2]) for a in arrays], dtype=np.intp)
@@ -226,10 +254,20 @@ def plan_writes(entries) -> list:
         m_lens = lens[members]
         refs = [_rotation_reference(arrays[b][1], arrays[b][5]) for b in members]
         rot = _continuous_rotations(mode, p[rows, :3, :3], m_lens, refs)
+        m_first = np.concatenate([[0], np.cumsum(m_lens)[:-1]])
+        for j, b in enumerate(members):
+            diffs, m = arrays[b][6], int(m_lens[j])
+            if diffs is None or m < 2:
+                continue
+            steps = np.asarray(diffs, dtype=np.float64)[:m - 1, :3]
+            if (steps.shape == (m - 1, 3) and np.isfinite(steps).all()
+                    and np.einsum("ij,ij->i", steps, steps).max() > _STEP_ANGLE ** 2):
+                f = int(m_first[j])
+                rot[f:f + m] = _spin_rotations(mode, p[rows[f:f + m], :3, :3], steps,
+                                               refs[j])
         bad = first_problem(~np.isfinite(rot).all(axis=1), m_lens) >= 0
         # A non-finite item may carry into the next ones through the joined conversion:
         # the items it flags are converted again alone.
-        m_first = np.concatenate([[0], np.cumsum(m_lens)[:-1]])
         keep = np.ones(len(members), dtype=bool)
         for j in np.flatnonzero(bad).tolist():
             f, m = int(m_first[j]), int(m_lens[j])
@@ -244,7 +282,7 @@ def plan_writes(entries) -> list:
             rows_kept = np.repeat(keep, m_lens)
             rows, rot = rows[rows_kept], rot[rows_kept]
             members = [b for b, k in zip(members, keep.tolist(), strict=True) if k]
-        writes = _channel_writes([arrays[b][1:] for b in members], t[rows], p[rows], s[rows],
+        writes = _channel_writes([arrays[b][1:6] for b in members], t[rows], p[rows], s[rows],
                                  rot)
         for b, w in zip(members, writes, strict=True):
             out[arrays[b][0]] = w

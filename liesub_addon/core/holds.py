@@ -119,6 +119,20 @@ def _blend(G, times, Q, S, t0, t1, fix0, fix1, sfix0, sfix1):
     return G.compose(G.exp(x), Q), S * np.exp(xs)
 
 
+def _steps(G, Q, preds):
+    """Differences ``(m - 1, dof)`` of poses ``Q`` (m, 4, 4): each step's logarithm on the
+    branch nearest its prediction (the principal one where the prediction is NaN)."""
+    if len(Q) < 2:
+        return np.zeros((0, G.dof))
+    step = G.compose(G.inverse(Q[:-1]), Q[1:])
+    pred = np.concatenate(preds) if preds else np.full((len(Q) - 1, G.dof), np.nan)
+    principal = G.log(step)
+    known = np.isfinite(pred).all(axis=1)
+    if known.any():
+        principal[known] = G.log_near(step[known], pred[known])
+    return principal
+
+
 def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision",
                   holds=True, spans=None, neighbours=NEIGHBOURS, tol=HOLD_TOL):
     """Refine open sequences piece by piece: holds stay still, spans keep their ends.
@@ -176,6 +190,10 @@ def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision
     for b, (t, P, S, first, last, parts) in enumerate(plans):
         t0, t1 = t[first], t[last]
         ts, Ps, Ss = [t[first:first + 1]], [P[first:first + 1]], [S[first:first + 1]]
+        # Predicted difference of each step between consecutive output poses (NaN: none),
+        # for the branch of the logarithm of spins: none over a hold, the stretch's refined
+        # differences inside a stretch.
+        preds = []
         fallback = False
         for piece in parts:
             if piece.hold:
@@ -185,6 +203,7 @@ def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision
                 ts.append(t[a + 1:e + 1])
                 Ps.append(np.broadcast_to(P[a], (e - a, 4, 4)))
                 Ss.append(np.broadcast_to(S[a], (e - a, 3)))
+                preds.append(np.zeros((e - a, G.dof)))
                 continue
             r = refined[(b, piece.start)]
             fallback |= r.monotone_fallback
@@ -203,10 +222,17 @@ def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision
                 rQ, rS = _blend(G, rt, rQ, rS, lo, hi, fix0, fix1, S[e0] / sat[0],
                                 S[e1] / sat[1])
             inside = (rt > lo) & (rt < hi)
+            idx = np.flatnonzero(inside)
+            pred = np.full((len(idx) + 1, G.dof), np.nan)
+            if r.differences is not None and len(idx) and idx[0] >= 1:
+                # steps: previous pose -> rQ[idx[0]] -> ... -> rQ[idx[-1]] -> the end pose
+                pred[:] = np.asarray(r.differences)[idx[0] - 1:idx[-1] + 1]
+            preds.append(pred)
             ts += [rt[inside], [hi]]
             e1 = last if piece.end > last else piece.end
             Ps += [rQ[inside], P[e1:e1 + 1]]
             Ss += [rS[inside], S[e1:e1 + 1]]
-        results.append(RefinedKeys(np.concatenate(ts).astype(np.float64), np.concatenate(Ps),
-                                   np.concatenate(Ss), fallback, None))
+        Q = np.concatenate(Ps)
+        results.append(RefinedKeys(np.concatenate(ts).astype(np.float64), Q,
+                                   np.concatenate(Ss), fallback, _steps(G, Q, preds)))
     return results

@@ -212,3 +212,22 @@ def test_stretches_of_equal_key_counts_are_one_core_call(rng, monkeypatch):
     seqs.append((*_motion(rng, 7), None))                  # one stretch of 7 keys
     refine_pieces(seqs, "cubic_bspline", 2)
     assert sorted(calls) == [(1, 7), (6, 5)]
+
+
+@pytest.mark.parametrize("span", [None, (2.0, 6.0)])
+def test_pieces_carry_the_spin_in_their_differences(span):
+    # A whole turn about z per key (every key the same rotation): the refined differences
+    # of the pieces add up to the keyed turns, where the poses alone say nothing.
+    n = 7
+    t = np.arange(n, dtype=np.float64)
+    P = np.tile(np.eye(4), (n, 1, 1))
+    P[:, 0, 3] = t                            # translation along x, one unit per key
+    V = np.zeros((n - 1, 6))
+    V[:, 2] = 2 * np.pi
+    V[:, 3] = 1.0
+    (r,) = refine_pieces([(t, P, np.ones((n, 3)), V)], "four_point", 2, group="SO3xR3",
+                         spans=None if span is None else [span])
+    lo, hi = (0.0, n - 1.0) if span is None else span
+    assert r.differences.shape == (len(r.times) - 1, 6)
+    np.testing.assert_allclose(r.differences[:, 2].sum(), 2 * np.pi * (hi - lo), atol=1e-9)
+    np.testing.assert_allclose(r.differences[:, 2], 2 * np.pi * np.diff(r.times), atol=1e-9)

@@ -152,6 +152,32 @@ def test_operator_in_background_factory_startup(installed, blender, workdir):
     assert len(data["actions"]) == 4, data["actions"]
 
 
+def test_operator_refines_a_frame_range_only(installed, blender, workdir):
+    # Frames 11 to 31 of the four-point scheme, one round: the key at frame 1 stays as it
+    # is and serves as a neighbour; inside, the interpolatory rule written out by hand
+    # (the last interval's ghost point is the reflection 2 p3 - p2).
+    out = workdir / "operator_range.json"
+    _, data = blender.run_json(
+        "-b", "--factory-startup", "--addons", EXTENSION_MODULE, "--python-exit-code", "1",
+        "--python", SCRIPTS / "run_operator.py", "--", out,
+        '{"scheme": "FOUR_POINT", "rounds": 1, "frame_range": "CUSTOM", '
+        '"frame_start": 11, "frame_end": 31}',
+        out=out,
+    )
+    assert data["result"] == ["FINISHED"]
+    p = np.array(MOVER_LOCATIONS)
+    expected = np.array([p[0], p[1], (-p[0] + 9 * p[1] + 9 * p[2] - p[3]) / 16, p[2],
+                         (-p[1] + 10 * p[2] + 7 * p[3]) / 16, p[3]])
+    for axis in range(3):
+        co = curve(data, "Mover", f"location[{axis}]")
+        np.testing.assert_allclose(co[:, 0], [1, 11, 16, 21, 26, 31], atol=1e-4)
+        np.testing.assert_allclose(co[:, 1], expected[:, axis], atol=1e-5)
+    spin = curve(data, "Spinner", "rotation_euler[2]")
+    np.testing.assert_allclose(spin[:, 0], [1, 11, 16, 21], atol=1e-4)
+    np.testing.assert_allclose(spin[:, 1], [0, 2 * math.pi, 3 * math.pi, 4 * math.pi],
+                               atol=1e-4)
+
+
 def test_operator_with_a_bad_option_exits_nonzero(installed, blender, workdir):
     out = workdir / "operator_bad.json"
     proc = blender.run(
