@@ -94,15 +94,31 @@ def _check_trailing(arr, shape, what):
 
 
 def _check_rotation(R, what, tol):
-    """``R``: (..., 3, 3). Orthonormal to ``tol`` and determinant +1."""
-    err = np.abs(np.einsum("...ki,...kj->...ij", R, R) - np.eye(3)).max(axis=(-1, -2))
+    """``R``: (..., 3, 3). Orthonormal to ``tol`` and determinant +1.
+
+    ``R^T R - I`` (its six distinct entries) and the determinant (a triple product) are
+    computed entry by entry over the batch.
+    """
+    c = [[R[..., k, i] for i in range(3)] for k in range(3)]  # c[k][i] = R_ki
+    err = None
+    for i in range(3):
+        for j in range(i, 3):
+            g = c[0][i] * c[0][j] + c[1][i] * c[1][j] + c[2][i] * c[2][j]
+            if i == j:
+                g -= 1.0
+            g = np.abs(g)
+            err = g if err is None else np.maximum(err, g)
+    err = np.asarray(err)
     if np.any(err > tol):
         idx = np.unravel_index(np.argmax(err), err.shape)
         raise ValueError(
             f"{what} are not rigid: the rotation part at index {tuple(int(i) for i in idx)} is "
             f"not orthonormal (|R^T R - I| = {err.max():.3g})"
         )
-    det = np.linalg.det(R)
+    det = (c[0][0] * (c[1][1] * c[2][2] - c[1][2] * c[2][1])
+           - c[0][1] * (c[1][0] * c[2][2] - c[1][2] * c[2][0])
+           + c[0][2] * (c[1][0] * c[2][1] - c[1][1] * c[2][0]))
+    det = np.asarray(det)
     if np.any(det < 0):
         idx = np.unravel_index(np.argmin(det), det.shape)
         raise ValueError(

@@ -40,7 +40,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._kernels import chunked
+from ._kernels import (
+    _RIGID_ORDER,
+    _dp_invmul_into,
+    _dp_log_near_into,
+    _dp_log_rows,
+    _dp_mul_into,
+    _dp_rows,
+    _log_rows,
+    _rot_rows,
+    _se3_invmul_into,
+    _se3_log_near_into,
+    _se3_log_rows,
+    _se3_mul_into,
+    _se3_rows,
+    _so3_invmul_into,
+    _so3_log_near_into,
+    _so3_mul_into,
+    chunked,
+)
 from .groups import Rn, get_group
 from .schemes import Scheme, get_scheme
 
@@ -246,6 +264,14 @@ def _folded(kernel, rows, *blocks):
 def _extend(V, lo, hi, n, closed):
     """Differences for indices ``lo .. n - 1 + hi`` (last axis): periodic, or mirrored."""
     left = max(0, -lo)
+    right = max(0, hi) + (0 if closed else 1)  # entries after the last difference
+    k = n if closed else n - 1
+    if left <= k and right <= k:  # slices: periodic, or mirrored about both ends
+        if closed:
+            parts = (V[..., k - left:], V, V[..., :right])
+        else:
+            parts = (V[..., :left][..., ::-1], V, V[..., k - right:][..., ::-1])
+        return np.concatenate(parts, axis=-1), left
     idx = np.arange(-left, n + max(0, hi))
     if closed:
         return V[..., idx % n], left
@@ -271,7 +297,7 @@ def _alt_combine(ops, Vx, left, n, js, coeffs):
     out = np.zeros(Vx.shape[:-1] + (n,))
     if js.size == 0:
         return out
-    E = ops.exp(Vx)
+    E = ops.exp(Vx) if np.any(np.abs(js) > 1) else None
     for sign in (1, -1):
         want = {abs(int(j)): c for j, c in zip(js, coeffs, strict=True) if j * sign > 0}
         if not want:
@@ -279,9 +305,16 @@ def _alt_combine(ops, Vx, left, n, js, coeffs):
         chain, pred = None, np.zeros_like(out)
         for step in range(1, max(want) + 1):
             k = left + step - 1 if sign > 0 else left - step
-            link = E[..., k: k + n] if sign > 0 else ops.inv(E[..., k: k + n])
             pred = pred + sign * Vx[..., k: k + n]
-            chain = link if chain is None else ops.mul(chain, link)
+            if step == 1:  # one link: its logarithm nearest its own difference is that one
+                if step in want:
+                    out += want[step] * pred
+                if max(want) == 1:
+                    break
+                chain = E[..., k: k + n] if sign > 0 else ops.inv(E[..., k: k + n])
+                continue
+            link = E[..., k: k + n] if sign > 0 else ops.inv(E[..., k: k + n])
+            chain = ops.mul(chain, link)
             if step in want:
                 out += want[step] * ops.log_near(chain, pred)
     return out
@@ -378,8 +411,440 @@ def _boundary(ops, qa, qb, pred):
     return ops.log_near(ops.mul(ops.inv(qa), qb), pred)
 
 
-def _run(G, rules, P, V, rounds, closed, variant):
-    """``rounds`` rounds on batches ``P`` (B, n, *shape), ``V`` (B, k, *tangent)."""
+# ----------------------------------------------------------------------------- fused rounds
+# The matrix groups (SE3, SO3xR3, SO3) run each round chunk by chunk: the new points' tangent
+# vectors, their exponentials, the products with the base points and the new differences of a
+# chunk are computed while its columns are in cache, with scratch rows allocated once per
+# round, and the new points go straight into their places in the next round's block (even and
+# odd points through strided views) or, in the last round, into the (B, M, 4, 4) output. The
+# last round computes no differences unless they are returned.
+_FUSED_CHUNK = 2048  # columns per chunk: a chunk's rows (about 60 of them) stay in cache
+
+
+@dataclass(frozen=True, slots=True)
+class _Lie:
+    """Row kernels of one matrix group: ``rows`` per element, ``dof`` per tangent vector;
+    ``order``: where each row goes in a flattened element of ``width`` entries."""
+
+    rows: int
+    dof: int
+    exp: Callable  # exp(x rows, out rows)
+    mul: Callable  # mul(a, b, out, tmp): a b
+    invmul: Callable  # invmul(a, b, out, tmp, d): a^-1 b
+    log_near: Callable  # log_near(g rows, prediction rows, out rows)
+    log: Callable  # log(g rows, out rows): the principal logarithm
+    order: tuple
+    width: int
+
+
+_LIE = {
+    "SE3": _Lie(12, 6, _se3_rows, _se3_mul_into, _se3_invmul_into, _se3_log_near_into,
+                _se3_log_rows, _RIGID_ORDER, 16),
+    "SO3xR3": _Lie(12, 6, _dp_rows, _dp_mul_into, _dp_invmul_into, _dp_log_near_into,
+                   _dp_log_rows, _RIGID_ORDER, 16),
+    "SO3": _Lie(9, 3, _rot_rows, _so3_mul_into, _so3_invmul_into, _so3_log_near_into,
+                _log_rows, tuple(range(9)), 9),
+}
+
+
+def _layout(rules, n, closed):
+    """Where the new points of a round go: ``(a, b, off, M)``. The interleaved new points
+    ``j = 2 i + eps`` in ``[a, b)`` are kept, at output index ``j - a + off``; ``M`` output
+    points (open curves: the old end points at ``0`` and ``M - 1``)."""
+    if closed:
+        return 0, 2 * n, 0, 2 * n, True, True
+    t0, t1 = rules.tau
+    param = np.repeat(np.arange(n), 2) + np.tile(np.array([t0, t1]), n)
+    keep = np.flatnonzero((param >= 0) & (param <= n - 1))
+    a, b = int(keep[0]), int(keep[-1]) + 1  # a contiguous run
+    at_start, at_end = bool(param[a] == 0), bool(param[b - 1] == n - 1)
+    off = 0 if at_start else 1
+    return a, b, off, (b - a) + off + (0 if at_end else 1), at_start, at_end
+
+
+def _kept(a, b, eps, i0, i1):
+    """The ``i`` in ``[i0, i1)`` whose new point ``2 i + eps`` lies in ``[a, b)``."""
+    lo = max(i0, -((eps - a) // 2))  # ceil((a - eps) / 2)
+    hi = min(i1, -((eps - b) // 2))
+    return lo, max(lo, hi)
+
+
+def _tangents(ops, rules, variant, Vx, left, eps, b0, b1, i0, ncols):
+    """The tangent vectors ``x^eps_i`` of the new points, ``i = i0 .. i0 + ncols - 1``, of the
+    sequences ``b0 .. b1 - 1``: (dof, b1 - b0, ncols), or None where the rule keeps ``p_i``."""
+    if variant == "difference":
+        offs, coeffs = rules.rows[eps]
+        if offs.size == 0:
+            return None
+        out = np.empty((Vx.shape[0], b1 - b0, ncols))
+        tmp = np.empty_like(out)
+        for m, (k, c) in enumerate(zip(offs, coeffs, strict=True)):
+            src = Vx[:, b0:b1, left + k + i0: left + k + i0 + ncols]
+            np.multiply(src, c, out=out if m == 0 else tmp)
+            if m:
+                out += tmp
+        return out
+    js, coeffs = rules.alt[eps]
+    if js.size == 0:
+        return None
+    lo, hi = rules.reach
+    return _alt_combine(ops, Vx[:, b0:b1, i0: i0 + ncols + left + hi + 1], left, ncols,
+                        js, coeffs)
+
+
+def _rows_of(A, shape):
+    """The rows of the block ``A`` (first axis), each viewed with ``shape``."""
+    return [r.reshape(shape) for r in A]
+
+
+def _store_block(L, Q, dest, final):
+    """Points ``Q`` (rows, nb, m) into ``dest``: a block view (rows, nb, m), or in the last
+    round an output view (nb, m, width) whose bottom rows are already there."""
+    if not final:
+        dest[...] = Q
+        return
+    nb, m = Q.shape[1:]
+    buf = np.empty((L.width, nb, m))
+    if L.width == 16:
+        buf[12:15] = 0.0
+        buf[15] = 1.0
+    buf[list(L.order)] = Q
+    dest[...] = buf.transpose(1, 2, 0)
+
+
+def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final):
+    """One round of T (or T~) on the blocks ``P`` (rows, B, n), ``V`` (dof, B, n or n-1).
+
+    Returns the new points, a block (rows, B, M) or, when ``final``, the (B, M, width)
+    output, and the new differences (dof, B, M or M-1) when ``want_w`` (else None).
+    """
+    rows, B, n = P.shape
+    dof = L.dof
+    lo, hi = rules.reach
+    Vx, left = _extend(V, lo, hi + 1, n, closed)  # one more on the right: x^0_{i+1}
+    a, b, off, M, at_start, at_end = _layout(rules, n, closed)
+    if final:
+        out = np.empty((B, M, L.width))
+        if L.width == 16:
+            out[:, :, 12:15] = 0.0
+            out[:, :, 15] = 1.0
+    else:
+        out = np.empty((rows, B, M))
+    W = np.empty((dof, B, M if closed else M - 1)) if want_w else None
+    bL = min(n, _FUSED_CHUNK)
+    bB = max(1, _FUSED_CHUNK // (n + 1)) if n <= _FUSED_CHUNK else 1
+    if final and not want_w:
+        _final_round(L, ops, rules, P, Vx, left, variant, out, a, b, off, bB, bL)
+    for b0 in range(0, 0 if final and not want_w else B, bB):
+        b1 = min(B, b0 + bB)
+        nb = b1 - b0
+        for i0 in range(0, n, bL):
+            i1 = min(n, i0 + bL)
+            nc = i1 - i0
+            e = i1 + 1 if (closed or i1 < n) else i1  # even columns (x^0_{i+1} for across)
+            ne = e - i0
+            if e <= n:
+                Pc = P[:, b0:b1, i0:e]
+            else:  # closed: the first point again after the last
+                Pc = np.concatenate((P[:, b0:b1, i0:n], P[:, b0:b1, :1]), axis=2)
+            tmp = np.empty(nb * max(ne, 1))
+            dsc = np.empty((3, nb * max(ne, 1)))
+            X = []
+            E = []
+            Q = []
+            for eps, ncol in ((0, ne), (1, nc)):
+                x = _tangents(ops, rules, variant, Vx, left, eps, b0, b1, i0, ncol)
+                X.append(x)
+                if x is None:  # the rule keeps p_i
+                    E.append(None)
+                    Q.append(Pc[:, :, :ncol])
+                    continue
+                Ex = np.empty((rows, nb * ncol))
+                L.exp(_rows_of(x, (nb * ncol,)), list(Ex))
+                Ex = Ex.reshape(rows, nb, ncol)
+                Qx = np.empty((rows, nb, ncol))
+                L.mul(list(Pc[:, :, :ncol]), list(Ex), list(Qx), tmp[: nb * ncol].reshape(nb, ncol))
+                E.append(Ex)
+                Q.append(Qx)
+            for eps in (0, 1):
+                k0, k1 = _kept(a, b, eps, i0, i1)
+                if k1 > k0:
+                    p0 = 2 * k0 + eps - a + off
+                    p1 = 2 * k1 + eps - a + off
+                    src = Q[eps][:, :, k0 - i0: k1 - i0]
+                    if final:
+                        _store_block(L, src, out[b0:b1, p0:p1:2], True)
+                    else:
+                        out[:, b0:b1, p0:p1:2] = src
+            if not want_w:
+                continue
+            # in a base: log(exp(-x^0_i) exp(x^1_i)), nearest x^1_i - x^0_i
+            x0 = X[0][:, :, :nc] if X[0] is not None else None
+            if E[0] is None:
+                w_in = X[1] if X[1] is not None else np.zeros((dof, nb, nc))
+            else:
+                E1 = E[1] if E[1] is not None else None
+                g = np.empty((rows, nb * nc))
+                gr = _rows_of(g, (nb, nc))
+                e0 = _rows_of(E[0][:, :, :nc], (nb, nc))
+                if E1 is None:  # identity: the inverse of exp(x^0_i)
+                    e1 = _rows_of(_identity_rows(L, nb, nc), (nb, nc))
+                else:
+                    e1 = _rows_of(E1, (nb, nc))
+                L.invmul(e0, e1, gr, tmp[: nb * nc].reshape(nb, nc),
+                         [r[: nb * nc].reshape(nb, nc) for r in dsc])
+                pred = -x0 if X[1] is None else X[1] - x0
+                w_in = np.empty((dof, nb * nc))
+                L.log_near(list(g), list(pred.reshape(dof, nb * nc)), list(w_in))
+                w_in = w_in.reshape(dof, nb, nc)
+            # across: log(q^1_i^-1 q^0_{i+1}), nearest x^0_{i+1} - x^1_i + v_i
+            na = nc if closed else min(i1, n - 1) - i0
+            if na > 0:
+                g = np.empty((rows, nb * na))
+                L.invmul(_rows_of(Q[1][:, :, :na], (nb, na)),
+                         _rows_of(Q[0][:, :, 1:na + 1], (nb, na)),
+                         _rows_of(g, (nb, na)), tmp[: nb * na].reshape(nb, na),
+                         [r[: nb * na].reshape(nb, na) for r in dsc])
+                pred = np.array(V[:, b0:b1, i0:i0 + na])
+                if X[0] is not None:
+                    pred += X[0][:, :, 1:na + 1]
+                if X[1] is not None:
+                    pred -= X[1][:, :, :na]
+                w_ac = np.empty((dof, nb * na))
+                L.log_near(list(g), list(pred.reshape(dof, nb * na)), list(w_ac))
+                w_ac = w_ac.reshape(dof, nb, na)
+            # W's index j (2 i: in a base, 2 i + 1: across) kept in [a, b - 1) (closed: all),
+            # at j - a + off
+            for par, wv, cnt in ((0, w_in, nc), (1, w_ac if na > 0 else None, na)):
+                if wv is None:
+                    continue
+                k0, k1 = _kept(a, b if closed else b - 1, par, i0, i0 + cnt)
+                if k1 > k0:
+                    p0 = 2 * k0 + par - a + off
+                    p1 = 2 * k1 + par - a + off
+                    W[:, b0:b1, p0:p1:2] = wv[:, :, k0 - i0: k1 - i0]
+    if closed:
+        return out, W
+    # Open curves: the old end points at both ends; differences next to them recomputed
+    # unless the rule left the new point there in place.
+    first, last = P[:, :, :1], P[:, :, -1:]
+    if final:
+        _store_block(L, first, out[:, :1], True)
+        _store_block(L, last, out[:, -1:], True)
+    else:
+        out[:, :, :1], out[:, :, -1:] = first, last
+    if not want_w:
+        return out, None
+
+    def x_at(p):
+        """The tangent vector of the new point at output index ``p`` (zero for an added end)."""
+        if p < off or p >= off + (b - a):
+            return np.zeros((dof, B, 1))
+        j = p - off + a
+        x = _tangents(ops, rules, variant, Vx, left, j % 2, 0, B, j // 2, 1)
+        return np.zeros((dof, B, 1)) if x is None else x
+
+    stale = []
+    if not (at_start and not np.any(x_at(0))):
+        stale.append((0, x_at(1)))
+    if not (at_end and not np.any(x_at(M - 1))):
+        stale.append((M - 2, V[..., -1:] - x_at(M - 2)))
+    if stale:
+        idx = np.array([i for i, _ in stale])
+        pred = _cat(*(p for _, p in stale))
+        W[..., idx] = _boundary(ops, _points_at(L, out, idx, final),
+                                _points_at(L, out, idx + 1, final), pred)
+    return out, W
+
+
+def _final_round(L, ops, rules, P, Vx, left, variant, out, a, b, off, bB, bL):
+    """The new points of the last round, straight into the (B, M, width) output ``out``: the
+    products ``p_i exp(x^eps_i)`` write each entry once, into strided views of ``out``."""
+    rows, B, n = P.shape
+    order = list(L.order)
+    c = bB * bL
+    tmp, acc = np.empty(c), np.empty(c)
+    for b0 in range(0, B, bB):
+        b1 = min(B, b0 + bB)
+        nb = b1 - b0
+        for i0 in range(0, n, bL):
+            i1 = min(n, i0 + bL)
+            for eps in (0, 1):
+                k0, k1 = _kept(a, b, eps, i0, i1)
+                if k1 <= k0:
+                    continue
+                cnt = k1 - k0
+                p0 = 2 * k0 + eps - a + off
+                dst = out[b0:b1, p0: p0 + 2 * cnt: 2]
+                pc = P[:, b0:b1, k0:k1]
+                x = _tangents(ops, rules, variant, Vx, left, eps, b0, b1, k0, cnt)
+                if x is None:  # the rule keeps p_i
+                    dst[..., order] = np.moveaxis(pc, 0, -1)
+                    continue
+                ex = np.empty((rows, nb * cnt))
+                L.exp(_rows_of(x, (nb * cnt,)), list(ex))
+                L.mul(list(pc), _rows_of(ex, (nb, cnt)), [dst[..., j] for j in order],
+                      tmp[: nb * cnt].reshape(nb, cnt), acc[: nb * cnt].reshape(nb, cnt))
+
+
+def _principal(L, Pb, closed):
+    """The principal logarithms ``log(p_i^-1 p_{i+1})`` of one sequence ``Pb`` (rows, 1, n)
+    as a (dof, 1, k) block (closed: the last one from ``p_{n-1}`` to ``p_0``)."""
+    rows, _, n = Pb.shape
+    A = Pb[:, 0]
+    k = n if closed else n - 1
+    V = np.empty((L.dof, 1, k))
+    c = min(k, _FUSED_CHUNK)
+    g, tmp, d = np.empty((rows, c)), np.empty(c), np.empty((3, c))
+    for s in range(0, k, c):
+        e = min(k, s + c)
+        m = e - s
+        nxt = A[:, s + 1: e + 1] if e < n else np.concatenate((A[:, s + 1:], A[:, :1]), axis=1)
+        gm = [r[:m] for r in g]
+        L.invmul(list(A[:, s:e]), list(nxt), gm, tmp[:m], [r[:m] for r in d])
+        L.log(gm, list(V[:, 0, s:e]))
+    return V
+
+
+def _identity_rows(L, nb, m):
+    e = np.zeros((L.rows, nb, m))
+    e[[0, 4, 8]] = 1.0
+    return e
+
+
+def _points_at(L, out, idx, final):
+    """The points at output indices ``idx`` as a block (rows, B, len(idx))."""
+    if not final:
+        return out[..., idx]
+    return np.moveaxis(out[:, idx][..., list(L.order)], 2, 0)
+
+
+def _run_lie(G, rules, P, V, rounds, closed, variant, need_w):
+    """:func:`_run` for the matrix groups: the fused rounds."""
+    L = _LIE[G.name]
+    ops = _blocks(G, P)
+    Pb = ops.pack(P)
+    Vb = _principal(L, Pb, closed) if V is None else ops.pack_tangent(V)
+    B = P.shape[0]
+    for r in range(rounds):
+        final = r == rounds - 1
+        Pb, Vb = _lie_round(L, ops, rules, Pb, Vb, closed, variant, need_w or not final, final)
+    Q = Pb.reshape((B, -1) + G.point_shape)
+    return Q, (ops.unpack_tangent(Vb) if need_w else None)
+
+
+# ----------------------------------------------------------------------------- linear rule
+# In R^n the rule is applied in point form (3.1), ``Sp_{2i+eps} = sum_k a_{eps-2k} p_{i+k}``,
+# on the (B, n, D) points themselves: chunks of the kept new points are written straight into
+# the output through strided views, from views of the points (ghost points built only for the
+# chunks at the ends). Closed data may be lifted (``p_{i+n} = p_i + lift``, such as key times
+# whose cycle closes one period later); open data is extended by point reflection, which is
+# the mirrored difference sequence of the difference form.
+@functools.lru_cache(maxsize=64)
+def _point_rows(scheme):
+    """``[(ks, coeffs)]`` for eps = 0, 1: ``Sp_{2i+eps} = sum c p_{i+k}``."""
+    out = []
+    for eps in (0, 1):
+        ks = [k for k in scheme._coarse_range(eps) if scheme.coefficient(eps - 2 * k) != 0]
+        out.append((tuple(ks), tuple(float(scheme.coefficient(eps - 2 * k)) for k in ks)))
+    return tuple(out)
+
+
+def _window(P, lo, hi, closed, lift):
+    """Points ``lo .. hi - 1`` of the extended sequence (axis 1 of ``P`` (B, n, D))."""
+    n = P.shape[1]
+    if 0 <= lo and hi <= n:
+        return P[:, lo:hi]
+    idx = np.arange(lo, hi)
+    if closed:
+        W = P[:, idx % n]
+        if lift is not None:
+            W = W + (idx // n)[None, :, None] * lift[:, None, :]
+        return W
+    k = n - 1
+    W = P[:, np.clip(idx, 0, k)]
+    for j in np.flatnonzero((idx < 0) | (idx > k)):  # the ghost points: a few at either end
+        W[:, j] = _reflect(P, int(idx[j]), k)
+    return W
+
+
+def _reflect(P, x, k):
+    """The ghost point ``x`` (outside ``0 .. k``) of the point-reflected sequence."""
+    if 0 <= x <= k:
+        return P[:, x]
+    if x < 0:
+        return 2 * P[:, 0] - _reflect(P, -x, k)
+    return 2 * P[:, k] - _reflect(P, 2 * k - x, k)
+
+
+def _linear_round(rules, P, closed, lift, final_shape=None):
+    """One round of the linear rule on points ``P`` (B, n, D); returns (B, M, D)."""
+    B, n, D = P.shape
+    a, b, off, M, _, _ = _layout(rules, n, closed)
+    out = np.empty((B, M, D))
+    prow = _point_rows(rules.scheme)
+    bL = max(1, min(n, _FUSED_CHUNK))
+    tmp = np.empty((B, bL, D))
+    for i0 in range(0, n, bL):
+        i1 = min(n, i0 + bL)
+        for eps in (0, 1):
+            k0, k1 = _kept(a, b, eps, i0, i1)
+            if k1 <= k0:
+                continue
+            cnt = k1 - k0
+            p0 = 2 * k0 + eps - a + off
+            dst = out[:, p0: p0 + 2 * cnt: 2]
+            ks, cs = prow[eps]
+            src = _window(P, k0 + ks[0], k1 + ks[-1], closed, lift)
+            t = tmp[:, :cnt]
+            for m, (k, c) in enumerate(zip(ks, cs, strict=True)):
+                s = src[:, k - ks[0]: k - ks[0] + cnt]
+                if c == 1.0:
+                    if m == 0:
+                        dst[...] = s
+                    else:
+                        dst += s
+                    continue
+                np.multiply(s, c, out=dst if m == 0 else t)
+                if m:
+                    dst += t
+    if not closed:
+        out[:, :1], out[:, -1:] = P[:, :1], P[:, -1:]
+    return out
+
+
+def _run_linear(rules, P, V, rounds, closed, need_w):
+    """:func:`_run` for ``Rn``: the point form. ``V`` (B, k, ...) sets the lift of closed
+    data (``p_{n-1} + v_{n-1} - p_0``); None: none."""
+    B, n = P.shape[:2]
+    shape = P.shape[2:]
+    X = P.reshape(B, n, -1)
+    lift = None
+    if closed and V is not None:
+        lift = (X[:, -1] + V.reshape(B, n, -1)[:, -1]) - X[:, 0]
+    for _ in range(rounds):
+        X = _linear_round(rules, X, closed, lift)
+    Q = X.reshape((B, -1) + shape)
+    if not need_w:
+        return Q, None
+    W = np.diff(X, axis=1)
+    if closed:
+        last = X[:, :1] - X[:, -1:]
+        if lift is not None:
+            last = last + lift[:, None]
+        W = np.concatenate((W, last), axis=1)
+    return Q, W.reshape((B, -1) + shape)
+
+
+def _run(G, rules, P, V, rounds, closed, variant, need_w=True):
+    """``rounds`` rounds on batches ``P`` (B, n, *shape), ``V`` (B, k, *tangent).
+
+    Returns the refined points and their differences (None unless ``need_w``).
+    """
+    if rounds and G.name in _LIE:
+        return _run_lie(G, rules, P, V, rounds, closed, variant, need_w)
+    if rounds and G is Rn:
+        return _run_linear(rules, P, V, rounds, closed, need_w)
     ops = _blocks(G, P)
     Pb, Vb = ops.pack(P), ops.pack_tangent(V)
     for _ in range(rounds):
@@ -387,10 +852,11 @@ def _run(G, rules, P, V, rounds, closed, variant):
     return ops.unpack(Pb), ops.unpack_tangent(Vb)
 
 
-def _run1(G, rules, P, V, rounds, closed, variant):
+def _run1(G, rules, P, V, rounds, closed, variant, need_w=True):
     """:func:`_run` for one sequence."""
-    Q, W = _run(G, rules, P[None], V[None], rounds, closed, variant)
-    return Q[0], W[0]
+    Q, W = _run(G, rules, P[None], None if V is None else V[None], rounds, closed, variant,
+                need_w)
+    return Q[0], (W[0] if W is not None else None)
 
 
 def _prepare(points, scheme, rounds, group, closed, variant, differences, what="points"):
@@ -406,8 +872,11 @@ def _prepare(points, scheme, rounds, group, closed, variant, differences, what="
         raise ValueError(f"subdivision needs at least 2 {what}, got {len(P)}")
     if closed and len(P) < 3:
         raise ValueError(f"closed subdivision needs at least 3 {what}, got {len(P)}")
-    V = _initial_differences(G, P, bool(closed), differences, what[:-1] if what.endswith("s")
-                             else what)
+    if differences is None and rounds and (G.name in _LIE or G is Rn):
+        V = None  # principal logarithms on the engine's blocks; in Rn the points suffice
+    else:
+        V = _initial_differences(G, P, bool(closed), differences,
+                                 what[:-1] if what.endswith("s") else what)
     return G, _rules(sch), P, V, rounds
 
 
@@ -450,7 +919,7 @@ def subdivide(
         Also return the difference vectors of the refined sequence.
     """
     G, rules, P, V, rounds = _prepare(points, scheme, rounds, group, closed, variant, differences)
-    Q, W = _run1(G, rules, P, V, rounds, bool(closed), variant)
+    Q, W = _run1(G, rules, P, V, rounds, bool(closed), variant, bool(return_differences))
     return (Q, W) if return_differences else Q
 
 
