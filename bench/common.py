@@ -41,6 +41,15 @@ def machine() -> str:
             f"{platform.python_version()}, numpy {numpy.__version__}, scipy {scipy.__version__}")
 
 
+#: The clock of :func:`interleaved`: wall time by default; ``LIESUB_BENCH_CLOCK=cpu`` takes
+#: the process's CPU time (``time.process_time``), which time spent waiting for a core on a
+#: loaded machine does not count (the kernels are single-threaded).
+CLOCK = (time.process_time if os.environ.get("LIESUB_BENCH_CLOCK", "") == "cpu"
+         else time.perf_counter)
+CLOCK_NAME = ("CPU time (time.process_time)" if CLOCK is time.process_time
+              else "wall time (time.perf_counter)")
+
+
 def interleaved(alternatives, k, setup=None, number=None, keep=None):
     """Min-of-``k`` seconds of each callable in ``alternatives`` (a dict name -> callable).
 
@@ -60,10 +69,10 @@ def interleaved(alternatives, k, setup=None, number=None, keep=None):
             gc.collect()
             gc.disable()
             try:
-                t0 = time.perf_counter()
+                t0 = CLOCK()
                 for _ in range(reps):
                     value = alternatives[name]()
-                dt = (time.perf_counter() - t0) / reps
+                dt = (CLOCK() - t0) / reps
             finally:
                 gc.enable()
             if keep is not None:
