@@ -492,6 +492,61 @@ def _tangents(ops, rules, variant, Vx, left, eps, b0, b1, i0, ncols):
                         js, coeffs)
 
 
+def _tangent_pair(ops, rules, variant, Vx, left, b0, b1, i0, ncols):
+    """:func:`_tangents` for both kinds of new points over the same columns.
+
+    T~ shares its differences ``v_{ij}`` between them: with the chains
+    ``C_j(i) = log(exp(v_i) ... exp(v_{i+j-1}))`` (each nearest the sum of its links),
+    ``v_{ij} = C_j(i)`` and ``v_{i,-j} = -C_j(i-j)``, so each chain's logarithm is taken once.
+    """
+    if variant == "difference":
+        return tuple(_tangents(ops, rules, variant, Vx, left, eps, b0, b1, i0, ncols)
+                     for eps in (0, 1))
+    js_all = [int(j) for eps in (0, 1) for j in rules.alt[eps][0]]
+    if not js_all:
+        return None, None
+    back = max(0, -min(js_all))  # chains start this far before i0
+    longest = max(abs(j) for j in js_all)
+    width = ncols + back
+    base = left + i0 - back  # Vx column of v_{i0 - back}
+    V = Vx[:, b0:b1]
+    chains = {1: V[..., base: base + width]}
+    if longest > 1:
+        L = _LIE[ops.G.name]
+        nb = b1 - b0
+        we = width + longest - 1
+        xs = np.ascontiguousarray(V[..., base: base + we])
+        E = np.empty((L.rows, nb * we))
+        L.exp(_rows_of(xs, (nb * we,)), list(E))
+        E = E.reshape(L.rows, nb, we)
+        g, pred = E[..., :width], chains[1]
+        tmp, acc = np.empty((nb, width)), np.empty((nb, width))
+        for j in range(2, longest + 1):
+            h = np.empty((L.rows, nb, width))
+            L.mul(list(g), list(E[..., j - 1: j - 1 + width]), list(h), tmp, acc)
+            g = h
+            pred = pred + V[..., base + j - 1: base + j - 1 + width]
+            if j in {abs(x) for x in js_all}:
+                c = np.empty((L.dof, nb * width))
+                L.log_near(_rows_of(g, (nb * width,)), _rows_of(pred, (nb * width,)), list(c))
+                chains[j] = c.reshape(L.dof, nb, width)
+    out = []
+    for eps in (0, 1):
+        js, coeffs = rules.alt[eps]
+        if js.size == 0:
+            out.append(None)
+            continue
+        x = np.zeros((V.shape[0], b1 - b0, ncols))
+        for j, c in zip(js, coeffs, strict=True):
+            j = int(j)
+            if j > 0:
+                x += c * chains[j][..., back: back + ncols]
+            else:
+                x -= c * chains[-j][..., back + j: back + j + ncols]
+        out.append(x)
+    return tuple(out)
+
+
 def _rows_of(A, shape):
     """The rows of the block ``A`` (first axis), each viewed with ``shape``."""
     return [r.reshape(shape) for r in A]
@@ -552,8 +607,15 @@ def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final):
             X = []
             E = []
             Q = []
+            if variant == "difference":
+                pair = [_tangents(ops, rules, variant, Vx, left, eps, b0, b1, i0, ncol)
+                        for eps, ncol in ((0, ne), (1, nc))]
+            else:
+                pair = list(_tangent_pair(ops, rules, variant, Vx, left, b0, b1, i0, ne))
+                if pair[1] is not None:
+                    pair[1] = np.ascontiguousarray(pair[1][:, :, :nc])
             for eps, ncol in ((0, ne), (1, nc)):
-                x = _tangents(ops, rules, variant, Vx, left, eps, b0, b1, i0, ncol)
+                x = pair[eps]
                 X.append(x)
                 if x is None:  # the rule keeps p_i
                     E.append(None)
@@ -669,15 +731,25 @@ def _final_round(L, ops, rules, P, Vx, left, variant, out, a, b, off, bB, bL):
         nb = b1 - b0
         for i0 in range(0, n, bL):
             i1 = min(n, i0 + bL)
+            kept = [_kept(a, b, eps, i0, i1) for eps in (0, 1)]
+            u0 = min(k0 for k0, k1 in kept if k1 > k0) if any(k1 > k0 for k0, k1 in kept) else 0
+            u1 = max(k1 for k0, k1 in kept)
+            pair = (None if variant == "difference" or u1 <= u0 else
+                    _tangent_pair(ops, rules, variant, Vx, left, b0, b1, u0, u1 - u0))
             for eps in (0, 1):
-                k0, k1 = _kept(a, b, eps, i0, i1)
+                k0, k1 = kept[eps]
                 if k1 <= k0:
                     continue
                 cnt = k1 - k0
                 p0 = 2 * k0 + eps - a + off
                 dst = out[b0:b1, p0: p0 + 2 * cnt: 2]
                 pc = P[:, b0:b1, k0:k1]
-                x = _tangents(ops, rules, variant, Vx, left, eps, b0, b1, k0, cnt)
+                if pair is None:
+                    x = _tangents(ops, rules, variant, Vx, left, eps, b0, b1, k0, cnt)
+                else:
+                    x = pair[eps]
+                    if x is not None:
+                        x = np.ascontiguousarray(x[:, :, k0 - u0: k1 - u0])
                 if x is None:  # the rule keeps p_i
                     dst[..., order] = np.moveaxis(pc, 0, -1)
                     continue
