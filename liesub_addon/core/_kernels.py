@@ -575,26 +575,26 @@ def _dp_invmul_into(A, B, out, tmp, d=None):
         np.subtract(B[9 + i], A[9 + i], out=out[9 + i])
 
 
-def _candidates(w, pred):
+def _candidates(theta, pred):
     """Columns where a branch other than the principal one can be nearest ``pred``.
 
     The branch ``axis (theta + 2 pi k)`` with ``k != 0`` (or a whole turn at the identity)
     is nearer only where ``|pred| + theta >= pi`` (the component of ``pred`` along the axis
     must differ from ``theta`` by pi or more); 3 leaves a margin for rounding.
     """
-    t2, tmp = _dot3(w, w)
     p2, _ = _dot3(pred, pred)
-    np.sqrt(t2, out=t2)
     np.sqrt(p2, out=p2)
-    t2 += p2
-    return np.flatnonzero(t2 >= 3.0)
+    p2 += theta
+    return np.flatnonzero(p2 >= 3.0)
 
 
 def _se3_log_near_into(S, pred, out):
     """:func:`_se3_log_near` into the 6 rows ``out``: the principal logarithm for every
     column, the other branches only where :func:`_candidates` allows them."""
-    _se3_log_rows(S, out)
-    idx = _candidates(out[:3], pred[:3])
+    w = out[:3]
+    e, theta = _log_rows(S[:9], w)
+    _jinv_rows(w, S[9:], e, _coeff_d(theta, e), out[3:])
+    idx = _candidates(theta, pred[:3])
     if idx.size:
         sub = _se3_log_near(np.stack([r[idx] for r in S]), np.stack([r[idx] for r in pred]))
         for r in range(6):
@@ -603,8 +603,8 @@ def _se3_log_near_into(S, pred, out):
 
 
 def _so3_log_near_into(R, pred, out):
-    _log_rows(R, out)
-    idx = _candidates(out, pred)
+    _, theta = _log_rows(R, out)
+    idx = _candidates(theta, pred)
     if idx.size:
         sub = _so3_log_near(np.stack([r[idx] for r in R]), np.stack([r[idx] for r in pred]))
         for r in range(3):

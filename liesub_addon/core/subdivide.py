@@ -418,7 +418,7 @@ def _boundary(ops, qa, qb, pred):
 # round, and the new points go straight into their places in the next round's block (even and
 # odd points through strided views) or, in the last round, into the (B, M, 4, 4) output. The
 # last round computes no differences unless they are returned.
-_FUSED_CHUNK = 2048  # columns per chunk: a chunk's rows (about 60 of them) stay in cache
+_FUSED_CHUNK = 8192  # columns per chunk: fewer, longer numpy calls; a chunk stays in L2
 
 
 @dataclass(frozen=True, slots=True)
@@ -554,7 +554,7 @@ def _rows_of(A, shape):
 
 def _store_block(L, Q, dest, final):
     """Points ``Q`` (rows, nb, m) into ``dest``: a block view (rows, nb, m), or in the last
-    round an output view (nb, m, width) whose bottom rows are already there."""
+    round an output view (nb, m, width), bottom rows included."""
     if not final:
         dest[...] = Q
         return
@@ -567,8 +567,10 @@ def _store_block(L, Q, dest, final):
     dest[...] = buf.transpose(1, 2, 0)
 
 
-def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final):
-    """One round of T (or T~) on the blocks ``P`` (rows, B, n), ``V`` (dof, B, n or n-1).
+def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final, ext=None):
+    """One round of T (or T~) on the blocks ``P`` (rows, B, n), ``V`` (dof, B, n or n-1)
+    (or only their extension ``ext`` from :func:`_extend`, in a last round without
+    differences).
 
     Returns the new points, a block (rows, B, M) or, when ``final``, the (B, M, width)
     output, and the new differences (dof, B, M or M-1) when ``want_w`` (else None).
@@ -576,13 +578,11 @@ def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final):
     rows, B, n = P.shape
     dof = L.dof
     lo, hi = rules.reach
-    Vx, left = _extend(V, lo, hi + 1, n, closed)  # one more on the right: x^0_{i+1}
+    # ``ext``: the extended differences, given when ``V`` itself is no longer needed
+    Vx, left = _extend(V, lo, hi + 1, n, closed) if ext is None else ext
     a, b, off, M, at_start, at_end = _layout(rules, n, closed)
-    if final:
+    if final:  # every store below writes whole elements, bottom rows included
         out = np.empty((B, M, L.width))
-        if L.width == 16:
-            out[:, :, 12:15] = 0.0
-            out[:, :, 15] = 1.0
     else:
         out = np.empty((rows, B, M))
     W = np.empty((dof, B, M if closed else M - 1)) if want_w else None
@@ -721,11 +721,16 @@ def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final):
 
 def _final_round(L, ops, rules, P, Vx, left, variant, out, a, b, off, bB, bL):
     """The new points of the last round, straight into the (B, M, width) output ``out``: the
-    products ``p_i exp(x^eps_i)`` write each entry once, into strided views of ``out``."""
+    products ``p_i exp(x^eps_i)`` of a chunk go into the rows of a buffer (bottom rows set
+    once), copied into the strided view of their places with one transpose."""
     rows, B, n = P.shape
     order = list(L.order)
     c = bB * bL
-    tmp, acc = np.empty(c), np.empty(c)
+    tmp = np.empty(c)
+    buf = np.empty((L.width, c))  # a chunk of the output in row order, then one transpose
+    if L.width == 16:
+        buf[12:15] = 0.0
+        buf[15] = 1.0
     for b0 in range(0, B, bB):
         b1 = min(B, b0 + bB)
         nb = b1 - b0
@@ -751,12 +756,14 @@ def _final_round(L, ops, rules, P, Vx, left, variant, out, a, b, off, bB, bL):
                     if x is not None:
                         x = np.ascontiguousarray(x[:, :, k0 - u0: k1 - u0])
                 if x is None:  # the rule keeps p_i
-                    dst[..., order] = np.moveaxis(pc, 0, -1)
+                    _store_block(L, pc, dst, True)
                     continue
                 ex = np.empty((rows, nb * cnt))
                 L.exp(_rows_of(x, (nb * cnt,)), list(ex))
-                L.mul(list(pc), _rows_of(ex, (nb, cnt)), [dst[..., j] for j in order],
-                      tmp[: nb * cnt].reshape(nb, cnt), acc[: nb * cnt].reshape(nb, cnt))
+                L.mul(list(pc), _rows_of(ex, (nb, cnt)),
+                      [buf[j, : nb * cnt].reshape(nb, cnt) for j in order],
+                      tmp[: nb * cnt].reshape(nb, cnt))
+                dst[...] = buf[:, : nb * cnt].T.reshape(nb, cnt, L.width)
 
 
 def _principal(L, Pb, closed):
@@ -800,6 +807,12 @@ def _run_lie(G, rules, P, V, rounds, closed, variant, need_w):
     B = P.shape[0]
     for r in range(rounds):
         final = r == rounds - 1
+        if final and not need_w:  # the last round reads only the extended differences
+            lo, hi = rules.reach
+            ext = _extend(Vb, lo, hi + 1, Pb.shape[-1], closed)
+            Vb = None
+            Pb, _ = _lie_round(L, ops, rules, Pb, None, closed, variant, False, True, ext)
+            break
         Pb, Vb = _lie_round(L, ops, rules, Pb, Vb, closed, variant, need_w or not final, final)
     Q = Pb.reshape((B, -1) + G.point_shape)
     return Q, (ops.unpack_tangent(Vb) if need_w else None)
