@@ -2,8 +2,8 @@
 
 Timings on a shared machine are noisy. Every comparison here runs its alternatives
 interleaved (A, B, C, A, B, C, ...) so that they see the same load, and keeps the minimum of
-``k`` repeats, measured with :func:`time.perf_counter`. All published figures are ratios
-from one run on the same data.
+``k`` repeats, measured with :func:`time.perf_counter` (the numpy sections: :data:`CLOCK`).
+All published figures are ratios from one run on the same data.
 """
 
 from __future__ import annotations
@@ -41,22 +41,25 @@ def machine() -> str:
             f"{platform.python_version()}, numpy {numpy.__version__}, scipy {scipy.__version__}")
 
 
-#: The clock of :func:`interleaved`: wall time by default; ``LIESUB_BENCH_CLOCK=cpu`` takes
-#: the process's CPU time (``time.process_time``), which time spent waiting for a core on a
-#: loaded machine does not count (the kernels are single-threaded).
-CLOCK = (time.process_time if os.environ.get("LIESUB_BENCH_CLOCK", "") == "cpu"
-         else time.perf_counter)
+#: The clock of the numpy sections (kernels, subdivision): the process's CPU time
+#: (``time.process_time``), which leaves out the time spent waiting for a core on a loaded
+#: machine (their kernels are single-threaded); ``LIESUB_BENCH_CLOCK=wall`` takes wall time.
+#: The Blender and batch sections always take wall time.
+CLOCK = (time.perf_counter if os.environ.get("LIESUB_BENCH_CLOCK", "") == "wall"
+         else time.process_time)
 CLOCK_NAME = ("CPU time (time.process_time)" if CLOCK is time.process_time
               else "wall time (time.perf_counter)")
 
 
-def interleaved(alternatives, k, setup=None, number=None, keep=None):
+def interleaved(alternatives, k, setup=None, number=None, keep=None,
+                clock=time.perf_counter):
     """Min-of-``k`` seconds of each callable in ``alternatives`` (a dict name -> callable).
 
     The alternatives run interleaved, round by round (the order is reversed every other
     round). ``setup(name)``, when given, runs untimed before each call. ``number``: a dict
     name -> calls per timing (for very short calls); the time returned is per call.
-    ``keep``: a dict that receives each callable's last return value.
+    ``keep``: a dict that receives each callable's last return value. ``clock``: wall time
+    unless given (the numpy sections pass :data:`CLOCK`).
     Returns ``{name: seconds}``.
     """
     best = {name: math.inf for name in alternatives}
@@ -69,10 +72,10 @@ def interleaved(alternatives, k, setup=None, number=None, keep=None):
             gc.collect()
             gc.disable()
             try:
-                t0 = CLOCK()
+                t0 = clock()
                 for _ in range(reps):
                     value = alternatives[name]()
-                dt = (CLOCK() - t0) / reps
+                dt = (clock() - t0) / reps
             finally:
                 gc.enable()
             if keep is not None:

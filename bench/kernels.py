@@ -25,7 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from common import QUICK, Section, interleaved, load, sci, sig, table  # noqa: E402
+from common import CLOCK, CLOCK_NAME, QUICK, Section, interleaved, load, sci, sig, table  # noqa: E402,E501
 
 N = 20_000 if QUICK else 100_000
 N_LOOP_EXP = 200 if QUICK else 1_000
@@ -170,7 +170,7 @@ def references():
 
 def run(results=None):
     sec = Section("1. Lie group kernels: exp and log throughput and accuracy")
-    sec.say(f"{load()} (start); N = {N} per call, min of {K} interleaved repeats; "
+    sec.say(f"{load()} (start); N = {N} per call, {CLOCK_NAME}, min of {K} interleaved repeats; "
             f"the expm/logm loop on {N_LOOP_EXP} (expm) / {N_LOOP_LOG} (logm) of the inputs "
             "(2 % near pi and 2 exactly pi among them), min of 2, time scaled to N.")
     d = make_data()
@@ -195,10 +195,10 @@ def run(results=None):
             fast = {nm: c for nm, c in calls.items() if not nm.startswith("loop")}
             slow = {nm: c for nm, c in calls.items() if nm not in fast}
             values = {}
-            times = interleaved(fast, K, keep=values)
+            times = interleaved(fast, K, keep=values, clock=CLOCK)
             # The slow per-pose loop: 2 repeats, its time scaled to N.
             times.update({nm: t * N / len(sub)
-                          for nm, t in interleaved(slow, 2, keep=values).items()})
+                          for nm, t in interleaved(slow, 2, keep=values, clock=CLOCK).items()})
             ref = refs[group][op]
             p3 = next(t for nm, t in times.items() if nm.startswith("pytransform3d"))
             for name in alts:

@@ -3,7 +3,8 @@
     .venv/bin/python bench/run_all.py            # what ``make bench`` runs
     LIESUB_BENCH_QUICK=1 .venv/bin/python bench/run_all.py   # a quick smoke run
 
-Sections: 1 kernels (exp/log), 2 subdivision (T against S), 3 Blender end to end (operator,
+Sections: 1 kernels (exp/log), 2 subdivision (T and T~ against exp + log, S against plain
+slicing, memory, where the time goes), 3 Blender end to end (operator,
 nla.bake, foreach_set floor), 4 batch. All figures are ratios from this one run on the same
 data; see bench/README.md for how each one is measured.
 """
@@ -46,13 +47,8 @@ def targets(res) -> list[list[str]]:
                          "met" if r >= 2 else "missed"])
     s = res.get("subdivision")
     if s:
-        worst = max(r for v in s["summary"].values() for size, r in v["ratios"].items()
-                    if size >= 100_000)
-        rows.append(["T / S at >= 1e5 poses (worst scheme)", "<= 6", f"{worst:.2f}",
-                     "met" if worst <= 6 else "missed"])
-        e = max(v["exp_T"] for v in s["summary"].values())
-        rows.append(["T cost exponent 1e4-1e6 (worst)", "linear (~1)", f"{e:.2f}",
-                     "met" if e <= 1.15 else "missed"])
+        for label, wanted, measured, met, where in s["targets"]:
+            rows.append([f"{label} ({where})", wanted, measured, "met" if met else "missed"])
     b = res.get("blender", {}).get("100 objects")
     if b:
         r1 = b["bake"] / b["operator"]
@@ -64,6 +60,41 @@ def targets(res) -> list[list[str]]:
         rows.append(["(nla.bake / floor, 100 objects: the best bake / operator possible)",
                      "-", f"{b['bake'] / b['floor']:.2f}x", "-"])
     return rows
+
+
+def where_section(res) -> list[str]:
+    """Where T's time goes: the instrumented split of section 2, and what bounds it."""
+    s = res.get("subdivision")
+    if not s:
+        return []
+    m, total, steps = s["where"]
+    rows = [[k, f"{v / m * 1e9:.0f}", f"{100 * v / total:.0f} %"]
+            for k, v in sorted(steps.items(), key=lambda kv: -kv[1])]
+    rest = total - sum(steps.values())
+    rows.append(["the rest: Python per chunk, stores into the next blocks and the output",
+                 f"{rest / m * 1e9:.0f}", f"{100 * rest / total:.0f} %"])
+    rows.append(["total", f"{total / m * 1e9:.0f}", "100 %"])
+    return [
+        "## Where the time goes",
+        "",
+        f"T, cubic B-spline, closed, 3 rounds, {m} output poses; each step of the engine timed "
+        "inside real runs (min of 3).",
+        "",
+        table(["step", "ns / output pose", "share"], rows, align=["l", "r", "r"]),
+        "",
+        "Three rounds make 1.75 new poses per output pose (1 + 1/2 + 1/4): each one exp and "
+        "one product with its base pose; the first two rounds also make 0.75 new differences "
+        "per output pose (one q_a^-1 q_b and one logarithm each), the last round none. So "
+        "T costs about 1.75 exp + 0.75 log plus the products (each about half an exp) per "
+        "output pose: the kernels (exp, products, logarithms, combinations) are about 70 % of "
+        "the time; the rest is numpy call overhead per chunk, the input checks and the copies "
+        "of a chunk's new poses into their strided places. Interpolatory schemes "
+        "(four_point, six_point) keep p_i and need no exp, product or logarithm for their "
+        "even points, hence their lower ratios. T~ adds one exp of the differences, one "
+        "product and one logarithm per chain of two or more links per round (dfh, "
+        "six_point), shared by the even and the odd points.",
+        "",
+    ]
 
 
 def plot(res):
@@ -147,6 +178,7 @@ def main():
     parts = [kernels.run(res), subdivision.run(res), blender_e2e.run(res), batch.run(res)]
     rows = targets(res)
     summary = ["## Targets", "", table(["target", "wanted", "measured", ""], rows), ""]
+    summary += where_section(res)
     print("\n" + "\n".join(summary), flush=True)
     plot(res)
     total = time.perf_counter() - t0

@@ -178,7 +178,7 @@ def run(results=None):
                     "log": lambda G=G: SE3.log(G),
                 }
                 kept = {}
-                times = interleaved(alts, REPEATS[size], keep=kept)
+                times = interleaved(alts, REPEATS[size], keep=kept, clock=CLOCK)
                 assert all(len(v) == m for k, v in kept.items() if k in ("T", "T~", "S",
                                                                           "slicing"))
                 kept.clear()
