@@ -825,6 +825,9 @@ def _run_lie(G, rules, P, V, rounds, closed, variant, need_w):
 # chunks at the ends). Closed data may be lifted (``p_{i+n} = p_i + lift``, such as key times
 # whose cycle closes one period later); open data is extended by point reflection, which is
 # the mirrored difference sequence of the difference form.
+_LINEAR_CHUNK = 16384  # numbers per chunk of the linear rule (B * points * D)
+
+
 @functools.lru_cache(maxsize=64)
 def _point_rows(scheme):
     """``[(ks, coeffs)]`` for eps = 0, 1: ``Sp_{2i+eps} = sum c p_{i+k}``."""
@@ -868,7 +871,7 @@ def _linear_round(rules, P, closed, lift, final_shape=None):
     a, b, off, M, _, _ = _layout(rules, n, closed)
     out = np.empty((B, M, D))
     prow = _point_rows(rules.scheme)
-    bL = max(1, min(n, _FUSED_CHUNK))
+    bL = max(1, min(n, _LINEAR_CHUNK // max(1, B * D)))
     tmp = np.empty((B, bL, D))
     for i0 in range(0, n, bL):
         i1 = min(n, i0 + bL)
