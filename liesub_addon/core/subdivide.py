@@ -21,6 +21,11 @@ or more (spins), where it keeps the motion that the input differences describe. 
 abelian groups (``Rn``, ``scale``) the prediction is exact and every round is exactly the
 linear rule.
 
+The rounds of the matrix groups run chunk by chunk on structure-of-arrays blocks (one row per
+matrix entry), writing the new points straight into the next round's block and, in the last
+round, into the output; the last round takes no logarithms unless the differences are
+returned. In ``Rn`` the rule is applied in point form (3.1), which there is the same rule.
+
 Open curves (``closed=False``): the difference sequence ``v_0 .. v_{n-2}`` is extended by
 mirror reflection, ``v_{-j} = v_{j-1}`` and ``v_{n-2+j} = v_{n-1-j}``. In a vector space this
 is exactly the point reflection ``p_{-j} = 2 p_0 - p_j`` of the ends; in a Lie group it
@@ -1003,6 +1008,8 @@ def subdivide(
         Difference vectors ``v_i`` with ``p_{i+1} = p_i exp(v_i)`` (``(n-1, dof)`` open,
         ``(n, dof)`` closed; the last one closing the loop), which fix the branch of the
         logarithm where consecutive rotations reach pi or more. Default: principal logs.
+        In ``Rn`` the points determine the result (closed data: the last difference sets how
+        far the sequence moves per period, zero for the principal one).
     return_differences : bool
         Also return the difference vectors of the refined sequence.
     """
