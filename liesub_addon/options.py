@@ -168,11 +168,20 @@ OPTIONS = (
            "Keep a copy of the original action (with a fake user) before writing",
            flag="--no-keep-original", help="do not keep a copy of the original actions",
            affects_preview=False),
-    Option("shortest_rotation", "bool", False, "Shortest Rotation",
-           "Take the short way between consecutive keys. Off: the rotation Blender plays "
-           "between the keys decides, so a keyed spin (0, 360, 720 degrees) stays a spin",
-           flag="--shortest-rotation",
-           help="take the short way between keys (a keyed spin is not kept)"),
+    # ------------------------------------------------------------ reading the keys
+    Option("rotation_path", "enum", "AUTO", "Rotation Path", items=(
+        EnumItem("AUTO", "Auto",
+                 "Quaternion keys are poses (a quaternion and its negative are one pose, "
+                 "the short way between keys); Euler and axis-angle keys follow their keyed "
+                 "values, so a keyed spin (0, 360, 720 degrees) stays a spin"),
+        EnumItem("KEYED", "Keyed",
+                 "Follow the rotation Blender plays between the keys in every rotation mode "
+                 "(quaternion keys of opposite signs turn the long way)"),
+        EnumItem("SHORTEST", "Shortest",
+                 "Always the short way between consecutive keys (a keyed spin is not kept)"),
+    ), flag="--rotation-path",
+           help="rotation between keys: auto (quaternion keys are poses, Euler and "
+                "axis-angle spins are kept), keyed (as Blender plays them), shortest"),
 )
 
 #: Settings of the preview, held by the settings blocks only (not refine options).

@@ -19,6 +19,11 @@ Blender         F-curves of an ID               ``fcurves.new``            bone 
                 ``Action.fcurves`` is gone                                 select``
 ==============  ==============================  =========================  ==============
 
+NLA strips: from 4.4 a strip plays one slot of its action (``NlaStrip.action_slot``), before
+it plays the whole (legacy) action (:func:`strip_fcurves`). In tweak mode both kinds put the
+tweaked strip's action (and from 4.4 its slot) in ``anim_data.action`` (``action_slot``), so
+:func:`item_fcurves` finds the F-curves being tweaked in every version.
+
 Other differences: the line shader of the viewport preview (``POLYLINE_SMOOTH_COLOR``,
 with ``SMOOTH_COLOR`` as the fallback), and, for the demo scenes, the node toggle of
 materials and worlds (``use_nodes`` must be set before 5.0; from 5.0 nodes are always on
@@ -43,6 +48,7 @@ __all__ = [
     "line_shader",
     "new_fcurve",
     "set_bone_selected",
+    "strip_fcurves",
 ]
 
 # Slotted actions (layers / strips / channelbags) are the animation model from 4.4 on.
@@ -92,6 +98,20 @@ def item_fcurves(id_data):
     if not SLOTTED_ACTIONS:
         return action.fcurves
     slot = ad.action_slot
+    if slot is None:
+        return None
+    bag = _channelbag(action, slot)
+    return None if bag is None else bag.fcurves
+
+
+def strip_fcurves(strip):
+    """The F-curve collection an NLA strip plays, or None (no action, or 4.4+ no slot)."""
+    action = strip.action
+    if action is None:
+        return None
+    if not SLOTTED_ACTIONS:
+        return action.fcurves
+    slot = strip.action_slot
     if slot is None:
         return None
     bag = _channelbag(action, slot)

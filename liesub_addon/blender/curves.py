@@ -3,18 +3,31 @@
 :func:`read_curve` takes a curve's keys with one ``foreach_get("co")``; its interpolation
 and handles are read later only when the spin bounds need them (:meth:`Curve.shape`).
 :func:`key_values` gives a curve's values at the item's key times: a key's own value where
-the time is one of the curve's keys (what ``FCurve.evaluate`` returns there), an
-``FCurve.evaluate`` call everywhere else.
+the time is one of the curve's keys, an ``FCurve.evaluate`` call everywhere else.
+
+The keys are the control poses; the F-modifiers act on top of them. A modifier that changes
+values (Noise, Generator, Built-In Function, Envelope, Stepped, Limits) stays on the curve
+and keeps acting on the refined keys, so it is not read into them (it would act twice on
+playback). Where a curve is evaluated (times between its keys, spin samples), those
+modifiers are muted for the call and unmuted right after (:func:`without_modifiers`), so
+``FCurve.evaluate`` gives the keys' own motion with Blender's own interpolation (every
+interpolation and easing type, handle correction, extrapolation). A Cycles modifier keeps
+acting: it makes the keys periodic, which is part of what they mean. Muting was chosen over
+evaluating the key segments here because it is Blender's evaluation, exactly; its only
+trace is the mute flag, set back to what it was in a ``finally``, and the animation update
+tag that setting the flag gives the action (the next evaluation gives what it gave before).
 """
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import bpy
 import numpy as np
 
-__all__ = ["Curve", "evaluate", "find_fcurves", "finite", "key_values", "read_curve"]
+__all__ = ["Curve", "evaluate", "find_fcurves", "finite", "key_values", "read_curve",
+           "without_modifiers"]
 
 # Blender clamps an infinite value set through RNA to the largest float32: treat as infinite.
 FLT_MAX = float(np.finfo(np.float32).max)
@@ -43,11 +56,11 @@ class Curve:
     col: int                 # its column in the item's channel table
     co: np.ndarray           # (k, 2) frame, value of each key
     cycles: bool             # an unmuted Cycles modifier
-    other_modifiers: bool    # an unmuted modifier of another type (values change anywhere)
+    modifiers: tuple = ()    # its unmuted modifiers other than Cycles (they change values:
+    #                          not read, muted while the curve is evaluated)
     aligned: bool = False    # its key times are exactly the item's key times
-    keys_exact: bool = False  # its key values are its values at the key frames: no
-    #                           modifier but Cycles (which acts only outside the key
-    #                           range), keys more than KEY_GAP apart (set by the reader)
+    keys_exact: bool = False  # its keys are its values at the key frames: keys more than
+    #                           KEY_GAP apart (set by the reader)
     _shape: tuple | None = None
 
     def shape(self):
@@ -100,7 +113,8 @@ def read_curve(fc, col: int) -> Curve | None:
         return None
     co = np.empty(2 * k)
     kp.foreach_get("co", co)
-    cycles = other = False
+    cycles = False
+    others = []
     mods = fc.modifiers
     if len(mods):
         for m in mods:
@@ -108,16 +122,36 @@ def read_curve(fc, col: int) -> Curve | None:
                 if m.type == "CYCLES":
                     cycles = True
                 else:
-                    other = True
-    return Curve(fc, col, co.reshape(k, 2), cycles, other)
+                    others.append(m)
+    return Curve(fc, col, co.reshape(k, 2), cycles, tuple(others))
+
+
+@contextmanager
+def without_modifiers(curves):
+    """Mute the value-changing modifiers of ``curves`` while the block runs.
+
+    Only modifiers that were unmuted when the curves were read are muted, and each is
+    unmuted again when the block ends (also when it raises), so every flag is back as it
+    was.
+    """
+    muted = []
+    try:
+        for c in curves:
+            for m in c.modifiers:
+                m.mute = True
+                muted.append(m)
+        yield
+    finally:
+        for m in muted:
+            m.mute = False
 
 
 def key_values(curve: Curve, times, out) -> None:
-    """Write the F-curve's values at ``times`` into ``out`` (len(times),).
+    """Write the keys' values at ``times`` into ``out`` (len(times),).
 
     Where ``times`` hits one of the curve's own keys and ``curve.keys_exact``, that is the
-    key's value, which is exactly what ``FCurve.evaluate`` returns there; every other time
-    is evaluated.
+    key's value (what ``FCurve.evaluate`` returns there without modifiers); every other
+    time is evaluated with the value-changing modifiers muted.
     """
     co = curve.co
     kt = co[:, 0]
@@ -130,18 +164,21 @@ def key_values(curve: Curve, times, out) -> None:
     miss = np.flatnonzero(~hit)
     if miss.size:
         ev = curve.fcurve.evaluate
-        out[miss] = [ev(t) for t in times[miss].tolist()]
+        with without_modifiers((curve,)):
+            out[miss] = [ev(t) for t in times[miss].tolist()]
 
 
 def evaluate(curve_of_col, static_values, times) -> np.ndarray:
     """Channel values (len(times), columns) at ``times``: ``FCurve.evaluate`` of the keyed
-    columns (``curve_of_col[c]`` a :class:`Curve` or None), the static value elsewhere."""
+    columns (``curve_of_col[c]`` a :class:`Curve` or None) with their value-changing
+    modifiers muted, the static value elsewhere."""
     out = np.empty((len(times), len(curve_of_col)))
     tl = [float(t) for t in times]
-    for col, c in enumerate(curve_of_col):
-        if c is None:
-            out[:, col] = static_values[col]
-        else:
-            ev = c.fcurve.evaluate
-            out[:, col] = [ev(t) for t in tl]
+    with without_modifiers([c for c in curve_of_col if c is not None]):
+        for col, c in enumerate(curve_of_col):
+            if c is None:
+                out[:, col] = static_values[col]
+            else:
+                ev = c.fcurve.evaluate
+                out[:, col] = [ev(t) for t in tl]
     return out

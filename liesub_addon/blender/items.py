@@ -33,14 +33,18 @@ __all__ = [
 #: F-curve group of an object's transform channels (a pose bone's group is its name).
 OBJECT_GROUP = "Object Transforms"
 
+#: Reasons of a ChannelError for which the item is skipped instead of failing the run.
+SKIP_REASONS = frozenset({"too_few_keys", "nla_strips"})
+
 
 class ChannelError(ValueError):
     """A problem with the keyed channels of one item.
 
     ``label`` names the item, ``message`` says what is wrong, ``reason`` is a code for it
     (``"linked"``, ``"not_editable"``, ``"not_finite"``, ``"too_few_keys"``,
-    ``"bad_scale"``, ``"zero_quaternion"``, ``"bad_shape"``, ``"no_keys"``,
-    ``"not_increasing"``). ``str(err)`` is ``"label: message"``.
+    ``"nla_strips"``, ``"bad_scale"``, ``"scale_sign"``, ``"zero_quaternion"``,
+    ``"reversed_strip"``, ``"bad_shape"``, ``"no_keys"``, ``"not_increasing"``).
+    ``str(err)`` is ``"label: message"``.
     """
 
     def __init__(self, label: str, message: str, reason: str):
@@ -51,8 +55,10 @@ class ChannelError(ValueError):
 
     @property
     def too_few_keys(self) -> bool:
-        """Fewer than two key times: the item is skipped rather than failing a run."""
-        return self.reason == "too_few_keys"
+        """Fewer than two key times in the active action (``"too_few_keys"``, or
+        ``"nla_strips"``: the keys are in NLA strips): the item is skipped rather than
+        failing a run."""
+        return self.reason in SKIP_REASONS
 
 
 def item_label(item) -> str:

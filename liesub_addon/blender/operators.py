@@ -146,9 +146,10 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
                 + " (very uneven key spacing)"
             )
         summary.notes.extend(plan.note for plan in plans if plan.note)
+        refine.read_report(summary, plans)
         summary.message = refine.summary_message(summary, options, scheme)
         LAST_RUN = summary
-        self.report({"INFO"}, summary.message)
+        self.report({"WARNING"} if summary.warnings else {"INFO"}, summary.message)
         return {"FINISHED"}
 
     def draw(self, context):

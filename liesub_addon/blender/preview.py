@@ -64,8 +64,9 @@ def local_matrices(poses: np.ndarray, scales: np.ndarray) -> np.ndarray:
 def item_preview(item) -> ItemPreview:
     """World matrices of a refined item's refined poses and of its original keys."""
     parent = parent_matrix(item.keys.item)
-    refined = parent @ local_matrices(item.refined.poses, item.refined.scales)
-    keys = parent @ local_matrices(item.keys.poses, item.keys.scales)
+    sign = item.keys.scale_sign          # mirrored axes keep their sign
+    refined = parent @ local_matrices(item.refined.poses, item.refined.scales * sign)
+    keys = parent @ local_matrices(item.keys.poses, item.keys.scales * sign)
     return ItemPreview(item.keys.label, refined, keys)
 
 

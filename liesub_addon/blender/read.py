@@ -8,10 +8,12 @@ batch; :func:`read_item` is a batch of one. The steps, each over the whole batch
 2. masks over all keys of all items: keys that are not finite; the key times of each item
    (union over its curves); fewer than two key times;
 3. per rotation mode, masks over all key rows: channel values at the key times (a key's own
-   value where it is one, ``FCurve.evaluate`` elsewhere), values that are not finite,
-   scale not positive, zero quaternions; the conversion to poses; the spin bounds
-   (:mod:`.spins`);
-4. per item: cyclic detection, the closing key, spin samples where needed.
+   value where it is one, ``FCurve.evaluate`` without value-changing modifiers elsewhere),
+   values that are not finite, zero scale, a scale that changes sign, zero quaternions; the
+   conversion to poses; the rotation path (:mod:`.spins`): quaternion sign flips counted,
+   spin bounds and, where needed, the samples of the keyed values' path;
+4. per item: cyclic detection, the closing key, spin samples of the played motion where
+   needed (``rotation_path="KEYED"``), the NLA tweak mode's time map.
 
 An item with a problem gets the :class:`.items.ChannelError` of its first problem (in the
 order above), found by the masks and naming the item; the other items of the batch read
@@ -20,8 +22,10 @@ exactly as they would alone.
 Cost: Blender calls (RNA) are the floor, so they are kept few per item and per F-curve; the
 numerical work is a fixed number of numpy calls per batch, no Python loop per key.
 ``FCurve.evaluate`` is called only where the values are not the keys' own (frames keyed on
-other curves, value-changing modifiers, keys within Blender's 0.01 frame threshold) and for
-spin samples. The F-curves of a large action (an armature's) are found with
+other curves, keys within Blender's 0.01 frame threshold) and for the samples of the played
+motion (``rotation_path="KEYED"``); with the default ``"AUTO"``, quaternion sign flips and
+Euler or axis-angle spins cost a few numpy calls per batch, no F-curve evaluation. The
+F-curves of a large action (an armature's) are found with
 ``FCurves.find``, or one lookup table for its items after a few.
 """
 
@@ -32,7 +36,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core import conversions as conv
+from ..options import BY_NAME
 from . import compat
+from .animdata import driven_channels, nla_skip, tweak_time_map
 from .curves import KEY_GAP, find_fcurves, finite, key_values, read_curve
 from .items import (
     ChannelError,
@@ -40,9 +46,17 @@ from .items import (
     editability_error,
     first_problem,
     item_label,
-    rotation_path,
 )
-from .spins import interval_bounds, rotation_boxes, rotation_step, segment_samples, values_to_rigid
+from .items import rotation_path as rotation_property
+from .spins import (
+    closing_samples,
+    interval_bounds,
+    keyed_paths,
+    rotation_boxes,
+    rotation_step,
+    segment_samples,
+    values_to_rigid,
+)
 
 __all__ = ["ItemKeys", "read_item", "read_items"]
 
@@ -50,6 +64,7 @@ _TIME_EPS = 1e-6         # key times closer than this (frames) are the same key
 _CLOSE_ANGLE = 1e-4      # tolerance of "the last key repeats the first pose"
 _CLOSE_REL = 1e-4
 _SEARCHES = 16           # items of one large action read by FCurves.find before a lookup dict
+ROTATION_PATHS = BY_NAME["rotation_path"].identifiers    # "AUTO", "KEYED", "SHORTEST"
 
 
 @dataclass(slots=True)
@@ -58,12 +73,15 @@ class ItemKeys:
 
     item: object            # bpy.types.Object or bpy.types.PoseBone
     label: str              # "Cube" or "Armature: Bone" (used in every message)
-    times: np.ndarray       # (n,) key frames, increasing (union over the transform channels)
+    times: np.ndarray       # (n,) key frames, increasing (union over the transform channels);
+    #                         scene frames: in NLA tweak mode mapped through the strip
     poses: np.ndarray       # (n, 4, 4) rigid [[R, location], [0, 0, 0, 1]] of the channels
-    scales: np.ndarray      # (n, 3)
-    segment_samples: np.ndarray | None  # (intervals, m, 4, 4) poses along the played motion
-    #                         of each key interval (ends included), for the spin branch;
-    #                         intervals = n - 1 open, n cyclic; None when not needed
+    scales: np.ndarray      # (n, 3) positive: the magnitudes (signs in scale_sign)
+    segment_samples: np.ndarray | None  # (intervals, m, 4, 4) poses along the motion of each
+    #                         key interval (ends included), for the spin branch: the played
+    #                         motion (KEYED) or the keyed values' path (AUTO, Euler and
+    #                         axis-angle); intervals = n - 1 open, n cyclic; None when not
+    #                         needed
     cyclic: bool            # periodic; times/poses then hold the distinct keys only
     period: float | None    # cyclic: time from the first key to the closing key
     rotation_mode: str      # 'QUATERNION', 'AXIS_ANGLE' or an Euler order
@@ -72,6 +90,13 @@ class ItemKeys:
     rotation_values: np.ndarray | None = None   # (n, 3|4) rotation channel values at times
     static: dict = field(default_factory=dict)  # {(kind, component): value} of all channels'
     #                                             property values at read time
+    scale_sign: np.ndarray = field(default_factory=lambda: np.ones(3))  # (3,) +1 or -1: the
+    #                                             constant sign of each scale axis (mirrored)
+    sign_flips: int = 0     # quaternion keys whose sign is opposite to the previous key's,
+    #                         read as poses (rotation_path AUTO or SHORTEST)
+    drivers: tuple = ()     # "path[index]" of keyed channels that drivers override
+    time_offset: float = 0.0   # scene frame = time_offset + time_scale * action frame (NLA
+    time_scale: float = 1.0    # tweak mode; 0 and 1 otherwise)
 
 
 @dataclass(slots=True, eq=False)
@@ -85,6 +110,9 @@ class _Source:
     table: list               # items.channel_table: the value columns
     static_values: tuple      # property value of every column
     curves: list              # curves.Curve of the keyed columns, in column order
+    anim_data: object = None  # the owner's AnimData (NLA tweak mode) or None
+    tweak: bool = False       # the owner's animation data is in NLA tweak mode
+    drivers: tuple = ()       # animdata.driven_channels of the keyed columns
     times: np.ndarray | None = None    # key times (step 2)
 
     def curve_of_col(self) -> list:
@@ -123,7 +151,8 @@ def _source(item, lookups: dict) -> _Source | ChannelError:
         return err
     mode = item.rotation_mode
     table = channel_table(item, mode)
-    static_values = item.location[:] + getattr(item, rotation_path(mode))[:] + item.scale[:]
+    static_values = (item.location[:] + getattr(item, rotation_property(mode))[:]
+                     + item.scale[:])
     fcurves = compat.item_fcurves(id_data) if action is not None else None
     found = None
     if fcurves is not None and len(fcurves) > 2 * len(table):
@@ -145,7 +174,14 @@ def _source(item, lookups: dict) -> _Source | ChannelError:
         c = None if fc is None else read_curve(fc, col)
         if c is not None:
             curves.append(c)
-    return _Source(item, label, action, mode, table, static_values, curves)
+    if not curves:
+        err = nla_skip(ad, label, table)
+        if err is not None:
+            return err
+    drivers = driven_channels(id_data, table, [c.col for c in curves], lookups)
+    tweak = ad is not None and ad.use_tweak_mode
+    return _Source(item, label, action, mode, table, static_values, curves, ad, tweak,
+                   drivers)
 
 
 def _static_errors(sources) -> list:
@@ -222,7 +258,7 @@ def _key_times(sources) -> list:
         spaced = np.minimum.reduceat(step, start) > KEY_GAP
         for c, a, sp in zip(curves, aligned.tolist(), spaced.tolist(), strict=True):
             c.aligned = a
-            c.keys_exact = sp and not c.other_modifiers
+            c.keys_exact = sp
     return out
 
 
@@ -252,7 +288,8 @@ def _values(sources, starts, total) -> np.ndarray:
 
 
 def _value_errors(sources, values, lens, mode) -> list:
-    """Per item: values that are not finite, scale not positive, a zero quaternion."""
+    """Per item: values that are not finite, a zero scale or one whose sign differs from the
+    first key's (a mirrored axis must stay mirrored), a zero quaternion."""
     out = [None] * len(sources)
     times = np.concatenate([s.times for s in sources])
     w = values.shape[1]
@@ -263,15 +300,23 @@ def _value_errors(sources, values, lens, mode) -> list:
         _, _, path, index = sources[b].table[c]
         out[b] = ChannelError(sources[b].label, f"{path}[{index}] is not finite at frame "
                               f"{times[f0[b] + r]:g}", "not_finite")
-    scale = values[:, -3:]
-    nonpos = np.stack([first_problem(scale[:, j] <= 0, lens) for j in range(3)], axis=1)
-    for b in np.flatnonzero((nonpos >= 0).any(axis=1)).tolist():
+    sign = np.sign(values[:, -3:])
+    odd = (sign == 0) | (sign != np.repeat(sign[f0], lens, axis=0))
+    bad = first_problem(odd.ravel(), lens * 3)
+    for b in np.flatnonzero(bad >= 0).tolist():
         if out[b] is None:
-            comp = int(np.argmax(nonpos[b] >= 0))
-            row = f0[b] + nonpos[b, comp]
-            out[b] = ChannelError(
-                sources[b].label, f"scale {'XYZ'[comp]} is {scale[row, comp]:g} at frame "
-                f"{times[row]:g}; scale must be positive", "bad_scale")
+            r, comp = divmod(int(bad[b]), 3)
+            row = f0[b] + r
+            value = values[row, w - 3 + comp]
+            axis = "XYZ"[comp]
+            if value == 0:
+                out[b] = ChannelError(sources[b].label, f"scale {axis} is 0 at frame "
+                                      f"{times[row]:g}; scale must not be zero", "bad_scale")
+            else:
+                out[b] = ChannelError(
+                    sources[b].label, f"scale {axis} changes sign at frame {times[row]:g} "
+                    f"(from {values[f0[b], w - 3 + comp]:g} to {value:g}); a mirrored axis "
+                    "(negative scale) must keep its sign on every key", "scale_sign")
     if mode == "QUATERNION":
         zero = first_problem(np.linalg.norm(values[:, 3:7], axis=1) == 0, lens)
         for b in np.flatnonzero(zero >= 0).tolist():
@@ -291,7 +336,7 @@ def _same_poses(p0, p1, s0, s1) -> np.ndarray:
     return (ang < _CLOSE_ANGLE) & (dloc <= _CLOSE_REL * size) & (dscale < _CLOSE_REL)
 
 
-def _read_mode(sources, mode, cyclic, sample_spins) -> list:
+def _read_mode(sources, mode, cyclic, path) -> list:
     """ItemKeys (or the ChannelError) of items of one rotation mode with key times."""
     lens = np.array([len(s.times) for s in sources], dtype=np.intp)
     starts = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
@@ -305,14 +350,21 @@ def _read_mode(sources, mode, cyclic, sample_spins) -> list:
         sources = [sources[b] for b in good]
         lens = lens[good]
         starts = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
+    # Mirrored axes: the sign of each item's first key (constant, checked above).
+    signs = np.sign(values[starts, -3:])
+    values[:, -3:] = np.abs(values[:, -3:])
     poses, scales, rots = values_to_rigid(values, mode)
     times = np.concatenate([s.times for s in sources])
     last = starts + lens - 1
-    bounds = None
-    if sample_spins:
-        # Intervals: every key row but each item's last.
-        iv = np.ones(len(times), dtype=bool)
-        iv[last] = False
+    # Intervals: every key row but each item's last; each item has at least one.
+    iv = np.ones(len(times), dtype=bool)
+    iv[last] = False
+    start = np.flatnonzero(iv)
+    first_iv = (np.cumsum(lens - 1) - (lens - 1)).astype(np.intp)
+    bounds = keyed = None
+    flips = np.zeros(len(sources), dtype=np.intp)
+    if path == "KEYED":
+        # What Blender plays: bounds from the F-curves' control values, samples where needed.
         owner = np.repeat(np.arange(len(sources)), lens - 1)
         nr = conv.rotation_size(mode)
         rotations = []
@@ -320,16 +372,23 @@ def _read_mode(sources, mode, cyclic, sample_spins) -> list:
             by_col = s.curve_of_col()
             rotations.append([by_col[3 + r] if by_col[3 + r] is not None
                               else s.static_values[3 + r] for r in range(nr)])
-        start = np.flatnonzero(iv)
         lo, hi = rotation_boxes(rotations, times[start], times[start + 1], owner)
-        bounds = np.split(interval_bounds(mode, lo, hi, rots[start]),
-                          np.cumsum(lens - 1)[:-1])
+        bounds = np.split(interval_bounds(mode, lo, hi, rots[start]), first_iv[1:])
+    elif mode == "QUATERNION":
+        # Poses: q and -q are one pose, the short way between keys. Count the flips.
+        neg = np.einsum("ij,ij->i", rots[start], rots[start + 1]) < 0
+        flips = np.add.reduceat(neg.astype(np.intp), first_iv)
+    elif path == "AUTO":
+        keyed = keyed_paths(values, poses, rots, start, first_iv, lens, mode)
     same = _same_poses(poses[starts], poses[last], scales[starts], scales[last])
     for j, (b, s) in enumerate(zip(good, sources, strict=True)):
         f, e = int(starts[j]), int(last[j]) + 1
         try:
-            out[b] = _item_keys(s, poses[f:e], scales[f:e], rots[f:e], bool(same[j]), cyclic,
-                                None if bounds is None else bounds[j])
+            out[b] = _item_keys(
+                s, poses[f:e], scales[f:e], rots[f:e], bool(same[j]), cyclic,
+                bound=None if bounds is None else bounds[j],
+                keyed=None if keyed is None else keyed.get(j),
+                flips=int(flips[j]), sign=signs[j])
         except ChannelError as err:
             out[b] = err
     return out
@@ -338,8 +397,11 @@ def _read_mode(sources, mode, cyclic, sample_spins) -> list:
 # ------------------------------------------------------------------ step 4: per item
 
 
-def _item_keys(s: _Source, poses, scales, rot_values, same, cyclic, bound) -> ItemKeys:
-    """Cyclic detection, the closing key and the spin samples of one item."""
+def _item_keys(s: _Source, poses, scales, rot_values, same, cyclic, *, bound, keyed, flips,
+               sign) -> ItemKeys:
+    """Cyclic detection, the closing key, the spin samples and the NLA time map of one
+    item. ``bound``: the played rotation's bound per interval (KEYED, else None); ``keyed``:
+    the keyed values' path samples (AUTO, where needed, else None)."""
     times, action = s.times, s.action
     n = len(times)
     frame_range_cyclic = None
@@ -371,11 +433,20 @@ def _item_keys(s: _Source, poses, scales, rot_values, same, cyclic, bound) -> It
                 if rng > span + _TIME_EPS:
                     period = rng
 
-    samples = None
+    closed_extra = is_cyclic and not closing_dropped
+    samples = keyed
     if bound is not None:
         samples = segment_samples(s.label, s.curve_of_col(), s.static_values, times, poses,
-                                  s.mode, closed_extra=is_cyclic and not closing_dropped,
-                                  bound=bound)
+                                  s.mode, closed_extra=closed_extra, bound=bound)
+    elif samples is not None and closed_extra:
+        closing = closing_samples(poses[-1], poses[0], samples.shape[1])
+        samples = np.concatenate([samples, closing[None]], axis=0)
+    offset, scale = 0.0, 1.0
+    if s.tweak:
+        offset, scale = tweak_time_map(s.anim_data, s.label, float(times[0]),
+                                       float(times[-1]))
+        times = offset + scale * times
+        period = None if period is None else period * scale
     if closing_dropped:
         times, poses, scales, rot_values = times[:-1], poses[:-1], scales[:-1], rot_values[:-1]
     return ItemKeys(
@@ -391,13 +462,18 @@ def _item_keys(s: _Source, poses, scales, rot_values, same, cyclic, bound) -> It
         keyed=s.keyed(),
         rotation_values=rot_values.copy(),
         static=s.static(),
+        scale_sign=sign.copy(),
+        sign_flips=flips,
+        drivers=s.drivers,
+        time_offset=offset,
+        time_scale=scale,
     )
 
 
 # ---------------------------------------------------------------------------- the entry
 
 
-def read_items(items, *, cyclic="AUTO", sample_spins=True) -> list:
+def read_items(items, *, cyclic="AUTO", rotation_path="AUTO", sample_spins=True) -> list:
     """Read the keyed transform channels of objects and pose bones, as one batch.
 
     Returns a list in the order of ``items``: the item's :class:`ItemKeys` or, for an item
@@ -406,6 +482,11 @@ def read_items(items, *, cyclic="AUTO", sample_spins=True) -> list:
     """
     if cyclic not in ("AUTO", "ON", "OFF"):
         raise ValueError(f"cyclic must be 'AUTO', 'ON' or 'OFF', not {cyclic!r}")
+    if rotation_path not in ROTATION_PATHS:
+        raise ValueError(f"rotation_path must be one of {', '.join(ROTATION_PATHS)}, not "
+                         f"{rotation_path!r}")
+    if not sample_spins:
+        rotation_path = "SHORTEST"
     out: list = [None] * len(items)
     lookups: dict = {}
     live = []                          # (index, source) of the items without an error yet
@@ -426,21 +507,33 @@ def read_items(items, *, cyclic="AUTO", sample_spins=True) -> list:
     for i, s in live:
         by_mode.setdefault(s.mode, []).append((i, s))
     for mode, members in by_mode.items():
-        results = _read_mode([s for _, s in members], mode, cyclic, sample_spins)
+        results = _read_mode([s for _, s in members], mode, cyclic, rotation_path)
         for (i, _), res in zip(members, results, strict=True):
             out[i] = res
     return out
 
 
-def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
+def read_item(item, *, cyclic="AUTO", rotation_path="AUTO", sample_spins=True) -> ItemKeys:
     """Read the keyed transform channels of an object or pose bone (a batch of one).
 
     Key times are the union of the keyframe times of the transform F-curves (location,
-    rotation in the item's rotation mode, scale); each channel's values there are what
-    ``FCurve.evaluate`` gives (F-modifiers included): a key's own value where a curve has
-    a key at that time and no modifier other than Cycles (which acts only outside the key
-    range) changes values, ``FCurve.evaluate`` everywhere else; a channel without keys
-    contributes its property value. Muted F-curves count as unkeyed.
+    rotation in the item's rotation mode, scale). The keys are the control poses: each
+    channel's value there is a key's own value where the curve has a key at that time, and
+    elsewhere what ``FCurve.evaluate`` gives with the curve's value-changing modifiers
+    (Noise, Generator, Built-In Function, Envelope, Stepped, Limits) muted for the call;
+    those modifiers stay on the curves and act on the refined keys as they acted on these.
+    Cycles modifiers keep acting (periodic input). A channel without keys contributes its
+    property value. Muted F-curves count as unkeyed.
+
+    Scale: a zero scale, or an axis whose sign differs from its first key's, is refused
+    (``"bad_scale"``, ``"scale_sign"``, naming the frame); a constant negative sign (a
+    mirrored prop) is kept in ``scale_sign`` and ``scales`` holds the magnitudes.
+
+    NLA: in tweak mode the tweaked strip's action is read and ``times`` are scene frames
+    (mapped through the strip; ``time_offset``, ``time_scale``); a reversed strip is refused
+    (``"reversed_strip"``). Without keys in the active action but with NLA strips that key
+    the item, the ChannelError (reason ``"nla_strips"``, ``err.too_few_keys``) says how to
+    tweak the strip. ``drivers`` names keyed channels that drivers override.
 
     Cyclic (``cyclic="AUTO"``): a Cycles modifier on any transform F-curve, or an action
     marked cyclic with a manual frame range. ``"ON"`` / ``"OFF"`` force it. When cyclic and
@@ -452,20 +545,28 @@ def read_item(item, *, cyclic="AUTO", sample_spins=True) -> ItemKeys:
     and 360 degrees) is read as open (``cyclic=False``): both keys are kept and the curves'
     Cycles modifiers keep the refined motion looping.
 
-    Spins: for every interval (including the closing one when cyclic) whose played rotation
-    cannot be proven below 0.9 pi from the F-curve control values (Bezier convex hull),
-    the F-curves are sampled at m points (ends included) and ``segment_samples`` holds
-    (intervals, m, 4, 4) rigid poses of the played motion; intervals below the bound are
-    sampled too (the array is rectangular). m is at least 16 and grows until consecutive
-    samples are at most pi/4 apart. ``None`` when no interval needs it (or
-    ``sample_spins=False``).
+    Rotation path (``segment_samples``, (intervals, m, 4, 4) rigid poses along each key
+    interval, ends included, or None; ``sample_spins=False`` is ``"SHORTEST"``):
+
+    - ``"AUTO"``: quaternion keys are poses (no samples; ``sign_flips`` counts the keys whose
+      quaternion has a negative dot product with the previous key's). Euler and axis-angle
+      keys follow their keyed values: where the values of an interval may turn by 0.9 pi or
+      more, every interval is sampled along the straight line between its keys' channel
+      values (numpy only), m samples with at most pi/4 between consecutive ones.
+    - ``"KEYED"``: what Blender plays, in every mode: for every interval (including the
+      closing one when cyclic) whose played rotation cannot be proven below 0.9 pi from the
+      F-curve control values (Bezier convex hull), the F-curves are evaluated at m points;
+      intervals below the bound are sampled too (the array is rectangular). m is at least
+      16 and grows until consecutive samples are at most pi/4 apart.
+    - ``"SHORTEST"``: no samples; the short way between consecutive keys (flips counted).
 
     Raises :class:`.items.ChannelError` (naming the item) for NaN/inf keys or values, zero
-    or negative scale, zero quaternions, linked or non-editable data; with reason
-    ``"too_few_keys"`` (``err.too_few_keys``) when there are fewer than two distinct key
-    times.
+    scale or a scale changing sign, zero quaternions, linked or non-editable data; with
+    reason ``"too_few_keys"`` (``err.too_few_keys``) when there are fewer than two distinct
+    key times.
     """
-    result = read_items([item], cyclic=cyclic, sample_spins=sample_spins)[0]
+    result = read_items([item], cyclic=cyclic, rotation_path=rotation_path,
+                        sample_spins=sample_spins)[0]
     if isinstance(result, ChannelError):
         raise result
     return result

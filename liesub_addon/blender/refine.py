@@ -51,7 +51,7 @@ class Options:
     cyclic: str = BY_NAME["cyclic"].default
     key_placement: str = BY_NAME["key_placement"].default
     keep_original: bool = BY_NAME["keep_original"].default
-    shortest_rotation: bool = BY_NAME["shortest_rotation"].default
+    rotation_path: str = BY_NAME["rotation_path"].default
 
     @classmethod
     def from_settings(cls, settings) -> Options:
@@ -130,6 +130,8 @@ class RunSummary:
     keys_written: int = 0
     skipped: list[str] = field(default_factory=list)  # messages of items left alone
     notes: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # what may not play as refined
+    sign_flips: int = 0  # quaternion sign flips read as poses (the short way)
     message: str = ""
 
 
@@ -159,17 +161,47 @@ SCREW_STRETCH_LIMIT = 8.0
 
 def item_group(keys, options: Options):
     """The core group and the spin-aware differences of one item, and a note if any."""
-    group, note = choose_group(keys, options.group)
-    differences = None
-    if not options.shortest_rotation and keys.segment_samples is not None:
-        differences = path_differences(keys.segment_samples, group)
-        if group == "SE3" and np.any(SE3.stretch(differences) > SCREW_STRETCH_LIMIT):
+    return item_groups([keys], options)[0]
+
+
+def item_groups(keys_list, options: Options) -> list[tuple]:
+    """``(group, differences or None, note)`` of each item (:func:`item_group`).
+
+    Items with spin samples get differences that follow the samples
+    (:func:`liesub_addon.core.path_differences`), computed for all items with the same
+    sample count and group in one core call. An SE(3) item whose keyed whole turn also
+    travels sideways (no reasonable screw motion) is refined in SO(3) x R3, with a note.
+    """
+    out, pending = [], {}          # pending: (sample count, group) -> items with samples
+    for i, keys in enumerate(keys_list):
+        group, note = choose_group(keys, options.group)
+        out.append([group, None, note])
+        if options.rotation_path != "SHORTEST" and keys.segment_samples is not None:
+            pending.setdefault((keys.segment_samples.shape[1], group), []).append(i)
+    for (_, group), members in pending.items():
+        diffs = _path_differences([keys_list[i].segment_samples for i in members], group)
+        wide = []
+        if group == "SE3":
+            stretch = SE3.stretch(np.concatenate(diffs)) > SCREW_STRETCH_LIMIT
+            counts = [len(d) for d in diffs]
+            wide = np.flatnonzero(np.logical_or.reduceat(
+                stretch, np.cumsum(counts) - counts)).tolist()
+        for j, i in enumerate(members):
+            out[i][1] = diffs[j]
+        if wide:
             # A keyed whole turn that also travels sideways has no reasonable screw motion.
-            group = "SO3xR3"
-            differences = path_differences(keys.segment_samples, group)
-            note = (f"SO(3) x R3 used for {keys.label}: a keyed full turn with sideways "
-                    "travel has no screw motion")
-    return group, differences, note
+            moved = [members[j] for j in wide]
+            for i, d in zip(moved, _path_differences(
+                    [keys_list[i].segment_samples for i in moved], "SO3xR3"), strict=True):
+                out[i] = ["SO3xR3", d, f"SO(3) x R3 used for {keys_list[i].label}: a keyed "
+                          "full turn with sideways travel has no screw motion"]
+    return [tuple(entry) for entry in out]
+
+
+def _path_differences(samples, group) -> list:
+    """``path_differences`` of several items' samples (one sample count), in one call."""
+    counts = [len(x) for x in samples]
+    return np.split(path_differences(np.concatenate(samples), group), np.cumsum(counts)[:-1])
 
 
 def refine_batch(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
@@ -213,19 +245,20 @@ def plan_items(items, options: Options, progress=None):
     in one vectorized core call.
     """
     scheme = options.core_scheme()
-    read, skipped = [], []
-    results = read_items(
-        items, cyclic=options.cyclic, sample_spins=not options.shortest_rotation
-    )
+    skipped = []
+    results = read_items(items, cyclic=options.cyclic, rotation_path=options.rotation_path)
+    good = []
     for i, keys in enumerate(results):
         if isinstance(keys, ChannelError):
             if keys.too_few_keys:
                 skipped.append(str(keys))
                 continue
             raise keys
-        read.append((keys, *item_group(keys, options)))
+        good.append(keys)
         if progress is not None:
             progress(i + 1)
+    read = [(keys, *entry) for keys, entry in zip(good, item_groups(good, options),
+                                                  strict=True)]
     batches: dict[tuple, list] = {}
     for entry in read:
         keys, group, differences, _ = entry
@@ -251,6 +284,24 @@ def write_plans(plans, keep_original: bool) -> int:
     )
 
 
+def read_report(summary: RunSummary, plans) -> None:
+    """Add what the reading found to a run's summary: the quaternion sign flips read as
+    poses (a count and a note naming the items) and, as warnings, the keyed channels that
+    drivers override (named per item)."""
+    flipped = [(p.keys.label, p.keys.sign_flips) for p in plans if p.keys.sign_flips]
+    summary.sign_flips = sum(n for _, n in flipped)
+    if flipped:
+        n = summary.sign_flips
+        summary.notes.append(
+            f"{n} quaternion sign flip{'s' if n != 1 else ''} read as poses, the short way "
+            "(" + ", ".join(f"{label} {k}" for label, k in flipped) + ")")
+    for p in plans:
+        if p.keys.drivers:
+            summary.warnings.append(
+                f"drivers override the refined keys of {p.keys.label}: "
+                + ", ".join(p.keys.drivers))
+
+
 def summary_message(summary: RunSummary, options: Options, scheme: Scheme) -> str:
     n = len(summary.items)
     text = (
@@ -259,4 +310,6 @@ def summary_message(summary: RunSummary, options: Options, scheme: Scheme) -> st
     )
     if summary.notes:
         text += "; " + "; ".join(summary.notes)
+    if summary.warnings:
+        text += "; " + "; ".join(summary.warnings)
     return text

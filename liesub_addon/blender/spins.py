@@ -1,18 +1,25 @@
-"""Spins: which key intervals Blender may turn by pi or more on, and the motion played there.
+"""Spins: which key intervals may turn by pi or more, and the motion along them.
 
-The logarithm of a relative rotation has one branch below pi; where Blender's playback
-turns farther between two keys (an Euler spin, a quaternion sign flip played the long way,
-a Bezier handle overshoot, an easing interpolation, a noise modifier), the refinement needs
-the played motion to choose the branch. :func:`rotation_boxes` bounds each rotation
-channel on each key interval from the F-curve control values (Bezier convex hull, the key
-values for LINEAR and CONSTANT), all intervals of all items at once;
-:func:`interval_bounds` turns the boxes into a bound of the rotation angle;
-:func:`segment_samples` evaluates the F-curves along the intervals that cannot be proven
-below 0.9 pi.
+The logarithm of a relative rotation has one branch below pi; where the motion turns
+farther between two keys (an Euler spin, a quaternion sign flip played the long way, a
+Bezier handle overshoot, an easing interpolation), the refinement needs that motion to
+choose the branch. Two motions, chosen by the ``rotation_path`` option:
 
-Cost: one ``foreach_get("interpolation")`` per rotation F-curve (and the handles of curves
-with Bezier keys); the sampling calls ``FCurve.evaluate`` per sample, only for items with
-such an interval.
+- the keyed values' path (``AUTO``, Euler and axis-angle): each channel going linearly from
+  key to key. :func:`interval_bounds` of the keyed values bounds each interval's rotation;
+  :func:`keyed_paths` samples the items that reach 0.9 pi, numpy only (a keyed 0, 360, 720
+  degree spin stays a spin at about the cost of plain keys);
+- the played motion (``KEYED``): :func:`rotation_boxes` bounds each rotation channel on each
+  key interval from the F-curve control values (Bezier convex hull, the key values for
+  LINEAR and CONSTANT), all intervals of all items at once; :func:`interval_bounds` turns
+  the boxes into a bound of the rotation angle; :func:`segment_samples` evaluates the
+  F-curves (value-changing modifiers muted, see :mod:`.curves`) along the intervals that
+  cannot be proven below 0.9 pi.
+
+Cost: the keyed values' path is a few numpy calls per batch. The played motion costs one
+``foreach_get("interpolation")`` per rotation F-curve (and the handles of curves with
+Bezier keys); its sampling calls ``FCurve.evaluate`` per sample, only for items with such
+an interval.
 """
 
 from __future__ import annotations
@@ -23,8 +30,9 @@ from ..core import conversions as conv
 from .curves import BEZIER, CONSTANT, LINEAR, Curve, evaluate, finite
 from .items import ChannelError
 
-__all__ = ["interval_bounds", "rotation_boxes", "rotation_step", "segment_samples",
-           "values_to_rigid"]
+__all__ = ["closing_samples", "interval_bounds", "keyed_paths", "keyed_samples",
+           "rotation_boxes",
+           "rotation_step", "segment_samples", "values_to_rigid"]
 
 # Interval rotations below this bound (radians) are far enough from pi that the principal
 # logarithm is the branch Blender plays; above it the interval is sampled.
@@ -59,9 +67,10 @@ def rotation_boxes(rotations, t0, t1, owner):
 
     A curve's bound on an interval comes from the convex hull of the control values of the
     key segment holding it (the two keys, and the two handles between them when Bezier).
-    Infinite where no such bound is known (easing interpolations, modifiers other than
-    Cycles, extrapolation or cycling outside the key range); the end value outside the key
-    range with constant extrapolation and no Cycles.
+    Infinite where no such bound is known (easing interpolations, extrapolation or cycling
+    outside the key range); the end value outside the key range with constant extrapolation
+    and no Cycles. Value-changing modifiers play no part: the keys' own motion is what is
+    refined (see :mod:`.curves`).
     """
     k = len(t0)
     nr = len(rotations[0]) if rotations else 0
@@ -122,9 +131,6 @@ def rotation_boxes(rotations, t0, t1, owner):
     after = holds[which] & (m_mid > kt[last[which]])
     c_lo = np.where(before, v[start[which]], np.where(after, v[last[which]], c_lo))
     c_hi = np.where(before, v[start[which]], np.where(after, v[last[which]], c_hi))
-    other = np.array([c.other_modifiers for c in curves])[which]
-    c_lo[other] = -np.inf
-    c_hi[other] = np.inf
     lo[row, col] = c_lo
     hi[row, col] = c_hi
     return lo, hi
@@ -200,12 +206,76 @@ def segment_samples(label, curve_of_col, static_values, times, poses, mode, clos
     rigid[:, 0] = poses[:-1]
     rigid[:, -1] = poses[1:]
     if closed_extra:
-        q0 = conv.matrix_to_quaternion(poses[-1, :3, :3])
-        q1 = conv.matrix_to_quaternion(poses[0, :3, :3])
-        qs = conv.quaternion_nlerp(q0, q1, s)
-        loc = (1 - s)[:, None] * poses[-1, :3, 3] + s[:, None] * poses[0, :3, 3]
-        closing = conv.compose_rigid(loc, conv.quaternion_to_matrix(qs))
-        closing[0] = poses[-1]
-        closing[-1] = poses[0]
-        rigid = np.concatenate([rigid, closing[None]], axis=0)
+        rigid = np.concatenate([rigid, closing_samples(poses[-1], poses[0], m)[None]], axis=0)
     return rigid
+
+
+def closing_samples(last, first, m):
+    """(m, 4, 4): the closing interval of a cycle, last key -> first key, the short way (a
+    quaternion nlerp and a straight line), its ends the exact key poses."""
+    s = np.linspace(0.0, 1.0, m)
+    q0 = conv.matrix_to_quaternion(last[:3, :3])
+    q1 = conv.matrix_to_quaternion(first[:3, :3])
+    qs = conv.quaternion_nlerp(q0, q1, s)
+    loc = (1 - s)[:, None] * last[:3, 3] + s[:, None] * first[:3, 3]
+    closing = conv.compose_rigid(loc, conv.quaternion_to_matrix(qs))
+    closing[0] = last
+    closing[-1] = first
+    return closing
+
+
+def keyed_samples(start, end, mode, bound):
+    """Poses along the keyed values of key intervals: each interval's channel values going
+    linearly from ``start`` to ``end`` (k, columns) (the keyed values' own path; what
+    Blender plays with LINEAR keys).
+
+    ``bound`` (k,): the rotation bound of each interval (:func:`interval_bounds` of the
+    keyed values). m, one for all k intervals, puts at most pi/4 between consecutive samples
+    (at least 3; from the bound, then doubled until the samples show it). Numpy only, no
+    F-curve evaluation. Returns (k, m, 4, 4); the ends are the poses of ``start`` and
+    ``end`` up to rounding (the caller puts the exact key poses there).
+    """
+    finite_bound = bound[np.isfinite(bound)]
+    m = int(np.clip(np.ceil(finite_bound.max(initial=0.0) / _MAX_SAMPLE_STEP) + 1, 3,
+                    _MAX_SAMPLES))
+    step = end - start
+    while True:
+        s = np.linspace(0.0, 1.0, m)
+        values = start[:, None, :] + s[None, :, None] * step[:, None, :]
+        rigid, _, _ = values_to_rigid(values, mode)
+        steps = rotation_step(rigid[:, :-1, :3, :3], rigid[:, 1:, :3, :3])
+        if m >= _MAX_SAMPLES or steps.max(initial=0.0) <= _MAX_SAMPLE_STEP:
+            return rigid
+        m = min(2 * m - 1, _MAX_SAMPLES)
+
+
+def keyed_paths(values, poses, rots, start, first_iv, lens, mode) -> dict:
+    """{item: (intervals, m, 4, 4)} samples of the keyed values' path (:func:`keyed_samples`)
+    for the items of one Euler or axis-angle batch with an interval whose keyed values may
+    turn by 0.9 pi or more (a keyed spin); one numpy pass per sample count.
+
+    ``values`` (rows, columns) the channel values of the items' keys one after the other,
+    ``poses`` and ``rots`` their poses and rotation values, ``start`` the row of each
+    interval's first key, ``first_iv`` each item's first interval, ``lens`` its keys.
+    """
+    r0, r1 = rots[start], rots[start + 1]
+    bound = interval_bounds(mode, np.minimum(r0, r1), np.maximum(r0, r1), r0)
+    need = np.flatnonzero(np.maximum.reduceat(bound, first_iv) >= SAFE_ANGLE)
+    if not need.size:
+        return {}
+    finite_bound = np.where(np.isfinite(bound), bound, 0.0)
+    count = np.ceil(np.maximum.reduceat(finite_bound, first_iv)[need] / (np.pi / 4))
+    out = {}
+    for m in np.unique(count).tolist():
+        members = need[count == m]
+        n_iv = lens[members] - 1
+        q = np.concatenate([np.arange(first_iv[j], first_iv[j] + k)
+                            for j, k in zip(members.tolist(), n_iv.tolist(), strict=True)])
+        rows = start[q]
+        samples = keyed_samples(values[rows], values[rows + 1], mode, bound[q])
+        samples[:, 0] = poses[rows]           # the exact key poses at the ends
+        samples[:, -1] = poses[rows + 1]
+        for j, part in zip(members.tolist(), np.split(samples, np.cumsum(n_iv)[:-1]),
+                           strict=True):
+            out[j] = part
+    return out

@@ -126,16 +126,23 @@ def _channel_writes(entries, t, p, s, rot) -> list:
     """ChannelWrites of items of one rotation mode from their arrays one after the other.
 
     ``entries`` [(keys, times, poses, scales)]; ``t`` (T,), ``p`` (T, 4, 4), ``s`` (T, 3),
-    ``rot`` (T, nr) their times, poses, scales and rotation channel values. The (frame,
-    value) pairs of every channel are made in one float32 array; each F-curve's keys are a
-    contiguous piece of it.
+    ``rot`` (T, nr) their times (scene frames), poses, scales (magnitudes) and rotation
+    channel values. The (frame, value) pairs of every channel are made in one float32 array;
+    each F-curve's keys are a contiguous piece of it. Frames go back to the action's own
+    (``ItemKeys.time_offset``, ``time_scale``: NLA tweak mode), scales get the item's
+    ``scale_sign``.
     """
     nr = rot.shape[1]
     total = len(t)
-    co = np.empty((6 + nr, total, 2), dtype=np.float32)
-    co[:, :, 0] = t
-    co[:, :, 1] = np.concatenate([p[:, :3, 3], rot, s], axis=1).T
     lens = [len(e[1]) for e in entries]
+    # Keys go to the action's own frames (NLA tweak mode: back through the strip), and a
+    # mirrored scale axis gets its sign back.
+    offset = np.repeat([e[0].time_offset for e in entries], lens)
+    tscale = np.repeat([e[0].time_scale for e in entries], lens)
+    sign = np.repeat(np.stack([e[0].scale_sign for e in entries]), lens, axis=0)
+    co = np.empty((6 + nr, total, 2), dtype=np.float32)
+    co[:, :, 0] = (t - offset) / tscale
+    co[:, :, 1] = np.concatenate([p[:, :3, 3], rot, s * sign], axis=1).T
     first = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
     # Smallest key spacing of each item (as stored, float32).
     step = np.full(total, np.inf, dtype=np.float32)

@@ -6,6 +6,8 @@ own ``FCurve.evaluate``.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import bpy
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -44,6 +46,20 @@ def random_values(mode, rng, n, spread=1.0):
 def evaluated(fc, times):
     """Blender's own values of an F-curve at ``times``."""
     return np.array([fc.evaluate(float(t)) for t in times])
+
+
+@contextmanager
+def modifiers_muted(fcurves):
+    """Mute every unmuted F-modifier but Cycles of ``fcurves`` for the block (Blender then
+    evaluates and plays the keys' own motion); unmuted again afterwards."""
+    mods = [m for fc in fcurves for m in fc.modifiers if m.type != "CYCLES" and not m.mute]
+    for m in mods:
+        m.mute = True
+    try:
+        yield
+    finally:
+        for m in mods:
+            m.mute = False
 
 
 def same_keys(a, b):

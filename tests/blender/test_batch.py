@@ -146,10 +146,10 @@ def test_options_reach_the_operator(in_blend, original, tmp_path):
                                curve(original, "Mover", "location[0]")[:, 1], atol=1e-6)
 
 
-def test_bspline_degree_and_shortest_rotation(in_blend, tmp_path):
+def test_bspline_degree_and_shortest_rotation_path(in_blend, tmp_path):
     out = tmp_path / "degree.blend"
     proc = batch_module(in_blend, "--objects", "Spinner", "--scheme", "bspline", "--degree", "5",
-                        "--rounds", "1", "--shortest-rotation", "--output", out)
+                        "--rounds", "1", "--rotation-path", "shortest", "--output", out)
     assert proc.returncode == 0, describe(proc)
     assert "bspline (degree 5)" in proc.stdout
     data = h.dump_keys(out)
@@ -289,15 +289,15 @@ def test_parse_args_maps_options_to_operator_properties():
 
     args = batch.parse_args(["in.blend", "--objects", "A", "--scheme", "dfh", "--tension",
                              "0.01", "--group", "so3_r3", "--cyclic", "on", "--key-placement",
-                             "frames", "--shortest-rotation", "--no-keep-original",
+                             "frames", "--rotation-path", "keyed", "--no-keep-original",
                              "--rounds", "4", "--output", "o.blend"])
     assert batch.operator_kwargs(args) == {
         "scheme": "DFH", "rounds": 4, "group": "SO3_R3", "cyclic": "ON",
-        "key_placement": "FRAMES", "keep_original": False, "shortest_rotation": True,
+        "key_placement": "FRAMES", "keep_original": False, "rotation_path": "KEYED",
         "tension": 0.01,
     }
     assert json.dumps(batch.operator_kwargs(batch.parse_args(
         ["--objects", "A", "--output", "o.blend"])), sort_keys=True) == json.dumps({
             "scheme": "CUBIC_BSPLINE", "rounds": 3, "group": "SE3", "cyclic": "AUTO",
             "key_placement": "SUBDIVISION", "keep_original": True,
-            "shortest_rotation": False}, sort_keys=True)
+            "rotation_path": "AUTO"}, sort_keys=True)

@@ -258,10 +258,10 @@ def test_euler_spin_stays_a_spin(scene):
                                    atol=1e-6)
 
 
-def test_shortest_rotation_takes_the_short_way(scene):
+def test_shortest_rotation_path_takes_the_short_way(scene):
     obj = spin_object()
     h.select_objects([obj])
-    assert refine(scheme="CUBIC_BSPLINE", rounds=2, shortest_rotation=True) == {"FINISHED"}
+    assert refine(scheme="CUBIC_BSPLINE", rounds=2, rotation_path="SHORTEST") == {"FINISHED"}
     co = h.key_coords(h.fcurve(obj, "rotation_euler", 2))
     assert len(co) == 9
     # every key is the same orientation: no turn at all
@@ -276,7 +276,8 @@ def test_quaternion_half_turn_steps_follow_the_played_motion(scene):
     h.insert_keys(obj, [1.0, 11.0, 21.0],
                   rotation=[(1, 0, 0, 0), (0, 0, 0, 1), (-1, 0, 0, 0)], interpolation="LINEAR")
     h.select_objects([obj])
-    assert refine(scheme="FOUR_POINT", rounds=2) == {"FINISHED"}
+    # As poses (AUTO) the two half turns have no direction; KEYED follows the played one.
+    assert refine(scheme="FOUR_POINT", rounds=2, rotation_path="KEYED") == {"FINISHED"}
     times = dense_frames(obj)
     P, _ = h.evaluated_poses(obj, times)
     for t, M in zip(times, P, strict=True):
@@ -535,7 +536,9 @@ def test_properties_and_defaults():
     assert {i.identifier for i in props["key_placement"].enum_items} == {"SUBDIVISION",
                                                                          "FRAMES"}
     assert props["keep_original"].default is True
-    assert props["shortest_rotation"].default is False
+    assert props["rotation_path"].default == "AUTO"
+    assert [i.identifier for i in props["rotation_path"].enum_items] == ["AUTO", "KEYED",
+                                                                        "SHORTEST"]
 
 
 def test_runs_in_pose_mode_poll_refuses_edit_mode(scene):

@@ -15,6 +15,7 @@ import pytest
 from channel_checks import (
     ROTATION_MODES,
     evaluated,
+    modifiers_muted,
     random_values,
     rot_attr,
     rotation_angle,
@@ -48,15 +49,16 @@ def test_read_object_every_mode_matches_blender(kit, mode):
     np.testing.assert_allclose(keys.scales, scales, rtol=5e-6)
     assert keys.poses.shape == (4, 4, 4) and keys.scales.shape == (4, 3)
     assert not keys.cyclic and keys.period is None
-    # Random keys may turn far between keys: when sampled, the samples are what Blender plays.
-    if keys.segment_samples is not None:
-        m = keys.segment_samples.shape[1]
+    # Random keys may turn far between keys: when sampled for the played motion (KEYED),
+    # the samples are what Blender plays.
+    played_path = read_item(ob, rotation_path="KEYED").segment_samples
+    if played_path is not None:
+        m = played_path.shape[1]
         s = np.linspace(0, 1, m)
         for i in range(3):
             t = frames[i] + s * (frames[i + 1] - frames[i])
             played, _ = kit.played(ob, t)
-            assert rotation_angle(keys.segment_samples[i, :, :3, :3],
-                                  played[:, :3, :3]).max() < 1e-5
+            assert rotation_angle(played_path[i, :, :3, :3], played[:, :3, :3]).max() < 1e-5
     assert keys.keyed == {"location": (True,) * 3, "rotation": (True,) * len(rot[0]),
                           "scale": (True,) * 3}
 
@@ -103,16 +105,24 @@ def test_unkeyed_channels_contribute_static_values(kit):
     np.testing.assert_allclose(keys.scales, scales, rtol=5e-6)
 
 
-def test_f_modifiers_are_included(kit):
+def test_value_changing_modifiers_are_not_read(kit):
+    """The keys are the control poses: a Generator on location x (played 2 + 0.5 frame) is
+    not read into them, at the curve's own keys and at a frame keyed only on another
+    curve; the modifier and every flag are left as they were."""
     ob = kit.empty("Mod")
-    kit.key(ob, [1, 11], location={0: [0.0, 1.0]})
+    kit.key(ob, [1, 11], location={0: [0.0, 1.0]}, interpolation="LINEAR")
+    kit.key(ob, [6], scale={1: [2.0]})
     fc = kit.fcurve(ob, "location", 0)
     gen = fc.modifiers.new("GENERATOR")
     gen.coefficients = (2.0, 0.5)          # value -> 2 + 0.5 * frame (additive off)
+    before = kit.snapshot(ob)
+    played, _ = kit.played(ob, [1, 6, 11])
+    np.testing.assert_allclose(played[:, 0, 3], [2.5, 5.0, 7.5], atol=1e-6)
     keys = read_item(ob)
-    poses, _ = kit.played(ob, [1, 11])
-    np.testing.assert_allclose(keys.poses[:, 0, 3], poses[:, 0, 3], atol=1e-6)
-    np.testing.assert_allclose(keys.poses[:, 0, 3], [2.5, 7.5], atol=1e-6)
+    np.testing.assert_array_equal(keys.times, [1, 6, 11])
+    np.testing.assert_allclose(keys.poses[:, 0, 3], [0.0, 0.5, 1.0], atol=1e-6)
+    assert kit.snapshot(ob) == before and not gen.mute
+    np.testing.assert_allclose(kit.played(ob, [6])[0][0, 0, 3], 5.0, atol=1e-6)
 
 
 def test_too_few_keys(kit):
@@ -157,7 +167,8 @@ def test_bad_keys_raise_and_change_nothing(kit, bad):
     assert msg.startswith("Broken: ")
     expect = {"nan": "not finite", "inf": "not finite", "clamped_inf": "not finite",
               "zero_scale": "scale Z is 0",
-              "negative_scale": "scale Z is -1", "zero_quat": "quaternion is zero"}[bad]
+              "negative_scale": "scale Z changes sign at frame 9 (from 1 to -1)",
+              "zero_quat": "quaternion is zero"}[bad]
     assert expect in msg
     assert kit.snapshot(ob) == before
 
@@ -267,7 +278,8 @@ def test_cycle_of_one_distinct_pose_is_read_open(kit):
 
 def test_values_at_union_times_are_what_the_fcurves_evaluate_to(kit):
     """Curves keyed at different frames, modifiers, near-duplicate keys: every channel value
-    at the union key times is Blender's FCurve.evaluate there."""
+    at the union key times is Blender's FCurve.evaluate there with the value-changing
+    modifiers muted (the keys' own values); Cycles keeps acting."""
     ob = kit.empty("Mixed", "XYZ")
     kit.key(ob, [1, 5, 9, 13], location={0: [0.0, 1.0, -2.0, 0.5]})
     kit.key(ob, [3, 5, 20], location={1: [1.0, 2.0, 0.0]})           # outside loc x's range
@@ -281,6 +293,8 @@ def test_values_at_union_times_are_what_the_fcurves_evaluate_to(kit):
     kit.fcurve(ob, "location", 1).modifiers.new("CYCLES")     # cycles outside 3..20
     noise = kit.fcurve(ob, "scale", 0).modifiers.new("NOISE")  # changes values at keys
     noise.strength = 0.3
+    stepped = kit.fcurve(ob, "scale", 1).modifiers.new("STEPPED")   # changes them between
+    stepped.frame_step = 4.0
     gen = kit.fcurve(ob, "location", 0).modifiers.new("GENERATOR")
     gen.coefficients = (0.5, 0.25)
     gen.mute = True                                            # muted: no effect
@@ -290,24 +304,33 @@ def test_values_at_union_times_are_what_the_fcurves_evaluate_to(kit):
     kp.clear()
     kp.add(4)
     kp.foreach_set("co", np.float32([1, 4.0, 5, 1.0, 5.00005, 3.0, 13, -4.0]))
+    before = kit.snapshot(ob)
     keys = read_item(ob)
+    assert kit.snapshot(ob) == before
+    assert (noise.mute, stepped.mute, gen.mute) == (False, False, True)
     np.testing.assert_array_equal(keys.times,
                                   np.float32([1, 2, 3, 5, 5.00005, 5.005, 9, 13, 20]))
-    for col, (attr, index) in enumerate([("location", 0), ("location", 1), ("location", 2)]):
-        want = evaluated(kit.fcurve(ob, attr, index), keys.times)
-        np.testing.assert_array_equal(keys.poses[:, col, 3], want)
-    for index in range(3):
-        want = evaluated(kit.fcurve(ob, "rotation_euler", index), keys.times)
-        np.testing.assert_array_equal(keys.rotation_values[:, index], want)
-        want = evaluated(kit.fcurve(ob, "scale", index), keys.times)
-        np.testing.assert_array_equal(keys.scales[:, index], want)
-    # The noise moves scale x away from its key values, the Cycles modifier repeats loc y.
+    with modifiers_muted(kit.curves(ob)):
+        for col, (attr, index) in enumerate([("location", 0), ("location", 1),
+                                             ("location", 2)]):
+            want = evaluated(kit.fcurve(ob, attr, index), keys.times)
+            np.testing.assert_array_equal(keys.poses[:, col, 3], want)
+        for index in range(3):
+            want = evaluated(kit.fcurve(ob, "rotation_euler", index), keys.times)
+            np.testing.assert_array_equal(keys.rotation_values[:, index], want)
+            want = evaluated(kit.fcurve(ob, "scale", index), keys.times)
+            np.testing.assert_array_equal(keys.scales[:, index], want)
+        bare = kit.played(ob, keys.times)
+    # Scale x holds its key values (the noise would move them); the Stepped modifier would
+    # hold scale y at frame 1's value until frame 5; the Cycles modifier repeats loc y.
     sx = kit.coords(kit.fcurve(ob, "scale", 0))
-    assert np.abs(keys.scales[[0, 3, 6, 7], 0] - sx[:, 1]).max() > 1e-3
+    np.testing.assert_array_equal(keys.scales[[0, 3, 6, 7], 0], sx[:, 1])
+    with_noise = evaluated(kit.fcurve(ob, "scale", 0), sx[:, 0])
+    assert np.abs(with_noise - sx[:, 1]).max() > 1e-3
+    assert keys.scales[2, 1] != pytest.approx(kit.fcurve(ob, "scale", 1).evaluate(3.0))
     assert keys.poses[0, 1, 3] == pytest.approx(kit.fcurve(ob, "location", 1).evaluate(18.0))
-    poses, scales = kit.played(ob, keys.times)
-    np.testing.assert_allclose(keys.poses, poses, atol=5e-6)
-    np.testing.assert_allclose(keys.scales, scales, rtol=5e-6)
+    np.testing.assert_allclose(keys.poses, bare[0], atol=5e-6)
+    np.testing.assert_allclose(keys.scales, bare[1], rtol=5e-6)
 
 
 @pytest.mark.parametrize("mode", ["XYZ", "QUATERNION"])
@@ -336,8 +359,9 @@ def test_values_at_every_interpolation_and_extrapolation_are_blenders(kit, mode)
                                       evaluated(kit.fcurve(ob, "location", index), frames))
         np.testing.assert_array_equal(keys.scales[:, index],
                                       evaluated(kit.fcurve(ob, "scale", index), frames))
-    # Easing interpolations bound nothing: the intervals are sampled, as Blender plays them.
-    samples = keys.segment_samples
+    # Easing interpolations bound nothing: followed as played (KEYED), the intervals are
+    # sampled, as Blender plays them.
+    samples = read_item(ob, rotation_path="KEYED").segment_samples
     assert samples is not None
     s = np.linspace(0, 1, samples.shape[1])
     for i in range(len(frames) - 1):
@@ -410,20 +434,25 @@ def test_read_items_gives_what_read_item_gives_for_each(kit):
             continue
         assert isinstance(res, ItemKeys), item_label(item)
         same_keys(res, want)
-        poses, scales = kit.played(item, want.times)
+        with modifiers_muted(kit.curves(item)):         # the keys' own motion
+            poses, scales = kit.played(item, want.times)
         np.testing.assert_allclose(res.poses, poses, atol=5e-6)
         np.testing.assert_allclose(res.scales, scales, rtol=5e-6)
     errors = {item_label(i): r for i, r in zip(items, got, strict=True)
               if isinstance(r, ChannelError)}
     assert set(errors) == {"Lonely", "Broken", "Negative"}
     assert errors["Lonely"].too_few_keys and not errors["Broken"].too_few_keys
-    assert "scale Y is -1" in str(errors["Negative"])
+    assert "scale Y changes sign at frame 5" in str(errors["Negative"])
     assert got[3].segment_samples is not None                 # the spin
     np.testing.assert_array_equal(got[8].times, np.float32([1, 5, 5.00005]))
-    noise = got[7].scales[:, 1] - kit.coords(kit.fcurve(noisy, "scale", 1))[:, 1]
-    assert np.abs(noise).max() > 1e-3
+    # The noise is not read: the keys' own values (played, it moves them).
+    sy = kit.coords(kit.fcurve(noisy, "scale", 1))
+    np.testing.assert_array_equal(got[7].scales[:, 1], sy[:, 1])
+    assert np.abs(kit.played(noisy, sy[:, 0])[1][:, 1] - sy[:, 1]).max() > 1e-3
     with pytest.raises(ValueError, match="cyclic"):
         read_items(items, cyclic="SOMETIMES")
+    with pytest.raises(ValueError, match="rotation_path"):
+        read_items(items, rotation_path="LONGEST")
 
 
 def test_read_items_of_many_bones_of_one_action(kit):
@@ -477,11 +506,16 @@ def _bad_batch(kit):
     kit.fcurve(ob, "rotation_euler", 1).keyframe_points.foreach_set("co", co.ravel())
     bad["TwoKeysBad"] = (ob, "rotation_euler[1] has a key that is not finite (frame 5.0, "
                          "value inf)", "not_finite")
-    ob = keyed("Flat")                          # scale X and Z bad: X first, its first frame
-    kit.fcurve(ob, "scale", 2).keyframe_points[0].co = (1.0, -2.0)
+    ob = keyed("Flat")                          # scale X and Z bad: the first frame's first
+    kit.fcurve(ob, "scale", 2).keyframe_points[1].co = (5.0, 0.0)
     kit.fcurve(ob, "scale", 0).keyframe_points[2].co = (9.0, 0.0)
     kit.fcurve(ob, "scale", 0).keyframe_points[1].co = (5.0, -1.0)
-    bad["Flat"] = (ob, "scale X is -1 at frame 5; scale must be positive", "bad_scale")
+    bad["Flat"] = (ob, "scale X changes sign at frame 5 (from", "scale_sign")
+    ob = keyed("Thin")                          # a mirrored axis (kept) and a zero scale
+    kit.fcurve(ob, "scale", 2).keyframe_points[1].co = (5.0, 0.0)
+    for k in kit.fcurve(ob, "scale", 1).keyframe_points:
+        k.co.y = -k.co.y
+    bad["Thin"] = (ob, "scale Z is 0 at frame 5; scale must not be zero", "bad_scale")
     ob = keyed("ZeroQ", "QUATERNION")           # zero quaternion and bad scale: scale first
     for i in range(4):
         kit.fcurve(ob, "rotation_quaternion", i).keyframe_points[1].co = (5.0, 0.0)
@@ -502,10 +536,11 @@ def _bad_batch(kit):
     bad["NanStatic"] = (ob, "rotation[1] is not a finite number", "not_finite")
     ob = kit.empty("Between", "XYZ")            # fine keys, not finite between two of them
     kit.key(ob, [1, 11], rotation=[(0, 0, 0), (0, 0, 7.0)])
-    gen = kit.fcurve(ob, "rotation_euler", 0).modifiers.new("GENERATOR")
-    gen.coefficients = (1e38, 1e38)             # overflows float32 where it acts
-    gen.use_restricted_range = True
-    gen.frame_start, gen.frame_end = 3.0, 8.0   # not at the keys
+    k0, k1 = kit.fcurve(ob, "rotation_euler", 2).keyframe_points
+    k0.handle_right_type = k1.handle_left_type = "FREE"
+    k0.handle_right, k1.handle_left = (4.0, 3e38), (8.0, 3e38)   # overflow float32 between
+    gen = kit.fcurve(ob, "rotation_euler", 2).modifiers.new("GENERATOR")
+    gen.coefficients = (1.0, 1.0)               # muted while read: no part in it
     bad["Between"] = (ob, "evaluates to a value that is not finite between two keys",
                       "not_finite")
     return bad, good
@@ -516,12 +551,12 @@ def test_bad_items_in_one_batch_each_get_their_first_problem(kit):
     items = [good[0], *[b[0] for b in list(bad.values())[:5]], good[1],
              *[b[0] for b in list(bad.values())[5:]], good[2]]
     alone = {}
-    for item in items:
+    for item in items:                          # KEYED: the played motion is sampled
         try:
-            alone[item.name] = read_item(item)
+            alone[item.name] = read_item(item, rotation_path="KEYED")
         except ChannelError as err:
             alone[item.name] = err
-    got = read_items(items)
+    got = read_items(items, rotation_path="KEYED")
     for item, res in zip(items, got, strict=True):
         want = alone[item.name]
         if item.name in bad:
@@ -535,8 +570,8 @@ def test_bad_items_in_one_batch_each_get_their_first_problem(kit):
             assert isinstance(res, ItemKeys), (item.name, res)
             same_keys(res, want)
     # The good items read exactly as in a batch of their own, in any order.
-    for res, want in zip(read_items(good[::-1]), [alone[g.name] for g in good[::-1]],
-                         strict=True):
+    for res, want in zip(read_items(good[::-1], rotation_path="KEYED"),
+                         [alone[g.name] for g in good[::-1]], strict=True):
         same_keys(res, want)
     for g, res in zip(good, [r for i, r in zip(items, got, strict=True) if i in good],
                       strict=True):

@@ -168,7 +168,7 @@ class FakeOperator(types.SimpleNamespace):
     there is no window event and Blender calls execute directly)."""
 
     PROPS = ("scheme", "degree", "tension", "tension_scheme", "rounds", "group", "cyclic",
-             "key_placement", "keep_original", "shortest_rotation")
+             "key_placement", "keep_original", "rotation_path")
 
     def __setattr__(self, name, value):
         if name in self.PROPS and "is_set" in self.__dict__:
@@ -180,7 +180,7 @@ def _fake_operator(scheme="CUBIC_BSPLINE", set_names=(), **values):
     op_cls = bpy.types.ANIM_OT_liesub_subdivide
     defaults = dict(scheme=scheme, degree=3, tension=0.0625, tension_scheme="", rounds=3,
                     group="SE3", cyclic="AUTO", key_placement="SUBDIVISION",
-                    keep_original=True, shortest_rotation=False)
+                    keep_original=True, rotation_path="AUTO")
     defaults.update(values)
     fake = FakeOperator(**defaults)
     fake.is_set = set(set_names)
@@ -208,7 +208,7 @@ def test_redo_panel_shows_degree_and_tension_only_when_relevant(scheme, shown, h
     bpy.types.ANIM_OT_liesub_subdivide.draw(fake, bpy.context)
     props = [e[1] for e in fake.layout.log if e[0] == "prop"]
     for name in ("scheme", "rounds", "group", "cyclic", "key_placement", "keep_original",
-                 "shortest_rotation", *shown):
+                 "rotation_path", *shown):
         assert name in props
     for name in hidden:
         assert name not in props
@@ -266,7 +266,7 @@ def test_addon_preferences_are_the_settings_when_enabled(scene):
         # defaults equal the operator's defaults
         op_props = bpy.ops.anim.liesub_subdivide.get_rna_type().properties
         for name in ("scheme", "degree", "rounds", "group", "cyclic", "key_placement",
-                     "keep_original", "shortest_rotation"):
+                     "keep_original", "rotation_path"):
             assert getattr(prefs, name) == op_props[name].default, name
         assert prefs.four_point_tension == pytest.approx(1 / 16)
         assert prefs.dfh_tension == pytest.approx(1 / 128)

@@ -1,0 +1,93 @@
+"""What an item's animation data holds besides its active action: NLA strips and drivers.
+
+- **Tweak mode.** While a strip is tweaked (Tab in the NLA editor), ``anim_data.action`` is
+  the strip's action and Blender plays its keys through the strip: shifted to the strip's
+  start, scaled, repeated. The read keys are then in scene time (what the editors show and
+  the scene plays, so whole-frame placement lands on whole scene frames) and the written
+  keys in action time again. The map is affine; :func:`tweak_time_map` takes it from
+  Blender's own ``AnimData.nla_tweak_strip_time_to_scene`` (the function the key editors
+  use), at two key times. A reversed strip (the map decreasing) is refused.
+- **Strips outside tweak mode.** An item with no keys in its active action (or no active
+  action) whose NLA strips animate its transform channels is skipped with a message that
+  says how to refine a strip (:func:`nla_skip`).
+- **Drivers** on transform channels are evaluated after the action and override the
+  written keys: :func:`driven_channels` names them for the report.
+
+Cost: a few RNA calls per item; the drivers of one ID are listed once per read.
+"""
+
+from __future__ import annotations
+
+from . import compat
+from .curves import find_fcurves
+from .items import ChannelError
+
+__all__ = ["driven_channels", "nla_skip", "tweak_time_map"]
+
+
+def tweak_time_map(anim_data, label, t0: float, t1: float) -> tuple[float, float]:
+    """``(offset, scale)`` with scene time = offset + scale * action time, for an item whose
+    animation data is in tweak mode; ``t0 < t1`` are two of its key times (action time).
+
+    The map of the first repeat of the strip, where Blender shows the tweaked keys; later
+    repeats play the same keys one strip length later. Raises a ChannelError (reason
+    ``"reversed_strip"``) for a strip played backwards.
+    """
+    to_scene = anim_data.nla_tweak_strip_time_to_scene
+    if not t1 > t0:
+        t1 = t0 + 1.0
+    s0, s1 = float(to_scene(t0)), float(to_scene(t1))
+    scale = (s1 - s0) / (t1 - t0)
+    if not scale > 0:
+        raise ChannelError(label, "its tweaked NLA strip plays the action backwards "
+                           "(Reversed); refine it with Reversed off", "reversed_strip")
+    return s0 - scale * t0, scale
+
+
+def _action_strips(strips):
+    for strip in strips:
+        if strip.type == "META":
+            yield from _action_strips(strip.strips)
+        elif strip.action is not None:
+            yield strip
+
+
+def nla_skip(anim_data, label, table) -> ChannelError | None:
+    """The skip message of an item without keys in its active action whose NLA strips
+    key its transform channels (reason ``"nla_strips"``), or None."""
+    if anim_data is None or anim_data.use_tweak_mode:
+        return None
+    for track in anim_data.nla_tracks:
+        for strip in _action_strips(track.strips):
+            found = find_fcurves(compat.strip_fcurves(strip), table)
+            if any(len(fc.keyframe_points) for fc in found.values()):
+                return ChannelError(
+                    label, "has no keys in its active action; its animation is in the NLA "
+                    f"strip '{strip.name}' (track '{track.name}'). To refine it, select the "
+                    "strip in the NLA editor and press Tab (Edit > Start Tweaking Strip "
+                    "Actions), then refine", "nla_strips")
+    return None
+
+
+def driven_channels(id_data, table, cols, lookups: dict) -> tuple[str, ...]:
+    """``"path[index]"`` of the columns ``cols`` of ``table`` that an unmuted driver of
+    ``id_data`` drives (pose bone paths without their ``pose.bones[...]`` prefix).
+
+    ``lookups`` is shared by the items of one read: the drivers of an ID are listed once.
+    """
+    ad = id_data.animation_data
+    if ad is None:
+        return ()
+    key = ("drivers", id_data.as_pointer())
+    driven = lookups.get(key)
+    if driven is None:
+        driven = lookups[key] = {(fc.data_path, fc.array_index) for fc in ad.drivers
+                                 if not fc.mute}
+    if not driven:
+        return ()
+    out = []
+    for col in cols:
+        _, _, path, index = table[col]
+        if (path, index) in driven:
+            out.append(f"{path.rpartition('.')[2]}[{index}]")
+    return tuple(out)
