@@ -26,6 +26,12 @@ the core refinement) and ``refine.write_plans`` (write) wrapped in timers for th
 the rest of the operator's time (options, selection, report, Theorem 5 verdict) is "other".
 Before every timed call the original 8 keys are put back (untimed). Min of k, interleaved.
 
+Input row (the default ``rotation_path='AUTO'``): the operator on N objects whose quaternion
+keys have sign flips (every other key's quaternion negated: the same poses) against N
+objects with the same rotations keyed sign-continuous, and on N objects whose Euler keys
+spin (z turning by 2 pi more per interval) against N objects with the same keys without
+the turns; same key counts and channels, same options. Wanted: neither above 1.3x.
+
 Run alone: ``.venv/bin/python bench/blender_e2e.py``.
 """
 
@@ -55,6 +61,9 @@ REPEATS = {1: 7, 10: 7, 100: 5, 1000: 3}
 if QUICK:
     REPEATS = {1: 3, 10: 3, 100: 2}
 BONE_REPEATS = 2 if QUICK else 3
+INPUT_OBJECTS = 20 if QUICK else 100
+INPUT_REPEATS = 3 if QUICK else 5
+INPUT_LIMIT = 1.3  # wanted: flips and spins cost at most this times the clean keys
 
 
 # ------------------------------------------------------------------------ scene building
@@ -174,6 +183,93 @@ def build_armature(n_bones, seed=4):
         compat.set_bone_selected(pb, True)
     arm.data.bones.active = arm.data.bones[0]
     return arm, keys
+
+
+def build_input_objects(n, kind, seed=6):
+    """n keyed empties for the input row; returns (objects, Keys).
+
+    ``kind``: ``"quaternion"`` (sign-continuous), ``"quaternion flips"`` (the same poses,
+    every other key's quaternion negated), ``"euler"``, ``"euler spins"`` (the same keys,
+    z turning by 2 pi more on every interval). The same seed gives the same poses to a
+    kind and its clean twin.
+    """
+    import bpy
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    scene = bpy.context.scene
+    frames = FIRST + SPACING * np.arange(KEYS, dtype=np.float64)
+    quat = kind.startswith("quaternion")
+    rot_path = "rotation_quaternion" if quat else "rotation_euler"
+    keys = Keys()
+    objs = []
+    for i in range(n):
+        ob = bpy.data.objects.new(f"{kind.title().replace(' ', '')}{i:04d}", None)
+        scene.collection.objects.link(ob)
+        ob.rotation_mode = "QUATERNION" if quat else "XYZ"
+        for path in ("location", rot_path, "scale"):
+            ob.keyframe_insert(path, frame=FIRST)
+        loc = _walk(rng, KEYS, 1.0)
+        rot = _walk(rng, KEYS, 0.3)
+        scl = np.exp(_walk(rng, KEYS, 0.1))
+        if quat:
+            rot = Rotation.from_rotvec(rot).as_quat(scalar_first=True)
+            for k in range(1, KEYS):
+                if np.dot(rot[k], rot[k - 1]) < 0:
+                    rot[k] = -rot[k]
+            if kind == "quaternion flips":
+                rot[1::2] *= -1.0
+        elif kind == "euler spins":
+            rot[:, 2] += 2 * np.pi * np.arange(KEYS)
+        by_path = {(fc.data_path, fc.array_index): fc for fc in _fcurves(ob)}
+        for path, vals in (("location", loc), (rot_path, rot), ("scale", scl)):
+            for j in range(vals.shape[1]):
+                keys.add(by_path[(path, j)], frames, vals[:, j])
+        objs.append(ob)
+    keys.restore()
+    return objs, keys
+
+
+def run_input(sec, results=None):
+    """The input row: sign flips and Euler spins against clean keys (default options)."""
+    import bpy
+
+    reset_scene()
+    groups = {kind: build_input_objects(INPUT_OBJECTS, kind)
+              for kind in ("quaternion", "quaternion flips", "euler", "euler spins")}
+
+    def run_operator():
+        r = bpy.ops.anim.liesub_subdivide("EXEC_DEFAULT", scheme="CUBIC_BSPLINE",
+                                          rounds=ROUNDS, keep_original=False)
+        assert "FINISHED" in r, r
+
+    def setup(kind):
+        objs, keys = groups[kind]
+        keys.restore()
+        _select(objs)
+
+    alts = {kind: run_operator for kind in groups}
+    with quiet():
+        for kind in groups:                       # once, untimed: every curve gets DENSE keys
+            setup(kind)
+            run_operator()
+            check_dense(groups[kind][1])
+        times = interleaved(alts, INPUT_REPEATS, setup=setup)
+    rows, out = [], {}
+    for case, clean in (("quaternion flips", "quaternion"), ("euler spins", "euler")):
+        ratio = times[case] / times[clean]
+        out[case] = dict(time=times[case], clean=times[clean], ratio=ratio)
+        rows.append([f"{INPUT_OBJECTS} objects, {case}", sig(times[case] * 1e3),
+                     sig(times[clean] * 1e3), f"<= {INPUT_LIMIT}x", f"{ratio:.2f}x",
+                     "met" if ratio <= INPUT_LIMIT else "MISSED"])
+    sec.say(f"Input: the operator with default options (rotation_path AUTO), {KEYS} keys per "
+            f"F-curve, against the same number of clean keys (min of {INPUT_REPEATS}, "
+            "interleaved):")
+    sec.say()
+    sec.say(table(["case", "operator ms", "clean keys ms", "wanted", "measured", ""], rows,
+                  align=["l", "r", "r", "r", "r", "l"]))
+    if results is not None:
+        results["blender_input"] = out
 
 
 def _select(objs):
@@ -368,6 +464,8 @@ def run(results=None):
                 f"({'met' if r1 >= 5 else 'MISSED'}, target >= 5x)")
         sec.say(f"- 100 objects: operator {r2:.2f}x the foreach_set floor "
                 f"({'met' if r2 <= 3 else 'MISSED'}, target within 3x)")
+    sec.say()
+    run_input(sec, results)
     sec.say()
     sec.say(f"{load()} (end)")
     if results is not None:

@@ -15,9 +15,8 @@ from fractions import Fraction
 
 import numpy as np
 
-from ..core import path_differences
 from ..core.analysis import verdict as _theorem5_verdict
-from ..core.groups import SE3
+from ..core.groups import SE3, SO3, get_group
 from ..core.keys import KeysError, refine_many
 from ..core.schemes import Scheme, as_fraction, get_scheme
 from ..options import (
@@ -167,41 +166,75 @@ def item_group(keys, options: Options):
 def item_groups(keys_list, options: Options) -> list[tuple]:
     """``(group, differences or None, note)`` of each item (:func:`item_group`).
 
-    Items with spin samples get differences that follow the samples
-    (:func:`liesub_addon.core.path_differences`), computed for all items with the same
-    sample count and group in one core call. An SE(3) item whose keyed whole turn also
-    travels sideways (no reasonable screw motion) is refined in SO(3) x R3, with a note.
+    Items with spin samples get differences that follow the samples (what
+    :func:`liesub_addon.core.path_differences` gives), computed for all items with the same
+    sample count at once (:func:`_path_differences`). An SE(3) item whose keyed whole turn
+    also travels sideways (no reasonable screw motion) is refined in SO(3) x R3, with a
+    note.
     """
-    out, pending = [], {}          # pending: (sample count, group) -> items with samples
+    out, pending = [], {}          # pending: sample count -> items with samples
     for i, keys in enumerate(keys_list):
         group, note = choose_group(keys, options.group)
         out.append([group, None, note])
         if options.rotation_path != "SHORTEST" and keys.segment_samples is not None:
-            pending.setdefault((keys.segment_samples.shape[1], group), []).append(i)
-    for (_, group), members in pending.items():
-        diffs = _path_differences([keys_list[i].segment_samples for i in members], group)
-        wide = []
-        if group == "SE3":
-            stretch = SE3.stretch(np.concatenate(diffs)) > SCREW_STRETCH_LIMIT
-            counts = [len(d) for d in diffs]
-            wide = np.flatnonzero(np.logical_or.reduceat(
-                stretch, np.cumsum(counts) - counts)).tolist()
+            pending.setdefault(keys.segment_samples.shape[1], []).append(i)
+    for members in pending.values():
+        paths = _SampledPaths([keys_list[i].segment_samples for i in members])
+        groups = [out[i][0] for i in members]
+        diffs = paths.differences(groups)
+        se3 = [j for j, g in enumerate(groups) if g == "SE3"]
+        if se3:
+            counts = [len(diffs[j]) for j in se3]
+            stretch = SE3.stretch(np.concatenate([diffs[j] for j in se3]))
+            hit = np.logical_or.reduceat(stretch > SCREW_STRETCH_LIMIT,
+                                         np.cumsum(counts) - counts)
+            wide = [se3[j] for j in np.flatnonzero(hit).tolist()]
+            if wide:
+                # A keyed whole turn that also travels sideways has no reasonable screw
+                # motion.
+                for j in wide:
+                    groups[j] = "SO3xR3"
+                    out[members[j]][0] = "SO3xR3"
+                    out[members[j]][2] = (f"SO(3) x R3 used for {keys_list[members[j]].label}"
+                                          ": a keyed full turn with sideways travel has no "
+                                          "screw motion")
+                diffs = paths.differences(groups, only=wide, previous=diffs)
         for j, i in enumerate(members):
             out[i][1] = diffs[j]
-        if wide:
-            # A keyed whole turn that also travels sideways has no reasonable screw motion.
-            moved = [members[j] for j in wide]
-            for i, d in zip(moved, _path_differences(
-                    [keys_list[i].segment_samples for i in moved], "SO3xR3"), strict=True):
-                out[i] = ["SO3xR3", d, f"SO(3) x R3 used for {keys_list[i].label}: a keyed "
-                          "full turn with sideways travel has no screw motion"]
     return [tuple(entry) for entry in out]
 
 
-def _path_differences(samples, group) -> list:
-    """``path_differences`` of several items' samples (one sample count), in one call."""
-    counts = [len(x) for x in samples]
-    return np.split(path_differences(np.concatenate(samples), group), np.cumsum(counts)[:-1])
+class _SampledPaths:
+    """The spin samples of several items (one sample count), for their differences.
+
+    ``differences(groups)`` gives ``core.path_differences(samples[j], groups[j])`` for every
+    item j: the logarithm of each interval nearest the sum of its sub-step logarithms. The
+    branches of a rigid logarithm (SE(3) or SO(3) x R3) differ only in the rotation part, so
+    the sum is taken once, over the rotation parts (the SO(3) logarithms of all sub-steps
+    of all items in one call), and each group's ``log_near`` runs once per interval. The
+    samples are the read's own (rigid by construction), so they are not checked again.
+    """
+
+    def __init__(self, samples):
+        self.counts = np.array([len(x) for x in samples])
+        self.S = np.concatenate(samples)
+        R = self.S[..., :3, :3]
+        self.pred = np.zeros((len(self.S), 6))
+        self.pred[:, :3] = SO3.log(np.swapaxes(R[:, :-1], -1, -2) @ R[:, 1:]).sum(axis=1)
+        self.owner = np.repeat(np.arange(len(samples)), self.counts)
+
+    def differences(self, groups, only=None, previous=None) -> list:
+        """Per item, its differences in its group; with ``only`` (item indices), those
+        items' are computed again and the others taken from ``previous``."""
+        out = (np.empty((len(self.S), 6)) if previous is None
+               else np.concatenate(previous))
+        todo = range(len(groups)) if only is None else only
+        for name in {groups[j] for j in todo}:
+            G = get_group(name)
+            rows = np.isin(self.owner, [j for j in todo if groups[j] == name])
+            S = self.S[rows]
+            out[rows] = G.log_near(G.compose(G.inverse(S[:, 0]), S[:, -1]), self.pred[rows])
+        return np.split(out, np.cumsum(self.counts)[:-1])
 
 
 def refine_batch(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:

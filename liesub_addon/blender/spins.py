@@ -40,6 +40,7 @@ SAFE_ANGLE = 0.9 * np.pi
 _SAMPLES = 16            # samples per sampled interval, ends included
 _MAX_SAMPLES = 1025
 _MAX_SAMPLE_STEP = np.pi / 4   # largest rotation between consecutive samples
+_KEYED_STEP = np.pi / 2        # the same along the keyed values' path (a proven bound)
 
 
 def values_to_rigid(values, mode):
@@ -224,58 +225,63 @@ def closing_samples(last, first, m):
     return closing
 
 
-def keyed_samples(start, end, mode, bound):
+def keyed_samples(start, end, mode, m):
     """Poses along the keyed values of key intervals: each interval's channel values going
     linearly from ``start`` to ``end`` (k, columns) (the keyed values' own path; what
-    Blender plays with LINEAR keys).
-
-    ``bound`` (k,): the rotation bound of each interval (:func:`interval_bounds` of the
-    keyed values). m, one for all k intervals, puts at most pi/4 between consecutive samples
-    (at least 3; from the bound, then doubled until the samples show it). Numpy only, no
-    F-curve evaluation. Returns (k, m, 4, 4); the ends are the poses of ``start`` and
-    ``end`` up to rounding (the caller puts the exact key poses there).
+    Blender plays with LINEAR keys), at m points, ends included. Numpy only, no F-curve
+    evaluation. Returns (k, m, 4, 4); the ends are the poses of ``start`` and ``end`` up to
+    rounding (the caller puts the exact key poses there).
     """
-    finite_bound = bound[np.isfinite(bound)]
-    m = int(np.clip(np.ceil(finite_bound.max(initial=0.0) / _MAX_SAMPLE_STEP) + 1, 3,
-                    _MAX_SAMPLES))
-    step = end - start
-    while True:
-        s = np.linspace(0.0, 1.0, m)
-        values = start[:, None, :] + s[None, :, None] * step[:, None, :]
-        rigid, _, _ = values_to_rigid(values, mode)
-        steps = rotation_step(rigid[:, :-1, :3, :3], rigid[:, 1:, :3, :3])
-        if m >= _MAX_SAMPLES or steps.max(initial=0.0) <= _MAX_SAMPLE_STEP:
-            return rigid
-        m = min(2 * m - 1, _MAX_SAMPLES)
+    s = np.linspace(0.0, 1.0, m)
+    values = start[:, None, :] + s[None, :, None] * (end - start)[:, None, :]
+    rigid, _, _ = values_to_rigid(values, mode)
+    return rigid
 
 
 def keyed_paths(values, poses, rots, start, first_iv, lens, mode) -> dict:
     """{item: (intervals, m, 4, 4)} samples of the keyed values' path (:func:`keyed_samples`)
     for the items of one Euler or axis-angle batch with an interval whose keyed values may
-    turn by 0.9 pi or more (a keyed spin); one numpy pass per sample count.
+    turn by 0.9 pi or more (a keyed spin).
 
     ``values`` (rows, columns) the channel values of the items' keys one after the other,
     ``poses`` and ``rots`` their poses and rotation values, ``start`` the row of each
     interval's first key, ``first_iv`` each item's first interval, ``lens`` its keys.
+
+    The bound of :func:`interval_bounds` holds on every part of an interval in proportion
+    for Euler angles (each angle moves linearly), so m - 1 sub-steps of at most pi/2 each
+    (m - 1 a power of two, at least 4: few distinct m, one numpy pass each) keep every
+    sub-step far below pi, where its logarithm is unambiguous. Axis-angle (the axis moves
+    non-uniformly) is checked on the samples: an item with a longer sub-step is sampled
+    again, twice as densely, on its own (so no item's samples depend on the others').
     """
     r0, r1 = rots[start], rots[start + 1]
     bound = interval_bounds(mode, np.minimum(r0, r1), np.maximum(r0, r1), r0)
     need = np.flatnonzero(np.maximum.reduceat(bound, first_iv) >= SAFE_ANGLE)
     if not need.size:
         return {}
-    finite_bound = np.where(np.isfinite(bound), bound, 0.0)
-    count = np.ceil(np.maximum.reduceat(finite_bound, first_iv)[need] / (np.pi / 4))
+    largest = np.maximum.reduceat(np.where(np.isfinite(bound), bound, 0.0), first_iv)[need]
+    steps = np.maximum(np.ceil(largest / _KEYED_STEP), 4.0)
+    count = 2 ** np.ceil(np.log2(steps)).astype(np.int64)
     out = {}
-    for m in np.unique(count).tolist():
-        members = need[count == m]
+    work = [(need[count == m1], min(m1 + 1, _MAX_SAMPLES)) for m1 in np.unique(count).tolist()]
+    while work:
+        members, m = work.pop()
         n_iv = lens[members] - 1
         q = np.concatenate([np.arange(first_iv[j], first_iv[j] + k)
                             for j, k in zip(members.tolist(), n_iv.tolist(), strict=True)])
         rows = start[q]
-        samples = keyed_samples(values[rows], values[rows + 1], mode, bound[q])
+        samples = keyed_samples(values[rows], values[rows + 1], mode, m)
+        done = np.ones(len(members), dtype=bool)
+        if mode == "AXIS_ANGLE" and m < _MAX_SAMPLES:
+            # Each item on its own: an item sampled again does not change the others.
+            sub = rotation_step(samples[:, :-1, :3, :3], samples[:, 1:, :3, :3]).max(axis=1)
+            done = np.maximum.reduceat(sub, np.cumsum(n_iv) - n_iv) <= _KEYED_STEP
+            if not done.all():
+                work.append((members[~done], min(2 * m - 1, _MAX_SAMPLES)))
         samples[:, 0] = poses[rows]           # the exact key poses at the ends
         samples[:, -1] = poses[rows + 1]
-        for j, part in zip(members.tolist(), np.split(samples, np.cumsum(n_iv)[:-1]),
-                           strict=True):
-            out[j] = part
+        for j, ok, part in zip(members.tolist(), done.tolist(),
+                               np.split(samples, np.cumsum(n_iv)[:-1]), strict=True):
+            if ok:
+                out[j] = part
     return out

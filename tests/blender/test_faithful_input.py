@@ -426,3 +426,34 @@ def test_strip_fcurves_are_the_strips_own(scene):
         got = {(fc.data_path, fc.array_index) for fc in compat.strip_fcurves(strips[ob.name])}
         assert got == want and got
     assert {fc.data_path for fc in compat.strip_fcurves(strips["B"])} == {"rotation_euler"}
+
+
+def test_spin_differences_are_the_cores_path_differences(scene):
+    """item_groups computes the differences of all spin items together (rotation sub-steps
+    once): the same as core.path_differences of each item in its group, SE(3) for a spin in
+    place, SO(3) x R3 (with a note) for a spin with sideways travel."""
+    from liesub_addon.blender import refine as refine_module
+    from liesub_addon.core import path_differences
+
+    frames = [1.0, 11.0, 21.0, 31.0]
+    items = []
+    for name, travel, mode in (("InPlace", 0.0, "XYZ"), ("Travel", 3.0, "XYZ"),
+                               ("InPlace2", 0.0, "ZXY"), ("AA", 1.0, "AXIS_ANGLE")):
+        ob = h.new_object(name, mode)
+        if mode == "AXIS_ANGLE":
+            rot = [(a, 0.2, 0.1, 1.0) for a in (0.0, 7.0, 13.0, 20.0)]
+        else:
+            rot = [(0.1 * i, 0.05 * i, a) for i, a in enumerate((0.0, 7.0, 13.0, 20.0))]
+        h.insert_keys(ob, frames, rotation=rot,
+                      location=[(travel * i, 0.0, 0.1 * i) for i in range(4)])
+        items.append(ob)
+    keys = [read_item(ob) for ob in items]
+    assert all(k.segment_samples is not None for k in keys)
+    options = refine_module.Options()
+    got = refine_module.item_groups(keys, options)
+    assert [g for g, _, _ in got] == ["SE3", "SO3xR3", "SE3", "SO3xR3"]
+    assert got[1][2] and "Travel" in got[1][2] and got[0][2] is None
+    for k, (group, diffs, _) in zip(keys, got, strict=True):
+        np.testing.assert_allclose(diffs, path_differences(k.segment_samples, group),
+                                   atol=1e-9)
+        assert refine_module.item_group(k, options)[0] == group
