@@ -552,7 +552,7 @@ def read_item(item, *, cyclic="AUTO", rotation_path="AUTO", sample_spins=True) -
       quaternion has a negative dot product with the previous key's). Euler and axis-angle
       keys follow their keyed values: where the values of an interval may turn by 0.9 pi or
       more, every interval is sampled along the straight line between its keys' channel
-      values (numpy only), m samples with at most pi/4 between consecutive ones.
+      values (numpy only), m samples with at most pi/2 between consecutive ones.
     - ``"KEYED"``: what Blender plays, in every mode: for every interval (including the
       closing one when cyclic) whose played rotation cannot be proven below 0.9 pi from the
       F-curve control values (Bezier convex hull), the F-curves are evaluated at m points;

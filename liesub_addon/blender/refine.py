@@ -168,7 +168,7 @@ def item_groups(keys_list, options: Options) -> list[tuple]:
 
     Items with spin samples get differences that follow the samples (what
     :func:`liesub_addon.core.path_differences` gives), computed for all items with the same
-    sample count at once (:func:`_path_differences`). An SE(3) item whose keyed whole turn
+    sample count at once (:class:`_SampledPaths`). An SE(3) item whose keyed whole turn
     also travels sideways (no reasonable screw motion) is refined in SO(3) x R3, with a
     note.
     """
