@@ -457,3 +457,20 @@ def test_spin_differences_are_the_cores_path_differences(scene):
         np.testing.assert_allclose(diffs, path_differences(k.segment_samples, group),
                                    atol=1e-9)
         assert refine_module.item_group(k, options)[0] == group
+
+
+def test_preview_draws_a_mirrored_prop_where_blender_puts_it(scene):
+    from liesub_addon.blender import preview
+    from liesub_addon.blender import refine as refine_module
+
+    ob = h.new_object("Mirror", "XYZ")
+    frames = [1.0, 9.0, 17.0]
+    h.insert_keys(ob, frames, location=[(0, 0, 0), (1, 0, 0), (1, 1, 0)],
+                  scale=[(-1, 1, 1), (-2, 1, 1), (-1.5, 1, 1)])
+    h.select_objects([ob])
+    (item,) = preview.compute(bpy.context, refine_module.Options(scheme="FOUR_POINT"))
+    for frame, M in zip(frames, item.keys, strict=True):
+        bpy.context.scene.frame_set(int(frame))
+        bpy.context.view_layer.update()
+        np.testing.assert_allclose(M, np.array(ob.matrix_world), atol=1e-5)
+    assert np.all(np.linalg.det(item.refined[:, :3, :3]) < 0)
