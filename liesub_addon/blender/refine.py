@@ -317,6 +317,10 @@ def write_plans(plans, keep_original: bool) -> int:
     )
 
 
+#: Items named in one note of the report (the rest are counted).
+_NAMED = 3
+
+
 def read_report(summary: RunSummary, plans) -> None:
     """Add what the reading found to a run's summary: the quaternion sign flips read as
     poses (a count and a note naming the items) and, as warnings, the keyed channels that
@@ -325,9 +329,12 @@ def read_report(summary: RunSummary, plans) -> None:
     summary.sign_flips = sum(n for _, n in flipped)
     if flipped:
         n = summary.sign_flips
+        named = ", ".join(f"{label} {k}" for label, k in flipped[:_NAMED])
+        if len(flipped) > _NAMED:
+            named += f" and {len(flipped) - _NAMED} more items"
         summary.notes.append(
             f"{n} quaternion sign flip{'s' if n != 1 else ''} read as poses, the short way "
-            "(" + ", ".join(f"{label} {k}" for label, k in flipped) + ")")
+            f"({named})")
     for p in plans:
         if p.keys.drivers:
             summary.warnings.append(
@@ -344,5 +351,7 @@ def summary_message(summary: RunSummary, options: Options, scheme: Scheme) -> st
     if summary.notes:
         text += "; " + "; ".join(summary.notes)
     if summary.warnings:
-        text += "; " + "; ".join(summary.warnings)
+        text += "; " + "; ".join(summary.warnings[:_NAMED])
+        if len(summary.warnings) > _NAMED:
+            text += f"; and {len(summary.warnings) - _NAMED} more warnings"
     return text

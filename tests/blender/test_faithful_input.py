@@ -474,3 +474,23 @@ def test_preview_draws_a_mirrored_prop_where_blender_puts_it(scene):
         bpy.context.view_layer.update()
         np.testing.assert_allclose(M, np.array(ob.matrix_world), atol=1e-5)
     assert np.all(np.linalg.det(item.refined[:, :3, :3]) < 0)
+
+
+def test_report_names_a_few_items_and_counts_the_rest(scene):
+    q1 = Quaternion((0, 0, 1), 0.5)
+    objs = []
+    for i in range(5):
+        ob = h.new_object(f"F{i}", "QUATERNION")
+        h.insert_keys(ob, [1.0, 9.0], rotation=[(1, 0, 0, 0), tuple(-q1)],
+                      location=[(0, 0, 0), (1, 0, 0)])
+        if i < 4:
+            ob.driver_add("location", 2 - i % 3).driver.expression = "0.0"
+        objs.append(ob)
+    h.select_objects(objs)
+    assert refine(rounds=1) == {"FINISHED"}
+    run = h.last_run()
+    assert run.sign_flips == 5
+    assert "5 quaternion sign flips read as poses, the short way (F0 1, F1 1, F2 1 and 2 " \
+           "more items)" in run.message
+    assert len(run.warnings) == 4 and run.warnings[3].endswith("F3: location[2]")
+    assert run.message.endswith("; and 1 more warnings")
