@@ -135,6 +135,8 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
             notes=list(report.notes),
             message=report.message,
             report=report,
+            warnings=[w for item in report.refined for w in item.warnings],
+            sign_flips=sum(item.sign_flips for item in report.refined),
         )
         for message in summary.skipped:
             self.report({"WARNING"}, f"Skipped {message}")
@@ -142,7 +144,7 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         if report.status == "nothing":
             self.report({"WARNING"}, summary.message)
             return {"CANCELLED"}
-        self.report({"INFO"}, summary.message)
+        self.report({"WARNING"} if summary.warnings else {"INFO"}, summary.message)
         return {"FINISHED"}
 
     def draw(self, context):

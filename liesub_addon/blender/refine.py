@@ -15,9 +15,8 @@ from fractions import Fraction
 
 import numpy as np
 
-from ..core import path_differences
 from ..core.analysis import verdict as _theorem5_verdict
-from ..core.groups import SE3
+from ..core.groups import SE3, SO3, get_group
 from ..core.holds import hold_intervals, refine_pieces, span_indices
 from ..core.keys import KeysError, refine_many
 from ..core.schemes import Scheme, as_fraction, get_scheme
@@ -53,7 +52,7 @@ class Options:
     cyclic: str = BY_NAME["cyclic"].default
     key_placement: str = BY_NAME["key_placement"].default
     keep_original: bool = BY_NAME["keep_original"].default
-    shortest_rotation: bool = BY_NAME["shortest_rotation"].default
+    rotation_path: str = BY_NAME["rotation_path"].default
     keep_holds: bool = BY_NAME["keep_holds"].default
     single_user: bool = BY_NAME["single_user"].default
     frame_range: str = BY_NAME["frame_range"].default
@@ -140,6 +139,8 @@ class RunSummary:
     keys_written: int = 0
     skipped: list[str] = field(default_factory=list)  # messages of items left alone
     notes: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # what may not play as refined
+    sign_flips: int = 0  # quaternion sign flips read as poses (the short way)
     message: str = ""
     report: object = None  # the run's liesub_addon.api.Report
 
@@ -170,17 +171,81 @@ SCREW_STRETCH_LIMIT = 8.0
 
 def item_group(keys, options: Options):
     """The core group and the spin-aware differences of one item, and a note if any."""
-    group, note = choose_group(keys, options.group)
-    differences = None
-    if not options.shortest_rotation and keys.segment_samples is not None:
-        differences = path_differences(keys.segment_samples, group)
-        if group == "SE3" and np.any(SE3.stretch(differences) > SCREW_STRETCH_LIMIT):
-            # A keyed whole turn that also travels sideways has no reasonable screw motion.
-            group = "SO3xR3"
-            differences = path_differences(keys.segment_samples, group)
-            note = (f"SO(3) x R3 used for {keys.label}: a keyed full turn with sideways "
-                    "travel has no screw motion")
-    return group, differences, note
+    return item_groups([keys], options)[0]
+
+
+def item_groups(keys_list, options: Options) -> list[tuple]:
+    """``(group, differences or None, note)`` of each item (:func:`item_group`).
+
+    Items with spin samples get differences that follow the samples (what
+    :func:`liesub_addon.core.path_differences` gives), computed for all items with the same
+    sample count at once (:class:`_SampledPaths`). An SE(3) item whose keyed whole turn
+    also travels sideways (no reasonable screw motion) is refined in SO(3) x R3, with a
+    note.
+    """
+    out, pending = [], {}          # pending: sample count -> items with samples
+    for i, keys in enumerate(keys_list):
+        group, note = choose_group(keys, options.group)
+        out.append([group, None, note])
+        if options.rotation_path != "SHORTEST" and keys.segment_samples is not None:
+            pending.setdefault(keys.segment_samples.shape[1], []).append(i)
+    for members in pending.values():
+        paths = _SampledPaths([keys_list[i].segment_samples for i in members])
+        groups = [out[i][0] for i in members]
+        diffs = paths.differences(groups)
+        se3 = [j for j, g in enumerate(groups) if g == "SE3"]
+        if se3:
+            counts = [len(diffs[j]) for j in se3]
+            stretch = SE3.stretch(np.concatenate([diffs[j] for j in se3]))
+            hit = np.logical_or.reduceat(stretch > SCREW_STRETCH_LIMIT,
+                                         np.cumsum(counts) - counts)
+            wide = [se3[j] for j in np.flatnonzero(hit).tolist()]
+            if wide:
+                # A keyed whole turn that also travels sideways has no reasonable screw
+                # motion.
+                for j in wide:
+                    groups[j] = "SO3xR3"
+                    out[members[j]][0] = "SO3xR3"
+                    out[members[j]][2] = (f"SO(3) x R3 used for {keys_list[members[j]].label}"
+                                          ": a keyed full turn with sideways travel has no "
+                                          "screw motion")
+                diffs = paths.differences(groups, only=wide, previous=diffs)
+        for j, i in enumerate(members):
+            out[i][1] = diffs[j]
+    return [tuple(entry) for entry in out]
+
+
+class _SampledPaths:
+    """The spin samples of several items (one sample count), for their differences.
+
+    ``differences(groups)`` gives ``core.path_differences(samples[j], groups[j])`` for every
+    item j: the logarithm of each interval nearest the sum of its sub-step logarithms. The
+    branches of a rigid logarithm (SE(3) or SO(3) x R3) differ only in the rotation part, so
+    the sum is taken once, over the rotation parts (the SO(3) logarithms of all sub-steps
+    of all items in one call), and each group's ``log_near`` runs once per interval. The
+    samples are the read's own (rigid by construction), so they are not checked again.
+    """
+
+    def __init__(self, samples):
+        self.counts = np.array([len(x) for x in samples])
+        self.S = np.concatenate(samples)
+        R = self.S[..., :3, :3]
+        self.pred = np.zeros((len(self.S), 6))
+        self.pred[:, :3] = SO3.log(np.swapaxes(R[:, :-1], -1, -2) @ R[:, 1:]).sum(axis=1)
+        self.owner = np.repeat(np.arange(len(samples)), self.counts)
+
+    def differences(self, groups, only=None, previous=None) -> list:
+        """Per item, its differences in its group; with ``only`` (item indices), those
+        items' are computed again and the others taken from ``previous``."""
+        out = (np.empty((len(self.S), 6)) if previous is None
+               else np.concatenate(previous))
+        todo = range(len(groups)) if only is None else only
+        for name in {groups[j] for j in todo}:
+            G = get_group(name)
+            rows = np.isin(self.owner, [j for j in todo if groups[j] == name])
+            S = self.S[rows]
+            out[rows] = G.log_near(G.compose(G.inverse(S[:, 0]), S[:, -1]), self.pred[rows])
+        return np.split(out, np.cumsum(self.counts)[:-1])
 
 
 def refine_batch(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
@@ -360,17 +425,21 @@ def _plan(items, options: Options, progress, scene, stop_at_error) -> list:
         else:
             live.append((i, span))
     results = read_items([items[i] for i, _ in live], cyclic=options.cyclic,
-                         sample_spins=not options.shortest_rotation)
-    whole, split = [], []   # (index, entry); split entries: (*entry, open sequence, span)
+                         rotation_path=options.rotation_path)
+    good = []                   # (index, keys, span) of the items read
     for n, (keys, (i, span)) in enumerate(zip(results, live, strict=True)):
         if isinstance(keys, ChannelError):
             if stop_at_error and not keys.too_few_keys:
                 raise keys
             outcomes[i] = keys
             continue
-        entry = (keys, *item_group(keys, options))
+        good.append((i, keys, span))
         if progress is not None:
             progress(n + 1)
+    groups = item_groups([keys for _, keys, _ in good], options)
+    whole, split = [], []   # (index, entry); split entries: (*entry, open sequence, span)
+    for (i, keys, span), grouped in zip(good, groups, strict=True):
+        entry = (keys, *grouped)
         if span is not None:
             seq = _opened(keys, entry[2])
             first, last = span_indices(seq[0], *span)
@@ -446,6 +515,30 @@ def write_plans(plans, keep_original: bool, counts=None) -> int:
         raise
 
 
+#: Items named in one note of the report (the rest are counted).
+_NAMED = 3
+
+
+def sign_flips_note(flipped) -> str | None:
+    """The note on the quaternion sign flips read as poses: ``flipped`` [(label, count)]
+    of the items that had any (a count and up to three items named), or None."""
+    if not flipped:
+        return None
+    n = sum(k for _, k in flipped)
+    named = ", ".join(f"{label} {k}" for label, k in flipped[:_NAMED])
+    if len(flipped) > _NAMED:
+        named += f" and {len(flipped) - _NAMED} more items"
+    return (f"{n} quaternion sign flip{'s' if n != 1 else ''} read as poses, the short way "
+            f"({named})")
+
+
+def drivers_warning(keys) -> str | None:
+    """The warning for the keyed channels of an item that drivers override, or None."""
+    if not keys.drivers:
+        return None
+    return f"drivers override the refined keys of {keys.label}: " + ", ".join(keys.drivers)
+
+
 def summary_message(summary: RunSummary, options: Options, scheme: Scheme) -> str:
     n = len(summary.items)
     text = (
@@ -454,4 +547,8 @@ def summary_message(summary: RunSummary, options: Options, scheme: Scheme) -> st
     )
     if summary.notes:
         text += "; " + "; ".join(summary.notes)
+    if summary.warnings:
+        text += "; " + "; ".join(summary.warnings[:_NAMED])
+        if len(summary.warnings) > _NAMED:
+            text += f"; and {len(summary.warnings) - _NAMED} more warnings"
     return text

@@ -35,7 +35,8 @@ _STRINGS = {"type": "array", "items": {"type": "string"}}
 ITEM_SCHEMA = {
     "type": "object",
     "required": ["label", "kind", "object", "bone", "status", "keys_read", "rotation_mode",
-                 "cyclic", "keys_written", "group", "notes", "warnings", "errors"],
+                 "cyclic", "keys_written", "group", "sign_flips", "notes", "warnings",
+                 "errors"],
     "additionalProperties": False,
     "properties": {
         "label": {"type": "string"},
@@ -48,6 +49,7 @@ ITEM_SCHEMA = {
         "cyclic": {"type": ["boolean", "null"]},
         "keys_written": {"type": "integer", "minimum": 0},
         "group": {"enum": ["SE3", "SO3xR3", None]},
+        "sign_flips": {"type": "integer", "minimum": 0},
         "notes": _STRINGS,
         "warnings": _STRINGS,
         "errors": _STRINGS,
@@ -110,6 +112,7 @@ class ItemReport:
     cyclic: bool | None = None
     keys_written: int = 0
     group: str | None = None
+    sign_flips: int = 0  # consecutive quaternion keys of opposite signs, read as poses
     notes: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
@@ -357,6 +360,10 @@ def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> 
                     rep.notes.append(outcome.note)
                 if outcome.refined.monotone_fallback:
                     rep.notes.append(FALLBACK_NOTE)
+                rep.sign_flips = int(keys.sign_flips)
+                warning = steps.drivers_warning(keys)
+                if warning:
+                    rep.warnings.append(warning)
                 if outcome.shared_with:
                     rep.notes.append(f"refined once for {', '.join(outcome.shared_with)} "
                                      "(one action)")
@@ -410,6 +417,10 @@ def _finish(report: Report, options, scheme) -> None:
         report.notes.append("monotone time fallback used for " + ", ".join(fallback)
                             + " (very uneven key spacing)")
     report.notes.extend(n for r in refined for n in r.notes if n != FALLBACK_NOTE)
+    note = steps.sign_flips_note([(r.label, r.sign_flips) for r in refined if r.sign_flips])
+    if note:
+        report.notes.append(note)
     summary = steps.RunSummary(items=[r.label for r in refined],
-                               keys_written=report.keys_written, notes=report.notes)
+                               keys_written=report.keys_written, notes=report.notes,
+                               warnings=[w for r in refined for w in r.warnings])
     report.message = steps.summary_message(summary, options, scheme)
