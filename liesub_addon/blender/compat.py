@@ -36,6 +36,9 @@ import bpy
 __all__ = [
     "EEVEE_ENGINE",
     "SLOTTED_ACTIONS",
+    "action_fcurves",
+    "assign_action",
+    "assigned_slot",
     "bone_selected",
     "enable_nodes",
     "ensure_fcurves",
@@ -96,6 +99,41 @@ def item_fcurves(id_data):
         return None
     bag = _channelbag(action, slot)
     return None if bag is None else bag.fcurves
+
+
+def assigned_slot(id_data) -> str:
+    """The identifier of the action slot ``id_data`` plays (``"OBCube"``); ``""`` on 4.2/4.3
+    (no slots) or when none is assigned."""
+    ad = id_data.animation_data
+    if not SLOTTED_ACTIONS or ad is None or ad.action_slot is None:
+        return ""
+    return ad.action_slot.identifier
+
+
+def action_fcurves(action, slot: str = "", *, ensure=False):
+    """``(fcurves, channelbag_or_None)`` of ``action`` for the slot identified by ``slot``.
+
+    4.2/4.3: ``action.fcurves`` whatever ``slot`` says. 4.4+: the F-curves of that slot's
+    channelbag; ``(None, None)`` when the action has no such slot (or, without ``ensure``,
+    no channelbag for it). ``ensure`` creates the channelbag of an existing slot.
+    """
+    if not SLOTTED_ACTIONS:
+        return action.fcurves, None
+    found = action.slots.get(slot) if slot else None
+    if found is None:
+        return None, None
+    bag = _channelbag(action, found, ensure=ensure)
+    return (None, None) if bag is None else (bag.fcurves, bag)
+
+
+def assign_action(id_data, action, slot: str = "") -> None:
+    """Make ``id_data`` play ``action`` (4.4+: through its slot ``slot`` when it has one)."""
+    ad = id_data.animation_data or id_data.animation_data_create()
+    ad.action = action
+    if SLOTTED_ACTIONS and action is not None and slot:
+        found = action.slots.get(slot)
+        if found is not None and ad.action_slot != found:
+            ad.action_slot = found
 
 
 def ensure_fcurves(id_data):

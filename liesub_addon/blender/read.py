@@ -108,28 +108,37 @@ class _Source:
 # ------------------------------------------------------------------ step 1: per item (RNA)
 
 
-def _source(item, lookups: dict) -> _Source | ChannelError:
+def _source(item, lookups: dict, given=None) -> _Source | ChannelError:
     """The channels of one item, or the ChannelError when its data cannot be changed.
 
     ``lookups``: shared by the items of one read; the F-curves of a large action (an
-    armature's) are looked up by path once for all its items.
+    armature's) are looked up by path once for all its items. ``given``: ``(action, slot
+    identifier)`` to read instead of the assigned action (see :func:`read_items`).
     """
     label = item_label(item)
     id_data = item.id_data
-    ad = id_data.animation_data
-    action = ad.action if ad is not None else None
+    if given is None:
+        ad = id_data.animation_data
+        action = ad.action if ad is not None else None
+    else:
+        action = given[0]
     err = editability_error(item, label, action)
     if err is not None:
         return err
     mode = item.rotation_mode
     table = channel_table(item, mode)
     static_values = item.location[:] + getattr(item, rotation_path(mode))[:] + item.scale[:]
-    fcurves = compat.item_fcurves(id_data) if action is not None else None
+    if action is None:
+        fcurves = None
+    elif given is None:
+        fcurves = compat.item_fcurves(id_data)
+    else:
+        fcurves = compat.action_fcurves(action, given[1])[0]
     found = None
     if fcurves is not None and len(fcurves) > 2 * len(table):
         # After a few items of one action, one pass over all its F-curves is cheaper than
         # Blender's search (linear in the F-curves) for every channel of every item.
-        key = id_data.as_pointer()
+        key = (id_data.as_pointer(), action.as_pointer())
         seen = lookups.get(key, 0)
         if isinstance(seen, dict):
             found = seen
@@ -397,20 +406,27 @@ def _item_keys(s: _Source, poses, scales, rot_values, same, cyclic, bound) -> It
 # ---------------------------------------------------------------------------- the entry
 
 
-def read_items(items, *, cyclic="AUTO", sample_spins=True) -> list:
+def read_items(items, *, cyclic="AUTO", sample_spins=True, actions=None) -> list:
     """Read the keyed transform channels of objects and pose bones, as one batch.
 
     Returns a list in the order of ``items``: the item's :class:`ItemKeys` or, for an item
     that cannot be read, the :class:`.items.ChannelError` of its first problem (nothing is
     raised for it; too few keys included). See :func:`read_item` for what is read.
+
+    ``actions`` (optional, one entry per item): ``(action, slot identifier)`` to read the
+    item's channels from instead of the action it plays (the slot is ignored on 4.2/4.3),
+    or None for the assigned one. The static values are the item's properties either way.
     """
     if cyclic not in ("AUTO", "ON", "OFF"):
         raise ValueError(f"cyclic must be 'AUTO', 'ON' or 'OFF', not {cyclic!r}")
     out: list = [None] * len(items)
     lookups: dict = {}
     live = []                          # (index, source) of the items without an error yet
+    given = [None] * len(items) if actions is None else list(actions)
+    if len(given) != len(items):
+        raise ValueError("actions must have one entry per item")
     for i, item in enumerate(items):
-        res = _source(item, lookups)
+        res = _source(item, lookups, given[i])
         if isinstance(res, ChannelError):
             out[i] = res
         else:

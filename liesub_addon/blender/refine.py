@@ -203,19 +203,21 @@ def refine_batch(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
             for (k, g, _, note), r in zip(batch, refined, strict=True)]
 
 
-def plan_items(items, options: Options, progress=None):
+def plan_items(items, options: Options, progress=None, actions=None):
     """Read and refine every item; returns ``(refined items, skipped)``.
 
     Raises :class:`.items.ChannelError` or :class:`PlanError` for the first item with a
     problem (NaN keys, bad scale, linked data, ...). Items with fewer than two keys are left
     out and their messages returned in ``skipped``. ``progress(i)`` is called after item i is
     read. Items of the same kind (key count, cycle, group, spins or not) are refined together
-    in one vectorized core call.
+    in one vectorized core call. ``actions``: per item, the ``(action, slot)`` to read from
+    instead of the assigned action (:func:`.read.read_items`; the control keys).
     """
     scheme = options.core_scheme()
     read, skipped = [], []
     results = read_items(
-        items, cyclic=options.cyclic, sample_spins=not options.shortest_rotation
+        items, cyclic=options.cyclic, sample_spins=not options.shortest_rotation,
+        actions=actions,
     )
     for i, keys in enumerate(results):
         if isinstance(keys, ChannelError):
@@ -238,7 +240,7 @@ def plan_items(items, options: Options, progress=None):
     return [planned[id(entry)] for entry in read], skipped
 
 
-def write_plans(plans, keep_original: bool) -> int:
+def write_plans(plans, keep_original: bool, destination=None) -> int:
     """Write every refined item's dense keys (all outputs are checked before the first write).
 
     With ``keep_original`` each action is copied once, before its first item is written,
@@ -247,7 +249,7 @@ def write_plans(plans, keep_original: bool) -> int:
     """
     return write_items(
         [(p.keys, p.refined.times, p.refined.poses, p.refined.scales) for p in plans],
-        keep_original=keep_original,
+        keep_original=keep_original, destination=destination,
     )
 
 

@@ -251,7 +251,7 @@ def _backup(action, backups):
     return copy
 
 
-def _write(writes, keep_original, backups) -> int:
+def _write(writes, keep_original, backups, destination=None) -> int:
     """Write checked plans: per F-curve clear, add, two foreach_set and update()."""
     targets: dict = {}          # id_data pointer -> (fcurves, channelbag, {(path, index): fc})
     ipo: dict = {}              # key count -> LINEAR interpolation array
@@ -266,7 +266,10 @@ def _write(writes, keep_original, backups) -> int:
         tid = id_data.as_pointer()
         target = targets.get(tid)
         if target is None:
-            fcurves, bag = compat.ensure_fcurves(id_data)
+            if destination is None:
+                fcurves, bag = compat.ensure_fcurves(id_data)
+            else:
+                fcurves, bag = destination(id_data)
             target = (fcurves, bag, {(fc.data_path, fc.array_index): fc for fc in fcurves})
             targets[tid] = target
         fcurves, bag, by_path = target
@@ -330,13 +333,18 @@ def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
     return _write([plan], keep_original, backups)
 
 
-def write_items(entries, *, keep_original=True) -> int:
+def write_items(entries, *, keep_original=True, destination=None) -> int:
     """Write several items: ``entries`` is an iterable of (keys, times, poses, scales).
 
     All outputs are checked first (the first item with a problem raises its
     :class:`.items.ChannelError`), then every item's data is checked to be editable, so
     nothing is written when one is bad; each action is copied at most once. Returns the
     total number of keys written.
+
+    ``destination`` (optional): ``destination(id_data) -> (fcurves, channelbag_or_None)``
+    gives the F-curve collection to write an owner ID's channels into (e.g. an action that
+    is not the assigned one, :func:`.compat.action_fcurves`), instead of the F-curves of
+    the action it plays (created when missing).
     """
     plans = plan_writes(list(entries))
     for plan in plans:
@@ -344,4 +352,4 @@ def write_items(entries, *, keep_original=True) -> int:
             raise plan
     for plan in plans:
         _check_item_editable(plan.keys)
-    return _write(plans, keep_original, {})
+    return _write(plans, keep_original, {}, destination)
