@@ -3,18 +3,22 @@
 Modules, in the direction the data flows (F-curves -> read -> core -> write -> F-curves):
 :mod:`.compat` (every Blender-version difference), :mod:`.items` (selection, labels,
 errors, editability), :mod:`.curves` (F-curves as read), :mod:`.read` (keys -> arrays,
-with :mod:`.spins` for the played motion), :mod:`.write` (arrays -> keys); then the thin
-layers :mod:`.operators`, :mod:`.preview`, :mod:`.preferences`, :mod:`.ui`.
+with :mod:`.spins` for the played motion), :mod:`.write` (arrays -> keys),
+:mod:`.controls` (the link between control keys and refined motion), :mod:`.refine`
+(read -> core -> write), :mod:`.derive` (refining through the control keys); then the
+thin layers :mod:`.preview`, :mod:`.live` (the preview while controls are edited),
+:mod:`.preferences`, :mod:`.operators`, :mod:`.control_ops`, :mod:`.ui`.
 """
 
 import bpy
 
-from . import operators, preferences, preview, ui
+from . import control_ops, live, operators, preferences, preview, ui
 
 #: Every class of the add-on, registered in this order and unregistered in reverse.
 classes = (
     *preferences.classes,
     *operators.classes,
+    *control_ops.classes,
     *ui.classes,
 )
 
@@ -26,9 +30,11 @@ def register():
     for menu, func in ui.MENUS:
         getattr(bpy.types, menu).append(func)
     preview.register()
+    live.register()
 
 
 def unregister():
+    live.unregister()
     preview.unregister()
     for menu, func in reversed(ui.MENUS):
         getattr(bpy.types, menu).remove(func)

@@ -13,7 +13,7 @@ import bpy
 from bpy.props import StringProperty
 
 from ..options import OPTIONS, SETTING_NAMES, STANDARD_TENSION, TENSION_SCHEMES, shown_options
-from . import preferences, preview, refine
+from . import derive, preferences, preview, refine
 from .items import ChannelError, selected_items
 
 #: What the last run of ``anim.liesub_subdivide`` did (for scripts, the batch entry and
@@ -117,27 +117,27 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         wm = context.window_manager
         wm.progress_begin(0, len(items))
         try:
-            plans, skipped = refine.plan_items(items, options, progress=wm.progress_update)
+            # From the control keys, into the generated actions (controls.py, derive.py).
+            outcome = derive.refine_items(items, options, progress=wm.progress_update)
         except (ChannelError, refine.PlanError) as err:
             self.report({"ERROR"}, f"Nothing changed: {err}")
             return {"CANCELLED"}
         finally:
             wm.progress_end()
 
-        summary = refine.RunSummary(skipped=skipped)
+        plans, skipped = outcome.plans, outcome.skipped
+        summary = refine.RunSummary(skipped=skipped, keys_written=outcome.keys_written)
         for message in skipped:
             self.report({"WARNING"}, f"Skipped {message}")
+        for message in outcome.warnings:
+            self.report({"WARNING"}, message)
+        summary.notes.extend(outcome.warnings)
         if not plans:
             summary.message = "Nothing refined: no selected item has two or more keys"
             LAST_RUN = summary
             self.report({"WARNING"}, summary.message)
             return {"CANCELLED"}
-
-        try:
-            summary.keys_written = refine.write_plans(plans, options.keep_original)
-        except ChannelError as err:
-            self.report({"ERROR"}, f"Nothing changed: {err}")
-            return {"CANCELLED"}
+        preview.after_run(context, options)
         summary.items = [plan.keys.label for plan in plans]
         fallback = [plan.keys.label for plan in plans if plan.refined.monotone_fallback]
         if fallback:

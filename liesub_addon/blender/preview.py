@@ -6,7 +6,21 @@ tripods and the path of the origin as a thin line. Nothing is written to the ani
 
 The preview is computed when it is switched on and whenever a setting changes while it is
 shown; it is drawn by a ``SpaceView3D`` draw handler (``POST_VIEW``) with the ``gpu`` module.
-It is never active in background mode (no viewport, and ``gpu`` cannot draw there).
+In background mode there is no viewport: nothing is drawn, but the preview data
+(:func:`current`) is still computed, so scripts and tests can check it.
+
+Right after a run of the refine operator the preview shows that run's options
+(:func:`after_run`); a settings change makes it follow the panel's options again. Linked
+items (see :mod:`.controls`) are previewed from their control keys. While controls are
+edited, :mod:`.live` recomputes the preview on every key edit (:func:`show`).
+
+Parent motion: each refined pose is drawn with the parent's (object parent, or armature
+and parent bone) world transform at that pose's time. The parent transform is evaluated
+with ``scene.frame_set`` at no more than :data:`PARENT_SAMPLES` frames spread evenly over
+the item's key range (one frame when the parent cannot move: an object without parent and
+constraints), then interpolated linearly between those samples with the rotation part made
+orthonormal again (polar decomposition); the samples are cached per item and key range, so
+a live refresh after a key edit evaluates no frame.
 """
 
 from __future__ import annotations
@@ -16,11 +30,17 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from . import compat, refine
+from . import compat, derive, refine
 from .items import ChannelError, selected_items
 
-#: The preview's state; the draw handler is the one resource to release.
-_state = {"handle": None, "geometry": None, "batch": None}
+#: The preview's state; the draw handler is the one resource to release. ``options``: the
+#: last run's options while they are shown; ``look``: (tripod size, show keys);
+#: ``parents``: cached parent samples {(item pointer, t0, t1): (frames, matrices)}.
+_state = {"handle": None, "geometry": None, "batch": None, "options": None,
+          "look": (0.25, True), "shown": False, "parents": {}}
+
+#: Most frames at which a moving parent's transform is evaluated for one preview.
+PARENT_SAMPLES = 48
 
 AXIS_COLORS = np.array(
     [[0.95, 0.25, 0.25, 1.0], [0.35, 0.85, 0.25, 1.0], [0.25, 0.45, 1.0, 1.0]]
@@ -61,20 +81,102 @@ def local_matrices(poses: np.ndarray, scales: np.ndarray) -> np.ndarray:
     return out
 
 
-def item_preview(item) -> ItemPreview:
-    """World matrices of a refined item's refined poses and of its original keys."""
-    parent = parent_matrix(item.keys.item)
-    refined = parent @ local_matrices(item.refined.poses, item.refined.scales)
-    keys = parent @ local_matrices(item.keys.poses, item.keys.scales)
+def parent_static(item) -> bool:
+    """The parent transform cannot change over time: an object without parent and
+    constraints. (A pose bone's rest chain and armature may move: always sampled.)"""
+    return (not isinstance(item, bpy.types.PoseBone) and item.parent is None
+            and len(item.constraints) == 0)
+
+
+def _sample_frames(t0: float, t1: float) -> np.ndarray:
+    n = int(min(PARENT_SAMPLES, max(2, np.floor(t1 - t0) + 1)))
+    return np.linspace(t0, t1, n)
+
+
+def sample_parents(scene, items, ranges) -> list:
+    """``(frames, matrices (k, 4, 4))`` of the parent transform of every item over its
+    ``(t0, t1)`` range: :func:`parent_matrix` after ``scene.frame_set`` at each sample
+    frame (every item at once per frame), cached; the scene's frame is put back."""
+    cache = _state["parents"]
+    out = [None] * len(items)
+    todo = {}
+    for i, (item, (t0, t1)) in enumerate(zip(items, ranges, strict=True)):
+        if parent_static(item):
+            out[i] = (np.array([t0]), parent_matrix(item)[None])
+            continue
+        key = (item.as_pointer(), float(t0), float(t1))
+        if key in cache:
+            out[i] = cache[key]
+        else:
+            todo[i] = (key, _sample_frames(t0, t1))
+    if todo:
+        frame, sub = scene.frame_current, scene.frame_subframe
+        frames = np.unique(np.concatenate([f for _, f in todo.values()]))
+        at = {}
+        for f in frames.tolist():
+            whole = int(np.floor(f))
+            scene.frame_set(whole, subframe=float(f - whole))
+            at[f] = [parent_matrix(items[i]) for i in todo]
+        scene.frame_set(frame, subframe=sub)
+        for j, (i, (key, fs)) in enumerate(todo.items()):
+            cache[key] = out[i] = (fs, np.stack([at[f][j] for f in fs.tolist()]))
+    return out
+
+
+def parents_at(samples, times) -> np.ndarray:
+    """The parent transform at ``times`` (m, 4, 4) from ``(frames, matrices)`` samples:
+    linear between samples, rotation made orthonormal again by a polar decomposition (the
+    stretch part interpolated linearly), constant beyond the ends."""
+    frames, mats = samples
+    times = np.asarray(times, dtype=np.float64)
+    if len(frames) == 1:
+        return np.broadcast_to(mats[0], (len(times), 4, 4)).copy()
+    i = np.clip(np.searchsorted(frames, times) - 1, 0, len(frames) - 2)
+    a = np.clip((times - frames[i]) / (frames[i + 1] - frames[i]), 0.0, 1.0)[:, None, None]
+    out = (1.0 - a) * mats[i] + a * mats[i + 1]
+    u, _, vt = np.linalg.svd(mats[:, :3, :3])
+    rot = u @ vt                                        # polar: M = R P per sample
+    stretch = np.swapaxes(rot, 1, 2) @ mats[:, :3, :3]
+    u, _, vt = np.linalg.svd(out[:, :3, :3])
+    out[:, :3, :3] = (u @ vt) @ ((1.0 - a) * stretch[i] + a * stretch[i + 1])
+    return out
+
+
+def item_preview(item, parent_samples=None) -> ItemPreview:
+    """World matrices of a refined item's refined poses and of its original keys.
+
+    ``parent_samples``: see :func:`sample_parents`; None draws everything with the parent
+    transform of the current frame.
+    """
+    if parent_samples is None:
+        parent = parent_matrix(item.keys.item)
+        at_refined = at_keys = parent
+    else:
+        at_refined = parents_at(parent_samples, item.refined.times)
+        at_keys = parents_at(parent_samples, item.keys.times)
+    refined = at_refined @ local_matrices(item.refined.poses, item.refined.scales)
+    keys = at_keys @ local_matrices(item.keys.poses, item.keys.scales)
     return ItemPreview(item.keys.label, refined, keys)
 
 
-def compute(context, options) -> list[ItemPreview]:
-    """Preview data for the selected items, refined with ``options`` (a refine.Options)."""
-    items = selected_items(context)
-    refined, _skipped = refine.plan_items(items, options)
+def previews(scene, refined) -> list[ItemPreview]:
+    """:class:`ItemPreview` of refined items (``refine.RefinedItem``), following the
+    parents' motion."""
+    items = [r.keys.item for r in refined]
+    ranges = [(float(min(r.keys.times[0], r.refined.times[0])),
+               float(max(r.keys.times[-1], r.refined.times[-1]))) for r in refined]
+    samples = sample_parents(scene, items, ranges)
+    return [item_preview(r, s) for r, s in zip(refined, samples, strict=True)]
+
+
+def compute(context, options, items=None) -> list[ItemPreview]:
+    """Preview data for ``items`` (default: the selected items), refined with ``options``
+    (a refine.Options); linked items from their control keys."""
+    items = selected_items(context) if items is None else items
+    refined, _skipped = refine.plan_items(items, options,
+                                          actions=derive.control_actions(items))
     context.view_layer.update()  # world matrices of the current frame
-    return [item_preview(item) for item in refined]
+    return previews(context.scene, refined)
 
 
 def tripod_lines(matrices: np.ndarray, size: float, alpha: float = 1.0):
@@ -122,7 +224,13 @@ def geometry(previews, size: float, show_keys: bool = True):
 
 # --------------------------------------------------------------------------- state
 def is_active() -> bool:
-    return _state["handle"] is not None
+    """The preview is shown (in background mode: its data is kept, nothing is drawn)."""
+    return _state["shown"]
+
+
+def current():
+    """The preview's line segments ``(coords, colors)``, or None when it is off."""
+    return _state["geometry"]
 
 
 def _tag_redraw(context):
@@ -134,29 +242,40 @@ def _tag_redraw(context):
             area.tag_redraw()
 
 
-def _update_geometry(context, settings) -> int:
-    previews = compute(context, refine.Options.from_settings(settings))
-    _state["geometry"] = geometry(previews, settings.preview_size, settings.preview_keys)
+def _options(settings):
+    return _state["options"] or refine.Options.from_settings(settings)
+
+
+def show(context, shown: list) -> None:
+    """Show ``shown`` (:class:`ItemPreview` list) with the preview's tripod size and keys."""
+    size, keys = _state["look"]
+    _state["geometry"] = geometry(shown, size, keys)
     _state["batch"] = None  # rebuilt in the draw callback, where a GPU context exists
-    return len(previews)
+    _state["shown"] = True
+    _add_handler()
+    _tag_redraw(context)
+
+
+def _update_geometry(context, settings) -> int:
+    _state["look"] = (settings.preview_size, settings.preview_keys)
+    shown = compute(context, _options(settings))
+    show(context, shown)
+    return len(shown)
 
 
 def enable(context, settings) -> int:
     """Compute the preview and start drawing it; returns the number of items shown.
 
     ``settings``: the settings block (add-on preferences or ``WindowManager.liesub``) with
-    the refine options and the preview's size and key tripods.
+    the refine options and the preview's size and key tripods. In background mode the data
+    is computed (:func:`current`) and nothing is drawn.
     """
-    if bpy.app.background:
-        raise ValueError("the preview needs a viewport (not available in background mode)")
-    count = _update_geometry(context, settings)
-    _add_handler()
-    _tag_redraw(context)
-    return count
+    _state["parents"] = {}
+    return _update_geometry(context, settings)
 
 
 def _add_handler():
-    if _state["handle"] is None:
+    if _state["handle"] is None and not bpy.app.background:
         _state["handle"] = bpy.types.SpaceView3D.draw_handler_add(
             _draw, (), "WINDOW", "POST_VIEW"
         )
@@ -165,7 +284,8 @@ def _add_handler():
 def disable(context=None):
     """Stop drawing the preview and drop its data (safe to call when it is off)."""
     handle = _state["handle"]
-    _state.update(handle=None, geometry=None, batch=None)
+    _state.update(handle=None, geometry=None, batch=None, shown=False, options=None,
+                  parents={})
     if handle is not None:
         bpy.types.SpaceView3D.draw_handler_remove(handle, "WINDOW")
     if context is not None:
@@ -173,14 +293,34 @@ def disable(context=None):
 
 
 def refresh(context, settings):
-    """Recompute the preview after a settings change (no-op when it is off)."""
+    """Recompute the preview after a settings change (no-op when it is off); from now on
+    it shows the panel's options, not the last run's."""
+    _state["options"] = None
     if not is_active():
         return
     try:
         _update_geometry(context, settings)
-    except (ChannelError, ValueError):
+    except (ChannelError, refine.PlanError, ValueError):
         _state.update(geometry=None, batch=None)
     _tag_redraw(context)
+
+
+def after_run(context, options) -> None:
+    """After a run of the refine operator: a shown preview shows that run's options (the
+    refined motion that now plays), until a setting changes."""
+    if not is_active():
+        return
+    _state["options"] = options
+    _state["parents"] = {}
+    try:
+        show(context, compute(context, options))
+    except (ChannelError, refine.PlanError, ValueError):
+        _state.update(geometry=None, batch=None)
+
+
+def shown_options():
+    """The options the preview shows when they are a run's (else None: the panel's)."""
+    return _state["options"]
 
 
 def _draw():

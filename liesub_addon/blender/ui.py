@@ -6,11 +6,13 @@ Menu entries: Graph Editor > Key, Dope Sheet > Key, and Object > Animation in Ob
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import bpy
 
 from ..options import DEGREE_SCHEMES, PREVIEW_OPTIONS, TENSION_SCHEMES
-from . import operators, preferences, preview, refine
-from .items import selected_items
+from . import control_ops, controls, derive, live, operators, preferences, preview, refine
+from .items import item_label, selected_items
 
 
 def settings_verdict(settings) -> str:
@@ -20,6 +22,75 @@ def settings_verdict(settings) -> str:
         return refine.scheme_verdict(options.core_scheme())
     except (ValueError, TypeError) as err:
         return f"Bad scheme options: {err}"
+
+
+def active_item(context):
+    """The active pose bone (Pose Mode) or the active object."""
+    if context.mode == "POSE":
+        return getattr(context, "active_pose_bone", None)
+    return getattr(context, "active_object", None)
+
+
+def control_status(item) -> dict | None:
+    """What the panel says about a refined item: ``{"label", "control_keys",
+    "refined_keys", "scheme", "rounds", "group", "editing", "changed", "record"}``, or
+    None when the item is not linked to control keys."""
+    link = controls.link_of(item) if item is not None else None
+    if link is None or link.record is None:
+        return None
+    rec = link.record
+    fingerprint, count = controls.control_state(item, link.control, link.slot)
+    options = derive.record_options(rec)
+    return {
+        "label": item_label(item),
+        "control_keys": count,
+        "refined_keys": int(rec.get("refined_keys", 0)),
+        "scheme": refine.scheme_label(options),
+        "rounds": options.rounds,
+        "group": "SE(3)" if rec.get("group_used") == "SE3" else "SO(3) x R3",
+        "editing": link.editing,
+        "changed": fingerprint != rec.get("fingerprint"),
+        "record": rec,
+    }
+
+
+def draw_status(layout, context) -> None:
+    """The status box of the active item and the control-pose buttons."""
+    status = control_status(active_item(context))
+    if status is None:
+        return
+    box = layout.box()
+    box.label(text=f"{status['label']}: refined by LieSub", icon="LINKED")
+    col = box.column(align=True)
+    col.label(text=f"Control keys: {status['control_keys']}")
+    col.label(text=f"Refined keys: {status['refined_keys']}")
+    col.label(text=f"{status['scheme']}, {status['rounds']} rounds, {status['group']}")
+    if status["changed"]:
+        col.alert = True
+        col.label(text="Controls changed since the last refinement", icon="ERROR")
+        op = box.operator(operators.ANIM_OT_liesub_subdivide.bl_idname, text="Refine Again",
+                          icon="FILE_REFRESH")
+        rec = status["record"]
+        for name in derive.RECORD_OPTIONS:
+            if name in rec:
+                setattr(op, name, type(getattr(op, name))(rec[name]))
+        if rec.get("tension"):
+            op.tension = float(Fraction(rec["tension"]))
+            op.tension_scheme = rec.get("scheme", "")
+    editing = status["editing"]
+    row = box.row(align=True)
+    row.operator(control_ops.ANIM_OT_liesub_edit_controls.bl_idname,
+                 text="Finish Editing" if editing else "Edit Controls",
+                 icon="EDITMODE_HLT", depress=editing)
+    if editing:
+        row.operator(control_ops.ANIM_OT_liesub_apply.bl_idname, text="Apply")
+        if live.errors():
+            box.label(text=live.errors()[0], icon="ERROR")
+    row = box.row(align=True)
+    row.operator(control_ops.ANIM_OT_liesub_restore.bl_idname, text="Restore Original",
+                 icon="LOOP_BACK")
+    row.operator(control_ops.ANIM_OT_liesub_freeze.bl_idname, text="Freeze",
+                 icon="FREEZE")
 
 
 def selection_text(context) -> str:
@@ -57,6 +128,7 @@ class VIEW3D_PT_liesub(bpy.types.Panel):
         row = layout.row(align=True)
         row.scale_y = 1.3
         row.operator(operators.ANIM_OT_liesub_subdivide.bl_idname, text="Refine Keys")
+        draw_status(layout, context)
         active = preview.is_active()
         row = layout.row(align=True)
         row.operator(

@@ -1,0 +1,295 @@
+"""Control poses: the link between an item's control keys and its refined motion.
+
+The model (see README, "Working with control poses"):
+
+- the action an item was keyed in stays the **control action**. LieSub never writes to it
+  and gives it a fake user, so it is never lost;
+- the refined motion goes into a **generated action** ``"<control>.liesub"``, a copy of
+  the control action (every F-curve, on 4.4+ every slot with its identifier) in which only
+  the refined channels are replaced. It is assigned to the item's owner ID (on 4.4+ through
+  the slot of the same identifier), so the item plays exactly what it played before except
+  for the refined channels; NLA tracks, drivers and other slots are not touched;
+- the generated action holds the link in two custom properties, saved in the .blend file,
+  copied on append and restored by undo: ``liesub_source`` (an ID pointer to the control
+  action) and ``liesub_items``, one record per refined item keyed by
+  ``"<slot identifier>|<bone name>"`` (``""`` for an object; no slot on 4.2/4.3): the
+  options it was refined with, its control key count, its refined key count, the core group
+  used and a fingerprint of its control keys. Bones of one armature share the generated
+  action, each with its own record.
+
+Everything else is derived: an item is *linked* when the action its owner plays is a
+generated action (or, while its controls are edited, that action's control action) with a
+record for it; *editing controls* means the owner ID plays the control action while a
+generated action with records for its slot exists.
+
+This module is the model only (find, create, record, fingerprint); refining goes through
+:mod:`.derive`. Nothing here is called per key.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from . import compat
+from .curves import find_fcurves
+from .items import ChannelError, channel_table, editability_error, item_label
+
+__all__ = [
+    "RECORDS",
+    "SOURCE",
+    "SUFFIX",
+    "Link",
+    "control_state",
+    "ensure_generated",
+    "generated_for",
+    "is_generated",
+    "link_of",
+    "looks_refined",
+    "record_key",
+    "records",
+    "remove_records",
+    "set_record",
+    "slot_records",
+    "source_of",
+    "unlink",
+    "users_of",
+]
+
+SUFFIX = ".liesub"              # name of a generated action: "<control action>.liesub"
+SOURCE = "liesub_source"        # generated action -> its control action (ID pointer)
+RECORDS = "liesub_items"        # generated action -> {record key: record}
+FAKE_USER = "liesub_fake_user"  # generated action -> the control's fake user flag before
+
+_KEY_TYPES = bpy.types.Keyframe.bl_rna.properties["type"].enum_items
+GENERATED_KEY = _KEY_TYPES["GENERATED"].value if "GENERATED" in _KEY_TYPES else -1
+
+#: Uniform key spacing, not a whole number of frames, with at least this many keys: what a
+#: subdivision's output looks like (a hand-keyed shot has far fewer keys).
+DENSE_KEYS = 33
+
+
+@dataclass(slots=True, eq=False)
+class Link:
+    """Where an item's control keys and refined motion live."""
+
+    item: object
+    id_data: object         # owner ID (the object, or the armature object of a bone)
+    slot: str               # slot identifier on 4.4+ ("" on 4.2/4.3)
+    key: str                # record key
+    control: object         # the control action (the action it plays when not linked)
+    generated: object       # the generated action of the control action, or None
+    record: dict | None     # the item's record (a plain dict copy), or None
+
+    @property
+    def playing_generated(self) -> bool:
+        ad = self.id_data.animation_data
+        return self.generated is not None and ad is not None and ad.action == self.generated
+
+    @property
+    def editing(self) -> bool:
+        """The owner plays the control action while its slot has records (Edit Controls)."""
+        ad = self.id_data.animation_data
+        return (self.generated is not None and ad is not None and ad.action == self.control
+                and bool(slot_records(self.generated, self.slot)))
+
+
+# ------------------------------------------------------------------------------ finding
+
+
+def record_key(item, slot: str) -> str:
+    """``"<slot>|<bone name>"`` (``"<slot>|"`` for an object)."""
+    bone = item.name if isinstance(item, bpy.types.PoseBone) else ""
+    return f"{slot}|{bone}"
+
+
+def is_generated(action) -> bool:
+    return action is not None and action.get(SOURCE) is not None
+
+
+def source_of(action):
+    """The control action of a generated action (None for any other action)."""
+    return None if action is None else action.get(SOURCE)
+
+
+def generated_for(control):
+    """The generated action whose control action is ``control``, or None."""
+    if control is None:
+        return None
+    for action in bpy.data.actions:
+        src = action.get(SOURCE)
+        if src is not None and src == control:
+            return action
+    return None
+
+
+def records(generated) -> dict:
+    """``{record key: record dict}`` of a generated action (plain Python copies)."""
+    group = generated.get(RECORDS) if generated is not None else None
+    if group is None:
+        return {}
+    return {k: group[k].to_dict() for k in group.keys()}
+
+
+def slot_records(generated, slot: str) -> dict:
+    """The records of one slot's items."""
+    return {k: r for k, r in records(generated).items() if k.partition("|")[0] == slot}
+
+
+def link_of(item) -> Link | None:
+    """The :class:`Link` of an item, or None when its owner plays no action."""
+    id_data = item.id_data
+    ad = id_data.animation_data
+    action = ad.action if ad is not None else None
+    if action is None:
+        return None
+    slot = compat.assigned_slot(id_data)
+    key = record_key(item, slot)
+    if is_generated(action):
+        generated, control = action, source_of(action)
+    else:
+        generated, control = generated_for(action), action
+    record = records(generated).get(key) if generated is not None else None
+    return Link(item, id_data, slot, key, control, generated, record)
+
+
+def users_of(*actions) -> list:
+    """Objects that play one of ``actions`` (their owner IDs), in name order."""
+    wanted = [a for a in actions if a is not None]
+    out = []
+    for ob in bpy.data.objects:
+        ad = ob.animation_data
+        if ad is not None and ad.action is not None and any(ad.action == a for a in wanted):
+            out.append(ob)
+    return sorted(out, key=lambda ob: ob.name)
+
+
+# ------------------------------------------------------------------------------ changing
+
+
+def check_link_editable(link: Link) -> None:
+    """Raise the ChannelError of linked or non-editable data (owner, control, generated)."""
+    label = item_label(link.item)
+    for action in (link.control, link.generated):
+        err = editability_error(link.item, label, action)
+        if err is not None:
+            raise err
+
+
+def ensure_generated(control):
+    """The generated action of ``control``, created as its copy when missing.
+
+    The control action gets a fake user (it is never written to and must never be lost).
+    """
+    generated = generated_for(control)
+    if generated is None:
+        if control.library is not None or not control.is_editable:
+            raise ChannelError(control.name, "the action is linked or not editable",
+                               "linked")
+        generated = control.copy()
+        for name in (SOURCE, RECORDS, FAKE_USER):
+            if name in generated:
+                del generated[name]
+        generated.name = control.name + SUFFIX
+        generated.use_fake_user = False
+        generated[SOURCE] = control
+        generated[RECORDS] = {}
+        generated[FAKE_USER] = int(control.use_fake_user)
+    control.use_fake_user = True
+    return generated
+
+
+def unlink(generated) -> None:
+    """Remove the link properties of a generated action (it becomes a plain action)."""
+    for name in (SOURCE, RECORDS, FAKE_USER):
+        if name in generated:
+            del generated[name]
+
+
+def set_record(generated, key: str, record: dict) -> None:
+    if generated.get(RECORDS) is None:
+        generated[RECORDS] = {}
+    generated[RECORDS][key] = record
+
+
+def remove_records(generated, keys) -> None:
+    group = generated.get(RECORDS)
+    if group is None:
+        return
+    for key in keys:
+        if key in group:
+            del group[key]
+
+
+# ------------------------------------------------------------------------------ reading
+
+
+def _item_curves(item, action, slot):
+    fcurves = compat.action_fcurves(action, slot)[0] if action is not None else None
+    table = channel_table(item)
+    found = find_fcurves(fcurves, table)
+    return [found.get((path, index)) for _, _, path, index in table]
+
+
+def control_state(item, action, slot: str) -> tuple[str, int]:
+    """``(fingerprint, key count)`` of the item's transform keys in ``action``.
+
+    The fingerprint is a CRC-32 of the rotation mode and, per transform F-curve, its keys
+    (frame, value, both handles, interpolation) and mute flag: any edit of a control key
+    changes it. A few ``foreach_get`` calls per F-curve; the key count is the number of
+    distinct key times.
+    """
+    crc = zlib.crc32(item.rotation_mode.encode())
+    times = []
+    for fc in _item_curves(item, action, slot):
+        if fc is None:
+            crc = zlib.crc32(b"-", crc)
+            continue
+        kp = fc.keyframe_points
+        n = len(kp)
+        buf = np.empty(6 * n + 1)
+        for j, attr in enumerate(("co", "handle_left", "handle_right")):
+            part = np.empty(2 * n)
+            kp.foreach_get(attr, part)
+            buf[2 * n * j:2 * n * (j + 1)] = part
+        ipo = np.empty(n, dtype=np.int32)
+        kp.foreach_get("interpolation", ipo)
+        buf[-1] = float(fc.mute)
+        crc = zlib.crc32(ipo.tobytes(), zlib.crc32(buf.tobytes(), crc))
+        if not fc.mute:
+            times.append(buf[0:2 * n:2])
+    count = len(np.unique(np.concatenate(times))) if times else 0
+    return f"{crc:08x}", count
+
+
+def looks_refined(item, times) -> str | None:
+    """Why the keys the item plays look like LieSub output, or None.
+
+    Every key of its transform F-curves of type GENERATED (at least ``DENSE_KEYS`` keys),
+    or at least ``DENSE_KEYS`` key times spaced uniformly by a step that is not a whole
+    number of frames (a subdivision's spacing halves every round).
+    """
+    times = np.asarray(times, dtype=np.float64)
+    n = len(times)
+    if n < DENSE_KEYS:
+        return None
+    ad = item.id_data.animation_data
+    action = ad.action if ad is not None else None
+    curves = [fc for fc in _item_curves(item, action, compat.assigned_slot(item.id_data))
+              if fc is not None and len(fc.keyframe_points)]
+    if curves and GENERATED_KEY >= 0:
+        generated = True
+        for fc in curves:
+            types = np.empty(len(fc.keyframe_points), dtype=np.int32)
+            fc.keyframe_points.foreach_get("type", types)
+            generated &= bool(np.all(types == GENERATED_KEY))
+        if generated:
+            return f"its {n} keys are all of type Generated"
+    step = np.diff(times)
+    mean = float(step.mean())
+    if (np.ptp(step) <= 1e-3 * mean) and abs(mean - round(mean)) > 1e-3:
+        return f"its {n} keys are spaced uniformly {mean:g} frames apart"
+    return None
