@@ -6,8 +6,9 @@ tripods and the path of the origin as a thin line. Nothing is written to the ani
 
 The preview is computed when it is switched on and whenever a setting changes while it is
 shown; it is drawn by a ``SpaceView3D`` draw handler (``POST_VIEW``) with the ``gpu`` module.
-In background mode there is no viewport: nothing is drawn, but the preview data
-(:func:`current`) is still computed, so scripts and tests can check it.
+In background mode there is no viewport: :func:`enable` refuses, but :func:`show` (used by
+the live refresh of Edit Controls) keeps the preview data (:func:`current`) without
+drawing it, so scripts and tests can check it.
 
 Right after a run of the refine operator the preview shows that run's options
 (:func:`after_run`); a settings change makes it follow the panel's options again. Linked
@@ -224,8 +225,9 @@ def geometry(previews, size: float, show_keys: bool = True):
 
 # --------------------------------------------------------------------------- state
 def is_active() -> bool:
-    """The preview is shown (in background mode: its data is kept, nothing is drawn)."""
-    return _state["shown"]
+    """The preview is shown (in background mode, where :func:`show` keeps its data and
+    nothing is drawn, too)."""
+    return _state["shown"] or _state["handle"] is not None
 
 
 def current():
@@ -234,12 +236,17 @@ def current():
 
 
 def _tag_redraw(context):
+    """Redraw the 3D viewports of the context's screen (every window's, from a timer)."""
     screen = getattr(context, "screen", None)
-    if screen is None:
-        return
-    for area in screen.areas:
-        if area.type == "VIEW_3D":
-            area.tag_redraw()
+    if screen is not None:
+        screens = [screen]
+    else:
+        wm = getattr(context, "window_manager", None)
+        screens = [w.screen for w in wm.windows] if wm is not None else []
+    for screen in screens:
+        for area in screen.areas:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
 
 
 def _options(settings):
@@ -252,7 +259,8 @@ def show(context, shown: list) -> None:
     _state["geometry"] = geometry(shown, size, keys)
     _state["batch"] = None  # rebuilt in the draw callback, where a GPU context exists
     _state["shown"] = True
-    _add_handler()
+    if not bpy.app.background:
+        _add_handler()
     _tag_redraw(context)
 
 
@@ -267,15 +275,16 @@ def enable(context, settings) -> int:
     """Compute the preview and start drawing it; returns the number of items shown.
 
     ``settings``: the settings block (add-on preferences or ``WindowManager.liesub``) with
-    the refine options and the preview's size and key tripods. In background mode the data
-    is computed (:func:`current`) and nothing is drawn.
+    the refine options and the preview's size and key tripods.
     """
+    if bpy.app.background:
+        raise ValueError("the preview needs a viewport (not available in background mode)")
     _state["parents"] = {}
     return _update_geometry(context, settings)
 
 
 def _add_handler():
-    if _state["handle"] is None and not bpy.app.background:
+    if _state["handle"] is None:
         _state["handle"] = bpy.types.SpaceView3D.draw_handler_add(
             _draw, (), "WINDOW", "POST_VIEW"
         )

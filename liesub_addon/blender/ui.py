@@ -27,8 +27,8 @@ def settings_verdict(settings) -> str:
 def active_item(context):
     """The active pose bone (Pose Mode) or the active object."""
     if context.mode == "POSE":
-        return getattr(context, "active_pose_bone", None)
-    return getattr(context, "active_object", None)
+        return context.active_pose_bone
+    return context.active_object
 
 
 def control_status(item) -> dict | None:

@@ -100,10 +100,12 @@ def test_objects_refined_and_saved(in_blend, original, tmp_path):
     # not selected: untouched
     assert data["Broken"] == original["Broken"]
     assert data["Rig"] == original["Rig"]
-    # the original actions are kept, with a fake user
-    kept = [name for name, fake in data["__actions__"].items()
-            if fake and name not in original["__actions__"]]
-    assert len(kept) == 2
+    # the original actions are kept (the control actions, with a fake user); the refined
+    # keys are in one new generated action per refined object
+    new = sorted(set(data["__actions__"]) - set(original["__actions__"]))
+    assert len(new) == 2 and all(name.endswith(".liesub") for name in new), new
+    kept = [name[:-len(".liesub")] for name in new]
+    assert all(data["__actions__"][name] for name in kept), data["__actions__"]
     # the input file is not changed
     assert h.dump_keys(in_blend) == original
 

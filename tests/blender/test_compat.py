@@ -33,6 +33,7 @@ ALLOWED = {
     ("liesub_addon/blender/items.py", "selected_pose_bones"),
     ("liesub_addon/blender/items.py", "objects_in_mode"),
     ("liesub_addon/blender/preview.py", "screen"),
+    ("liesub_addon/blender/preview.py", "window_manager"),
     # An add-on entry has preferences only once its preferences class is registered.
     ("liesub_addon/blender/preferences.py", "preferences"),
     # Duck typing of numbers (Fraction, numpy scalars), not Blender.

@@ -22,7 +22,8 @@ pytestmark = pytest.mark.bpy
 
 MENUS = ("GRAPH_MT_key", "DOPESHEET_MT_key", "VIEW3D_MT_object_animation")
 CLASSES = ("VIEW3D_PT_liesub", "ANIM_OT_liesub_subdivide", "ANIM_OT_liesub_preview",
-           "LIESUB_PG_settings", "LIESUB_AP_preferences")
+           "LIESUB_PG_settings", "LIESUB_AP_preferences", "ANIM_OT_liesub_edit_controls",
+           "ANIM_OT_liesub_apply", "ANIM_OT_liesub_restore", "ANIM_OT_liesub_freeze")
 
 
 def blender_module(name):
