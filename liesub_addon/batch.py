@@ -10,7 +10,9 @@ With a Blender binary (the file is opened by Blender; IN.blend may be left out):
     blender -b IN.blend --python path/to/liesub/batch.py -- --objects Cube --output OUT.blend
 
 The named objects (Object Mode) and pose bones (Pose Mode, ``ARMATURE:BONE``) are selected
-and refined by ``bpy.ops.anim.liesub_subdivide`` with the given options; the result is saved
+and refined by ``bpy.ops.anim.liesub_subdivide`` with the given options (from their control
+keys when they were refined before); ``--restore`` / ``--freeze`` run
+``anim.liesub_restore`` / ``anim.liesub_freeze`` on them instead; the result is saved
 to OUT.blend (IN.blend is not changed). Exit code 0 on success, 1 when the refinement fails
 or nothing could be refined, 2 for bad arguments or missing objects/bones; the reason is
 written to stderr.
@@ -96,6 +98,36 @@ def add_option_flags(parser: argparse.ArgumentParser, table=None) -> None:
         parser.add_argument(option.flag, **kw)
 
 
+# --------------------------------------------------------------------------- control poses
+#: Flags that run another step on the named items instead of refining them, and the
+#: operator of each (``bpy.ops.anim.<name>``). Refining always starts from an item's
+#: control keys when it has them (a file refined before keeps its link).
+CONTROL_STEPS = {
+    "restore": ("--restore", "liesub_restore",
+                "give the named items their original (control) keys back instead of refining "
+                "them; the generated keys are removed"),
+    "freeze": ("--freeze", "liesub_freeze",
+               "make the refined keys of the named items plain keys with no link instead of "
+               "refining them (the control keys are kept as an action with a fake user)"),
+}
+
+
+def add_control_flags(parser: argparse.ArgumentParser) -> None:
+    """``--restore`` / ``--freeze`` (at most one of them)."""
+    group = parser.add_mutually_exclusive_group()
+    for dest, (flag, _, text) in CONTROL_STEPS.items():
+        group.add_argument(flag, dest=dest, action="store_true", help=text)
+
+
+def control_step(args) -> str | None:
+    """The operator name of the control step the arguments ask for, or None (refine)."""
+    for dest, (_, operator, _) in CONTROL_STEPS.items():
+        if getattr(args, dest, False):
+            return operator
+    return None
+
+
+# --------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m liesub_addon.batch",
@@ -119,6 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="pose bones to refine, each as armature object name, colon, bone name",
     )
     add_option_flags(p)
+    add_control_flags(p)
     p.add_argument("--output", "-o", required=True, metavar="OUT.blend",
                    help="file to write")
     return p
@@ -283,9 +316,18 @@ def _select_objects(objects, active):
     view_layer.objects.active = active
 
 
-def _run_operator(kwargs, what):
+def _run_operator(kwargs, what, step=None):
     import bpy
 
+    if step is not None:         # --restore / --freeze: the step's operator, no options
+        try:
+            result = getattr(bpy.ops.anim, step)("EXEC_DEFAULT")
+        except RuntimeError as err:
+            raise BatchError(f"{step} of {what} failed: {str(err).strip()}", code=1) from err
+        if "FINISHED" not in result:
+            raise BatchError(f"{step} of {what} did nothing (nothing refined by LieSub)",
+                             code=1)
+        return
     try:
         result = bpy.ops.anim.liesub_subdivide("EXEC_DEFAULT", **kwargs)
     except RuntimeError as err:
@@ -299,14 +341,15 @@ def refine(args, summaries):
 
     objects, bones = find_targets(args)
     kwargs = operator_kwargs(args)
+    step = control_step(args)
     ops_module = sys.modules[bpy.types.ANIM_OT_liesub_subdivide.__module__]
     # The version differences of the add-on that registered the operator.
     compat = importlib.import_module(f"{ops_module.__package__}.compat")
     if objects:
         _object_mode()
         _select_objects(objects, objects[0])
-        _run_operator(kwargs, "objects " + ", ".join(o.name for o in objects))
-        summaries.append(ops_module.LAST_RUN)
+        _run_operator(kwargs, "objects " + ", ".join(o.name for o in objects), step)
+        summaries.append(ops_module.LAST_RUN if step is None else None)
     for arm, names in bones.items():
         _object_mode()
         _select_objects([arm], arm)
@@ -314,8 +357,8 @@ def refine(args, summaries):
         for pbone in arm.pose.bones:
             compat.set_bone_selected(pbone, pbone.name in names)
         arm.data.bones.active = arm.data.bones[names[0]]
-        _run_operator(kwargs, f"bones {', '.join(names)} of {arm.name}")
-        summaries.append(ops_module.LAST_RUN)
+        _run_operator(kwargs, f"bones {', '.join(names)} of {arm.name}", step)
+        summaries.append(ops_module.LAST_RUN if step is None else None)
         bpy.ops.object.mode_set(mode="OBJECT")
 
 

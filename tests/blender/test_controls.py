@@ -496,3 +496,44 @@ def test_preview_shows_the_last_runs_options_until_a_setting_changes(scene):
     settings.rounds = 2                          # the update callback refreshes it
     assert preview.shown_options() is None
     preview.disable()
+
+
+# ------------------------------------------------------------------------------ batch
+def run_batch(*args):
+    proc = h.run_python(["-m", "liesub_addon.batch", *map(str, args)], module=True)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return proc
+
+
+def test_batch_refines_from_controls_restores_and_freezes(scene, tmp_path):
+    ob = keyed("Cube", 51)
+    original = played_curves(ob)
+    start = tmp_path / "start.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(start))
+    once, again = tmp_path / "once.blend", tmp_path / "again.blend"
+    run_batch(start, "--objects", "Cube", "--rounds", "1", "--output", once)
+    run_batch(once, "--objects", "Cube", "--rounds", "3", "--output", again)
+    data = h.dump_keys(again)
+    loc = np.array(data["Cube"]["location[0]"])
+    assert len(loc) == 8 * (len(FRAMES) - 1) + 1          # 3 rounds of the 5 controls
+    assert set(data["__actions__"]) == {"CubeAction", "CubeAction.liesub"}
+    restored, frozen = tmp_path / "restored.blend", tmp_path / "frozen.blend"
+    run_batch(again, "--objects", "Cube", "--restore", "--output", restored)
+    data = h.dump_keys(restored)
+    assert set(data["__actions__"]) == {"CubeAction"}
+    for (path, index), keys in original.items():
+        np.testing.assert_array_equal(np.array(data["Cube"][f"{path}[{index}]"]), keys)
+    run_batch(again, "--objects", "Cube", "--freeze", "--output", frozen)
+    data = h.dump_keys(frozen)
+    assert data["__actions__"] == {"Cube.controls": True, "CubeAction.liesub": False}
+    assert len(data["Cube"]["location[0]"]) == len(loc)
+    proc = h.run_python(["-m", "liesub_addon.batch", str(frozen), "--objects", "Cube",
+                         "--restore", "--output", str(tmp_path / "x.blend")], module=True)
+    assert proc.returncode == 1 and "nothing refined by LieSub" in proc.stderr
+
+
+def test_batch_restore_and_freeze_exclude_each_other(capsys):
+    from liesub_addon import batch
+    with pytest.raises(SystemExit):
+        batch.parse_args(["x.blend", "--objects", "A", "--restore", "--freeze", "-o", "y"])
+    assert "not allowed with" in capsys.readouterr().err

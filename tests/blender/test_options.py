@@ -318,4 +318,5 @@ def test_batch_is_a_flag_per_option_and_nothing_else():
     option_flags = {o.flag for o in table.OPTIONS}
     assert option_flags <= flags
     rest = flags - option_flags
-    assert rest == {"-h", "--help", "--objects", "--bones", "--output", "-o"}
+    assert rest == {"-h", "--help", "--objects", "--bones", "--output", "-o", "--restore",
+                    "--freeze"}
