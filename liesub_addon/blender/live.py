@@ -19,14 +19,14 @@ from __future__ import annotations
 import bpy
 
 from . import compat, controls, derive, preview, refine
-from .items import ChannelError
+from .items import ChannelError, item_label, selected_items
 
 #: Seconds between a control key edit and the refresh of the preview.
 DEBOUNCE = 0.2
 
 #: ``fingerprints``: {(owner name, record key): fingerprint} of the edited items;
 #: ``refreshes``: how many refreshes ran (for tests and the status line).
-_state = {"fingerprints": {}, "refreshes": 0, "errors": []}
+_state = {"fingerprints": {}, "refreshes": 0, "errors": [], "selection": None}
 
 
 def edited_items() -> list:
@@ -104,9 +104,27 @@ def refreshes() -> int:
     return _state["refreshes"]
 
 
+def selection_state(context=None):
+    """Fingerprints of the keys the selected items play (the preview of the selection
+    follows their edits and the selection itself)."""
+    context = context or bpy.context
+    out = []
+    for item in selected_items(context):
+        ad = item.id_data.animation_data
+        action = ad.action if ad is not None else None
+        out.append((item_label(item), controls.control_state(
+            item, action, compat.assigned_slot(item.id_data))[0] if action is not None
+            else ""))
+    return out
+
+
 def _timer():
     try:
-        refresh()
+        if _state["fingerprints"]:
+            refresh()
+        elif preview.is_active() and preview.settings() is not None:
+            _state["selection"] = selection_state()
+            preview.refresh(bpy.context, preview.settings())
     except ReferenceError:          # the data went away (file closed) before the timer
         stop()
     return None                     # run once
@@ -136,13 +154,26 @@ def stop(context=None) -> None:
 
 @bpy.app.handlers.persistent
 def on_depsgraph(_scene=None, depsgraph=None):
-    """``depsgraph_update_post``: schedule a refresh when an edited control key changed."""
-    if not _state["fingerprints"]:
+    """``depsgraph_update_post``: schedule a refresh when an edited control key changed
+    (or, with the preview of the selection shown, a key of a selected item, or the
+    selection)."""
+    watching = bool(_state["fingerprints"])
+    showing = not watching and preview.is_active() and preview.settings() is not None
+    if not (watching or showing):
         return
     if depsgraph is not None and not any(
-            isinstance(u.id, (bpy.types.Action, bpy.types.Object)) for u in depsgraph.updates):
+            isinstance(u.id, (bpy.types.Action, bpy.types.Object, bpy.types.Scene))
+            for u in depsgraph.updates):
         return
-    if changed():
+    if watching:
+        if changed():
+            schedule()
+        return
+    state = selection_state()
+    if _state["selection"] is None:
+        _state["selection"] = state
+    elif state != _state["selection"]:
+        _state["selection"] = state
         schedule()
 
 

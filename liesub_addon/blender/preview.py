@@ -38,7 +38,7 @@ from .items import ChannelError, selected_items
 #: last run's options while they are shown; ``look``: (tripod size, show keys);
 #: ``parents``: cached parent samples {(item pointer, t0, t1): (frames, matrices)}.
 _state = {"handle": None, "geometry": None, "batch": None, "options": None,
-          "look": (0.25, True), "shown": False, "parents": {}}
+          "look": (0.25, True), "shown": False, "parents": {}, "settings": None}
 
 #: Most frames at which a moving parent's transform is evaluated for one preview.
 PARENT_SAMPLES = 48
@@ -264,8 +264,14 @@ def show(context, shown: list) -> None:
     _tag_redraw(context)
 
 
+def settings():
+    """The settings block the shown preview of the selection uses (None when off)."""
+    return _state["settings"]
+
+
 def _update_geometry(context, settings) -> int:
     _state["look"] = (settings.preview_size, settings.preview_keys)
+    _state["settings"] = settings
     shown = compute(context, _options(settings))
     show(context, shown)
     return len(shown)
@@ -294,7 +300,7 @@ def disable(context=None):
     """Stop drawing the preview and drop its data (safe to call when it is off)."""
     handle = _state["handle"]
     _state.update(handle=None, geometry=None, batch=None, shown=False, options=None,
-                  parents={})
+                  parents={}, settings=None)
     if handle is not None:
         bpy.types.SpaceView3D.draw_handler_remove(handle, "WINDOW")
     if context is not None:
