@@ -165,8 +165,12 @@ OPTIONS = (
     ), flag="--key-placement",
            help="keys at the refined times (subdivision) or on every whole frame (frames)"),
     Option("keep_original", "bool", True, "Keep Original",
-           "Keep a copy of the original action (with a fake user) before writing",
-           flag="--no-keep-original", help="do not keep a copy of the original actions",
+           "Keep the original keys as control keys (the action stays, with a fake user; the "
+           "refined keys go into a linked generated action). Off: an item that is not "
+           "refined yet gets its keys replaced in place, with no link",
+           flag="--no-keep-original",
+           help="replace the keys in place, with no link to control keys (items not refined "
+                "before)",
            affects_preview=False),
     Option("shortest_rotation", "bool", False, "Shortest Rotation",
            "Take the short way between consecutive keys. Off: the rotation Blender plays "
