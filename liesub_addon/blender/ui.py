@@ -67,7 +67,8 @@ def draw_status(layout, context) -> None:
     col.label(text=f"{status['scheme']}, {status['rounds']} rounds, {status['group']}")
     if status["changed"]:
         col.alert = True
-        col.label(text="Controls changed since the last refinement", icon="ERROR")
+        col.label(text="Controls changed since", icon="ERROR")
+        col.label(text="the last refinement", icon="BLANK1")
         op = box.operator(operators.ANIM_OT_liesub_subdivide.bl_idname, text="Refine Again",
                           icon="FILE_REFRESH")
         rec = status["record"]

@@ -1,0 +1,430 @@
+"""Control poses in a real Blender window: Edit Controls, the live preview, Ctrl+Z.
+
+Debian's Blender runs with its normal UI on an Xvfb display (the set-up of
+``test_ui_screenshot.py``). A script in the window builds a keyed cube, opens the
+sidebar's Animation tab, and then, each step from a timer so that Blender's event loop
+(depsgraph handlers, timers, redraws) runs in between:
+
+1. refines the cube (``anim.liesub_subdivide``) and undoes it with ``ed.undo`` (Ctrl+Z);
+2. refines it again and turns Edit Controls on (``anim.liesub_edit_controls``);
+3. moves one control key with the UI's own operators (frame change, ``transform.translate``
+   in the viewport, ``anim.keyframe_insert_by_name``), then waits: the add-on's
+   ``depsgraph_update_post`` handler and its debounced timer refresh the preview;
+4. grabs the screen (``xwd``) before and after the edit, and turns Edit Controls off.
+
+The test checks the keys after the undo, that the refresh ran on its own, and the
+pictures: the refined path's tripods appear where the refined poses after the edit project
+to, and were not there before. With ``LIESUB_CONTROLS_DOCS=DIR`` it copies the pictures of
+the panel in its three states and of the live preview (the README's) to DIR.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from realblender import EXTENSION_MODULE, TOOL, describe
+
+pytestmark = pytest.mark.real_blender
+
+GUI_PACKAGES = "xvfb xauth x11-apps libgl1-mesa-dri libglx-mesa0"
+
+#: Keyed poses of the test cube: (frame, location, XYZ Euler rotation).
+POSES = (
+    (1, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+    (11, (2.0, 1.0, 0.5), (0.3, 0.2, 1.0)),
+    (21, (3.0, -1.0, 1.5), (0.8, -0.4, 2.0)),
+    (31, (5.0, 0.5, 1.0), (1.2, 0.1, 3.0)),
+    (41, (6.0, 2.5, 0.0), (1.5, 0.6, 4.2)),
+)
+#: The control key moved in the window: frame, and the move (world units, view plane).
+EDIT_FRAME = 21
+EDIT_MOVE = (0.0, -2.0, 0.0)
+
+#: Runs inside Blender's window (``--python``); argv after ``--``: output directory, poses.
+GUI_SCRIPT = r'''
+import json
+import os
+import subprocess
+import sys
+import traceback
+
+import bpy
+import numpy as np
+
+OUT = sys.argv[sys.argv.index("--") + 1]
+POSES = json.loads(sys.argv[sys.argv.index("--") + 2])
+EDIT_FRAME = int(sys.argv[sys.argv.index("--") + 3])
+EDIT_MOVE = json.loads(sys.argv[sys.argv.index("--") + 4])
+MODULE = "bl_ext.user_default.liesub"
+report = {"errors": [], "clicks": 0}
+bpy.context.preferences.view.show_splash = False
+
+
+def capture(name):
+    """The X screen (xwd) as an (h, w, 3) uint8 array saved as .npy, top row first."""
+    raw = subprocess.run(["xwd", "-root", "-silent", "-display", os.environ["DISPLAY"]],
+                         check=True, capture_output=True).stdout
+    hdr = np.frombuffer(raw[:100], ">u4").astype(np.int64)
+    header_size, width, height, byte_order = hdr[0], hdr[4], hdr[5], hdr[7]
+    bpp, bpl, ncolors = hdr[11], hdr[12], hdr[19]
+    assert bpp == 32, f"xwd: {bpp} bits per pixel"
+    start = header_size + 12 * ncolors
+    px = np.frombuffer(raw[start:start + bpl * height], "<u4" if byte_order == 0 else ">u4")
+    px = px.reshape(height, bpl // 4)[:, :width]
+    rgb = []
+    for mask in hdr[14:17]:
+        shift = (int(mask) & -int(mask)).bit_length() - 1
+        rgb.append(((px & int(mask)) >> shift).astype(np.uint8))
+    img = np.dstack(rgb)
+    np.save(os.path.join(OUT, name + ".npy"), img)
+    return img
+
+
+def save_png(img, name):
+    h, w = img.shape[:2]
+    rgba = np.ones((h, w, 4), np.float32)
+    rgba[..., :3] = img[::-1] / 255.0
+    image = bpy.data.images.new(name, w, h)
+    image.pixels.foreach_set(rgba.ravel())
+    image.filepath_raw = os.path.join(OUT, name + ".png")
+    image.file_format = "PNG"
+    image.save()
+    bpy.data.images.remove(image)
+
+
+def viewport():
+    win = bpy.context.window_manager.windows[0]
+    area = next(a for a in win.screen.areas if a.type == "VIEW_3D")
+    regions = {r.type: r for r in area.regions}
+    return win, area, regions["WINDOW"], regions["UI"]
+
+
+def override():
+    win, area, region, _ui = viewport()
+    return bpy.context.temp_override(window=win, area=area, region=region)
+
+
+def build_scene():
+    for ob in list(bpy.context.scene.objects):
+        bpy.data.objects.remove(ob, do_unlink=True)
+    bpy.ops.mesh.primitive_cube_add(size=0.5)
+    ob = bpy.context.active_object
+    ob.name = "Mover"
+    for frame, loc, rot in POSES:
+        ob.location = loc
+        ob.rotation_euler = rot
+        ob.keyframe_insert("location", frame=frame)
+        ob.keyframe_insert("rotation_euler", frame=frame)
+    bpy.context.scene.frame_set(1)
+    ob.select_set(True)
+    bpy.context.view_layer.objects.active = ob
+
+
+def project(points):
+    """Window pixel coordinates (x right, y down from the top) of world points."""
+    from bpy_extras.view3d_utils import location_3d_to_region_2d
+
+    win, area, region, _ui = viewport()
+    r3d = area.spaces.active.region_3d
+    out = []
+    for p in points:
+        co = location_3d_to_region_2d(region, r3d, p)
+        out.append(None if co is None else
+                   [region.x + co.x, win.height - 1 - (region.y + co.y)])
+    return out
+
+
+def axis_probes(matrices, length):
+    m = np.asarray(matrices, dtype=np.float64)
+    axes = m[:, :3, :3] / np.linalg.norm(m[:, :3, :3], axis=1, keepdims=True)
+    return m[:, None, :3, 3] + 0.6 * length * np.swapaxes(axes, 1, 2)
+
+
+def key_count():
+    ob = bpy.data.objects["Mover"]
+    ad = ob.animation_data
+    fcs = sys.modules[MODULE + ".blender.compat"].item_fcurves(ob)
+    fc = next(fc for fc in fcs if fc.data_path == "location" and fc.array_index == 0)
+    return ad.action.name, len(fc.keyframe_points)
+
+
+def regions_box(region):
+    """(x0, y0, x1, y1) of a region in screen pixels, top row 0."""
+    win = viewport()[0]
+    return [region.x, win.height - region.y - region.height, region.x + region.width,
+            win.height - region.y]
+
+
+state = {"step": 0}
+crops = {}
+
+
+def panel_crop(img, name):
+    """The sidebar's top part (the LieSub panel), kept for the README picture."""
+    x0, y0, x1, y1 = regions_box(viewport()[3])
+    crops[name] = img[y0:min(y1, y0 + 560), x0:x1]
+
+
+def step():
+    try:
+        s = state["step"]
+        state["step"] += 1
+        win, area, region, ui = viewport()
+        live = sys.modules.get(MODULE + ".blender.live")
+        if s == 0:
+            build_scene()
+            area.spaces.active.show_region_ui = True
+            with override():
+                bpy.ops.view3d.view_axis(type="TOP")
+            r3d = area.spaces.active.region_3d
+            r3d.view_location = (3.0, 0.0, 0.75)
+            r3d.view_distance = 11.0
+            with override():
+                bpy.ops.ed.undo_push(message="Keyed cube")
+            return 0.3
+        if ui.active_panel_category != "Animation":
+            if report["clicks"] >= 60:
+                raise RuntimeError(f"no Animation tab (at {ui.active_panel_category})")
+            scale = bpy.context.preferences.system.ui_scale
+            x = ui.x + ui.width - round(12 * scale)
+            y = ui.y + ui.height - round((10 + 12 * report["clicks"]) * scale)
+            report["clicks"] += 1
+            win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+            win.event_simulate(type="LEFTMOUSE", value="PRESS", x=x, y=y)
+            win.event_simulate(type="LEFTMOUSE", value="RELEASE", x=x, y=y)
+            state["step"] = 1
+            return 0.1
+        if s == 1:
+            # Refine as a user does: F3 menu search, type the entry's name, Enter (an
+            # operator run from the UI pushes its undo step; one called from Python does
+            # not).
+            x, y = region.x + region.width // 2, region.y + region.height // 2
+            win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+            report["category"] = ui.active_panel_category
+            report["before_refine"] = key_count()
+            win.event_simulate(type="F3", value="PRESS", x=x, y=y)
+            win.event_simulate(type="F3", value="RELEASE", x=x, y=y)
+            return 0.5
+        if s == 2:
+            win, area, region, ui = viewport()
+            x, y = region.x + region.width // 2, region.y + region.height // 2
+            for ch in "refine keys (liesub":
+                kind = "SPACE" if ch == " " else {"(": "NINE"}.get(ch, ch.upper())
+                win.event_simulate(type=kind, value="PRESS", unicode=ch, x=x, y=y,
+                                   shift=ch == "(")
+                win.event_simulate(type=kind, value="RELEASE", x=x, y=y)
+            return 0.5
+        if s == 3:
+            win.event_simulate(type="RET", value="PRESS", x=region.x + region.width // 2,
+                               y=region.y + region.height // 2)
+            win.event_simulate(type="RET", value="RELEASE", x=region.x + region.width // 2,
+                               y=region.y + region.height // 2)
+            return 0.8
+        if s == 4:
+            report["after_refine"] = key_count()
+            with override():
+                report["undo"] = sorted(bpy.ops.ed.undo())
+            return 0.3
+        if s == 5:
+            report["after_undo"] = key_count()
+            report["actions_after_undo"] = sorted(a.name for a in bpy.data.actions)
+            ob = bpy.data.objects["Mover"]
+            ob.select_set(True)
+            bpy.context.view_layer.objects.active = ob
+            with override():
+                report["refine_again"] = sorted(bpy.ops.anim.liesub_subdivide("EXEC_DEFAULT"))
+                report["edit_on"] = sorted(bpy.ops.anim.liesub_edit_controls())
+            report["editing"] = key_count()
+            return 0.8
+        if s == 6:
+            live = sys.modules[MODULE + ".blender.live"]
+            preview = sys.modules[MODULE + ".blender.preview"]
+            report["refreshes_before_edit"] = live.refreshes()
+            report["drawn"] = preview._state["batch"] is not None
+            panel_crop(capture("before"), "editing")
+            # Move the control key at EDIT_FRAME with the UI's operators.
+            bpy.context.scene.frame_set(EDIT_FRAME)
+            with override():
+                report["translate"] = sorted(bpy.ops.transform.translate(value=EDIT_MOVE))
+                report["insert"] = sorted(bpy.ops.anim.keyframe_insert_by_name(
+                    type="Location"))
+            bpy.context.scene.frame_set(1)
+            return 1.0
+        if s == 7:
+            live = sys.modules[MODULE + ".blender.live"]
+            preview = sys.modules[MODULE + ".blender.preview"]
+            report["refreshes_after_edit"] = live.refreshes()
+            refine = sys.modules[MODULE + ".blender.refine"]
+            derive = sys.modules[MODULE + ".blender.derive"]
+            (item, link) = live.edited_items()[0]
+            options = derive.record_options(link.record)
+            (shown,) = preview.compute(bpy.context, options)
+            settings = sys.modules[MODULE + ".blender.preferences"].settings(bpy.context)
+            report["refined_probes"] = [project(p) for p in
+                                        axis_probes(shown.refined, settings.preview_size)]
+            report["refined_origins"] = [list(m[:3, 3]) for m in shown.refined]
+            report["ui_box"] = regions_box(ui)
+            report["view_box"] = regions_box(region)
+            after = capture("after")
+            save_png(after, "after")
+            panel_crop(after, "changed")
+            keys = [project(p) for p in axis_probes(shown.keys, 2 * settings.preview_size)]
+            pts = np.array([p for t in report["refined_probes"] + keys for p in t
+                            if p is not None])
+            vx0, vy0, vx1, vy1 = report["view_box"]
+            lo = np.maximum(pts.min(axis=0) - 40, [vx0, vy0]).astype(int)
+            hi = np.minimum(pts.max(axis=0) + 40, [vx1, vy1]).astype(int)
+            save_png(after[lo[1]:hi[1], lo[0]:hi[0]], "controls_live")
+            return 0.1
+        if s == 8:
+            with override():
+                report["edit_off"] = sorted(bpy.ops.anim.liesub_edit_controls())
+            return 0.5
+        if s == 9:
+            report["applied"] = key_count()
+            panel_crop(capture("applied"), "refined")
+            parts = [crops[k] for k in ("refined", "editing", "changed")]
+            height = min(p.shape[0] for p in parts)
+            gap = np.full((height, 8, 3), 255, np.uint8)
+            save_png(np.hstack([parts[0][:height], gap, parts[1][:height], gap,
+                                parts[2][:height]]), "controls_panel")
+            report["ok"] = True
+    except Exception:
+        report["errors"].append(traceback.format_exc())
+        print(report["errors"][-1], file=sys.stderr)
+    with open(os.path.join(OUT, "report.json"), "w") as f:
+        json.dump(report, f)
+    bpy.ops.wm.quit_blender()
+    return None
+
+
+def watchdog():
+    report["errors"].append(f"stuck at step {state['step']}")
+    with open(os.path.join(OUT, "report.json"), "w") as f:
+        json.dump(report, f)
+    bpy.ops.wm.quit_blender()
+
+
+bpy.app.timers.register(step, first_interval=1.0)
+bpy.app.timers.register(watchdog, first_interval=300.0)
+'''
+
+
+@pytest.fixture(scope="module")
+def gui_tools(chroot_ready) -> None:
+    """Xvfb, xauth, xwd and Mesa's OpenGL drivers in the chroot."""
+    proc = subprocess.run(
+        [str(TOOL), "run", "/bin/sh", "-c",
+         "command -v xvfb-run >/dev/null && command -v xwd >/dev/null || "
+         "{ export DEBIAN_FRONTEND=noninteractive; apt-get update -qq && "
+         f"apt-get install -y -qq --no-install-recommends {GUI_PACKAGES} >/dev/null && "
+         "apt-get clean; }"],
+        capture_output=True, text=True,
+    )
+    assert proc.returncode == 0, describe(proc)
+
+
+@pytest.fixture(scope="module")
+def controls_run(gui_tools, installed, blender, workdir):
+    out = workdir / "controls_gui"
+    out.mkdir()
+    (out / "controls_gui.py").write_text(GUI_SCRIPT)
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(blender.user_resources), TMPDIR=str(out))
+    proc = subprocess.run(
+        [str(TOOL), "run", "xvfb-run", "-a", "-s", "-screen 0 1600x900x24",
+         "blender", "--factory-startup", "--enable-event-simulate",
+         "--addons", EXTENSION_MODULE, "--python", str(out / "controls_gui.py"),
+         "--", str(out), json.dumps(POSES), str(EDIT_FRAME), json.dumps(EDIT_MOVE)],
+        capture_output=True, text=True, env=env, cwd=str(out),
+    )
+    assert proc.returncode == 0, describe(proc)
+    report_path = out / "report.json"
+    assert report_path.is_file(), describe(proc)
+    report = json.loads(report_path.read_text())
+    assert not report["errors"], "\n".join(report["errors"]) + describe(proc)
+    before = np.load(out / "before.npy")
+    after = np.load(out / "after.npy")
+    docs = os.environ.get("LIESUB_CONTROLS_DOCS")
+    if docs:
+        for name in ("controls_panel", "controls_live"):
+            shutil.copy2(out / f"{name}.png", Path(docs) / f"{name}.png")
+    return proc, report, before, after
+
+
+def is_axis_color(pixels: np.ndarray, axis: int) -> np.ndarray:
+    """Pixels (..., 3) whose dominant channel is the axis's (x red, y green, z blue)."""
+    p = pixels.astype(np.int32)
+    others = [c for c in range(3) if c != axis]
+    return (p[..., axis] > 120) & np.all(p[..., axis, None] > p[..., others] + 50, axis=-1)
+
+
+def axis_hits(image: np.ndarray, probes, axes=(0, 1)) -> np.ndarray:
+    """For each tripod, whether a pixel of each axis's color lies within 2 px of its probe."""
+    h, w = image.shape[:2]
+    hits = np.zeros((len(probes), len(axes)), bool)
+    for i, tripod in enumerate(probes):
+        for j, axis in enumerate(axes):
+            co = tripod[axis]
+            if co is None:
+                continue
+            x, y = round(co[0]), round(co[1])
+            if not (2 <= x < w - 2 and 2 <= y < h - 2):
+                continue
+            patch = image[y - 2:y + 3, x - 2:x + 3]
+            hits[i, j] = is_axis_color(patch, axis).any()
+    return hits
+
+
+def test_no_python_errors_in_the_window(controls_run):
+    proc, report, _before, _after = controls_run
+    for stream in (proc.stdout, proc.stderr):
+        assert "Traceback" not in stream, describe(proc)
+    assert report["ok"]
+
+
+def test_undo_after_a_refine_restores_the_keys(controls_run):
+    _proc, report, _before, _after = controls_run
+    assert report["undo"] == ["FINISHED"]
+    assert report["before_refine"] == ["MoverAction", len(POSES)]
+    assert report["after_refine"] == ["MoverAction.liesub", 4 * 2**3 + 1]
+    assert report["after_undo"] == ["MoverAction", len(POSES)]
+    assert report["actions_after_undo"] == ["MoverAction"]
+
+
+def test_edit_controls_plays_the_control_keys_then_writes_the_refined_ones(controls_run):
+    _proc, report, _before, _after = controls_run
+    assert report["refine_again"] == ["FINISHED"] and report["edit_on"] == ["FINISHED"]
+    assert report["editing"] == ["MoverAction", len(POSES)]
+    assert report["translate"] == ["FINISHED"] and report["insert"] == ["FINISHED"]
+    assert report["edit_off"] == ["FINISHED"]
+    assert report["applied"] == ["MoverAction.liesub", 4 * 2**3 + 1]
+
+
+def test_the_handler_refreshes_the_preview_by_itself(controls_run):
+    _proc, report, _before, _after = controls_run
+    assert report["drawn"]
+    assert report["refreshes_after_edit"] > report["refreshes_before_edit"]
+
+
+def test_screenshots_differ_where_the_path_moved(controls_run):
+    _proc, report, before, after = controls_run
+    x0, y0, x1, y1 = report["view_box"]
+    changed = np.abs(after[y0:y1, x0:x1].astype(int) - before[y0:y1, x0:x1].astype(int))
+    assert (changed.max(axis=2) > 40).sum() > 200
+    # the refined poses near the moved key (the middle of the path) are drawn where they
+    # project to after the edit, and were not there before it
+    origins = np.array(report["refined_origins"])
+    n = len(origins)
+    middle = [i for i in range(n) if abs(i - n // 2) <= 3]
+    probes = [report["refined_probes"][i] for i in middle]
+    hits_after = axis_hits(after, probes).any(axis=1)
+    hits_before = axis_hits(before, probes).any(axis=1)
+    assert hits_after.mean() >= 0.7, hits_after
+    assert hits_before.mean() <= 0.3, hits_before
+
