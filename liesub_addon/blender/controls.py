@@ -171,8 +171,13 @@ def users_of(*actions) -> list:
 
 
 def check_link_editable(link: Link) -> None:
-    """Raise the ChannelError of linked or non-editable data (owner, control, generated)."""
+    """Raise the ChannelError of linked or non-editable data (owner, control, generated),
+    or of an owner in NLA tweak mode (its action assignment belongs to the NLA strip)."""
     label = item_label(link.item)
+    ad = link.id_data.animation_data
+    if ad is not None and ad.use_tweak_mode:
+        raise ChannelError(label, f"'{link.id_data.name}' is in NLA tweak mode; leave tweak "
+                           "mode to refine or edit its control keys", "tweak_mode")
     for action in (link.control, link.generated):
         err = editability_error(link.item, label, action)
         if err is not None:

@@ -145,11 +145,11 @@ def refine_items(items, options: refine.Options, progress=None) -> Outcome:
             continue
         owner = link.id_data.as_pointer()
         if owner not in destinations:
+            controls.check_link_editable(link)
             generated = link.generated
             if generated is None:
                 generated = controls.generated_for(link.control)
             if generated is None:
-                controls.check_link_editable(link)
                 generated = controls.ensure_generated(link.control)
                 created.append(generated)
             destinations[owner] = (generated, link.slot)

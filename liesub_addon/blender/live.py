@@ -181,6 +181,8 @@ def on_depsgraph(_scene=None, depsgraph=None):
 def on_load_or_undo(*_args):
     """After loading a file, undo or redo: watch whatever is being edited now (with a
     viewport, its preview is shown again)."""
+    preview.forget_parents()
+    _state["selection"] = None
     entries = edited_items()
     _state["fingerprints"] = _fingerprints(entries)
     if entries and not bpy.app.background:

@@ -320,6 +320,12 @@ def refresh(context, settings):
     _tag_redraw(context)
 
 
+def forget_parents() -> None:
+    """Drop the cached parent samples (after undo or loading a file, the items' pointers
+    may name other data)."""
+    _state["parents"] = {}
+
+
 def after_run(context, options) -> None:
     """After a run of the refine operator: a shown preview shows that run's options (the
     refined motion that now plays), until a setting changes."""

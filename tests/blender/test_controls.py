@@ -537,3 +537,25 @@ def test_batch_restore_and_freeze_exclude_each_other(capsys):
     with pytest.raises(SystemExit):
         batch.parse_args(["x.blend", "--objects", "A", "--restore", "--freeze", "-o", "y"])
     assert "not allowed with" in capsys.readouterr().err
+
+
+def test_nla_tweak_mode_is_refused_and_the_nla_stack_untouched(scene):
+    ob = keyed("Cube", 61)
+    h.select_objects([ob])
+    assert refine(rounds=1) == {"FINISHED"}
+    ad = ob.animation_data
+    control = bpy.data.actions["CubeAction"]
+    track = ad.nla_tracks.new()
+    strip = track.strips.new("Take", 1, control)
+    track.select = strip.select = True
+    ad.nla_tracks.active = track
+    ad.use_tweak_mode = True
+    before = h.snapshot(ob)
+    with pytest.raises(RuntimeError, match="NLA tweak mode"):
+        refine(rounds=2)
+    with pytest.raises(RuntimeError, match="NLA tweak mode"):
+        bpy.ops.anim.liesub_restore()
+    assert h.snapshot(ob) == before and ad.use_tweak_mode
+    ad.use_tweak_mode = False
+    assert refine(rounds=2) == {"FINISHED"}
+    assert [s.action for t in ad.nla_tracks for s in t.strips] == [control]
