@@ -122,7 +122,7 @@ def add_control_flags(parser: argparse.ArgumentParser) -> None:
 def control_step(args) -> str | None:
     """The operator name of the control step the arguments ask for, or None (refine)."""
     for dest, (_, operator, _) in CONTROL_STEPS.items():
-        if getattr(args, dest, False):
+        if getattr(args, dest):
             return operator
     return None
 

@@ -25,6 +25,7 @@ ALLOWED = {
     # Is the add-on registered (by Blender's extension system or by this script)?
     ("liesub_addon/batch.py", "ANIM_OT_liesub_subdivide"),
     ("bench/blender_e2e.py", "ANIM_OT_liesub_subdivide"),
+    ("bench/controls_live.py", "ANIM_OT_liesub_subdivide"),
     ("demo_scenes/common.py", "ANIM_OT_liesub_subdivide"),
     # Module attributes of whatever is in sys.modules (namespace packages have no __file__).
     ("liesub_addon/batch.py", "__file__"),
