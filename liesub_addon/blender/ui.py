@@ -6,8 +6,6 @@ Menu entries: Graph Editor > Key, Dope Sheet > Key, and Object > Animation in Ob
 
 from __future__ import annotations
 
-from fractions import Fraction
-
 import bpy
 
 from ..options import DEGREE_SCHEMES, PREVIEW_OPTIONS, TENSION_SCHEMES
@@ -71,13 +69,12 @@ def draw_status(layout, context) -> None:
         col.label(text="the last refinement", icon="BLANK1")
         op = box.operator(operators.ANIM_OT_liesub_subdivide.bl_idname, text="Refine Again",
                           icon="FILE_REFRESH")
-        rec = status["record"]
+        options = derive.record_options(status["record"])
         for name in derive.RECORD_OPTIONS:
-            if name in rec:
-                setattr(op, name, type(getattr(op, name))(rec[name]))
-        if rec.get("tension"):
-            op.tension = float(Fraction(rec["tension"]))
-            op.tension_scheme = rec.get("scheme", "")
+            setattr(op, name, getattr(options, name))
+        if options.tension is not None:
+            op.tension = float(options.tension)
+            op.tension_scheme = options.scheme
     editing = status["editing"]
     row = box.row(align=True)
     row.operator(control_ops.ANIM_OT_liesub_edit_controls.bl_idname,

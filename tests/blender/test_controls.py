@@ -559,3 +559,103 @@ def test_nla_tweak_mode_is_refused_and_the_nla_stack_untouched(scene):
     ad.use_tweak_mode = False
     assert refine(rounds=2) == {"FINISHED"}
     assert [s.action for t in ad.nla_tracks for s in t.strips] == [control]
+
+
+def test_every_step_is_one_undo_step_and_runs_in_background(scene):
+    assert bpy.app.background
+    for name in ("liesub_subdivide", "liesub_edit_controls", "liesub_apply",
+                 "liesub_restore", "liesub_freeze"):
+        op = getattr(bpy.types, f"ANIM_OT_{name}")
+        assert {"REGISTER", "UNDO"} <= set(op.bl_options), name
+        assert getattr(bpy.ops.anim, name).poll(), name
+
+
+def test_status_of_an_item_that_is_not_refined_is_none(scene):
+    from liesub_addon.blender import ui
+    ob = keyed("Cube")
+    assert ui.control_status(ob) is None
+    h.select_objects([ob])
+    assert refine(rounds=2, scheme="DFH") == {"FINISHED"}
+    status = ui.control_status(ob)
+    assert status["control_keys"] == len(FRAMES)
+    assert status["refined_keys"] == len(h.key_frames(ob))
+    assert status["scheme"] == "dfh (w = 1/128)" and status["rounds"] == 2
+    assert status["group"] == "SE(3)" and not status["changed"]
+    # a control key changed behind the link's back (in the control action)
+    control = bpy.data.actions["CubeAction"]
+    fc = next(fc for fc in every_fcurve(control) if fc.data_path == "location")
+    fc.keyframe_points[1].co.y += 0.5
+    assert ui.control_status(ob)["changed"]
+    assert refine(rounds=2, scheme="DFH") == {"FINISHED"}     # Refine Again
+    assert not ui.control_status(ob)["changed"]
+
+
+class _Layout:
+    """Records the operators a draw function adds (with the properties set on them)."""
+
+    def __init__(self, log):
+        self.log = log
+        self.alert = False
+        self.scale_y = 1.0
+        self.use_property_split = self.use_property_decorate = False
+
+    def _sub(self, *args, **kw):
+        return _Layout(self.log)
+
+    column = row = box = split = _sub
+
+    def operator(self, idname, **kw):
+        import types
+        op = types.SimpleNamespace()
+        self.log.append((idname, kw.get("text"), op))
+        return op
+
+    def prop(self, *args, **kw):
+        pass
+
+    def label(self, **kw):
+        self.log.append(("label", kw.get("text"), None))
+
+    def separator(self, **kw):
+        pass
+
+
+def test_panel_offers_refine_again_with_the_recorded_options(scene):
+    import types
+    ob = keyed("Cube")
+    h.select_objects([ob])
+    assert refine(rounds=2, scheme="FOUR_POINT", tension=0.05) == {"FINISHED"}
+    log = []
+    panel = types.SimpleNamespace(layout=_Layout(log))
+    bpy.types.VIEW3D_PT_liesub.draw(panel, bpy.context)
+    texts = [t for _, t, _ in log]
+    assert "Edit Controls" in texts and "Restore Original" in texts and "Freeze" in texts
+    assert "Refine Again" not in texts
+    fc = next(fc for fc in every_fcurve(bpy.data.actions["CubeAction"])
+              if fc.data_path == "location")
+    fc.keyframe_points[2].co.y += 1.0
+    log.clear()
+    bpy.types.VIEW3D_PT_liesub.draw(panel, bpy.context)
+    (op,) = [op for _, t, op in log if t == "Refine Again"]
+    assert (op.scheme, op.rounds, op.tension_scheme) == ("FOUR_POINT", 2, "FOUR_POINT")
+    assert op.tension == pytest.approx(0.05)
+    assert "Controls changed since" in [t for _, t, _ in log]
+    # the button's options refine to the same keys as the first run
+    kw = {k: getattr(op, k) for k in ("scheme", "rounds", "tension")}
+    assert refine(**kw) == {"FINISHED"}
+    assert controls.link_of(ob).record["tension"] == "1/20"
+
+
+def test_keys_of_type_generated_give_a_warning(scene):
+    frames = [float(f) for f in range(1, 41)]           # whole frames: not the spacing
+    ob = keyed("Baked", 71, frames)
+    h.select_objects([ob])
+    assert refine(rounds=1) == {"FINISHED"}
+    assert not any("Generated" in n for n in h.last_run().notes)
+    assert bpy.ops.anim.liesub_restore() == {"FINISHED"}
+    for fc in h.curves(ob):
+        if fc.data_path in ("location", "rotation_euler"):
+            for k in fc.keyframe_points:
+                k.type = "GENERATED"
+    assert refine(rounds=1) == {"FINISHED"}
+    assert any("its 40 keys are all of type Generated" in n for n in h.last_run().notes)
