@@ -50,6 +50,8 @@ __all__ = [
     "link_of",
     "looks_refined",
     "record_key",
+    "has_slot_records",
+    "record_of",
     "records",
     "remove_records",
     "set_record",
@@ -94,7 +96,7 @@ class Link:
         """The owner plays the control action while its slot has records (Edit Controls)."""
         ad = self.id_data.animation_data
         return (self.generated is not None and ad is not None and ad.action == self.control
-                and bool(slot_records(self.generated, self.slot)))
+                and has_slot_records(self.generated, self.slot))
 
 
 # ------------------------------------------------------------------------------ finding
@@ -136,7 +138,22 @@ def records(generated) -> dict:
 
 def slot_records(generated, slot: str) -> dict:
     """The records of one slot's items."""
-    return {k: r for k, r in records(generated).items() if k.partition("|")[0] == slot}
+    group = generated.get(RECORDS) if generated is not None else None
+    if group is None:
+        return {}
+    return {k: group[k].to_dict() for k in group.keys() if k.partition("|")[0] == slot}
+
+
+def has_slot_records(generated, slot: str) -> bool:
+    group = generated.get(RECORDS) if generated is not None else None
+    return group is not None and any(k.partition("|")[0] == slot for k in group.keys())
+
+
+def record_of(generated, key: str) -> dict | None:
+    """One record (a plain dict copy), or None."""
+    group = generated.get(RECORDS) if generated is not None else None
+    found = group.get(key) if group is not None else None
+    return None if found is None else found.to_dict()
 
 
 def link_of(item) -> Link | None:
@@ -152,7 +169,7 @@ def link_of(item) -> Link | None:
         generated, control = action, source_of(action)
     else:
         generated, control = generated_for(action), action
-    record = records(generated).get(key) if generated is not None else None
+    record = record_of(generated, key)
     return Link(item, id_data, slot, key, control, generated, record)
 
 

@@ -199,7 +199,7 @@ def rebuild(generated) -> Outcome:
     entries = _record_items(generated, control, recs)
     owners = [ob for ob in controls.users_of(generated, control)
               if ob.animation_data.action == generated
-              or controls.slot_records(generated, compat.assigned_slot(ob))]
+              or controls.has_slot_records(generated, compat.assigned_slot(ob))]
     fresh = control.copy()
     controls.unlink(fresh)
     fresh.use_fake_user = False
@@ -266,7 +266,7 @@ def edit_controls(items) -> list:
     action (4.4+: through the same slot); returns the owners switched."""
     switched = {}
     for link in _links(items):
-        if link.playing_generated and controls.slot_records(link.generated, link.slot):
+        if link.playing_generated and controls.has_slot_records(link.generated, link.slot):
             compat.assign_action(link.id_data, link.control, link.slot)
             switched[link.id_data.as_pointer()] = link.id_data
     return list(switched.values())
@@ -303,7 +303,7 @@ def restore(items) -> Outcome:
         remaining = controls.records(generated)
         for ob in controls.users_of(generated):
             slot = compat.assigned_slot(ob)
-            if not controls.slot_records(generated, slot):
+            if not controls.has_slot_records(generated, slot):
                 compat.assign_action(ob, control, slot)
         if remaining:
             out.warnings.extend(rebuild(generated).warnings)

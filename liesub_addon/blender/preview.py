@@ -94,8 +94,15 @@ def _sample_frames(t0: float, t1: float) -> np.ndarray:
     return np.linspace(t0, t1, n)
 
 
+def _with_stretch(frames, mats):
+    """Samples with the stretch part of each sample's polar decomposition ``M = R P``."""
+    u, _, vt = np.linalg.svd(mats[:, :3, :3])
+    return frames, mats, np.swapaxes(u @ vt, 1, 2) @ mats[:, :3, :3]
+
+
 def sample_parents(scene, items, ranges) -> list:
-    """``(frames, matrices (k, 4, 4))`` of the parent transform of every item over its
+    """``(frames, matrices (k, 4, 4), stretch (k, 3, 3))`` of the parent transform of
+    every item over its
     ``(t0, t1)`` range: :func:`parent_matrix` after ``scene.frame_set`` at each sample
     frame (every item at once per frame), cached; the scene's frame is put back."""
     cache = _state["parents"]
@@ -103,7 +110,7 @@ def sample_parents(scene, items, ranges) -> list:
     todo = {}
     for i, (item, (t0, t1)) in enumerate(zip(items, ranges, strict=True)):
         if parent_static(item):
-            out[i] = (np.array([t0]), parent_matrix(item)[None])
+            out[i] = (np.array([t0]), parent_matrix(item)[None], None)
             continue
         key = (item.as_pointer(), float(t0), float(t1))
         if key in cache:
@@ -120,24 +127,21 @@ def sample_parents(scene, items, ranges) -> list:
             at[f] = [parent_matrix(items[i]) for i in todo]
         scene.frame_set(frame, subframe=sub)
         for j, (i, (key, fs)) in enumerate(todo.items()):
-            cache[key] = out[i] = (fs, np.stack([at[f][j] for f in fs.tolist()]))
+            cache[key] = out[i] = _with_stretch(fs, np.stack([at[f][j] for f in fs.tolist()]))
     return out
 
 
 def parents_at(samples, times) -> np.ndarray:
-    """The parent transform at ``times`` (m, 4, 4) from ``(frames, matrices)`` samples:
+    """The parent transform at ``times`` (m, 4, 4) from :func:`sample_parents` samples:
     linear between samples, rotation made orthonormal again by a polar decomposition (the
     stretch part interpolated linearly), constant beyond the ends."""
-    frames, mats = samples
+    frames, mats, stretch = samples if len(samples) == 3 else _with_stretch(*samples)
     times = np.asarray(times, dtype=np.float64)
     if len(frames) == 1:
         return np.broadcast_to(mats[0], (len(times), 4, 4)).copy()
     i = np.clip(np.searchsorted(frames, times) - 1, 0, len(frames) - 2)
     a = np.clip((times - frames[i]) / (frames[i + 1] - frames[i]), 0.0, 1.0)[:, None, None]
     out = (1.0 - a) * mats[i] + a * mats[i + 1]
-    u, _, vt = np.linalg.svd(mats[:, :3, :3])
-    rot = u @ vt                                        # polar: M = R P per sample
-    stretch = np.swapaxes(rot, 1, 2) @ mats[:, :3, :3]
     u, _, vt = np.linalg.svd(out[:, :3, :3])
     out[:, :3, :3] = (u @ vt) @ ((1.0 - a) * stretch[i] + a * stretch[i + 1])
     return out
