@@ -46,6 +46,7 @@ __all__ = [
     "control_state",
     "ensure_generated",
     "generated_for",
+    "generated_index",
     "is_generated",
     "link_of",
     "looks_refined",
@@ -117,10 +118,23 @@ def source_of(action):
     return None if action is None else action.get(SOURCE)
 
 
-def generated_for(control):
+def generated_index() -> dict:
+    """``{control action pointer: generated action}`` of the file (one pass over the
+    actions; pass it to :func:`link_of` when looking at many items)."""
+    index = {}
+    for action in bpy.data.actions:
+        src = action.get(SOURCE)
+        if src is not None:
+            index.setdefault(src.as_pointer(), action)
+    return index
+
+
+def generated_for(control, index: dict | None = None):
     """The generated action whose control action is ``control``, or None."""
     if control is None:
         return None
+    if index is not None:
+        return index.get(control.as_pointer())
     for action in bpy.data.actions:
         src = action.get(SOURCE)
         if src is not None and src == control:
@@ -156,8 +170,10 @@ def record_of(generated, key: str) -> dict | None:
     return None if found is None else found.to_dict()
 
 
-def link_of(item) -> Link | None:
-    """The :class:`Link` of an item, or None when its owner plays no action."""
+def link_of(item, index: dict | None = None) -> Link | None:
+    """The :class:`Link` of an item, or None when its owner plays no action.
+
+    ``index``: a :func:`generated_index` (many items: one pass over the actions)."""
     id_data = item.id_data
     ad = id_data.animation_data
     action = ad.action if ad is not None else None
@@ -168,7 +184,7 @@ def link_of(item) -> Link | None:
     if is_generated(action):
         generated, control = action, source_of(action)
     else:
-        generated, control = generated_for(action), action
+        generated, control = generated_for(action, index), action
     record = record_of(generated, key)
     return Link(item, id_data, slot, key, control, generated, record)
 
@@ -201,12 +217,13 @@ def check_link_editable(link: Link) -> None:
             raise err
 
 
-def ensure_generated(control):
-    """The generated action of ``control``, created as its copy when missing.
+def ensure_generated(control, index: dict | None = None):
+    """The generated action of ``control``, created as its copy when missing (and added
+    to ``index`` when given).
 
     The control action gets a fake user (it is never written to and must never be lost).
     """
-    generated = generated_for(control)
+    generated = generated_for(control, index)
     if generated is None:
         if control.library is not None or not control.is_editable:
             raise ChannelError(control.name, "the action is linked or not editable",
@@ -220,6 +237,8 @@ def ensure_generated(control):
         generated[SOURCE] = control
         generated[RECORDS] = {}
         generated[FAKE_USER] = int(control.use_fake_user)
+        if index is not None:
+            index[control.as_pointer()] = generated
     control.use_fake_user = True
     return generated
 

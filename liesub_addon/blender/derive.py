@@ -103,8 +103,9 @@ def control_actions(items) -> list:
     """Per item, the ``(control action, slot)`` to read its control keys from when it is
     linked (its owner plays the generated action, or edits the controls), else None."""
     out = []
+    index = controls.generated_index()
     for item in items:
-        link = controls.link_of(item)
+        link = controls.link_of(item, index)
         out.append((link.control, link.slot) if link is not None
                    and link.generated is not None else None)
     return out
@@ -116,7 +117,8 @@ def refine_items(items, options: refine.Options, progress=None) -> Outcome:
     ``options.keep_original`` off, for an item that is not linked: its keys are replaced in
     place and no link is made (the one-way edit of earlier versions).
     """
-    links = [controls.link_of(item) for item in items]
+    index = controls.generated_index()
+    links = [controls.link_of(item, index) for item in items]
     for link in links:
         if link is not None and link.generated is not None:
             controls.check_link_editable(link)
@@ -125,7 +127,8 @@ def refine_items(items, options: refine.Options, progress=None) -> Outcome:
     for generated in editing.values():
         rebuild(generated)
     if editing:
-        links = [controls.link_of(item) for item in items]
+        index = controls.generated_index()
+        links = [controls.link_of(item, index) for item in items]
     actions = [(lk.control, lk.slot) if lk is not None and lk.generated is not None else None
                for lk in links]
     plans, skipped = refine.plan_items(items, options, progress=progress, actions=actions)
@@ -148,9 +151,9 @@ def refine_items(items, options: refine.Options, progress=None) -> Outcome:
             controls.check_link_editable(link)
             generated = link.generated
             if generated is None:
-                generated = controls.generated_for(link.control)
+                generated = controls.generated_for(link.control, index)
             if generated is None:
-                generated = controls.ensure_generated(link.control)
+                generated = controls.ensure_generated(link.control, index)
                 created.append(generated)
             destinations[owner] = (generated, link.slot)
         linked.append((plan, link, destinations[owner][0]))
@@ -245,8 +248,9 @@ def rebuild(generated) -> Outcome:
 
 def _links(items) -> list:
     links = []
+    index = controls.generated_index()
     for item in items:
-        link = controls.link_of(item)
+        link = controls.link_of(item, index)
         if link is not None and link.generated is not None:
             controls.check_link_editable(link)
             links.append(link)
