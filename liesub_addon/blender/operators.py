@@ -2,9 +2,11 @@
 
 The operator refines the selected objects (Object Mode) or pose bones (Pose Mode) with the
 steps of :mod:`.refine` (read, the log-exponential scheme T of the paper, (3.6)-(3.7), on
-SE(3) or SO(3) x R^3, scale in the positive-scale group), and only when every item was
-computed without error writes the dense keys back. One undo step; a redo panel. Its
-properties are generated from :mod:`liesub_addon.options`.
+SE(3) or SO(3) x R^3, scale in the positive-scale group) through :mod:`.derive`: from each
+item's control keys, into the generated action linked to them (:mod:`.controls`), and only
+when every item was computed without error. One undo step; a redo panel. Its properties
+are generated from :mod:`liesub_addon.options`. The control-pose operators (Edit
+Controls, Apply, Restore, Freeze) are in :mod:`.control_ops`.
 """
 
 from __future__ import annotations
