@@ -14,8 +14,10 @@ Each input is opened in turn in this one process; the chosen objects and pose bo
 refined with :func:`liesub_addon.api.refine_with` (the operator's steps, without
 ``bpy.ops``) and the file is saved whole to its output (``--output`` for one input,
 ``--output-dir`` keeps each file's name), never to an input. ``--report`` writes the JSON
-report (:data:`BATCH_SCHEMA`). Exit codes: 0 every requested item was refined, 3 some were
-skipped (fewer than two keys; listed on stderr), 1 a refinement or a save failed, 2 bad
+report (:data:`BATCH_SCHEMA`). Items refined before are refined again from their control
+keys; ``--restore`` / ``--freeze`` give the named items their original keys back or make
+their refined keys plain instead. Exit codes: 0 every requested item was refined, 3 some
+were skipped (fewer than two keys; listed on stderr), 1 a refinement or a save failed, 2 bad
 arguments, missing files, objects, bones or collections (named on stderr).
 
 Layout of this file: the option table and the flags; arguments and paths; the add-on;
@@ -105,6 +107,36 @@ def add_option_flags(parser: argparse.ArgumentParser, table=None) -> None:
         parser.add_argument(option.flag, **kw)
 
 
+# --------------------------------------------------------------------------- control poses
+#: Flags that run another step on the named items instead of refining them, and the
+#: step of each (:func:`liesub_addon.api.control_step`). Refining always starts from an item's
+#: control keys when it has them (a file refined before keeps its link).
+CONTROL_STEPS = {
+    "restore": ("--restore", "restore",
+                "give the named items their original (control) keys back instead of refining "
+                "them; the generated keys are removed"),
+    "freeze": ("--freeze", "freeze",
+               "make the refined keys of the named items plain keys with no link instead of "
+               "refining them (the control keys are kept as an action with a fake user)"),
+}
+
+
+def add_control_flags(parser: argparse.ArgumentParser) -> None:
+    """``--restore`` / ``--freeze`` (at most one of them)."""
+    group = parser.add_mutually_exclusive_group()
+    for dest, (flag, _, text) in CONTROL_STEPS.items():
+        group.add_argument(flag, dest=dest, action="store_true", help=text)
+
+
+def control_step(args) -> str | None:
+    """The control step the arguments ask for (``"restore"``, ``"freeze"``), or None."""
+    for dest, (_, operator, _) in CONTROL_STEPS.items():
+        if getattr(args, dest):
+            return operator
+    return None
+
+
+# --------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m liesub_addon.batch",
@@ -147,6 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--keep-going", action="store_true",
                      help="with several inputs: a failing file is reported and the others "
                           "still run")
+    add_control_flags(p)
     return p
 
 
@@ -407,6 +440,9 @@ def run_file(api, args, options, src: Path, dst: Path, where: str, console) -> d
         open_input(src)
         items = find_items(args, api)
         console.note(f"{where} {src.name}: {len(items)} item{'s' if len(items) != 1 else ''}")
+        step = control_step(args)
+        if step is not None:
+            return _control_file(api, step, items, dst, record, start, where, src, console)
         report = api.refine_with(items, options)
         record["report"] = report.to_dict()
         if report.status == "failed":
@@ -422,6 +458,27 @@ def run_file(api, args, options, src: Path, dst: Path, where: str, console) -> d
         code = 0 if report.status == "refined" else 3
         record.update(status=report.status, exit_code=code, written=True)
         console.say(report.message)
+        console.say(f"saved {dst}")
+    record["seconds"] = time.perf_counter() - start
+    console.note(f"{where} {src.name}: {record['status']}")
+    return record
+
+
+def _control_file(api, step, items, dst, record, start, where, src, console) -> dict:
+    """``--restore`` / ``--freeze`` of one open file's items, then save it (no report of a
+    refinement: ``record["report"]`` stays None)."""
+    try:
+        done = api.control_step(step, items)
+        if not done.changed:
+            raise BatchError(f"--{step} did nothing (nothing refined by LieSub)", code=1)
+        save_output(dst)
+    except (BatchError, ValueError) as err:
+        code = err.code if isinstance(err, BatchError) else 1
+        record.update(status="failed", exit_code=code, error=f"{src.name}: {err}")
+        console.error(record["error"])
+    else:
+        record.update(status="refined", exit_code=0, written=True)
+        console.say(f"{step}: " + ", ".join(done.changed))
         console.say(f"saved {dst}")
     record["seconds"] = time.perf_counter() - start
     console.note(f"{where} {src.name}: {record['status']}")

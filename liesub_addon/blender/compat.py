@@ -41,10 +41,11 @@ import bpy
 __all__ = [
     "EEVEE_ENGINE",
     "SLOTTED_ACTIONS",
+    "action_fcurves",
     "action_players",
     "assign_action",
+    "assigned_slot",
     "channels_key",
-    "slot_identifier",
     "bone_selected",
     "enable_nodes",
     "ensure_fcurves",
@@ -122,6 +123,41 @@ def strip_fcurves(strip):
     return None if bag is None else bag.fcurves
 
 
+def assigned_slot(id_data) -> str:
+    """The identifier of the action slot ``id_data`` plays (``"OBCube"``); ``""`` on 4.2/4.3
+    (no slots) or when none is assigned."""
+    ad = id_data.animation_data
+    if not SLOTTED_ACTIONS or ad is None or ad.action_slot is None:
+        return ""
+    return ad.action_slot.identifier
+
+
+def action_fcurves(action, slot: str = "", *, ensure=False):
+    """``(fcurves, channelbag_or_None)`` of ``action`` for the slot identified by ``slot``.
+
+    4.2/4.3: ``action.fcurves`` whatever ``slot`` says. 4.4+: the F-curves of that slot's
+    channelbag; ``(None, None)`` when the action has no such slot (or, without ``ensure``,
+    no channelbag for it). ``ensure`` creates the channelbag of an existing slot.
+    """
+    if not SLOTTED_ACTIONS:
+        return action.fcurves, None
+    found = action.slots.get(slot) if slot else None
+    if found is None:
+        return None, None
+    bag = _channelbag(action, found, ensure=ensure)
+    return (None, None) if bag is None else (bag.fcurves, bag)
+
+
+def assign_action(id_data, action, slot: str = "") -> None:
+    """Make ``id_data`` play ``action`` (4.4+: through its slot ``slot`` when it has one)."""
+    ad = id_data.animation_data or id_data.animation_data_create()
+    ad.action = action
+    if SLOTTED_ACTIONS and action is not None and slot:
+        found = action.slots.get(slot)
+        if found is not None and ad.action_slot != found:
+            ad.action_slot = found
+
+
 def ensure_fcurves(id_data):
     """Like :func:`item_fcurves`, creating animation data, action and slot if needed.
 
@@ -195,26 +231,6 @@ def action_players(actions) -> dict:
             if key is not None and (not SLOTTED_ACTIONS or key[1] is not None):
                 out.setdefault(key, []).append(user)
     return out
-
-
-def assign_action(id_data, action, slot_identifier=None):
-    """Make ``action`` the active action of ``id_data``; on 4.4+ on the slot with
-    ``slot_identifier`` (the slot it had in the action it was copied from)."""
-    ad = id_data.animation_data
-    ad.action = action
-    if SLOTTED_ACTIONS and slot_identifier is not None:
-        slot = action.slots.get(slot_identifier)
-        if slot is not None:
-            ad.action_slot = slot
-
-
-def slot_identifier(id_data):
-    """The identifier of the slot ``id_data`` plays (None before 4.4 or without one)."""
-    if not SLOTTED_ACTIONS:
-        return None
-    ad = id_data.animation_data
-    slot = None if ad is None else ad.action_slot
-    return None if slot is None else slot.identifier
 
 
 # ---------------------------------------------------------------------------- selection

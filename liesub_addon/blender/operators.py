@@ -5,7 +5,10 @@ The operator refines the selected objects (Object Mode) or pose bones (Pose Mode
 log-exponential scheme T of the paper, (3.6)-(3.7), on SE(3) or SO(3) x R3, scale in the
 positive-scale group; only when every item was computed without error are the dense keys
 written back). It is the UI around it: selection, progress, the report, one undo step and
-a redo panel. Its properties are generated from :mod:`liesub_addon.options`.
+a redo panel. Its properties are generated from :mod:`liesub_addon.options`. Linked items are
+refined from their control keys into the generated action linked to them (:mod:`.derive`,
+:mod:`.controls`); the control-pose operators (Edit Controls, Apply, Restore, Freeze) are
+in :mod:`.control_ops`.
 """
 
 from __future__ import annotations
@@ -144,6 +147,7 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         if report.status == "nothing":
             self.report({"WARNING"}, summary.message)
             return {"CANCELLED"}
+        preview.after_run(context, options)
         self.report({"WARNING"} if summary.warnings else {"INFO"}, summary.message)
         return {"FINISHED"}
 

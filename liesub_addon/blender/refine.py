@@ -288,7 +288,7 @@ class SharedResult:
 
 
 def plan_each(items, options: Options, progress=None, *, stop_at_error=False,
-              prepare=False, scene=None) -> list:
+              prepare=False, scene=None, actions=None) -> list:
     """Read and refine every item; returns one outcome per item, in the order of ``items``:
     its :class:`RefinedItem`, a :class:`SharedResult` (it plays another item's F-curves),
     or the :class:`.items.ChannelError` / :class:`PlanError` that names its problem
@@ -303,7 +303,9 @@ def plan_each(items, options: Options, progress=None, *, stop_at_error=False,
     fails, when an item fails or when nothing is left to refine, and else travel with the
     refined items (``RefinedItem.copies``) so that a refused write undoes them. Without it
     (the preview) nothing is changed. ``scene``: for the ``PREVIEW`` frame range.
-    ``progress(i)`` is called after item i is read. Items of the same kind (key count,
+    ``actions``: per item, the ``(action, slot)`` to read from instead of the assigned
+    action (:func:`.read.read_items`; the control keys), or None. ``progress(i)`` is
+    called after item i is read. Items of the same kind (key count,
     cycle, group, spins or not) are refined together in one vectorized core call; items
     with holds (``keep_holds``) or a partial frame range piece by piece
     (:func:`liesub_addon.core.holds.refine_pieces`), pieces of equal key counts together.
@@ -311,8 +313,12 @@ def plan_each(items, options: Options, progress=None, *, stop_at_error=False,
     its own item.
     """
     shared = resolve_shared(items, options.single_user, refuse=prepare)
+    given = None
+    if actions is not None:
+        by_id = {id(item): a for item, a in zip(items, actions, strict=True)}
+        given = [by_id[id(item)] for item in shared.items]
     try:
-        inner = _plan(shared.items, options, progress, scene, stop_at_error)
+        inner = _plan(shared.items, options, progress, scene, stop_at_error, given)
     except Exception:
         shared.copies.undo()
         raise
@@ -347,7 +353,8 @@ def _is_failure(outcome) -> bool:
     return not isinstance(outcome, (RefinedItem, SharedResult))
 
 
-def plan_items(items, options: Options, progress=None, *, prepare=False, scene=None):
+def plan_items(items, options: Options, progress=None, *, prepare=False, scene=None,
+               actions=None):
     """Read and refine every item; returns ``(refined items, skipped)``.
 
     Raises :class:`.items.ChannelError` or :class:`PlanError` for the first item with a
@@ -358,7 +365,7 @@ def plan_items(items, options: Options, progress=None, *, prepare=False, scene=N
     """
     plans, skipped = [], []
     for outcome in plan_each(items, options, progress, stop_at_error=True,
-                             prepare=prepare, scene=scene):
+                             prepare=prepare, scene=scene, actions=actions):
         if isinstance(outcome, RefinedItem):
             plans.append(outcome)
         elif isinstance(outcome, ChannelError):
@@ -410,7 +417,7 @@ def _refined(batch, refine, options, scheme, stop_at_error) -> list:
     return out
 
 
-def _plan(items, options: Options, progress, scene, stop_at_error) -> list:
+def _plan(items, options: Options, progress, scene, stop_at_error, actions=None) -> list:
     """One outcome per item of ``items`` (see :func:`plan_each`; no shared actions here)."""
     scheme = options.core_scheme()
     try:
@@ -425,7 +432,8 @@ def _plan(items, options: Options, progress, scene, stop_at_error) -> list:
         else:
             live.append((i, span))
     results = read_items([items[i] for i, _ in live], cyclic=options.cyclic,
-                         rotation_path=options.rotation_path)
+                         rotation_path=options.rotation_path,
+                         actions=None if actions is None else [actions[i] for i, _ in live])
     good = []                   # (index, keys, span) of the items read
     for n, (keys, (i, span)) in enumerate(zip(results, live, strict=True)):
         if isinstance(keys, ChannelError):
@@ -494,7 +502,7 @@ def refine_split(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
             for e, r in zip(batch, refined, strict=True)]
 
 
-def write_plans(plans, keep_original: bool, counts=None) -> int:
+def write_plans(plans, keep_original: bool, counts=None, destination=None) -> int:
     """Write every refined item's dense keys (all outputs are checked before the first write).
 
     With ``keep_original`` each action is copied once, before its first item is written,
@@ -507,7 +515,7 @@ def write_plans(plans, keep_original: bool, counts=None) -> int:
             [(p.keys, p.refined.times, p.refined.poses, p.refined.scales, p.span,
               p.refined.differences)
              for p in plans],
-            keep_original=keep_original, counts=counts,
+            keep_original=keep_original, counts=counts, destination=destination,
         )
     except ChannelError:
         if plans and plans[0].copies is not None:

@@ -14,6 +14,7 @@ import bpy
 import numpy as np
 
 from ..options import BY_NAME, OPTIONS, OptionError, check_options
+from . import derive
 from . import refine as steps
 from .compat import item_fcurves
 from .items import ChannelError, item_label
@@ -339,7 +340,10 @@ def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> 
     plans = []
     if items:
         try:
-            outcomes = steps.plan_each(items, options, progress, prepare=True, scene=scene)
+            # Linked items are read from their control keys (derive.py, controls.py).
+            links, actions, index = derive.prepare(items)
+            outcomes = steps.plan_each(items, options, progress, prepare=True, scene=scene,
+                                       actions=actions)
         except (ChannelError, steps.PlanError) as err:
             # A refusal of the whole run (a shared action, an unusable frame range): the
             # item it names fails (else the first), the others are not written.
@@ -377,8 +381,18 @@ def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> 
     if plans and not report.failed:
         try:
             counts: list = []
-            report.keys_written = steps.write_plans([p for _, p in plans],
-                                                    options.keep_original, counts)
+            # The links again: single-user copies made while planning are the control
+            # actions of their items now.
+            links, _, index = derive.prepare(items)
+            done = derive.write_refined([p for _, p in plans], links, index, options, counts)
+            followers: dict = {}
+            for item, outcome in zip(items, outcomes, strict=True):
+                if isinstance(outcome, steps.SharedResult):
+                    followers.setdefault(id(outcome.leader), (outcome.leader, []))[1].append(
+                        item)
+            for leader, shared in followers.values():
+                derive.share(leader.keys.item, shared)
+            report.keys_written = done.keys_written
         except ChannelError as err:
             for rep, _ in plans:
                 rep.status = "not_written"
@@ -391,6 +405,10 @@ def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> 
         else:
             for (rep, _), count in zip(plans, counts, strict=True):
                 rep.keys_written = count
+            for warning in done.warnings:      # each names its item first
+                for rep, _ in plans:
+                    if warning.startswith(rep.label + ": "):
+                        rep.warnings.append(warning)
     if report.failed:  # items sharing a refined item's result were not written either
         for rep in reports:
             if rep.status == "refined":
@@ -424,3 +442,13 @@ def _finish(report: Report, options, scheme) -> None:
                                keys_written=report.keys_written, notes=report.notes,
                                warnings=[w for r in refined for w in r.warnings])
     report.message = steps.summary_message(summary, options, scheme)
+
+
+def control_step(step: str, items):
+    """``"restore"`` or ``"freeze"`` the given items (objects, pose bones or ``(armature,
+    bone name)`` pairs; see :func:`.derive.restore`, :func:`.derive.freeze`); returns
+    what was done (``.changed``: the labels of the items or IDs changed)."""
+    steps_by_name = {"restore": derive.restore, "freeze": derive.freeze}
+    if step not in steps_by_name:
+        raise ValueError(f"step must be 'restore' or 'freeze', not {step!r}")
+    return steps_by_name[step](resolve_items(items))

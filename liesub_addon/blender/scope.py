@@ -83,6 +83,8 @@ def resolve_shared(items, single_user: bool, *, refuse: bool = True) -> SharedPl
     to_copy = {}
     for (key, _), group in selected_by_key.items():
         users = players.get(key, [])
+        if group[0].id_data.animation_data.action.library is not None:
+            continue  # linked: refused when read (it cannot be changed at all)
         chosen = {it.id_data.as_pointer() for it in group}
         others = [u for u in users if u.as_pointer() not in chosen]
         if not others or not refuse:
@@ -100,7 +102,7 @@ def resolve_shared(items, single_user: bool, *, refuse: bool = True) -> SharedPl
             to_copy.setdefault(it.id_data.as_pointer(), it.id_data)
     for id_data in to_copy.values():
         ad = id_data.animation_data
-        action, slot = ad.action, compat.slot_identifier(id_data)
+        action, slot = ad.action, compat.assigned_slot(id_data)
         copy = action.copy()
         copy.name = _copy_name(action, id_data)
         compat.assign_action(id_data, copy, slot)

@@ -311,7 +311,7 @@ def _backup(action, backups):
     return copy
 
 
-def _write(writes, keep_original, backups, counts=None) -> int:
+def _write(writes, keep_original, backups, counts=None, destination=None) -> int:
     """Write checked plans: per F-curve clear, add, two foreach_set and update().
     ``counts`` (a list): the keys written of each plan are appended to it."""
     targets: dict = {}          # id_data pointer -> (fcurves, channelbag, {(path, index): fc})
@@ -329,7 +329,10 @@ def _write(writes, keep_original, backups, counts=None) -> int:
         tid = id_data.as_pointer()
         target = targets.get(tid)
         if target is None:
-            fcurves, bag = compat.ensure_fcurves(id_data)
+            if destination is None:
+                fcurves, bag = compat.ensure_fcurves(id_data)
+            else:
+                fcurves, bag = destination(id_data)
             target = (fcurves, bag, {(fc.data_path, fc.array_index): fc for fc in fcurves})
             targets[tid] = target
         fcurves, bag, by_path = target
@@ -380,14 +383,19 @@ def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
     return _write([plan], keep_original, backups)
 
 
-def write_items(entries, *, keep_original=True, counts=None) -> int:
+def write_items(entries, *, keep_original=True, counts=None, destination=None) -> int:
     """Write several items: ``entries`` is an iterable of (keys, times, poses, scales) or
-    (keys, times, poses, scales, span) (see :func:`plan_writes`).
+    (keys, times, poses, scales, span[, differences]) (see :func:`plan_writes`).
 
     All outputs are checked first (the first item with a problem raises its
     :class:`.items.ChannelError`), then every item's data is checked to be editable, so
     nothing is written when one is bad; each action is copied at most once. Returns the
     total number of keys written; ``counts`` (a list) gets the keys written of each entry.
+
+    ``destination`` (optional): ``destination(id_data) -> (fcurves, channelbag_or_None)``
+    gives the F-curve collection to write an owner ID's channels into (e.g. an action that
+    is not the assigned one, :func:`.compat.action_fcurves`), instead of the F-curves of
+    the action it plays (created when missing).
     """
     plans = plan_writes(list(entries))
     for plan in plans:
@@ -395,4 +403,4 @@ def write_items(entries, *, keep_original=True, counts=None) -> int:
             raise plan
     for plan in plans:
         _check_item_editable(plan.keys)
-    return _write(plans, keep_original, {}, counts)
+    return _write(plans, keep_original, {}, counts, destination)
