@@ -109,6 +109,7 @@ def where_time_goes(scheme="cubic_bspline", closed=True, size=100_000, repeats=3
     (CPU or wall time as the rest of the section). Returns ``(total, {step: seconds})`` per
     run; steps nest in none of the others except as stated in the table's notes."""
     sd = sys.modules["liesub_addon.core.subdivide"]
+    lie = sys.modules["liesub_addon.core._lie_rounds"]  # the fused rounds look names up here
     n = input_count(size, scheme, closed)
     P = motion(n)
     acc = {}
@@ -122,18 +123,19 @@ def where_time_goes(scheme="cubic_bspline", closed=True, size=100_000, repeats=3
                 acc[name] = acc.get(name, 0.0) + CLOCK() - t
         return g
 
-    saved_mod = {k: getattr(sd, k) for k in ("_prepare", "_principal", "_extend", "_tangents",
-                                               "_tangent_pair")}
-    saved_lie = sd._LIE["SE3"]
+    saved_sd = sd._prepare
+    saved_mod = {k: getattr(lie, k) for k in ("_principal", "_extend", "_tangents",
+                                                "_tangent_pair")}
+    saved_lie = lie._LIE["SE3"]
     L = saved_lie
     try:
-        sd._prepare = timed("checks and setup", saved_mod["_prepare"])
-        sd._principal = timed("initial differences (invmul + log)", saved_mod["_principal"])
-        sd._extend = timed("extended differences", saved_mod["_extend"])
-        sd._tangents = timed("tangent vectors x (combinations of v)", saved_mod["_tangents"])
-        sd._tangent_pair = timed("tangent vectors x (combinations of v)",
-                                 saved_mod["_tangent_pair"])
-        sd._LIE["SE3"] = type(L)(
+        sd._prepare = timed("checks and setup", saved_sd)
+        lie._principal = timed("initial differences (invmul + log)", saved_mod["_principal"])
+        lie._extend = timed("extended differences", saved_mod["_extend"])
+        lie._tangents = timed("tangent vectors x (combinations of v)", saved_mod["_tangents"])
+        lie._tangent_pair = timed("tangent vectors x (combinations of v)",
+                                  saved_mod["_tangent_pair"])
+        lie._LIE["SE3"] = type(L)(
             L.rows, L.dof, timed("exp of x", L.exp), timed("compose p exp(x)", L.mul),
             timed("q_a^-1 q_b for the new differences", L.invmul),
             timed("log nearest the prediction", L.log_near), L.log, L.order, L.width)
@@ -146,9 +148,10 @@ def where_time_goes(scheme="cubic_bspline", closed=True, size=100_000, repeats=3
             if not total or total_r < total:
                 total, best = total_r, dict(acc)
     finally:
+        sd._prepare = saved_sd
         for k, v in saved_mod.items():
-            setattr(sd, k, v)
-        sd._LIE["SE3"] = saved_lie
+            setattr(lie, k, v)
+        lie._LIE["SE3"] = saved_lie
     return m, total, best
 
 
