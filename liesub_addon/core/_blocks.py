@@ -56,10 +56,6 @@ class _Blocks:
         shape = self.trailing if self.abelian else self.G.tangent_shape
         return np.ascontiguousarray(np.moveaxis(W, 0, 2)).reshape((B, N) + tuple(shape))
 
-    def log_exact(self, a, b):
-        """log(a^-1 b) in an abelian group."""
-        return b - a if self.G.name == "Rn" else np.log(b / a)
-
     def log_near(self, g, pred):
         if self.abelian:  # the first-order prediction is exact in an abelian group
             return pred
@@ -159,10 +155,3 @@ def _kept(a, b, eps, i0, i1):
     lo = max(i0, -((eps - a) // 2))  # ceil((a - eps) / 2)
     hi = min(i1, -((eps - b) // 2))
     return lo, max(lo, hi)
-
-
-def _boundary(ops, qa, qb, pred):
-    """The difference from ``qa`` to ``qb`` (one entry per sequence), nearest ``pred``."""
-    if ops.abelian:
-        return ops.log_exact(qa, qb)
-    return ops.log_near(ops.mul(ops.inv(qa), qb), pred)

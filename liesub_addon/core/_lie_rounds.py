@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._blocks import _alt_combine, _blocks, _boundary, _cat, _extend, _kept, _layout
+from ._blocks import _alt_combine, _blocks, _cat, _extend, _kept, _layout
 from ._kernels import (
     _RIGID_ORDER,
     _dp_invmul_into,
@@ -86,16 +86,13 @@ def _tangents(ops, rules, variant, Vx, left, eps, b0, b1, i0, ncols):
                         js, coeffs)
 
 
-def _tangent_pair(ops, rules, variant, Vx, left, b0, b1, i0, ncols):
-    """:func:`_tangents` for both kinds of new points over the same columns.
+def _tangent_pair(ops, rules, Vx, left, b0, b1, i0, ncols):
+    """:func:`_tangents` of T~ for both kinds of new points over the same columns.
 
     T~ shares its differences ``v_{ij}`` between them: with the chains
     ``C_j(i) = log(exp(v_i) ... exp(v_{i+j-1}))`` (each nearest the sum of its links),
     ``v_{ij} = C_j(i)`` and ``v_{i,-j} = -C_j(i-j)``, so each chain's logarithm is taken once.
     """
-    if variant == "difference":
-        return tuple(_tangents(ops, rules, variant, Vx, left, eps, b0, b1, i0, ncols)
-                     for eps in (0, 1))
     js_all = [int(j) for eps in (0, 1) for j in rules.alt[eps][0]]
     if not js_all:
         return None, None
@@ -146,12 +143,9 @@ def _rows_of(A, shape):
     return [r.reshape(shape) for r in A]
 
 
-def _store_block(L, Q, dest, final):
-    """Points ``Q`` (rows, nb, m) into ``dest``: a block view (rows, nb, m), or in the last
-    round an output view (nb, m, width), bottom rows included."""
-    if not final:
-        dest[...] = Q
-        return
+def _store_block(L, Q, dest):
+    """Points ``Q`` (rows, nb, m) into ``dest``, a view (nb, m, width) of the last round's
+    output, bottom rows included."""
     nb, m = Q.shape[1:]
     buf = np.empty((L.width, nb, m))
     if L.width == 16:
@@ -205,7 +199,7 @@ def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final, ext=None):
                 pair = [_tangents(ops, rules, variant, Vx, left, eps, b0, b1, i0, ncol)
                         for eps, ncol in ((0, ne), (1, nc))]
             else:
-                pair = list(_tangent_pair(ops, rules, variant, Vx, left, b0, b1, i0, ne))
+                pair = list(_tangent_pair(ops, rules, Vx, left, b0, b1, i0, ne))
                 if pair[1] is not None:
                     pair[1] = np.ascontiguousarray(pair[1][:, :, :nc])
             for eps, ncol in ((0, ne), (1, nc)):
@@ -229,7 +223,7 @@ def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final, ext=None):
                     p1 = 2 * k1 + eps - a + off
                     src = Q[eps][:, :, k0 - i0: k1 - i0]
                     if final:
-                        _store_block(L, src, out[b0:b1, p0:p1:2], True)
+                        _store_block(L, src, out[b0:b1, p0:p1:2])
                     else:
                         out[:, b0:b1, p0:p1:2] = src
             if not want_w:
@@ -285,8 +279,8 @@ def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final, ext=None):
     # unless the rule left the new point there in place.
     first, last = P[:, :, :1], P[:, :, -1:]
     if final:
-        _store_block(L, first, out[:, :1], True)
-        _store_block(L, last, out[:, -1:], True)
+        _store_block(L, first, out[:, :1])
+        _store_block(L, last, out[:, -1:])
     else:
         out[:, :, :1], out[:, :, -1:] = first, last
     if not want_w:
@@ -308,8 +302,9 @@ def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final, ext=None):
     if stale:
         idx = np.array([i for i, _ in stale])
         pred = _cat(*(p for _, p in stale))
-        W[..., idx] = _boundary(ops, _points_at(L, out, idx, final),
-                                _points_at(L, out, idx + 1, final), pred)
+        # the difference from each point to the next, nearest its prediction
+        qa, qb = _points_at(L, out, idx, final), _points_at(L, out, idx + 1, final)
+        W[..., idx] = ops.log_near(ops.mul(ops.inv(qa), qb), pred)
     return out, W
 
 
@@ -334,7 +329,7 @@ def _final_round(L, ops, rules, P, Vx, left, variant, out, a, b, off, bB, bL):
             u0 = min(k0 for k0, k1 in kept if k1 > k0) if any(k1 > k0 for k0, k1 in kept) else 0
             u1 = max(k1 for k0, k1 in kept)
             pair = (None if variant == "difference" or u1 <= u0 else
-                    _tangent_pair(ops, rules, variant, Vx, left, b0, b1, u0, u1 - u0))
+                    _tangent_pair(ops, rules, Vx, left, b0, b1, u0, u1 - u0))
             for eps in (0, 1):
                 k0, k1 = kept[eps]
                 if k1 <= k0:
@@ -350,7 +345,7 @@ def _final_round(L, ops, rules, P, Vx, left, variant, out, a, b, off, bB, bL):
                     if x is not None:
                         x = np.ascontiguousarray(x[:, :, k0 - u0: k1 - u0])
                 if x is None:  # the rule keeps p_i
-                    _store_block(L, pc, dst, True)
+                    _store_block(L, pc, dst)
                     continue
                 ex = np.empty((rows, nb * cnt))
                 L.exp(_rows_of(x, (nb * cnt,)), list(ex))

@@ -10,7 +10,7 @@ import functools
 
 import numpy as np
 
-from ._blocks import _alt_combine, _boundary, _cat, _extend, _kept, _layout
+from ._blocks import _alt_combine, _cat, _extend, _kept, _layout
 
 
 # ----------------------------------------------------------------------------- block rounds
@@ -35,13 +35,14 @@ def _split(A, n):
 
 
 def _round(ops, rules, P, V, closed, variant):
-    """One round on blocks: points ``P`` (D, B, n), differences ``V`` (dof, B, n or n-1).
+    """One round in ``scale`` on blocks: points ``P`` (D, B, n), differences ``V``
+    (D, B, n or n-1).
 
     Every base point ``p_i`` gets an even and an odd new point ``p_i exp(x^eps_i)``; the new
-    differences are ``log(exp(-x^0_i) exp(x^1_i))`` inside a base and
-    ``log(q^1_i^-1 q^0_{i+1})`` across, each on the branch nearest its first-order prediction.
-    Open curves then keep the run of new points with parameters in ``[0, n-1]`` and put the
-    old end points at the ends.
+    differences ``log(exp(-x^0_i) exp(x^1_i))`` inside a base and ``log(q^1_i^-1 q^0_{i+1})``
+    across are their first-order predictions, exact in an abelian group. Open curves then keep
+    the run of new points with parameters in ``[0, n-1]`` and put the old end points at the
+    ends.
     """
     n = P.shape[-1]
     lo, hi = rules.reach
@@ -52,22 +53,12 @@ def _round(ops, rules, P, V, closed, variant):
     else:
         X0 = _alt_combine(ops, Vx, left, n, *rules.alt[0])
         X1 = _alt_combine(ops, Vx, left, n, *rules.alt[1])
-    # Even and odd points (and below, both kinds of differences) go through each kernel in
-    # one call: fewer, larger array operations.
+    # Even and odd points go through each kernel in one call: fewer, larger array operations.
     E0, E1 = _split(ops.exp(_cat(X0, X1)), n)
     Q0, Q1 = _split(ops.mul(_cat(P, P), _cat(E0, E1)), n)
     k = n if closed else n - 1  # differences across bases: o_i -> e_{i+1}
-    if closed:
-        X0n = _cat(X0[..., 1:], X0[..., :1])
-        Q0n = _cat(Q0[..., 1:], Q0[..., :1])
-    else:
-        X0n, Q0n = X0[..., 1:], Q0[..., 1:]
-    pred = _cat(X1 - X0, X0n - X1[..., :k] + V[..., :k])
-    if ops.abelian:
-        W_in, W_across = _split(pred, n)
-    else:
-        rel = ops.mul(ops.inv(_cat(E0, Q1[..., :k])), _cat(E1, Q0n))
-        W_in, W_across = _split(ops.log_near(rel, pred), n)
+    X0n = _cat(X0[..., 1:], X0[..., :1]) if closed else X0[..., 1:]
+    W_in, W_across = X1 - X0, X0n - X1[..., :k] + V[..., :k]
     Q = _interleave(Q0, Q1)
     W = _interleave(W_in, W_across)
     if closed:
@@ -89,16 +80,15 @@ def _round(ops, rules, P, V, closed, variant):
     if not at_end:
         Q, X = _cat(Q, last), _cat(X, np.zeros_like(X[..., :1]))
         W = _cat(W, np.zeros_like(W[..., :1]))
-    stale = []  # differences to recompute: (index of the difference, prediction)
+    stale = []  # differences to recompute
     if not (at_start and not np.any(X[..., 0])):
-        stale.append((0, X[..., 1:2]))
+        stale.append(0)
     if not (at_end and not np.any(X[..., -1])):
-        stale.append((W.shape[-1] - 1, V[..., -1:] - X[..., -2:-1]))
+        stale.append(W.shape[-1] - 1)
     Q[..., :1], Q[..., -1:] = first, last
     if stale:
-        idx = np.array([i for i, _ in stale])
-        pred = _cat(*(p for _, p in stale))
-        W[..., idx] = _boundary(ops, Q[..., idx], Q[..., idx + 1], pred)
+        idx = np.array(stale)
+        W[..., idx] = np.log(Q[..., idx + 1] / Q[..., idx])
     return Q, W
 
 
@@ -149,7 +139,7 @@ def _reflect(P, x, k):
     return 2 * P[:, k] - _reflect(P, 2 * k - x, k)
 
 
-def _linear_round(rules, P, closed, lift, final_shape=None):
+def _linear_round(rules, P, closed, lift):
     """One round of the linear rule on points ``P`` (B, n, D); returns (B, M, D)."""
     B, n, D = P.shape
     a, b, off, M, _, _ = _layout(rules, n, closed)

@@ -24,7 +24,8 @@ linear rule.
 The rounds of the matrix groups run chunk by chunk on structure-of-arrays blocks (one row per
 matrix entry), writing the new points straight into the next round's block and, in the last
 round, into the output; the last round takes no logarithms unless the differences are
-returned. In ``Rn`` the rule is applied in point form (3.1), which there is the same rule.
+returned (:mod:`._lie_rounds`). In ``Rn`` the rule is applied in point form (3.1), which
+there is the same rule (:mod:`._linear_rounds`).
 
 Open curves (``closed=False``): the difference sequence ``v_0 .. v_{n-2}`` is extended by
 mirror reflection, ``v_{-j} = v_{j-1}`` and ``v_{n-2+j} = v_{n-1-j}``. In a vector space this
@@ -181,7 +182,9 @@ def _initial_differences(G, P, closed, differences, what):
 def _run(G, rules, P, V, rounds, closed, variant, need_w=True):
     """``rounds`` rounds on batches ``P`` (B, n, *shape), ``V`` (B, k, *tangent).
 
-    Returns the refined points and their differences (None unless ``need_w``).
+    Returns the refined points and their differences (None unless ``need_w``). The matrix
+    groups run the fused rounds of :mod:`._lie_rounds`, ``Rn`` the point form and ``scale``
+    the block rounds of :mod:`._linear_rounds`.
     """
     if rounds and G.name in _LIE:
         return _run_lie(G, rules, P, V, rounds, closed, variant, need_w)
