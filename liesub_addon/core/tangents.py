@@ -25,15 +25,21 @@ time of a Bezier segment is then linear in its parameter and the segment is the 
 Hermite interpolant of the two keys' values and slopes.
 
 Sequences are given one after the other with their lengths, so many items of one kind are
-handled in one set of array operations (no loop over sequences or keys). Nothing here
-imports Blender.
+handled in one set of array operations (no loop over sequences or keys).
+:func:`seam_signs` says how rotation channel values continue past a closed sequence's seam.
+Nothing here imports Blender.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["bezier_handles", "key_slopes"]
+from .conversions import ROTATION_MODES
+
+__all__ = ["bezier_handles", "key_slopes", "seam_signs"]
+
+# A whole-turn offset of an Euler angle is taken as one within this many radians.
+_TURN_TOL = 1e-4
 
 
 def _layout(times, values, lens, closed, signs):
@@ -142,3 +148,33 @@ def bezier_handles(times, values, lens=None, closed=False, signs=None):
     if flat:
         return left[:, 0], right[:, 0]
     return left, right
+
+
+def seam_signs(mode: str, first, closing) -> np.ndarray:
+    """How rotation channel values continue past the seam of closed sequences.
+
+    ``first``, ``closing`` ``(B, nr)``: the channel values (``mode`` as in
+    :mod:`.conversions`) of each sequence's first and closing key, the same rotation.
+    Returns ``signs (B, nr)`` for :func:`key_slopes`: the closing values are
+    ``sign * first + offset`` and the whole sequence continues that way. A quaternion
+    whose closing key has the other sign: -1 on every component. Axis-angle whose closing
+    axis points the other way, ``(-angle, -axis)`` up to whole turns: -1 on every
+    component. Euler angles that close on the other one of the two solutions
+    ``(a + pi, pi - b, c + pi)``: -1 on the middle angle. Otherwise +1 (the values repeat,
+    or grow by whole turns: a spin).
+    """
+    if mode not in ROTATION_MODES:
+        raise ValueError(f"unknown rotation mode {mode!r}; expected one of {ROTATION_MODES}")
+    a = np.asarray(first, dtype=np.float64)
+    z = np.asarray(closing, dtype=np.float64)
+    signs = np.ones(a.shape)
+    if mode == "QUATERNION":
+        signs[np.sum(a * z, axis=1) < 0] = -1.0
+    elif mode == "AXIS_ANGLE":
+        signs[np.sum(a[:, 1:] * z[:, 1:], axis=1) < 0] = -1.0
+    else:
+        j = "XYZ".index(mode[1])
+        step = z[:, j] - a[:, j]
+        turns = np.abs(step - 2 * np.pi * np.round(step / (2 * np.pi))) < _TURN_TOL
+        signs[~turns, j] = -1.0
+    return signs

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from liesub_addon.core.tangents import bezier_handles, key_slopes
+from liesub_addon.core.tangents import bezier_handles, key_slopes, seam_signs
 
 
 def uneven(n, span=10.0, wobble=0.3):
@@ -180,3 +180,53 @@ def test_bad_input_is_refused(args, match):
 def test_times_may_go_back_between_sequences():
     d = key_slopes([5.0, 6.0, 0.0, 2.0], [0.0, 1.0, 0.0, 1.0], [2, 2])
     np.testing.assert_allclose(d, [1.0, 1.0, 0.5, 0.5])
+
+
+# ------------------------------------------------------------------------- seam signs
+def closings(mode, first, rng):
+    """Closing channel values of the same rotations as ``first`` (B, nr), in every way a
+    continuous conversion can close a cycle, and the signs each one needs."""
+    out = []
+    b = len(first)
+    turns = 2 * np.pi * rng.integers(-2, 3, size=(b, first.shape[1]))
+    if mode == "QUATERNION":
+        out += [(first, 1.0), (-first, -1.0)]
+    elif mode == "AXIS_ANGLE":
+        spin = first.copy()
+        spin[:, 0] += turns[:, 0]
+        out += [(spin, 1.0), (-spin, -1.0)]
+    else:
+        i, j, k = ("XYZ".index(c) for c in mode)
+        other = first.copy()
+        other[:, i] += np.pi
+        other[:, j] = np.pi - other[:, j]
+        other[:, k] += np.pi
+        out += [(first + turns, None), (other + turns, j)]
+    return out
+
+
+@pytest.mark.parametrize("mode", ["XYZ", "ZXY", "YZX", "QUATERNION", "AXIS_ANGLE"])
+def test_seam_signs_continue_the_values_through_the_same_rotations(rng, mode):
+    """The map x -> sign * x + (closing - sign * first) that seam_signs implies takes any
+    channel values to values of the same rotation (so the periodic extension is one)."""
+    from liesub_addon.core import conversions as conv
+
+    first = conv.matrix_to_rotation(conv.quaternion_to_matrix(rng.normal(size=(6, 4))),
+                                    mode)
+    for closing, expect in closings(mode, first, rng):
+        signs = seam_signs(mode, first, closing)
+        if expect is None:
+            assert np.all(signs == 1.0)
+        elif isinstance(expect, float):
+            assert np.all(signs == expect)
+        else:
+            assert np.all(signs[:, expect] == -1.0) and np.sum(signs == -1.0) == len(first)
+        offset = closing - signs * first
+        x = conv.matrix_to_rotation(conv.quaternion_to_matrix(rng.normal(size=(6, 4))), mode)
+        np.testing.assert_allclose(conv.rotation_to_matrix(signs * x + offset, mode),
+                                   conv.rotation_to_matrix(x, mode), atol=1e-12)
+
+
+def test_seam_signs_refuse_an_unknown_mode():
+    with pytest.raises(ValueError, match="unknown rotation mode"):
+        seam_signs("XZZ", np.zeros((1, 3)), np.zeros((1, 3)))
