@@ -174,6 +174,17 @@ OPTIONS = (
            "between the keys decides, so a keyed spin (0, 360, 720 degrees) stays a spin",
            flag="--shortest-rotation",
            help="take the short way between keys (a keyed spin is not kept)"),
+    # -------------------------------------------------- playback between the written keys
+    Option("interpolation", "enum", "LINEAR", "Interpolation", items=(
+        EnumItem("LINEAR", "Linear",
+                 "Linear between the written keys: continuous, with a corner at every key"),
+        EnumItem("BEZIER", "Bezier",
+                 "Bezier keys whose handles follow the refined motion's tangent: smooth "
+                 "(C1) across keys and close to the refined motion between them"),
+    ), flag="--interpolation",
+           help="how the written keys play between them: linear, or bezier with handles on "
+                "the refined motion's tangent",
+           affects_preview=False),
 )
 
 #: Settings of the preview, held by the settings blocks only (not refine options).

@@ -52,6 +52,7 @@ class Options:
     key_placement: str = BY_NAME["key_placement"].default
     keep_original: bool = BY_NAME["keep_original"].default
     shortest_rotation: bool = BY_NAME["shortest_rotation"].default
+    interpolation: str = BY_NAME["interpolation"].default
 
     @classmethod
     def from_settings(cls, settings) -> Options:
@@ -274,16 +275,17 @@ def plan_items(items, options: Options, progress=None):
     return plans, skipped
 
 
-def write_plans(plans, keep_original: bool) -> int:
+def write_plans(plans, keep_original: bool, interpolation: str = "LINEAR") -> int:
     """Write every refined item's dense keys (all outputs are checked before the first write).
 
     With ``keep_original`` each action is copied once, before its first item is written,
     so items sharing an action (pose bones of one armature) share one copy that holds all
-    of their original keys.
+    of their original keys. ``interpolation``: ``"LINEAR"`` or ``"BEZIER"`` keys (the
+    option of that name).
     """
     return write_items(
         [(p.keys, p.refined.times, p.refined.poses, p.refined.scales) for p in plans],
-        keep_original=keep_original,
+        keep_original=keep_original, interpolation=interpolation,
     )
 
 

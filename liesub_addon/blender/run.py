@@ -368,7 +368,8 @@ def refine_with(items, options: steps.Options, *, progress=None) -> Report:
     elif plans:
         try:
             report.keys_written = steps.write_plans([p for _, p in plans],
-                                                    options.keep_original)
+                                                    options.keep_original,
+                                                    options.interpolation)
         except ChannelError as err:
             for rep, _ in plans:
                 rep.status = "not_written"

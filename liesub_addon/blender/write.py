@@ -11,20 +11,27 @@ is raised and nothing is written. The plan of an item is a :class:`ChannelWrites
 (frame, value) pairs of each keyed channel, float32, ready for ``foreach_set``.
 
 Writing is per F-curve ``keyframe_points.clear``, ``add``, ``foreach_set("co")``,
-``foreach_set("interpolation")`` (LINEAR) and ``update()``; F-curves are created when
-missing, and so are the action and, on 4.4+, the slot (:mod:`.compat`). Only keyed
-components are written; other F-curves, modifiers, drivers and NLA tracks are kept.
+the keys' interpolation and handles (:func:`_shape_keys`) and ``update()``; F-curves are
+created when missing, and so are the action and, on 4.4+, the slot (:mod:`.compat`). Only
+keyed components are written; other F-curves, modifiers, drivers and NLA tracks are kept.
+
+Interpolation ``"LINEAR"`` (the default) or ``"BEZIER"``: Bezier keys get FREE handles on
+the tangent of the refined motion, estimated from the written channel values themselves
+(:mod:`liesub_addon.core.tangents`), so the played curve is C1 across keys and follows the
+refined motion closely between them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import bpy
 import numpy as np
 
 from ..core import conversions as conv
+from ..core import tangents
 from . import compat
-from .curves import KEY_GAP, LINEAR
+from .curves import BEZIER, KEY_GAP, LINEAR
 from .items import ChannelError, check_editable, first_problem, paths, rotation_path
 from .read import ItemKeys
 
@@ -41,6 +48,7 @@ class ChannelWrites:
     cos: list                # per channel (2 m,) float32: frame, value of each key
     group: str               # F-curve group name for new F-curves
     close: bool              # keys closer than KEY_GAP: no FCurve.update()
+    handles: list | None = None  # BEZIER: per channel (left, right), each (2 m,) float32
 
 
 # ---------------------------------------------------------------------------- planning
@@ -122,21 +130,25 @@ def _item_channels(keys: ItemKeys, nr: int):
     return chans, cols, group
 
 
-def _channel_writes(entries, t, p, s, rot) -> list:
+def _channel_writes(entries, t, p, s, rot, mode, bezier=False) -> list:
     """ChannelWrites of items of one rotation mode from their arrays one after the other.
 
     ``entries`` [(keys, times, poses, scales)]; ``t`` (T,), ``p`` (T, 4, 4), ``s`` (T, 3),
-    ``rot`` (T, nr) their times, poses, scales and rotation channel values. The (frame,
-    value) pairs of every channel are made in one float32 array; each F-curve's keys are a
-    contiguous piece of it.
+    ``rot`` (T, nr) their times, poses, scales and rotation channel values (``mode``). The
+    (frame, value) pairs of every channel are made in one float32 array; each F-curve's
+    keys are a contiguous piece of it, and so are its handles with ``bezier``.
     """
     nr = rot.shape[1]
     total = len(t)
+    values = np.concatenate([p[:, :3, 3], rot, s], axis=1)
     co = np.empty((6 + nr, total, 2), dtype=np.float32)
     co[:, :, 0] = t
-    co[:, :, 1] = np.concatenate([p[:, :3, 3], rot, s], axis=1).T
+    co[:, :, 1] = values.T
     lens = [len(e[1]) for e in entries]
     first = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
+    hl = hr = None
+    if bezier:
+        hl, hr = _bezier_handles(entries, t, values, lens, first, mode)
     # Smallest key spacing of each item (as stored, float32).
     step = np.full(total, np.inf, dtype=np.float32)
     step[:-1] = np.diff(co[0, :, 0])
@@ -147,7 +159,9 @@ def _channel_writes(entries, t, p, s, rot) -> list:
                                               strict=True):
         chans, cols, group = _item_channels(keys, nr)
         cos = [co[c, f:f + m].reshape(-1) for c in cols]
-        out.append(ChannelWrites(keys, times, chans, cos, group, gap < KEY_GAP))
+        handles = None if hl is None else [
+            (hl[c, f:f + m].reshape(-1), hr[c, f:f + m].reshape(-1)) for c in cols]
+        out.append(ChannelWrites(keys, times, chans, cos, group, gap < KEY_GAP, handles))
     return out
 
 
@@ -166,13 +180,15 @@ def _shape_error(keys, times, poses, scales):
     return times, poses, scales
 
 
-def plan_writes(entries) -> list:
+def plan_writes(entries, interpolation: str = "LINEAR") -> list:
     """ChannelWrites of every (keys, times, poses, scales) entry, or its ChannelError.
 
     Checks, in this order, the first problem of each item: shapes, values not finite, key
     times not strictly increasing, scale not positive, rotation channel values not finite.
-    Nothing in Blender is changed.
+    Nothing in Blender is changed. ``interpolation="BEZIER"``: the plans carry the keys'
+    handles too.
     """
+    bezier = _check_interpolation(interpolation)
     out: list = [None] * len(entries)
     arrays = []                                   # (index, keys, times, poses, scales)
     for i, (keys, times, poses, scales) in enumerate(entries):
@@ -230,7 +246,7 @@ def plan_writes(entries) -> list:
             rows, rot = rows[rows_kept], rot[rows_kept]
             members = [b for b, k in zip(members, keep.tolist(), strict=True) if k]
         writes = _channel_writes([arrays[b][1:] for b in members], t[rows], p[rows], s[rows],
-                                 rot)
+                                 rot, mode, bezier)
         for b, w in zip(members, writes, strict=True):
             out[arrays[b][0]] = w
     return out
@@ -254,7 +270,7 @@ def _backup(action, backups):
 def _write(writes, keep_original, backups) -> int:
     """Write checked plans: per F-curve clear, add, two foreach_set and update()."""
     targets: dict = {}          # id_data pointer -> (fcurves, channelbag, {(path, index): fc})
-    ipo: dict = {}              # key count -> LINEAR interpolation array
+    ipo: dict = {}              # (key count, enum value) -> int32 array (see _shape_keys)
     written = 0
     for w in writes:
         if not w.channels:
@@ -271,32 +287,98 @@ def _write(writes, keep_original, backups) -> int:
             targets[tid] = target
         fcurves, bag, by_path = target
         m = len(w.times)
-        lin = ipo.get(m)
-        if lin is None:
-            lin = ipo[m] = np.full(m, LINEAR, dtype=np.int32)
-        # Keys closer than 0.01 frame would be merged by FCurve.update(): then it is not
-        # called (the keys are sorted already) and the handles are put on the keys.
-        close = w.close
-        for (path, index), co in zip(w.channels, w.cos, strict=True):
+        handles = w.handles or [None] * len(w.channels)
+        for (path, index), co, hs in zip(w.channels, w.cos, handles, strict=True):
             fc = by_path.get((path, index))
             if fc is None:
                 fc = by_path[(path, index)] = compat.new_fcurve(fcurves, bag, path, index,
                                                                 w.group)
-            # keyframe_points.add gives AUTO_CLAMPED handles (whatever the preferences say)
-            # and tags the animation for re-evaluation; update() places the handles, which
-            # LINEAR playback does not use but the editors and a later switch to Bezier do.
             kp = fc.keyframe_points
             kp.clear()
             kp.add(m)
             kp.foreach_set("co", co)
-            kp.foreach_set("interpolation", lin)
-            if close:
-                kp.foreach_set("handle_left", co)
-                kp.foreach_set("handle_right", co)
-            else:
-                fc.update()
+            _shape_keys(fc, co, hs, w.close, ipo)
             written += m
     return written
+
+
+# ------------------------------------------------------- interpolation and handles
+
+#: The handle type of Bezier keys: FCurve.update() leaves FREE handles where they are.
+FREE = bpy.types.Keyframe.bl_rna.properties["handle_left_type"].enum_items["FREE"].value
+
+INTERPOLATIONS = ("LINEAR", "BEZIER")
+
+
+def _check_interpolation(interpolation: str) -> bool:
+    """True for ``"BEZIER"``, False for ``"LINEAR"``; anything else is a ValueError."""
+    if interpolation not in INTERPOLATIONS:
+        raise ValueError(f"interpolation must be one of {INTERPOLATIONS}, got "
+                         f"{interpolation!r}")
+    return interpolation == "BEZIER"
+
+
+def _bezier_handles(entries, t, values, lens, first, mode):
+    """Handles of every key of items of one rotation mode, as two float32 arrays
+    ``(channels, T, 2)`` laid out as the keys' ``co`` (see :func:`_channel_writes`).
+
+    ``values (T, channels)`` are the written channel values (location, rotation channels,
+    scale). The tangents are :func:`liesub_addon.core.tangents.key_slopes` of each item's
+    sequence; an item refined as periodic whose last key closes the cycle (one period after
+    the first) is periodic there too, continued past the seam by
+    :func:`~liesub_addon.core.tangents.seam_signs` (a quaternion closing with the other
+    sign, a spin that has grown by whole turns).
+    """
+    keys = [e[0] for e in entries]
+    lens = np.asarray(lens, dtype=np.intp)
+    last = first + lens - 1
+    period = np.array([k.period if k.cyclic and k.period else np.nan for k in keys])
+    span = t[last] - t[first]
+    closed = np.abs(span - period) <= 1e-6 * np.maximum(1.0, np.abs(span))
+    signs = np.ones((len(keys), values.shape[1]))
+    if np.any(closed):
+        rot = slice(3, values.shape[1] - 3)
+        signs[closed, rot] = tangents.seam_signs(mode, values[first[closed], rot],
+                                                 values[last[closed], rot])
+    left, right = tangents.bezier_handles(t, values, lens, closed, signs)
+    return (np.ascontiguousarray(left.transpose(1, 0, 2), dtype=np.float32),
+            np.ascontiguousarray(right.transpose(1, 0, 2), dtype=np.float32))
+
+
+def _key_enums(cache: dict, m: int, value: int) -> np.ndarray:
+    out = cache.get((m, value))
+    if out is None:
+        out = cache[(m, value)] = np.full(m, value, dtype=np.int32)
+    return out
+
+
+def _shape_keys(fc, co, handles, close: bool, cache: dict) -> None:
+    """Interpolation and handles of an F-curve's new keys (their ``co`` already set).
+
+    ``handles`` None: LINEAR keys. keyframe_points.add gives AUTO_CLAMPED handles (whatever
+    the preferences say) and tags the animation for re-evaluation; update() places the
+    handles, which LINEAR playback does not use but the editors and a later switch to
+    Bezier do. ``handles`` (left, right): BEZIER keys with FREE handles there, which
+    update() keeps. Keys closer than 0.01 frame would be merged by FCurve.update()
+    (``close``): then it is not called (the keys are sorted already) and LINEAR keys get
+    their handles on the keys.
+    """
+    kp = fc.keyframe_points
+    m = len(kp)
+    if handles is None:
+        kp.foreach_set("interpolation", _key_enums(cache, m, LINEAR))
+        if close:
+            kp.foreach_set("handle_left", co)
+            kp.foreach_set("handle_right", co)
+    else:
+        kp.foreach_set("interpolation", _key_enums(cache, m, BEZIER))
+        free = _key_enums(cache, m, FREE)
+        kp.foreach_set("handle_left_type", free)
+        kp.foreach_set("handle_right_type", free)
+        kp.foreach_set("handle_left", handles[0])
+        kp.foreach_set("handle_right", handles[1])
+    if not close:
+        fc.update()
 
 
 def _check_item_editable(keys: ItemKeys):
@@ -305,7 +387,7 @@ def _check_item_editable(keys: ItemKeys):
 
 
 def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
-               backups: dict | None = None) -> int:
+               backups: dict | None = None, interpolation: str = "LINEAR") -> int:
     """Write dense keys for the keyed components of one item; returns the keys written.
 
     ``times`` (m,), ``poses`` (m, 4, 4) rigid, ``scales`` (m, 3). Only the components that
@@ -313,9 +395,10 @@ def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
     modifiers, e.g. Cycles, are kept; F-curves are created when missing, and so are the
     action and, on 4.4+, the slot). Rotation is written in ``keys.rotation_mode``: Euler
     and axis-angle continuous starting nearest to the first key's channel values (spins keep
-    growing), quaternions sign-continuous with the sign of the first key. Interpolation is
-    LINEAR, keys are set in bulk (``foreach_set``). Everything is checked before anything is
-    changed: first that the item is editable, then its output.
+    growing), quaternions sign-continuous with the sign of the first key. Keys are set in
+    bulk (``foreach_set``), with ``interpolation`` ``"LINEAR"`` or ``"BEZIER"`` (FREE
+    handles on the refined motion's tangent, see the module text). Everything is checked
+    before anything is changed: first that the item is editable, then its output.
 
     ``keep_original``: the item's action is first copied, as "<action>.liesub_orig" with a
     fake user, so the original keys are kept. ``backups`` (optional dict, shared across the
@@ -323,22 +406,23 @@ def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
     that share an action (pose bones of one armature, objects on slots of one action) get
     one copy holding the original keys of all of them.
     """
+    _check_interpolation(interpolation)
     _check_item_editable(keys)
-    plan = plan_writes([(keys, times, poses, scales)])[0]
+    plan = plan_writes([(keys, times, poses, scales)], interpolation)[0]
     if isinstance(plan, ChannelError):
         raise plan
     return _write([plan], keep_original, backups)
 
 
-def write_items(entries, *, keep_original=True) -> int:
+def write_items(entries, *, keep_original=True, interpolation: str = "LINEAR") -> int:
     """Write several items: ``entries`` is an iterable of (keys, times, poses, scales).
 
     All outputs are checked first (the first item with a problem raises its
     :class:`.items.ChannelError`), then every item's data is checked to be editable, so
     nothing is written when one is bad; each action is copied at most once. Returns the
-    total number of keys written.
+    total number of keys written. ``interpolation``: as for :func:`write_item`.
     """
-    plans = plan_writes(list(entries))
+    plans = plan_writes(list(entries), interpolation)
     for plan in plans:
         if isinstance(plan, ChannelError):
             raise plan
