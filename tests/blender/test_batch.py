@@ -291,17 +291,18 @@ def test_parse_args_maps_options_to_operator_properties():
     args = batch.parse_args(["in.blend", "--objects", "A", "--scheme", "dfh", "--tension",
                              "0.01", "--group", "so3_r3", "--cyclic", "on", "--key-placement",
                              "frames", "--shortest-rotation", "--no-keep-original",
-                             "--rounds", "4", "--output", "o.blend"])
+                             "--rounds", "4", "--output", "o.blend",
+                             "--interpolation", "bezier"])
     assert batch.operator_kwargs(args) == {
         "scheme": "DFH", "rounds": 4, "group": "SO3_R3", "cyclic": "ON",
         "key_placement": "FRAMES", "keep_original": False, "shortest_rotation": True,
-        "tension": 0.01,
+        "tension": 0.01, "interpolation": "BEZIER",
     }
     assert json.dumps(batch.operator_kwargs(batch.parse_args(
         ["--objects", "A", "--output", "o.blend"])), sort_keys=True) == json.dumps({
             "scheme": "CUBIC_BSPLINE", "rounds": 3, "group": "SE3", "cyclic": "AUTO",
             "key_placement": "SUBDIVISION", "keep_original": True,
-            "shortest_rotation": False}, sort_keys=True)
+            "shortest_rotation": False, "interpolation": "LINEAR"}, sort_keys=True)
 
 
 # --------------------------------------------------------------------------- many files

@@ -17,6 +17,7 @@ from mathutils import Matrix
 import liesub_addon
 from liesub_addon import core
 from liesub_addon.core.analysis import verdict
+from liesub_addon.options import OPTIONS
 
 pytestmark = pytest.mark.bpy
 
@@ -167,8 +168,7 @@ class FakeOperator(types.SimpleNamespace):
     Blender (invoke and execute cannot be driven through bpy.ops in background mode, where
     there is no window event and Blender calls execute directly)."""
 
-    PROPS = ("scheme", "degree", "tension", "tension_scheme", "rounds", "group", "cyclic",
-             "key_placement", "keep_original", "shortest_rotation")
+    PROPS = (*(o.name for o in OPTIONS), "tension_scheme")   # the operator's properties
 
     def __setattr__(self, name, value):
         if name in self.PROPS and "is_set" in self.__dict__:
@@ -178,7 +178,8 @@ class FakeOperator(types.SimpleNamespace):
 
 def _fake_operator(scheme="CUBIC_BSPLINE", set_names=(), **values):
     op_cls = bpy.types.ANIM_OT_liesub_subdivide
-    defaults = dict(scheme=scheme, degree=3, tension=0.0625, tension_scheme="", rounds=3,
+    defaults = {o.name: o.default for o in OPTIONS}      # every option (the table's)
+    defaults.update(scheme=scheme, degree=3, tension=0.0625, tension_scheme="", rounds=3,
                     group="SE3", cyclic="AUTO", key_placement="SUBDIVISION",
                     keep_original=True, shortest_rotation=False)
     defaults.update(values)
