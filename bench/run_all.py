@@ -4,7 +4,8 @@
     LIESUB_BENCH_QUICK=1 .venv/bin/python bench/run_all.py   # a quick smoke run
 
 Sections: 1 kernels (exp/log), 2 subdivision (T against S), 3 Blender end to end (operator,
-nla.bake, foreach_set floor), 4 batch. All figures are ratios from this one run on the same
+nla.bake, foreach_set floor), 4 batch, 5 playback between the written keys (LINEAR against
+BEZIER; deviations, not times). All figures are ratios from this one run on the same
 data; see bench/README.md for how each one is measured.
 """
 
@@ -27,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import batch  # noqa: E402
 import blender_e2e  # noqa: E402
 import kernels  # noqa: E402
+import playback  # noqa: E402
 import subdivision  # noqa: E402
 from common import BENCH, QUICK, REPO, load, machine, table  # noqa: E402
 
@@ -63,6 +65,12 @@ def targets(res) -> list[list[str]]:
                      "met" if r2 <= 3 else "missed"])
         rows.append(["(nla.bake / floor, 100 objects: the best bake / operator possible)",
                      "-", f"{b['bake'] / b['floor']:.2f}x", "-"])
+    p = res.get("playback")
+    if p:
+        r = p["worst_ratio"]
+        rows.append(["BEZIER vs LINEAR deviation between keys (interpolatory schemes, worst)",
+                     f">= {playback.WANTED:g}x closer", f"{r:.1f}x",
+                     "met" if r >= playback.WANTED else "missed"])
     return rows
 
 
@@ -144,7 +152,8 @@ def main():
     ]
     print("\n".join(header), flush=True)
     res = {}
-    parts = [kernels.run(res), subdivision.run(res), blender_e2e.run(res), batch.run(res)]
+    parts = [kernels.run(res), subdivision.run(res), blender_e2e.run(res), batch.run(res),
+             playback.run(res)]
     rows = targets(res)
     summary = ["## Targets", "", table(["target", "wanted", "measured", ""], rows), ""]
     print("\n" + "\n".join(summary), flush=True)
