@@ -9,7 +9,7 @@ Every written key interval is sampled at the finer refinement's 3 inner points.
 Motions (the ones of ``tests/blender/test_playback.py``):
 
 - open: 9 keys at uneven frames 1, 6, 12, 19, 25, 30, 37, 43, 49 on a curved path (about 3
-  units across), turning by up to 100 degrees and tilting, with changing scale; in the
+  units across), turning by up to 120 degrees and tilting, with changing scale; in the
   QUATERNION, XYZ Euler and AXIS_ANGLE rotation modes;
 - cycle: 8 keys per 40-frame period (frames 1, 5, 11, 16, 21, 27, 31, 36, closing at 41)
   with Cycles modifiers, a whole turn about z per period with a wobble along a closed path,
