@@ -281,3 +281,24 @@ def test_operator_writes_bezier_keys(kit):
     assert bpy.ops.anim.liesub_subdivide(rounds=1, interpolation="BEZIER") == {"FINISHED"}
     for fc in h.curves(ob):
         assert {k.interpolation for k in fc.keyframe_points} == {"BEZIER"}
+
+
+def test_bezier_cycle_on_whole_frames_shares_the_seam_tangent(kit):
+    """key_placement FRAMES on a cycle of whole frames: the closing frame is a key, and the
+    first and the closing key of every location and scale F-curve have one slope."""
+    frames = [1, 5, 11, 16, 21, 27, 31, 36, 41]
+    ob = keyed(kit, "Frames", "XYZ", frames, cyclic_motion)
+    kit.add_cycles(ob)
+    report = api.refine([ob], scheme=SCHEME, rounds=2, key_placement="frames",
+                        interpolation="BEZIER", keep_original=False)
+    assert report.ok and report.items[0].cyclic
+    for attr in ("location", "scale"):
+        for index in range(3):
+            fc = h.item_fcurve(ob, attr, index)
+            co = h.key_coords(fc)
+            np.testing.assert_array_equal(co[[0, -1], 0], [1.0, 41.0])
+            kp = fc.keyframe_points
+            first, last = kp[0], kp[len(kp) - 1]
+            right = (first.handle_right[1] - first.co[1]) / (first.handle_right[0] - 1.0)
+            left = (last.co[1] - last.handle_left[1]) / (41.0 - last.handle_left[0])
+            assert abs(right - left) < 1e-5, (attr, index, right, left)
