@@ -268,7 +268,8 @@ def _backup(action, backups):
 
 
 def _write(writes, keep_original, backups) -> int:
-    """Write checked plans: per F-curve clear, add, two foreach_set and update()."""
+    """Write checked plans: per F-curve clear, add, foreach_set("co"), then the keys'
+    interpolation and handles and update() (:func:`_shape_keys`)."""
     targets: dict = {}          # id_data pointer -> (fcurves, channelbag, {(path, index): fc})
     ipo: dict = {}              # (key count, enum value) -> int32 array (see _shape_keys)
     written = 0

@@ -158,7 +158,9 @@ def derived_bounds(ob):
 def velocity_jumps(kit, ob, times, eps=0.03):
     """At each of ``times``: the change of the played velocity across it (translation per
     frame, rotation in radians per frame), from one-sided second-order differences over
-    ``eps`` and ``2 eps`` on either side."""
+    ``eps`` and ``2 eps`` on either side (inside the neighbouring key intervals). 0.03
+    frame: Blender evaluates in single precision (a few 1e-7 relative), which larger
+    steps divide by less, while the differences' own error grows as eps^2."""
     offsets = (-2 * eps, -eps, 0.0, eps, 2 * eps)
     played, _ = kit.played(ob, np.concatenate([times + o for o in offsets]))
     p = np.split(played, 5)
