@@ -216,6 +216,17 @@ OPTIONS = (
     Option("frame_end", "int", 250, "End", "Last frame of the custom frame range",
            min=-MAX_FRAME, max=MAX_FRAME, flag="--frame-end",
            help="last frame of --frame-range custom"),
+    # -------------------------------------------------- playback between the written keys
+    Option("interpolation", "enum", "LINEAR", "Interpolation", items=(
+        EnumItem("LINEAR", "Linear",
+                 "Linear between the written keys: continuous, with a corner at every key"),
+        EnumItem("BEZIER", "Bezier",
+                 "Bezier keys whose handles follow the refined motion's tangent: smooth "
+                 "(C1) across keys and close to the refined motion between them"),
+    ), flag="--interpolation",
+           help="how the written keys play between them: linear, or bezier with handles on "
+                "the refined motion's tangent",
+           affects_preview=False),
 )
 
 #: Settings of the preview, held by the settings blocks only (not refine options).

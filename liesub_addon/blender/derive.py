@@ -82,7 +82,7 @@ def _ptr(item) -> int:
 # ------------------------------------------------------------------------------ refining
 
 
-def _write(plans, destinations: dict, counts=None) -> int:
+def _write(plans, destinations: dict, counts=None, interpolation="LINEAR") -> int:
     """Write plans: into the (action, slot) of ``destinations`` by owner pointer, else in
     place (the assigned action). ``counts`` (a list) gets the keys written of each plan."""
 
@@ -96,7 +96,8 @@ def _write(plans, destinations: dict, counts=None) -> int:
                                f"'{target[1]}'", "no_slot")
         return fcurves, bag
 
-    return refine.write_plans(plans, False, counts, destination=destination)
+    return refine.write_plans(plans, False, counts, destination=destination,
+                              interpolation=interpolation)
 
 
 def control_actions(items) -> list:
@@ -181,7 +182,7 @@ def write_refined(plans, links, index, options: refine.Options, counts=None) -> 
             destinations[owner] = (generated, link.slot)
         linked.append((plan, link, destinations[owner][0]))
     try:
-        out.keys_written = _write(plans, destinations, counts)
+        out.keys_written = _write(plans, destinations, counts, options.interpolation)
     except ChannelError:
         for generated in created:
             bpy.data.actions.remove(generated)
@@ -268,7 +269,7 @@ def rebuild(generated) -> Outcome:
             plans, skipped = refine.plan_items(items, options,
                                                actions=[(control, g[1]) for g in group])
             destinations = {g[0].id_data.as_pointer(): (fresh, g[1]) for g in group}
-            out.keys_written += _write(plans, destinations)
+            out.keys_written += _write(plans, destinations, interpolation=options.interpolation)
         except (ChannelError, refine.PlanError) as err:
             out.warnings.append(f"kept at its control keys: {err}")
             plans, skipped = [], []

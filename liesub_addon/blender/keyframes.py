@@ -21,13 +21,15 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from .curves import LINEAR
+from .curves import BEZIER, LINEAR
 
 __all__ = ["GENERATED", "STATIC_TOL", "TIME_TOL", "is_static", "key_types", "write_keys"]
 
 _PROPS = bpy.types.Keyframe.bl_rna.properties
 #: The key type of inserted keys (Blender 4.2+).
 GENERATED = _PROPS["type"].enum_items["GENERATED"].value
+#: The handle type of Bezier keys: FCurve.update() leaves FREE handles where they are.
+FREE = _PROPS["handle_left_type"].enum_items["FREE"].value
 
 #: Relative tolerance of "the new values equal the static keys" (float32 keys).
 STATIC_TOL = 1e-6
@@ -83,13 +85,15 @@ def key_types(old_t, old_types, new_t) -> np.ndarray:
     return np.where(j >= 0, old_types[np.maximum(j, 0)], GENERATED).astype(np.int32)
 
 
-def write_keys(fc, co, span=None, close=False) -> int:
+def write_keys(fc, co, span=None, close=False, handles=None) -> int:
     """Write ``co`` ((2 m,) float32: frame, value of each key) to the F-curve ``fc``.
 
     ``span`` None: every key is replaced. ``(first, last)``: only the keys with
     ``first <= t <= last`` (see the module docstring); ``co`` covers that span. ``close``:
     keys closer than Blender's merge threshold, so ``FCurve.update()`` is not called and
-    the new keys' handles are put on the keys. Returns the number of keys written.
+    the new keys' handles are put on the keys. ``handles`` None: LINEAR keys; ``(left,
+    right)`` ((2 m,) float32 each): BEZIER keys with FREE handles there (which update()
+    keeps). Returns the number of keys written.
     """
     kp = fc.keyframe_points
     n_old = len(kp)
@@ -108,12 +112,20 @@ def write_keys(fc, co, span=None, close=False) -> int:
         kp.clear()
         kp.add(m)
         kp.foreach_set("co", co)
-        kp.foreach_set("interpolation", np.full(m, LINEAR, dtype=np.int32))
         kp.foreach_set("type", types)
-        if close:
-            kp.foreach_set("handle_left", co)
-            kp.foreach_set("handle_right", co)
+        if handles is None:
+            kp.foreach_set("interpolation", np.full(m, LINEAR, dtype=np.int32))
+            if close:
+                kp.foreach_set("handle_left", co)
+                kp.foreach_set("handle_right", co)
         else:
+            kp.foreach_set("interpolation", np.full(m, BEZIER, dtype=np.int32))
+            free = np.full(m, FREE, dtype=np.int32)
+            kp.foreach_set("handle_left_type", free)
+            kp.foreach_set("handle_right_type", free)
+            kp.foreach_set("handle_left", handles[0])
+            kp.foreach_set("handle_right", handles[1])
+        if not close:
             fc.update()
         return m
     lo, hi = span
@@ -133,13 +145,18 @@ def write_keys(fc, co, span=None, close=False) -> int:
     for k in ends:
         src[nb + k] = j[k]
     taken = src >= 0
+    bezier = handles is not None
     for name, arr in fresh.items():
         if name == "co":
             arr[rows_new] = new
         elif name == "interpolation":
-            arr[rows_new] = LINEAR
+            arr[rows_new] = BEZIER if bezier else LINEAR
         elif name == "type":
             arr[rows_new] = types
+        elif bezier and name in ("handle_left_type", "handle_right_type"):
+            arr[rows_new] = FREE
+        elif bezier and name in ("handle_left", "handle_right"):
+            arr[rows_new] = handles[name == "handle_right"].reshape(-1, 2)
         arr[taken] = old[name][src[taken]]
     if m and j[0] >= 0:
         fresh["interpolation"][nb] = LINEAR
@@ -147,8 +164,8 @@ def write_keys(fc, co, span=None, close=False) -> int:
         kp.foreach_set(name, arr.reshape(-1))
     if close:
         hl, hr = fresh["handle_left"], fresh["handle_right"]
-        hl[rows_new] = new
-        hr[rows_new] = new
+        hl[rows_new] = new if not bezier else handles[0].reshape(-1, 2)
+        hr[rows_new] = new if not bezier else handles[1].reshape(-1, 2)
         hl[taken] = old["handle_left"][src[taken]]
         hr[taken] = old["handle_right"][src[taken]]
         kp.foreach_set("handle_left", hl.reshape(-1))

@@ -58,6 +58,7 @@ class Options:
     frame_range: str = BY_NAME["frame_range"].default
     frame_start: int = BY_NAME["frame_start"].default
     frame_end: int = BY_NAME["frame_end"].default
+    interpolation: str = BY_NAME["interpolation"].default
 
     @classmethod
     def from_settings(cls, settings) -> Options:
@@ -502,13 +503,15 @@ def refine_split(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
             for e, r in zip(batch, refined, strict=True)]
 
 
-def write_plans(plans, keep_original: bool, counts=None, destination=None) -> int:
+def write_plans(plans, keep_original: bool, counts=None, destination=None,
+                interpolation: str = "LINEAR") -> int:
     """Write every refined item's dense keys (all outputs are checked before the first write).
 
     With ``keep_original`` each action is copied once, before its first item is written,
     so items sharing an action (pose bones of one armature) share one copy that holds all
     of their original keys. An item with a span has only the keys in it replaced. When the
-    write is refused, the run's single-user copies are undone.
+    write is refused, the run's single-user copies are undone. ``interpolation``:
+    ``"LINEAR"`` or ``"BEZIER"`` keys (the option of that name).
     """
     try:
         return write_items(
@@ -516,6 +519,7 @@ def write_plans(plans, keep_original: bool, counts=None, destination=None) -> in
               p.refined.differences)
              for p in plans],
             keep_original=keep_original, counts=counts, destination=destination,
+            interpolation=interpolation,
         )
     except ChannelError:
         if plans and plans[0].copies is not None:

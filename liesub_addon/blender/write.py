@@ -17,6 +17,11 @@ replaced. F-curves are created when missing, and so are the action and, on 4.4+,
 (:mod:`.compat`). Only keyed components are written, and of those not the static ones
 (an F-curve whose keys are all equal and whose new values equal them keeps its keys);
 other F-curves, modifiers, drivers and NLA tracks are kept.
+
+Interpolation ``"LINEAR"`` (the default) or ``"BEZIER"``: Bezier keys get FREE handles on
+the tangent of the refined motion, estimated from the written channel values themselves
+(:mod:`liesub_addon.core.tangents`), so the played curve is C1 across keys and follows the
+refined motion closely between them.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core import conversions as conv
+from ..core import tangents
 from ..core.groups import SO3
 from . import compat
 from .curves import KEY_GAP
@@ -47,6 +53,7 @@ class ChannelWrites:
     group: str               # F-curve group name for new F-curves
     close: bool              # keys closer than KEY_GAP: no FCurve.update()
     span: tuple | None = None  # (first, last): only the keys in it are replaced
+    handles: list | None = None  # BEZIER: per channel (left, right), each (2 m,) float32
 
 
 # ---------------------------------------------------------------------------- planning
@@ -134,15 +141,15 @@ def _item_channels(keys: ItemKeys, nr: int):
     return chans, cols, group
 
 
-def _channel_writes(entries, t, p, s, rot) -> list:
+def _channel_writes(entries, t, p, s, rot, mode, bezier=False) -> list:
     """ChannelWrites of items of one rotation mode from their arrays one after the other.
 
     ``entries`` [(keys, times, poses, scales, span)]; ``t`` (T,), ``p`` (T, 4, 4), ``s``
     (T, 3), ``rot`` (T, nr) their times (scene frames), poses, scales (magnitudes) and
-    rotation channel values. The (frame, value) pairs of every channel are made in one
-    float32 array; each F-curve's keys are a contiguous piece of it. Frames go back to the
-    action's own (``ItemKeys.time_offset``, ``time_scale``: NLA tweak mode), scales get the
-    item's ``scale_sign``.
+    rotation channel values (``mode``). The (frame, value) pairs of every channel are made
+    in one float32 array; each F-curve's keys are a contiguous piece of it, and so are its
+    handles with ``bezier``. Frames go back to the action's own (``ItemKeys.time_offset``,
+    ``time_scale``: NLA tweak mode), scales get the item's ``scale_sign``.
     """
     nr = rot.shape[1]
     total = len(t)
@@ -152,10 +159,16 @@ def _channel_writes(entries, t, p, s, rot) -> list:
     offset = np.repeat([e[0].time_offset for e in entries], lens)
     tscale = np.repeat([e[0].time_scale for e in entries], lens)
     sign = np.repeat(np.stack([e[0].scale_sign for e in entries]), lens, axis=0)
+    values = np.concatenate([p[:, :3, 3], rot, s * sign], axis=1)
     co = np.empty((6 + nr, total, 2), dtype=np.float32)
     co[:, :, 0] = (t - offset) / tscale
-    co[:, :, 1] = np.concatenate([p[:, :3, 3], rot, s * sign], axis=1).T
+    co[:, :, 1] = values.T
     first = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
+    hl = hr = None
+    if bezier:
+        hl, hr = _bezier_handles(entries, t, values, lens, first, mode)
+        for h in (hl, hr):               # handle frames in the action's time too
+            h[:, :, 0] = (h[:, :, 0] - offset) / tscale
     # Smallest key spacing of each item (as stored, float32).
     step = np.full(total, np.inf, dtype=np.float32)
     step[:-1] = np.diff(co[0, :, 0])
@@ -166,7 +179,10 @@ def _channel_writes(entries, t, p, s, rot) -> list:
                                                     smallest.tolist(), strict=True):
         chans, cols, group = _item_channels(keys, nr)
         cos = [co[c, f:f + m].reshape(-1) for c in cols]
-        out.append(ChannelWrites(keys, times, chans, cos, group, gap < KEY_GAP, span))
+        handles = None if hl is None else [
+            (hl[c, f:f + m].reshape(-1), hr[c, f:f + m].reshape(-1)) for c in cols]
+        out.append(ChannelWrites(keys, times, chans, cos, group, gap < KEY_GAP, span,
+                                 handles))
     return out
 
 
@@ -209,17 +225,19 @@ def _spin_rotations(mode, rs, steps, start) -> np.ndarray:
     return conv.matrix_to_rotation(fine, mode, start=start)[::k]
 
 
-def plan_writes(entries) -> list:
+def plan_writes(entries, interpolation: str = "LINEAR") -> list:
     """ChannelWrites of every (keys, times, poses, scales[, span[, differences]]) entry, or
     its ChannelError. ``span`` (first, last) or None: the keys in it are replaced, the
     others kept (the refined keys then cover that span). ``differences`` (optional, (m - 1,
     dof) or (m, dof), rotation first): the refined poses' difference vectors; where a step
     turns by more than a quarter turn the rotation channels follow it (spins).
+    ``interpolation="BEZIER"``: the plans carry the keys' handles too.
 
     Checks, in this order, the first problem of each item: shapes, values not finite, key
     times not strictly increasing, scale not positive, rotation channel values not finite.
     Nothing in Blender is changed.
     """
+    bezier = _check_interpolation(interpolation)
     out: list = [None] * len(entries)
     arrays = []                            # (index, keys, times, poses, scales, span)
     for i, entry in enumerate(entries):
@@ -290,7 +308,7 @@ def plan_writes(entries) -> list:
             rows, rot = rows[rows_kept], rot[rows_kept]
             members = [b for b, k in zip(members, keep.tolist(), strict=True) if k]
         writes = _channel_writes([arrays[b][1:6] for b in members], t[rows], p[rows], s[rows],
-                                 rot)
+                                 rot, mode, bezier)
         for b, w in zip(members, writes, strict=True):
             out[arrays[b][0]] = w
     return out
@@ -338,7 +356,8 @@ def _write(writes, keep_original, backups, counts=None, destination=None) -> int
         fcurves, bag, by_path = target
         # Keys closer than 0.01 frame would be merged by FCurve.update(): then it is not
         # called (the keys are sorted already) and the handles are put on the keys.
-        for (path, index), co in zip(w.channels, w.cos, strict=True):
+        handles = w.handles or [None] * len(w.channels)
+        for (path, index), co, hs in zip(w.channels, w.cos, handles, strict=True):
             fc = by_path.get((path, index))
             if fc is None:
                 fc = by_path[(path, index)] = compat.new_fcurve(fcurves, bag, path, index,
@@ -346,7 +365,7 @@ def _write(writes, keep_original, backups, counts=None, destination=None) -> int
             # keyframe_points.add gives AUTO_CLAMPED handles (whatever the preferences say)
             # and tags the animation for re-evaluation; update() places the handles, which
             # LINEAR playback does not use but the editors and a later switch to Bezier do.
-            written += write_keys(fc, co, w.span, w.close)
+            written += write_keys(fc, co, w.span, w.close, hs)
         if counts is not None:
             counts.append(written - before)
     return written
@@ -358,7 +377,7 @@ def _check_item_editable(keys: ItemKeys):
 
 
 def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
-               backups: dict | None = None) -> int:
+               backups: dict | None = None, interpolation: str = "LINEAR") -> int:
     """Write dense keys for the keyed components of one item; returns the keys written.
 
     ``times`` (m,), ``poses`` (m, 4, 4) rigid, ``scales`` (m, 3). Only the components that
@@ -377,13 +396,15 @@ def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
     one copy holding the original keys of all of them.
     """
     _check_item_editable(keys)
-    plan = plan_writes([(keys, times, poses, scales)])[0]
+    _check_interpolation(interpolation)
+    plan = plan_writes([(keys, times, poses, scales)], interpolation)[0]
     if isinstance(plan, ChannelError):
         raise plan
     return _write([plan], keep_original, backups)
 
 
-def write_items(entries, *, keep_original=True, counts=None, destination=None) -> int:
+def write_items(entries, *, keep_original=True, counts=None, destination=None,
+                interpolation: str = "LINEAR") -> int:
     """Write several items: ``entries`` is an iterable of (keys, times, poses, scales) or
     (keys, times, poses, scales, span[, differences]) (see :func:`plan_writes`).
 
@@ -395,12 +416,53 @@ def write_items(entries, *, keep_original=True, counts=None, destination=None) -
     ``destination`` (optional): ``destination(id_data) -> (fcurves, channelbag_or_None)``
     gives the F-curve collection to write an owner ID's channels into (e.g. an action that
     is not the assigned one, :func:`.compat.action_fcurves`), instead of the F-curves of
-    the action it plays (created when missing).
+    the action it plays (created when missing). ``interpolation``: as for
+    :func:`write_item`.
     """
-    plans = plan_writes(list(entries))
+    plans = plan_writes(list(entries), interpolation)
     for plan in plans:
         if isinstance(plan, ChannelError):
             raise plan
     for plan in plans:
         _check_item_editable(plan.keys)
     return _write(plans, keep_original, {}, counts, destination)
+
+
+# ------------------------------------------------------- interpolation and handles
+
+INTERPOLATIONS = ("LINEAR", "BEZIER")
+
+
+def _check_interpolation(interpolation: str) -> bool:
+    """True for ``"BEZIER"``, False for ``"LINEAR"``; anything else is a ValueError."""
+    if interpolation not in INTERPOLATIONS:
+        raise ValueError(f"interpolation must be one of {INTERPOLATIONS}, got "
+                         f"{interpolation!r}")
+    return interpolation == "BEZIER"
+
+
+def _bezier_handles(entries, t, values, lens, first, mode):
+    """Handles of every key of items of one rotation mode, as two float32 arrays
+    ``(channels, T, 2)`` laid out as the keys' ``co`` (see :func:`_channel_writes`).
+
+    ``values (T, channels)`` are the written channel values (location, rotation channels,
+    scale). The tangents are :func:`liesub_addon.core.tangents.key_slopes` of each item's
+    sequence; an item refined as periodic whose last key closes the cycle (one period after
+    the first) is periodic there too, continued past the seam by
+    :func:`~liesub_addon.core.tangents.seam_signs` (a quaternion closing with the other
+    sign, a spin that has grown by whole turns).
+    """
+    keys = [e[0] for e in entries]
+    lens = np.asarray(lens, dtype=np.intp)
+    last = first + lens - 1
+    period = np.array([k.period if k.cyclic and k.period else np.nan for k in keys])
+    span = t[last] - t[first]
+    closed = np.abs(span - period) <= 1e-6 * np.maximum(1.0, np.abs(span))
+    signs = np.ones((len(keys), values.shape[1]))
+    if np.any(closed):
+        rot = slice(3, values.shape[1] - 3)
+        signs[closed, rot] = tangents.seam_signs(mode, values[first[closed], rot],
+                                                 values[last[closed], rot])
+    left, right = tangents.bezier_handles(t, values, lens, closed, signs)
+    return (np.ascontiguousarray(left.transpose(1, 0, 2), dtype=np.float32),
+            np.ascontiguousarray(right.transpose(1, 0, 2), dtype=np.float32))

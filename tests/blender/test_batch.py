@@ -295,17 +295,19 @@ def test_parse_args_maps_options_to_operator_properties():
     args = batch.parse_args(["in.blend", "--objects", "A", "--scheme", "dfh", "--tension",
                              "0.01", "--group", "so3_r3", "--cyclic", "on", "--key-placement",
                              "frames", "--rotation-path", "keyed", "--no-keep-original",
-                             "--rounds", "4", "--output", "o.blend"])
+                             "--rounds", "4", "--output", "o.blend",
+                             "--interpolation", "bezier"])
     assert batch.operator_kwargs(args) == {
         "scheme": "DFH", "rounds": 4, "group": "SO3_R3", "cyclic": "ON",
         "key_placement": "FRAMES", "keep_original": False, "rotation_path": "KEYED",
-        "tension": 0.01, **SCOPE_DEFAULTS,
+        "tension": 0.01, "interpolation": "BEZIER", **SCOPE_DEFAULTS,
     }
     assert json.dumps(batch.operator_kwargs(batch.parse_args(
         ["--objects", "A", "--output", "o.blend"])), sort_keys=True) == json.dumps({
             "scheme": "CUBIC_BSPLINE", "rounds": 3, "group": "SE3", "cyclic": "AUTO",
             "key_placement": "SUBDIVISION", "keep_original": True,
-            "rotation_path": "AUTO", **SCOPE_DEFAULTS}, sort_keys=True)
+            "rotation_path": "AUTO", "interpolation": "LINEAR", **SCOPE_DEFAULTS},
+        sort_keys=True)
     args = batch.parse_args(["--objects", "A", "--output", "o.blend", "--no-keep-holds",
                              "--single-user", "--frame-range", "custom", "--frame-start",
                              "-5", "--frame-end", "40"])
