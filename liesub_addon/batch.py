@@ -137,6 +137,8 @@ def control_step(args) -> str | None:
 
 
 # --------------------------------------------------------------------------- parser
+# (Its opening has the shape of core/analysis.py's command line: two programs, nothing
+# shared but argparse's own calls.)
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m liesub_addon.batch",

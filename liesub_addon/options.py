@@ -131,6 +131,7 @@ TENSION_SCHEMES = frozenset(t.scheme for t in TENSIONS)
 STANDARD_TENSION = {t.scheme: t.standard for t in TENSIONS}
 
 # ------------------------------------------------------------------------------ options
+# The entries are data of one shape (neighbouring options look alike to a duplicate finder).
 OPTIONS = (
     Option("scheme", "enum", "CUBIC_BSPLINE", "Scheme", items=SCHEME_ITEMS, flag="--scheme",
            help="subdivision scheme"),

@@ -99,24 +99,21 @@ def item_fcurves(id_data):
     ad = id_data.animation_data
     if ad is None or ad.action is None:
         return None
-    action = ad.action
-    if not SLOTTED_ACTIONS:
-        return action.fcurves
-    slot = ad.action_slot
-    if slot is None:
-        return None
-    bag = _channelbag(action, slot)
-    return None if bag is None else bag.fcurves
+    return _played_fcurves(ad.action, ad.action_slot if SLOTTED_ACTIONS else None)
 
 
 def strip_fcurves(strip):
     """The F-curve collection an NLA strip plays, or None (no action, or 4.4+ no slot)."""
-    action = strip.action
-    if action is None:
+    if strip.action is None:
         return None
+    return _played_fcurves(strip.action, strip.action_slot if SLOTTED_ACTIONS else None)
+
+
+def _played_fcurves(action, slot):
+    """The F-curves of ``action`` played through ``slot`` (4.4+; None: no slot assigned);
+    4.2/4.3: ``action.fcurves``."""
     if not SLOTTED_ACTIONS:
         return action.fcurves
-    slot = strip.action_slot
     if slot is None:
         return None
     bag = _channelbag(action, slot)

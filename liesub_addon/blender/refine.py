@@ -44,6 +44,7 @@ class Options:
     ``tension`` None means the scheme's standard tension.
     """
 
+    # One field per option of the table, its default from the table (test_options checks).
     scheme: str = BY_NAME["scheme"].default
     degree: int = BY_NAME["degree"].default
     tension: Fraction | None = None

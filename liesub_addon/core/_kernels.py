@@ -588,6 +588,8 @@ def _candidates(theta, pred):
     return np.flatnonzero(p2 >= 3.0)
 
 
+# The SE(3) and SO(3) forms of one step: the same candidate search on blocks of 12 and of
+# 9 rows, kept apart so that each writes straight into its own output rows.
 def _se3_log_near_into(S, pred, out):
     """:func:`_se3_log_near` into the 6 rows ``out``: the principal logarithm for every
     column, the other branches only where :func:`_candidates` allows them."""
