@@ -15,7 +15,7 @@
     json_ready = report.to_dict()           # the JSON report of one run (REPORT_SCHEMA)
 
 :func:`refine` reads the items' keyed transforms, refines them with the log-exponential
-scheme T of the paper ((3.6)-(3.7), in SE(3) or SO(3) x R^3, scale in the positive-scale
+scheme T of the paper ((3.6)-(3.7), in SE(3) or SO(3) x R3, scale in the positive-scale
 group) and writes the dense keys back, through the same steps as the operator
 (:mod:`liesub_addon.blender.refine`), without ``bpy.ops``: no selection, mode, area or
 undo is needed or changed. Options are those of the option table

@@ -5,7 +5,7 @@ for rotations (row-major), (12, N) for rigid motions (R row-major, then t), and 
 tangent vectors. Here are the conversions between the usual (N, ...) layout and blocks, the
 chunking that keeps a kernel's temporaries in cache, and the kernels themselves: exp, log,
 the logarithm nearest a prediction (spins), products and inverses of SO(3), SE(3) and
-SO(3) x R^3. The ``_*_rows`` forms write into given rows (a block's, or strided views of the
+SO(3) x R3. The ``_*_rows`` forms write into given rows (a block's, or strided views of the
 caller's output); the others return new blocks. See :mod:`.groups` for the conventions and
 the accuracy of the formulas.
 """
@@ -562,14 +562,14 @@ def _se3_invmul_into(A, B, out, tmp, d):
 
 
 def _dp_mul_into(A, B, out, tmp, acc=None):
-    """``A B`` in SO(3) x R^3: ``(Ra Rb, ta + tb)``."""
+    """``A B`` in SO(3) x R3: ``(Ra Rb, ta + tb)``."""
     _rot_mul_into(A, B, out, tmp, acc)
     for i in range(3):
         np.add(A[9 + i], B[9 + i], out=out[9 + i])
 
 
 def _dp_invmul_into(A, B, out, tmp, d=None):
-    """``A^-1 B`` in SO(3) x R^3: ``(Ra^T Rb, tb - ta)``."""
+    """``A^-1 B`` in SO(3) x R3: ``(Ra^T Rb, tb - ta)``."""
     _rot_tmul_into(A, B, out, tmp)
     for i in range(3):
         np.subtract(B[9 + i], A[9 + i], out=out[9 + i])

@@ -4,7 +4,7 @@
 scheme, rounds and group of ``refine_many``, followed along the geodesics between refined
 poses as ``placement="frames"`` does) passes within a tolerance of every dense pose ``D_j``.
 
-- Residuals: ``r_j = log(D_j^-1 R_j(C))`` in SO(3) x R^3 (the rotation vector of
+- Residuals: ``r_j = log(D_j^-1 R_j(C))`` in SO(3) x R3 (the rotation vector of
   ``R_Dj^T R_Rj`` and ``t_Rj - t_Dj``), each part divided by its tolerance, whatever group
   refines. Levenberg-Marquardt over right perturbations ``C_i exp(delta_i)``.
 - Jacobian: forward differences in one batched refinement. A control moves only the frames

@@ -328,7 +328,7 @@ class SE3(_Rigid):
 
 
 class SO3xR3(_Rigid):
-    """The direct product SO(3) x R^3 on 4x4 matrices: rotation and translation apart.
+    """The direct product SO(3) x R3 on 4x4 matrices: rotation and translation apart.
 
     Tangent vectors are ``(omega, dt)``; ``exp`` gives ``[[exp(omega), dt], [0, 1]]`` and the
     product is ``(R1, t1)(R2, t2) = (R1 R2, t1 + t2)``.
