@@ -9,6 +9,9 @@ refined (cubic_bspline, 3 rounds) and saved to another file:
 - in process: ``liesub_addon.batch.main([...])`` for every file in this (bpy) process: open,
   refine, save, without the interpreter start.
 
+- one process: ``python -m liesub_addon.batch IN_00.blend ... IN_09.blend --all-animated
+  --output-dir DIR``, every file in one subprocess (the interpreter starts once).
+
 Also timed: ``python -c "import bpy"`` alone, ended with ``os._exit`` as the batch entry
 ends (what every subprocess pays before it starts).
 Min of k passes over the folder, interleaved.
@@ -92,8 +95,12 @@ def run(results=None):
     argvs = [argv_for(p, names) for p, names in files]
     sub = [float("inf")] * FILES
     inproc = [float("inf")] * FILES
-    bare = float("inf")
+    bare = many = float("inf")
+    many_argv = [str(p) for p, _ in files] + ["--all-animated", "--scheme", "cubic_bspline",
+                                               "--rounds", "3", "--output-dir",
+                                               str(OUT / "many")]
     for _ in range(PASSES):
+        many = min(many, run_subprocess(many_argv))
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-c", "import os, bpy; os._exit(0)"], cwd=REPO,
                        check=True, capture_output=True)
@@ -112,6 +119,8 @@ def run(results=None):
          sig(FILES / t_sub)],
         ["in process (batch.main, no interpreter start)", sig(t_in), sig(t_in / FILES * 1e3),
          sig(FILES / t_in)],
+        ["one process for the folder (python -m liesub_addon.batch *.blend --output-dir)",
+         sig(many), sig(many / FILES * 1e3), sig(FILES / many)],
         ["python -c 'import bpy' alone (per file)", "-", sig(bare * 1e3), "-"],
         ["subprocess minus import bpy (per file)", "-", sig((t_sub / FILES - bare) * 1e3),
          "-"],
@@ -123,7 +132,8 @@ def run(results=None):
     sec.say()
     sec.say(f"{load()} (end)")
     if results is not None:
-        results["batch"] = dict(subprocess=t_sub, in_process=t_in, files=FILES, bare=bare)
+        results["batch"] = dict(subprocess=t_sub, in_process=t_in, files=FILES, bare=bare,
+                                many=many)
     return sec.text()
 
 

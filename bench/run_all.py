@@ -28,6 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import batch  # noqa: E402
 import blender_e2e  # noqa: E402
+import controls_live  # noqa: E402
+import fit  # noqa: E402
 import kernels  # noqa: E402
 import playback  # noqa: E402
 import subdivision  # noqa: E402
@@ -61,6 +63,28 @@ def targets(res) -> list[list[str]]:
                      "met" if r2 <= 3 else "missed"])
         rows.append(["(nla.bake / floor, 100 objects: the best bake / operator possible)",
                      "-", f"{b['bake'] / b['floor']:.2f}x", "-"])
+    for case, r in res.get("blender_input", {}).items():
+        ratio = r["ratio"]
+        rows.append([f"operator, 100 objects, {case} / clean keys (default options)",
+                     "<= 1.3x", f"{ratio:.2f}x", "met" if ratio <= 1.3 else "missed"])
+    bt = res.get("batch")
+    if bt and bt.get("many"):
+        rate = bt["files"] / bt["many"]
+        rows.append([f"batch, {bt['files']} small files in one process", ">= 10 files/s",
+                     f"{rate:.1f} files/s", "met" if rate >= 10 else "missed"])
+    live = res.get("controls_live")
+    if live:
+        ms = live["refresh"] * 1e3
+        rows.append([f"live refresh, one item with {controls_live.KEYS} control keys",
+                     f"<= {controls_live.TARGET_MS:g} ms", f"{ms:.2f} ms",
+                     "met" if ms <= controls_live.TARGET_MS else "missed"])
+    for name, f in res.get("fit", {}).items():
+        if name.endswith("camera") or name.endswith("prop"):
+            label = "fit_controls cubic_bspline SO3xR3 uniform"
+            secs = f["seconds"].get(label)
+            if secs is not None:
+                rows.append([f"{label}, {name} (1000 frames)", "< 1 s", f"{secs:.2f} s",
+                             "met" if secs < 1 else "missed"])
     p = res.get("playback")
     if p:
         r = p["worst_ratio"]
@@ -184,7 +208,7 @@ def main():
     print("\n".join(header), flush=True)
     res = {}
     parts = [kernels.run(res), subdivision.run(res), blender_e2e.run(res), batch.run(res),
-             playback.run(res)]
+             playback.run(res), controls_live.run(res).text(), fit.run(res)]
     rows = targets(res)
     summary = ["## Targets", "", table(["target", "wanted", "measured", ""], rows), ""]
     summary += where_section(res)

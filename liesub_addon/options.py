@@ -48,7 +48,8 @@ class Option:
     (``liesub_addon.blender.refine``); ``schemes`` the scheme identifiers it applies to
     (empty: every scheme). ``flag`` is the batch command's flag; ``help`` its help text
     (enum values are spelled in lower case there). ``affects_preview``: a change of the
-    setting recomputes the preview.
+    setting recomputes the preview. ``shown_when`` ``(option name, value)``: the panels draw
+    it only while that option has that value (the custom frame range's start and end).
     """
 
     name: str
@@ -67,6 +68,7 @@ class Option:
     flag: str = ""
     help: str = ""
     affects_preview: bool = True
+    shown_when: tuple[str, object] | None = None
 
     def applies_to(self, scheme: str) -> bool:
         return not self.schemes or scheme in self.schemes
@@ -213,9 +215,11 @@ OPTIONS = (
                 "keys outside stay as they are"),
     Option("frame_start", "int", 1, "Start", "First frame of the custom frame range",
            min=-MAX_FRAME, max=MAX_FRAME, flag="--frame-start",
+           shown_when=("frame_range", "CUSTOM"),
            help="first frame of --frame-range custom"),
     Option("frame_end", "int", 250, "End", "Last frame of the custom frame range",
            min=-MAX_FRAME, max=MAX_FRAME, flag="--frame-end",
+           shown_when=("frame_range", "CUSTOM"),
            help="last frame of --frame-range custom"),
     # -------------------------------------------------- playback between the written keys
     Option("interpolation", "enum", "LINEAR", "Interpolation", items=(
@@ -246,9 +250,13 @@ BY_NAME = {option.name: option for option in OPTIONS}
 SETTING_NAMES = tuple(option.name for option in OPTIONS if option.name != "tension")
 
 
-def shown_options(scheme: str) -> tuple[Option, ...]:
-    """The options that apply to ``scheme``, in the order the panels draw them."""
-    return tuple(option for option in OPTIONS if option.applies_to(scheme))
+def shown_options(scheme: str, values=None) -> tuple[Option, ...]:
+    """The options that apply to ``scheme``, in the order the panels draw them; with
+    ``values`` (an object with the current option values as attributes: a settings block,
+    the operator) only those whose ``shown_when`` holds for them."""
+    return tuple(option for option in OPTIONS if option.applies_to(scheme) and (
+        values is None or option.shown_when is None
+        or getattr(values, option.shown_when[0]) == option.shown_when[1]))
 
 
 def tension_setting(scheme: str) -> str:

@@ -155,7 +155,7 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         layout = self.layout
         layout.use_property_split = True
         layout.use_property_decorate = False
-        for option in shown_options(self.scheme):
+        for option in shown_options(self.scheme, self):
             layout.prop(self, option.name)
         try:
             text = refine.scheme_verdict(self.gather_options(update=False).core_scheme())

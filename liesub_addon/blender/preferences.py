@@ -87,7 +87,7 @@ def draw_settings(layout, settings):
     col = layout.column()
     col.use_property_split = True
     col.use_property_decorate = False
-    for option in shown_options(settings.scheme):
+    for option in shown_options(settings.scheme, settings):
         if option.name == "tension":
             col.prop(settings, tension_setting(settings.scheme), text="Tension")
         else:

@@ -505,6 +505,7 @@ def run_batch(*args):
     return proc
 
 
+@pytest.mark.bpy_module
 def test_batch_refines_from_controls_restores_and_freezes(scene, tmp_path):
     ob = keyed("Cube", 51)
     original = played_curves(ob)

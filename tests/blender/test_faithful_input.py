@@ -381,6 +381,7 @@ os._exit(0)
 """
 
 
+@pytest.mark.bpy_module
 def test_batch_rotation_path_and_noise(tmp_path):
     src = tmp_path / "in.blend"
     proc = subprocess.run([sys.executable, "-c", BUILD, str(src), str(h.REPO / "tests" /

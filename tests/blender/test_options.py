@@ -262,9 +262,12 @@ class FakeLayout:
         pass
 
 
-def shown(scheme) -> list[str]:
-    """The option names the table says apply to ``scheme``, in table order."""
-    return [o.name for o in table.OPTIONS if not o.schemes or scheme in o.schemes]
+def shown(scheme, values=None) -> list[str]:
+    """The option names the table says apply to ``scheme``, in table order, at the table's
+    defaults (or the ``values`` given by name) of the options that others are shown with."""
+    current = {o.name: o.default for o in table.OPTIONS} | (values or {})
+    return [o.name for o in table.OPTIONS if (not o.schemes or scheme in o.schemes) and (
+        o.shown_when is None or current[o.shown_when[0]] == o.shown_when[1])]
 
 
 def as_options(drawn, scheme) -> list[str]:
@@ -291,7 +294,8 @@ def test_sidebar_panel_draws_the_options_of_the_scheme(scheme):
 def test_preferences_draw_the_options_of_the_scheme(scheme):
     layout = FakeLayout()
     prefs_cls = blender_module("preferences").LIESUB_AP_preferences
-    prefs_cls.draw(types.SimpleNamespace(layout=layout, scheme=scheme), bpy.context)
+    prefs_cls.draw(types.SimpleNamespace(layout=layout, scheme=scheme, frame_range="ALL"),
+                   bpy.context)
     assert as_options(layout.log, scheme) == shown(scheme) + PREVIEW_NAMES
 
 
@@ -307,9 +311,24 @@ def test_redo_panel_draws_the_options_of_the_scheme(scheme):
     assert fake.layout.log == shown(scheme)
 
 
+def test_the_custom_frame_range_shows_start_and_end():
+    settings = bpy.context.window_manager.liesub
+    drawn = {}
+    for value in ("ALL", "CUSTOM"):
+        settings.scheme, settings.frame_range = "CUBIC_BSPLINE", value
+        layout = FakeLayout()
+        bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+        drawn[value] = as_options(layout.log, "CUBIC_BSPLINE")
+    settings.frame_range = "ALL"
+    assert drawn["CUSTOM"] == shown("CUBIC_BSPLINE", {"frame_range": "CUSTOM"})
+    assert set(drawn["CUSTOM"]) - set(drawn["ALL"]) == {"frame_start", "frame_end"}
+
+
 def test_every_option_is_drawn_for_some_scheme():
     # a table entry no scheme shows would pass the draw tests above unnoticed
-    assert {name for s in SCHEMES for name in shown(s)} == {o.name for o in table.OPTIONS}
+    conditions = {o.shown_when[0]: o.shown_when[1] for o in table.OPTIONS if o.shown_when}
+    assert {name for s in SCHEMES for name in shown(s, conditions)} == {
+        o.name for o in table.OPTIONS}
     assert all(o.schemes <= set(SCHEMES) for o in table.OPTIONS)
 
 

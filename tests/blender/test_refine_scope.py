@@ -367,6 +367,7 @@ os._exit(0)
 """
 
 
+@pytest.mark.bpy_module
 def test_batch_single_user_and_frame_range(tmp_path):
     src = tmp_path / "in.blend"
     proc = subprocess.run([sys.executable, "-c", BUILD, str(src), str(h.REPO / "tests/blender")],

@@ -275,8 +275,9 @@ def test_addon_preferences_are_the_settings_when_enabled(scene):
         assert prefs.four_point_tension == pytest.approx(1 / 16)
         assert prefs.dfh_tension == pytest.approx(1 / 128)
         layout = FakeLayout()
-        prefs_mod.LIESUB_AP_preferences.draw(types.SimpleNamespace(
-            layout=layout, **{n: getattr(prefs, n) for n in ("scheme",)}), bpy.context)
+        values = {n: getattr(prefs, n) for n in ("scheme", "frame_range")}
+        prefs_mod.LIESUB_AP_preferences.draw(types.SimpleNamespace(layout=layout, **values),
+                                             bpy.context)
         assert any(e[0] == "prop" and e[1] == "rounds" for e in layout.log)
     finally:
         addon_utils.disable("liesub_addon", default_set=True)

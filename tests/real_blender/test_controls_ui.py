@@ -23,12 +23,11 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
-from realblender import EXTENSION_MODULE, TOOL, describe
+from realblender import EXTENSION_MODULE, describe
 
 pytestmark = pytest.mark.real_blender
 
@@ -316,32 +315,31 @@ bpy.app.timers.register(watchdog, first_interval=300.0)
 '''
 
 
-@pytest.fixture(scope="module")
-def gui_tools(chroot_ready) -> None:
-    """Xvfb, xauth, xwd and Mesa's OpenGL drivers in the chroot."""
-    proc = subprocess.run(
-        [str(TOOL), "run", "/bin/sh", "-c",
-         "command -v xvfb-run >/dev/null && command -v xwd >/dev/null || "
-         "{ export DEBIAN_FRONTEND=noninteractive; apt-get update -qq && "
-         f"apt-get install -y -qq --no-install-recommends {GUI_PACKAGES} >/dev/null && "
-         "apt-get clean; }"],
-        capture_output=True, text=True,
+@pytest.fixture(scope="session")
+def gui_tools(blender) -> None:
+    """Xvfb, xauth, xwd and Mesa's OpenGL drivers in the suite's chroot."""
+    proc = blender.tool(
+        "run", "/bin/sh", "-c",
+        "command -v xvfb-run >/dev/null && command -v xwd >/dev/null || "
+        "{ export DEBIAN_FRONTEND=noninteractive; apt-get update -qq && "
+        f"apt-get install -y -qq --no-install-recommends {GUI_PACKAGES} >/dev/null && "
+        "apt-get clean; }",
     )
     assert proc.returncode == 0, describe(proc)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def controls_run(gui_tools, installed, blender, workdir):
     out = workdir / "controls_gui"
     out.mkdir()
     (out / "controls_gui.py").write_text(GUI_SCRIPT)
-    env = dict(os.environ, BLENDER_USER_RESOURCES=str(blender.user_resources), TMPDIR=str(out))
-    proc = subprocess.run(
-        [str(TOOL), "run", "xvfb-run", "-a", "-s", "-screen 0 1600x900x24",
-         "blender", "--factory-startup", "--enable-event-simulate",
-         "--addons", EXTENSION_MODULE, "--python", str(out / "controls_gui.py"),
-         "--", str(out), json.dumps(POSES), str(EDIT_FRAME), json.dumps(EDIT_MOVE)],
-        capture_output=True, text=True, env=env, cwd=str(out),
+    env = {"BLENDER_USER_RESOURCES": str(blender.user_resources), "TMPDIR": str(out)}
+    proc = blender.tool(
+        "run", "xvfb-run", "-a", "-s", "-screen 0 1600x900x24",
+        "blender", "--factory-startup", "--enable-event-simulate",
+        "--addons", EXTENSION_MODULE, "--python", str(out / "controls_gui.py"),
+        "--", str(out), json.dumps(POSES), str(EDIT_FRAME), json.dumps(EDIT_MOVE),
+        env=env, cwd=out,
     )
     assert proc.returncode == 0, describe(proc)
     report_path = out / "report.json"
@@ -351,7 +349,7 @@ def controls_run(gui_tools, installed, blender, workdir):
     before = np.load(out / "before.npy")
     after = np.load(out / "after.npy")
     docs = os.environ.get("LIESUB_CONTROLS_DOCS")
-    if docs:
+    if docs and blender.suite == "trixie":     # the README's pictures: Blender 4.3
         for name in ("controls_panel", "controls_live"):
             shutil.copy2(out / f"{name}.png", Path(docs) / f"{name}.png")
     return proc, report, before, after

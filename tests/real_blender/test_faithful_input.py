@@ -35,17 +35,26 @@ def new(name, mode):
     ob.rotation_mode = mode
     return ob
 
+def fcurves(ob):
+    # Blender 4.4+: the F-curves of the object's slot (5.0 has no Action.fcurves).
+    ad = ob.animation_data
+    if getattr(ad, "action_slot", None) is not None and hasattr(ad.action, "layers"):
+        from bpy_extras import anim_utils
+        bag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
+        return list(bag.fcurves) if bag is not None else []
+    return list(ad.action.fcurves)
+
 def key(ob, attr, frames, values, interpolation=None):
     for f, v in zip(frames, values):
         setattr(ob, attr, v)
         ob.keyframe_insert(attr, frame=f)
     if interpolation:
-        for fc in ob.animation_data.action.fcurves:
+        for fc in fcurves(ob):
             for k in fc.keyframe_points:
                 k.interpolation = interpolation
 
 def curves(ob, attr):
-    return [fc for fc in ob.animation_data.action.fcurves if fc.data_path == attr]
+    return [fc for fc in fcurves(ob) if fc.data_path == attr]
 
 def coords(fc):
     co = [0.0] * (2 * len(fc.keyframe_points))
@@ -110,7 +119,7 @@ def z_angles(q):
     return np.unwrap(2 * np.arctan2(q[:, 3], q[:, 0]))
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def faithful(installed, blender, workdir):
     script = workdir / "faithful_input.py"
     script.write_text(SCRIPT)
@@ -123,25 +132,29 @@ def faithful(installed, blender, workdir):
 
 
 def quaternions(data, name):
+    """Key times of the densest quaternion curve and all four components there (a
+    component equal at every key keeps its keys: LINEAR between them, so interpolated)."""
     curves = [np.array(c).reshape(-1, 2) for c in data["quaternions"][name]]
     assert len(curves) == 4
-    return curves[0][:, 0], np.stack([c[:, 1] for c in curves], axis=1)
+    t = max((c[:, 0] for c in curves), key=len)
+    return t, np.stack([np.interp(t, c[:, 0], c[:, 1]) for c in curves], axis=1)
 
 
-def test_sign_flips_are_poses_and_keyed_follows_the_long_way(faithful):
-    assert faithful["version"][:2] == [4, 3]
+def test_sign_flips_are_poses_and_keyed_follows_the_long_way(faithful, blender):
+    assert ".".join(map(str, faithful["version"][:2])) == blender.version
     assert faithful["results"] == [["FINISHED"], ["FINISHED"]]
     assert "1 quaternion sign flip read as poses" in faithful["message"]
     for name, turn in (("Flip", 0.8), ("FlipKeyed", 0.8 - 2 * math.pi)):
         t, q = quaternions(faithful, name)
-        np.testing.assert_allclose(t, 1 + 2 * np.arange(9), atol=1e-5)
+        # frames 9 and 17 hold one pose: a hold keeps its own keys only (keep_holds)
+        np.testing.assert_allclose(t, [1, 3, 5, 7, 9, 17], atol=1e-5)
         # Written sign-continuous; from the first key to the second the short way (AUTO,
         # +0.8 about z) or the long way Blender played (KEYED, 0.8 - 2 pi); the third key
         # repeats the second pose, with no turn in between.
         assert np.all(np.einsum("ij,ij->i", q[1:], q[:-1]) > 0), name
         angle = z_angles(q)
         assert angle[4] - angle[0] == pytest.approx(turn, abs=1e-4), name
-        assert angle[8] - angle[4] == pytest.approx(0.0, abs=1e-4), name
+        assert angle[5] - angle[4] == pytest.approx(0.0, abs=1e-4), name
 
 
 def test_noise_modifier_is_not_read_into_the_keys(faithful):

@@ -67,7 +67,8 @@ def layer_run(blender, workdir):
     # temporary directories out of the ones the outer run uses.
     proc = blender.run(
         "-b", "--factory-startup", "--python-exit-code", "1", "--python", script,
-        "--", REPO, junit, "-q", "-p", "no:cacheprovider", "-m", "not real_blender",
+        "--", REPO, junit, "-q", "-p", "no:cacheprovider",
+        "-m", "not real_blender and not bpy_module",
         f"--basetemp={workdir / 'layer_tmp'}", *ignores, LAYER_TESTS,
     )
     assert junit.is_file(), describe(proc)
