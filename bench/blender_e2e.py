@@ -21,7 +21,7 @@ F-curve, one per frame 1..57, LINEAR):
   F-curves looked up beforehand): the bare cost of writing the keys.
 
 The operator time is split into read / compute / write from inside one operator run, with
-``refine.read_items`` (read), ``refine.plan_items`` (read + compute: spin differences and
+``refine.read_items`` (read), ``refine.plan_each`` (read + compute: spin differences and
 the core refinement) and ``refine.write_plans`` (write) wrapped in timers for that run;
 the rest of the operator's time (options, selection, report, Theorem 5 verdict) is "other".
 Before every timed call the original 8 keys are put back (untimed). Min of k, interleaved.
@@ -326,10 +326,10 @@ def alternatives(keys: Keys, bake_type: str):
 
     def run_stages():
         """The operator itself, with its three steps timed from inside:
-        ``refine.read_items``, ``refine.plan_items`` (read + compute) and
+        ``refine.read_items``, ``refine.plan_each`` (read + compute) and
         ``refine.write_plans`` wrapped for this one run."""
         acc = {"read": 0.0, "plan": 0.0, "write": 0.0}
-        saved = (refine.read_items, refine.plan_items, refine.write_plans)
+        saved = (refine.read_items, refine.plan_each, refine.write_plans)
 
         def timed(fn, key):
             def wrapper(*args, **kwargs):
@@ -341,14 +341,14 @@ def alternatives(keys: Keys, bake_type: str):
             return wrapper
 
         refine.read_items = timed(saved[0], "read")
-        refine.plan_items = timed(saved[1], "plan")
+        refine.plan_each = timed(saved[1], "plan")
         refine.write_plans = timed(saved[2], "write")
         try:
             t0 = time.perf_counter()
             run_operator()
             total = time.perf_counter() - t0
         finally:
-            refine.read_items, refine.plan_items, refine.write_plans = saved
+            refine.read_items, refine.plan_each, refine.write_plans = saved
         parts = {"read": acc["read"], "compute": acc["plan"] - acc["read"],
                  "write": acc["write"], "other": total - acc["plan"] - acc["write"]}
         for name, dt in parts.items():

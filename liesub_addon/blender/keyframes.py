@@ -59,14 +59,16 @@ def _get(kp, n, names) -> dict:
 
 
 def _matches(old_t, new_t):
-    """For each new time, the index of the old key at that time, or -1."""
+    """For each new time, the index of the old key at that time (within TIME_TOL), or -1.
+
+    An F-curve's keys are at least 0.01 frame apart (Blender merges closer ones), far more
+    than 2 TIME_TOL, so the first old key at or after ``t - TIME_TOL`` is the only one that
+    can be within TIME_TOL of ``t``."""
     n = len(old_t)
     if n == 0:
         return np.full(len(new_t), -1, dtype=np.intp)
-    i = np.searchsorted(old_t, new_t)
-    left, right = np.clip(i - 1, 0, n - 1), np.clip(i, 0, n - 1)
-    pick = np.where(np.abs(old_t[left] - new_t) <= np.abs(old_t[right] - new_t), left, right)
-    return np.where(np.abs(old_t[pick] - new_t) <= TIME_TOL, pick, -1)
+    i = np.minimum(np.searchsorted(old_t, new_t - TIME_TOL), n - 1)
+    return np.where(np.abs(old_t[i] - new_t) <= TIME_TOL, i, -1)
 
 
 def is_static(old_values, new_values) -> bool:
@@ -79,9 +81,10 @@ def is_static(old_values, new_values) -> bool:
     return bool(np.all(np.abs(new_values.astype(np.float64) - float(v)) <= tol))
 
 
-def key_types(old_t, old_types, new_t) -> np.ndarray:
-    """The key type of each new key: the old key's at its time, else GENERATED."""
-    j = _matches(old_t, new_t)
+def key_types(old_t, old_types, new_t, matches=None) -> np.ndarray:
+    """The key type of each new key: the old key's at its time, else GENERATED
+    (``matches``: :func:`_matches` of the times, when known)."""
+    j = _matches(old_t, new_t) if matches is None else matches
     return np.where(j >= 0, old_types[np.maximum(j, 0)], GENERATED).astype(np.int32)
 
 
@@ -106,7 +109,7 @@ def write_keys(fc, co, span=None, close=False, handles=None) -> int:
     old_t = old["co"][:, 0].astype(np.float64) if old else np.zeros(0)
     new_t = new[:, 0].astype(np.float64)
     j = _matches(old_t, new_t)
-    types = (key_types(old_t, old["type"], new_t) if old
+    types = (key_types(old_t, old["type"], new_t, j) if old
              else np.full(m, GENERATED, dtype=np.int32))
     if span is None or not n_old:
         kp.clear()
