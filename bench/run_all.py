@@ -80,10 +80,11 @@ def targets(res) -> list[list[str]]:
                      "met" if ms <= controls_live.TARGET_MS else "missed"])
     for name, f in res.get("fit", {}).items():
         if name.endswith("camera") or name.endswith("prop"):
-            label = "fit_controls cubic_bspline SO3xR3 uniform"
+            label = "cubic_bspline SO3xR3 uniform"
             secs = f["seconds"].get(label)
             if secs is not None:
-                rows.append([f"{label}, {name} (1000 frames)", "< 1 s", f"{secs:.2f} s",
+                rows.append([f"fit_controls {label}, {name} (1000 frames)", "< 1 s",
+                             f"{secs:.2f} s",
                              "met" if secs < 1 else "missed"])
     p = res.get("playback")
     if p:
