@@ -558,8 +558,10 @@ def summary_message(summary: RunSummary, options: Options, scheme: Scheme) -> st
         f"Refined {n} item{'s' if n != 1 else ''}, {summary.keys_written} keys written; "
         f"{scheme_label(options)} {scheme_verdict(scheme)}"
     )
-    if summary.notes:
-        text += "; " + "; ".join(summary.notes)
+    if summary.notes:            # the report keeps them all; the status bar the first few
+        text += "; " + "; ".join(summary.notes[:_NAMED])
+        if len(summary.notes) > _NAMED:
+            text += f"; and {len(summary.notes) - _NAMED} more notes"
     if summary.warnings:
         text += "; " + "; ".join(summary.warnings[:_NAMED])
         if len(summary.warnings) > _NAMED:

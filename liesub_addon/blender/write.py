@@ -206,23 +206,32 @@ def _shape_error(keys, times, poses, scales):
 _STEP_ANGLE = 0.25 * np.pi
 
 
-def _spin_rotations(mode, rs, steps, start) -> np.ndarray:
-    """Rotation channel values of one item whose refined steps turn by more than
-    :data:`_STEP_ANGLE`: ``steps`` (m - 1, 3) are the rotation parts of the refined
-    differences (``R_{k+1} = R_k exp(steps_k)``, spin-aware). Between two written keys the
-    conversion follows ``R_k exp(s steps_k)`` at sub-steps small enough that the nearest
-    Euler triple (or quaternion sign) is the one the spin turns to; every sub-step's
-    values are dropped again. Without this, a step of exactly half a turn is ambiguous and
-    a larger one is read the short way round."""
-    m = len(rs)
-    k = int(np.ceil(np.linalg.norm(steps, axis=1).max() / _STEP_ANGLE))
+def _spin_rotations(mode, seqs, starts) -> list:
+    """Rotation channel values of items whose refined steps turn by more than
+    :data:`_STEP_ANGLE`: ``seqs`` [(rs (m, 3, 3), steps (m - 1, 3))], ``steps`` the rotation
+    parts of the refined differences (``R_{k+1} = R_k exp(steps_k)``, spin-aware). Between
+    two written keys the conversion follows ``R_k exp(s steps_k)`` at sub-steps small enough
+    that the nearest Euler triple (or quaternion sign) is the one the spin turns to; the
+    sub-steps' values are dropped again. Without this, a step of exactly half a turn is
+    ambiguous and a larger one is read the short way round. All items in one conversion."""
+    k = max(int(np.ceil(np.sqrt(np.einsum("ij,ij->i", st, st).max()) / _STEP_ANGLE))
+            for _, st in seqs)
     s = np.arange(k) / k
-    fine = np.empty(((m - 1) * k + 1, 3, 3))
-    fine[:-1] = np.einsum("mij,mkjl->mkil", rs[:-1],
-                          SO3.exp(s[None, :, None] * steps[:, None, :])).reshape(-1, 3, 3)
-    fine[-1] = rs[-1]
-    fine[::k] = rs                       # the written keys exactly
-    return conv.matrix_to_rotation(fine, mode, start=start)[::k]
+    rs_all = np.concatenate([rs[:-1] for rs, _ in seqs])
+    st_all = np.concatenate([st for _, st in seqs])
+    sub = np.einsum("mij,mkjl->mkil", rs_all, SO3.exp(s[None, :, None] * st_all[:, None, :]))
+    fines, first = [], 0
+    for rs, st in seqs:
+        n = len(st)
+        fine = np.empty((n * k + 1, 3, 3))
+        fine[:-1] = sub[first:first + n].reshape(-1, 3, 3)
+        fine[::k] = rs                   # the written keys exactly
+        fines.append(fine)
+        first += n
+    lens = [len(f) for f in fines]
+    rot = _continuous_rotations(mode, np.concatenate(fines), lens, starts)
+    offsets = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    return [rot[o:o + n:k] for o, n in zip(offsets.tolist(), lens, strict=True)]
 
 
 def plan_writes(entries, interpolation: str = "LINEAR") -> list:
@@ -280,6 +289,7 @@ def plan_writes(entries, interpolation: str = "LINEAR") -> list:
         refs = [_rotation_reference(arrays[b][1], arrays[b][5]) for b in members]
         rot = _continuous_rotations(mode, p[rows, :3, :3], m_lens, refs)
         m_first = np.concatenate([[0], np.cumsum(m_lens)[:-1]])
+        spins = []                      # (j, steps) of the items whose steps need it
         for j, b in enumerate(members):
             diffs, m = arrays[b][6], int(m_lens[j])
             if diffs is None or m < 2:
@@ -287,9 +297,14 @@ def plan_writes(entries, interpolation: str = "LINEAR") -> list:
             steps = np.asarray(diffs, dtype=np.float64)[:m - 1, :3]
             if (steps.shape == (m - 1, 3) and np.isfinite(steps).all()
                     and np.einsum("ij,ij->i", steps, steps).max() > _STEP_ANGLE ** 2):
-                f = int(m_first[j])
-                rot[f:f + m] = _spin_rotations(mode, p[rows[f:f + m], :3, :3], steps,
-                                               refs[j])
+                spins.append((j, steps))
+        if spins:
+            spans = [(int(m_first[j]), int(m_lens[j])) for j, _ in spins]
+            values = _spin_rotations(
+                mode, [(p[rows[f:f + m], :3, :3], st) for (f, m), (_, st) in
+                       zip(spans, spins, strict=True)], [refs[j] for j, _ in spins])
+            for (f, m), v in zip(spans, values, strict=True):
+                rot[f:f + m] = v
         bad = first_problem(~np.isfinite(rot).all(axis=1), m_lens) >= 0
         # A non-finite item may carry into the next ones through the joined conversion:
         # the items it flags are converted again alone.

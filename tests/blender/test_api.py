@@ -272,3 +272,16 @@ def test_animated_items(scene):
     report = api.refine(api.animated_items(), rounds=1)
     assert report.status == "refined" and len(report.items) == 3
     assert math.isclose(h.key_coords(h.item_fcurve(a, "location", 0))[1, 0], 5.0)
+
+
+def test_the_message_names_the_first_notes_and_counts_the_rest(scene):
+    # every item's location is partly keyed: one note each; the report keeps all five
+    objs = []
+    for i in range(5):
+        ob = h.new_object(f"Part{i}", "XYZ")
+        h.insert_keys(ob, [1, 11, 21], location={0: [0, 1, 2 + i]})
+        objs.append(ob)
+    report = api.refine(objs, rounds=1)
+    assert len(report.notes) == 5 and all("partly keyed" in n for n in report.notes)
+    assert report.message.count("partly keyed") == 3
+    assert report.message.endswith("and 2 more notes")
