@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 from realblender import REPO, SCRIPTS, RealBlender, describe, suite_id, suites
+from window import GUI_PACKAGES
 
 
 @pytest.fixture(scope="session", params=suites(), ids=suite_id)
@@ -97,3 +98,16 @@ def in_blend(blender, workdir) -> Path:
     assert proc.returncode == 0, describe(proc)
     assert path.is_file(), describe(proc)
     return path
+
+
+@pytest.fixture(scope="session")
+def gui_ready(blender) -> None:
+    """Xvfb, xauth, xwd and Mesa's OpenGL drivers in the suite's chroot (windowed tests)."""
+    proc = blender.tool(
+        "run", "/bin/sh", "-c",
+        "command -v xvfb-run >/dev/null && command -v xwd >/dev/null || "
+        "{ export DEBIAN_FRONTEND=noninteractive; apt-get update -qq && "
+        f"apt-get install -y -qq --no-install-recommends {GUI_PACKAGES} >/dev/null && "
+        "apt-get clean; }",
+    )
+    assert proc.returncode == 0, describe(proc)

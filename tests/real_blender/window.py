@@ -1,0 +1,131 @@
+"""What the windowed real-Blender tests share: the X tools in the chroot, the helpers their
+scripts run inside Blender's window, and the pixel checks of their screen grabs.
+
+Each test writes its own script: its header (imports, arguments, ``report``), then
+:data:`WINDOW_HELPERS`, its own steps (a ``step`` timer function and ``state``), then
+:data:`WINDOW_TAIL`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+GUI_PACKAGES = "xvfb xauth x11-apps libgl1-mesa-dri libglx-mesa0"
+
+#: Functions for a script inside Blender's window: ``capture`` (the X screen through xwd),
+#: ``save_png``, ``viewport``, ``build_scene`` (the cube "Mover" keyed at ``POSES``),
+#: ``project`` (world points to window pixels), ``axis_probes``. They use the script's
+#: ``OUT``, ``POSES`` and ``np``.
+WINDOW_HELPERS = r'''
+def capture(name):
+    """The X screen (xwd) as an (h, w, 3) uint8 array saved as .npy, top row first."""
+    raw = subprocess.run(["xwd", "-root", "-silent", "-display", os.environ["DISPLAY"]],
+                         check=True, capture_output=True).stdout
+    hdr = np.frombuffer(raw[:100], ">u4").astype(np.int64)
+    header_size, width, height, byte_order = hdr[0], hdr[4], hdr[5], hdr[7]
+    bpp, bpl, ncolors = hdr[11], hdr[12], hdr[19]
+    assert bpp == 32, f"xwd: {bpp} bits per pixel"
+    start = header_size + 12 * ncolors
+    px = np.frombuffer(raw[start:start + bpl * height], "<u4" if byte_order == 0 else ">u4")
+    px = px.reshape(height, bpl // 4)[:, :width]
+    rgb = []
+    for mask in hdr[14:17]:
+        shift = (int(mask) & -int(mask)).bit_length() - 1
+        rgb.append(((px & int(mask)) >> shift).astype(np.uint8))
+    img = np.dstack(rgb)
+    np.save(os.path.join(OUT, name + ".npy"), img)
+    return img
+
+
+def save_png(img, name):
+    h, w = img.shape[:2]
+    rgba = np.ones((h, w, 4), np.float32)
+    rgba[..., :3] = img[::-1] / 255.0
+    image = bpy.data.images.new(name, w, h)
+    image.pixels.foreach_set(rgba.ravel())
+    image.filepath_raw = os.path.join(OUT, name + ".png")
+    image.file_format = "PNG"
+    image.save()
+    bpy.data.images.remove(image)
+
+
+def viewport():
+    win = bpy.context.window_manager.windows[0]
+    area = next(a for a in win.screen.areas if a.type == "VIEW_3D")
+    regions = {r.type: r for r in area.regions}
+    return win, area, regions["WINDOW"], regions["UI"]
+
+
+def build_scene():
+    for ob in list(bpy.context.scene.objects):
+        bpy.data.objects.remove(ob, do_unlink=True)
+    bpy.ops.mesh.primitive_cube_add(size=0.5)
+    ob = bpy.context.active_object
+    ob.name = "Mover"
+    for frame, loc, rot in POSES:
+        ob.location = loc
+        ob.rotation_euler = rot
+        ob.keyframe_insert("location", frame=frame)
+        ob.keyframe_insert("rotation_euler", frame=frame)
+    bpy.context.scene.frame_set(1)
+    ob.select_set(True)
+    bpy.context.view_layer.objects.active = ob
+
+
+def project(points):
+    """Window pixel coordinates (x right, y down from the top) of world points."""
+    from bpy_extras.view3d_utils import location_3d_to_region_2d
+
+    win, area, region, _ui = viewport()
+    r3d = area.spaces.active.region_3d
+    out = []
+    for p in points:
+        co = location_3d_to_region_2d(region, r3d, p)
+        out.append(None if co is None else
+                   [region.x + co.x, win.height - 1 - (region.y + co.y)])
+    return out
+
+
+def axis_probes(matrices, length):
+    """World points at 60% along each tripod axis (x, y, z) of (n, 4, 4) matrices."""
+    m = np.asarray(matrices, dtype=np.float64)
+    axes = m[:, :3, :3] / np.linalg.norm(m[:, :3, :3], axis=1, keepdims=True)
+    return m[:, None, :3, 3] + 0.6 * length * np.swapaxes(axes, 1, 2)
+'''
+
+#: The end of a script: a watchdog that reports a stuck ``step`` and quits, and the timers.
+WINDOW_TAIL = r'''
+def watchdog():
+    report["errors"].append(f"stuck at step {state['step']}")
+    with open(os.path.join(OUT, "report.json"), "w") as f:
+        json.dump(report, f)
+    bpy.ops.wm.quit_blender()
+
+
+bpy.app.timers.register(step, first_interval=1.0)
+bpy.app.timers.register(watchdog, first_interval=300.0)
+'''
+
+
+def is_axis_color(pixels: np.ndarray, axis: int) -> np.ndarray:
+    """Pixels (..., 3) whose dominant channel is the axis's (x red, y green, z blue)."""
+    p = pixels.astype(np.int32)
+    others = [c for c in range(3) if c != axis]
+    return (p[..., axis] > 120) & np.all(p[..., axis, None] > p[..., others] + 50, axis=-1)
+
+
+def axis_hits(image: np.ndarray, probes, axes=(0, 1)) -> np.ndarray:
+    """For each tripod, whether a pixel of each axis's color lies within 2 px of its probe."""
+    h, w = image.shape[:2]
+    hits = np.zeros((len(probes), len(axes)), bool)
+    for i, tripod in enumerate(probes):
+        for j, axis in enumerate(axes):
+            co = tripod[axis]
+            if co is None:
+                continue
+            x, y = round(co[0]), round(co[1])
+            if not (2 <= x < w - 2 and 2 <= y < h - 2):
+                continue
+            patch = image[y - 2:y + 3, x - 2:x + 3]
+            hits[i, j] = is_axis_color(patch, axis).any()
+    return hits
