@@ -381,9 +381,10 @@ def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> 
     if plans and not report.failed:
         try:
             counts: list = []
-            # The links again: single-user copies made while planning are the control
-            # actions of their items now.
-            links, _, index = derive.prepare(items)
+            if any(p.copies is not None and p.copies.done for _, p in plans):
+                # Single-user copies made while planning are their items' control actions
+                # now: the links again.
+                links, _, index = derive.prepare(items)
             done = derive.write_refined([p for _, p in plans], links, index, options, counts)
             followers: dict = {}
             for item, outcome in zip(items, outcomes, strict=True):

@@ -18,6 +18,7 @@ import subprocess
 import sys
 from fractions import Fraction
 from pathlib import Path
+from types import SimpleNamespace
 
 import bpy
 import numpy as np
@@ -452,3 +453,37 @@ def dump_keys(blend_path):
 
 def deg(x):
     return math.radians(x)
+
+
+# ----------------------------------------------------------------------------- panels
+class FakeLayout:
+    """Records what a draw function puts in a layout: ``log`` holds ``("prop", name,
+    text)``, ``("operator", idname, text)``, ``("label", text, icon)``, ... in order."""
+
+    def __init__(self, log=None):
+        self.log = [] if log is None else log
+
+    def _sub(self, *args, **kw):
+        return FakeLayout(self.log)
+
+    column = row = box = split = _sub
+
+    def prop(self, data, name, **kw):
+        self.log.append(("prop", name, kw.get("text")))
+
+    def operator(self, idname, **kw):
+        self.log.append(("operator", idname, kw.get("text")))
+        return SimpleNamespace()
+
+    def label(self, **kw):
+        self.log.append(("label", kw.get("text"), kw.get("icon")))
+
+    def separator(self, **kw):
+        self.log.append(("separator",))
+
+    def menu(self, name, **kw):
+        self.log.append(("menu", name))
+
+    def props(self) -> list[str]:
+        """The names of the properties drawn, in order."""
+        return [entry[1] for entry in self.log if entry[0] == "prop"]

@@ -238,30 +238,6 @@ def test_batch_defaults_reach_the_operator_as_the_table_defaults():
 
 
 # ------------------------------------------------------------------------------ panels
-class FakeLayout:
-    """Records the properties a draw function puts in a layout."""
-
-    def __init__(self, log=None):
-        self.log = [] if log is None else log
-
-    def _sub(self, *args, **kw):
-        return FakeLayout(self.log)
-
-    column = row = box = split = _sub
-
-    def prop(self, data, name, **kw):
-        self.log.append(name)
-
-    def operator(self, idname, **kw):
-        return types.SimpleNamespace()
-
-    def label(self, **kw):
-        pass
-
-    def separator(self, **kw):
-        pass
-
-
 def shown(scheme, values=None) -> list[str]:
     """The option names the table says apply to ``scheme``, in table order, at the table's
     defaults (or the ``values`` given by name) of the options that others are shown with."""
@@ -285,18 +261,18 @@ def as_options(drawn, scheme) -> list[str]:
 def test_sidebar_panel_draws_the_options_of_the_scheme(scheme):
     settings = bpy.context.window_manager.liesub
     settings.scheme = scheme
-    layout = FakeLayout()
+    layout = h.FakeLayout()
     bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
-    assert as_options(layout.log, scheme) == shown(scheme)  # the preview settings: when on
+    assert as_options(layout.props(), scheme) == shown(scheme)  # the preview settings: when on
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_preferences_draw_the_options_of_the_scheme(scheme):
-    layout = FakeLayout()
+    layout = h.FakeLayout()
     prefs_cls = blender_module("preferences").LIESUB_AP_preferences
     prefs_cls.draw(types.SimpleNamespace(layout=layout, scheme=scheme, frame_range="ALL"),
                    bpy.context)
-    assert as_options(layout.log, scheme) == shown(scheme) + PREVIEW_NAMES
+    assert as_options(layout.props(), scheme) == shown(scheme) + PREVIEW_NAMES
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)
@@ -304,11 +280,11 @@ def test_redo_panel_draws_the_options_of_the_scheme(scheme):
     op_cls = bpy.types.ANIM_OT_liesub_subdivide
     fake = types.SimpleNamespace(**{o.name: o.default for o in table.OPTIONS})
     fake.tension = float(fake.tension)
-    fake.scheme, fake.tension_scheme, fake.layout = scheme, "", FakeLayout()
+    fake.scheme, fake.tension_scheme, fake.layout = scheme, "", h.FakeLayout()
     fake.properties = types.SimpleNamespace(is_property_set=lambda name: False)
     fake.gather_options = lambda update=True: op_cls.gather_options(fake, update)
     op_cls.draw(fake, bpy.context)
-    assert fake.layout.log == shown(scheme)
+    assert fake.layout.props() == shown(scheme)
 
 
 def test_the_custom_frame_range_shows_start_and_end():
@@ -316,9 +292,9 @@ def test_the_custom_frame_range_shows_start_and_end():
     drawn = {}
     for value in ("ALL", "CUSTOM"):
         settings.scheme, settings.frame_range = "CUBIC_BSPLINE", value
-        layout = FakeLayout()
+        layout = h.FakeLayout()
         bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
-        drawn[value] = as_options(layout.log, "CUBIC_BSPLINE")
+        drawn[value] = as_options(layout.props(), "CUBIC_BSPLINE")
     settings.frame_range = "ALL"
     assert drawn["CUSTOM"] == shown("CUBIC_BSPLINE", {"frame_range": "CUSTOM"})
     assert set(drawn["CUSTOM"]) - set(drawn["ALL"]) == {"frame_start", "frame_end"}

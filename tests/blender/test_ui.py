@@ -35,34 +35,6 @@ def draw_funcs(menu):
     return list(getattr(getattr(bpy.types, menu).draw, "_draw_funcs", []))
 
 
-class FakeLayout:
-    """Records what a draw function puts in a layout."""
-
-    def __init__(self, log=None):
-        self.log = [] if log is None else log
-
-    def _sub(self, *args, **kw):
-        return FakeLayout(self.log)
-
-    column = row = box = split = _sub
-
-    def prop(self, data, name, **kw):
-        self.log.append(("prop", name, kw.get("text")))
-
-    def operator(self, idname, **kw):
-        self.log.append(("operator", idname, kw.get("text")))
-        return types.SimpleNamespace()
-
-    def label(self, **kw):
-        self.log.append(("label", kw.get("text"), kw.get("icon")))
-
-    def separator(self, **kw):
-        self.log.append(("separator",))
-
-    def menu(self, name, **kw):
-        self.log.append(("menu", name))
-
-
 @pytest.fixture
 def scene():
     return h.reset_scene()
@@ -126,7 +98,7 @@ def test_pose_animation_menu_is_the_object_animation_menu():
 
 def test_menu_entry_draws_the_operator():
     h.ensure_registered()
-    layout = FakeLayout()
+    layout = h.FakeLayout()
     blender_module("ui").menu_func(types.SimpleNamespace(layout=layout), bpy.context)
     assert ("operator", "anim.liesub_subdivide", "Refine Keys (LieSub)") in layout.log
 
@@ -142,7 +114,7 @@ def test_panel_shows_the_theorem5_verdict_of_the_chosen_scheme(scene, scheme):
     refine = blender_module("refine")
     w = {"FOUR_POINT": "1/20", "DFH": "1/100"}.get(scheme)
     expected = verdict(refine.make_scheme(scheme, 4, w))
-    layout = FakeLayout()
+    layout = h.FakeLayout()
     bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
     labels = [e[1] for e in layout.log if e[0] == "label"]
     assert expected in labels
@@ -189,7 +161,7 @@ def _fake_operator(scheme="CUBIC_BSPLINE", set_names=(), **values):
     fake = FakeOperator(**defaults)
     fake.is_set = set(set_names)
     fake.properties = types.SimpleNamespace(is_property_set=lambda name: name in fake.is_set)
-    fake.layout = FakeLayout()
+    fake.layout = h.FakeLayout()
     fake.gather_options = lambda update=True: op_cls.gather_options(fake, update)
     fake.executed = []
     fake.execute = lambda context: fake.executed.append(fake.gather_options()) or {"FINISHED"}
@@ -274,7 +246,7 @@ def test_addon_preferences_are_the_settings_when_enabled(scene):
             assert getattr(prefs, name) == op_props[name].default, name
         assert prefs.four_point_tension == pytest.approx(1 / 16)
         assert prefs.dfh_tension == pytest.approx(1 / 128)
-        layout = FakeLayout()
+        layout = h.FakeLayout()
         values = {n: getattr(prefs, n) for n in ("scheme", "frame_range")}
         prefs_mod.LIESUB_AP_preferences.draw(types.SimpleNamespace(layout=layout, **values),
                                              bpy.context)
