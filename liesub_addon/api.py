@@ -29,12 +29,20 @@ scale, linked data, ...) nothing is written and the report says which item and w
 Items with fewer than two keys are skipped (a warning in the report); the others are
 written. The operator ``anim.liesub_subdivide`` and the batch command call
 :func:`refine_with`.
+
+:func:`fit` is the inverse for dense keys (a baked simulation, a capture): it fits the
+fewest control poses whose refinement stays within a tolerance of every dense key
+(:func:`liesub_addon.core.fit_controls`), makes them the items' control keys and plays
+their refinement; ``control_step("restore", items)`` plays the dense keys again. The
+operator ``anim.liesub_fit`` and ``batch --fit`` call :func:`fit_with`.
 """
 
 from __future__ import annotations
 
+from .blender.fitrun import fit, fit_with
 from .blender.run import (
     FALLBACK_NOTE,
+    FIT_FIELDS,
     ITEM_SCHEMA,
     REPORT_SCHEMA,
     SCHEMA_VERSION,
@@ -52,6 +60,7 @@ from .options import OptionError, check_options
 
 __all__ = [
     "FALLBACK_NOTE",
+    "FIT_FIELDS",
     "ITEM_SCHEMA",
     "REPORT_SCHEMA",
     "SCHEMA_VERSION",
@@ -61,6 +70,8 @@ __all__ = [
     "animated_items",
     "check_options",
     "control_step",
+    "fit",
+    "fit_with",
     "make_options",
     "options_dict",
     "refine",

@@ -122,10 +122,16 @@ CONTROL_STEPS = {
 
 
 def add_control_flags(parser: argparse.ArgumentParser) -> None:
-    """``--restore`` / ``--freeze`` (at most one of them)."""
+    """``--restore`` / ``--freeze`` / ``--fit`` (at most one of them)."""
     group = parser.add_mutually_exclusive_group()
     for dest, (flag, _, text) in CONTROL_STEPS.items():
         group.add_argument(flag, dest=dest, action="store_true", help=text)
+    group.add_argument("--fit", action="store_true",
+                       help="fit control poses to the dense keys of the named items instead "
+                            "of refining them (--fit-distance, --fit-angle, --fit-count, "
+                            "--no-fit-impacts, --fit-impact-threshold; the scheme, rounds "
+                            "and group flags say how the controls are refined); the "
+                            "report has each item's controls, worst errors and splits")
 
 
 def control_step(args) -> str | None:
@@ -445,7 +451,8 @@ def run_file(api, args, options, src: Path, dst: Path, where: str, console) -> d
         step = control_step(args)
         if step is not None:
             return _control_file(api, step, items, dst, record, start, where, src, console)
-        report = api.refine_with(items, options)
+        run = api.fit_with if args.fit else api.refine_with
+        report = run(items, options)
         record["report"] = report.to_dict()
         if report.status == "failed":
             raise BatchError(report.message, code=1)

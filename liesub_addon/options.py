@@ -69,9 +69,15 @@ class Option:
     help: str = ""
     affects_preview: bool = True
     shown_when: tuple[str, object] | None = None
+    operations: frozenset[str] = frozenset({"refine", "fit"})
 
     def applies_to(self, scheme: str) -> bool:
         return not self.schemes or scheme in self.schemes
+
+    def belongs_to(self, operation: str) -> bool:
+        """The option is one of ``operation``'s (``"refine"``: Refine Keys, ``"fit"``: Fit
+        Controls)."""
+        return operation in self.operations
 
     @property
     def identifiers(self) -> tuple[str, ...]:
@@ -132,6 +138,13 @@ TENSION_SCHEMES = frozenset(t.scheme for t in TENSIONS)
 #: The standard tension of each scheme that has one (exact).
 STANDARD_TENSION = {t.scheme: t.standard for t in TENSIONS}
 
+#: The operations an option may belong to (:attr:`Option.operations`): refining keys
+#: (``anim.liesub_subdivide``) and fitting control poses to dense keys (``anim.liesub_fit``).
+REFINE = "refine"
+FIT = "fit"
+_REFINE_ONLY = frozenset({REFINE})
+_FIT_ONLY = frozenset({FIT})
+
 # ------------------------------------------------------------------------------ options
 # The entries are data of one shape (neighbouring options look alike to a duplicate finder).
 OPTIONS = (
@@ -170,7 +183,8 @@ OPTIONS = (
                  "The refined motion sampled on every whole frame (geodesic between refined "
                  "poses)"),
     ), flag="--key-placement",
-           help="keys at the refined times (subdivision) or on every whole frame (frames)"),
+           help="keys at the refined times (subdivision) or on every whole frame (frames)",
+           operations=_REFINE_ONLY),
     Option("keep_original", "bool", True, "Keep Original",
            "Keep the original keys as control keys (the action stays, with a fake user; the "
            "refined keys go into a linked generated action). Off: an item that is not "
@@ -178,7 +192,7 @@ OPTIONS = (
            flag="--no-keep-original",
            help="replace the keys in place, with no link to control keys (items not refined "
                 "before)",
-           affects_preview=False),
+           affects_preview=False, operations=_REFINE_ONLY),
     # ------------------------------------------------------------ reading the keys
     Option("rotation_path", "enum", "AUTO", "Rotation Path", items=(
         EnumItem("AUTO", "Auto",
@@ -197,7 +211,8 @@ OPTIONS = (
     Option("keep_holds", "bool", True, "Keep Holds",
            "Two or more consecutive keys with the same pose stay exactly still; the motion "
            "on either side is refined up to them",
-           flag="--no-keep-holds", help="refine through holds (a hold may drift)"),
+           flag="--no-keep-holds", help="refine through holds (a hold may drift)",
+           operations=_REFINE_ONLY),
     Option("single_user", "bool", False, "Single User",
            "When another object uses the same action (and slot), first give each selected "
            "item its own copy of the action. Off: such items are refused",
@@ -212,15 +227,16 @@ OPTIONS = (
         EnumItem("CUSTOM", "Custom", "Refine the keys from Start to End"),
     ), flag="--frame-range",
            help="keys to refine: all, selected_keys, preview (range), custom (start, end); "
-                "keys outside stay as they are"),
+                "keys outside stay as they are",
+           operations=_REFINE_ONLY),
     Option("frame_start", "int", 1, "Start", "First frame of the custom frame range",
            min=-MAX_FRAME, max=MAX_FRAME, flag="--frame-start",
            shown_when=("frame_range", "CUSTOM"),
-           help="first frame of --frame-range custom"),
+           help="first frame of --frame-range custom", operations=_REFINE_ONLY),
     Option("frame_end", "int", 250, "End", "Last frame of the custom frame range",
            min=-MAX_FRAME, max=MAX_FRAME, flag="--frame-end",
            shown_when=("frame_range", "CUSTOM"),
-           help="last frame of --frame-range custom"),
+           help="last frame of --frame-range custom", operations=_REFINE_ONLY),
     # -------------------------------------------------- playback between the written keys
     Option("interpolation", "enum", "LINEAR", "Interpolation", items=(
         EnumItem("LINEAR", "Linear",
@@ -231,7 +247,37 @@ OPTIONS = (
     ), flag="--interpolation",
            help="how the written keys play between them: linear, or bezier with handles on "
                 "the refined motion's tangent",
-           affects_preview=False),
+           affects_preview=False, operations=_REFINE_ONLY),
+    # ------------------------------------------- fitting control poses to dense keys
+    Option("fit_distance", "float", 1.0, "Distance Tolerance (mm)",
+           "Largest distance between the dense keys and the refined motion, in millimetres "
+           "of the scene's units (Unit Scale: 1 mm is 0.001 / Unit Scale Blender units)",
+           min=1e-4, max=1e6, soft_max=1000.0, step=10, precision=3,
+           flag="--fit-distance",
+           help="distance tolerance in millimetres at the scene's unit scale",
+           affects_preview=False, operations=_FIT_ONLY),
+    Option("fit_angle", "float", 0.5, "Angle Tolerance (degrees)",
+           "Largest rotation between the dense keys and the refined motion, in degrees",
+           min=1e-4, max=180.0, soft_max=10.0, step=10, precision=3, flag="--fit-angle",
+           help="rotation tolerance in degrees", affects_preview=False,
+           operations=_FIT_ONLY),
+    Option("fit_count", "int", 0, "Control Poses",
+           "Number of control poses (0: the fewest that meet the tolerances)",
+           min=0, max=100000, soft_max=500, flag="--fit-count",
+           help="number of control poses (0: the fewest within the tolerances)",
+           affects_preview=False, operations=_FIT_ONLY),
+    Option("fit_impacts", "bool", True, "Split at Impacts",
+           "Split the motion where its velocity jumps (a bounce, a contact) and fit each "
+           "piece on its own, the split pose shared",
+           flag="--no-fit-impacts", help="never split the motion at velocity jumps",
+           affects_preview=False, operations=_FIT_ONLY),
+    Option("fit_impact_threshold", "float", 0.5, "Impact Threshold",
+           "A velocity jump beyond this many times the motion's RMS speed (above its local "
+           "trend) is an impact",
+           min=0.01, max=100.0, soft_max=5.0, step=10, precision=2,
+           flag="--fit-impact-threshold",
+           help="velocity jump, in RMS speeds, that counts as an impact",
+           affects_preview=False, operations=_FIT_ONLY, shown_when=("fit_impacts", True)),
 )
 
 #: Settings of the preview, held by the settings blocks only (not refine options).
@@ -249,12 +295,26 @@ BY_NAME = {option.name: option for option in OPTIONS}
 #: tension is held per scheme, see :data:`TENSIONS`).
 SETTING_NAMES = tuple(option.name for option in OPTIONS if option.name != "tension")
 
+#: The setting names of each operation's options.
+OPERATION_SETTINGS = {operation: tuple(name for name in SETTING_NAMES
+                                       if BY_NAME[name].belongs_to(operation))
+                      for operation in (REFINE, FIT)}
 
-def shown_options(scheme: str, values=None) -> tuple[Option, ...]:
-    """The options that apply to ``scheme``, in the order the panels draw them; with
-    ``values`` (an object with the current option values as attributes: a settings block,
-    the operator) only those whose ``shown_when`` holds for them."""
-    return tuple(option for option in OPTIONS if option.applies_to(scheme) and (
+
+def options_of(operation: str) -> tuple[Option, ...]:
+    """The options of one operation (:data:`REFINE` or :data:`FIT`), in table order."""
+    return tuple(option for option in OPTIONS if option.belongs_to(operation))
+
+
+def shown_options(scheme: str, values=None, operation: str = REFINE,
+                  only: bool = False) -> tuple[Option, ...]:
+    """The options of ``operation`` that apply to ``scheme``, in the order the panels draw
+    them; with ``values`` (an object with the current option values as attributes: a
+    settings block, the operator) only those whose ``shown_when`` holds for them. ``only``:
+    the options of ``operation`` alone (not shared with another operation)."""
+    return tuple(option for option in OPTIONS if option.belongs_to(operation)
+                 and (not only or option.operations == {operation})
+                 and option.applies_to(scheme) and (
         values is None or option.shown_when is None
         or getattr(values, option.shown_when[0]) == option.shown_when[1]))
 

@@ -43,6 +43,12 @@ __all__ = [
     "SOURCE",
     "SUFFIX",
     "Link",
+    "dense_of",
+    "fit_record",
+    "fit_records",
+    "fit_splits",
+    "remove_fit_records",
+    "set_fit_record",
     "control_state",
     "ensure_generated",
     "generated_for",
@@ -63,6 +69,10 @@ __all__ = [
 ]
 
 SUFFIX = ".liesub"              # name of a generated action: "<control action>.liesub"
+FIT_SUFFIX = ".fit"             # name of a fit action: "<dense action>.fit"
+DENSE = "liesub_dense"          # fit action -> the dense action it was fitted to (ID pointer)
+FITS = "liesub_fits"            # fit action -> {record key: fit record}
+DENSE_FAKE_USER = "liesub_dense_fake_user"  # fit action -> the dense action's flag before
 SOURCE = "liesub_source"        # generated action -> its control action (ID pointer)
 RECORDS = "liesub_items"        # generated action -> {record key: record}
 FAKE_USER = "liesub_fake_user"  # generated action -> the control's fake user flag before
@@ -229,9 +239,7 @@ def ensure_generated(control, index: dict | None = None):
             raise ChannelError(control.name, "the action is linked or not editable",
                                "linked")
         generated = control.copy()
-        for name in (SOURCE, RECORDS, FAKE_USER):
-            if name in generated:
-                del generated[name]
+        unlink(generated)
         generated.name = control.name + SUFFIX
         generated.use_fake_user = False
         generated[SOURCE] = control
@@ -244,8 +252,9 @@ def ensure_generated(control, index: dict | None = None):
 
 
 def unlink(generated) -> None:
-    """Remove the link properties of a generated action (it becomes a plain action)."""
-    for name in (SOURCE, RECORDS, FAKE_USER):
+    """Remove the link properties of a generated action (it becomes a plain action), and
+    those of a fit action that a copy of one took along."""
+    for name in (SOURCE, RECORDS, FAKE_USER, DENSE, FITS, DENSE_FAKE_USER):
         if name in generated:
             del generated[name]
 
@@ -263,6 +272,61 @@ def remove_records(generated, keys) -> None:
     for key in keys:
         if key in group:
             del group[key]
+
+
+# ------------------------------------------------------------------------------ fit actions
+# A fit (:mod:`.fitting`) writes an item's fitted control poses into a *fit action*
+# ``"<dense>.fit"``, a copy of the action that held its dense keys (the *dense action*, kept
+# untouched with a fake user); the fit action is then a control action like any other.
+# ``DENSE`` points back to the dense action, ``FITS`` holds one record per fitted item
+# (same keys as ``RECORDS``): the fit's options and results, and the key times where the
+# motion was split at impacts, which every refinement of the controls keeps.
+
+
+def dense_of(action):
+    """The dense action of a fit action (None for any other action)."""
+    return None if action is None else action.get(DENSE)
+
+
+def fit_records(action) -> dict:
+    """``{record key: fit record}`` of a fit action (plain copies)."""
+    group = action.get(FITS) if action is not None else None
+    if group is None:
+        return {}
+    return {k: group[k].to_dict() for k in group.keys()}
+
+
+def fit_record(action, key: str) -> dict | None:
+    group = action.get(FITS) if action is not None else None
+    found = group.get(key) if group is not None else None
+    return None if found is None else found.to_dict()
+
+
+def fit_splits(item, action, slot: str) -> tuple:
+    """The key times where the refinement of ``item``'s controls in ``action`` is cut (a
+    fitted item split at impacts), or ``()``."""
+    group = action.get(FITS) if action is not None else None
+    if group is None:
+        return ()
+    found = group.get(record_key(item, slot))
+    if found is None:
+        return ()
+    return tuple(float(x) for x in found.get("splits", ()))
+
+
+def remove_fit_records(action, keys) -> None:
+    group = action.get(FITS)
+    if group is None:
+        return
+    for key in keys:
+        if key in group:
+            del group[key]
+
+
+def set_fit_record(action, key: str, record: dict) -> None:
+    if action.get(FITS) is None:
+        action[FITS] = {}
+    action[FITS][key] = record
 
 
 # ------------------------------------------------------------------------------ reading

@@ -25,12 +25,13 @@ from fractions import Fraction
 
 import bpy
 
-from ..options import SETTING_NAMES
+from ..options import OPERATION_SETTINGS, REFINE
 from . import compat, controls, refine
 from .items import ChannelError, item_label
 
-#: The options a record keeps (keep_original is about this run only).
-RECORD_OPTIONS = tuple(name for name in SETTING_NAMES if name != "keep_original")
+#: The options a record keeps: the refine options (keep_original is about this run only;
+#: a fit's own options are kept with the fitted controls, :mod:`.fitting`).
+RECORD_OPTIONS = tuple(name for name in OPERATION_SETTINGS[REFINE] if name != "keep_original")
 
 
 @dataclass(slots=True)
@@ -158,7 +159,8 @@ def write_refined(plans, links, index, options: refine.Options, counts=None) -> 
     destinations, created, linked = {}, [], []
     for plan in plans:
         link = by_item.get(_ptr(plan.keys.item))
-        if link is None or link.generated is None:
+        if (link is None or link.generated is None) and (
+                link is None or controls.dense_of(link.control) is None):  # fitted: controls
             reason = controls.looks_refined(plan.keys.item, plan.keys.times)
             if reason:
                 out.warnings.append(
@@ -340,7 +342,9 @@ def editing_items(items) -> list:
 def restore(items) -> Outcome:
     """Give the items their control keys back: records removed, owners without records
     play the control action again (same slot), a generated action without records is
-    removed (and the control action's fake user flag is what it was before)."""
+    removed (and the control action's fake user flag is what it was before). A fitted
+    item's owner plays its dense action again (every fitted item of its slot is restored),
+    and the fit action is removed when nothing plays it."""
     out = Outcome()
     by_gen: dict = {}
     for link in _links(items):
@@ -348,19 +352,33 @@ def restore(items) -> Outcome:
             by_gen.setdefault(link.generated.as_pointer(), (link.generated, []))[1].append(link)
     for generated, links in by_gen.values():
         control = controls.source_of(generated)
-        controls.remove_records(generated, [lk.key for lk in links])
+        dense = controls.dense_of(control)
+        keys = [lk.key for lk in links]
+        if dense is not None:
+            # Fitted controls: the owner plays its dense action again, so every item of
+            # that slot (all fitted bones of an armature) is restored with it.
+            slots = {lk.slot for lk in links}
+            keys = [k for k in controls.records(generated) if k.partition("|")[0] in slots]
+            out.changed.extend(controls.records(generated)[k].get("label", k) for k in keys
+                               if k not in {lk.key for lk in links})
+            controls.remove_fit_records(control, keys)
+        controls.remove_records(generated, keys)
         out.changed.extend(item_label(lk.item) for lk in links)
         remaining = controls.records(generated)
-        for ob in controls.users_of(generated):
+        players = controls.users_of(generated) + (controls.users_of(control) if dense else [])
+        for ob in players:
             slot = compat.assigned_slot(ob)
             if not controls.has_slot_records(generated, slot):
-                compat.assign_action(ob, control, slot)
+                compat.assign_action(ob, dense or control, slot)
         if remaining:
             out.warnings.extend(rebuild(generated).warnings)
             continue
         if not controls.users_of(generated):
             control.use_fake_user = bool(generated.get(controls.FAKE_USER, 0))
             bpy.data.actions.remove(generated)
+        if dense is not None and not controls.users_of(control):
+            dense.use_fake_user = bool(control.get(controls.DENSE_FAKE_USER, 0))
+            bpy.data.actions.remove(control)
     return out
 
 

@@ -23,11 +23,13 @@ import numpy as np
 
 from .curves import BEZIER, LINEAR
 
-__all__ = ["GENERATED", "STATIC_TOL", "TIME_TOL", "is_static", "key_types", "write_keys"]
+__all__ = ["GENERATED", "KEYFRAME", "STATIC_TOL", "TIME_TOL", "is_static", "key_types",
+           "write_keys"]
 
 _PROPS = bpy.types.Keyframe.bl_rna.properties
 #: The key type of inserted keys (Blender 4.2+).
 GENERATED = _PROPS["type"].enum_items["GENERATED"].value
+KEYFRAME = _PROPS["type"].enum_items["KEYFRAME"].value
 #: The handle type of Bezier keys: FCurve.update() leaves FREE handles where they are.
 FREE = _PROPS["handle_left_type"].enum_items["FREE"].value
 
@@ -88,7 +90,7 @@ def key_types(old_t, old_types, new_t, matches=None) -> np.ndarray:
     return np.where(j >= 0, old_types[np.maximum(j, 0)], GENERATED).astype(np.int32)
 
 
-def write_keys(fc, co, span=None, close=False, handles=None) -> int:
+def write_keys(fc, co, span=None, close=False, handles=None, key_type=None) -> int:
     """Write ``co`` ((2 m,) float32: frame, value of each key) to the F-curve ``fc``.
 
     ``span`` None: every key is replaced. ``(first, last)``: only the keys with
@@ -96,7 +98,9 @@ def write_keys(fc, co, span=None, close=False, handles=None) -> int:
     keys closer than Blender's merge threshold, so ``FCurve.update()`` is not called and
     the new keys' handles are put on the keys. ``handles`` None: LINEAR keys; ``(left,
     right)`` ((2 m,) float32 each): BEZIER keys with FREE handles there (which update()
-    keeps). Returns the number of keys written.
+    keeps). ``key_type`` (a key type value, e.g. of ``"KEYFRAME"``): every key is new and of
+    that type (fitted control keys), a static channel's keys too. Returns the number of keys
+    written.
     """
     kp = fc.keyframe_points
     n_old = len(kp)
@@ -104,13 +108,15 @@ def write_keys(fc, co, span=None, close=False, handles=None) -> int:
     m = len(new)
     names = {"co", "type"} if span is None else {name for name, _, _ in _KEPT}
     old = _get(kp, n_old, names) if n_old else None
-    if old is not None and is_static(old["co"][:, 1], new[:, 1]):
+    if key_type is not None:
+        old = None
+    elif old is not None and is_static(old["co"][:, 1], new[:, 1]):
         return 0
     old_t = old["co"][:, 0].astype(np.float64) if old else np.zeros(0)
     new_t = new[:, 0].astype(np.float64)
     j = _matches(old_t, new_t)
     types = (key_types(old_t, old["type"], new_t, j) if old
-             else np.full(m, GENERATED, dtype=np.int32))
+             else np.full(m, GENERATED if key_type is None else key_type, dtype=np.int32))
     if span is None or not n_old:
         kp.clear()
         kp.add(m)

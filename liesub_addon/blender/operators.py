@@ -16,8 +16,16 @@ from __future__ import annotations
 import bpy
 from bpy.props import StringProperty
 
-from ..options import OPTIONS, SETTING_NAMES, STANDARD_TENSION, TENSION_SCHEMES, shown_options
-from . import preferences, preview, refine, run, scope
+from ..options import (
+    FIT,
+    OPERATION_SETTINGS,
+    REFINE,
+    STANDARD_TENSION,
+    TENSION_SCHEMES,
+    options_of,
+    shown_options,
+)
+from . import fitrun, fitting, preferences, preview, refine, run, scope
 from .items import ChannelError, selected_items
 
 #: What the last run of ``anim.liesub_subdivide`` did (for scripts, the batch entry and
@@ -25,20 +33,27 @@ from .items import ChannelError, selected_items
 LAST_RUN = None
 
 
-def _option_props(cls):
-    """Attach the option properties of :data:`liesub_addon.options.OPTIONS` to an operator
-    class (SKIP_SAVE: the defaults come from the add-on preferences in invoke, not from the
-    last run)."""
-    annotations = {}
-    for option in OPTIONS:
-        annotations[option.name] = preferences.bpy_property(option, options={"SKIP_SAVE"})
-        if option.name == "tension":
-            # Which scheme the tension value was chosen for; when the scheme changes in the
-            # redo panel the new scheme's standard tension is used instead of the old
-            # scheme's value.
-            annotations["tension_scheme"] = StringProperty(options={"HIDDEN", "SKIP_SAVE"})
-    cls.__annotations__ = annotations
-    return cls
+def _option_props(operation: str):
+    """A class decorator attaching the properties of the options of ``operation``
+    (:func:`liesub_addon.options.options_of`) to an operator class (SKIP_SAVE: the defaults
+    come from the add-on preferences in invoke, not from the last run)."""
+
+    def attach(cls):
+        annotations = {}
+        for option in options_of(operation):
+            annotations[option.name] = preferences.bpy_property(option,
+                                                                options={"SKIP_SAVE"})
+            if option.name == "tension":
+                # Which scheme the tension value was chosen for; when the scheme changes
+                # in the redo panel the new scheme's standard tension is used instead of
+                # the old scheme's value.
+                annotations["tension_scheme"] = StringProperty(
+                    options={"HIDDEN", "SKIP_SAVE"})
+        cls.__annotations__ = annotations
+        cls.operation = operation
+        return cls
+
+    return attach
 
 
 def _poll_mode(cls, context) -> bool:
@@ -48,32 +63,21 @@ def _poll_mode(cls, context) -> bool:
     return True
 
 
-@_option_props
-class ANIM_OT_liesub_subdivide(bpy.types.Operator):
-    """Refine the keyed transforms of the selected objects or pose bones by Lie group
-    subdivision (rotation and translation in SE(3), scale geometrically)"""
+class OptionsOperator:
+    """What the operators with options share: defaults from the preferences (invoke), the
+    options of a run (:meth:`gather_options`) and the redo panel (:meth:`draw`)."""
 
-    bl_idname = "anim.liesub_subdivide"
-    bl_label = "Refine Keys (LieSub)"
-    bl_options = {"REGISTER", "UNDO"}
+    operation = REFINE
 
-    @classmethod
-    def poll(cls, context):
-        # No UI area needed: runs from scripts and in background mode.
-        return _poll_mode(cls, context)
-
-    def invoke(self, context, event):
+    def invoke_defaults(self, context):
         prefs = preferences.settings(context)
         props = self.properties
-        for name in SETTING_NAMES:
+        for name in OPERATION_SETTINGS[self.operation]:
             if not props.is_property_set(name):
                 setattr(self, name, getattr(prefs, name))
         if not props.is_property_set("tension"):
             self.tension = preferences.tension_for(prefs, self.scheme)
             self.tension_scheme = self.scheme
-        if not props.is_property_set("frame_range"):
-            self.frame_range = scope.menu_frame_range(context, self.frame_range)
-        return self.execute(context)
 
     def gather_options(self, update: bool = True) -> refine.Options:
         """The options of this run; resolves the tension for the chosen scheme.
@@ -99,8 +103,41 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
                     self.tension = float(tension)
             if update:
                 self.tension_scheme = self.scheme
-        return refine.Options(tension=tension, **{name: getattr(self, name)
-                                                   for name in SETTING_NAMES})
+        return refine.Options(tension=tension, **{
+            name: getattr(self, name) for name in OPERATION_SETTINGS[self.operation]})
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        for option in shown_options(self.scheme, self, self.operation):
+            layout.prop(self, option.name)
+        try:
+            text = refine.scheme_verdict(self.gather_options(update=False).core_scheme())
+        except (ValueError, TypeError) as err:
+            text = str(err)
+        layout.label(text=text, icon="INFO")
+
+
+@_option_props(REFINE)
+class ANIM_OT_liesub_subdivide(OptionsOperator, bpy.types.Operator):
+    """Refine the keyed transforms of the selected objects or pose bones by Lie group
+    subdivision (rotation and translation in SE(3), scale geometrically)"""
+
+    bl_idname = "anim.liesub_subdivide"
+    bl_label = "Refine Keys (LieSub)"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        # No UI area needed: runs from scripts and in background mode.
+        return _poll_mode(cls, context)
+
+    def invoke(self, context, event):
+        self.invoke_defaults(context)
+        if not self.properties.is_property_set("frame_range"):
+            self.frame_range = scope.menu_frame_range(context, self.frame_range)
+        return self.execute(context)
 
     def execute(self, context):
         global LAST_RUN
@@ -151,17 +188,64 @@ class ANIM_OT_liesub_subdivide(bpy.types.Operator):
         self.report({"WARNING"} if summary.warnings else {"INFO"}, summary.message)
         return {"FINISHED"}
 
-    def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        for option in shown_options(self.scheme, self):
-            layout.prop(self, option.name)
+
+#: What the last run of ``anim.liesub_fit`` did: its :class:`~.run.Report`, or None.
+LAST_FIT = None
+
+
+@_option_props(FIT)
+class ANIM_OT_liesub_fit(OptionsOperator, bpy.types.Operator):
+    """Fit the fewest control poses whose refinement stays within the tolerances of the
+    dense keys of the selected objects or pose bones (a baked simulation, a capture); the
+    controls become editable control keys and their refinement plays"""
+
+    bl_idname = "anim.liesub_fit"
+    bl_label = "Fit Control Poses (LieSub)"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _poll_mode(cls, context)
+
+    def invoke(self, context, event):
+        self.invoke_defaults(context)
+        return self.execute(context)
+
+    def execute(self, context):
+        global LAST_FIT
+        LAST_FIT = None
+        options = self.gather_options()
         try:
-            text = refine.scheme_verdict(self.gather_options(update=False).core_scheme())
+            options.core_scheme()
         except (ValueError, TypeError) as err:
-            text = str(err)
-        layout.label(text=text, icon="INFO")
+            self.report({"ERROR"}, f"Bad scheme options: {err}")
+            return {"CANCELLED"}
+        items = selected_items(context)
+        if not items:
+            where = "pose bones (Pose Mode)" if context.mode == "POSE" else "objects"
+            self.report({"ERROR"}, f"Nothing selected: select the {where} with dense keys")
+            return {"CANCELLED"}
+        wm = context.window_manager
+        wm.progress_begin(0, len(items))
+        try:
+            report = fitrun.fit_with(items, options, progress=wm.progress_update,
+                                     scene=context.scene)
+        finally:
+            wm.progress_end()
+        LAST_FIT = report
+        if report.status == "failed":
+            self.report({"ERROR"}, report.message)
+            return {"CANCELLED"}
+        for item in report.skipped:
+            for message in item.warnings:
+                self.report({"WARNING"}, f"Skipped {message}")
+        if report.status == "nothing":
+            self.report({"WARNING"}, report.message)
+            return {"CANCELLED"}
+        preview.after_run(context, fitting.refine_options(options))
+        self.report({"WARNING"} if report.warnings and report.refined else {"INFO"},
+                    report.message)
+        return {"FINISHED"}
 
 
 class ANIM_OT_liesub_preview(bpy.types.Operator):
@@ -192,4 +276,4 @@ class ANIM_OT_liesub_preview(bpy.types.Operator):
         return {"FINISHED"}
 
 
-classes = (ANIM_OT_liesub_subdivide, ANIM_OT_liesub_preview)
+classes = (ANIM_OT_liesub_subdivide, ANIM_OT_liesub_fit, ANIM_OT_liesub_preview)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
-from ..options import OPTIONS, PREVIEW_OPTIONS, TENSIONS, shown_options, tension_setting
+from ..options import FIT, OPTIONS, PREVIEW_OPTIONS, TENSIONS, shown_options, tension_setting
 from . import preview
 
 #: The add-on's module name: ``liesub_addon`` from a checkout, ``bl_ext.<repo>.liesub``
@@ -95,6 +95,17 @@ def draw_settings(layout, settings):
     return col
 
 
+def draw_fit_settings(layout, settings):
+    """Draw the options of a fit that Refine Keys does not have (the shared ones, scheme to
+    single user, are drawn by :func:`draw_settings`)."""
+    col = layout.column()
+    col.use_property_split = True
+    col.use_property_decorate = False
+    for option in shown_options(settings.scheme, settings, FIT, only=True):
+        col.prop(settings, option.name)
+    return col
+
+
 class LIESUB_PG_settings(bpy.types.PropertyGroup):
     """Refine options used when the add-on preferences are not available."""
 
@@ -111,6 +122,9 @@ class LIESUB_AP_preferences(bpy.types.AddonPreferences):
         layout = self.layout
         layout.label(text="Defaults of Refine Keys (the redo panel changes them per run)")
         draw_settings(layout, self)
+        layout.label(text="Defaults of Fit Control Poses (with the scheme, rounds and group "
+                     "above)")
+        draw_fit_settings(layout, self)
         col = layout.column()
         col.use_property_split = True
         col.use_property_decorate = False

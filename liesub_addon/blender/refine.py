@@ -29,6 +29,7 @@ from ..options import (
     TENSION_SCHEMES,
     tension_setting,
 )
+from . import compat, controls
 from .items import ChannelError, item_label
 from .read import read_items
 from .scope import RangeError, frame_spans, resolve_shared
@@ -60,6 +61,12 @@ class Options:
     frame_start: int = BY_NAME["frame_start"].default
     frame_end: int = BY_NAME["frame_end"].default
     interpolation: str = BY_NAME["interpolation"].default
+    # fitting control poses to dense keys (:mod:`.fitting`)
+    fit_distance: float = BY_NAME["fit_distance"].default
+    fit_angle: float = BY_NAME["fit_angle"].default
+    fit_count: int = BY_NAME["fit_count"].default
+    fit_impacts: bool = BY_NAME["fit_impacts"].default
+    fit_impact_threshold: float = BY_NAME["fit_impact_threshold"].default
 
     @classmethod
     def from_settings(cls, settings) -> Options:
@@ -447,9 +454,14 @@ def _plan(items, options: Options, progress, scene, stop_at_error, actions=None)
         if progress is not None:
             progress(n + 1)
     groups = item_groups([keys for _, keys, _ in good], options)
+    cuts = _fit_cuts(items, [i for i, _, _ in good], actions)
     whole, split = [], []   # (index, entry); split entries: (*entry, open sequence, span)
-    for (i, keys, span), grouped in zip(good, groups, strict=True):
+    for (i, keys, span), grouped, cut in zip(good, groups, cuts, strict=True):
         entry = (keys, *grouped)
+        if cut:
+            # fitted controls split at impacts: refined piece by piece, as they were fitted
+            split.append((i, (*entry, _opened(keys, entry[2]), span, cut)))
+            continue
         if span is not None:
             seq = _opened(keys, entry[2])
             first, last = span_indices(seq[0], *span)
@@ -469,8 +481,9 @@ def _plan(items, options: Options, progress, scene, stop_at_error, actions=None)
     if split:
         holds = _holds([e for _, e in split]).tolist()
         whole += [(i, e[:4]) for (i, e), h in zip(split, holds, strict=True)
-                  if not h and e[5] is None]
-        split = [(i, e) for (i, e), h in zip(split, holds, strict=True) if h or e[5] is not None]
+                  if not h and e[5] is None and len(e) < 7]
+        split = [(i, e) for (i, e), h in zip(split, holds, strict=True)
+                 if h or e[5] is not None or len(e) == 7]
     batches: dict[tuple, list] = {}
     for i, entry in whole:
         keys, group, differences, _ = entry
@@ -486,15 +499,32 @@ def _plan(items, options: Options, progress, scene, stop_at_error, actions=None)
     return outcomes
 
 
+def _fit_cuts(items, indices, actions) -> list:
+    """Per item ``items[i]`` (i of ``indices``): the key times where its fitted controls
+    were split at impacts (:func:`.controls.fit_splits` of the action read), or ``()``."""
+    out = []
+    for i in indices:
+        item = items[i]
+        if actions is not None and actions[i] is not None:
+            action, slot = actions[i]
+        else:
+            ad = item.id_data.animation_data
+            action = ad.action if ad is not None else None
+            slot = compat.assigned_slot(item.id_data)
+        out.append(controls.fit_splits(item, action, slot) if action is not None else ())
+    return out
+
+
 def refine_split(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
-    """Refine items with holds or a frame range piece by piece (one group, differences
-    for all or none); ``batch`` entries are ``(keys, group, differences, note, open
-    sequence, span)``."""
+    """Refine items with holds, a frame range or fit splits piece by piece (one group,
+    differences for all or none); ``batch`` entries are ``(keys, group, differences, note,
+    open sequence, span)``, with the split times last for fitted items split at impacts."""
     group = batch[0][1]
     try:
         refined = refine_pieces([e[4] for e in batch], scheme, options.rounds, group=group,
                                 placement=options.key_placement.lower(),
-                                holds=options.keep_holds, spans=[e[5] for e in batch])
+                                holds=options.keep_holds, spans=[e[5] for e in batch],
+                                breaks=[e[6] if len(e) == 7 else None for e in batch])
     except KeysError as err:
         label = batch[err.index][0].label if err.index is not None else batch[0][0].label
         raise PlanError(f"{label}: {err.message}") from err

@@ -30,6 +30,16 @@ _ITEM_STATUSES = ("refined", "skipped", "failed", "not_written")
 _RUN_STATUSES = ("refined", "skipped", "failed", "nothing")
 
 _STRINGS = {"type": "array", "items": {"type": "string"}}
+_COUNT = {"type": ["integer", "null"], "minimum": 0}
+_NUMBER = {"type": ["number", "null"]}
+
+#: The fields of an item's fit (:func:`liesub_addon.api.fit`; None or empty otherwise):
+#: control poses, dense keys read, the worst distance (millimetres at the scene's unit
+#: scale) and angle (degrees) between the dense keys and the refined motion and the frames
+#: where they are, the frames where the motion was split at impacts, and whether both
+#: tolerances hold on every dense frame.
+FIT_FIELDS = ("fit_controls", "fit_dense_keys", "fit_error_distance", "fit_frame_distance",
+              "fit_error_angle", "fit_frame_angle", "fit_splits", "fit_met")
 
 #: The schema of :meth:`ItemReport.to_dict` (a JSON-schema subset: type, properties,
 #: required, additionalProperties, items, enum, minimum).
@@ -37,7 +47,7 @@ ITEM_SCHEMA = {
     "type": "object",
     "required": ["label", "kind", "object", "bone", "status", "keys_read", "rotation_mode",
                  "cyclic", "keys_written", "group", "sign_flips", "notes", "warnings",
-                 "errors"],
+                 "errors", *FIT_FIELDS],
     "additionalProperties": False,
     "properties": {
         "label": {"type": "string"},
@@ -54,19 +64,28 @@ ITEM_SCHEMA = {
         "notes": _STRINGS,
         "warnings": _STRINGS,
         "errors": _STRINGS,
+        "fit_controls": _COUNT,
+        "fit_dense_keys": _COUNT,
+        "fit_error_distance": _NUMBER,
+        "fit_frame_distance": _NUMBER,
+        "fit_error_angle": _NUMBER,
+        "fit_frame_angle": _NUMBER,
+        "fit_splits": {"type": "array", "items": {"type": "number"}},
+        "fit_met": {"type": ["boolean", "null"]},
     },
 }
 
 #: The schema of :meth:`Report.to_dict`.
 REPORT_SCHEMA = {
     "type": "object",
-    "required": ["schema", "version", "status", "message", "scheme", "scheme_label",
-                 "options", "rounds", "group", "verdict", "keys_written", "seconds", "notes",
-                 "items"],
+    "required": ["schema", "version", "operation", "status", "message", "scheme",
+                 "scheme_label", "options", "rounds", "group", "verdict", "keys_written",
+                 "seconds", "notes", "items"],
     "additionalProperties": False,
     "properties": {
         "schema": {"enum": ["liesub.report"]},
         "version": {"enum": [SCHEMA_VERSION]},
+        "operation": {"enum": ["refine", "fit"]},
         "status": {"enum": list(_RUN_STATUSES)},
         "message": {"type": "string"},
         "scheme": {"type": "string"},
@@ -77,7 +96,7 @@ REPORT_SCHEMA = {
             "additionalProperties": False,
             "properties": {
                 o.name: {"type": {"enum": "string", "int": "integer", "bool": "boolean"}.get(
-                    o.kind, ["string", "null"])}
+                    o.kind, ["string", "null"] if o.name == "tension" else "number")}
                 for o in OPTIONS
             },
         },
@@ -117,10 +136,18 @@ class ItemReport:
     notes: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
+    fit_controls: int | None = None       # a fit's fields (FIT_FIELDS): see api.fit
+    fit_dense_keys: int | None = None
+    fit_error_distance: float | None = None
+    fit_frame_distance: float | None = None
+    fit_error_angle: float | None = None
+    fit_frame_angle: float | None = None
+    fit_splits: list[float] = field(default_factory=list)
+    fit_met: bool | None = None
 
     def to_dict(self) -> dict:
         out = {name: getattr(self, name) for name in ITEM_SCHEMA["required"]}
-        for name in ("notes", "warnings", "errors"):
+        for name in ("notes", "warnings", "errors", "fit_splits"):
             out[name] = list(out[name])
         return out
 
@@ -149,6 +176,7 @@ class Report:
     seconds: float = 0.0
     items: list[ItemReport] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # the items' notes, as the message has them
+    operation: str = "refine"  # "refine" (api.refine) or "fit" (api.fit)
 
     @property
     def ok(self) -> bool:
@@ -184,6 +212,7 @@ class Report:
         return {
             "schema": "liesub.report",
             "version": SCHEMA_VERSION,
+            "operation": self.operation,
             "status": self.status,
             "message": self.message,
             "scheme": self.scheme,
@@ -206,6 +235,9 @@ def make_options(**options) -> steps.Options:
     table's defaults. Raises :class:`~liesub_addon.options.OptionError` (a ValueError)
     naming a bad or unknown option."""
     values = check_options(options)
+    for name, value in values.items():   # float options but the tension (exact) as floats
+        if BY_NAME[name].kind == "float" and name != "tension":
+            values[name] = float(value)
     options_ = steps.Options(**values)
     try:
         options_.core_scheme()

@@ -49,6 +49,7 @@ def control_status(item) -> dict | None:
         "editing": link.editing,
         "changed": fingerprint != rec.get("fingerprint"),
         "record": rec,
+        "fit": controls.fit_record(link.control, link.key),
     }
 
 
@@ -63,6 +64,12 @@ def draw_status(layout, context) -> None:
     col.label(text=f"Control keys: {status['control_keys']}")
     col.label(text=f"Refined keys: {status['refined_keys']}")
     col.label(text=f"{status['scheme']}, {status['rounds']} rounds, {status['group']}")
+    fit = status["fit"]
+    if fit is not None:
+        col.label(text=f"Fitted to {fit['dense_keys']} dense keys", icon="IPO_EASE_IN_OUT")
+        col.label(text=f"Worst {fit['error_distance']:.3g} mm, {fit['error_angle']:.3g} deg")
+        if fit.get("splits"):
+            col.label(text="Split at frames " + ", ".join(f"{f:g}" for f in fit["splits"]))
     if status["changed"]:
         col.alert = True
         col.label(text="Controls changed since", icon="ERROR")
@@ -126,6 +133,12 @@ class VIEW3D_PT_liesub(bpy.types.Panel):
         row = layout.row(align=True)
         row.scale_y = 1.3
         row.operator(operators.ANIM_OT_liesub_subdivide.bl_idname, text="Refine Keys")
+        box = layout.box()
+        box.label(text="Fit Dense Keys", icon="IPO_EASE_IN_OUT")
+        preferences.draw_fit_settings(box, settings)
+        row = box.row(align=True)
+        row.scale_y = 1.3
+        row.operator(operators.ANIM_OT_liesub_fit.bl_idname, text="Fit Control Poses")
         draw_status(layout, context)
         active = preview.is_active()
         row = layout.row(align=True)
@@ -148,6 +161,8 @@ def menu_func(self, context):
     self.layout.operator(
         operators.ANIM_OT_liesub_subdivide.bl_idname, text="Refine Keys (LieSub)"
     )
+    self.layout.operator(operators.ANIM_OT_liesub_fit.bl_idname,
+                         text="Fit Control Poses (LieSub)")
 
 
 #: (menu class name, draw function) pairs appended on register, removed on unregister.

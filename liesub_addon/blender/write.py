@@ -36,7 +36,7 @@ from ..core.groups import SO3
 from . import compat
 from .curves import KEY_GAP
 from .items import ChannelError, check_editable, first_problem, paths, rotation_path
-from .keyframes import write_keys
+from .keyframes import KEYFRAME, write_keys
 from .read import ItemKeys
 
 __all__ = ["ChannelWrites", "plan_writes", "write_item", "write_items"]
@@ -344,7 +344,8 @@ def _backup(action, backups):
     return copy
 
 
-def _write(writes, keep_original, backups, counts=None, destination=None) -> int:
+def _write(writes, keep_original, backups, counts=None, destination=None,
+           key_type=None) -> int:
     """Write checked plans: per F-curve clear, add, two foreach_set and update().
     ``counts`` (a list): the keys written of each plan are appended to it."""
     targets: dict = {}          # id_data pointer -> (fcurves, channelbag, {(path, index): fc})
@@ -380,7 +381,7 @@ def _write(writes, keep_original, backups, counts=None, destination=None) -> int
             # keyframe_points.add gives AUTO_CLAMPED handles (whatever the preferences say)
             # and tags the animation for re-evaluation; update() places the handles, which
             # LINEAR playback does not use but the editors and a later switch to Bezier do.
-            written += write_keys(fc, co, w.span, w.close, hs)
+            written += write_keys(fc, co, w.span, w.close, hs, key_type)
         if counts is not None:
             counts.append(written - before)
     return written
@@ -419,7 +420,7 @@ def write_item(keys: ItemKeys, times, poses, scales, *, keep_original=True,
 
 
 def write_items(entries, *, keep_original=True, counts=None, destination=None,
-                interpolation: str = "LINEAR") -> int:
+                interpolation: str = "LINEAR", controls: bool = False) -> int:
     """Write several items: ``entries`` is an iterable of (keys, times, poses, scales) or
     (keys, times, poses, scales, span[, differences]) (see :func:`plan_writes`).
 
@@ -432,7 +433,8 @@ def write_items(entries, *, keep_original=True, counts=None, destination=None,
     gives the F-curve collection to write an owner ID's channels into (e.g. an action that
     is not the assigned one, :func:`.compat.action_fcurves`), instead of the F-curves of
     the action it plays (created when missing). ``interpolation``: as for
-    :func:`write_item`.
+    :func:`write_item`. ``controls``: the keys are control poses (fitted to dense keys):
+    every written channel gets exactly these keys, of type Keyframe (static channels too).
     """
     plans = plan_writes(list(entries), interpolation)
     for plan in plans:
@@ -440,7 +442,8 @@ def write_items(entries, *, keep_original=True, counts=None, destination=None,
             raise plan
     for plan in plans:
         _check_item_editable(plan.keys)
-    return _write(plans, keep_original, {}, counts, destination)
+    return _write(plans, keep_original, {}, counts, destination,
+                  KEYFRAME if controls else None)
 
 
 # ------------------------------------------------------- interpolation and handles

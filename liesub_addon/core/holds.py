@@ -31,7 +31,7 @@ from .keys import KeysError, RefinedKeys, refine_many
 from .paths import resample
 
 __all__ = ["HOLD_TOL", "NEIGHBOURS", "Piece", "hold_intervals", "pieces", "refine_pieces",
-           "span_indices"]
+           "span_indices", "split_at"]
 
 #: Two keys are the same pose when the rotation between them is below this angle (radians),
 #: their locations differ by at most this times max(1, |location|), and their scales by at
@@ -133,8 +133,21 @@ def _steps(G, Q, preds):
     return principal
 
 
+def split_at(parts, keys) -> list[Piece]:
+    """``parts`` with every stretch that holds one of the key indices ``keys`` strictly
+    inside cut there: the key ends one stretch and starts the next."""
+    keys = np.asarray(keys, dtype=np.intp)
+    out = []
+    for piece in parts:
+        inner = keys[(keys > piece.start) & (keys < piece.end)] if not piece.hold else keys[:0]
+        bounds = [piece.start, *np.unique(inner).tolist(), piece.end]
+        out.extend(Piece(a, b, piece.hold) for a, b in zip(bounds[:-1], bounds[1:],
+                                                             strict=True))
+    return out
+
+
 def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision",
-                  holds=True, spans=None, neighbours=NEIGHBOURS, tol=HOLD_TOL):
+                  holds=True, spans=None, neighbours=NEIGHBOURS, tol=HOLD_TOL, breaks=None):
     """Refine open sequences piece by piece: holds stay still, spans keep their ends.
 
     ``sequences``: a list of ``(times (n,), poses (n, 4, 4), scales (n, 3), differences
@@ -143,7 +156,9 @@ def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision
     inside its span (all keys when None): it starts and ends at the first and last of them
     exactly, and every hold inside it is written as its first pose at each of its key
     times. Raises :class:`~.keys.KeysError` whose ``index`` names the sequence (fewer than
-    two keys inside its span: ``"too_few_keys"``).
+    two keys inside its span: ``"too_few_keys"``). ``breaks``: None, or per sequence the
+    key times (None or empty: none) where its motion is cut: each stretch is refined up to
+    such a key and again from it, as at a hold (fitted motion split at impacts).
     """
     G = get_group(group)
     work = []           # (sequence, piece, times, poses, scales, differences)
@@ -163,6 +178,12 @@ def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision
         still = (hold_intervals(P, S, V, tol) if holds and n > 1
                  else np.zeros(max(n - 1, 0), dtype=bool))
         parts = pieces(still, first, last, neighbours)
+        cut = None if breaks is None else breaks[b]
+        if cut is not None and len(cut):
+            cut = np.asarray(cut, dtype=np.float64)
+            at = np.searchsorted(t, cut - 1e-3)
+            at = at[(at < n) & (np.abs(t[np.minimum(at, n - 1)] - cut) <= 1e-3)]
+            parts = split_at(parts, at)
         plans.append((t, P, S, first, last, parts))
         for piece in parts:
             if not piece.hold:

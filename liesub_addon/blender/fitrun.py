@@ -1,0 +1,196 @@
+"""One fit run: items and options -> dense keys read, controls fitted, written, refined ->
+a :class:`.run.Report` with the fit fields (:data:`.run.FIT_FIELDS`).
+
+The implementation of :func:`liesub_addon.api.fit`; the operator ``anim.liesub_fit`` and
+``batch --fit`` call :func:`fit_with`. The steps are :mod:`.fitting`'s (read and fit,
+write the controls into fit actions) followed by :func:`.run.refine_with` on the fitted
+items (their controls refined into generated actions). Atomic: when an item fails nothing
+is written; when the refinement is refused the fit's writes are undone.
+"""
+
+from __future__ import annotations
+
+import time
+
+import bpy
+
+from . import fitting
+from . import refine as steps
+from .items import ChannelError
+from .run import Report, _item_report, make_options, options_dict, refine_with, resolve_items
+
+
+def fit(items, **options) -> Report:
+    """Fit control poses to the dense keys of ``items`` (objects, pose bones or
+    ``(armature, bone name)`` pairs) with the options given by name (the option table's
+    refine options that a fit uses, and ``fit_distance`` in millimetres at the scene's unit
+    scale, ``fit_angle`` in degrees, ``fit_count``, ``fit_impacts``,
+    ``fit_impact_threshold``); the others take the table's defaults. The fitted controls
+    become the items' control keys (a fit action ``"<dense>.fit"``) and their refinement
+    plays (its generated action); :func:`.run.control_step` ``"restore"`` plays the dense keys
+    again. Returns a :class:`Report` (``operation`` ``"fit"``, the fit fields of each item:
+    :data:`.run.FIT_FIELDS`). Raises ValueError naming a bad or unknown option, and TypeError /
+    ValueError for a bad item, before anything is read.
+    """
+    opts = make_options(**options)
+    return fit_with(resolve_items(items), opts)
+
+
+def fit_with(items, options: steps.Options, *, progress=None, scene=None) -> Report:
+    """Fit control poses to the dense keys of objects and pose bones with
+    :class:`~liesub_addon.blender.refine.Options` (not checked against the table again);
+    ``progress(i)`` is called after item i is fitted; ``scene`` gives the unit scale of
+    the distance tolerance (default: the context's scene). See :func:`liesub_addon.api.fit`.
+    """
+    start = time.perf_counter()
+    scene = scene if scene is not None else bpy.context.scene
+    scheme = options.core_scheme()
+    reports = [_item_report(item) for item in items]
+    report = Report(
+        status="nothing", message="", scheme=steps.CORE_SCHEMES[options.scheme],
+        scheme_label=steps.scheme_label(options), options=options_dict(options),
+        rounds=options.rounds, group=options.group, verdict=steps.scheme_verdict(scheme),
+        items=reports, operation="fit",
+    )
+    if items:
+        _run(items, reports, options, progress, scene)
+    _finish(report, options, scheme)
+    report.seconds = time.perf_counter() - start
+    return report
+
+
+def _run(items, reports, options, progress, scene) -> None:
+    try:
+        outcomes, shared = fitting.plan_fits(items, options, progress, scene)
+    except ChannelError as err:     # a shared action refused: the run is refused
+        named = [rep for rep in reports if rep.label == err.label] or reports[:1]
+        for rep in reports:
+            rep.status = "failed" if rep is named[0] else "not_written"
+        named[0].errors.append(str(err))
+        return
+    by_item = {id(item): o for item, o in zip(shared.items, outcomes, strict=True)}
+    plans, followers = [], []
+    for item, rep in zip(items, reports, strict=True):
+        outcome = by_item.get(id(item))
+        if outcome is None:          # plays a fitted item's F-curves (one action)
+            leader = next(shared.items[i] for i, labels in shared.followers.items()
+                          if rep.label in labels)
+            outcome = by_item[id(leader)]
+            if isinstance(outcome, fitting.FitPlan):
+                followers.append((outcome, item))
+                _fill(rep, outcome)
+                rep.notes.append(f"fitted once with {outcome.keys.label} (one action)")
+                continue
+        if isinstance(outcome, fitting.FitPlan):
+            _fill(rep, outcome)
+            plans.append((rep, outcome))
+        elif isinstance(outcome, ChannelError) and outcome.too_few_keys:
+            rep.status = "skipped"
+            rep.warnings.append(str(outcome))
+        else:
+            rep.status = "failed"
+            rep.errors.append(str(outcome))
+    if any(rep.status == "failed" for rep in reports) or not plans:
+        shared.copies.undo()
+        for rep, _ in plans:
+            rep.status = "not_written"
+        for _, item in followers:
+            reports[items.index(item)].status = "not_written"
+        return
+    try:
+        written = fitting.write_fits([p for _, p in plans], options, followers)
+    except ChannelError as err:
+        for rep, _ in plans:
+            rep.status = "not_written"
+        failed = next((rep for rep, _ in plans if rep.label == err.label), plans[0][0])
+        failed.status = "failed"
+        failed.errors.append(str(err))
+        return
+    fitted = [p.keys.item for _, p in plans] + [item for _, item in followers]
+    refined = refine_with(fitted, fitting.refine_options(options), scene=scene)
+    by_label = {r.label: r for r in refined.items}
+    if refined.status in ("failed", "nothing"):
+        fitting.undo(written)
+        for item in fitted:
+            rep = reports[items.index(item)]
+            done = by_label.get(rep.label)
+            rep.status = "failed" if done is not None and done.errors else "not_written"
+            if done is not None:
+                rep.errors.extend(done.errors)
+        if not any(rep.status == "failed" for rep in reports):
+            first = reports[items.index(fitted[0])]
+            first.status = "failed"
+            first.errors.append(f"{first.label}: its fitted controls could not be refined "
+                                f"({refined.message})")
+        return
+    for item in fitted:
+        rep = reports[items.index(item)]
+        done = by_label[rep.label]
+        rep.keys_written = done.keys_written
+        rep.cyclic = done.cyclic
+        rep.notes.extend(n for n in done.notes if n not in rep.notes)
+        rep.warnings.extend(done.warnings)
+
+
+def _fill(rep, plan) -> None:
+    """The fit fields of an item's report."""
+    record = fitting.fit_summary(plan)
+    keys = plan.keys
+    rep.keys_read = len(keys.times)
+    rep.rotation_mode = keys.rotation_mode
+    rep.cyclic = bool(keys.cyclic)
+    rep.group = plan.group
+    rep.sign_flips = int(keys.sign_flips)
+    if plan.note:
+        rep.notes.append(plan.note)
+    for name, value in record.items():
+        setattr(rep, name, value)
+    if not rep.fit_met:
+        rep.warnings.append(
+            f"{rep.label}: the tolerance is not met: {rep.fit_error_distance:.3g} mm at frame "
+            f"{rep.fit_frame_distance:g}, {rep.fit_error_angle:.3g} degrees at frame "
+            f"{rep.fit_frame_angle:g} (tolerance {plan.tolerance[0]:g} mm, "
+            f"{plan.tolerance[1]:g} degrees)" + (
+                "; more control poses would" if plan.count_given else ""))
+
+
+def _describe(rep) -> str:
+    text = (f"{rep.label} {rep.fit_controls} control poses for {rep.fit_dense_keys} keys, "
+            f"worst {rep.fit_error_distance:.3g} mm at frame {rep.fit_frame_distance:g}, "
+            f"{rep.fit_error_angle:.3g} degrees at frame {rep.fit_frame_angle:g}")
+    if rep.fit_splits:
+        text += ", split at frame" + ("s " if len(rep.fit_splits) > 1 else " ") + ", ".join(
+            f"{f:g}" for f in rep.fit_splits)
+    return text
+
+
+#: Items described one by one in the message (the report has them all).
+_NAMED = 3
+
+
+def _finish(report: Report, options, scheme) -> None:
+    if report.failed:
+        report.status = "failed"
+        report.message = "Nothing changed: " + "; ".join(report.errors)
+        return
+    fitted = report.refined
+    if not fitted:
+        report.status = "nothing"
+        report.message = ("Nothing fitted: no item given" if not report.items else
+                          "Nothing fitted: no selected item has dense keys enough")
+        return
+    report.status = "skipped" if report.skipped else "refined"
+    report.keys_written = sum(r.keys_written for r in fitted)
+    report.notes.extend(n for r in fitted for n in r.notes)
+    n = len(fitted)
+    described = [_describe(r) for r in fitted if r.fit_controls is not None]
+    text = f"Fitted {n} item{'s' if n != 1 else ''}: " + "; ".join(described[:_NAMED])
+    if len(described) > _NAMED:
+        text += f"; and {len(described) - _NAMED} more items"
+    text += f"; {steps.scheme_label(options)} {steps.scheme_verdict(scheme)}"
+    warnings = [w for r in fitted for w in r.warnings]
+    if warnings:
+        text += "; " + "; ".join(warnings[:_NAMED])
+        if len(warnings) > _NAMED:
+            text += f"; and {len(warnings) - _NAMED} more warnings"
+    report.message = text

@@ -1,0 +1,318 @@
+"""Fit control poses to dense keys: the Blender side of :func:`liesub_addon.core.fit_controls`.
+
+The steps of ``anim.liesub_fit``, :func:`liesub_addon.api.fit` and ``batch --fit``:
+
+1. :func:`plan_fits` reads each item's dense keys through :mod:`.read` (from its dense
+   action when it was fitted before), with the spin-aware differences of
+   :func:`.refine.item_groups`, and fits control poses to them in the core (the scheme,
+   rounds and group of the options; tolerance in millimetres at the scene's unit scale and
+   degrees; split at impacts). Nothing is changed yet; an item with a problem gets the
+   :class:`.items.ChannelError` naming it.
+2. :func:`write_fits` writes the fitted control poses into each owner's *fit action*
+   ``"<dense>.fit"`` (a copy of the dense action, made once; :mod:`.controls`), records the
+   fit there and makes the owner play it. The dense action is not changed (it gets a fake
+   user).
+3. The fit action is then an ordinary control action: the controls are refined through
+   :mod:`.derive` into its generated action (whole-frame keys, no holds, cut at the fit's
+   splits), so Edit Controls, Apply, Restore and Freeze work as for any refined item;
+   Restore of a fitted item plays the dense action again (:func:`.derive.restore`).
+
+:func:`undo` puts back what :func:`write_fits` changed when a later step fails.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import bpy
+import numpy as np
+
+from ..core.fit import fit_controls
+from . import compat, controls, refine
+from .items import ChannelError, item_label
+from .read import read_items
+from .scope import resolve_shared
+from .write import write_items
+
+__all__ = ["FitPlan", "Written", "dense_source", "plan_fits", "refine_options", "tolerance",
+           "undo", "write_fits"]
+
+
+@dataclass(slots=True, eq=False)
+class FitPlan:
+    """One item's dense keys and the control poses fitted to them."""
+
+    keys: object               # read.ItemKeys of the dense keys
+    group: str                 # core group fitted in
+    note: str | None
+    fit: object                # core FitResult
+    scales: np.ndarray         # (m, 3) scales at the control times
+    dense: object              # the dense action
+    slot: str
+    copies: object = None      # scope.Copies of the run
+    tolerance: tuple = (1.0, 0.5)  # (millimetres, degrees) asked for
+    count_given: bool = False
+    mm_per_unit: float = 1e3   # millimetres of one Blender unit (the scene's unit scale)
+
+
+@dataclass(slots=True)
+class Written:
+    """What :func:`write_fits` changed (for :func:`undo`)."""
+
+    created: list = field(default_factory=list)     # fit actions made
+    assigned: list = field(default_factory=list)    # (id_data, action before, slot)
+    fake_users: list = field(default_factory=list)  # (dense action, flag before)
+    copies: object = None
+
+
+def tolerance(options: refine.Options, scene) -> tuple[float, float]:
+    """``(translation in Blender units, rotation in radians)`` of the options: the distance
+    tolerance is in millimetres at the scene's unit scale (1 mm is ``0.001 /
+    unit_settings.scale_length`` Blender units)."""
+    return (float(options.fit_distance) * 1e-3 / unit_scale(scene),
+            math.radians(float(options.fit_angle)))
+
+
+def unit_scale(scene) -> float:
+    """The scene's unit scale (metres per Blender unit; 1 without a scene)."""
+    scale = float(scene.unit_settings.scale_length) if scene is not None else 1.0
+    return scale if math.isfinite(scale) and scale > 0 else 1.0
+
+
+def refine_options(options: refine.Options) -> refine.Options:
+    """The options the fitted controls are refined (and recorded) with: the fit's scheme,
+    rounds, group and reading options; keys on whole frames (the dense frames), no holds,
+    every key, LINEAR."""
+    return replace(options, key_placement="FRAMES", keep_holds=False, frame_range="ALL",
+                   keep_original=True, interpolation="LINEAR")
+
+
+def min_keys(scheme) -> int:
+    """The fewest dense keys a fit with ``scheme`` takes: its mask's length (fewer keys are
+    no denser than its control poses)."""
+    return max(3, len(scheme.mask))
+
+
+def dense_source(item, index=None):
+    """``(dense action, slot)`` an item's dense keys are read from, None for the action it
+    plays, or the ChannelError of an item that cannot be fitted (NLA tweak mode, refined
+    from control keys that are not a fit's, linked data)."""
+    label = item_label(item)
+    ad = item.id_data.animation_data
+    if ad is not None and ad.use_tweak_mode:
+        return ChannelError(label, f"'{item.id_data.name}' is in NLA tweak mode; leave tweak "
+                            "mode to fit its keys", "tweak_mode")
+    link = controls.link_of(item, index)
+    if link is None:
+        return None
+    dense = controls.dense_of(link.control)
+    if link.generated is not None and dense is None:
+        return ChannelError(label, "is refined by LieSub from its control keys; Restore "
+                            "Original (or Freeze) it before fitting its keys", "refined")
+    if link.generated is not None:
+        try:
+            controls.check_link_editable(link)
+        except ChannelError as err:
+            return err
+    return None if dense is None else (dense, link.slot)
+
+
+def plan_fits(items, options: refine.Options, progress=None, scene=None):
+    """Read and fit every item; returns ``(outcomes, shared)``: per item of
+    ``shared.items`` (:func:`.scope.resolve_shared`: items whose users are all selected
+    are fitted once) its :class:`FitPlan` or ChannelError (``too_few_keys`` set when it
+    has fewer dense keys than the scheme needs: skipped). Raises ChannelError for a shared
+    action that is refused. Nothing is changed except the run's single-user copies
+    (``shared.copies``, undone by the caller when nothing is written)."""
+    shared = resolve_shared(items, options.single_user, refuse=True)
+    todo = shared.items
+    index = controls.generated_index()
+    sources = [dense_source(item, index) for item in todo]
+    out: list = [s if isinstance(s, ChannelError) else None for s in sources]
+    live = [i for i, s in enumerate(sources) if not isinstance(s, ChannelError)]
+    results = read_items([todo[i] for i in live], cyclic=options.cyclic,
+                         rotation_path=options.rotation_path,
+                         actions=[sources[i] for i in live])
+    scheme = options.core_scheme()
+    need = min_keys(scheme)
+    good = []
+    for i, keys in zip(live, results, strict=True):
+        if isinstance(keys, ChannelError):
+            out[i] = keys
+        elif len(keys.times) < need:
+            out[i] = ChannelError(keys.label, f"has {len(keys.times)} keys; fitting with "
+                                  f"{refine.scheme_label(options)} needs at least {need} "
+                                  "dense keys (one per frame, e.g. a baked simulation)",
+                                  "too_few_keys")
+        else:
+            good.append((i, keys))
+    groups = refine.item_groups([keys for _, keys in good], options)
+    tol = tolerance(options, scene)
+    count = int(options.fit_count) or None
+    for n, ((i, keys), (group, diffs, note)) in enumerate(zip(good, groups, strict=True)):
+        try:
+            fit = fit_controls(
+                keys.times, keys.poses, scheme, options.rounds, group, bool(keys.cyclic),
+                tolerance=tol,
+                count=count, period=keys.period, differences=diffs,
+                impacts=bool(options.fit_impacts) and not keys.cyclic,
+                impact_threshold=float(options.fit_impact_threshold))
+        except (ValueError, FloatingPointError) as err:
+            out[i] = ChannelError(keys.label, f"cannot fit control poses: {err}", "bad_fit")
+            continue
+        source = sources[i]
+        dense = source[0] if source is not None else keys.item.id_data.animation_data.action
+        slot = source[1] if source is not None else compat.assigned_slot(keys.item.id_data)
+        out[i] = FitPlan(keys, group, note, fit, _scales_at(keys, fit.times), dense, slot,
+                         shared.copies, (float(options.fit_distance),
+                                         float(options.fit_angle)),
+                         count is not None, _mm_per_unit(scene))
+        if progress is not None:
+            progress(n + 1)
+    return out, shared
+
+
+def _scales_at(keys, times) -> np.ndarray:
+    """The dense scales at the control times (log-linear; periodic when cyclic)."""
+    logs = np.log(keys.scales)
+    period = keys.period if keys.cyclic else None
+    return np.exp(np.stack([np.interp(times, keys.times, logs[:, k], period=period)
+                            for k in range(3)], axis=1))
+
+
+def fit_key(item, slot: str) -> str:
+    return controls.record_key(item, slot)
+
+
+def fit_summary(plan: FitPlan) -> dict:
+    """The report's fit fields of a plan (:data:`.run.FIT_FIELDS`): errors in millimetres
+    at the scene's unit scale and degrees, frames of the dense keys."""
+    fit, times = plan.fit, plan.keys.times
+    return {
+        "fit_controls": int(fit.count),
+        "fit_dense_keys": len(times),
+        "fit_error_distance": float(fit.error_translation) * plan.mm_per_unit,
+        "fit_frame_distance": float(fit.time_translation),
+        "fit_error_angle": math.degrees(float(fit.error_rotation)),
+        "fit_frame_angle": float(fit.time_rotation),
+        "fit_splits": [float(times[j]) for j in fit.splits.tolist()],
+        "fit_met": bool(fit.met),
+    }
+
+
+def _fit_record(plan: FitPlan, options: refine.Options) -> dict:
+    summary = fit_summary(plan)
+    return {
+        "dense_keys": summary["fit_dense_keys"],
+        "controls": summary["fit_controls"],
+        "splits": summary["fit_splits"],
+        "error_distance": summary["fit_error_distance"],
+        "frame_distance": summary["fit_frame_distance"],
+        "error_angle": summary["fit_error_angle"],
+        "frame_angle": summary["fit_frame_angle"],
+        "met": int(summary["fit_met"]),
+        "fit_distance": float(options.fit_distance),
+        "fit_angle": float(options.fit_angle),
+        "fit_count": int(options.fit_count),
+        "fit_impacts": int(bool(options.fit_impacts)),
+        "fit_impact_threshold": float(options.fit_impact_threshold),
+        "group_fitted": plan.group,
+        "label": plan.keys.label,
+    }
+
+
+def _mm_per_unit(scene) -> float:
+    """Millimetres of one Blender unit at the scene's unit scale."""
+    return 1e3 * unit_scale(scene)
+
+
+def write_fits(plans, options: refine.Options, followers=()) -> Written:
+    """Write the fitted control poses of ``plans`` into their owners' fit actions, record
+    the fits and make the owners play them (see the module docstring). ``followers``:
+    ``(leader plan, item)`` pairs of items playing a leader's F-curves (every user of one
+    action selected), which play its fit action too. Raises ChannelError (nothing left
+    changed) when a write is refused."""
+    done = Written(copies=plans[0].copies if plans else None)
+    index = controls.generated_index()
+    actions: dict = {}      # owner pointer -> (fit action, slot)
+    for plan in plans:
+        owner = plan.keys.item.id_data
+        if owner.as_pointer() in actions:
+            continue
+        link = controls.link_of(plan.keys.item, index)
+        fit_action = link.control if link is not None and controls.dense_of(
+            link.control) is not None else None
+        if fit_action is None:
+            fit_action = _new_fit_action(plan.dense, done)
+        actions[owner.as_pointer()] = (fit_action, plan.slot)
+
+    def destination(id_data):
+        action, slot = actions[id_data.as_pointer()]
+        fcurves, bag = compat.action_fcurves(action, slot, ensure=True)
+        if fcurves is None:
+            raise ChannelError(id_data.name, f"the action '{action.name}' has no slot "
+                               f"'{slot}'", "no_slot")
+        return fcurves, bag
+
+    try:
+        write_items([(p.keys, p.fit.times, p.fit.poses, p.scales, None, p.fit.differences)
+                     for p in plans], keep_original=False, destination=destination,
+                    controls=True)
+    except ChannelError:
+        undo(done)
+        raise
+    for plan in plans:
+        fit_action, slot = actions[plan.keys.item.id_data.as_pointer()]
+        controls.set_fit_record(fit_action, fit_key(plan.keys.item, slot),
+                                _fit_record(plan, options))
+    owners = {}
+    for plan in plans:
+        owners[plan.keys.item.id_data.as_pointer()] = (plan.keys.item.id_data,
+                                                       actions[plan.keys.item.id_data
+                                                               .as_pointer()])
+    for leader, item in followers:
+        owners.setdefault(item.id_data.as_pointer(), (
+            item.id_data, (actions[leader.keys.item.id_data.as_pointer()][0],
+                           compat.assigned_slot(item.id_data))))
+    for id_data, (fit_action, slot) in owners.values():
+        ad = id_data.animation_data
+        playing = ad.action if ad is not None else None
+        if playing is None or (playing != fit_action
+                               and controls.source_of(playing) != fit_action):
+            done.assigned.append((id_data, playing, slot))
+            compat.assign_action(id_data, fit_action, slot)
+    return done
+
+
+def _new_fit_action(dense, done: Written):
+    """A fit action for ``dense``: its copy, linked back to it (the dense action gets a fake
+    user)."""
+    if dense.library is not None or not dense.is_editable:
+        raise ChannelError(dense.name, "the action is linked or not editable", "linked")
+    action = dense.copy()
+    controls.unlink(action)
+    action.name = dense.name + controls.FIT_SUFFIX
+    action.use_fake_user = False
+    action[controls.DENSE] = dense
+    action[controls.DENSE_FAKE_USER] = int(dense.use_fake_user)
+    action[controls.FITS] = {}
+    done.created.append(action)
+    done.fake_users.append((dense, dense.use_fake_user))
+    dense.use_fake_user = True
+    return action
+
+
+def undo(done: Written) -> None:
+    """Put back what :func:`write_fits` changed (the owners' actions, the fit actions made,
+    the dense actions' fake users) and the run's single-user copies."""
+    for id_data, action, slot in reversed(done.assigned):
+        compat.assign_action(id_data, action, slot)
+    for action in reversed(done.created):
+        bpy.data.actions.remove(action)
+    for dense, flag in done.fake_users:
+        dense.use_fake_user = flag
+    done.assigned.clear()
+    done.created.clear()
+    if done.copies is not None:
+        done.copies.undo()
