@@ -37,8 +37,12 @@ def registered():
     h.reset_scene()
 
 
-def operator_rna():
-    return bpy.ops.anim.liesub_subdivide.get_rna_type().properties
+#: The operators with options, and the operation whose options each has.
+OPERATORS = {"liesub_subdivide": table.REFINE, "liesub_fit": table.FIT}
+
+
+def operator_rna(name="liesub_subdivide"):
+    return getattr(bpy.ops.anim, name).get_rna_type().properties
 
 
 def settings_rna():
@@ -89,15 +93,31 @@ def assert_property(prop, option, *, label=None, description=None, default=None)
 
 
 # ------------------------------------------------------------------------------ operator
-def test_operator_properties_are_the_table():
-    props = operator_rna()
-    assert own_names(props, bpy.types.Operator) == {
-        *(o.name for o in table.OPTIONS), "tension_scheme"}
-    for option in table.OPTIONS:
+@pytest.mark.parametrize("name", OPERATORS)
+def test_operator_properties_are_the_table(name):
+    operation = OPERATORS[name]
+    props = operator_rna(name)
+    mine = [o for o in table.OPTIONS if operation in o.operations]
+    assert own_names(props, bpy.types.Operator) == {*(o.name for o in mine), "tension_scheme"}
+    for option in mine:
         prop = props[option.name]
         assert_property(prop, option)
         assert prop.is_skip_save, option.name  # defaults come from invoke, not the last run
     assert props["tension_scheme"].is_hidden and props["tension_scheme"].is_skip_save
+
+
+def test_each_option_belongs_to_an_operation_and_the_fit_options_to_the_fit_only():
+    assert all(o.operations and o.operations <= {table.REFINE, table.FIT}
+               for o in table.OPTIONS)
+    fit_only = {o.name for o in table.OPTIONS if o.operations == {table.FIT}}
+    assert fit_only == {"fit_distance", "fit_angle", "fit_count", "fit_impacts",
+                        "fit_impact_threshold"}
+    refine_props = set(operator_rna().keys())
+    fit_props = set(operator_rna("liesub_fit").keys())
+    assert not fit_only & refine_props
+    # how the refined keys are placed and written is the fit's own choice (whole frames)
+    assert not {"key_placement", "frame_range", "keep_holds", "interpolation"} & fit_props
+    assert {"scheme", "rounds", "group", "cyclic"} <= fit_props & refine_props
 
 
 def test_operator_tension_default_is_the_first_tension_schemes_standard():
@@ -232,18 +252,26 @@ def test_batch_defaults_reach_the_operator_as_the_table_defaults():
     kwargs = batch.operator_kwargs(parse())
     expected = {o.name: o.default for o in table.OPTIONS if not o.schemes}
     assert kwargs == expected
-    props = operator_rna()
-    for name, value in kwargs.items():
-        assert props[name].default == value, name
+    for operator, operation in OPERATORS.items():
+        props = operator_rna(operator)
+        for name, value in kwargs.items():
+            if operation in table.BY_NAME[name].operations:
+                assert props[name].default == pytest.approx(value), (operator, name)
 
 
 # ------------------------------------------------------------------------------ panels
-def shown(scheme, values=None) -> list[str]:
-    """The option names the table says apply to ``scheme``, in table order, at the table's
-    defaults (or the ``values`` given by name) of the options that others are shown with."""
+def shown(scheme, values=None, operation=table.REFINE, only=False) -> list[str]:
+    """The option names of ``operation`` (``only``: of it alone) the table says apply to
+    ``scheme``, in table order, at the table's defaults (or the ``values`` given by name)
+    of the options that others are shown with."""
     current = {o.name: o.default for o in table.OPTIONS} | (values or {})
     return [o.name for o in table.OPTIONS if (not o.schemes or scheme in o.schemes) and (
-        o.shown_when is None or current[o.shown_when[0]] == o.shown_when[1])]
+        o.shown_when is None or current[o.shown_when[0]] == o.shown_when[1])
+        and operation in o.operations and (not only or o.operations == {operation})]
+
+
+def fit_only(scheme, values=None) -> list[str]:
+    return shown(scheme, values, table.FIT, only=True)
 
 
 def as_options(drawn, scheme) -> list[str]:
@@ -263,28 +291,46 @@ def test_sidebar_panel_draws_the_options_of_the_scheme(scheme):
     settings.scheme = scheme
     layout = h.FakeLayout()
     bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
-    assert as_options(layout.props(), scheme) == shown(scheme)  # the preview settings: when on
+    # the refine options, then the fit's own (the preview settings: when it is on)
+    assert as_options(layout.props(), scheme) == shown(scheme) + fit_only(scheme)
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_preferences_draw_the_options_of_the_scheme(scheme):
     layout = h.FakeLayout()
     prefs_cls = blender_module("preferences").LIESUB_AP_preferences
-    prefs_cls.draw(types.SimpleNamespace(layout=layout, scheme=scheme, frame_range="ALL"),
-                   bpy.context)
-    assert as_options(layout.props(), scheme) == shown(scheme) + PREVIEW_NAMES
+    prefs_cls.draw(types.SimpleNamespace(layout=layout, scheme=scheme, frame_range="ALL",
+                                         fit_impacts=True), bpy.context)
+    assert as_options(layout.props(), scheme) == (shown(scheme) + fit_only(scheme)
+                                                  + PREVIEW_NAMES)
 
 
+@pytest.mark.parametrize("operator", OPERATORS)
 @pytest.mark.parametrize("scheme", SCHEMES)
-def test_redo_panel_draws_the_options_of_the_scheme(scheme):
-    op_cls = bpy.types.ANIM_OT_liesub_subdivide
+def test_redo_panel_draws_the_options_of_the_scheme(scheme, operator):
+    op_cls = getattr(bpy.types, f"ANIM_OT_{operator}")
     fake = types.SimpleNamespace(**{o.name: o.default for o in table.OPTIONS})
     fake.tension = float(fake.tension)
     fake.scheme, fake.tension_scheme, fake.layout = scheme, "", h.FakeLayout()
+    fake.operation = op_cls.operation
     fake.properties = types.SimpleNamespace(is_property_set=lambda name: False)
     fake.gather_options = lambda update=True: op_cls.gather_options(fake, update)
     op_cls.draw(fake, bpy.context)
-    assert fake.layout.props() == shown(scheme)
+    assert fake.layout.props() == shown(scheme, operation=OPERATORS[operator])
+
+
+def test_the_impact_threshold_is_shown_while_splitting_at_impacts():
+    settings = bpy.context.window_manager.liesub
+    drawn = {}
+    try:
+        for value in (True, False):
+            settings.scheme, settings.fit_impacts = "CUBIC_BSPLINE", value
+            layout = h.FakeLayout()
+            bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+            drawn[value] = as_options(layout.props(), "CUBIC_BSPLINE")
+    finally:
+        settings.fit_impacts = True
+    assert set(drawn[True]) - set(drawn[False]) == {"fit_impact_threshold"}
 
 
 def test_the_custom_frame_range_shows_start_and_end():
@@ -296,15 +342,16 @@ def test_the_custom_frame_range_shows_start_and_end():
         bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
         drawn[value] = as_options(layout.props(), "CUBIC_BSPLINE")
     settings.frame_range = "ALL"
-    assert drawn["CUSTOM"] == shown("CUBIC_BSPLINE", {"frame_range": "CUSTOM"})
+    assert drawn["CUSTOM"] == (shown("CUBIC_BSPLINE", {"frame_range": "CUSTOM"})
+                               + fit_only("CUBIC_BSPLINE"))
     assert set(drawn["CUSTOM"]) - set(drawn["ALL"]) == {"frame_start", "frame_end"}
 
 
 def test_every_option_is_drawn_for_some_scheme():
     # a table entry no scheme shows would pass the draw tests above unnoticed
     conditions = {o.shown_when[0]: o.shown_when[1] for o in table.OPTIONS if o.shown_when}
-    assert {name for s in SCHEMES for name in shown(s, conditions)} == {
-        o.name for o in table.OPTIONS}
+    assert {name for s in SCHEMES for op in OPERATORS.values()
+            for name in shown(s, conditions, op)} == {o.name for o in table.OPTIONS}
     assert all(o.schemes <= set(SCHEMES) for o in table.OPTIONS)
 
 
@@ -316,4 +363,4 @@ def test_batch_is_a_flag_per_option_and_nothing_else():
     # the selection, the files and the control steps: not refine options
     assert rest == {"-h", "--help", "--objects", "--bones", "--collection", "--all-animated",
                     "--output", "-o", "--output-dir", "--report", "--keep-going", "--restore",
-                    "--freeze"}
+                    "--freeze", "--fit"}

@@ -22,7 +22,8 @@ from liesub_addon.options import OPTIONS
 pytestmark = pytest.mark.bpy
 
 MENUS = ("GRAPH_MT_key", "DOPESHEET_MT_key", "VIEW3D_MT_object_animation")
-CLASSES = ("VIEW3D_PT_liesub", "ANIM_OT_liesub_subdivide", "ANIM_OT_liesub_preview",
+CLASSES = ("VIEW3D_PT_liesub", "ANIM_OT_liesub_subdivide", "ANIM_OT_liesub_fit",
+           "ANIM_OT_liesub_preview",
            "LIESUB_PG_settings", "LIESUB_AP_preferences", "ANIM_OT_liesub_edit_controls",
            "ANIM_OT_liesub_apply", "ANIM_OT_liesub_restore", "ANIM_OT_liesub_freeze")
 
@@ -101,6 +102,13 @@ def test_menu_entry_draws_the_operator():
     layout = h.FakeLayout()
     blender_module("ui").menu_func(types.SimpleNamespace(layout=layout), bpy.context)
     assert ("operator", "anim.liesub_subdivide", "Refine Keys (LieSub)") in layout.log
+    assert ("operator", "anim.liesub_fit", "Fit Control Poses (LieSub)") in layout.log
+
+
+def test_panel_has_the_fit_button(scene):
+    layout = h.FakeLayout()
+    bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+    assert ("operator", "anim.liesub_fit", "Fit Control Poses") in layout.log
 
 
 @pytest.mark.parametrize("scheme", ["CUBIC_BSPLINE", "FOUR_POINT", "DFH", "BSPLINE",
@@ -163,6 +171,8 @@ def _fake_operator(scheme="CUBIC_BSPLINE", set_names=(), **values):
     fake.properties = types.SimpleNamespace(is_property_set=lambda name: name in fake.is_set)
     fake.layout = h.FakeLayout()
     fake.gather_options = lambda update=True: op_cls.gather_options(fake, update)
+    fake.invoke_defaults = lambda context: op_cls.invoke_defaults(fake, context)
+    fake.operation = op_cls.operation
     fake.executed = []
     fake.execute = lambda context: fake.executed.append(fake.gather_options()) or {"FINISHED"}
     return fake
@@ -247,7 +257,7 @@ def test_addon_preferences_are_the_settings_when_enabled(scene):
         assert prefs.four_point_tension == pytest.approx(1 / 16)
         assert prefs.dfh_tension == pytest.approx(1 / 128)
         layout = h.FakeLayout()
-        values = {n: getattr(prefs, n) for n in ("scheme", "frame_range")}
+        values = {n: getattr(prefs, n) for n in ("scheme", "frame_range", "fit_impacts")}
         prefs_mod.LIESUB_AP_preferences.draw(types.SimpleNamespace(layout=layout, **values),
                                              bpy.context)
         assert any(e[0] == "prop" and e[1] == "rounds" for e in layout.log)

@@ -79,4 +79,15 @@ def test_shown_options_follow_the_schemes_field():
         assert ("degree" in shown) == (scheme in table.DEGREE_SCHEMES)
         assert ("tension" in shown) == (scheme in table.TENSION_SCHEMES)
         assert [n for n in shown if n not in ("degree", "tension")] == [
-            o.name for o in table.OPTIONS if not o.schemes]
+            o.name for o in table.OPTIONS if not o.schemes and table.REFINE in o.operations]
+        fit = [o.name for o in table.shown_options(scheme, operation=table.FIT)]
+        assert [n for n in fit if n not in ("degree", "tension")] == [
+            o.name for o in table.OPTIONS if not o.schemes and table.FIT in o.operations]
+        assert "key_placement" in shown and "key_placement" not in fit
+        assert "fit_distance" in fit and "fit_distance" not in shown
+
+
+def test_operation_settings_are_the_options_of_each_operation():
+    for operation in (table.REFINE, table.FIT):
+        assert table.OPERATION_SETTINGS[operation] == tuple(
+            o.name for o in table.options_of(operation) if o.name != "tension")
