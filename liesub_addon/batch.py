@@ -228,8 +228,10 @@ def parse_args(argv):
 
 
 def operator_kwargs(args, table=None) -> dict:
-    """The keyword arguments of ``bpy.ops.anim.liesub_subdivide`` for parsed arguments
-    (options not given on the command line are left out)."""
+    """The options of the run by name (:func:`liesub_addon.api.make_options`; those of
+    ``bpy.ops.anim.liesub_subdivide`` and, with ``--fit``, of ``anim.liesub_fit``) for
+    parsed arguments (options of some schemes only, not given on the command line, are
+    left out)."""
     table = table or option_table()
     kw = {}
     for option in table.OPTIONS:

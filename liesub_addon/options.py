@@ -388,8 +388,10 @@ def check_value(option: Option, value):
             raise OptionError(name, f"must be an integer, got {value!r}") from None
     else:
         number = _as_fraction(name, value)
-    if (option.min is not None and number < option.min) or (
-            option.max is not None and number > option.max):
+    # float limits by their shortest decimal form too (0.0001 is 1/10000, as typed)
+    lo = None if option.min is None else _as_fraction(name, option.min)
+    hi = None if option.max is None else _as_fraction(name, option.max)
+    if (lo is not None and number < lo) or (hi is not None and number > hi):
         raise OptionError(name, f"must be between {option.min:g} and {option.max:g}, "
                                 f"got {value!r}")
     return number

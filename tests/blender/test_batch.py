@@ -318,7 +318,10 @@ def test_parse_args_maps_options_to_operator_properties():
 
 #: The operator keywords of the holds, shared-action and frame-range flags by default.
 SCOPE_DEFAULTS = {"keep_holds": True, "single_user": False, "frame_range": "ALL",
-                  "frame_start": 1, "frame_end": 250}
+                  "frame_start": 1, "frame_end": 250,
+                  # the fit's own options (used by --fit only)
+                  "fit_distance": 1.0, "fit_angle": 0.5, "fit_count": 0, "fit_impacts": True,
+                  "fit_impact_threshold": 0.5}
 
 
 

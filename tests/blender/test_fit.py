@@ -1,0 +1,451 @@
+"""Fitting control poses to dense keys (issue 13, the Blender side): ``anim.liesub_fit``,
+``api.fit`` and ``batch --fit`` on the control-pose model.
+
+The dense keys are made by refining known controls (LieSub's own refinement, frozen into
+plain keys on every frame) or keyed from a formula on every frame. Every expectation is
+checked against what Blender plays (``frame_set`` and ``matrix_world`` / ``matrix_basis``),
+against Blender's own data (F-curves, actions, custom properties, the file written and read
+again) or against the dense keys recorded before the fit, never against numbers taken from
+the add-on.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import bpy
+import helpers as h
+import numpy as np
+import pytest
+import schema_check
+
+from liesub_addon import api
+
+pytestmark = pytest.mark.bpy
+
+DENSE = np.arange(1, 102, dtype=np.float64)        # one key per frame, 1..101
+TOL_MM, TOL_DEG = 1.0, 0.5
+SLACK_T, SLACK_R = 2e-5, 2e-3                      # float32 keys and matrices
+
+
+@pytest.fixture
+def scene():
+    return h.reset_scene()
+
+
+def controls_motion(name, seed=3, mode="XYZ", frames=(1, 21, 41, 61, 81, 101)):
+    """An object keyed at a few controls, refined on every whole frame and frozen: plain
+    dense keys (one per frame) of a smooth rigid motion."""
+    rng = np.random.default_rng(seed)
+    ob = h.new_object(name, mode)
+    n = len(frames)
+    locs = np.cumsum(rng.uniform(-1.0, 1.0, (n, 3)), axis=0)
+    rots = np.cumsum(rng.uniform(-0.6, 0.6, (n, 3)), axis=0)
+    if mode == "QUATERNION":
+        rots = [h.rotation_value(h.Euler(r).to_matrix(), mode) for r in rots]
+    h.insert_keys(ob, list(frames), location=locs, rotation=rots)
+    assert api.refine([ob], scheme="four_point", rounds=5, key_placement="FRAMES").ok
+    api.control_step("freeze", [ob])
+    bpy.data.actions.remove(bpy.data.actions[f"{name}.controls"])   # only the dense keys
+    assert len(h.key_frames(ob)) == len(DENSE)
+    return ob
+
+
+def world(ob, frames):
+    """``matrix_world`` (n, 4, 4) that Blender plays at whole ``frames``."""
+    sc = bpy.context.scene
+    out = []
+    for f in frames:
+        sc.frame_set(int(f))
+        out.append(np.array(ob.matrix_world))
+    return np.array(out)
+
+
+def errors(a, b):
+    """Largest translation and rotation (degrees) between two pose arrays."""
+    dt = np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1).max()
+    ra = a[:, :3, :3] / np.linalg.norm(a[:, :3, :3], axis=1, keepdims=True)
+    rb = b[:, :3, :3] / np.linalg.norm(b[:, :3, :3], axis=1, keepdims=True)
+    rel = np.einsum("nji,njk->nik", ra, rb)
+    cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    return float(dt), float(np.degrees(np.arccos(cos)).max())
+
+
+def transform_keys(action, item=None):
+    """``{(path, index): (frame, value) array}`` of the transform F-curves in ``action``."""
+    pre = h.prefix(item) if item is not None else ""
+    out = {}
+    for fc in h.action_fcurves(action):
+        if fc.data_path in (pre + "location", pre + "rotation_euler",
+                            pre + "rotation_quaternion", pre + "scale"):
+            out[(fc.data_path, fc.array_index)] = h.key_coords(fc)
+    return out
+
+
+def fit_op(**kw):
+    return bpy.ops.anim.liesub_fit("EXEC_DEFAULT", **kw)
+
+
+# ------------------------------------------------------------------------ fit and play
+def test_fit_plays_within_the_tolerance_on_every_dense_frame(scene):
+    ob = controls_motion("Die")
+    dense_action = ob.animation_data.action
+    before = world(ob, DENSE)
+    dense_keys = transform_keys(dense_action)
+    h.select_objects([ob])
+    assert fit_op() == {"FINISHED"}
+    report = h.operators_module().LAST_FIT
+    rep = report.items[0]
+    assert report.operation == "fit" and rep.status == "refined" and rep.fit_met
+    # what plays is the refinement of the controls, within the tolerance at every frame
+    dt, dr = errors(world(ob, DENSE), before)
+    assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+    assert rep.fit_error_distance <= TOL_MM and rep.fit_error_angle <= TOL_DEG
+    assert rep.fit_frame_distance in DENSE and rep.fit_frame_angle in DENSE
+    # the control action: a copy of the dense action holding the fitted keys
+    fit_action = bpy.data.actions[dense_action.name + ".fit"]
+    assert fit_action["liesub_dense"] == dense_action
+    played = ob.animation_data.action
+    assert played.name == fit_action.name + ".liesub" and played["liesub_source"] == fit_action
+    keys = transform_keys(fit_action)
+    assert set(keys) == set(dense_keys)
+    times = {tuple(k[:, 0]) for k in keys.values()}
+    assert len(times) == 1                          # every channel keyed at the controls
+    count = len(next(iter(times)))
+    assert count == rep.fit_controls and 2 <= count < len(DENSE) // 2
+    assert rep.fit_dense_keys == len(DENSE) == rep.keys_read
+    # the dense action is untouched and kept
+    assert transform_keys(dense_action).keys() == dense_keys.keys()
+    for k, v in dense_keys.items():
+        np.testing.assert_array_equal(transform_keys(dense_action)[k], v)
+    assert dense_action.use_fake_user
+    # the refined keys play on every whole frame
+    assert np.array_equal(h.key_frames(ob), DENSE)
+    assert "control poses" in report.message and "mm at frame" in report.message
+
+
+def test_a_fitted_control_edited_changes_the_motion(scene):
+    ob = controls_motion("Cam", seed=5)
+    h.select_objects([ob])
+    assert api.fit([ob]).ok
+    fit_action = bpy.data.actions[ob.animation_data.action["liesub_source"].name]
+    before = world(ob, DENSE)
+    assert bpy.ops.anim.liesub_edit_controls() == {"FINISHED"}
+    assert ob.animation_data.action == fit_action            # the controls play
+    fc = next(fc for fc in h.action_fcurves(fit_action)
+              if fc.data_path == "location" and fc.array_index == 2)
+    k = len(fc.keyframe_points) // 2
+    moved = fc.keyframe_points[k].co.x
+    fc.keyframe_points[k].co.y += 0.5
+    fc.update()
+    assert bpy.ops.anim.liesub_apply() == {"FINISHED"}
+    assert ob.animation_data.action["liesub_source"] == fit_action
+    after = world(ob, DENSE)
+    change = np.abs(after[:, 2, 3] - before[:, 2, 3])
+    j = int(np.argmin(np.abs(DENSE - moved)))
+    assert change[j] > 0.05                                   # around the moved control
+    assert change[0] < 1e-5 and change[-1] < 1e-5             # the end poses stay
+
+
+def test_restore_gives_the_dense_keys_back_exactly(scene):
+    ob = controls_motion("Prop", seed=7, mode="QUATERNION")
+    dense_action = ob.animation_data.action
+    fake = dense_action.use_fake_user
+    snap = h.snapshot(ob)
+    h.select_objects([ob])
+    assert fit_op(fit_distance=0.5) == {"FINISHED"}
+    assert ob.animation_data.action != dense_action
+    assert bpy.ops.anim.liesub_restore() == {"FINISHED"}
+    assert ob.animation_data.action == dense_action
+    assert h.snapshot(ob) == snap
+    assert [a.name for a in bpy.data.actions] == [dense_action.name]
+    assert dense_action.use_fake_user == fake
+
+
+def test_restore_while_editing_the_controls_plays_the_dense_keys(scene):
+    ob = controls_motion("Edit", seed=8)
+    dense_action = ob.animation_data.action
+    snap = h.snapshot(ob)
+    assert api.fit([ob]).ok
+    h.select_objects([ob])
+    assert bpy.ops.anim.liesub_edit_controls() == {"FINISHED"}
+    assert api.control_step("restore", [ob]).changed == ["Edit"]
+    assert ob.animation_data.action == dense_action and h.snapshot(ob) == snap
+    assert len(bpy.data.actions) == 1
+
+
+def test_freeze_keeps_the_refinement(scene):
+    ob = controls_motion("Frz", seed=9)
+    assert api.fit([ob]).ok
+    played = world(ob, DENSE)
+    assert api.control_step("freeze", [ob]).changed == ["Frz"]
+    action = ob.animation_data.action
+    assert "liesub_source" not in action and "liesub_dense" not in action
+    np.testing.assert_allclose(world(ob, DENSE), played, atol=1e-6)
+
+
+def test_fit_again_refits_from_the_dense_keys(scene):
+    ob = controls_motion("Again", seed=10)
+    dense_action = ob.animation_data.action
+    assert api.fit([ob], fit_count=8).items[0].fit_controls == 8
+    fit_action = ob.animation_data.action["liesub_source"]
+    report = api.fit([ob], fit_count=12)
+    assert report.items[0].fit_controls == 12 and report.items[0].fit_dense_keys == 101
+    assert ob.animation_data.action["liesub_source"] == fit_action
+    assert fit_action["liesub_dense"] == dense_action
+    assert {len(k) for k in transform_keys(fit_action).values()} == {12}
+    assert sorted(a.name for a in bpy.data.actions) == sorted(
+        [dense_action.name, fit_action.name, fit_action.name + ".liesub"])
+
+
+def test_save_and_reopen_keep_the_fit(scene, tmp_path):
+    ob = controls_motion("Saved", seed=11)
+    dense_name = ob.animation_data.action.name
+    snap = h.snapshot(ob)
+    assert api.fit([ob]).ok
+    played = world(ob, DENSE)
+    path = tmp_path / "fit.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    ob = bpy.data.objects["Saved"]
+    np.testing.assert_allclose(world(ob, DENSE), played, atol=1e-6)
+    fit_action = ob.animation_data.action["liesub_source"]
+    assert fit_action["liesub_dense"].name == dense_name
+    record = fit_action["liesub_fits"]["|" if not h.SLOTTED else
+                                       f"{ob.animation_data.action_slot.identifier}|"]
+    assert record["dense_keys"] == 101
+    assert api.control_step("restore", [ob]).changed == ["Saved"]
+    assert h.snapshot(ob) == snap and ob.animation_data.action.name == dense_name
+
+
+def test_the_operator_has_a_redo_panel_undo_and_polls_the_mode(scene):
+    op = bpy.types.ANIM_OT_liesub_fit
+    assert {"REGISTER", "UNDO"} <= set(op.bl_options) and callable(op.draw)
+    assert bpy.ops.anim.liesub_fit.poll()
+    h.select_objects([])
+    with pytest.raises(RuntimeError, match="Nothing selected"):
+        fit_op()
+
+
+# ------------------------------------------------------------------------ bones, spins
+def test_pose_bones_are_fitted_and_restored_together(scene):
+    arm = h.new_armature("Rig", ["Root", "Arm"])
+    rng = np.random.default_rng(4)
+    for pb in arm.pose.bones:
+        pb.rotation_mode = "XYZ"
+        frames = [1, 26, 51, 76, 101]
+        h.insert_keys(pb, frames, location=np.cumsum(rng.uniform(-0.3, 0.3, (5, 3)), axis=0),
+                      rotation=np.cumsum(rng.uniform(-0.5, 0.5, (5, 3)), axis=0))
+    assert api.refine(list(arm.pose.bones), key_placement="FRAMES", scheme="six_point").ok
+    api.control_step("freeze", [arm])
+    bpy.data.actions.remove(bpy.data.actions["Rig.controls"])
+    dense_action = arm.animation_data.action
+    snap = h.snapshot(arm)
+    sc = bpy.context.scene
+
+    def bones():
+        out = []
+        for f in DENSE:
+            sc.frame_set(int(f))
+            out.append([np.array(pb.matrix) for pb in arm.pose.bones])
+        return np.array(out)
+
+    before = bones()
+    h.select_bones(arm, ["Root", "Arm"])
+    assert fit_op(scheme="SIX_POINT", fit_distance=2.0) == {"FINISHED"}
+    report = h.operators_module().LAST_FIT
+    assert [r.label for r in report.items] == ["Rig: Root", "Rig: Arm"]
+    assert all(r.fit_met for r in report.items)
+    after = bones()
+    dt, dr = errors(after[:, 0], before[:, 0])
+    assert dt <= 2e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+    fit_action = arm.animation_data.action["liesub_source"]
+    assert fit_action["liesub_dense"] == dense_action
+    h.select_bones(arm, ["Arm"])
+    assert bpy.ops.anim.liesub_restore() == {"FINISHED"}
+    assert arm.animation_data.action == dense_action and h.snapshot(arm) == snap
+    assert len(bpy.data.actions) == 1
+
+
+def test_a_spin_stays_a_spin(scene):
+    ob = h.new_object("Spinner", "XYZ")
+    t = (DENSE - 1.0) / 100.0
+    turns = 3.0
+    z = 2.0 * math.pi * turns * t
+    locs = np.stack([4.0 * t, np.sin(2.0 * t), 0.5 * t * t], axis=1)
+    rots = np.stack([0.2 * np.sin(3.0 * t), np.zeros_like(t), z], axis=1)
+    h.insert_keys(ob, DENSE.tolist(), location=locs, rotation=rots)
+    before = world(ob, DENSE)
+    report = api.fit([ob], group="so3_r3")
+    rep = report.items[0]
+    assert rep.status == "refined" and rep.fit_met and rep.group == "SO3xR3"
+    assert rep.fit_controls < 40
+    dt, dr = errors(world(ob, DENSE), before)
+    assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+    # the written Euler angles keep turning: three turns at the last frame
+    fc = h.fcurve(ob, "rotation_euler", 2)
+    assert fc.evaluate(101.0) == pytest.approx(2.0 * math.pi * turns, abs=1e-3)
+
+
+def test_an_impact_splits_the_fit_and_is_reported(scene):
+    ob = h.new_object("Ball", "QUATERNION")
+    # falling, bouncing on the floor at frames 41 and 89 (the vertical velocity flips)
+    g, f = 0.002, DENSE - 1.0
+    z = np.where(f <= 40, 3.2 - g * f * f, 0.096 * (f - 40) - g * (f - 40) ** 2)
+    z = np.where(f <= 88, z, 0.0576 * (f - 88) - g * (f - 88) ** 2)
+    locs = np.stack([0.03 * f, np.zeros_like(f), z], axis=1)
+    quats = [h.rotation_value(h.Euler((0.02 * k, 0.0, 0.0)).to_matrix(), "QUATERNION")
+             for k in f]
+    h.insert_keys(ob, DENSE.tolist(), location=locs, rotation=quats)
+    before = world(ob, DENSE)
+    report = api.fit([ob])
+    rep = report.items[0]
+    assert rep.fit_met and rep.fit_splits
+    assert any(abs(s - 41.0) <= 1.0 for s in rep.fit_splits)
+    assert "split at frame" in report.message
+    dt, dr = errors(world(ob, DENSE), before)
+    assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+    fit_action = ob.animation_data.action["liesub_source"]
+    key = "|" if not h.SLOTTED else f"{ob.animation_data.action_slot.identifier}|"
+    assert list(fit_action["liesub_fits"][key]["splits"]) == rep.fit_splits
+    # Apply (a rebuild from the controls) cuts the refinement at the split again
+    h.select_objects([ob])
+    assert bpy.ops.anim.liesub_edit_controls() == {"FINISHED"}
+    assert bpy.ops.anim.liesub_apply() == {"FINISHED"}
+    dt, dr = errors(world(ob, DENSE), before)
+    assert dt <= TOL_MM * 1e-3 + SLACK_T
+    # without splitting, the fit needs more control poses
+    assert api.control_step("restore", [ob]).changed
+    plain = api.fit([ob], fit_impacts=False).items[0]
+    assert not plain.fit_splits and plain.fit_controls > rep.fit_controls
+
+
+def test_the_distance_tolerance_is_in_millimetres_at_the_unit_scale(scene):
+    ob = controls_motion("Scaled", seed=13)
+    bpy.context.scene.unit_settings.scale_length = 0.01     # 1 unit = 1 cm
+    loose = api.fit([ob], fit_distance=20.0, fit_angle=45.0).items[0]   # 2 units
+    assert loose.fit_error_distance <= 20.0
+    api.control_step("restore", [ob])
+    bpy.context.scene.unit_settings.scale_length = 1.0      # 1 unit = 1 m: 2 cm
+    tight = api.fit([ob], fit_distance=20.0, fit_angle=45.0).items[0]
+    assert tight.fit_controls > loose.fit_controls
+
+
+# ------------------------------------------------------------------------ bad input
+def nothing_changed(obs, snaps, actions):
+    assert [h.snapshot(ob) for ob in obs] == snaps
+    assert sorted(a.name for a in bpy.data.actions) == actions
+
+
+def test_too_few_dense_keys_for_the_scheme_is_skipped(scene):
+    few = h.new_object("Few", "XYZ")
+    h.insert_keys(few, [1, 11, 21, 31], location=[(0, 0, 0), (1, 0, 0), (2, 1, 0), (3, 1, 1)])
+    snap = h.snapshot(few)
+    report = api.fit([few])                       # the cubic B-spline needs 5
+    assert report.status == "nothing" and report.items[0].status == "skipped"
+    assert "Few: has 4 keys" in report.items[0].warnings[0]
+    assert "at least 5" in report.items[0].warnings[0]
+    nothing_changed([few], [snap], ["FewAction"])
+
+
+def test_nan_keys_fail_and_change_nothing(scene):
+    good = controls_motion("Good", seed=14)
+    bad = controls_motion("Bad", seed=15)
+    h.fcurve(bad, "location", 1).keyframe_points[30].co.y = float("nan")
+    snaps = [h.snapshot(good), h.snapshot(bad)]
+    actions = sorted(a.name for a in bpy.data.actions)
+    h.select_objects([good, bad])
+    with pytest.raises(RuntimeError, match="Nothing changed: Bad: .*not finite"):
+        fit_op()
+    report = h.operators_module().LAST_FIT
+    assert report.status == "failed" and "Bad:" in report.message
+    assert {r.label: r.status for r in report.items} == {"Good": "not_written",
+                                                         "Bad": "failed"}
+    nothing_changed([good, bad], snaps, actions)
+
+
+@pytest.mark.parametrize("options", [{"fit_distance": 0.0}, {"fit_angle": -1.0},
+                                     {"fit_distance": float("nan")}])
+def test_a_tolerance_of_zero_or_below_is_refused(scene, options):
+    ob = controls_motion("Tol", seed=16)
+    snap, actions = h.snapshot(ob), sorted(a.name for a in bpy.data.actions)
+    with pytest.raises(ValueError, match=f"'{next(iter(options))}'"):
+        api.fit([ob], **options)
+    nothing_changed([ob], [snap], actions)
+
+
+def test_linked_data_is_refused(scene, tmp_path):
+    controls_motion("Linked", seed=17)
+    path = tmp_path / "library.blend"
+    bpy.data.libraries.write(str(path), {bpy.data.objects["Linked"]})
+    h.reset_scene()
+    good = controls_motion("Local", seed=18)
+    with bpy.data.libraries.load(str(path), link=True) as (src, dst):
+        dst.objects = ["Linked"]
+    linked = dst.objects[0]
+    bpy.context.scene.collection.objects.link(linked)
+    snaps = [h.snapshot(good), h.snapshot(linked)]
+    actions = sorted(a.name for a in bpy.data.actions)
+    report = api.fit([good, linked])
+    assert report.status == "failed"
+    assert any(e.startswith("Linked: ") for e in report.errors)
+    nothing_changed([good, linked], snaps, actions)
+
+
+def test_an_item_refined_from_its_controls_is_refused(scene):
+    ob = controls_motion("Refined", seed=19)
+    assert api.refine([ob], rounds=1).ok
+    snap, actions = h.snapshot(ob), sorted(a.name for a in bpy.data.actions)
+    report = api.fit([ob])
+    assert report.status == "failed" and "Restore Original" in report.message
+    nothing_changed([ob], [snap], actions)
+
+
+def test_a_shared_action_is_refused_unless_single_user(scene):
+    a = controls_motion("A", seed=20)
+    b = h.new_object("B", "XYZ")
+    b.animation_data_create()
+    b.animation_data.action = a.animation_data.action
+    if h.SLOTTED:
+        b.animation_data.action_slot = a.animation_data.action_slot
+    snaps, actions = [h.snapshot(a)], sorted(x.name for x in bpy.data.actions)
+    report = api.fit([a])
+    assert report.status == "failed" and "'B'" in report.message
+    nothing_changed([a], snaps, actions)
+    assert api.fit([a], single_user=True).ok
+    assert b.animation_data.action.name in actions           # B plays what it played
+
+
+# ------------------------------------------------------------------------ report, batch
+def test_the_report_has_the_fit_fields_and_its_schema(scene):
+    ob = controls_motion("Rep", seed=21)
+    report = api.fit([ob], fit_count=9)
+    data = report.to_dict()
+    schema_check.assert_valid(data, api.REPORT_SCHEMA)
+    item = data["items"][0]
+    assert data["operation"] == "fit" and item["fit_controls"] == 9
+    assert set(api.FIT_FIELDS) <= set(item)
+    refined = api.refine([h.new_object("Other")]).to_dict()
+    schema_check.assert_valid(refined, api.REPORT_SCHEMA)
+    assert refined["operation"] == "refine"
+
+
+def test_batch_fit_writes_the_json_report(scene, tmp_path):
+    controls_motion("Shot", seed=22)
+    src, dst = tmp_path / "in.blend", tmp_path / "out.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src))
+    proc = h.run_python(["-m", "liesub_addon.batch", str(src), "--objects", "Shot", "--fit",
+                         "--fit-distance", "0.5", "--fit-angle", "0.25", "--output", str(dst),
+                         "--report", "-"], module=True)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    item = data["files"][0]["report"]["items"][0]
+    assert data["options"]["fit_distance"] == 0.5 and data["options"]["fit_angle"] == 0.25
+    assert data["files"][0]["report"]["operation"] == "fit"
+    assert item["fit_met"] and item["fit_error_distance"] <= 0.5
+    assert item["fit_error_angle"] <= 0.25 and item["fit_controls"] >= 2
+    assert item["fit_dense_keys"] == 101 and item["fit_splits"] == []
+    dump = h.dump_keys(dst)
+    assert f"{'ShotAction.liesub'}.fit" in dump["__actions__"]
+    assert len(dump["Shot"]["location[0]"]) == 101
