@@ -12,6 +12,7 @@ from liesub_addon.core.holds import (
     pieces,
     refine_pieces,
     span_indices,
+    split_at,
 )
 from liesub_addon.core.keys import KeysError
 
@@ -231,3 +232,32 @@ def test_pieces_carry_the_spin_in_their_differences(span):
     assert r.differences.shape == (len(r.times) - 1, 6)
     np.testing.assert_allclose(r.differences[:, 2].sum(), 2 * np.pi * (hi - lo), atol=1e-9)
     np.testing.assert_allclose(r.differences[:, 2], 2 * np.pi * np.diff(r.times), atol=1e-9)
+
+
+def test_split_at_cuts_stretches_at_the_keys_inside():
+    parts = [Piece(0, 4, False), Piece(4, 6, True), Piece(6, 12, False)]
+    assert split_at(parts, [2, 5, 6, 9, 12]) == [
+        Piece(0, 2, False), Piece(2, 4, False), Piece(4, 6, True), Piece(6, 9, False),
+        Piece(9, 12, False)]
+    assert split_at(parts, []) == parts
+
+
+@pytest.mark.parametrize("scheme", ["cubic_bspline", "four_point", "chaikin"])
+@pytest.mark.parametrize("placement", ["subdivision", "frames"])
+def test_breaks_refine_each_piece_alone_and_keep_the_break_pose(rng, scheme, placement):
+    t, P, S = _motion(rng, 12)
+    out = refine_pieces([(t, P, S, None)], scheme, 3, holds=False, placement=placement,
+                        breaks=[[t[5], t[8] + 1e-4]])[0]
+    for a, e in ((0, 5), (5, 8), (8, 11)):
+        alone = refine_keys(t[a:e + 1], P[a:e + 1], S[a:e + 1], scheme, 3,
+                            placement=placement)
+        part = (out.times >= t[a]) & (out.times <= t[e])
+        np.testing.assert_allclose(out.times[part], alone.times, atol=1e-12)
+        np.testing.assert_allclose(out.poses[part], alone.poses, atol=1e-12)
+    whole = refine_pieces([(t, P, S, None)], scheme, 3, holds=False, placement=placement)[0]
+    # the break changes the motion (dual schemes: the key count too)
+    assert whole.poses.shape != out.poses.shape or np.abs(whole.poses - out.poses).max() > 1e-6
+    # a break time that is no key time cuts nothing
+    none = refine_pieces([(t, P, S, None)], scheme, 3, holds=False, placement=placement,
+                         breaks=[[t[5] + 1.0]])[0]
+    np.testing.assert_array_equal(none.poses, whole.poses)
