@@ -69,10 +69,12 @@ class OptionsOperator:
 
     operation = REFINE
 
-    def invoke_defaults(self, context):
+    def invoke_defaults(self, context, operation: str):
+        """Copy the settings' defaults into every option of ``operation`` the caller did
+        not set."""
         prefs = preferences.settings(context)
         props = self.properties
-        for name in OPERATION_SETTINGS[self.operation]:
+        for name in OPERATION_SETTINGS[operation]:
             if not props.is_property_set(name):
                 setattr(self, name, getattr(prefs, name))
         if not props.is_property_set("tension"):
@@ -134,7 +136,7 @@ class ANIM_OT_liesub_subdivide(OptionsOperator, bpy.types.Operator):
         return _poll_mode(cls, context)
 
     def invoke(self, context, event):
-        self.invoke_defaults(context)
+        OptionsOperator.invoke_defaults(self, context, REFINE)
         if not self.properties.is_property_set("frame_range"):
             self.frame_range = scope.menu_frame_range(context, self.frame_range)
         return self.execute(context)
@@ -208,7 +210,7 @@ class ANIM_OT_liesub_fit(OptionsOperator, bpy.types.Operator):
         return _poll_mode(cls, context)
 
     def invoke(self, context, event):
-        self.invoke_defaults(context)
+        OptionsOperator.invoke_defaults(self, context, FIT)
         return self.execute(context)
 
     def execute(self, context):

@@ -300,13 +300,14 @@ def test_parse_args_maps_options_to_operator_properties():
     assert batch.operator_kwargs(args) == {
         "scheme": "DFH", "rounds": 4, "group": "SO3_R3", "cyclic": "ON",
         "key_placement": "FRAMES", "keep_original": False, "rotation_path": "KEYED",
-        "tension": 0.01, "interpolation": "BEZIER", **SCOPE_DEFAULTS,
+        "tension": 0.01, "interpolation": "BEZIER", **SCOPE_DEFAULTS, **FIT_DEFAULTS,
     }
     assert json.dumps(batch.operator_kwargs(batch.parse_args(
         ["--objects", "A", "--output", "o.blend"])), sort_keys=True) == json.dumps({
             "scheme": "CUBIC_BSPLINE", "rounds": 3, "group": "SE3", "cyclic": "AUTO",
             "key_placement": "SUBDIVISION", "keep_original": True,
-            "rotation_path": "AUTO", "interpolation": "LINEAR", **SCOPE_DEFAULTS},
+            "rotation_path": "AUTO", "interpolation": "LINEAR", **SCOPE_DEFAULTS,
+            **FIT_DEFAULTS},
         sort_keys=True)
     args = batch.parse_args(["--objects", "A", "--output", "o.blend", "--no-keep-holds",
                              "--single-user", "--frame-range", "custom", "--frame-start",
@@ -318,10 +319,10 @@ def test_parse_args_maps_options_to_operator_properties():
 
 #: The operator keywords of the holds, shared-action and frame-range flags by default.
 SCOPE_DEFAULTS = {"keep_holds": True, "single_user": False, "frame_range": "ALL",
-                  "frame_start": 1, "frame_end": 250,
-                  # the fit's own options (used by --fit only)
-                  "fit_distance": 1.0, "fit_angle": 0.5, "fit_count": 0, "fit_impacts": True,
-                  "fit_impact_threshold": 0.5}
+                  "frame_start": 1, "frame_end": 250}
+#: The fit's own options by default (used by --fit only).
+FIT_DEFAULTS = {"fit_distance": 1.0, "fit_angle": 0.5, "fit_count": 0, "fit_impacts": True,
+                "fit_impact_threshold": 0.5}
 
 
 

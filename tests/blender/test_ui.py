@@ -171,7 +171,6 @@ def _fake_operator(scheme="CUBIC_BSPLINE", set_names=(), **values):
     fake.properties = types.SimpleNamespace(is_property_set=lambda name: name in fake.is_set)
     fake.layout = h.FakeLayout()
     fake.gather_options = lambda update=True: op_cls.gather_options(fake, update)
-    fake.invoke_defaults = lambda context: op_cls.invoke_defaults(fake, context)
     fake.operation = op_cls.operation
     fake.executed = []
     fake.execute = lambda context: fake.executed.append(fake.gather_options()) or {"FINISHED"}
