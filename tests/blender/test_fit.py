@@ -449,3 +449,20 @@ def test_batch_fit_writes_the_json_report(scene, tmp_path):
     dump = h.dump_keys(dst)
     assert f"{'ShotAction.liesub'}.fit" in dump["__actions__"]
     assert len(dump["Shot"]["location[0]"]) == 101
+
+
+def test_invoke_takes_the_fit_defaults_from_the_settings(scene):
+    import types
+
+    settings = bpy.context.window_manager.liesub
+    settings.fit_distance, settings.rounds, settings.fit_impacts = 3.0, 2, False
+    op = types.SimpleNamespace(scheme="CUBIC_BSPLINE", tension=0.0625, tension_scheme="",
+                               fit_count=7)
+    op.properties = types.SimpleNamespace(is_property_set=lambda name: name == "fit_count")
+    op.execute = lambda context: {"FINISHED"}
+    try:
+        assert bpy.types.ANIM_OT_liesub_fit.invoke(op, bpy.context, None) == {"FINISHED"}
+    finally:
+        h.reset_scene()
+    assert (op.fit_distance, op.rounds, op.fit_impacts, op.fit_count) == (3.0, 2, False, 7)
+    assert not hasattr(op, "key_placement")       # a refine option: not the fit's
