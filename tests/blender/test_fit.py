@@ -431,6 +431,7 @@ def test_the_report_has_the_fit_fields_and_its_schema(scene):
     assert refined["operation"] == "refine"
 
 
+@pytest.mark.bpy_module
 def test_batch_fit_writes_the_json_report(scene, tmp_path):
     controls_motion("Shot", seed=22)
     src, dst = tmp_path / "in.blend", tmp_path / "out.blend"

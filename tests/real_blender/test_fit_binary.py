@@ -50,7 +50,8 @@ def keys(action):
     return out
 
 
-bpy.ops.wm.read_factory_settings(use_empty=True)
+for other in bpy.context.scene.objects:          # the factory scene's: not selected
+    other.select_set(False)
 ob = bpy.data.objects.new("Dense", None)
 bpy.context.scene.collection.objects.link(ob)
 ob.rotation_mode = "XYZ"
