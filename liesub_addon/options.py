@@ -3,8 +3,8 @@
 The operators ``anim.liesub_subdivide`` and ``anim.liesub_fit`` (their properties and their
 redo panels: each has the options of its operation, :attr:`Option.operations`), the add-on
 preferences and ``WindowManager.liesub`` (every option; the sidebar panel draws each
-operation's), and the batch command's flags all read :data:`OPTIONS`; ``tests/blender/test_options.py`` walks each
-surface and compares it with this table. No bpy here: the batch entry reads the table before
+operation's), and the batch command's flags all read :data:`OPTIONS`;
+``tests/blender/test_options.py`` walks each surface and compares it with this table. No bpy here: the batch entry reads the table before
 Blender is imported, and the table reads the same everywhere.
 
 Tension limit. Both tension schemes share one tension property on the operator, so they share
