@@ -4,8 +4,9 @@ The operators ``anim.liesub_subdivide`` and ``anim.liesub_fit`` (their propertie
 redo panels: each has the options of its operation, :attr:`Option.operations`), the add-on
 preferences and ``WindowManager.liesub`` (every option; the sidebar panel draws each
 operation's), and the batch command's flags all read :data:`OPTIONS`;
-``tests/blender/test_options.py`` walks each surface and compares it with this table. No bpy here: the batch entry reads the table before
-Blender is imported, and the table reads the same everywhere.
+``tests/blender/test_options.py`` walks each surface and compares it with this table. No
+bpy here: the batch entry reads the table before Blender is imported, and the table reads
+the same everywhere.
 
 Tension limit. Both tension schemes share one tension property on the operator, so they share
 one range, 0 to :data:`TENSION_MAX` = 1/4, on every surface (the operator, the preferences
