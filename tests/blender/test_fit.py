@@ -402,6 +402,24 @@ def test_an_item_refined_from_its_controls_is_refused(scene):
     nothing_changed([ob], [snap], actions)
 
 
+def test_nla_tweak_mode_is_refused(scene):
+    ob = controls_motion("Tweak", seed=23)
+    ad = ob.animation_data
+    dense_action = ad.action
+    track = ad.nla_tracks.new()
+    strip = track.strips.new("Take", 1, dense_action)
+    track.select = strip.select = True
+    ad.nla_tracks.active = track
+    ad.use_tweak_mode = True
+    snap, actions = h.snapshot(ob), sorted(a.name for a in bpy.data.actions)
+    h.select_objects([ob])
+    with pytest.raises(RuntimeError, match="Tweak: 'Tweak' is in NLA tweak mode"):
+        fit_op()
+    nothing_changed([ob], [snap], actions)
+    assert ad.use_tweak_mode
+    ad.use_tweak_mode = False
+
+
 def test_a_shared_action_is_refused_unless_single_user(scene):
     a = controls_motion("A", seed=20)
     b = h.new_object("B", "XYZ")
