@@ -7,7 +7,8 @@ errors, editability), :mod:`.scope` (shared actions, frame ranges), :mod:`.curve
 motion), :mod:`.write` (arrays -> keys, with :mod:`.keyframes` for one F-curve's keys),
 :mod:`.controls` (the link between control keys and refined motion), :mod:`.refine`
 (read -> core -> write), :mod:`.derive` (refining through the control keys), :mod:`.run`
-(one run and its report, behind the Python API); then the thin layers :mod:`.preview`,
+(one run and its report, behind the Python API), :mod:`.fitting` and :mod:`.fitrun`
+(control poses fitted to dense keys, and one fit run); then the thin layers :mod:`.preview`,
 :mod:`.live` (the preview while controls are edited), :mod:`.preferences`,
 :mod:`.operators`, :mod:`.control_ops`, :mod:`.ui`.
 """

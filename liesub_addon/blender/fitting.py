@@ -181,10 +181,6 @@ def _scales_at(keys, times) -> np.ndarray:
                             for k in range(3)], axis=1))
 
 
-def fit_key(item, slot: str) -> str:
-    return controls.record_key(item, slot)
-
-
 def fit_summary(plan: FitPlan) -> dict:
     """The report's fit fields of a plan (:data:`.run.FIT_FIELDS`): errors in millimetres
     at the scene's unit scale and degrees, frames of the dense keys."""
@@ -264,7 +260,7 @@ def write_fits(plans, options: refine.Options, followers=()) -> Written:
         raise
     for plan in plans:
         fit_action, slot = actions[plan.keys.item.id_data.as_pointer()]
-        controls.set_fit_record(fit_action, fit_key(plan.keys.item, slot),
+        controls.set_fit_record(fit_action, controls.record_key(plan.keys.item, slot),
                                 _fit_record(plan, options))
     owners = {}
     for plan in plans:
