@@ -161,7 +161,9 @@ class Report:
     ``"nothing"`` no item was given, or every item was skipped. ``scheme`` is the core
     registry name, ``scheme_label`` with its tension or degree, ``verdict`` the Theorem 5
     smoothness verdict of the scheme, ``options`` the options used (the tension as a
-    fraction string, None for the standard one), ``seconds`` the time taken.
+    fraction string, None for the standard one), ``seconds`` the time taken. ``operation``:
+    ``"refine"``, or ``"fit"`` for a fit (:func:`liesub_addon.api.fit`, whose items have
+    the fit fields, :data:`FIT_FIELDS`).
     """
 
     status: str
