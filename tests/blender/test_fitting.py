@@ -321,6 +321,24 @@ def test_an_impact_splits_the_fit_and_is_reported(scene):
     assert not plain.fit_splits and plain.fit_controls > rep.fit_controls
 
 
+def test_a_cycle_is_fitted_as_a_cycle(scene):
+    ob = h.new_object("Loop", "XYZ")
+    frames = np.arange(1, 101, dtype=np.float64)
+    t = (frames - 1.0) / 100.0
+    locs = np.stack([3 * np.cos(2 * np.pi * t), 3 * np.sin(2 * np.pi * t),
+                     0.3 * np.sin(4 * np.pi * t)], axis=1)
+    rots = np.stack([0.0 * t, 0.0 * t, 2.0 * np.pi * t], axis=1)
+    h.insert_keys(ob, frames.tolist(), location=locs, rotation=rots)
+    h.add_cycles(ob)                               # loops with a period of 100 frames
+    two = np.arange(1, 201)
+    before = world(ob, two)
+    rep = api.fit([ob]).items[0]
+    assert rep.cyclic and rep.fit_met and rep.fit_controls < 30
+    # the refined motion loops too: within the tolerance over two periods
+    dt, dr = errors(world(ob, two), before)
+    assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+
+
 def test_the_distance_tolerance_is_in_millimetres_at_the_unit_scale(scene):
     ob = controls_motion("Scaled", seed=13)
     bpy.context.scene.unit_settings.scale_length = 0.01     # 1 unit = 1 cm
