@@ -16,7 +16,8 @@ refined with :func:`liesub_addon.api.refine_with` (the operator's steps, without
 ``--output-dir`` keeps each file's name), never to an input. ``--report`` writes the JSON
 report (:data:`BATCH_SCHEMA`). Items refined before are refined again from their control
 keys; ``--restore`` / ``--freeze`` give the named items their original keys back or make
-their refined keys plain instead. Exit codes: 0 every requested item was refined, 3 some
+their refined keys plain instead; ``--fit`` fits control poses to their dense keys
+(:func:`liesub_addon.api.fit_with`, the ``--fit-...`` flags). Exit codes: 0 every requested item was refined, 3 some
 were skipped (fewer than two keys; listed on stderr), 1 a refinement or a save failed, 2 bad
 arguments, missing files, objects, bones or collections (named on stderr).
 
