@@ -17,9 +17,10 @@ refined with :func:`liesub_addon.api.refine_with` (the operator's steps, without
 report (:data:`BATCH_SCHEMA`). Items refined before are refined again from their control
 keys; ``--restore`` / ``--freeze`` give the named items their original keys back or make
 their refined keys plain instead; ``--fit`` fits control poses to their dense keys
-(:func:`liesub_addon.api.fit_with`, the ``--fit-...`` flags). Exit codes: 0 every requested item was refined, 3 some
-were skipped (fewer than two keys; listed on stderr), 1 a refinement or a save failed, 2 bad
-arguments, missing files, objects, bones or collections (named on stderr).
+(:func:`liesub_addon.api.fit_with`, the ``--fit-...`` flags). Exit codes: 0 every
+requested item was refined, 3 some were skipped (fewer than two keys; listed on stderr), 1 a
+refinement or a save failed, 2 bad arguments, missing files, objects, bones or collections
+(named on stderr).
 
 Layout of this file: the option table and the flags; arguments and paths; the add-on;
 one file (open, select, refine, save); the report; ``main``.
