@@ -453,6 +453,23 @@ def test_a_shared_action_is_refused_unless_single_user(scene):
     assert b.animation_data.action.name in actions           # B plays what it played
 
 
+def test_every_user_of_one_action_selected_is_fitted_once(scene):
+    a = controls_motion("A", seed=24)
+    b = h.new_object("B", "XYZ")
+    b.animation_data_create()
+    b.animation_data.action = dense_action = a.animation_data.action
+    if h.SLOTTED:
+        b.animation_data.action_slot = a.animation_data.action_slot
+    snap = h.snapshot(b)
+    report = api.fit([a, b])
+    assert report.ok and [r.status for r in report.items] == ["refined", "refined"]
+    assert any("fitted once with A" in n for n in report.items[1].notes)
+    assert a.animation_data.action == b.animation_data.action != dense_action
+    np.testing.assert_allclose(world(b, DENSE), world(a, DENSE), atol=1e-6)
+    assert sorted(api.control_step("restore", [a, b]).changed) == ["A", "B"]
+    assert b.animation_data.action == dense_action and h.snapshot(b) == snap
+
+
 # ------------------------------------------------------------------------ report, batch
 def test_the_report_has_the_fit_fields_and_its_schema(scene):
     ob = controls_motion("Rep", seed=21)
