@@ -16,9 +16,11 @@ refined with :func:`liesub_addon.api.refine_with` (the operator's steps, without
 ``--output-dir`` keeps each file's name), never to an input. ``--report`` writes the JSON
 report (:data:`BATCH_SCHEMA`). Items refined before are refined again from their control
 keys; ``--restore`` / ``--freeze`` give the named items their original keys back or make
-their refined keys plain instead. Exit codes: 0 every requested item was refined, 3 some
-were skipped (fewer than two keys; listed on stderr), 1 a refinement or a save failed, 2 bad
-arguments, missing files, objects, bones or collections (named on stderr).
+their refined keys plain instead; ``--fit`` fits control poses to their dense keys
+(:func:`liesub_addon.api.fit_with`, the ``--fit-...`` flags). Exit codes: 0 every
+requested item was refined, 3 some were skipped (fewer than two keys; listed on stderr), 1 a
+refinement or a save failed, 2 bad arguments, missing files, objects, bones or collections
+(named on stderr).
 
 Layout of this file: the option table and the flags; arguments and paths; the add-on;
 one file (open, select, refine, save); the report; ``main``.
@@ -122,10 +124,16 @@ CONTROL_STEPS = {
 
 
 def add_control_flags(parser: argparse.ArgumentParser) -> None:
-    """``--restore`` / ``--freeze`` (at most one of them)."""
+    """``--restore`` / ``--freeze`` / ``--fit`` (at most one of them)."""
     group = parser.add_mutually_exclusive_group()
     for dest, (flag, _, text) in CONTROL_STEPS.items():
         group.add_argument(flag, dest=dest, action="store_true", help=text)
+    group.add_argument("--fit", action="store_true",
+                       help="fit control poses to the dense keys of the named items instead "
+                            "of refining them (--fit-distance, --fit-angle, --fit-count, "
+                            "--no-fit-impacts, --fit-impact-threshold; the scheme, rounds "
+                            "and group flags say how the controls are refined); the "
+                            "report has each item's controls, worst errors and splits")
 
 
 def control_step(args) -> str | None:
@@ -222,8 +230,10 @@ def parse_args(argv):
 
 
 def operator_kwargs(args, table=None) -> dict:
-    """The keyword arguments of ``bpy.ops.anim.liesub_subdivide`` for parsed arguments
-    (options not given on the command line are left out)."""
+    """The options of the run by name (:func:`liesub_addon.api.make_options`; those of
+    ``bpy.ops.anim.liesub_subdivide`` and, with ``--fit``, of ``anim.liesub_fit``) for
+    parsed arguments (options of some schemes only, not given on the command line, are
+    left out)."""
     table = table or option_table()
     kw = {}
     for option in table.OPTIONS:
@@ -445,7 +455,8 @@ def run_file(api, args, options, src: Path, dst: Path, where: str, console) -> d
         step = control_step(args)
         if step is not None:
             return _control_file(api, step, items, dst, record, start, where, src, console)
-        report = api.refine_with(items, options)
+        run = api.fit_with if args.fit else api.refine_with
+        report = run(items, options)
         record["report"] = report.to_dict()
         if report.status == "failed":
             raise BatchError(report.message, code=1)
