@@ -14,6 +14,13 @@ easing, key type, selection), and the new keys at ``first`` and ``last`` take th
 and properties of the F-curve's own keys there, when it has them; only the interpolation
 of the key at ``first`` becomes LINEAR (it leads into the new keys). Everything is set with
 ``foreach_get`` / ``foreach_set``, no Python loop per key.
+
+:func:`write_many` writes many F-curves as one batch: the old keys of every F-curve are
+read first (two ``foreach_get`` each), the static channels and the key types of all of them
+come from one pass of numpy calls, and only ``clear`` / ``add`` / ``foreach_set`` /
+``update()`` are left per F-curve. It gives exactly what :func:`write_keys` gives curve by
+curve (an F-curve written twice in one batch, a span over existing keys or keys out of time
+order take the one-curve path).
 """
 
 from __future__ import annotations
@@ -23,7 +30,8 @@ import numpy as np
 
 from .curves import BEZIER, LINEAR
 
-__all__ = ["GENERATED", "STATIC_TOL", "TIME_TOL", "is_static", "key_types", "write_keys"]
+__all__ = ["GENERATED", "STATIC_TOL", "TIME_TOL", "is_static", "key_types", "write_keys",
+           "write_many"]
 
 _PROPS = bpy.types.Keyframe.bl_rna.properties
 #: The key type of inserted keys (Blender 4.2+).
@@ -183,3 +191,131 @@ def write_keys(fc, co, span=None, close=False, handles=None) -> int:
         arr[taken] = old[name][src[taken]]
         kp.foreach_set(name, arr.reshape(-1))
     return m
+
+
+def _set_new(fc, kp, co, types, ipo, close, handles, free) -> None:
+    """A whole F-curve's new keys (the ``span is None`` path of :func:`write_keys`)."""
+    m = len(types)
+    kp.clear()
+    kp.add(m)
+    kp.foreach_set("co", co)
+    kp.foreach_set("type", types)
+    kp.foreach_set("interpolation", ipo)
+    if handles is None:
+        if close:
+            kp.foreach_set("handle_left", co)
+            kp.foreach_set("handle_right", co)
+    else:
+        kp.foreach_set("handle_left_type", free)
+        kp.foreach_set("handle_right_type", free)
+        kp.foreach_set("handle_left", handles[0])
+        kp.foreach_set("handle_right", handles[1])
+    if not close:
+        fc.update()
+
+
+def _pairs(owner, t) -> np.ndarray:
+    """(owner, t) as complex numbers ``owner + i t``, both parts exact."""
+    out = np.empty(len(t), dtype=np.complex128)
+    out.real = owner
+    out.imag = t
+    return out
+
+
+def _segments(lens) -> np.ndarray:
+    """The start of each segment of lengths ``lens`` laid end to end."""
+    return (np.cumsum(lens) - lens).astype(np.intp)
+
+
+def write_many(jobs) -> list:
+    """:func:`write_keys` for every ``(fc, co, span, close, handles)`` of ``jobs``, in
+    order; returns the keys written of each.
+
+    The F-curves whose keys are all replaced are done as one batch (see the module
+    docstring): their old keys are read into one buffer, :func:`is_static` and
+    :func:`key_types` are evaluated for all of them at once (the same float32 keys, the same
+    tolerances), and each F-curve then gets ``clear``, ``add``, its ``foreach_set`` calls
+    and ``update()``.
+    """
+    jobs = list(jobs)
+    counts = [0] * len(jobs)
+    if not jobs:
+        return counts
+    kps = [fc.keyframe_points for fc, *_ in jobs]
+    n_old = np.array([len(kp) for kp in kps], dtype=np.intp)
+    n_new = np.array([len(job[1]) // 2 for job in jobs], dtype=np.intp)
+    ptrs = [fc.as_pointer() for fc, *_ in jobs]
+    batched = np.array([job[2] is None or not n for job, n in zip(jobs, n_old.tolist(),
+                                                                    strict=True)], dtype=bool)
+    batched &= n_new > 0
+    if len(set(ptrs)) < len(ptrs):
+        batched[:] = False          # one F-curve twice: each write must see the one before
+    fast = np.flatnonzero(batched)
+    # The old keys of the batched F-curves, one foreach_get of "co" and "type" each.
+    lo, ln = n_old[fast], n_new[fast]
+    o_start, n_start = _segments(lo), _segments(ln)
+    old_co = np.empty(2 * int(lo.sum()), dtype=np.float32)
+    old_type = np.empty(int(lo.sum()), dtype=np.int32)
+    for b, s, k in zip(fast.tolist(), o_start.tolist(), lo.tolist(), strict=True):
+        if k:
+            kps[b].foreach_get("co", old_co[2 * s:2 * (s + k)])
+            kps[b].foreach_get("type", old_type[s:s + k])
+    new = (np.concatenate([jobs[b][1] for b in fast.tolist()]) if len(fast)
+           else np.zeros(0, dtype=np.float32)).reshape(-1, 2)
+    old_t = old_co[0::2].astype(np.float64)
+    old_v = old_co[1::2]
+    new_t = new[:, 0].astype(np.float64)
+    owner_old = np.repeat(np.arange(len(fast)), lo)
+    owner_new = np.repeat(np.arange(len(fast)), ln)
+    has_old = lo > 0
+    # Keys out of time order (a script's co without update()) or not finite: the one-curve
+    # path.
+    step = np.diff(old_t)
+    unsorted = np.zeros(len(fast), dtype=bool)
+    unsorted[owner_old[~np.isfinite(old_t)]] = True
+    if len(step):
+        down = np.flatnonzero(~(step >= 0) & (owner_old[1:] == owner_old[:-1]))
+        unsorted[owner_old[down]] = True
+    # Static: every old key equal to the first, every new value within STATIC_TOL of it.
+    first_v = old_v[np.minimum(o_start, max(len(old_v) - 1, 0))] if len(old_v) else \
+        np.zeros(len(fast), dtype=np.float32)
+    static = has_old.copy()
+    if len(old_v):
+        unequal = np.bincount(owner_old[old_v != first_v[owner_old]], minlength=len(fast))
+        static &= unequal == 0
+        v = first_v.astype(np.float64)
+        tol = STATIC_TOL * np.maximum(1.0, np.abs(v))
+        far = ~(np.abs(new[:, 1].astype(np.float64) - v[owner_new]) <= tol[owner_new])
+        static &= np.bincount(owner_new[far], minlength=len(fast)) == 0
+    # Key types: the old key at each new key's time (first old key at or after
+    # t - TIME_TOL, np.searchsorted per curve), else GENERATED. Every curve's old keys are
+    # sorted, so (curve, time) as a complex number (lexicographic order in numpy: real
+    # part, then imaginary part) is sorted over all curves: one search finds them all.
+    i = np.searchsorted(_pairs(owner_old, old_t), _pairs(owner_new, new_t - TIME_TOL))
+    last = (o_start + np.maximum(lo - 1, 0))[owner_new]
+    i = np.minimum(i, last)
+    hit = has_old[owner_new]
+    if len(old_t):
+        i = np.minimum(i, len(old_t) - 1)
+        hit &= np.abs(old_t[i] - new_t) <= TIME_TOL
+        types = np.where(hit, old_type[i], GENERATED).astype(np.int32)
+    else:
+        types = np.full(len(new_t), GENERATED, dtype=np.int32)
+    width = int(n_new.max()) if len(n_new) else 0
+    linear = np.full(width, LINEAR, dtype=np.int32)
+    bezier = np.full(width, BEZIER, dtype=np.int32)
+    free = np.full(width, FREE, dtype=np.int32)
+    done = dict(zip(fast.tolist(), range(len(fast)), strict=True))
+    for b, (fc, co, span, close, handles) in enumerate(jobs):
+        f = done.get(b)
+        if f is None or unsorted[f]:
+            counts[b] = write_keys(fc, co, span, close, handles)
+            continue
+        if static[f]:
+            continue
+        m = int(ln[f])
+        s = int(n_start[f])
+        _set_new(fc, kps[b], co, types[s:s + m], (linear if handles is None else bezier)[:m],
+                 close, handles, free[:m])
+        counts[b] = m
+    return counts

@@ -10,13 +10,14 @@ the :class:`.items.ChannelError` of its first problem; when any item has one, th
 is raised and nothing is written. The plan of an item is a :class:`ChannelWrites`: the
 (frame, value) pairs of each keyed channel, float32, ready for ``foreach_set``.
 
-Writing is per F-curve (:func:`.keyframes.write_keys`): ``keyframe_points.clear``,
-``add``, ``foreach_set`` of the keys (LINEAR; key types kept at the F-curve's own key
-times, ``GENERATED`` elsewhere) and ``update()``; with a span only the keys inside it are
-replaced. F-curves are created when missing, and so are the action and, on 4.4+, the slot
-(:mod:`.compat`). Only keyed components are written, and of those not the static ones
-(an F-curve whose keys are all equal and whose new values equal them keeps its keys);
-other F-curves, modifiers, drivers and NLA tracks are kept.
+Writing is per F-curve (:func:`.keyframes.write_keys`; the F-curves of one write as one
+batch, :func:`.keyframes.write_many`): ``keyframe_points.clear``, ``add``, ``foreach_set``
+of the keys (LINEAR; key types kept at the F-curve's own key times, ``GENERATED``
+elsewhere) and ``update()``; with a span only the keys inside it are replaced. F-curves
+are created when missing, and so are the action and, on 4.4+, the slot (:mod:`.compat`).
+Only keyed components are written, and of those not the static ones (an F-curve whose keys
+are all equal and whose new values equal them keeps its keys); other F-curves, modifiers,
+drivers and NLA tracks are kept.
 
 Interpolation ``"LINEAR"`` (the default) or ``"BEZIER"``: Bezier keys get FREE handles on
 the tangent of the refined motion, estimated from the written channel values themselves
@@ -36,7 +37,7 @@ from ..core.groups import SO3
 from . import compat
 from .curves import KEY_GAP
 from .items import ChannelError, check_editable, first_problem, paths, rotation_path
-from .keyframes import write_keys
+from .keyframes import write_many
 from .read import ItemKeys
 
 __all__ = ["ChannelWrites", "plan_writes", "write_item", "write_items"]
@@ -345,15 +346,15 @@ def _backup(action, backups):
 
 
 def _write(writes, keep_original, backups, counts=None, destination=None) -> int:
-    """Write checked plans: per F-curve clear, add, two foreach_set and update().
-    ``counts`` (a list): the keys written of each plan are appended to it."""
+    """Write checked plans: the F-curves of every plan found (or created) first, then all
+    their keys as one batch (:func:`.keyframes.write_many`). ``counts`` (a list): the keys
+    written of each plan are appended to it."""
     targets: dict = {}          # id_data pointer -> (fcurves, channelbag, {(path, index): fc})
-    written = 0
+    jobs = []                   # (fc, co, span, close, handles) of every channel written
+    per_plan = []               # the number of jobs of each plan
     for w in writes:
-        before = written
         if not w.channels:
-            if counts is not None:
-                counts.append(0)
+            per_plan.append(0)
             continue
         id_data = w.keys.item.id_data
         ad = id_data.animation_data
@@ -380,10 +381,14 @@ def _write(writes, keep_original, backups, counts=None, destination=None) -> int
             # keyframe_points.add gives AUTO_CLAMPED handles (whatever the preferences say)
             # and tags the animation for re-evaluation; update() places the handles, which
             # LINEAR playback does not use but the editors and a later switch to Bezier do.
-            written += write_keys(fc, co, w.span, w.close, hs)
-        if counts is not None:
-            counts.append(written - before)
-    return written
+            jobs.append((fc, co, w.span, w.close, hs))
+        per_plan.append(len(w.channels))
+    written = write_many(jobs)
+    if counts is not None:
+        ends = np.cumsum(per_plan)
+        counts.extend(sum(written[e - k:e]) for e, k in zip(ends.tolist(), per_plan,
+                                                          strict=True))
+    return sum(written)
 
 
 def _check_item_editable(keys: ItemKeys):
