@@ -120,24 +120,8 @@ def write_keys(fc, co, span=None, close=False, handles=None) -> int:
     types = (key_types(old_t, old["type"], new_t, j) if old
              else np.full(m, GENERATED, dtype=np.int32))
     if span is None or not n_old:
-        kp.clear()
-        kp.add(m)
-        kp.foreach_set("co", co)
-        kp.foreach_set("type", types)
-        if handles is None:
-            kp.foreach_set("interpolation", np.full(m, LINEAR, dtype=np.int32))
-            if close:
-                kp.foreach_set("handle_left", co)
-                kp.foreach_set("handle_right", co)
-        else:
-            kp.foreach_set("interpolation", np.full(m, BEZIER, dtype=np.int32))
-            free = np.full(m, FREE, dtype=np.int32)
-            kp.foreach_set("handle_left_type", free)
-            kp.foreach_set("handle_right_type", free)
-            kp.foreach_set("handle_left", handles[0])
-            kp.foreach_set("handle_right", handles[1])
-        if not close:
-            fc.update()
+        ipo = np.full(m, LINEAR if handles is None else BEZIER, dtype=np.int32)
+        _set_new(fc, kp, co, types, ipo, close, handles, np.full(m, FREE, dtype=np.int32))
         return m
     lo, hi = span
     before = np.flatnonzero(old_t < lo - TIME_TOL)
