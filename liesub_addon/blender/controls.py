@@ -292,15 +292,15 @@ def control_state(item, action, slot: str) -> tuple[str, int]:
         kp = fc.keyframe_points
         n = len(kp)
         buf = np.empty(6 * n + 1)
-        for j, attr in enumerate(("co", "handle_left", "handle_right")):
-            part = np.empty(2 * n)
-            kp.foreach_get(attr, part)
-            buf[2 * n * j:2 * n * (j + 1)] = part
+        kp.foreach_get("co", buf[:2 * n])
+        kp.foreach_get("handle_left", buf[2 * n:4 * n])
+        kp.foreach_get("handle_right", buf[4 * n:6 * n])
         ipo = np.empty(n, dtype=np.int32)
         kp.foreach_get("interpolation", ipo)
-        buf[-1] = float(fc.mute)
-        crc = zlib.crc32(ipo.tobytes(), zlib.crc32(buf.tobytes(), crc))
-        if not fc.mute:
+        mute = fc.mute
+        buf[-1] = float(mute)
+        crc = zlib.crc32(ipo, zlib.crc32(buf, crc))
+        if not mute:
             times.append(buf[0:2 * n:2])
     count = len(np.unique(np.concatenate(times))) if times else 0
     return f"{crc:08x}", count

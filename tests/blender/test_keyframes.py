@@ -172,3 +172,55 @@ def test_write_many_with_one_fcurve_twice_writes_in_order(clean_scene):
     expected = [write_keys(*job) for case in cases for job in _jobs(single, [case])]
     assert counts == expected
     _assert_same(batch, single)
+
+
+# ----------------------------------------------------------- control key fingerprints
+def _fingerprint(item, fcurves):
+    """The documented fingerprint, one F-curve at a time: CRC-32 of the rotation mode, then
+    per transform F-curve its keys (frame, value, both handles as float64, the mute flag)
+    and their interpolation (int32), b"-" for a missing F-curve."""
+    import zlib
+
+    crc = zlib.crc32(item.rotation_mode.encode())
+    for fc in fcurves:
+        if fc is None:
+            crc = zlib.crc32(b"-", crc)
+            continue
+        kp = fc.keyframe_points
+        n = len(kp)
+        parts = []
+        for attr in ("co", "handle_left", "handle_right"):
+            a = np.empty(2 * n)
+            kp.foreach_get(attr, a)
+            parts.append(a)
+        ipo = np.empty(n, dtype=np.int32)
+        kp.foreach_get("interpolation", ipo)
+        buf = np.concatenate(parts + [np.array([float(fc.mute)])])
+        crc = zlib.crc32(ipo.tobytes(), zlib.crc32(buf.tobytes(), crc))
+    return f"{crc:08x}"
+
+
+def test_control_fingerprint_is_the_documented_crc(clean_scene):
+    from liesub_addon.blender import controls
+    from liesub_addon.blender.items import channel_table
+
+    rng = np.random.default_rng(13)
+    ob = bpy.data.objects.new("Printed", None)
+    bpy.context.scene.collection.objects.link(ob)
+    ob.rotation_mode = "ZXY"
+    for path in ("location", "rotation_euler"):
+        ob.keyframe_insert(path, frame=1)
+    curves = {(fc.data_path, fc.array_index): fc for fc in compat.item_fcurves(ob)}
+    for k, fc in enumerate(curves.values()):
+        _set_old(fc, OLD_T[:5 + k % 3], rng.normal(size=5 + k % 3))
+    curves[("location", 1)].mute = True
+    curves[("rotation_euler", 2)].keyframe_points.clear()
+    ordered = [curves.get((path, index)) for _, _, path, index in channel_table(ob)]
+    assert ordered.count(None) == 3                      # scale is not keyed
+    action = ob.animation_data.action
+    slot = compat.assigned_slot(ob)
+    fingerprint, count = controls.control_state(ob, action, slot)
+    assert fingerprint == _fingerprint(ob, ordered)
+    assert count == 7
+    curves[("location", 0)].keyframe_points[2].handle_left.y += 0.25
+    assert controls.control_state(ob, action, slot)[0] != fingerprint
