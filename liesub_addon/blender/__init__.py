@@ -14,19 +14,35 @@ motion), :mod:`.write` (arrays -> keys, with :mod:`.keyframes` for one F-curve's
 
 import bpy
 
-from . import control_ops, live, operators, preferences, preview, ui
 
-#: Every class of the add-on, registered in this order and unregistered in reverse.
-classes = (
-    *preferences.classes,
-    *operators.classes,
-    *control_ops.classes,
-    *ui.classes,
-)
+def _classes() -> tuple:
+    from . import control_ops, operators, preferences, ui
+
+    return (
+        *preferences.classes,
+        *operators.classes,
+        *control_ops.classes,
+        *ui.classes,
+    )
+
+
+def __getattr__(name):
+    # The user interface modules are imported when registering (or when ``classes`` is
+    # asked for), not with the package: scripts and the batch command that only call
+    # ``api`` / ``run`` do not pay for them.
+    if name == "classes":
+        return _classes()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+#: ``classes``: every class of the add-on, registered in this order and unregistered in
+#: reverse (a module attribute computed on access).
 
 
 def register():
-    for cls in classes:
+    from . import live, preferences, preview, ui
+
+    for cls in _classes():
         bpy.utils.register_class(cls)
     preferences.register_properties()
     for menu, func in ui.MENUS:
@@ -36,10 +52,12 @@ def register():
 
 
 def unregister():
+    from . import live, preferences, preview, ui
+
     live.unregister()
     preview.unregister()
     for menu, func in reversed(ui.MENUS):
         getattr(bpy.types, menu).remove(func)
     preferences.unregister_properties()
-    for cls in reversed(classes):
+    for cls in reversed(_classes()):
         bpy.utils.unregister_class(cls)
