@@ -13,7 +13,10 @@ refined (cubic_bspline, 3 rounds) and saved to another file:
   --output-dir DIR``, every file in one subprocess (the interpreter starts once).
 
 Also timed: ``python -c "import bpy"`` alone, ended with ``os._exit`` as the batch entry
-ends (what every subprocess pays before it starts).
+ends (what every subprocess pays before it starts), and ``python -c "import bpy,
+liesub_addon.api, liesub_addon.batch"`` (the whole fixed cost of one batch process: with
+``PYTHONDONTWRITEBYTECODE`` set, the add-on's modules are compiled from source in every
+process), so that the one-process time splits into the fixed cost and the cost per file.
 Min of k passes over the folder, interleaved.
 
 Run alone: ``.venv/bin/python bench/batch.py``.
@@ -21,6 +24,7 @@ Run alone: ``.venv/bin/python bench/batch.py``.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -84,6 +88,12 @@ def run_in_process(argv):
     return dt
 
 
+def _files_for_rate(fixed, per_file, rate=10.0) -> str:
+    """The smallest folder that one process refines at ``rate`` files/s (or "none")."""
+    spare = 1.0 / rate - per_file
+    return "no" if spare <= 0 else f"{int(fixed / spare) + 1}"
+
+
 def run(results=None):
     from blender_e2e import quiet
 
@@ -95,7 +105,7 @@ def run(results=None):
     argvs = [argv_for(p, names) for p, names in files]
     sub = [float("inf")] * FILES
     inproc = [float("inf")] * FILES
-    bare = many = float("inf")
+    bare = many = fixed = float("inf")
     many_argv = [str(p) for p, _ in files] + ["--all-animated", "--scheme", "cubic_bspline",
                                                "--rounds", "3", "--output-dir",
                                                str(OUT / "many")]
@@ -105,6 +115,11 @@ def run(results=None):
         subprocess.run([sys.executable, "-c", "import os, bpy; os._exit(0)"], cwd=REPO,
                        check=True, capture_output=True)
         bare = min(bare, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import os, bpy, liesub_addon.api, "
+                        "liesub_addon.batch; os._exit(0)"], cwd=REPO, check=True,
+                       capture_output=True)
+        fixed = min(fixed, time.perf_counter() - t0)
         for i, argv in enumerate(argvs):
             sub[i] = min(sub[i], run_subprocess(argv))
             with quiet():
@@ -124,16 +139,26 @@ def run(results=None):
         ["python -c 'import bpy' alone (per file)", "-", sig(bare * 1e3), "-"],
         ["subprocess minus import bpy (per file)", "-", sig((t_sub / FILES - bare) * 1e3),
          "-"],
+        ["one process: its fixed cost (python -c 'import bpy, liesub_addon.api, "
+         "liesub_addon.batch')", sig(fixed), "-", "-"],
+        ["one process: per file (open, refine, save), fixed cost taken out", "-",
+         sig((many - fixed) / FILES * 1e3), sig(FILES / (many - fixed))],
     ]
     sec.say(table(["how", "s for the folder", "ms / file", "files / s"], rows))
     sec.say()
+    per_file = (many - fixed) / FILES
     sec.say(f"Interpreter start and import bpy are {bare / (t_sub / FILES) * 100:.0f} % of a "
-            "subprocess run.")
+            "subprocess run. One process for the folder: its fixed cost (interpreter and "
+            f"import bpy {sig(bare)} s, the add-on's import {sig(fixed - bare)} s; "
+            f"PYTHONDONTWRITEBYTECODE={os.environ.get('PYTHONDONTWRITEBYTECODE', '')!r}) is "
+            f"{fixed / many * 100:.0f} % of its {sig(many)} s. 10 files/s on {FILES} files "
+            f"needs the whole run within {FILES / 10:g} s; at {sig(per_file * 1e3)} ms per "
+            f"file a folder of {_files_for_rate(fixed, per_file)} files or more gets there.")
     sec.say()
     sec.say(f"{load()} (end)")
     if results is not None:
         results["batch"] = dict(subprocess=t_sub, in_process=t_in, files=FILES, bare=bare,
-                                many=many)
+                                many=many, fixed=fixed)
     return sec.text()
 
 

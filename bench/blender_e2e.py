@@ -64,6 +64,15 @@ BONE_REPEATS = 2 if QUICK else 3
 INPUT_OBJECTS = 20 if QUICK else 100
 INPUT_REPEATS = 3 if QUICK else 5
 INPUT_LIMIT = 1.3  # wanted: flips and spins cost at most this times the clean keys
+MIXED_MODES = ("QUATERNION", "XYZ", "ZXY", "AXIS_ANGLE", "YZX")
+CLASS_OBJECTS = 20 if QUICK else 100
+CLASS_REPEATS = 2 if QUICK else 5
+CLASS_BONES = 20 if QUICK else 100
+CLASS_BONE_KEYS = 40 if QUICK else 200
+CLASS_BONE_REPEATS = 2 if QUICK else 3
+SPIN_TURNS = 3          # whole turns between keys for the Euler spins under KEYED
+WANT_BAKE = 5.0         # wanted: the operator this many times faster than nla.bake
+WANT_FLOOR = 1.5        # wanted: the operator within this many times the I/O floor
 
 
 # ------------------------------------------------------------------------ scene building
@@ -137,8 +146,11 @@ def build_objects(n, seed=3):
     return objs, keys
 
 
-def build_armature(n_bones, seed=4):
-    """An armature with a chain of n_bones keyed pose bones; returns (armature, Keys)."""
+def build_armature(n_bones, seed=4, keys_per_bone=KEYS, random_signs=False):
+    """An armature with a chain of n_bones keyed pose bones; returns (armature, Keys).
+
+    ``random_signs``: each key's quaternion gets a random sign (the same poses; about half
+    of the consecutive keys then have a negative dot product)."""
     import bpy
     from scipy.spatial.transform import Rotation
 
@@ -159,7 +171,7 @@ def build_armature(n_bones, seed=4):
         eb.parent = parent
         parent = eb
     bpy.ops.object.mode_set(mode="POSE")
-    frames = FIRST + SPACING * np.arange(KEYS, dtype=np.float64)
+    frames = FIRST + SPACING * np.arange(keys_per_bone, dtype=np.float64)
     keys = Keys()
     for pb in arm.pose.bones:
         pb.rotation_mode = "QUATERNION"
@@ -168,12 +180,14 @@ def build_armature(n_bones, seed=4):
     by_path = {(fc.data_path, fc.array_index): fc for fc in _fcurves(arm)}
     for pb in arm.pose.bones:
         pre = f'pose.bones["{pb.name}"].'
-        loc = _walk(rng, KEYS, 0.05)
-        q = Rotation.from_rotvec(_walk(rng, KEYS, 0.3)).as_quat(scalar_first=True)
-        for k in range(1, KEYS):  # sign-continuous quaternions
+        loc = _walk(rng, keys_per_bone, 0.05)
+        q = Rotation.from_rotvec(_walk(rng, keys_per_bone, 0.3)).as_quat(scalar_first=True)
+        for k in range(1, keys_per_bone):  # sign-continuous quaternions
             if np.dot(q[k], q[k - 1]) < 0:
                 q[k] = -q[k]
-        scl = np.exp(_walk(rng, KEYS, 0.05))
+        if random_signs:
+            q *= rng.choice([-1.0, 1.0], size=(keys_per_bone, 1))
+        scl = np.exp(_walk(rng, keys_per_bone, 0.05))
         for path, vals, size in (("location", loc, 3), ("rotation_quaternion", q, 4),
                                  ("scale", scl, 3)):
             for j in range(size):
@@ -185,13 +199,14 @@ def build_armature(n_bones, seed=4):
     return arm, keys
 
 
-def build_input_objects(n, kind, seed=6):
+def build_input_objects(n, kind, seed=6, turns=1):
     """n keyed empties for the input row; returns (objects, Keys).
 
     ``kind``: ``"quaternion"`` (sign-continuous), ``"quaternion flips"`` (the same poses,
     every other key's quaternion negated), ``"euler"``, ``"euler spins"`` (the same keys,
-    z turning by 2 pi more on every interval). The same seed gives the same poses to a
-    kind and its clean twin.
+    z turning by ``turns`` whole turns more on every interval), ``"mixed"`` (the rotation
+    modes of :data:`MIXED_MODES` in turn, each keyed in its own channels). The same seed
+    gives the same poses to a kind and its clean twin.
     """
     import bpy
     from scipy.spatial.transform import Rotation
@@ -199,14 +214,17 @@ def build_input_objects(n, kind, seed=6):
     rng = np.random.default_rng(seed)
     scene = bpy.context.scene
     frames = FIRST + SPACING * np.arange(KEYS, dtype=np.float64)
-    quat = kind.startswith("quaternion")
-    rot_path = "rotation_quaternion" if quat else "rotation_euler"
     keys = Keys()
     objs = []
     for i in range(n):
+        mode = (MIXED_MODES[i % len(MIXED_MODES)] if kind == "mixed"
+                else "QUATERNION" if kind.startswith("quaternion") else "XYZ")
+        quat = mode == "QUATERNION"
+        rot_path = {"QUATERNION": "rotation_quaternion",
+                    "AXIS_ANGLE": "rotation_axis_angle"}.get(mode, "rotation_euler")
         ob = bpy.data.objects.new(f"{kind.title().replace(' ', '')}{i:04d}", None)
         scene.collection.objects.link(ob)
-        ob.rotation_mode = "QUATERNION" if quat else "XYZ"
+        ob.rotation_mode = mode
         for path in ("location", rot_path, "scale"):
             ob.keyframe_insert(path, frame=FIRST)
         loc = _walk(rng, KEYS, 1.0)
@@ -220,7 +238,11 @@ def build_input_objects(n, kind, seed=6):
             if kind == "quaternion flips":
                 rot[1::2] *= -1.0
         elif kind == "euler spins":
-            rot[:, 2] += 2 * np.pi * np.arange(KEYS)
+            rot[:, 2] += 2 * np.pi * turns * np.arange(KEYS)
+        elif mode == "AXIS_ANGLE":          # the walk as rotation vectors
+            angle = np.linalg.norm(rot, axis=1)
+            rot = np.column_stack([angle, rot / angle[:, None]])
+        # (an Euler order other than XYZ takes the walk as its x, y, z angles)
         by_path = {(fc.data_path, fc.array_index): fc for fc in _fcurves(ob)}
         for path, vals in (("location", loc), (rot_path, rot), ("scale", scl)):
             for j in range(vals.shape[1]):
@@ -284,25 +306,31 @@ def _select(objs):
 
 
 # ------------------------------------------------------------------------ the alternatives
-def alternatives(keys: Keys, bake_type: str):
+def alternatives(keys: Keys, bake_type: str, dense=DENSE, options=None, read_floor=False):
+    """The timed callables on one scene: the operator (``options``: its keyword arguments,
+    default ``keep_original=False``), nla.bake of the same frames, the floor (with
+    ``read_floor``, a ``foreach_get("co")`` of each F-curve's control keys first) and the
+    operator again with its steps timed from inside."""
     import bpy
 
-    from liesub_addon.blender import refine
+    from liesub_addon.blender import derive, refine
 
+    options = dict(keep_original=False) if options is None else options
     linear = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
     rng = np.random.default_rng(5)
-    dense_t = FIRST + np.arange(DENSE, dtype=np.float64)
+    dense_t = FIRST + np.arange(dense, dtype=np.float64)
     floor_data = []
-    for fc in keys.fcurves:
-        co = np.empty((DENSE, 2))
-        co[:, 0], co[:, 1] = dense_t, rng.normal(size=DENSE)
-        floor_data.append((fc, co.ravel()))
-    ipo = np.full(DENSE, linear, dtype=np.int32)
-    last = DENSE + FIRST - 1
+    for fc, old in keys.entries:
+        co = np.empty((dense, 2))
+        co[:, 0], co[:, 1] = dense_t, rng.normal(size=dense)
+        floor_data.append((fc, co.ravel().astype(np.float32), np.empty(len(old),
+                                                                       dtype=np.float32)))
+    ipo = np.full(dense, linear, dtype=np.int32)
+    last = dense + FIRST - 1
 
     def run_operator():
         r = bpy.ops.anim.liesub_subdivide("EXEC_DEFAULT", scheme="CUBIC_BSPLINE",
-                                          rounds=ROUNDS, keep_original=False)
+                                          rounds=ROUNDS, **options)
         assert "FINISHED" in r, r
 
     def run_bake():
@@ -314,10 +342,12 @@ def alternatives(keys: Keys, bake_type: str):
         assert "FINISHED" in r, r
 
     def run_floor():
-        for fc, co in floor_data:
+        for fc, co, old in floor_data:
             kp = fc.keyframe_points
+            if read_floor:
+                kp.foreach_get("co", old)
             kp.clear()
-            kp.add(DENSE)
+            kp.add(dense)
             kp.foreach_set("co", co)
             kp.foreach_set("interpolation", ipo)
             fc.update()
@@ -325,11 +355,14 @@ def alternatives(keys: Keys, bake_type: str):
     stages = {}
 
     def run_stages():
-        """The operator itself, with its three steps timed from inside:
-        ``refine.read_items``, ``refine.plan_each`` (read + compute) and
-        ``refine.write_plans`` wrapped for this one run."""
-        acc = {"read": 0.0, "plan": 0.0, "write": 0.0}
-        saved = (refine.read_items, refine.plan_each, refine.write_plans)
+        """The operator itself, with its steps timed from inside: ``refine.read_items``,
+        ``refine.plan_each`` (read + compute), ``refine.write_plans`` (write) and
+        ``derive.write_refined`` (write + the control-pose links: generated action copies,
+        assignment, records) wrapped for this one run."""
+        acc = {"read": 0.0, "plan": 0.0, "write": 0.0, "links": 0.0}
+        wrapped = ((refine, "read_items", "read"), (refine, "plan_each", "plan"),
+                   (refine, "write_plans", "write"), (derive, "write_refined", "links"))
+        saved = [getattr(mod, name) for mod, name, _ in wrapped]
 
         def timed(fn, key):
             def wrapper(*args, **kwargs):
@@ -340,17 +373,19 @@ def alternatives(keys: Keys, bake_type: str):
                     acc[key] += time.perf_counter() - t
             return wrapper
 
-        refine.read_items = timed(saved[0], "read")
-        refine.plan_each = timed(saved[1], "plan")
-        refine.write_plans = timed(saved[2], "write")
+        for (mod, name, key), fn in zip(wrapped, saved, strict=True):
+            setattr(mod, name, timed(fn, key))
         try:
             t0 = time.perf_counter()
             run_operator()
             total = time.perf_counter() - t0
         finally:
-            refine.read_items, refine.plan_each, refine.write_plans = saved
+            for (mod, name, _), fn in zip(wrapped, saved, strict=True):
+                setattr(mod, name, fn)
+        links = max(acc["links"] - acc["write"], 0.0)
+        outside = acc["plan"] + acc["write"] + links
         parts = {"read": acc["read"], "compute": acc["plan"] - acc["read"],
-                 "write": acc["write"], "other": total - acc["plan"] - acc["write"]}
+                 "write": acc["write"], "links": links, "other": total - outside}
         for name, dt in parts.items():
             stages[name] = min(stages.get(name, np.inf), dt)
 
@@ -378,6 +413,134 @@ def measure(keys, bake_type, k):
     times = interleaved(alts, k, setup=setup)
     keys.restore()
     return times, dict(stages)
+
+
+# ------------------------------------------------------------------ one row per input class
+class Controls:
+    """The owners of a scene and their control actions: puts a scene back to before any
+    refinement (each owner plays its control action again, the generated actions are
+    removed, the original keys are restored), untimed, before every timed call."""
+
+    def __init__(self, owners, keys: Keys):
+        from liesub_addon.blender import compat
+
+        self.keys = keys
+        self.owners = [(ob, ob.animation_data.action, compat.assigned_slot(ob))
+                       for ob in owners]
+
+    def reset(self, name=None):
+        import bpy
+
+        from liesub_addon.blender import compat
+
+        for ob, control, slot in self.owners:
+            played = ob.animation_data.action
+            if played is not control:
+                compat.assign_action(ob, control, slot)
+                if played is not None:
+                    bpy.data.actions.remove(played)
+            control.use_fake_user = False
+        self.keys.restore()
+
+    def check(self, dense):
+        """Every transform F-curve the owners play has ``dense`` keys."""
+        from liesub_addon.blender import compat
+
+        counts = {len(fc.keyframe_points) for ob, _, _ in self.owners
+                  for fc in compat.item_fcurves(ob)}
+        assert counts == {dense}, f"expected {dense} keys per F-curve, got {sorted(counts)}"
+
+
+def _class_cases():
+    """(label, build() -> (owners, keys, selected objects or None), bake type, dense keys,
+    operator options, repeats) of each input class; default options but the named one."""
+    bone_dense = (CLASS_BONE_KEYS - 1) * SPACING + 1
+    n = CLASS_OBJECTS
+
+    def objects(kind, **kw):
+        def build():
+            objs, keys = build_input_objects(n, kind, **kw)
+            return objs, keys, objs
+        return build
+
+    def rig():
+        arm, keys = build_armature(CLASS_BONES, seed=9, keys_per_bone=CLASS_BONE_KEYS,
+                                   random_signs=True)
+        return [arm], keys, None
+
+    return [
+        (f"{n} objects, clean quaternion keys", objects("quaternion"), "OBJECT", DENSE, {},
+         CLASS_REPEATS),
+        (f"{n} objects, quaternion sign flips", objects("quaternion flips"), "OBJECT", DENSE,
+         {}, CLASS_REPEATS),
+        (f"{n} objects, Euler spins ({SPIN_TURNS} turns between keys), "
+         "rotation_path=KEYED", objects("euler spins", turns=SPIN_TURNS), "OBJECT", DENSE,
+         {"rotation_path": "KEYED"}, CLASS_REPEATS),
+        (f"{n} objects, mixed rotation modes ({', '.join(MIXED_MODES)})", objects("mixed"),
+         "OBJECT", DENSE, {}, CLASS_REPEATS),
+        (f"armature, {CLASS_BONES} keyed bones x {CLASS_BONE_KEYS} quaternion keys "
+         "(random signs)", rig, "POSE", bone_dense, {}, CLASS_BONE_REPEATS),
+    ]
+
+
+def run_classes(sec, results=None):
+    """The operator with default options (control keys kept, the refined keys written into
+    a generated action) on each input class, against nla.bake of the same dense frames and
+    the I/O floor (foreach_get of the control keys + foreach_set of the dense keys)."""
+    import bpy
+
+    rows, out = [], {}
+    for label, build, bake_type, dense, options, k in _class_cases():
+        reset_scene()
+        owners, keys, objs = build()
+        if objs is not None:
+            _select(objs)
+        scene = Controls(owners, keys)
+        alts, stages = alternatives(keys, bake_type, dense=dense, options=options,
+                                    read_floor=True)
+        with quiet():
+            for fn in alts.values():               # once, untimed: the dense keys played
+                scene.reset()
+                fn()
+                scene.check(dense)
+            stages.clear()
+            times = interleaved(alts, k, setup=scene.reset)
+            scene.reset()
+        if objs is None:
+            bpy.ops.object.mode_set(mode="OBJECT")
+        op, bake, floor = times["operator"], times["nla.bake"], times["floor"]
+        met = bake / op >= WANT_BAKE and op / floor <= WANT_FLOOR
+        out[label] = dict(operator=op, bake=bake, floor=floor, stages=dict(stages),
+                          keys=len(keys.fcurves) * dense, met=met, options=options)
+        rows.append([label, len(keys.fcurves) * dense, sig(op * 1e3), sig(bake * 1e3),
+                     sig(floor * 1e3), f"{bake / op:.2f}x", f"{op / floor:.2f}x",
+                     *(sig(stages[s] * 1e3) for s in ("read", "compute", "write", "links",
+                                                      "other")),
+                     "met" if met else "MISSED"])
+        sec.say(f"  ... {label} done ({load()})")
+    sec.say()
+    sec.say("Input classes: the operator with default options (the control keys kept, the "
+            "refined keys written into a generated action; Euler spins with "
+            "rotation_path=KEYED), cubic_bspline, 3 rounds, 8 frames between keys -> a key "
+            "on every frame; nla.bake of the same frames into the same action; the floor: "
+            "per F-curve foreach_get of its control keys, then clear, add, foreach_set of "
+            "the dense keys' co and interpolation, update(). Wanted: "
+            f">= {WANT_BAKE:g}x faster than nla.bake and <= {WANT_FLOOR:g}x the floor. Min "
+            f"of {CLASS_REPEATS} ({CLASS_BONE_REPEATS} for the armature), interleaved; the "
+            "scene is put back to its control keys (generated actions removed) before "
+            "every call.")
+    sec.say()
+    sec.say(table(["case", "keys written", "operator ms", "nla.bake ms", "floor ms",
+                   "bake / operator", "operator / floor", "read ms", "compute ms",
+                   "write ms", "links ms", "other ms", ""], rows,
+                  align=["l"] + ["r"] * 11 + ["l"]))
+    sec.say()
+    sec.say("read / compute / write: as above; links: the control-pose model (the "
+            "generated action copied from the control action, assigned, one record with a "
+            "fingerprint of the control keys per item); other: options, selection, report "
+            "and Blender's own view-layer update after the operator (nla.bake pays it too).")
+    if results is not None:
+        results["blender_classes"] = out
 
 
 @contextlib.contextmanager
@@ -436,7 +599,7 @@ def run(results=None):
             bpy.ops.object.mode_set(mode="OBJECT")
         n_keys = len(keys.fcurves) * DENSE
         op, bake, floor = times["operator"], times["nla.bake"], times["floor"]
-        other = stages["other"]
+        other = stages["other"] + stages["links"]
         out[label] = dict(kind=kind, n=n_items, keys=n_keys, operator=op, bake=bake,
                           floor=floor, stages=stages, stages_total=times["stages"])
         rows.append([label, n_keys, sig(op * 1e3), sig(bake * 1e3), sig(floor * 1e3),
@@ -466,6 +629,8 @@ def run(results=None):
                 f"({'met' if r2 <= 3 else 'MISSED'}, target within 3x)")
     sec.say()
     run_input(sec, results)
+    sec.say()
+    run_classes(sec, results)
     sec.say()
     sec.say(f"{load()} (end)")
     if results is not None:

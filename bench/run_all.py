@@ -67,11 +67,25 @@ def targets(res) -> list[list[str]]:
         ratio = r["ratio"]
         rows.append([f"operator, 100 objects, {case} / clean keys (default options)",
                      "<= 1.3x", f"{ratio:.2f}x", "met" if ratio <= 1.3 else "missed"])
+    # One row per input class: the operator with default options against nla.bake of the
+    # same dense frames and the I/O floor, both measured in the same run.
+    for case, r in res.get("blender_classes", {}).items():
+        op = r["operator"]
+        rows.append([f"operator (default options), {case}",
+                     f">= {blender_e2e.WANT_BAKE:g}x faster than nla.bake, "
+                     f"<= {blender_e2e.WANT_FLOOR:g}x floor",
+                     f"{op * 1e3:.3g} ms: {r['bake'] / op:.2f}x, {op / r['floor']:.2f}x floor",
+                     "met" if r["met"] else "missed"])
     bt = res.get("batch")
     if bt and bt.get("many"):
         rate = bt["files"] / bt["many"]
         rows.append([f"batch, {bt['files']} small files in one process", ">= 10 files/s",
                      f"{rate:.1f} files/s", "met" if rate >= 10 else "missed"])
+        if bt.get("fixed"):
+            per = (bt["many"] - bt["fixed"]) / bt["files"]
+            rows.append([f"(batch: per file in that process, its fixed cost of "
+                         f"{bt['fixed']:.2f} s taken out)", "-",
+                         f"{1 / per:.1f} files/s", "-"])
     live = res.get("controls_live")
     if live:
         ms = live["refresh"] * 1e3
