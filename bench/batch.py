@@ -89,9 +89,11 @@ def run_in_process(argv):
 
 
 def _files_for_rate(fixed, per_file, rate=10.0) -> str:
-    """The smallest folder that one process refines at ``rate`` files/s (or "none")."""
+    """Which folders one process refines at ``rate`` files/s, in words."""
     spare = 1.0 / rate - per_file
-    return "no" if spare <= 0 else f"{int(fixed / spare) + 1}"
+    if spare <= 0:
+        return f"no folder reaches {rate:g} files/s"
+    return f"a folder of {int(fixed / spare) + 1} files or more reaches {rate:g} files/s"
 
 
 def run(results=None):
@@ -153,7 +155,7 @@ def run(results=None):
             f"PYTHONDONTWRITEBYTECODE={os.environ.get('PYTHONDONTWRITEBYTECODE', '')!r}) is "
             f"{fixed / many * 100:.0f} % of its {sig(many)} s. 10 files/s on {FILES} files "
             f"needs the whole run within {FILES / 10:g} s; at {sig(per_file * 1e3)} ms per "
-            f"file a folder of {_files_for_rate(fixed, per_file)} files or more gets there.")
+            f"file {_files_for_rate(fixed, per_file)}.")
     sec.say()
     sec.say(f"{load()} (end)")
     if results is not None:

@@ -313,7 +313,7 @@ def alternatives(keys: Keys, bake_type: str, dense=DENSE, options=None, read_flo
     operator again with its steps timed from inside."""
     import bpy
 
-    from liesub_addon.blender import derive, refine
+    from liesub_addon.blender import derive, refine, write
 
     options = dict(keep_original=False) if options is None else options
     linear = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
@@ -358,10 +358,12 @@ def alternatives(keys: Keys, bake_type: str, dense=DENSE, options=None, read_flo
         """The operator itself, with its steps timed from inside: ``refine.read_items``,
         ``refine.plan_each`` (read + compute), ``refine.write_plans`` (write) and
         ``derive.write_refined`` (write + the control-pose links: generated action copies,
-        assignment, records) wrapped for this one run."""
-        acc = {"read": 0.0, "plan": 0.0, "write": 0.0, "links": 0.0}
+        assignment, records) and ``write.plan_writes`` (the write step's numpy part: channel
+        values, continuous rotations) wrapped for this one run."""
+        acc = {"read": 0.0, "plan": 0.0, "write": 0.0, "links": 0.0, "write_plan": 0.0}
         wrapped = ((refine, "read_items", "read"), (refine, "plan_each", "plan"),
-                   (refine, "write_plans", "write"), (derive, "write_refined", "links"))
+                   (refine, "write_plans", "write"), (derive, "write_refined", "links"),
+                   (write, "plan_writes", "write_plan"))
         saved = [getattr(mod, name) for mod, name, _ in wrapped]
 
         def timed(fn, key):
@@ -385,7 +387,8 @@ def alternatives(keys: Keys, bake_type: str, dense=DENSE, options=None, read_flo
         links = max(acc["links"] - acc["write"], 0.0)
         outside = acc["plan"] + acc["write"] + links
         parts = {"read": acc["read"], "compute": acc["plan"] - acc["read"],
-                 "write": acc["write"], "links": links, "other": total - outside}
+                 "write": acc["write"], "links": links, "other": total - outside,
+                 "write_plan": acc["write_plan"]}
         for name, dt in parts.items():
             stages[name] = min(stages.get(name, np.inf), dt)
 

@@ -74,7 +74,7 @@ def targets(res) -> list[list[str]]:
         rows.append([f"operator (default options), {case}",
                      f">= {blender_e2e.WANT_BAKE:g}x faster than nla.bake, "
                      f"<= {blender_e2e.WANT_FLOOR:g}x floor",
-                     f"{op * 1e3:.3g} ms: {r['bake'] / op:.2f}x, {op / r['floor']:.2f}x floor",
+                     f"{_ms(op)}: {r['bake'] / op:.2f}x, {op / r['floor']:.2f}x floor",
                      "met" if r["met"] else "missed"])
     bt = res.get("batch")
     if bt and bt.get("many"):
@@ -142,6 +142,97 @@ def where_section(res) -> list[str]:
         "six_point), shared by the even and the odd points.",
         "",
     ]
+
+
+def operator_where(res) -> list[str]:
+    """Where the operator's time goes on each input class (the instrumented split of
+    section 3) and what bounds the two operator targets, from this run's figures."""
+    classes = res.get("blender_classes")
+    if not classes:
+        return []
+    rows, steps = [], ("read", "compute", "write", "links", "other")
+    for case, r in classes.items():
+        st, op = r["stages"], r["operator"]
+        total = sum(st[k] for k in steps)
+        rows.append([case, f"{op * 1e3:.3g}",
+                     *(f"{st[k] * 1e3:.3g} ({100 * st[k] / total:.0f} %)" for k in steps),
+                     f"{st['write_plan'] * 1e3:.3g}", f"{r['floor'] * 1e3:.3g}",
+                     f"{st['write'] / r['floor']:.2f}x", f"{r['bake'] / r['floor']:.2f}x"])
+    worst_bake = min(r["bake"] / r["floor"] for r in classes.values())
+    best_bake = max(r["bake"] / r["floor"] for r in classes.values())
+    write_floor = [classes[c]["stages"]["write"] / classes[c]["floor"] for c in classes]
+    out = [
+        "## Where the operator's time goes",
+        "",
+        "The operator with default options on each input class (section 3); each step timed "
+        "inside instrumented runs (min of k each, so the steps need not add up to the "
+        "operator's time), its share of their sum in brackets.",
+        "",
+        table(["case", "operator ms", "read ms", "compute ms", "write ms", "links ms",
+               "other ms", "of write: planning ms", "floor ms", "write / floor",
+               "bake / floor"], rows, align=["l"] + ["r"] * 10),
+        "",
+        "read: the control keys (one foreach_get per F-curve) and their checks; compute: "
+        "spin differences and the core refinement; write: the dense keys, planned in numpy "
+        "(channel values, continuous Euler / axis-angle / quaternion channels, per rotation "
+        "mode) and written as one batch for all F-curves (per F-curve two foreach_get of "
+        "the old keys for their key types and the static channels, clear, add, three "
+        "foreach_set: co, key type, interpolation, and "
+        "update()); links: the control-pose model (the generated action copied from the "
+        "control action, assigned, one record per item with a fingerprint of its control "
+        "keys: four foreach_get per control F-curve); other: options, selection, the "
+        "report and Blender's own view-layer update after the operator.",
+        "",
+        f"What limits the operator targets: the write step alone is {min(write_floor):.2f}x "
+        f"to {max(write_floor):.2f}x the whole floor (the floor writes the same keys with "
+        "two foreach_set and reads them with one foreach_get, nothing else), so with "
+        "read, compute, the control-pose links and the key types the operator cannot come "
+        f"within {blender_e2e.WANT_FLOOR:g}x of it. nla.bake is {worst_bake:.2f}x to "
+        f"{best_bake:.2f}x the floor on these classes: no operator that writes the same keys "
+        "can be more than that faster than nla.bake, and "
+        f"{blender_e2e.WANT_BAKE:g}x faster would need the operator within "
+        f"{worst_bake / blender_e2e.WANT_BAKE:.2f}x to "
+        f"{best_bake / blender_e2e.WANT_BAKE:.2f}x the floor. Euler spins under "
+        "rotation_path=KEYED spend their read step sampling the played motion with one "
+        "FCurve.evaluate call per sample and channel (Blender has no batched evaluation).",
+        "",
+    ]
+    return out
+
+
+def _ms(seconds) -> str:
+    return f"{seconds * 1e3:.2g} ms" if seconds < 0.1 else f"{seconds:.2g} s"
+
+
+def _than_bake(ratio) -> str:
+    """``bake / operator`` in words."""
+    return (f"{ratio:.1f}x faster than bake" if ratio >= 1 else
+            f"{1 / ratio:.1f}x slower than bake")
+
+
+def readme_rows(res) -> list[str]:
+    """The operator and batch rows of README's speed table, from this run."""
+    rows = []
+    for case, r in res.get("blender_classes", {}).items():
+        op = r["operator"]
+        rows.append(f"| operator, default options: {case} ({r['keys'] / 1e3:.0f}k keys) | "
+                    f"{_ms(op)} | `nla.bake` {_ms(r['bake'])}; I/O floor {_ms(r['floor'])} | "
+                    f"{_than_bake(r['bake'] / op)}; {op / r['floor']:.1f}x the floor "
+                    f"(wanted {blender_e2e.WANT_BAKE:g}x faster, within "
+                    f"{blender_e2e.WANT_FLOOR:g}x) |")
+    bt = res.get("batch")
+    if bt and bt.get("many") and bt.get("fixed"):
+        per = (bt["many"] - bt["fixed"]) / bt["files"]
+        rows.append(f"| batch, {bt['files']} small .blend files | {bt['files'] / bt['many']:.1f} "
+                    f"files/s in one process ({1 / per:.0f} files/s without its fixed "
+                    f"{bt['fixed']:.2f} s) | one process per file "
+                    f"{bt['files'] / bt['subprocess']:.1f} files/s | starting Python, `import "
+                    f"bpy` and the add-on's import are {100 * bt['fixed'] / bt['many']:.0f} % "
+                    "of the one-process run |")
+    if not rows:
+        return []
+    return ["## Rows of README's speed table", "", "| what | LieSub | against | ratio |",
+            "|---|---|---|---|", *rows, ""]
 
 
 def plot(res):
@@ -227,6 +318,8 @@ def main():
     rows = targets(res)
     summary = ["## Targets", "", table(["target", "wanted", "measured", ""], rows), ""]
     summary += where_section(res)
+    summary += operator_where(res)
+    summary += readme_rows(res)
     print("\n" + "\n".join(summary), flush=True)
     plot(res)
     total = time.perf_counter() - t0

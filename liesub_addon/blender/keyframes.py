@@ -198,12 +198,23 @@ def _set_new(fc, kp, co, types, ipo, close, handles, free) -> None:
         fc.update()
 
 
-def _pairs(owner, t) -> np.ndarray:
-    """(owner, t) as complex numbers ``owner + i t``, both parts exact."""
-    out = np.empty(len(t), dtype=np.complex128)
-    out.real = owner
-    out.imag = t
-    return out
+def _same_as_previous(t, lens) -> np.ndarray:
+    """Per segment of ``t`` (lengths ``lens``, laid end to end): the same length and the
+    same values (``==``) as the segment before it. Consecutive segments of one length are
+    compared as the rows of one block."""
+    k = len(lens)
+    same = np.zeros(k, dtype=bool)
+    if k < 2:
+        return same
+    starts = _segments(lens)
+    bounds = [0, *(np.flatnonzero(np.diff(lens)) + 1).tolist(), k]
+    for a, b in zip(bounds[:-1], bounds[1:], strict=False):
+        width = int(lens[a])
+        if b - a < 2:
+            continue
+        block = t[starts[a]:starts[a] + (b - a) * width].reshape(b - a, width)
+        same[a + 1:b] = (block[1:] == block[:-1]).all(axis=1)
+    return same
 
 
 def _segments(lens) -> np.ndarray:
@@ -267,24 +278,30 @@ def write_many(jobs) -> list:
     if len(old_v):
         unequal = np.bincount(owner_old[old_v != first_v[owner_old]], minlength=len(fast))
         static &= unequal == 0
+    if static.any():
+        rows = np.flatnonzero(static[owner_new])       # the new keys of the candidates
         v = first_v.astype(np.float64)
         tol = STATIC_TOL * np.maximum(1.0, np.abs(v))
-        far = ~(np.abs(new[:, 1].astype(np.float64) - v[owner_new]) <= tol[owner_new])
-        static &= np.bincount(owner_new[far], minlength=len(fast)) == 0
-    # Key types: the old key at each new key's time (first old key at or after
-    # t - TIME_TOL, np.searchsorted per curve), else GENERATED. Every curve's old keys are
-    # sorted, so (curve, time) as a complex number (lexicographic order in numpy: real
-    # part, then imaginary part) is sorted over all curves: one search finds them all.
-    i = np.searchsorted(_pairs(owner_old, old_t), _pairs(owner_new, new_t - TIME_TOL))
-    last = (o_start + np.maximum(lo - 1, 0))[owner_new]
-    i = np.minimum(i, last)
-    hit = has_old[owner_new]
-    if len(old_t):
-        i = np.minimum(i, len(old_t) - 1)
-        hit &= np.abs(old_t[i] - new_t) <= TIME_TOL
-        types = np.where(hit, old_type[i], GENERATED).astype(np.int32)
-    else:
-        types = np.full(len(new_t), GENERATED, dtype=np.int32)
+        who = owner_new[rows]
+        far = ~(np.abs(new[rows, 1].astype(np.float64) - v[who]) <= tol[who])
+        static &= np.bincount(who[far], minlength=len(fast)) == 0
+    # Key types: the old key at each new key's time (_matches), else GENERATED. The
+    # F-curves of one item (often of many) share their old and their new key times:
+    # _matches runs once for each run of F-curves with the same times, and every F-curve
+    # of the run takes the types of its own old keys at the indices it found.
+    same = _same_as_previous(old_t, lo) & _same_as_previous(new_t, ln)
+    types = np.empty(len(new_t), dtype=np.int32)
+    leaders = np.flatnonzero(~same)
+    ends = np.append(leaders[1:], len(fast))[:len(leaders)]
+    for g, e in zip(leaders.tolist(), ends.tolist(), strict=True):
+        a, b, m = int(o_start[g]), int(n_start[g]), int(ln[g])
+        j = _matches(old_t[a:a + lo[g]], new_t[b:b + m])
+        # The run's F-curves: the same key counts, one after the other; each its own types.
+        at = o_start[g:e, None] + np.maximum(j, 0)[None, :]
+        if not lo[g]:
+            at[:] = 0
+        own = old_type[at] if len(old_type) else np.zeros(at.shape, dtype=np.int32)
+        types[b:b + (e - g) * m] = np.where(j >= 0, own, GENERATED).ravel()
     width = int(n_new.max()) if len(n_new) else 0
     linear = np.full(width, LINEAR, dtype=np.int32)
     bezier = np.full(width, BEZIER, dtype=np.int32)
