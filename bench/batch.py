@@ -72,19 +72,47 @@ def run_subprocess(argv):
     return dt
 
 
-def run_in_process(argv):
+#: The steps of one file in ``batch.main``, timed inside the in-process runs.
+STEPS = (("open", "open_input"), ("find items", "find_items"), ("refine", "refine_with"),
+         ("save", "save_output"))
+
+
+def run_in_process(argv, steps=None):
+    """``batch.main(argv)`` in this process; its seconds. ``steps`` (a dict): the seconds of
+    each of :data:`STEPS` in this call are stored in it."""
     import contextlib
     import io
 
+    import liesub_addon.api as api
     import liesub_addon.batch as lb
 
+    acc = dict.fromkeys((label for label, _ in STEPS), 0.0)
+    saved = []
+    for label, name in STEPS:
+        mod = api if name == "refine_with" else lb
+        fn = getattr(mod, name)
+        saved.append((mod, name, fn))
+
+        def timed(*args, _fn=fn, _label=label, **kwargs):
+            t = time.perf_counter()
+            try:
+                return _fn(*args, **kwargs)
+            finally:
+                acc[_label] += time.perf_counter() - t
+        setattr(mod, name, timed)
     buf = io.StringIO()
-    t0 = time.perf_counter()
-    with contextlib.redirect_stdout(buf):
-        code = lb.main(list(argv))
-    dt = time.perf_counter() - t0
+    try:
+        t0 = time.perf_counter()
+        with contextlib.redirect_stdout(buf):
+            code = lb.main(list(argv))
+        dt = time.perf_counter() - t0
+    finally:
+        for mod, name, fn in saved:
+            setattr(mod, name, fn)
     if code != 0:
         raise RuntimeError(f"batch main returned {code}")
+    if steps is not None:
+        steps.update(acc)
     return dt
 
 
@@ -107,6 +135,7 @@ def run(results=None):
     argvs = [argv_for(p, names) for p, names in files]
     sub = [float("inf")] * FILES
     inproc = [float("inf")] * FILES
+    split: list = [None] * FILES        # the steps of each file's fastest in-process run
     bare = many = fixed = float("inf")
     many_argv = [str(p) for p, _ in files] + ["--all-animated", "--scheme", "cubic_bspline",
                                                "--rounds", "3", "--output-dir",
@@ -125,7 +154,10 @@ def run(results=None):
         for i, argv in enumerate(argvs):
             sub[i] = min(sub[i], run_subprocess(argv))
             with quiet():
-                inproc[i] = min(inproc[i], run_in_process(argv))
+                steps: dict = {}
+                dt = run_in_process(argv, steps)
+                if dt < inproc[i]:
+                    inproc[i], split[i] = dt, steps
     for _, argv in [(None, a) for a in argvs]:
         out = Path(argv[-1])
         if not out.is_file():
@@ -148,6 +180,16 @@ def run(results=None):
     ]
     sec.say(table(["how", "s for the folder", "ms / file", "files / s"], rows))
     sec.say()
+    per_step = {label: sum(sp[label] for sp in split) / FILES for label, _ in STEPS}
+    per_step["the rest (arguments, report, messages)"] = t_in / FILES - sum(per_step.values())
+    sec.say()
+    sec.say("Where a file's time goes in process (batch.main, each file's fastest run; the "
+            "steps timed inside it):")
+    sec.say()
+    sec.say(table(["step", "ms / file", "share"],
+                  [[k, sig(v * 1e3), f"{100 * v / (t_in / FILES):.0f} %"]
+                   for k, v in per_step.items()], align=["l", "r", "r"]))
+    sec.say()
     per_file = (many - fixed) / FILES
     sec.say(f"Interpreter start and import bpy are {bare / (t_sub / FILES) * 100:.0f} % of a "
             "subprocess run. One process for the folder: its fixed cost (interpreter and "
@@ -160,7 +202,7 @@ def run(results=None):
     sec.say(f"{load()} (end)")
     if results is not None:
         results["batch"] = dict(subprocess=t_sub, in_process=t_in, files=FILES, bare=bare,
-                                many=many, fixed=fixed)
+                                many=many, fixed=fixed, steps=per_step)
     return sec.text()
 
 

@@ -200,6 +200,26 @@ def operator_where(res) -> list[str]:
     return out
 
 
+def batch_where(res) -> list[str]:
+    """Where the batch's time goes: the process's fixed cost and each file's steps."""
+    bt = res.get("batch")
+    if not bt or not bt.get("steps") or not bt.get("fixed"):
+        return []
+    per = (bt["many"] - bt["fixed"]) / bt["files"]
+    steps = ", ".join(f"{k} {v * 1e3:.3g} ms" for k, v in bt["steps"].items())
+    return [
+        "## Where the batch's time goes",
+        "",
+        f"One process for {bt['files']} files: {bt['many']:.2f} s, of which the fixed cost of "
+        f"the process {bt['fixed']:.2f} s (Python and import bpy {bt['bare']:.2f} s, the "
+        f"add-on's import {bt['fixed'] - bt['bare']:.2f} s) and {per * 1e3:.3g} ms per file. "
+        f"A file in process (batch.main): {steps}. 10 files/s on {bt['files']} files needs "
+        f"the whole run within {bt['files'] / 10:g} s; the fixed cost alone is "
+        f"{100 * bt['fixed'] / (bt['files'] / 10):.0f} % of that.",
+        "",
+    ]
+
+
 def _ms(seconds) -> str:
     return f"{seconds * 1e3:.2g} ms" if seconds < 0.1 else f"{seconds:.2g} s"
 
@@ -319,6 +339,7 @@ def main():
     summary = ["## Targets", "", table(["target", "wanted", "measured", ""], rows), ""]
     summary += where_section(res)
     summary += operator_where(res)
+    summary += batch_where(res)
     summary += readme_rows(res)
     print("\n" + "\n".join(summary), flush=True)
     plot(res)
