@@ -105,9 +105,9 @@ class Keys:
             kp.clear()
             kp.add(k)
             kp.foreach_set("co", co)
-            kp.foreach_set("interpolation", np.full(k, bez, dtype=np.int32))
-            kp.foreach_set("handle_left_type", np.full(k, auto, dtype=np.int32))
-            kp.foreach_set("handle_right_type", np.full(k, auto, dtype=np.int32))
+            kp.foreach_set("interpolation", np.full(k, bez, dtype=np.uint8))
+            kp.foreach_set("handle_left_type", np.full(k, auto, dtype=np.uint8))
+            kp.foreach_set("handle_right_type", np.full(k, auto, dtype=np.uint8))
             fc.update()
 
     @property
@@ -325,7 +325,7 @@ def alternatives(keys: Keys, bake_type: str, dense=DENSE, options=None, read_flo
         co[:, 0], co[:, 1] = dense_t, rng.normal(size=dense)
         floor_data.append((fc, co.ravel().astype(np.float32), np.empty(len(old),
                                                                        dtype=np.float32)))
-    ipo = np.full(dense, linear, dtype=np.int32)
+    ipo = np.full(dense, linear, dtype=np.uint8)
     last = dense + FIRST - 1
 
     def run_operator():

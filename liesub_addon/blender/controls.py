@@ -35,7 +35,7 @@ import bpy
 import numpy as np
 
 from . import compat
-from .curves import find_fcurves
+from .curves import find_fcurves, get_floats
 from .items import ChannelError, channel_table, editability_error, item_label
 
 __all__ = [
@@ -292,11 +292,11 @@ def control_state(item, action, slot: str) -> tuple[str, int]:
         kp = fc.keyframe_points
         n = len(kp)
         buf = np.empty(6 * n + 1)
-        kp.foreach_get("co", buf[:2 * n])
-        kp.foreach_get("handle_left", buf[2 * n:4 * n])
-        kp.foreach_get("handle_right", buf[4 * n:6 * n])
-        ipo = np.empty(n, dtype=np.int32)
+        for j, attr in enumerate(("co", "handle_left", "handle_right")):
+            get_floats(kp, attr, 2 * n, buf[2 * n * j:2 * n * (j + 1)])
+        ipo = np.empty(n, dtype=np.uint8)              # Blender's byte, hashed as int32
         kp.foreach_get("interpolation", ipo)
+        ipo = ipo.astype(np.int32)
         mute = fc.mute
         buf[-1] = float(mute)
         crc = zlib.crc32(ipo, zlib.crc32(buf, crc))
@@ -324,7 +324,7 @@ def looks_refined(item, times) -> str | None:
     if curves and GENERATED_KEY >= 0:
         generated = True
         for fc in curves:
-            types = np.empty(len(fc.keyframe_points), dtype=np.int32)
+            types = np.empty(len(fc.keyframe_points), dtype=np.uint8)
             fc.keyframe_points.foreach_get("type", types)
             generated &= bool(np.all(types == GENERATED_KEY))
         if generated:

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-__all__ = ["Curve", "evaluate", "find_fcurves", "finite", "key_values", "read_curve",
-           "without_modifiers"]
+__all__ = ["Curve", "evaluate", "find_fcurves", "finite", "get_floats", "key_values",
+           "read_curve", "without_modifiers"]
 
 # Blender clamps an infinite value set through RNA to the largest float32: treat as infinite.
 FLT_MAX = float(np.finfo(np.float32).max)
@@ -41,6 +41,19 @@ _KEY_PROPS = bpy.types.Keyframe.bl_rna.properties
 LINEAR = _KEY_PROPS["interpolation"].enum_items["LINEAR"].value
 CONSTANT = _KEY_PROPS["interpolation"].enum_items["CONSTANT"].value
 BEZIER = _KEY_PROPS["interpolation"].enum_items["BEZIER"].value
+
+
+def get_floats(collection, name: str, size: int, out=None) -> np.ndarray:
+    """``collection.foreach_get(name)`` of a float property as float64 (``size`` values,
+    into ``out`` when given). Read through a float32 buffer, the properties' own type:
+    Blender copies that in bulk, while a float64 buffer takes a per-value path several
+    times slower on long F-curves; float32 to float64 is exact."""
+    buf = np.empty(size, dtype=np.float32)
+    collection.foreach_get(name, buf)
+    if out is None:
+        return buf.astype(np.float64)
+    out[:] = buf
+    return out
 
 
 def finite(x) -> np.ndarray:
@@ -68,13 +81,11 @@ class Curve:
         if self._shape is None:
             kp = self.fcurve.keyframe_points
             k = len(self.co)
-            ipo = np.empty(k, dtype=np.int32)
+            ipo = np.empty(k, dtype=np.uint8)          # Blender's own byte: a bulk copy
             kp.foreach_get("interpolation", ipo)
             if np.any(ipo == BEZIER):
-                hl = np.empty(2 * k)
-                kp.foreach_get("handle_left", hl)
-                hr = np.empty(2 * k)
-                kp.foreach_get("handle_right", hr)
+                hl, hr = get_floats(kp, "handle_left", 2 * k), get_floats(kp, "handle_right",
+                                                                          2 * k)
                 hl, hr = hl[1::2], hr[1::2]
             else:                # handles play no part without Bezier segments
                 hl = hr = self.co[:, 1]
@@ -111,8 +122,7 @@ def read_curve(fc, col: int) -> Curve | None:
     k = len(kp)
     if k == 0:
         return None
-    co = np.empty(2 * k)
-    kp.foreach_get("co", co)
+    co = get_floats(kp, "co", 2 * k)
     cycles = False
     others = []
     mods = fc.modifiers

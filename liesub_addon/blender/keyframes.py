@@ -30,7 +30,7 @@ import numpy as np
 
 from .curves import BEZIER, LINEAR
 
-__all__ = ["GENERATED", "STATIC_TOL", "TIME_TOL", "is_static", "key_types", "write_keys",
+__all__ = ["ENUM", "GENERATED", "STATIC_TOL", "TIME_TOL", "is_static", "key_types", "write_keys",
            "write_many"]
 
 _PROPS = bpy.types.Keyframe.bl_rna.properties
@@ -38,6 +38,11 @@ _PROPS = bpy.types.Keyframe.bl_rna.properties
 GENERATED = _PROPS["type"].enum_items["GENERATED"].value
 #: The handle type of Bezier keys: FCurve.update() leaves FREE handles where they are.
 FREE = _PROPS["handle_left_type"].enum_items["FREE"].value
+
+#: The buffer type of the keys' enum properties (key type, interpolation, easing, handle
+#: types): Blender stores them as bytes and copies a buffer of bytes in bulk, while an int32
+#: buffer goes value by value, several times slower on long F-curves.
+ENUM = np.uint8
 
 #: Relative tolerance of "the new values equal the static keys" (float32 keys).
 STATIC_TOL = 1e-6
@@ -48,9 +53,9 @@ TIME_TOL = 1e-4
 # Keyframe properties kept on the keys outside a span: (name, values per key, dtype).
 _KEPT = (
     ("co", 2, np.float32), ("handle_left", 2, np.float32), ("handle_right", 2, np.float32),
-    ("interpolation", 1, np.int32), ("easing", 1, np.int32),
-    ("handle_left_type", 1, np.int32), ("handle_right_type", 1, np.int32),
-    ("type", 1, np.int32), ("back", 1, np.float32), ("amplitude", 1, np.float32),
+    ("interpolation", 1, ENUM), ("easing", 1, ENUM),
+    ("handle_left_type", 1, ENUM), ("handle_right_type", 1, ENUM),
+    ("type", 1, ENUM), ("back", 1, np.float32), ("amplitude", 1, np.float32),
     ("period", 1, np.float32), ("select_control_point", 1, bool),
     ("select_left_handle", 1, bool), ("select_right_handle", 1, bool),
 )
@@ -118,10 +123,10 @@ def write_keys(fc, co, span=None, close=False, handles=None) -> int:
     new_t = new[:, 0].astype(np.float64)
     j = _matches(old_t, new_t)
     types = (key_types(old_t, old["type"], new_t, j) if old
-             else np.full(m, GENERATED, dtype=np.int32))
+             else np.full(m, GENERATED)).astype(ENUM)
     if span is None or not n_old:
-        ipo = np.full(m, LINEAR if handles is None else BEZIER, dtype=np.int32)
-        _set_new(fc, kp, co, types, ipo, close, handles, np.full(m, FREE, dtype=np.int32))
+        ipo = np.full(m, LINEAR if handles is None else BEZIER, dtype=ENUM)
+        _set_new(fc, kp, co, types, ipo, close, handles, np.full(m, FREE, dtype=ENUM))
         return m
     lo, hi = span
     before = np.flatnonzero(old_t < lo - TIME_TOL)
@@ -250,7 +255,7 @@ def write_many(jobs) -> list:
     lo, ln = n_old[fast], n_new[fast]
     o_start, n_start = _segments(lo), _segments(ln)
     old_co = np.empty(2 * int(lo.sum()), dtype=np.float32)
-    old_type = np.empty(int(lo.sum()), dtype=np.int32)
+    old_type = np.empty(int(lo.sum()), dtype=ENUM)
     for b, s, k in zip(fast.tolist(), o_start.tolist(), lo.tolist(), strict=True):
         if k:
             kps[b].foreach_get("co", old_co[2 * s:2 * (s + k)])
@@ -290,7 +295,7 @@ def write_many(jobs) -> list:
     # _matches runs once for each run of F-curves with the same times, and every F-curve
     # of the run takes the types of its own old keys at the indices it found.
     same = _same_as_previous(old_t, lo) & _same_as_previous(new_t, ln)
-    types = np.empty(len(new_t), dtype=np.int32)
+    types = np.empty(len(new_t), dtype=ENUM)
     leaders = np.flatnonzero(~same)
     ends = np.append(leaders[1:], len(fast))[:len(leaders)]
     for g, e in zip(leaders.tolist(), ends.tolist(), strict=True):
@@ -300,12 +305,12 @@ def write_many(jobs) -> list:
         at = o_start[g:e, None] + np.maximum(j, 0)[None, :]
         if not lo[g]:
             at[:] = 0
-        own = old_type[at] if len(old_type) else np.zeros(at.shape, dtype=np.int32)
+        own = old_type[at] if len(old_type) else np.zeros(at.shape, dtype=ENUM)
         types[b:b + (e - g) * m] = np.where(j >= 0, own, GENERATED).ravel()
     width = int(n_new.max()) if len(n_new) else 0
-    linear = np.full(width, LINEAR, dtype=np.int32)
-    bezier = np.full(width, BEZIER, dtype=np.int32)
-    free = np.full(width, FREE, dtype=np.int32)
+    linear = np.full(width, LINEAR, dtype=ENUM)
+    bezier = np.full(width, BEZIER, dtype=ENUM)
+    free = np.full(width, FREE, dtype=ENUM)
     done = dict(zip(fast.tolist(), range(len(fast)), strict=True))
     for b, (fc, co, span, close, handles) in enumerate(jobs):
         f = done.get(b)
