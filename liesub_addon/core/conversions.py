@@ -288,24 +288,23 @@ def matrix_to_quaternion(matrix, reference=None) -> np.ndarray:
     r = _asfloat(matrix)
     if r.shape[-2:] != (3, 3):
         raise ValueError(f"rotation matrices must have shape (..., 3, 3), got {r.shape}")
-    r00, r01, r02 = r[..., 0, 0], r[..., 0, 1], r[..., 0, 2]
-    r10, r11, r12 = r[..., 1, 0], r[..., 1, 1], r[..., 1, 2]
-    r20, r21, r22 = r[..., 2, 0], r[..., 2, 1], r[..., 2, 2]
+    shape = r.shape[:-2]
+    flat = r.reshape(-1, 9)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = (flat[:, k] for k in range(9))
     tr = r00 + r11 + r22
     # 4 * (w^2, x^2, y^2, z^2) for a unit quaternion.
-    diag = np.stack([1 + tr, 1 + 2 * r00 - tr, 1 + 2 * r11 - tr, 1 + 2 * r22 - tr], axis=-1)
-    best = np.argmax(diag, axis=-1)
-    # Row b of cand is 4 * q_b * q for branch b (each row is a scaled copy of q).
-    cand = np.stack(
-        [
-            np.stack([1 + tr, r21 - r12, r02 - r20, r10 - r01], axis=-1),
-            np.stack([r21 - r12, 1 + 2 * r00 - tr, r01 + r10, r02 + r20], axis=-1),
-            np.stack([r02 - r20, r01 + r10, 1 + 2 * r11 - tr, r12 + r21], axis=-1),
-            np.stack([r10 - r01, r02 + r20, r12 + r21, 1 + 2 * r22 - tr], axis=-1),
-        ],
-        axis=-2,
-    )
-    q = np.take_along_axis(cand, best[..., None, None], axis=-2)[..., 0, :]
+    d0, d1, d2, d3 = 1 + tr, 1 + 2 * r00 - tr, 1 + 2 * r11 - tr, 1 + 2 * r22 - tr
+    best = np.argmax(np.stack([d0, d1, d2, d3], axis=-1), axis=-1)
+    # Row b of the (symmetric) table below is 4 * q_b * q for branch b, a scaled copy of q;
+    # component k of each quaternion is taken from its chosen row.
+    wx, wy, wz = r21 - r12, r02 - r20, r10 - r01
+    xy, xz, yz = r01 + r10, r02 + r20, r12 + r21
+    b0, b1, b2 = best == 0, best == 1, best == 2
+    q = np.empty((len(flat), 4))
+    for k, row in enumerate(((d0, wx, wy, wz), (wx, d1, xy, xz), (wy, xy, d2, yz),
+                             (wz, xz, yz, d3))):
+        q[:, k] = np.where(b0, row[0], np.where(b1, row[1], np.where(b2, row[2], row[3])))
+    q = q.reshape(*shape, 4)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     if reference is None:
         sign = np.where(q[..., 0] < 0, -1.0, 1.0)
