@@ -32,6 +32,15 @@ objects with the same rotations keyed sign-continuous, and on N objects whose Eu
 spin (z turning by 2 pi more per interval) against N objects with the same keys without
 the turns; same key counts and channels, same options. Wanted: neither above 1.3x.
 
+Input classes (one row each, default options: the control keys kept, the refined keys
+written into a generated action): 100 objects with clean quaternion keys, the same with
+sign flips, Euler spins of 3 whole turns between keys under ``rotation_path='KEYED'``,
+mixed rotation modes, and one armature with 100 keyed bones x 200 quaternion keys (random
+signs). Each against ``nla.bake`` of the same dense frames and the I/O floor (per F-curve
+``foreach_get`` of its control keys, then the floor above), all in the same run; the
+operator's time is split into read / compute / write / links (the control-pose model) /
+other. Before every call the scene is put back to its control keys (untimed).
+
 Run alone: ``.venv/bin/python bench/blender_e2e.py``.
 """
 
