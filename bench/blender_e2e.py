@@ -495,6 +495,17 @@ def _class_cases():
     ]
 
 
+def verdict(met_bake: bool, met_floor: bool) -> str:
+    """The met column of an input class: both targets, or which one was missed."""
+    if met_bake and met_floor:
+        return "met"
+    if met_bake:
+        return "missed (bake met, floor missed)"
+    if met_floor:
+        return "missed (floor met, bake missed)"
+    return "missed"
+
+
 def run_classes(sec, results=None):
     """The operator with default options (control keys kept, the refined keys written into
     a generated action) on each input class, against nla.bake of the same dense frames and
@@ -521,14 +532,16 @@ def run_classes(sec, results=None):
         if objs is None:
             bpy.ops.object.mode_set(mode="OBJECT")
         op, bake, floor = times["operator"], times["nla.bake"], times["floor"]
-        met = bake / op >= WANT_BAKE and op / floor <= WANT_FLOOR
+        met_bake, met_floor = bake / op >= WANT_BAKE, op / floor <= WANT_FLOOR
+        met = met_bake and met_floor
         out[label] = dict(operator=op, bake=bake, floor=floor, stages=dict(stages),
-                          keys=len(keys.fcurves) * dense, met=met, options=options)
+                          keys=len(keys.fcurves) * dense, met=met, met_bake=met_bake,
+                          met_floor=met_floor, options=options)
         rows.append([label, len(keys.fcurves) * dense, sig(op * 1e3), sig(bake * 1e3),
                      sig(floor * 1e3), f"{bake / op:.2f}x", f"{op / floor:.2f}x",
                      *(sig(stages[s] * 1e3) for s in ("read", "compute", "write", "links",
                                                       "other")),
-                     "met" if met else "MISSED"])
+                     verdict(met_bake, met_floor).replace("missed", "MISSED", 1)])
         sec.say(f"  ... {label} done ({load()})")
     sec.say()
     sec.say("Input classes: the operator with default options (the control keys kept, the "

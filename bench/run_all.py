@@ -75,7 +75,7 @@ def targets(res) -> list[list[str]]:
                      f">= {blender_e2e.WANT_BAKE:g}x faster than nla.bake, "
                      f"<= {blender_e2e.WANT_FLOOR:g}x floor",
                      f"{_ms(op)}: {r['bake'] / op:.2f}x, {op / r['floor']:.2f}x floor",
-                     "met" if r["met"] else "missed"])
+                     blender_e2e.verdict(r["met_bake"], r["met_floor"])])
     bt = res.get("batch")
     if bt and bt.get("many"):
         rate = bt["files"] / bt["many"]
