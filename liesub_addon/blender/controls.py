@@ -35,7 +35,7 @@ import bpy
 import numpy as np
 
 from . import compat
-from .curves import find_fcurves
+from .curves import find_fcurves, get_floats
 from .items import ChannelError, channel_table, editability_error, item_label
 
 __all__ = [
@@ -357,14 +357,14 @@ def control_state(item, action, slot: str) -> tuple[str, int]:
         n = len(kp)
         buf = np.empty(6 * n + 1)
         for j, attr in enumerate(("co", "handle_left", "handle_right")):
-            part = np.empty(2 * n)
-            kp.foreach_get(attr, part)
-            buf[2 * n * j:2 * n * (j + 1)] = part
-        ipo = np.empty(n, dtype=np.int32)
+            get_floats(kp, attr, 2 * n, buf[2 * n * j:2 * n * (j + 1)])
+        ipo = np.empty(n, dtype=np.uint8)              # Blender's byte, hashed as int32
         kp.foreach_get("interpolation", ipo)
-        buf[-1] = float(fc.mute)
-        crc = zlib.crc32(ipo.tobytes(), zlib.crc32(buf.tobytes(), crc))
-        if not fc.mute:
+        ipo = ipo.astype(np.int32)
+        mute = fc.mute
+        buf[-1] = float(mute)
+        crc = zlib.crc32(ipo, zlib.crc32(buf, crc))
+        if not mute:
             times.append(buf[0:2 * n:2])
     count = len(np.unique(np.concatenate(times))) if times else 0
     return f"{crc:08x}", count
@@ -388,7 +388,7 @@ def looks_refined(item, times) -> str | None:
     if curves and GENERATED_KEY >= 0:
         generated = True
         for fc in curves:
-            types = np.empty(len(fc.keyframe_points), dtype=np.int32)
+            types = np.empty(len(fc.keyframe_points), dtype=np.uint8)
             fc.keyframe_points.foreach_get("type", types)
             generated &= bool(np.all(types == GENERATED_KEY))
         if generated:

@@ -14,6 +14,13 @@ easing, key type, selection), and the new keys at ``first`` and ``last`` take th
 and properties of the F-curve's own keys there, when it has them; only the interpolation
 of the key at ``first`` becomes LINEAR (it leads into the new keys). Everything is set with
 ``foreach_get`` / ``foreach_set``, no Python loop per key.
+
+:func:`write_many` writes many F-curves as one batch: the old keys of every F-curve are
+read first (two ``foreach_get`` each), the static channels and the key types of all of them
+come from one pass of numpy calls, and only ``clear`` / ``add`` / ``foreach_set`` /
+``update()`` are left per F-curve. It gives exactly what :func:`write_keys` gives curve by
+curve (an F-curve written twice in one batch, a span over existing keys or keys out of time
+order take the one-curve path).
 """
 
 from __future__ import annotations
@@ -23,8 +30,8 @@ import numpy as np
 
 from .curves import BEZIER, LINEAR
 
-__all__ = ["GENERATED", "KEYFRAME", "STATIC_TOL", "TIME_TOL", "is_static", "key_types",
-           "write_keys"]
+__all__ = ["ENUM", "GENERATED", "KEYFRAME", "STATIC_TOL", "TIME_TOL", "is_static", "key_types",
+           "write_keys", "write_many"]
 
 _PROPS = bpy.types.Keyframe.bl_rna.properties
 #: The key type of inserted keys (Blender 4.2+).
@@ -32,6 +39,11 @@ GENERATED = _PROPS["type"].enum_items["GENERATED"].value
 KEYFRAME = _PROPS["type"].enum_items["KEYFRAME"].value
 #: The handle type of Bezier keys: FCurve.update() leaves FREE handles where they are.
 FREE = _PROPS["handle_left_type"].enum_items["FREE"].value
+
+#: The buffer type of the keys' enum properties (key type, interpolation, easing, handle
+#: types): Blender stores them as bytes and copies a buffer of bytes in bulk, while an int32
+#: buffer goes value by value, several times slower on long F-curves.
+ENUM = np.uint8
 
 #: Relative tolerance of "the new values equal the static keys" (float32 keys).
 STATIC_TOL = 1e-6
@@ -42,9 +54,9 @@ TIME_TOL = 1e-4
 # Keyframe properties kept on the keys outside a span: (name, values per key, dtype).
 _KEPT = (
     ("co", 2, np.float32), ("handle_left", 2, np.float32), ("handle_right", 2, np.float32),
-    ("interpolation", 1, np.int32), ("easing", 1, np.int32),
-    ("handle_left_type", 1, np.int32), ("handle_right_type", 1, np.int32),
-    ("type", 1, np.int32), ("back", 1, np.float32), ("amplitude", 1, np.float32),
+    ("interpolation", 1, ENUM), ("easing", 1, ENUM),
+    ("handle_left_type", 1, ENUM), ("handle_right_type", 1, ENUM),
+    ("type", 1, ENUM), ("back", 1, np.float32), ("amplitude", 1, np.float32),
     ("period", 1, np.float32), ("select_control_point", 1, bool),
     ("select_left_handle", 1, bool), ("select_right_handle", 1, bool),
 )
@@ -116,26 +128,10 @@ def write_keys(fc, co, span=None, close=False, handles=None, key_type=None) -> i
     new_t = new[:, 0].astype(np.float64)
     j = _matches(old_t, new_t)
     types = (key_types(old_t, old["type"], new_t, j) if old
-             else np.full(m, GENERATED if key_type is None else key_type, dtype=np.int32))
+             else np.full(m, GENERATED if key_type is None else key_type)).astype(ENUM)
     if span is None or not n_old:
-        kp.clear()
-        kp.add(m)
-        kp.foreach_set("co", co)
-        kp.foreach_set("type", types)
-        if handles is None:
-            kp.foreach_set("interpolation", np.full(m, LINEAR, dtype=np.int32))
-            if close:
-                kp.foreach_set("handle_left", co)
-                kp.foreach_set("handle_right", co)
-        else:
-            kp.foreach_set("interpolation", np.full(m, BEZIER, dtype=np.int32))
-            free = np.full(m, FREE, dtype=np.int32)
-            kp.foreach_set("handle_left_type", free)
-            kp.foreach_set("handle_right_type", free)
-            kp.foreach_set("handle_left", handles[0])
-            kp.foreach_set("handle_right", handles[1])
-        if not close:
-            fc.update()
+        ipo = np.full(m, LINEAR if handles is None else BEZIER, dtype=ENUM)
+        _set_new(fc, kp, co, types, ipo, close, handles, np.full(m, FREE, dtype=ENUM))
         return m
     lo, hi = span
     before = np.flatnonzero(old_t < lo - TIME_TOL)
@@ -189,3 +185,151 @@ def write_keys(fc, co, span=None, close=False, handles=None, key_type=None) -> i
         arr[taken] = old[name][src[taken]]
         kp.foreach_set(name, arr.reshape(-1))
     return m
+
+
+def _set_new(fc, kp, co, types, ipo, close, handles, free) -> None:
+    """A whole F-curve's new keys (the ``span is None`` path of :func:`write_keys`)."""
+    m = len(types)
+    kp.clear()
+    kp.add(m)
+    kp.foreach_set("co", co)
+    kp.foreach_set("type", types)
+    kp.foreach_set("interpolation", ipo)
+    if handles is None:
+        if close:
+            kp.foreach_set("handle_left", co)
+            kp.foreach_set("handle_right", co)
+    else:
+        kp.foreach_set("handle_left_type", free)
+        kp.foreach_set("handle_right_type", free)
+        kp.foreach_set("handle_left", handles[0])
+        kp.foreach_set("handle_right", handles[1])
+    if not close:
+        fc.update()
+
+
+def _same_as_previous(t, lens) -> np.ndarray:
+    """Per segment of ``t`` (lengths ``lens``, laid end to end): the same length and the
+    same values (``==``) as the segment before it. Consecutive segments of one length are
+    compared as the rows of one block."""
+    k = len(lens)
+    same = np.zeros(k, dtype=bool)
+    if k < 2:
+        return same
+    starts = _segments(lens)
+    bounds = [0, *(np.flatnonzero(np.diff(lens)) + 1).tolist(), k]
+    for a, b in zip(bounds[:-1], bounds[1:], strict=False):
+        width = int(lens[a])
+        if b - a < 2:
+            continue
+        block = t[starts[a]:starts[a] + (b - a) * width].reshape(b - a, width)
+        same[a + 1:b] = (block[1:] == block[:-1]).all(axis=1)
+    return same
+
+
+def _segments(lens) -> np.ndarray:
+    """The start of each segment of lengths ``lens`` laid end to end."""
+    return (np.cumsum(lens) - lens).astype(np.intp)
+
+
+def write_many(jobs, key_type=None) -> list:
+    """:func:`write_keys` for every ``(fc, co, span, close, handles)`` of ``jobs``, in
+    order; returns the keys written of each. ``key_type`` (fitted control keys): every
+    key new and of that type, F-curve by F-curve.
+
+    The F-curves whose keys are all replaced are done as one batch (see the module
+    docstring): their old keys are read into one buffer, :func:`is_static` and
+    :func:`key_types` are evaluated for all of them at once (the same float32 keys, the same
+    tolerances), and each F-curve then gets ``clear``, ``add``, its ``foreach_set`` calls
+    and ``update()``.
+    """
+    jobs = list(jobs)
+    if key_type is not None:
+        return [write_keys(*job, key_type=key_type) for job in jobs]
+    counts = [0] * len(jobs)
+    if not jobs:
+        return counts
+    kps = [fc.keyframe_points for fc, *_ in jobs]
+    n_old = np.array([len(kp) for kp in kps], dtype=np.intp)
+    n_new = np.array([len(job[1]) // 2 for job in jobs], dtype=np.intp)
+    ptrs = [fc.as_pointer() for fc, *_ in jobs]
+    batched = np.array([job[2] is None or not n for job, n in zip(jobs, n_old.tolist(),
+                                                                    strict=True)], dtype=bool)
+    batched &= n_new > 0
+    if len(set(ptrs)) < len(ptrs):
+        batched[:] = False          # one F-curve twice: each write must see the one before
+    fast = np.flatnonzero(batched)
+    # The old keys of the batched F-curves, one foreach_get of "co" and "type" each.
+    lo, ln = n_old[fast], n_new[fast]
+    o_start, n_start = _segments(lo), _segments(ln)
+    old_co = np.empty(2 * int(lo.sum()), dtype=np.float32)
+    old_type = np.empty(int(lo.sum()), dtype=ENUM)
+    for b, s, k in zip(fast.tolist(), o_start.tolist(), lo.tolist(), strict=True):
+        if k:
+            kps[b].foreach_get("co", old_co[2 * s:2 * (s + k)])
+            kps[b].foreach_get("type", old_type[s:s + k])
+    new = (np.concatenate([jobs[b][1] for b in fast.tolist()]) if len(fast)
+           else np.zeros(0, dtype=np.float32)).reshape(-1, 2)
+    old_t = old_co[0::2].astype(np.float64)
+    old_v = old_co[1::2]
+    new_t = new[:, 0].astype(np.float64)
+    owner_old = np.repeat(np.arange(len(fast)), lo)
+    owner_new = np.repeat(np.arange(len(fast)), ln)
+    has_old = lo > 0
+    # Keys out of time order (a script's co without update()) or not finite: the one-curve
+    # path.
+    step = np.diff(old_t)
+    unsorted = np.zeros(len(fast), dtype=bool)
+    unsorted[owner_old[~np.isfinite(old_t)]] = True
+    if len(step):
+        down = np.flatnonzero(~(step >= 0) & (owner_old[1:] == owner_old[:-1]))
+        unsorted[owner_old[down]] = True
+    # Static: every old key equal to the first, every new value within STATIC_TOL of it.
+    first_v = old_v[np.minimum(o_start, max(len(old_v) - 1, 0))] if len(old_v) else \
+        np.zeros(len(fast), dtype=np.float32)
+    static = has_old.copy()
+    if len(old_v):
+        unequal = np.bincount(owner_old[old_v != first_v[owner_old]], minlength=len(fast))
+        static &= unequal == 0
+    if static.any():
+        rows = np.flatnonzero(static[owner_new])       # the new keys of the candidates
+        v = first_v.astype(np.float64)
+        tol = STATIC_TOL * np.maximum(1.0, np.abs(v))
+        who = owner_new[rows]
+        far = ~(np.abs(new[rows, 1].astype(np.float64) - v[who]) <= tol[who])
+        static &= np.bincount(who[far], minlength=len(fast)) == 0
+    # Key types: the old key at each new key's time (_matches), else GENERATED. The
+    # F-curves of one item (often of many) share their old and their new key times:
+    # _matches runs once for each run of F-curves with the same times, and every F-curve
+    # of the run takes the types of its own old keys at the indices it found.
+    same = _same_as_previous(old_t, lo) & _same_as_previous(new_t, ln)
+    types = np.empty(len(new_t), dtype=ENUM)
+    leaders = np.flatnonzero(~same)
+    ends = np.append(leaders[1:], len(fast))[:len(leaders)]
+    for g, e in zip(leaders.tolist(), ends.tolist(), strict=True):
+        a, b, m = int(o_start[g]), int(n_start[g]), int(ln[g])
+        j = _matches(old_t[a:a + lo[g]], new_t[b:b + m])
+        # The run's F-curves: the same key counts, one after the other; each its own types.
+        at = o_start[g:e, None] + np.maximum(j, 0)[None, :]
+        if not lo[g]:
+            at[:] = 0
+        own = old_type[at] if len(old_type) else np.zeros(at.shape, dtype=ENUM)
+        types[b:b + (e - g) * m] = np.where(j >= 0, own, GENERATED).ravel()
+    width = int(n_new.max()) if len(n_new) else 0
+    linear = np.full(width, LINEAR, dtype=ENUM)
+    bezier = np.full(width, BEZIER, dtype=ENUM)
+    free = np.full(width, FREE, dtype=ENUM)
+    done = dict(zip(fast.tolist(), range(len(fast)), strict=True))
+    for b, (fc, co, span, close, handles) in enumerate(jobs):
+        f = done.get(b)
+        if f is None or unsorted[f]:
+            counts[b] = write_keys(fc, co, span, close, handles)
+            continue
+        if static[f]:
+            continue
+        m = int(ln[f])
+        s = int(n_start[f])
+        _set_new(fc, kps[b], co, types[s:s + m], (linear if handles is None else bezier)[:m],
+                 close, handles, free[:m])
+        counts[b] = m
+    return counts
