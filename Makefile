@@ -75,6 +75,7 @@ demo: $(VENV)/.done
 	$(PY) demo_scenes/figure1.py --out $(DEMO_OUT) --docs docs
 	$(PY) demo_scenes/figure2.py --out $(DEMO_OUT) --docs docs --animation
 	$(PY) demo_scenes/compare.py --out $(DEMO_OUT) --docs docs
+	$(PY) demo_scenes/fit_die.py --out $(DEMO_OUT) --docs docs
 
 # Benchmarks against pytransform3d, scipy, nla.bake and the foreach_set floor (bench/README.md):
 # prints the tables and writes bench/results.md and docs/scaling.png (5 to 10 minutes).

@@ -23,6 +23,7 @@ if str(DEMO) not in sys.path:
 import compare  # noqa: E402
 import figure1  # noqa: E402
 import figure2  # noqa: E402
+import fit_die  # noqa: E402
 
 from liesub_addon.core import get_scheme, subdivide  # noqa: E402
 
@@ -120,6 +121,25 @@ def test_compare_picture(out):
     check_not_blank(px)
     for color in (*compare.KEY_COLORS[1:3], *(p[3] for p in compare.PANELS)):
         assert hue_share(px, color, tol=0.03) > 0.001, color
+
+
+def test_fit_die_scene_fits_within_the_tolerance(tmp_path):
+    """The fitted die: the printed worst errors are within 1 mm and 0.5 degrees, the caption
+    agrees, and the red control dice show in the picture."""
+    import re
+
+    proc = run_scene("fit_die", tmp_path, "--no-blend")
+    line = next(x for x in proc.stdout.splitlines() if x.startswith("[demo] die:"))
+    m = re.search(r"(\d+) control poses, splits \[([\d, ]*)\], worst ([\d.]+) mm / "
+                  r"([\d.]+) deg", line)
+    assert m, line
+    count, splits = int(m[1]), [int(x) for x in m[2].split(",") if x.strip()]
+    assert 2 < count < fit_die.FRAMES
+    assert len(splits) >= 2  # the bounces split the motion
+    assert float(m[3]) <= 1.0 and float(m[4]) <= 0.5
+    px = pixels(tmp_path / "fit_die.png")
+    check_not_blank(px)
+    assert hue_share(px, fit_die.CONTROL_COLOR, tol=0.03) > 0.002
 
 
 def test_docs_copy_is_a_downscaled_picture(out):
