@@ -1,25 +1,31 @@
-"""Fitting control poses to dense motion: ``fit_controls`` against per-channel decimation.
+"""Fitting control poses to dense motion: ``fit_controls`` against Blender's own Decimate.
 
-Three dense motions, one pose per frame: (a) a die thrown onto a table (tumbling parabolic
-arcs between contacts, then at rest; generated here, not by Blender's rigid-body world),
-(b) a smooth camera path of 1000 frames, (c) a spinning (10 turns), translating prop of 1000
-frames. The tolerance is 1 mm (the motions are in metres) and 0.5 degrees.
+Three dense motions, one pose per frame: (a) a die thrown onto a table, simulated by
+Blender's rigid-body world (``demo_scenes/rigid_die.py``: an active cube, animated for the
+first frames and then dynamic, bouncing on a passive table; the simulation stepped frame by
+frame, ``matrix_world`` read on every frame), 250 frames; (b) a smooth camera path, 1000
+frames; (c) a spinning (10 turns), translating prop, 1000 frames. Tolerance 1 mm (the motions
+are in metres) and 0.5 degrees.
 
-- LieSub: ``fit_controls`` with the cubic B-spline and the four-point scheme, 3 rounds, in
-  SE(3) and SO(3) x R^3, uniform control times (and the cubic B-spline with
-  ``spacing="adaptive"``): the number of control poses (one pose = all channels), the worst
-  translation and rotation errors over every frame, the fit time.
-- Baseline: per-channel decimation, as a curve editor does it: each of the 7 channels
-  (location x, y, z and the sign-continuous quaternion w, x, y, z) alone keeps the fewest
-  frames whose cubic spline (``scipy.interpolate.CubicSpline``, not-a-knot) stays within the
-  channel's share of the tolerance (1 mm / sqrt 3 per location channel, 0.5 degrees / 4 per
-  quaternion component, since the angle is about twice the quaternion distance); keys are
-  added at the worst frame of every failing gap until no gap fails. Reported: the most keys
-  any channel keeps, the keys of all channels together, and the worst pose errors of the
-  decimated channels put back together (quaternion normalized).
-
-Times are the minimum of k interleaved repeats (``common.interleaved``) on a machine whose
-load is printed with the table: on a shared machine they are only indicative.
+- LieSub: ``fit_controls`` (the core, bpy-free), cubic B-spline, 3 rounds, in SE(3) and in
+  SO(3) x R^3, uniform and adaptive control times, impacts on (the default; only the die has
+  any): control poses (one pose = a key on every channel), worst translation and rotation
+  errors over every dense frame, fit time (min of k interleaved repeats).
+- Blender's Decimate: ``bpy.ops.graph.decimate(mode='ERROR', remove_error_margin=e)``, the
+  Graph Editor operator itself, run in this process (the bpy module) with
+  ``context.temp_override`` on the window's largest area switched to the Graph Editor. The
+  dense motion is keyed on an empty, one key per frame on each channel (location x, y, z and
+  rotation: quaternion w, x, y, z, or Euler XYZ made continuous as Blender's Bake to
+  Keyframes does), Bezier keys with auto-clamped handles as ``keyframe_insert`` makes them.
+  The location and the rotation F-curves are decimated each with its own margin, searched by
+  bisection (on a log scale, 16 steps) for the largest margin whose worst error, measured as a
+  rigid motion from the decimated F-curves evaluated at every dense frame (the quaternion
+  normalized), stays within the target: the tolerance itself (the same requirement as the fit)
+  and the worst errors the fit reached (the same error). Reported: the keys left on each
+  channel (the most on one channel, the mean per channel, the total), the numbers they store
+  (5 per Decimate key: frame, value and the aligned handles Decimate refits, a slope and two
+  lengths; 7 per control pose: its frame and 6 degrees of freedom) and the time of the two
+  operator calls at the margins found.
 
 Run alone: ``.venv/bin/python bench/fit.py`` (``LIESUB_BENCH_QUICK=1``: one repeat).
 """
@@ -27,21 +33,33 @@ Run alone: ``.venv/bin/python bench/fit.py`` (``LIESUB_BENCH_QUICK=1``: one repe
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# The die simulation is shared with the demo scene (appended: bench/common.py comes first).
+sys.path.append(str(Path(__file__).resolve().parents[1] / "demo_scenes"))
 
 from common import QUICK, Section, interleaved, load, sig, table  # noqa: E402
 
 from liesub_addon.core import fit_controls  # noqa: E402
+from liesub_addon.core.conversions import (  # noqa: E402
+    euler_continuous,
+    euler_to_matrix,
+    quaternion_continuous,
+    quaternion_to_matrix,
+)
 
 TOL = (1e-3, np.radians(0.5))
 REPEATS = 1 if QUICK else 3
+SCHEME, ROUNDS = "cubic_bspline", 3
+FITS = [(g, s) for s in ("uniform", "adaptive") for g in ("SE3", "SO3xR3")]
+ROTATION_MODES = ("QUATERNION", "XYZ")
+SEARCH_STEPS = 8 if QUICK else 16
 
 
 def _rigid(R, p):
@@ -50,29 +68,14 @@ def _rigid(R, p):
     return P
 
 
-def die(n=250, fps=24.0):
-    """A die thrown onto a table: arcs under gravity between contacts, restitution 0.5, the
-    tumbling axis and rate changing at every contact, at rest after the last one."""
-    g = 9.81 / fps**2  # metres per frame^2
-    t = np.arange(n, dtype=np.float64)
-    contacts, vz = [30.0], 0.2  # first contact; upward speed after it (m / frame)
-    while round(2 * vz / g) >= 6:  # then it settles
-        contacts.append(contacts[-1] + round(2 * vz / g))
-        vz *= 0.5
-    rest = contacts[-1]
-    edges = np.concatenate(([-contacts[0]], contacts))
-    k = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(edges) - 2)
-    z = np.where(t < rest, 0.5 * g * (t - edges[k]) * (edges[k + 1] - t), 0.0) + 0.01
-    x = np.where(t < rest, 0.04 * t - 0.00004 * t * t, 0.04 * rest - 0.00004 * rest**2)
-    rng = np.random.default_rng(7)
-    axes = rng.normal(size=(len(edges), 3))
-    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
-    rates = 0.3 * 0.6 ** np.arange(len(edges))
-    steps = np.where((t[:-1] < rest)[:, None], axes[k[:-1]] * rates[k[:-1], None], 0.0)
-    R = [np.eye(3)]
-    for s in Rotation.from_rotvec(steps).as_matrix():  # generating the data only
-        R.append(R[-1] @ s)
-    return t, _rigid(np.array(R), np.stack([x, 0 * t, z], axis=1))
+def die():
+    """The simulated die (Blender's rigid-body world in a fresh scene): frames, poses."""
+    import bpy
+    import rigid_die
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    thrown = rigid_die.throw(frames=250)
+    return thrown.frames, thrown.poses
 
 
 def camera(n=1000):
@@ -93,91 +96,273 @@ def prop(n=1000, turns=10):
 
 
 def pose_errors(A, B):
+    """Worst translation (metres) and rotation (radians) distance between pose arrays."""
     dt = np.linalg.norm(A[:, :3, 3] - B[:, :3, 3], axis=1)
-    rel = Rotation.from_matrix(A[:, :3, :3]).inv() * Rotation.from_matrix(B[:, :3, :3])
-    return dt.max(), np.degrees(rel.magnitude().max())
+    rel = np.einsum("nji,njk->nik", A[:, :3, :3], B[:, :3, :3])
+    cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+    # acos loses precision near 0: the sine from the skew part
+    skew = np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0],
+                     rel[:, 1, 0] - rel[:, 0, 1]], axis=1)
+    ang = np.arctan2(0.5 * np.linalg.norm(skew, axis=1), cos)
+    return float(dt.max()), float(ang.max())
 
 
-def decimate_channel(t, y, tol):
-    """Kept frame indices of one channel: greedy insertion at the worst frame of each gap."""
-    keep = np.array([0, len(t) - 1])
-    while True:
-        if len(keep) == 2:
-            fit = y[0] + (y[-1] - y[0]) * (t - t[0]) / (t[-1] - t[0])
+# ----------------------------------------------------------------------------- Decimate
+class Decimate:
+    """Blender's Graph Editor Decimate (by error) on one keyed empty, restorable.
+
+    ``available`` is False (and ``reason`` says why) when the operator cannot run here.
+    """
+
+    def __init__(self, frames, poses, rotation_mode):
+        import bpy
+
+        from liesub_addon.blender import compat
+
+        self.bpy, self.frames, self.poses, self.mode = bpy, frames, poses, rotation_mode
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        scene = bpy.context.scene
+        obj = bpy.data.objects.new("Dense", None)
+        scene.collection.objects.link(obj)
+        obj.rotation_mode = rotation_mode
+        R = poses[:, :3, :3]
+        if rotation_mode == "QUATERNION":
+            from liesub_addon.core.conversions import matrix_to_quaternion
+
+            rot, attr = quaternion_continuous(matrix_to_quaternion(R)), "rotation_quaternion"
         else:
-            fit = CubicSpline(t[keep], y[keep])(t)
-        err = np.abs(fit - y)
-        gap = np.searchsorted(keep, np.arange(len(t)), side="right") - 1
-        gap[-1] = len(keep) - 2
-        worst = np.full(len(keep) - 1, -1.0)
-        where = np.full(len(keep) - 1, -1)
-        order = np.lexsort((err, gap))  # by gap, then by error: the last of a gap is its worst
-        last = np.flatnonzero(np.diff(np.append(gap[order], len(keep))) != 0)
-        worst[gap[order][last]] = err[order][last]
-        where[gap[order][last]] = order[last]
-        add = where[worst > tol]
-        if add.size == 0:
-            return keep, fit
-        keep = np.union1d(keep, add)
+            rot, attr = euler_continuous(R, rotation_mode), "rotation_euler"
+        for f, loc, r in zip(frames, poses[:, :3, 3], rot, strict=True):
+            obj.location = loc
+            setattr(obj, attr, r)
+            obj.keyframe_insert("location", frame=float(f))
+            obj.keyframe_insert(attr, frame=float(f))
+        fcurves = list(compat.item_fcurves(obj))
+        self.loc = sorted((fc for fc in fcurves if fc.data_path == "location"),
+                          key=lambda fc: fc.array_index)
+        self.rot = sorted((fc for fc in fcurves if fc.data_path == attr),
+                          key=lambda fc: fc.array_index)
+        self.saved = [self._save(fc) for fc in self.loc + self.rot]
+        for o in scene.objects:
+            o.select_set(o is obj)
+        bpy.context.view_layer.objects.active = obj
+        self.available, self.reason = self._context()
+
+    def _context(self):
+        bpy = self.bpy
+        wm = bpy.context.window_manager
+        if not wm.windows:
+            return False, "no window in this Blender session"
+        win = wm.windows[0]
+        area = max(win.screen.areas, key=lambda a: a.width * a.height)
+        area.type = "GRAPH_EDITOR"
+        region = next((r for r in area.regions if r.type == "WINDOW"), None)
+        if region is None:
+            return False, "the Graph Editor area has no main region"
+        space = area.spaces.active
+        if hasattr(space, "dopesheet"):
+            space.dopesheet.show_only_selected = True
+        self.override = dict(window=win, screen=win.screen, area=area, region=region)
+        with bpy.context.temp_override(**self.override):
+            if not bpy.ops.graph.decimate.poll():
+                return False, "graph.decimate.poll() fails in the Graph Editor override"
+        return True, ""
+
+    @staticmethod
+    def _save(fc):
+        kp = fc.keyframe_points
+        n = len(kp)
+        out = {}
+        for prop, size, dtype in (("co", 2, np.float32), ("handle_left", 2, np.float32),
+                                  ("handle_right", 2, np.float32)):
+            a = np.empty(n * size, dtype=dtype)
+            kp.foreach_get(prop, a)
+            out[prop] = a
+        out["types"] = [(k.interpolation, k.handle_left_type, k.handle_right_type) for k in kp]
+        return out
+
+    @staticmethod
+    def _restore(fc, saved):
+        kp = fc.keyframe_points
+        kp.clear()
+        kp.add(len(saved["types"]))
+        for prop in ("co", "handle_left", "handle_right"):
+            kp.foreach_set(prop, saved[prop])
+        for k, (interp, hl, hr) in zip(kp, saved["types"], strict=True):
+            k.interpolation, k.handle_left_type, k.handle_right_type = interp, hl, hr
+        fc.update()
+
+    def _select(self, chosen):
+        for fc in self.loc + self.rot:
+            on = fc in chosen
+            fc.select = on
+            n = len(fc.keyframe_points)
+            fc.keyframe_points.foreach_set("select_control_point", [on] * n)
+            fc.keyframe_points.foreach_set("select_left_handle", [on] * n)
+            fc.keyframe_points.foreach_set("select_right_handle", [on] * n)
+
+    def run(self, margin_t, margin_r):
+        """Restore the dense keys, decimate location with ``margin_t`` and rotation with
+        ``margin_r``; returns (seconds in the two operator calls, keys per channel, worst
+        translation error, worst rotation error)."""
+        bpy = self.bpy
+        for fc, saved in zip(self.loc + self.rot, self.saved, strict=True):
+            self._restore(fc, saved)
+        secs = 0.0
+        with bpy.context.temp_override(**self.override):
+            for chosen, margin in ((self.loc, margin_t), (self.rot, margin_r)):
+                self._select(chosen)
+                t0 = time.perf_counter()
+                result = bpy.ops.graph.decimate(mode="ERROR", remove_error_margin=margin)
+                secs += time.perf_counter() - t0
+                if result != {"FINISHED"}:
+                    raise RuntimeError(f"graph.decimate returned {result}")
+        keys = [len(fc.keyframe_points) for fc in self.loc + self.rot]
+        et, er = pose_errors(self.evaluate(), self.poses)
+        return secs, keys, et, er
+
+    def evaluate(self):
+        """The decimated F-curves as rigid poses at every dense frame."""
+        f = self.frames
+        loc = np.array([[fc.evaluate(x) for x in f] for fc in self.loc]).T
+        rot = np.array([[fc.evaluate(x) for x in f] for fc in self.rot]).T
+        R = (quaternion_to_matrix(rot) if self.mode == "QUATERNION"
+             else euler_to_matrix(rot, self.mode))
+        return _rigid(R, loc)
+
+    def search(self, target):
+        """Largest margins (location, rotation) whose worst errors stay within ``target``
+        (translation, rotation radians): bisection on log(margin) for each, the two searched
+        in the same runs (location and rotation errors do not interact). Returns the run at
+        the margins found and the margins."""
+        lo, hi = np.array([1e-7, 1e-7]), np.array([10.0, 10.0])
+        best = [None, None]
+        for _ in range(SEARCH_STEPS):
+            mid = np.sqrt(lo * hi)
+            secs, keys, et, er = self.run(*mid)
+            for i, (err, want) in enumerate(((et, target[0]), (er, target[1]))):
+                if err <= want:
+                    lo[i] = mid[i]
+                    k = keys[:3] if i == 0 else keys[3:]
+                    if best[i] is None or sum(k) <= best[i][1]:
+                        best[i] = (mid[i], sum(k))
+                else:
+                    hi[i] = mid[i]
+        margins = [b[0] if b is not None else 0.0 for b in best]
+        return self.run(*margins), margins
 
 
-def decimate(t, P, tol=TOL):
-    q = Rotation.from_matrix(P[:, :3, :3]).as_quat(scalar_first=True)
-    flips = np.cumsum(np.sum(q[1:] * q[:-1], axis=1) < 0) % 2  # sign-continuous channels
-    q[1:] *= np.where(flips, -1.0, 1.0)[:, None]
-    channels = [(P[:, i, 3], tol[0] / np.sqrt(3)) for i in range(3)]
-    channels += [(q[:, i], tol[1] / 4) for i in range(4)]
-    kept, fits = [], []
-    for y, tc in channels:
-        k, f = decimate_channel(t, y, tc)
-        kept.append(len(k))
-        fits.append(f)
-    qf = np.stack(fits[3:], axis=1)
-    R = Rotation.from_quat(qf / np.linalg.norm(qf, axis=1, keepdims=True),
-                           scalar_first=True).as_matrix()
-    return kept, _rigid(R, np.stack(fits[:3], axis=1))
+# ----------------------------------------------------------------------------- run
+def _fit(t, D, group, spacing):
+    return fit_controls(t, D, SCHEME, ROUNDS, group, tolerance=TOL, spacing=spacing)
 
 
 def run(results=None):
-    sec = Section("Fitting control poses to dense motion: fit_controls against per-channel "
-                  "decimation")
-    sec.say(f"{load()} (start); tolerance 1 mm and 0.5 degrees; 3 rounds; min of "
-            f"{REPEATS} interleaved repeats.")
-    rows, data = [], {}
-    for name, (t, D) in (("(a) die", die()), ("(b) camera", camera()), ("(c) prop", prop())):
-        alts = {"decimate": lambda t=t, D=D: decimate(t, D)}
-        for scheme, spacing in (("cubic_bspline", "uniform"), ("four_point", "uniform"),
-                                ("cubic_bspline", "adaptive")):
-            for group in ("SE3", "SO3xR3"):
-                alts[f"{scheme} {group} {spacing}"] = (
-                    lambda t=t, D=D, s=scheme, g=group, sp=spacing:
-                    fit_controls(t, D, s, 3, g, tolerance=TOL, spacing=sp))
+    sec = Section("Fitting control poses to dense motion: fit_controls against Blender's "
+                  "Decimate")
+    sec.say(f"{load()} (start); tolerance 1 mm and 0.5 degrees; {SCHEME}, {ROUNDS} rounds; "
+            f"fit times min of {REPEATS} interleaved repeats.")
+    rows, data, notes = [], {}, []
+    for name, make in (("(a) die", die), ("(b) camera", camera), ("(c) prop", prop)):
+        t, D = make()
+        alts = {f"{g} {s}": (lambda t=t, D=D, g=g, s=s: _fit(t, D, g, s)) for g, s in FITS}
         keep = {}
         secs = interleaved(alts, REPEATS, keep=keep)
-        kept, Pd = keep["decimate"]
-        et, er = pose_errors(Pd, D)
-        rows.append([name, len(t), "per-channel decimation (scipy)",
-                     f"{max(kept)} per channel ({sum(kept)} keys)", "-", sig(et * 1e3),
-                     sig(er), sig(secs["decimate"])])
+        entry = dict(frames=len(t), seconds=secs, fit={}, decimate={})
         for label, r in keep.items():
-            if label == "decimate":
+            rows.append([name, len(t), f"LieSub {label}", f"{r.count} poses",
+                         f"{r.count}", f"{r.count * 7}", f"{r.count * 7}", len(r.splits),
+                         sig(r.error_translation * 1e3), sig(np.degrees(r.error_rotation)),
+                         "yes" if r.met else "no", sig(secs[label])])
+            entry["fit"][label] = dict(count=r.count, splits=len(r.splits),
+                                       error_translation=r.error_translation,
+                                       error_rotation=r.error_rotation, met=r.met)
+        targets = [("tolerance", TOL)]
+        targets += [(f"= {label}", (keep[label].error_translation, keep[label].error_rotation))
+                    for label in keep]
+        for mode in ROTATION_MODES:
+            dec = Decimate(t, D, mode)
+            if not dec.available:
+                note = f"Decimate not available here: {dec.reason}"
+                if note not in notes:
+                    notes.append(note)
+                rows.append([name, len(t), f"Decimate ({mode})", "not run", "-", "-", "-",
+                             "-", "-", "-", "-", "-"])
                 continue
-            rows.append([name, len(t), f"fit_controls {label}", f"{r.count} poses",
-                         len(r.splits), sig(r.error_translation * 1e3),
-                         sig(np.degrees(r.error_rotation)), sig(secs[label])])
-        data[name] = dict(seconds=secs, decimate=kept,
-                          fit={k: (v.count, v.error_translation, v.error_rotation)
-                               for k, v in keep.items() if k != "decimate"})
-    sec.say(table(["motion", "frames", "method", "keys", "splits", "worst mm", "worst deg",
-                   "seconds"], rows, ["l", "r", "l", "l", "r", "r", "r", "r"]))
+            for what, target in targets:
+                (dsecs, keys, et, er), margins = dec.search(target)
+                ok = et <= TOL[0] * (1 + 1e-9) and er <= TOL[1] * (1 + 1e-9)
+                rows.append([name, len(t), f"Decimate {mode.lower()}, at {what}",
+                             f"{max(keys)} on one channel", sig(sum(keys) / len(keys)),
+                             sum(keys), 5 * sum(keys), "-", sig(et * 1e3), sig(np.degrees(er)),
+                             "yes" if ok else "no", sig(dsecs)])
+                entry["decimate"][(mode, what)] = dict(
+                    keys=keys, error_translation=et, error_rotation=er, seconds=dsecs,
+                    margins=margins)
+        data[name] = entry
+    sec.say(table(["motion", "frames", "method", "keys", "keys per channel", "keys in all",
+                   "numbers", "splits", "worst mm", "worst deg", "within tol.", "seconds"],
+                  rows, ["l", "r", "l", "l", "r", "r", "r", "r", "r", "r", "l", "r"]))
     sec.say()
-    sec.say("A control pose carries all six degrees of freedom; decimation keeps each channel "
-            "on its own, so its keys fall on different frames per channel.")
+    for note in notes:
+        sec.say(note)
+    sec.say("A LieSub control pose is one key on every channel (7 with a quaternion), all on "
+            "the same frame; Decimate keeps each F-curve on its own, so its keys fall on "
+            "different frames per channel. 'keys per channel' is the mean over the channels "
+            "(Decimate) or the control count (LieSub); 'keys in all' counts every channel's "
+            "keys (LieSub: quaternion channels). 'numbers': what the keys store, 7 per "
+            "control pose (its frame and 6 degrees of freedom) against 5 per Decimate key "
+            "(frame, value and the aligned handles it refits: a slope and two lengths). "
+            "Decimate rows "
+            "'at tolerance' use the largest margins whose worst errors stay within 1 mm and "
+            "0.5 degrees; rows '= LieSub ...' stay within that fit's own worst errors. "
+            "Decimate's seconds: the two operator calls (location, rotation) at the margins "
+            "found.")
     sec.say(f"{load()} (end)")
     if results is not None:
         results["fit"] = data
     return sec.text()
 
 
+def targets(res) -> list[list[str]]:
+    """Wanted / measured / met rows of the fit section (printed by run_all.py): per motion,
+    the fewest control poses of a fit within the tolerance against the keys per channel
+    Blender's Decimate leaves at that fit's worst errors (quaternion / Euler channels), and
+    the fit times on 1000 dense frames."""
+    rows = []
+    for name, f in res.get("fit", {}).items():
+        met = {k: v for k, v in f["fit"].items() if v["met"]}
+        if met:
+            label = min(met, key=lambda k: met[k]["count"])
+            per = []
+            for mode in ROTATION_MODES:
+                d = f["decimate"].get((mode, f"= {label}"))
+                if d is not None:
+                    per.append(sum(d["keys"]) / len(d["keys"]))
+            if per:
+                count = met[label]["count"]
+                rows.append([f"{name}: control poses ({label}) < Decimate keys per channel "
+                             "at equal error (quaternion / Euler)",
+                             "< " + " / ".join(f"{p:.1f}" for p in per), f"{count}",
+                             "met" if count < min(per) else "missed"])
+            else:
+                rows.append([f"{name}: control poses vs Decimate", "-", "Decimate not run",
+                             "-"])
+        if f["frames"] >= 1000:
+            for label, secs in f["seconds"].items():
+                rows.append([f"fit_controls {label}, {name} ({f['frames']} frames)", "< 1 s",
+                             f"{secs:.2f} s", "met" if secs < 1 else "missed"])
+    return rows
+
+
 if __name__ == "__main__":
-    run()
+    t0 = time.perf_counter()
+    out = {}
+    run(out)
+    print()
+    print(table(["target", "wanted", "measured", ""], targets(out)))
+    print(f"{time.perf_counter() - t0:.0f} s in all")
+    sys.stdout.flush()
+    import os
+
+    os._exit(0)  # the bpy module can crash while the interpreter shuts down

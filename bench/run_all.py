@@ -6,7 +6,8 @@
 Sections: 1 kernels (exp/log), 2 subdivision (T and T~ against exp + log, S against plain
 slicing, memory, where the time goes), 3 Blender end to end (operator,
 nla.bake, foreach_set floor), 4 batch, 5 playback between the written keys (LINEAR against
-BEZIER; deviations, not times). All figures are ratios from this one run on the same
+BEZIER; deviations, not times), live refresh of controls, fitting control poses against
+Blender's Decimate. All figures are ratios from this one run on the same
 data; see bench/README.md for how each one is measured.
 """
 
@@ -78,14 +79,8 @@ def targets(res) -> list[list[str]]:
         rows.append([f"live refresh, one item with {controls_live.KEYS} control keys",
                      f"<= {controls_live.TARGET_MS:g} ms", f"{ms:.2f} ms",
                      "met" if ms <= controls_live.TARGET_MS else "missed"])
-    for name, f in res.get("fit", {}).items():
-        if name.endswith("camera") or name.endswith("prop"):
-            label = "cubic_bspline SO3xR3 uniform"
-            secs = f["seconds"].get(label)
-            if secs is not None:
-                rows.append([f"fit_controls {label}, {name} (1000 frames)", "< 1 s",
-                             f"{secs:.2f} s",
-                             "met" if secs < 1 else "missed"])
+    # Fitting control poses (bench/fit.py): against Blender's Decimate, and the fit time.
+    rows += fit.targets(res)
     p = res.get("playback")
     if p:
         r = p["worst_ratio"]
