@@ -159,9 +159,6 @@ class Decimate:
         region = next((r for r in area.regions if r.type == "WINDOW"), None)
         if region is None:
             return False, "the Graph Editor area has no main region"
-        space = area.spaces.active
-        if hasattr(space, "dopesheet"):
-            space.dopesheet.show_only_selected = True
         self.override = dict(window=win, screen=win.screen, area=area, region=region)
         with bpy.context.temp_override(**self.override):
             if not bpy.ops.graph.decimate.poll():
@@ -262,6 +259,10 @@ def run(results=None):
                   "Decimate")
     sec.say(f"{load()} (start); tolerance 1 mm and 0.5 degrees; {SCHEME}, {ROUNDS} rounds; "
             f"fit times min of {REPEATS} interleaved repeats.")
+    import bpy
+
+    sec.say(f"Decimate: Blender {bpy.app.version_string} (the bpy module, in the background; "
+            "the operator under a Graph Editor override of the session's window).")
     rows, data, notes = [], {}, []
     for name, make in (("(a) die", die), ("(b) camera", camera), ("(c) prop", prop)):
         t, D = make()
