@@ -17,8 +17,10 @@ poses as ``placement="frames"`` does) passes within a tolerance of every dense p
   first refined pose falls on the first dense frame). Open pieces keep the first and last
   dense poses as fixed end controls, so pieces share their end poses. ``spacing="adaptive"``
   (open pieces): start uniform and halve every control interval holding a frame out of
-  tolerance; this helps B-splines near the ends, while interpolatory schemes on uneven times
-  wiggle and need more controls.
+  tolerance, the worst first when fewer halvings fit within the piece's frames; if the
+  tolerance still fails at as many controls as frames, the uniform search takes over. This
+  helps B-splines near the ends, while interpolatory schemes on uneven times wiggle and need
+  more controls.
 - Control count: ``count=N`` exactly; otherwise the fewest uniform controls meeting the
   tolerance on every frame, by a power-law prediction from the worst errors, then a bracket.
 - Spins: the dense motion's difference vectors (principal logs of consecutive dense steps, or
@@ -393,8 +395,9 @@ def _solve(ctx, model, D, C, stop_when_met):
     return C, R, et, er, it
 
 
-def _fit_piece(ctx, piece, count):
-    """Fit one piece; ``count`` None searches the fewest controls meeting the tolerance.
+def _fit_piece(ctx, piece, count, spacing=None):
+    """Fit one piece; ``count`` None searches the fewest controls meeting the tolerance
+    (``spacing``: ``ctx.spacing`` unless given).
 
     The search predicts the count from the worst error with a power law in the number of
     intervals (``error ~ intervals^-p``, ``p`` from the last two failures, 4 at first), grows
@@ -423,7 +426,7 @@ def _fit_piece(ctx, piece, count):
         p = min(max(p, 1.0), 8.0)
         return gap + kb * max(eb, 1e-300) ** (1.0 / p)
 
-    if count is None and not ctx.closed and ctx.spacing == "adaptive":
+    if count is None and not ctx.closed and (spacing or ctx.spacing) == "adaptive":
         return _fit_adaptive(ctx, piece)
     if count is not None:
         best = count
@@ -461,23 +464,38 @@ def _fit_piece(ctx, piece, count):
 def _fit_adaptive(ctx, piece):
     """Open piece, control times placed where needed: from uniform controls (the fewest that
     follow a spin), every control interval holding a frame out of tolerance is halved
-    until every frame is within it (or every frame is a control)."""
+    until every frame is within it. The count stays within the piece's frames (when fewer
+    halvings fit, those of the worst intervals come first); when the halvings run out of
+    room before the tolerance holds, the uniform search takes over and the better fit stays:
+    the one that meets the tolerance with fewer controls, else the smaller worst error."""
     t, D = piece["t"], piece["D"]
-    T = np.linspace(t[0], t[-1], max(2, _spin_minimum(ctx, piece)))
+    n = len(t)
+    T = np.linspace(t[0], t[-1], min(n, max(2, _spin_minimum(ctx, piece))))
     iterations = 0
     while True:
         model = _Model(ctx, piece, 0, T)
         C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), True)
         iterations += it
-        bad = (et > ctx.tol[0]) | (er > ctx.tol[1])
-        if not bad.any() or len(T) >= len(t):
+        worst = np.maximum(et / ctx.tol[0], er / ctx.tol[1])
+        if worst.max() <= 1.0 or len(T) >= n:
             break
-        gaps = np.unique(np.clip(np.searchsorted(T, t[bad], side="right") - 1, 0, len(T) - 2))
-        new = 0.5 * (T[gaps] + T[gaps + 1])
-        T = _graded(np.union1d(T, new[: len(t) - len(T)]), len(t))
-    V = model._diffs(C[None])[0]
-    return FitPiece(int(piece["first"]), int(piece["last"]), T.copy(), C, V, iterations,
-                    not bad.any()), R, et, er
+        gap = np.clip(np.searchsorted(T, t, side="right") - 1, 0, len(T) - 2)
+        over = np.zeros(len(T) - 1)
+        np.maximum.at(over, gap, worst)
+        gaps = np.flatnonzero(over > 1.0)
+        gaps = gaps[np.argsort(-over[gaps], kind="stable")][: n - len(T)]  # worst first
+        T = _graded(np.union1d(T, 0.5 * (T[gaps] + T[gaps + 1])), n)
+    met = bool(worst.max() <= 1.0)
+    adaptive = (FitPiece(int(piece["first"]), int(piece["last"]), T.copy(), C,
+                         model._diffs(C[None])[0], iterations, met), R, et, er)
+    if met:
+        return adaptive
+    uniform = _fit_piece(ctx, piece, None, "uniform")
+    uniform[0].iterations += iterations
+    if uniform[0].met:
+        return uniform
+    err = [max(f[2].max() / ctx.tol[0], f[3].max() / ctx.tol[1]) for f in (adaptive, uniform)]
+    return adaptive if err[0] <= err[1] else uniform
 
 
 def _graded(T, most):

@@ -150,6 +150,33 @@ def test_adaptive_spacing_meets_the_tolerance_with_uneven_times():
     assert dt.max() <= tol[0] * (1 + 1e-9) and da.max() <= tol[1] * (1 + 1e-9)
 
 
+def kinked_throw(n=18):
+    """A short throw, spinning about a fixed axis, whose spin jumps in its last two steps (a
+    contact too close to the end to be split at): SE(3) couples the jump to the travel."""
+    t = np.arange(n, dtype=np.float64)
+    steps = np.full(n - 1, 0.42)
+    steps[-2:] = 0.65, 0.1
+    ang = np.concatenate(([0.0], np.cumsum(steps)))
+    p = np.stack([0.08 * t, 0.03 * t, 0.6 + 0.12 * t - 0.012 * t**2], axis=1)
+    return t, rigid(Rotation.from_rotvec(np.outer(ang, [0.6, 0.8, 0.0])).as_matrix(), p)
+
+
+@pytest.mark.parametrize("group", ["SE3", "SO3xR3"])
+@pytest.mark.parametrize("n", [18, 12])
+def test_adaptive_spacing_grows_until_the_tolerance_holds(group, n):
+    """The halvings that still fit within the piece's frames go to the worst intervals (here
+    the kink at the end, not the stiff start); when they run out of room (12 frames in
+    SE(3)), the uniform search takes over. The tolerance holds on every frame."""
+    t, D = kinked_throw(n)
+    r = fit_controls(t, D, "cubic_bspline", 3, group, tolerance=TOL, spacing="adaptive",
+                     impacts=False)
+    assert r.met and r.count <= len(t)
+    out = refine_keys(r.times, r.poses, np.ones((r.count, 3)), "cubic_bspline", 3, group,
+                      differences=r.differences, placement="frames")
+    dt, da = pose_errors(out.poses, D)
+    assert dt.max() <= TOL[0] * (1 + 1e-9) and da.max() <= TOL[1] * (1 + 1e-9)
+
+
 def test_tighter_tolerance_needs_more_controls():
     t, D = camera(240)
     loose = fit_controls(t, D, "cubic_bspline", 3, tolerance=(2e-2, np.radians(1.0)))
