@@ -29,8 +29,13 @@ poses as ``placement="frames"`` does) passes within a tolerance of every dense p
   it (``log_near``), never the principal logarithm across a half turn.
 - Impacts (:func:`find_impacts`): frames where the finite-difference linear or angular
   velocity jumps beyond its local trend (a running median of the changes, which removes
-  gravity) by more than ``impact_threshold`` times the RMS speed. Each piece between impacts
-  is fitted on its own, the split pose ending one piece and starting the next.
+  gravity) by more than ``impact_threshold`` times the RMS speed, and by more than the
+  tolerance can see (twice the tolerance per frame step: a body at rest has a tiny RMS
+  speed, and its noise would count). Each piece between impacts is fitted on its own, the
+  split pose ending one piece and starting the next.
+- Rests (open motion): a run of at least 8 frames within half the tolerance of one pose
+  (a body lying still) is a piece of its own, so that it takes two controls (the geodesic
+  between its end poses) and the moving piece before it keeps its controls where it moves.
 """
 
 from __future__ import annotations
@@ -50,6 +55,8 @@ from .subdivide import _rules, _run, subdivide, subdivide_params
 __all__ = ["FitPiece", "FitResult", "fit_controls", "find_impacts"]
 
 _DEFAULT_TOLERANCE = (1e-3, math.radians(0.5))
+#: The fewest frames of a rest that is fitted as a piece of its own (see :func:`_rests`).
+_REST_FRAMES = 8
 
 
 @dataclass(slots=True)
@@ -76,7 +83,10 @@ class FitResult:
     ``error_rotation`` (radians) are the worst errors, at dense frame index
     ``frame_translation`` / ``frame_rotation`` (times ``time_translation`` /
     ``time_rotation``); ``errors_translation`` / ``errors_rotation`` hold every frame's.
-    ``splits`` are the dense frame indices where the motion was split at impacts. ``met``:
+    ``splits`` are the dense frame indices where the motion was split at impacts; ``rests``
+    ``(k, 2)`` the first and last dense frame of each rest (open motion: a run of frames that
+    stays within half the tolerance of one pose), each fitted as a piece of its own (two
+    controls, when its end poses' geodesic holds it within the tolerance). ``met``:
     the tolerance holds on every dense frame. ``iterations``: Levenberg-Marquardt steps taken,
     over every control count tried. ``closed``: the controls form one periodic sequence of
     ``period``; a periodic motion split at impacts gives open pieces instead, from the first
@@ -101,6 +111,7 @@ class FitResult:
     met: bool
     closed: bool
     period: float | None
+    rests: np.ndarray
 
     @property
     def count(self) -> int:
@@ -168,7 +179,8 @@ def _check_tolerance(tolerance):
 
 
 # ----------------------------------------------------------------------------- impacts
-def find_impacts(times, poses, threshold=0.5, group="SE3", differences=None, min_frames=4):
+def find_impacts(times, poses, threshold=0.5, group="SE3", differences=None, min_frames=4,
+                 tolerance=None):
     """Dense frame indices where the motion's velocity jumps (impacts, contacts).
 
     At frame ``j`` the velocity changes by ``dv_j = v_j - v_{j-1}`` (finite differences of the
@@ -176,11 +188,54 @@ def find_impacts(times, poses, threshold=0.5, group="SE3", differences=None, min
     beyond the running median of ``dv`` over five frames, relative to the motion's RMS speed
     (linear and angular each on their own); frames where it exceeds ``threshold`` and is a
     local maximum are impacts. Impacts closer than ``min_frames - 1`` frames to each other or
-    to the ends are dropped (the weaker first).
+    to the ends are dropped (the weaker first). With ``tolerance`` (translation, rotation in
+    radians) a jump counts only where the tolerance can see it (see :func:`_visible`): a
+    motion that barely moves has a small RMS speed, and its noise would otherwise count.
     """
     G = get_group(group)
     t, P, V, _ = _check_input(times, poses, G, False, None, differences)
-    return velocity_jumps(t, P, V, float(threshold), int(min_frames))
+    floor = None if tolerance is None else _visible(t, _check_tolerance(tolerance))
+    return velocity_jumps(t, P, V, float(threshold), int(min_frames), floor)
+
+
+def _visible(t, tol):
+    """The smallest linear and angular velocity jump the tolerance can see: a jump ``dv`` at
+    a frame puts it ``dv * dt / 2`` off the chord of its two neighbours, so jumps below
+    ``2 * tol / dt`` (the median step ``dt``) are smoothed over within the tolerance."""
+    dt = float(np.median(np.diff(t)))
+    return 2.0 * tol[0] / dt, 2.0 * tol[1] / dt
+
+
+def _rests(t, P, tol, splits):
+    """Runs where the motion rests: ``(k, 2)`` first and last dense frame of each run of at
+    least :data:`_REST_FRAMES` frames whose every pose lies within half the tolerance of the
+    run's last pose (so the geodesic between the run's end poses, two controls, is within
+    the tolerance of every frame). Each run is fitted as a piece of its own; a run's end
+    closer than ``_REST_FRAMES // 2`` frames to an impact or a motion end is moved there."""
+    n = len(t)
+    R = P[:, :3, :3]
+    step_t = np.linalg.norm(P[1:, :3, 3] - P[:-1, :3, 3], axis=1)
+    step_r = np.linalg.norm(SO3.log(np.matmul(np.swapaxes(R[:-1], -1, -2), R[1:])), axis=1)
+    still = np.concatenate(([False], (step_t <= 0.5 * tol[0]) & (step_r <= 0.5 * tol[1]),
+                            [False]))
+    edges = np.flatnonzero(np.diff(still.astype(np.int8)))
+    ends = np.concatenate(([0, n - 1], splits))
+    out = []
+    for a, b in zip(edges[::2], edges[1::2], strict=True):  # still steps a..b-1: frames a..b
+        if b - a + 1 < _REST_FRAMES:
+            continue
+        d_t = np.linalg.norm(P[a:b + 1, :3, 3] - P[b, :3, 3], axis=1)
+        d_r = np.linalg.norm(SO3.log(np.matmul(np.swapaxes(R[a:b + 1], -1, -2), R[b])),
+                             axis=1)
+        far = np.flatnonzero((d_t > 0.5 * tol[0]) | (d_r > 0.5 * tol[1]))
+        a = a + int(far[-1]) + 1 if far.size else a
+        if b - a + 1 < _REST_FRAMES:
+            continue
+        near = np.abs(ends[:, None] - np.array([a, b])[None]) < _REST_FRAMES // 2
+        a = int(ends[near[:, 0]][0]) if near[:, 0].any() else a
+        b = int(ends[near[:, 1]][0]) if near[:, 1].any() else b
+        out.append((a, b))
+    return np.array(out, dtype=np.intp).reshape(-1, 2)
 
 
 # ----------------------------------------------------------------------------- model
@@ -545,7 +600,8 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         Difference vectors between consecutive dense poses (spins faster than half a turn
         per frame); default principal logarithms.
     impacts, impact_threshold
-        Split at velocity jumps (:func:`find_impacts`); ``impacts=False`` never splits.
+        Split at velocity jumps (:func:`find_impacts`, at ``tolerance``); ``impacts=False``
+        never splits at impacts (rests are pieces of their own all the same).
     spacing : {"uniform", "adaptive"}
         Control times of an open piece searched for a tolerance: uniform, or halving the
         control intervals that hold frames out of tolerance.
@@ -575,10 +631,15 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
     ctx.spacing = spacing
     splits = np.zeros(0, dtype=np.intp)
     if impacts:
-        splits = (closed_velocity_jumps(t, P, V, period, float(impact_threshold)) if closed
-                  else velocity_jumps(t, P, V, float(impact_threshold), 4))
+        floor = _visible(t, tol)
+        splits = (closed_velocity_jumps(t, P, V, period, float(impact_threshold), floor)
+                  if closed else velocity_jumps(t, P, V, float(impact_threshold), 4, floor))
+    rests = np.zeros((0, 2), dtype=np.intp) if closed else _rests(t, P, tol, splits)
+    inside = ((splits[:, None] > rests[:, 0]) & (splits[:, None] < rests[:, 1])).any(axis=1)
+    splits = splits[~inside]  # a rest has no impacts
+    cuts = np.union1d(splits, rests[(rests > 0) & (rests < n - 1)])
     t0 = t
-    if len(splits) == 0:
+    if len(cuts) == 0:
         pieces = [dict(t=t, D=P, V=V, first=0, last=n - 1)]
         counts = [count]
     else:
@@ -589,7 +650,7 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
             P, V = P[order], np.concatenate((V[s0:], V[:s0]))
             bounds = np.append(np.sort((splits - s0) % n), n)
         else:
-            bounds = np.concatenate(([0], splits, [n - 1]))
+            bounds = np.concatenate(([0], cuts, [n - 1]))
         ctx.closed = False
         pieces = [dict(t=t[a:b + 1], D=P[a:b + 1], V=V[a:b], first=a, last=b)
                   for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
@@ -612,7 +673,7 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         np.concatenate([p.differences for p in done]), R, float(et[ft]), float(er[fr]), ft,
         fr, float(t0[ft]), float(t0[fr]), et, er, sum(p.iterations for p in done),
         np.asarray(splits, dtype=np.intp), done, all(p.met for p in done),
-        closed and len(splits) == 0, period)
+        closed and len(splits) == 0, period, rests)
 
 
 def _share(count, sizes):

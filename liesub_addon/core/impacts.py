@@ -17,9 +17,10 @@ def _excess(dv):
     return np.linalg.norm(dv - np.median(win, axis=-1), axis=1)
 
 
-def velocity_jumps(t, P, V, threshold, min_frames):
+def velocity_jumps(t, P, V, threshold, min_frames, floor=None):
     """Frames of ``t`` (n,) / poses ``P`` (n, 4, 4) with differences ``V`` where the velocity
-    jumps (see :func:`liesub_addon.core.fit.find_impacts` for the rule)."""
+    jumps (see :func:`liesub_addon.core.fit.find_impacts` for the rule). ``floor``: the
+    smallest linear and angular jump (velocity units) that counts, or None."""
     n = len(t)
     if n < 4:
         return np.zeros(0, dtype=np.intp)
@@ -28,11 +29,14 @@ def velocity_jumps(t, P, V, threshold, min_frames):
     ang = np.einsum("kij,kj->ki", P[:-1, :3, :3], V[: n - 1, :3]) / dt
     score = np.zeros(n)
     extent = float(np.ptp(P[:, :3, 3], axis=0).max())
-    for vel, floor in ((lin, 1e-9 * max(extent, 1e-12)), (ang, 1e-9)):
+    least = (0.0, 0.0) if floor is None else floor
+    for vel, still, low in ((lin, 1e-9 * max(extent, 1e-12), least[0]),
+                            (ang, 1e-9, least[1])):
         rms = math.sqrt(float(np.mean(np.sum(vel * vel, axis=1))))
-        if rms <= floor:
+        if rms <= still:
             continue
-        score[1:-1] = np.maximum(score[1:-1], _excess(np.diff(vel, axis=0)) / rms)
+        jump = _excess(np.diff(vel, axis=0))
+        score[1:-1] = np.maximum(score[1:-1], np.where(jump > low, jump / rms, 0.0))
     peak = (score > threshold) & (score >= np.roll(score, 1)) & (score > np.roll(score, -1))
     cand = np.flatnonzero(peak)
     keep = []
@@ -43,11 +47,11 @@ def velocity_jumps(t, P, V, threshold, min_frames):
     return np.array(sorted(keep), dtype=np.intp)
 
 
-def closed_velocity_jumps(t, P, V, period, threshold):
+def closed_velocity_jumps(t, P, V, period, threshold, floor=None):
     """Impacts of periodic motion: frames of one period, the seam included."""
     n = len(t)
     ext = np.concatenate((np.arange(n), np.arange(n), np.arange(n)))
     tt = np.concatenate((t - period, t, t + period))
     PP, VV = P[ext], np.concatenate((V, V, V))[: 3 * n - 1]
-    found = velocity_jumps(tt, PP, VV, threshold, 4)
+    found = velocity_jumps(tt, PP, VV, threshold, 4, floor)
     return np.unique(ext[found[(found >= n) & (found < 2 * n)]])

@@ -289,6 +289,43 @@ def test_fit_splits_at_impacts_with_shared_end_poses():
     assert whole.splits.size == 0 and whole.count > r.count
 
 
+def slide_to_rest(rng, moving=40, still=160, a=0.002, noise=1e-6):
+    """A body sliding along x and turning about z, both slowing down evenly until frame
+    ``moving``, then lying still for ``still`` frames with noise of ``noise`` (metres and
+    radians, like a simulation's jitter)."""
+    t = np.arange(moving + still, dtype=np.float64)
+    s = np.minimum(t, moving)
+    x = a * moving * s - 0.5 * a * s**2  # the speed falls to zero at frame `moving`
+    p = np.stack([x, 0.3 + 0 * t, 0.15 + 0 * t], axis=1) + noise * rng.normal(size=(len(t), 3))
+    rv = np.outer(8 * x, [0.0, 0.0, 1.0]) + noise * rng.normal(size=(len(t), 3))
+    return t, rigid(Rotation.from_rotvec(rv).as_matrix(), p)
+
+
+def test_noise_at_rest_is_no_impact_at_the_tolerance(rng):
+    t, D = slide_to_rest(rng, moving=0)  # lying still: noise only
+    assert find_impacts(t, D).size > 0  # relative to the RMS speed, noise jumps
+    assert find_impacts(t, D, tolerance=TOL).size == 0
+    r = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", tolerance=TOL)
+    assert r.met and r.count == 2 and r.splits.size == 0
+
+
+@pytest.mark.parametrize("spacing", ["uniform", "adaptive"])
+def test_a_rest_is_one_piece_of_two_controls(rng, spacing):
+    t, D = slide_to_rest(rng)
+    r = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", tolerance=TOL, spacing=spacing)
+    assert r.met and r.splits.size == 0
+    (a, b), = r.rests
+    assert 38 <= a <= 41 and b == len(t) - 1
+    assert [(p.first, p.last) for p in r.pieces] == [(0, a), (a, b)]
+    assert len(r.pieces[1].times) == 2
+    dt, da = pose_errors(r.refined, D)
+    assert dt.max() <= TOL[0] * (1 + 1e-9) and da.max() <= TOL[1] * (1 + 1e-9)
+    # lying still costs one control: the moving part alone takes one fewer
+    alone = fit_controls(t[: a + 1], D[: a + 1], "cubic_bspline", 3, "SO3xR3",
+                         tolerance=TOL, spacing=spacing)
+    assert alone.rests.size == 0 and r.count == alone.count + 1
+
+
 def test_closed_bounce_splits_at_the_seam_too():
     L = 40
     t = np.arange(2 * L, dtype=np.float64)
