@@ -272,10 +272,11 @@ def run(results=None):
         entry = dict(frames=len(t), seconds=secs, fit={}, decimate={})
         for label, r in keep.items():
             rows.append([name, len(t), f"LieSub {label}", f"{r.count} poses",
-                         f"{r.count}", f"{r.count * 7}", f"{r.count * 7}", len(r.splits),
+                         f"{r.count}", f"{r.count * 7}", f"{r.count * 7}",
+                         f"{len(r.splits)} ({len(r.rests)})",
                          sig(r.error_translation * 1e3), sig(np.degrees(r.error_rotation)),
                          "yes" if r.met else "no", sig(secs[label])])
-            entry["fit"][label] = dict(count=r.count, splits=len(r.splits),
+            entry["fit"][label] = dict(count=r.count, splits=len(r.splits), rests=len(r.rests),
                                        error_translation=r.error_translation,
                                        error_rotation=r.error_rotation, met=r.met)
         targets = [("tolerance", TOL)]
@@ -302,7 +303,7 @@ def run(results=None):
                     margins=margins)
         data[name] = entry
     sec.say(table(["motion", "frames", "method", "keys", "keys per channel", "keys in all",
-                   "numbers", "splits", "worst mm", "worst deg", "within tol.", "seconds"],
+                   "numbers", "splits (rests)", "worst mm", "worst deg", "within tol.", "seconds"],
                   rows, ["l", "r", "l", "l", "r", "r", "r", "r", "r", "r", "l", "r"]))
     sec.say()
     for note in notes:
@@ -318,7 +319,8 @@ def run(results=None):
             "'at tolerance' use the largest margins whose worst errors stay within 1 mm and "
             "0.5 degrees; rows '= LieSub ...' stay within that fit's own worst errors. "
             "Decimate's seconds: the two operator calls (location, rotation) at the margins "
-            "found.")
+            "found. 'splits (rests)': the impacts where the fit split the motion and the "
+            "rests fitted as pieces of their own.")
     sec.say(f"{load()} (end)")
     if results is not None:
         results["fit"] = data
