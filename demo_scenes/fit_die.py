@@ -34,7 +34,7 @@ from liesub_addon.core import fit_controls  # noqa: E402
 
 FRAMES = 250
 GROUP = "SO3xR3"
-SPACING = "adaptive"
+SPACING = "uniform"
 TOLERANCE = (1e-3, math.radians(0.5))
 #: The dense motion is drawn every DENSE_EVERY frames while the die moves.
 DENSE_EVERY = 4
@@ -145,14 +145,17 @@ def build(args) -> dict:
     group = "SO(3) x R3" if GROUP == "SO3xR3" else "SE(3)"
     name = args.scheme.replace("_", " ").replace("bspline", "B-spline")
     at_rest = fit.count - len(moving_ctrl)
+    rest = (f"still from frame {frames[fit.rests[-1, 0]]:.0f} on: {at_rest} more control "
+            f"pose{'' if at_rest == 1 else 's'} (not drawn)" if len(fit.rests) else
+            f"{at_rest} more control poses while it lies still (not drawn)")
     lines = [
         f"Blender rigid-body die, {FRAMES} frames (one pose per frame): {fit.count} control "
         f"poses (red; {name}, {args.rounds[0]} rounds, {group}, {SPACING} times), "
         f"{len(fit.splits)} contacts found (yellow)",
         f"worst error {fit.error_translation * 1e3:.2f} mm (frame "
         f"{fit.time_translation:.0f}) and {math.degrees(fit.error_rotation):.2f} deg (frame "
-        f"{fit.time_rotation:.0f}); tolerance 1 mm, 0.5 deg; {at_rest} more control poses "
-        f"while it lies still (not drawn); dice at half size; fit {seconds:.2f} s",
+        f"{fit.time_rotation:.0f}); tolerance 1 mm, 0.5 deg; {rest}; dice at half size; "
+        f"fit {seconds:.2f} s",
     ]
     for i, text in enumerate(lines):
         C.caption(scene, cam, f"Caption {i}", text, ink, depth=depth, height=0.024,
