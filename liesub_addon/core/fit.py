@@ -209,8 +209,10 @@ def _visible(t, tol):
 def _rests(t, P, tol, splits):
     """Runs where the motion rests: ``(k, 2)`` first and last dense frame of each run of at
     least :data:`_REST_FRAMES` frames whose every pose lies within half the tolerance of the
-    run's last pose (so the geodesic between the run's end poses, two controls, is within
-    the tolerance of every frame). Each run is fitted as a piece of its own; a run's end
+    run's last pose (so the geodesic between the run's end poses, two controls, passes
+    within the tolerance of every frame: exactly so in SO(3) x R3, where its translation is
+    the straight line; the fit checks, and adds controls if not). Each run is fitted as a
+    piece of its own; a run's end
     closer than ``_REST_FRAMES // 2`` frames to an impact or a motion end is moved there."""
     n = len(t)
     R = P[:, :3, :3]
