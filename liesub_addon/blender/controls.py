@@ -304,14 +304,14 @@ def fit_record(action, key: str) -> dict | None:
 
 def fit_splits(item, action, slot: str) -> tuple:
     """The key times where the refinement of ``item``'s controls in ``action`` is cut (a
-    fitted item split at impacts), or ``()``."""
+    fitted item's piece boundaries: its impacts and the ends of its rests), or ``()``."""
     group = action.get(FITS) if action is not None else None
     if group is None:
         return ()
     found = group.get(record_key(item, slot))
     if found is None:
         return ()
-    return tuple(float(x) for x in found.get("splits", ()))
+    return tuple(float(x) for x in found.get("cuts", found.get("splits", ())))
 
 
 def remove_fit_records(action, keys) -> None:

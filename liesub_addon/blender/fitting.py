@@ -203,6 +203,8 @@ def _fit_record(plan: FitPlan, options: refine.Options) -> dict:
         "dense_keys": summary["fit_dense_keys"],
         "controls": summary["fit_controls"],
         "splits": summary["fit_splits"],
+        # where the refinement is cut: every piece boundary (impacts and the ends of rests)
+        "cuts": [float(plan.keys.times[p.first]) for p in plan.fit.pieces[1:]],
         "error_distance": summary["fit_error_distance"],
         "frame_distance": summary["fit_frame_distance"],
         "error_angle": summary["fit_error_angle"],

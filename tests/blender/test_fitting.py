@@ -321,6 +321,31 @@ def test_an_impact_splits_the_fit_and_is_reported(scene):
     assert not plain.fit_splits and plain.fit_controls > rep.fit_controls
 
 
+def test_a_rest_is_a_piece_of_its_own_and_plays_within_the_tolerance(scene):
+    ob = h.new_object("Slide", "XYZ")
+    # slides and turns for 40 frames, braking evenly (its speed falls to zero, no velocity
+    # jump), then lies still to the end
+    f = DENSE - 1.0
+    s = np.where(f <= 40, 1.0 - (1.0 - np.minimum(f, 40) / 40) ** 2, 1.0)
+    locs = np.stack([2.0 * s, 0.5 * s * s, np.zeros_like(s)], axis=1)
+    rots = np.stack([np.zeros_like(s), np.zeros_like(s), 1.5 * s], axis=1)
+    h.insert_keys(ob, DENSE.tolist(), location=locs, rotation=rots)
+    before = world(ob, DENSE)
+    rep = api.fit([ob]).items[0]
+    assert rep.fit_met and not rep.fit_splits           # a rest is no impact
+    dt, dr = errors(world(ob, DENSE), before)
+    assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+    # the still frames cost one control pose
+    keys = next(iter(transform_keys(ob.animation_data.action["liesub_source"]).values()))
+    assert keys[-1, 0] == DENSE[-1] and (keys[:, 0] > 45).sum() == 1
+    # Apply (a rebuild from the controls) cuts at the rest again
+    h.select_objects([ob])
+    assert bpy.ops.anim.liesub_edit_controls() == {"FINISHED"}
+    assert bpy.ops.anim.liesub_apply() == {"FINISHED"}
+    dt, dr = errors(world(ob, DENSE), before)
+    assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+
+
 def test_a_cycle_is_fitted_as_a_cycle(scene):
     ob = h.new_object("Loop", "XYZ")
     frames = np.arange(1, 101, dtype=np.float64)
