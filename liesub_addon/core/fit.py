@@ -45,12 +45,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._fit_solver import _Ctx, _Model, _solve
 from .groups import SO3, get_group
 from .impacts import closed_velocity_jumps, velocity_jumps
-from .keys import refine_many
-from .paths import path_differences, resample
 from .schemes import get_scheme
-from .subdivide import _rules, _run, subdivide, subdivide_params
 
 __all__ = ["FitPiece", "FitResult", "fit_controls", "find_impacts"]
 
@@ -240,218 +238,6 @@ def _rests(t, P, tol, splits):
     return np.array(out, dtype=np.intp).reshape(-1, 2)
 
 
-# ----------------------------------------------------------------------------- model
-class _Model:
-    """Control times, reference differences, refined-time sampling and the Jacobian's
-    colouring for one piece and one control count."""
-
-    def __init__(self, ctx, piece, m, T=None):
-        refine_many, resample, path_differences, subdivide, _ = ctx.api
-        m = m if T is None else len(T)
-        self.ctx, self.m = ctx, m
-        t, D, Vd, closed = piece["t"], piece["D"], piece["V"], ctx.closed
-        G = ctx.G
-        if closed:  # phased so that the first refined pose falls on the first dense frame
-            lead = ctx.api[4](m, ctx.scheme, ctx.rounds, closed=True)[0]
-            T = t[0] + ctx.period * (np.arange(m) - lead) / m
-            tt = np.append(t, t[0] + ctx.period)
-            DD = np.concatenate((D, D[:1]))
-        else:
-            T = np.linspace(t[0], t[-1], m) if T is None else T
-            tt, DD = t, D
-        self.T = T
-        ends = np.append(T, T[0] + ctx.period) if closed else T
-        # the dense path sampled finely over every control interval: its differences
-        per = np.searchsorted(tt, ends[1:]) - np.searchsorted(tt, ends[:-1])
-        k = 2 * int(per.max()) + 3
-        u = np.linspace(0.0, 1.0, k)
-        st = ends[:-1, None] + (ends[1:] - ends[:-1])[:, None] * u
-        st[:, -1] = ends[1:]
-        st = t[0] + np.mod(st - t[0], ctx.period) if closed else np.clip(st, t[0], t[-1])
-        samples = resample(tt, DD, st.ravel(), G.name, differences=Vd)
-        samples = samples.reshape(len(st), k, 4, 4)
-        self.Vref = path_differences(samples, G.name)
-        self.C0 = np.concatenate((samples[:, 0], samples[-1:, -1])) if not closed \
-            else samples[:, 0]
-        if not closed:
-            self.C0[0], self.C0[-1] = D[0], D[-1]
-        self.free = np.arange(m) if closed else np.arange(1, m - 1)
-        # refined times (shared by every batch member) and where each dense frame falls
-        out = refine_many(T[None], self.C0[None], np.ones((1, m, 3)), ctx.scheme, ctx.rounds,
-                          G.name, closed, None if not closed else [ctx.period],
-                          None, "subdivision")[0]  # the times only
-        nt = out.times
-        local = nt[0] + np.mod(t - nt[0], ctx.period) if closed else t
-        self.idx = np.clip(np.searchsorted(nt, local, side="right") - 1, 0, len(nt) - 2)
-        self.s = np.clip((local - nt[self.idx]) / (nt[self.idx + 1] - nt[self.idx]), 0, 1)
-        self.colour, self.owner = self._colouring(subdivide, len(t))
-
-    def _diffs(self, C):
-        G = self.ctx.G
-        rel = G.compose(G.inverse(C[:, :-1]), C[:, 1:])
-        if self.ctx.closed:
-            rel = np.concatenate((rel, G.compose(G.inverse(C[:, -1:]), C[:, :1])), axis=1)
-        return G.log_near(rel, np.broadcast_to(self.Vref, rel.shape[:2] + (6,)))
-
-    def _colouring(self, subdivide, n_dense):
-        """Colours of the free controls (no two of a colour influence one dense frame) and
-        ``owner (colours, n_dense)``: the free control of each colour behind each frame."""
-        ctx, m, free = self.ctx, self.m, self.free
-        basis = subdivide(np.eye(m), ctx.scheme, ctx.rounds, "Rn", ctx.closed)
-        mask = np.abs(basis) > 1e-14
-        if ctx.closed:
-            mask = np.concatenate((mask, mask[:1]))
-        dep = mask  # the log-exp rule has the linear rule's dependencies (tested)
-        S = (dep[self.idx] | dep[self.idx + 1])[:, free].T.astype(np.float64)  # (f, n_dense)
-        overlap = (S @ S.T) > 0
-        f = len(free)
-        if f == 0:
-            return np.zeros(0, np.intp), np.zeros((0, n_dense), np.intp)
-        a, b = np.nonzero(overlap)
-        d = np.abs(a - b)
-        if ctx.closed:
-            d = np.minimum(d, f - d)
-        s = int(d.max()) + 1
-        blocks = f // s
-        if blocks < 2:
-            colour = np.arange(f)
-        else:
-            starts = (np.arange(blocks) * f) // blocks
-            colour = np.arange(f) - starts[np.searchsorted(starts, np.arange(f), "right") - 1]
-        same = (colour[:, None] == colour[None, :]) & ~np.eye(f, dtype=bool)
-        if np.any(same & overlap):  # cannot happen with the block colouring; stay exact
-            colour = np.arange(f)
-        nc = int(colour.max()) + 1
-        owner = np.full((nc, n_dense), -1, dtype=np.intp)
-        ci, jj = np.nonzero(S > 0)
-        owner[colour[ci], jj] = ci
-        return colour, owner
-
-    def refine(self, C):
-        """Refined poses ``(B, M, 4, 4)`` and their differences for controls ``C``."""
-        ctx = self.ctx
-        # The engine's batched rounds: the controls of a Jacobian's batch are valid by
-        # construction, so refine_many's per-sequence checks are not repeated here.
-        Q, W = _run(ctx.G, _rules(ctx.scheme), C, self._diffs(C), ctx.rounds, ctx.closed,
-                    "difference")
-        if ctx.closed:
-            Q = np.concatenate((Q, Q[:, :1]), axis=1)
-        return Q, W
-
-    def evaluate(self, C):
-        """Refined motion at the dense frames for controls ``C (B, m, 4, 4)``."""
-        G = self.ctx.G
-        Q, W = self.refine(C)
-        R = G.compose(Q[:, self.idx], G.exp(W[:, self.idx] * self.s[None, :, None]))
-        exact = self.s == 0
-        R[:, exact] = Q[:, self.idx[exact]]
-        return R
-
-
-class _Ctx:
-    """The settings of one fit."""
-
-    __slots__ = ("G", "scheme", "rounds", "closed", "period", "tol", "api",
-                 "max_iterations", "converge", "spacing")
-
-    def __init__(self, G, scheme, rounds, closed, period, tol, exact_count, max_iterations):
-        self.G, self.scheme, self.rounds, self.closed = G, scheme, rounds, closed
-        self.period, self.tol = period, tol
-        self.api = (refine_many, resample, path_differences, subdivide, subdivide_params)
-        self.max_iterations = int(max_iterations)
-        # a given count converges fully; a count search stops once a count is judged
-        self.converge = 1e-12 if exact_count else 1e-2
-        self.spacing = "uniform"
-
-
-def _residual(ctx, R, D):
-    """Weighted residuals (B, n, 6), translation errors (B, n), rotation errors (B, n)."""
-    rot = SO3.log(np.matmul(np.swapaxes(D[..., :3, :3], -1, -2), R[..., :3, :3]))
-    dtr = R[..., :3, 3] - D[..., :3, 3]
-    r = np.concatenate((rot / ctx.tol[1], dtr / ctx.tol[0]), axis=-1)
-    return r, np.linalg.norm(dtr, axis=-1), np.linalg.norm(rot, axis=-1)
-
-
-def _normal_equations(dR, owner, r, nf):
-    """``J^T J`` and ``J^T r`` from the colour-batched differences ``dR (nc, dof, n, 6)``.
-
-    Frame ``j`` sees, per colour, only the free control ``owner[c, j]`` (or none), so its
-    rows of ``J`` have ``nc * dof`` entries. ``J^T J`` is summed over chunks of consecutive
-    frames, each touching a few controls only (one small dense product per chunk), never
-    through the mostly zero ``(6n, dof * nf)`` matrix.
-    """
-    nc, dof, n, _ = dR.shape
-    P = nf * dof
-    Jl = np.transpose(dR, (2, 0, 1, 3)) * (owner.T >= 0)[:, :, None, None]  # (n, nc, dof, 6)
-    cols = np.where(owner.T[:, :, None] >= 0, owner.T[:, :, None] * dof + np.arange(dof), P)
-    Jl = Jl.reshape(n, nc * dof, 6)
-    cols = cols.reshape(n, nc * dof)
-    g = np.bincount(cols.ravel(), np.matmul(Jl, r[:, :, None])[:, :, 0].ravel(),
-                    minlength=P + 1)[:P]
-    A = np.zeros((P + 1, P + 1))
-    edges = np.linspace(0, n, max(1, min(n, nf // max(1, nc))) + 1).astype(int)
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
-        idx, pos = np.unique(cols[a:b], return_inverse=True)
-        Jd = np.zeros((b - a, len(idx), 6))
-        Jd[np.arange(b - a)[:, None], pos.reshape(b - a, -1)] = Jl[a:b]
-        Jd = Jd.transpose(0, 2, 1).reshape(-1, len(idx))
-        A[np.ix_(idx, idx)] += Jd.T @ Jd
-    return A[:P, :P], g
-
-
-def _solve(ctx, model, D, C, stop_when_met):
-    """Levenberg-Marquardt on the free controls; returns (C, R, e_t, e_r, iterations)."""
-    G, free, dof = ctx.G, model.free, 6
-    R = model.evaluate(C[None])
-    r, et, er = _residual(ctx, R, D)
-    r, et, er, R = r[0], et[0], er[0], R[0]
-    cost = float(np.sum(r * r))
-    lam, it = 1e-3, 0
-    ext = max(float(np.ptp(D[:, :3, 3], axis=0).max()), ctx.tol[0])
-    h = np.array([1e-6] * 3 + [1e-6 * ext] * 3)
-    nf, n = len(free), len(D)
-    while it < ctx.max_iterations and nf:
-        met = et.max() <= ctx.tol[0] and er.max() <= ctx.tol[1]
-        if met and stop_when_met:
-            break
-        # forward-difference Jacobian, one batch: colour c, axis d perturbs every free
-        # control of colour c along axis d
-        nc = model.owner.shape[0]
-        step = np.zeros((nc, dof, model.m, dof))
-        for d in range(dof):
-            step[model.colour, d, free, d] = h[d]
-        Cb = G.compose(C[None], G.exp(step.reshape(nc * dof, model.m, dof)))
-        dR = (_residual(ctx, model.evaluate(Cb), D)[0] - r).reshape(nc, dof, n, 6)
-        dR /= h[None, :, None, None]
-        A, g = _normal_equations(dR, model.owner, r, nf)
-        diag = np.diag(A).copy() + 1e-12 * (np.trace(A) / len(A) + 1e-300)
-        accepted = False
-        for _ in range(12):
-            try:
-                delta = -np.linalg.solve(A + lam * np.diag(diag), g)
-            except np.linalg.LinAlgError:
-                lam *= 10.0
-                continue
-            Cn = C.copy()
-            Cn[free] = G.compose(C[free], G.exp(delta.reshape(nf, dof)))
-            Rn = model.evaluate(Cn[None])
-            rn, etn, ern = (x[0] for x in _residual(ctx, Rn, D))
-            cn = float(np.sum(rn * rn))
-            if cn < cost:
-                accepted = True
-                break
-            lam *= 4.0
-        it += 1
-        if not accepted:
-            break
-        gain, small = (cost - cn) / cost, cost - cn <= 1e-18 * n
-        C, R, r, et, er, cost = Cn, Rn[0], rn, etn, ern, cn
-        lam = max(lam / 3.0, 1e-12)
-        if gain < ctx.converge or small:
-            break
-    return C, R, et, er, it
-
-
 def _fit_piece(ctx, piece, count, spacing=None):
     """Fit one piece; ``count`` None searches the fewest controls meeting the tolerance
     (``spacing``: ``ctx.spacing`` unless given).
@@ -460,6 +246,10 @@ def _fit_piece(ctx, piece, count, spacing=None):
     intervals (``error ~ intervals^-p``, ``p`` from the last two failures, 4 at first), grows
     until the tolerance holds, then closes the bracket between the largest failing and the
     smallest passing count by the prediction (the midpoint when one end moved twice running).
+    The error is not monotone in the count where the dense motion is itself a refinement:
+    ``m`` controls refined reproduce it exactly, ``m + 1`` do not. So the smaller counts whose
+    control times fall on dense frames (:func:`_aligned_counts`) are tried last, each with a
+    few iterations (:func:`_screen`), and the fewest that meets wins.
     """
     t, D = piece["t"], piece["D"]
     n = len(t)
@@ -467,10 +257,10 @@ def _fit_piece(ctx, piece, count, spacing=None):
     gap = 0 if ctx.closed else 1  # intervals = m - gap
     tried = {}
 
-    def attempt(m):
+    def attempt(m, most=None):
         if m not in tried:
             model = _Model(ctx, piece, m)
-            C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), count is None)
+            C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), count is None, most)
             worst = max(et.max() / ctx.tol[0], er.max() / ctx.tol[1])
             tried[m] = (model, C, R, et, er, it, bool(worst <= 1.0), worst)
         return tried[m]
@@ -511,11 +301,38 @@ def _fit_piece(ctx, piece, count, spacing=None):
             else:
                 fail = mid
         best = ok
+        for m in _aligned_counts(t, ctx.closed, lo, best):
+            if attempt(m, _screen(ctx))[6]:
+                best = m
+                break
     model, C, R, et, er = tried[best][:5]
     iterations = sum(v[5] for v in tried.values())
     V = model._diffs(C[None])[0]
     return FitPiece(int(piece["first"]), int(piece["last"]), model.T.copy(), C, V,
                     iterations, tried[best][6]), R, et, er
+
+
+#: Levenberg-Marquardt steps for a count tried because its control times fall on frames
+#: (B-splines; an exact count converges in a handful, within the tolerance in two).
+_SCREEN_ITERATIONS = 2
+
+
+def _screen(ctx) -> int:
+    """Steps for an aligned count: none for an interpolatory scheme, whose initial guess
+    (the dense poses at the control times) is the answer when the count is exact."""
+    return 0 if ctx.scheme.is_interpolatory else _SCREEN_ITERATIONS
+
+
+def _aligned_counts(t, closed, lo, below):
+    """The uniform control counts from ``lo`` to ``below - 1`` whose control times all fall
+    on dense frames, fewest first (evenly spaced frames only: the control intervals
+    divide the frame intervals, ``n - 1`` open or ``n`` closed)."""
+    h = np.diff(t)
+    if not len(h) or np.ptp(h) > 1e-9 * max(1.0, float(np.abs(h).max())):
+        return []
+    k = len(t) if closed else len(t) - 1
+    gap = 0 if closed else 1
+    return [d + gap for d in range(1, k + 1) if k % d == 0 and lo <= d + gap < below]
 
 
 def _fit_adaptive(ctx, piece):
@@ -546,6 +363,14 @@ def _fit_adaptive(ctx, piece):
     adaptive = (FitPiece(int(piece["first"]), int(piece["last"]), T.copy(), C,
                          model._diffs(C[None])[0], iterations, met), R, et, er)
     if met:
+        for m in _aligned_counts(t, False, 2, len(T)):  # a refinement: its own count
+            model = _Model(ctx, piece, m)
+            C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), True, _screen(ctx))
+            adaptive[0].iterations += it
+            if et.max() <= ctx.tol[0] and er.max() <= ctx.tol[1]:
+                return (FitPiece(int(piece["first"]), int(piece["last"]), model.T.copy(), C,
+                                 model._diffs(C[None])[0], adaptive[0].iterations, True),
+                        R, et, er)
         return adaptive
     uniform = _fit_piece(ctx, piece, None, "uniform")
     uniform[0].iterations += iterations

@@ -86,6 +86,36 @@ def test_fit_recovers_known_controls(rng, scheme, closed, group, spin):
         assert dt.min() > 1e-3
 
 
+@pytest.mark.parametrize("group", ["SE3", "SO3xR3"])
+@pytest.mark.parametrize("closed", [False, True])
+@pytest.mark.parametrize("scheme", ["four_point", "six_point", "cubic_bspline"])
+@pytest.mark.parametrize("spacing", ["uniform", "adaptive"])
+@pytest.mark.parametrize("m", [4, 6])
+def test_the_count_search_finds_the_count_a_refinement_came_from(rng, scheme, closed, group,
+                                                                 spacing, m):
+    # The error is not monotone in the count here: m controls reproduce the refinement
+    # exactly, m + 1 uniform controls do not, so a search for the fewest meeting the
+    # tolerance must still come back to m (not to a count several times larger).
+    T = H * np.arange(m)
+    C, V = controls(rng, m, group, closed, False)
+    t, D = dense_of(T, C, V, scheme, group, closed)
+    r = fit_controls(t, D, scheme, 3, group, closed, impacts=False, spacing=spacing,
+                     period=m * H if closed else None)
+    assert r.met and r.count == m
+    np.testing.assert_allclose(r.times, T, atol=1e-9)
+    dt, dr = pose_errors(r.refined, D)
+    assert dt.max() <= TOL[0] and dr.max() <= TOL[1]
+
+
+def test_aligned_counts_are_the_divisors_of_the_frame_intervals():
+    t = np.arange(25.0)                       # 24 intervals
+    assert fitmod._aligned_counts(t, False, 2, 13) == [2, 3, 4, 5, 7, 9]
+    assert fitmod._aligned_counts(t, True, 3, 13) == [5]        # 25 frames in a period
+    assert fitmod._aligned_counts(t, True, 3, 30) == [5, 25]
+    uneven = np.concatenate((t[:10], t[10:] + 0.5))
+    assert fitmod._aligned_counts(uneven, False, 2, 20) == []
+
+
 @settings(max_examples=8)
 @given(seed=st.integers(0, 2**32 - 1), m=st.integers(3, 9), rounds=st.integers(2, 4))
 def test_fit_recovers_four_point_controls_any_count(seed, m, rounds):

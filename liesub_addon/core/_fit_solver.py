@@ -1,0 +1,226 @@
+"""The solver of :mod:`.fit`: one piece's model (control times, reference differences,
+the refinement sampled at the dense frames, the Jacobian's colouring) and
+Levenberg-Marquardt over right perturbations of the free controls."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .groups import SO3
+from .keys import refine_many
+from .paths import path_differences, resample
+from .subdivide import _rules, _run, subdivide, subdivide_params
+
+
+# ----------------------------------------------------------------------------- model
+class _Model:
+    """Control times, reference differences, refined-time sampling and the Jacobian's
+    colouring for one piece and one control count."""
+
+    def __init__(self, ctx, piece, m, T=None):
+        refine_many, resample, path_differences, subdivide, _ = ctx.api
+        m = m if T is None else len(T)
+        self.ctx, self.m = ctx, m
+        t, D, Vd, closed = piece["t"], piece["D"], piece["V"], ctx.closed
+        G = ctx.G
+        if closed:  # phased so that the first refined pose falls on the first dense frame
+            lead = ctx.api[4](m, ctx.scheme, ctx.rounds, closed=True)[0]
+            T = t[0] + ctx.period * (np.arange(m) - lead) / m
+            tt = np.append(t, t[0] + ctx.period)
+            DD = np.concatenate((D, D[:1]))
+        else:
+            T = np.linspace(t[0], t[-1], m) if T is None else T
+            tt, DD = t, D
+        self.T = T
+        ends = np.append(T, T[0] + ctx.period) if closed else T
+        # the dense path sampled finely over every control interval: its differences
+        per = np.searchsorted(tt, ends[1:]) - np.searchsorted(tt, ends[:-1])
+        k = 2 * int(per.max()) + 3
+        u = np.linspace(0.0, 1.0, k)
+        st = ends[:-1, None] + (ends[1:] - ends[:-1])[:, None] * u
+        st[:, -1] = ends[1:]
+        st = t[0] + np.mod(st - t[0], ctx.period) if closed else np.clip(st, t[0], t[-1])
+        samples = resample(tt, DD, st.ravel(), G.name, differences=Vd)
+        samples = samples.reshape(len(st), k, 4, 4)
+        self.Vref = path_differences(samples, G.name)
+        self.C0 = np.concatenate((samples[:, 0], samples[-1:, -1])) if not closed \
+            else samples[:, 0]
+        if not closed:
+            self.C0[0], self.C0[-1] = D[0], D[-1]
+        self.free = np.arange(m) if closed else np.arange(1, m - 1)
+        # refined times (shared by every batch member) and where each dense frame falls
+        out = refine_many(T[None], self.C0[None], np.ones((1, m, 3)), ctx.scheme, ctx.rounds,
+                          G.name, closed, None if not closed else [ctx.period],
+                          None, "subdivision")[0]  # the times only
+        nt = out.times
+        local = nt[0] + np.mod(t - nt[0], ctx.period) if closed else t
+        self.idx = np.clip(np.searchsorted(nt, local, side="right") - 1, 0, len(nt) - 2)
+        self.s = np.clip((local - nt[self.idx]) / (nt[self.idx + 1] - nt[self.idx]), 0, 1)
+        self.colour, self.owner = self._colouring(subdivide, len(t))
+
+    def _diffs(self, C):
+        G = self.ctx.G
+        rel = G.compose(G.inverse(C[:, :-1]), C[:, 1:])
+        if self.ctx.closed:
+            rel = np.concatenate((rel, G.compose(G.inverse(C[:, -1:]), C[:, :1])), axis=1)
+        return G.log_near(rel, np.broadcast_to(self.Vref, rel.shape[:2] + (6,)))
+
+    def _colouring(self, subdivide, n_dense):
+        """Colours of the free controls (no two of a colour influence one dense frame) and
+        ``owner (colours, n_dense)``: the free control of each colour behind each frame."""
+        ctx, m, free = self.ctx, self.m, self.free
+        basis = subdivide(np.eye(m), ctx.scheme, ctx.rounds, "Rn", ctx.closed)
+        mask = np.abs(basis) > 1e-14
+        if ctx.closed:
+            mask = np.concatenate((mask, mask[:1]))
+        dep = mask  # the log-exp rule has the linear rule's dependencies (tested)
+        S = (dep[self.idx] | dep[self.idx + 1])[:, free].T.astype(np.float64)  # (f, n_dense)
+        overlap = (S @ S.T) > 0
+        f = len(free)
+        if f == 0:
+            return np.zeros(0, np.intp), np.zeros((0, n_dense), np.intp)
+        a, b = np.nonzero(overlap)
+        d = np.abs(a - b)
+        if ctx.closed:
+            d = np.minimum(d, f - d)
+        s = int(d.max()) + 1
+        blocks = f // s
+        if blocks < 2:
+            colour = np.arange(f)
+        else:
+            starts = (np.arange(blocks) * f) // blocks
+            colour = np.arange(f) - starts[np.searchsorted(starts, np.arange(f), "right") - 1]
+        same = (colour[:, None] == colour[None, :]) & ~np.eye(f, dtype=bool)
+        if np.any(same & overlap):  # cannot happen with the block colouring; stay exact
+            colour = np.arange(f)
+        nc = int(colour.max()) + 1
+        owner = np.full((nc, n_dense), -1, dtype=np.intp)
+        ci, jj = np.nonzero(S > 0)
+        owner[colour[ci], jj] = ci
+        return colour, owner
+
+    def refine(self, C):
+        """Refined poses ``(B, M, 4, 4)`` and their differences for controls ``C``."""
+        ctx = self.ctx
+        # The engine's batched rounds: the controls of a Jacobian's batch are valid by
+        # construction, so refine_many's per-sequence checks are not repeated here.
+        Q, W = _run(ctx.G, _rules(ctx.scheme), C, self._diffs(C), ctx.rounds, ctx.closed,
+                    "difference")
+        if ctx.closed:
+            Q = np.concatenate((Q, Q[:, :1]), axis=1)
+        return Q, W
+
+    def evaluate(self, C):
+        """Refined motion at the dense frames for controls ``C (B, m, 4, 4)``."""
+        G = self.ctx.G
+        Q, W = self.refine(C)
+        R = G.compose(Q[:, self.idx], G.exp(W[:, self.idx] * self.s[None, :, None]))
+        exact = self.s == 0
+        R[:, exact] = Q[:, self.idx[exact]]
+        return R
+
+
+class _Ctx:
+    """The settings of one fit."""
+
+    __slots__ = ("G", "scheme", "rounds", "closed", "period", "tol", "api",
+                 "max_iterations", "converge", "spacing")
+
+    def __init__(self, G, scheme, rounds, closed, period, tol, exact_count, max_iterations):
+        self.G, self.scheme, self.rounds, self.closed = G, scheme, rounds, closed
+        self.period, self.tol = period, tol
+        self.api = (refine_many, resample, path_differences, subdivide, subdivide_params)
+        self.max_iterations = int(max_iterations)
+        # a given count converges fully; a count search stops once a count is judged
+        self.converge = 1e-12 if exact_count else 1e-2
+        self.spacing = "uniform"
+
+
+def _residual(ctx, R, D):
+    """Weighted residuals (B, n, 6), translation errors (B, n), rotation errors (B, n)."""
+    rot = SO3.log(np.matmul(np.swapaxes(D[..., :3, :3], -1, -2), R[..., :3, :3]))
+    dtr = R[..., :3, 3] - D[..., :3, 3]
+    r = np.concatenate((rot / ctx.tol[1], dtr / ctx.tol[0]), axis=-1)
+    return r, np.linalg.norm(dtr, axis=-1), np.linalg.norm(rot, axis=-1)
+
+
+def _normal_equations(dR, owner, r, nf):
+    """``J^T J`` and ``J^T r`` from the colour-batched differences ``dR (nc, dof, n, 6)``.
+
+    Frame ``j`` sees, per colour, only the free control ``owner[c, j]`` (or none), so its
+    rows of ``J`` have ``nc * dof`` entries. ``J^T J`` is summed over chunks of consecutive
+    frames, each touching a few controls only (one small dense product per chunk), never
+    through the mostly zero ``(6n, dof * nf)`` matrix.
+    """
+    nc, dof, n, _ = dR.shape
+    P = nf * dof
+    Jl = np.transpose(dR, (2, 0, 1, 3)) * (owner.T >= 0)[:, :, None, None]  # (n, nc, dof, 6)
+    cols = np.where(owner.T[:, :, None] >= 0, owner.T[:, :, None] * dof + np.arange(dof), P)
+    Jl = Jl.reshape(n, nc * dof, 6)
+    cols = cols.reshape(n, nc * dof)
+    g = np.bincount(cols.ravel(), np.matmul(Jl, r[:, :, None])[:, :, 0].ravel(),
+                    minlength=P + 1)[:P]
+    A = np.zeros((P + 1, P + 1))
+    edges = np.linspace(0, n, max(1, min(n, nf // max(1, nc))) + 1).astype(int)
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        idx, pos = np.unique(cols[a:b], return_inverse=True)
+        Jd = np.zeros((b - a, len(idx), 6))
+        Jd[np.arange(b - a)[:, None], pos.reshape(b - a, -1)] = Jl[a:b]
+        Jd = Jd.transpose(0, 2, 1).reshape(-1, len(idx))
+        A[np.ix_(idx, idx)] += Jd.T @ Jd
+    return A[:P, :P], g
+
+
+def _solve(ctx, model, D, C, stop_when_met, most=None):
+    """Levenberg-Marquardt on the free controls (at most ``most`` steps, default
+    ``ctx.max_iterations``); returns (C, R, e_t, e_r, iterations)."""
+    G, free, dof = ctx.G, model.free, 6
+    R = model.evaluate(C[None])
+    r, et, er = _residual(ctx, R, D)
+    r, et, er, R = r[0], et[0], er[0], R[0]
+    cost = float(np.sum(r * r))
+    lam, it = 1e-3, 0
+    ext = max(float(np.ptp(D[:, :3, 3], axis=0).max()), ctx.tol[0])
+    h = np.array([1e-6] * 3 + [1e-6 * ext] * 3)
+    nf, n = len(free), len(D)
+    most = ctx.max_iterations if most is None else min(most, ctx.max_iterations)
+    while it < most and nf:
+        met = et.max() <= ctx.tol[0] and er.max() <= ctx.tol[1]
+        if met and stop_when_met:
+            break
+        # forward-difference Jacobian, one batch: colour c, axis d perturbs every free
+        # control of colour c along axis d
+        nc = model.owner.shape[0]
+        step = np.zeros((nc, dof, model.m, dof))
+        for d in range(dof):
+            step[model.colour, d, free, d] = h[d]
+        Cb = G.compose(C[None], G.exp(step.reshape(nc * dof, model.m, dof)))
+        dR = (_residual(ctx, model.evaluate(Cb), D)[0] - r).reshape(nc, dof, n, 6)
+        dR /= h[None, :, None, None]
+        A, g = _normal_equations(dR, model.owner, r, nf)
+        diag = np.diag(A).copy() + 1e-12 * (np.trace(A) / len(A) + 1e-300)
+        accepted = False
+        for _ in range(12):
+            try:
+                delta = -np.linalg.solve(A + lam * np.diag(diag), g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            Cn = C.copy()
+            Cn[free] = G.compose(C[free], G.exp(delta.reshape(nf, dof)))
+            Rn = model.evaluate(Cn[None])
+            rn, etn, ern = (x[0] for x in _residual(ctx, Rn, D))
+            cn = float(np.sum(rn * rn))
+            if cn < cost:
+                accepted = True
+                break
+            lam *= 4.0
+        it += 1
+        if not accepted:
+            break
+        gain, small = (cost - cn) / cost, cost - cn <= 1e-18 * n
+        C, R, r, et, er, cost = Cn, Rn[0], rn, etn, ern, cn
+        lam = max(lam / 3.0, 1e-12)
+        if gain < ctx.converge or small:
+            break
+    return C, R, et, er, it
