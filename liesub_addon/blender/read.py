@@ -8,7 +8,7 @@ batch; :func:`read_item` is a batch of one. The steps, each over the whole batch
 2. masks over all keys of all items: keys that are not finite; the key times of each item
    (union over its curves); fewer than two key times;
 3. per rotation mode, masks over all key rows: channel values at the key times (a key's own
-   value where it is one, ``FCurve.evaluate`` without value-changing modifiers elsewhere),
+   value where it is one, the keys' own motion elsewhere: :func:`.curves.curve_values`),
    values that are not finite, zero scale, a scale that changes sign, zero quaternions; the
    conversion to poses; the rotation path (:mod:`.spins`): quaternion sign flips counted,
    spin bounds and, where needed, the samples of the keyed values' path;
@@ -21,12 +21,13 @@ exactly as they would alone.
 
 Cost: Blender calls (RNA) are the floor, so they are kept few per item and per F-curve; the
 numerical work is a fixed number of numpy calls per batch, no Python loop per key.
-``FCurve.evaluate`` is called only where the values are not the keys' own (frames keyed on
-other curves, keys within Blender's 0.01 frame threshold) and for the samples of the played
-motion (``rotation_path="KEYED"``); with the default ``"AUTO"``, quaternion sign flips and
-Euler or axis-angle spins cost a few numpy calls per batch, no F-curve evaluation. The
-F-curves of a large action (an armature's) are found with
-``FCurves.find``, or one lookup table for its items after a few.
+F-curves are evaluated only where the values are not the keys' own (frames keyed on other
+curves, keys within Blender's 0.01 frame threshold) and for the samples of the played motion
+(``rotation_path="KEYED"``), in numpy for CONSTANT, LINEAR and BEZIER segments and with
+``FCurve.evaluate`` for the rest (:mod:`.curves`); with the default ``"AUTO"``, quaternion
+sign flips and Euler or axis-angle spins cost a few numpy calls per batch, no F-curve
+evaluation. The F-curves of a large action (an armature's) are found with ``FCurves.find``,
+or one lookup table for its items after a few.
 """
 
 from __future__ import annotations

@@ -13,13 +13,16 @@ choose the branch. Two motions, chosen by the ``rotation_path`` option:
   key interval from the F-curve control values (Bezier convex hull, the key values for
   LINEAR and CONSTANT), all intervals of all items at once; :func:`interval_bounds` turns
   the boxes into a bound of the rotation angle; :func:`segment_samples` evaluates the
-  F-curves (value-changing modifiers muted, see :mod:`.curves`) along the intervals that
-  cannot be proven below 0.9 pi.
+  F-curves' own motion (:func:`.curves.evaluate`: numpy for CONSTANT, LINEAR and BEZIER
+  segments, ``FCurve.evaluate`` with value-changing modifiers muted for the rest) along the
+  intervals that cannot be proven below 0.9 pi.
 
 Cost: the keyed values' path is a few numpy calls per batch. The played motion costs one
 ``foreach_get("interpolation")`` per rotation F-curve (and the handles of curves with
-Bezier keys); its sampling calls ``FCurve.evaluate`` per sample, only for items with such
-an interval.
+Bezier keys); its sampling is a few numpy passes per item with such an interval (all its
+samples of all its curves at once), plus ``FCurve.evaluate`` per sample only where numpy
+does not evaluate (the interval ends on a curve's first and last keys, easing
+interpolations, curves with value-changing modifiers).
 """
 
 from __future__ import annotations
