@@ -41,7 +41,8 @@ import bpy
 import numpy as np
 
 __all__ = ["Curve", "bezier_parameter", "curve_values", "evaluate", "find_fcurves", "finite",
-           "get_floats", "key_values", "read_curve", "segment_values", "without_modifiers"]
+           "get_floats", "key_values", "read_curve", "sample_values", "segment_values",
+           "without_modifiers"]
 
 # Blender clamps an infinite value set through RNA to the largest float32: treat as infinite.
 FLT_MAX = float(np.finfo(np.float32).max)
@@ -89,6 +90,7 @@ class Curve:
     keys_exact: bool = False  # its keys are its values at the key frames: keys more than
     #                           KEY_GAP apart (set by the reader)
     _shape: tuple | None = None
+    _f32: tuple | None = None
 
     def shape(self):
         """(handle_left values, handle_right values, interpolation) of the keys, read once."""
@@ -111,6 +113,18 @@ class Curve:
         keys themselves when the curve has no Bezier segment), read once."""
         self.shape()
         return self._shape[0], self._shape[1]
+
+    def segments(self):
+        """(key frames, key values, handle_left (k, 2), handle_right (k, 2)) as float32,
+        interpolation, and whether the keys are far enough apart for :func:`_fast_values`
+        (more than twice Blender's search threshold), made once."""
+        if self._f32 is None:
+            hl, hr = self.handles()
+            kt = self.co[:, 0].astype(np.float32)
+            self._f32 = (kt, self.co[:, 1].astype(np.float32), hl.astype(np.float32),
+                         hr.astype(np.float32), self.shape()[2],
+                         bool(np.all(np.diff(kt) > 2 * EXACT_GAP)))
+        return self._f32
 
 
 def find_fcurves(fcurves, table) -> dict:
@@ -187,10 +201,24 @@ ROOT_HI = _F32(1.000001)
 
 
 def _cube_root(d):
-    """Blender's real cube root (exp(log(|d|) / 3) with the sign of d; 0 at 0), float64."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = np.exp(np.log(np.abs(d)) / 3.0)
-    return np.where(d == 0.0, 0.0, np.where(d < 0.0, -r, r))
+    """Blender's real cube root, float64: exp(log(|d|) / 3) with the sign of d (0 at 0:
+    exp(-inf))."""
+    with np.errstate(divide="ignore"):
+        return np.copysign(np.exp(np.log(np.abs(d)) / 3.0), d)
+
+
+def _first_root(u, found, rows, *candidates):
+    """u[rows], found[rows]: the first of ``candidates`` (float64, Blender's order) that
+    lies in [ROOT_LO, ROOT_HI] once rounded to float32."""
+    best = np.zeros(len(rows), dtype=np.float32)
+    ok = np.zeros(len(rows), dtype=bool)
+    for r in candidates:
+        r32 = r.astype(np.float32)
+        new = ~ok & (r32 >= ROOT_LO) & (r32 <= ROOT_HI)
+        best[new] = r32[new]
+        ok |= new
+    u[rows] = best
+    found[rows] = ok
 
 
 def bezier_parameter(x, q0, q1, q2, q3):
@@ -200,178 +228,287 @@ def bezier_parameter(x, q0, q1, q2, q3):
     float64 by Cardano's formulas (one branch by the sign of the discriminant, a quadratic,
     linear or constant equation when the leading terms vanish), rounded to float32, the first
     root in [ROOT_LO, ROOT_HI] in Blender's order. ``found`` is False where no root lies
-    there (Blender then returns 0.0; the callers evaluate those through Blender)."""
+    there (Blender then returns 0.0; the callers evaluate those through Blender). Each
+    branch is computed on its own samples only."""
     f3 = _F32(3.0)
     c0 = (q0 - x).astype(np.float64)
     c1 = (f3 * (q1 - q0)).astype(np.float64)
     c2 = (f3 * (q0 - _F32(2.0) * q1 + q2)).astype(np.float64)
     c3 = (q3 - q0 + f3 * (q1 - q2)).astype(np.float64)
     n = len(c0)
-    roots = np.full((n, 3), np.nan)
+    u = np.zeros(n, dtype=np.float32)
+    found = np.zeros(n, dtype=bool)
+    cubic = c3 != 0.0
     with np.errstate(all="ignore"):
-        cubic = c3 != 0.0
+        i = np.flatnonzero(cubic)
+        if i.size:
+            d3 = c3[i]
+            a = c2[i] / d3
+            b = c1[i] / d3
+            c = c0[i] / d3
+            a = a / 3
+            p = b / 3 - a * a
+            q = (2 * a * a * a - a * b + c) / 2
+            d = q * q + p * p * p
+            pos = d > 0.0
+            zero = d == 0.0
+            neg = ~pos & ~zero
+            j = np.flatnonzero(pos)
+            if j.size:                    # one real root
+                t = np.sqrt(d[j])
+                qj = q[j]
+                _first_root(u, found, i[j], _cube_root(-qj + t) + _cube_root(-qj - t) - a[j])
+            j = np.flatnonzero(zero)
+            if j.size:                    # a double root
+                t = _cube_root(-q[j])
+                _first_root(u, found, i[j], 2 * t - a[j], -t - a[j])
+            j = np.flatnonzero(neg)
+            if j.size:                    # three real roots
+                pj = p[j]
+                phi = np.arccos(-q[j] / np.sqrt(-(pj * pj * pj)))
+                t = np.sqrt(-pj)
+                pc = np.cos(phi / 3)
+                qc = np.sqrt(3 - 3 * pc * pc)
+                aj = a[j]
+                _first_root(u, found, i[j], 2 * t * pc - aj, -t * (pc + qc) - aj,
+                            -t * (pc - qc) - aj)
+        i = np.flatnonzero(~cubic)
+        if i.size:                        # c2 u^2 + c1 u + c0 = 0
+            a, b, c = c2[i], c1[i], c0[i]
+            quad = a != 0.0
+            disc = b * b - 4 * a * c
+            j = np.flatnonzero(quad & (disc > 0))
+            if j.size:
+                sq = np.sqrt(disc[j])
+                _first_root(u, found, i[j], (-b[j] - sq) / (2 * a[j]),
+                            (-b[j] + sq) / (2 * a[j]))
+            j = np.flatnonzero(quad & (disc == 0))
+            if j.size:
+                _first_root(u, found, i[j], -b[j] / (2 * a[j]))
+            j = np.flatnonzero(~quad & (b != 0.0))
+            if j.size:
+                _first_root(u, found, i[j], -c[j] / b[j])
+            j = np.flatnonzero(~quad & (b == 0.0) & (c == 0.0))
+            found[i[j]] = True            # u = 0
+    return u, found
+
+
+# Samples per numpy block in sample_values.
+_BLOCK = 8192
+# What a key segment evaluates by (:func:`_segment_table`).
+_HOLD, _LINEAR, _BEZIER, _OTHER = 0, 1, 2, 3
+
+
+def _segment_table(x0, y0, x1, y1, hr, hl, ipo) -> dict:
+    """Everything about key segments that does not depend on the frame (float32 inputs, one
+    entry per segment: start key (x0, y0), end key (x1, y1), the start key's right handle
+    ``hr`` and the end key's left handle ``hl`` ((.., 2) frame, value), the start key's
+    interpolation ``ipo``), computed once per segment as Blender computes it per frame.
+
+    CONSTANT (or a segment of no duration) holds the start value; LINEAR is
+    ``change * time / duration + begin``; BEZIER holds the start value when keys and handles
+    are flat (within float32 epsilon), else its handles are shortened to the segment's
+    duration (BKE_fcurve_correct_bezpart: a handle reaching past the other key is scaled
+    about its key, frame and value) and the frame cubic's coefficients and the parts of
+    Cardano's formulas that depend on them only are kept, with the value cubic's
+    coefficients. Other interpolations (the easings) are marked for Blender.
+    """
+    kind = np.full(len(x0), _OTHER, dtype=np.int8)
+    dur = x1 - x0
+    const = (ipo == CONSTANT) | (dur == 0)
+    kind[(ipo == BEZIER) & ~const] = _BEZIER
+    kind[(ipo == LINEAR) & ~const] = _LINEAR
+    v2x, v2y, v3x, v3y = hr[:, 0], hr[:, 1], hl[:, 0], hl[:, 1]
+    flat = ((np.abs(y0 - y1) < _FLAT) & (np.abs(v2y - v3y) < _FLAT)
+            & (np.abs(v3y - y1) < _FLAT))
+    kind[const | ((kind == _BEZIER) & flat)] = _HOLD
+    # Handle correction: no handle longer (in frames) than the segment.
+    h1x, h1y, h2x, h2y = x0 - v2x, y0 - v2y, x1 - v3x, y1 - v3y
+    len1, len2 = np.abs(h1x), np.abs(h2x)
+    some = (len1 + len2) != 0
+    f3, f2 = _F32(3.0), _F32(2.0)
+    with np.errstate(all="ignore"):
+        long1, long2 = some & (len1 > dur), some & (len2 > dur)
+        fac1, fac2 = dur / len1, dur / len2
+        v2x = np.where(long1, x0 - fac1 * h1x, v2x)
+        v2y = np.where(long1, y0 - fac1 * h1y, v2y)
+        v3x = np.where(long2, x1 - fac2 * h2x, v3x)
+        v3y = np.where(long2, y1 - fac2 * h2y, v3y)
+        # The frame cubic (findzero: float32 coefficients, float64 solution) ...
+        c1 = (f3 * (v2x - x0)).astype(np.float64)
+        c2 = (f3 * (x0 - f2 * v2x + v3x)).astype(np.float64)
+        c3 = (x1 - x0 + f3 * (v2x - v3x)).astype(np.float64)
         a = c2 / c3
         b = c1 / c3
-        c = c0 / c3
         a = a / 3
         p = b / 3 - a * a
-        q = (2 * a * a * a - a * b + c) / 2
-        d = q * q + p * p * p
-        # d > 0: one real root.
-        t = np.sqrt(d)
-        one = _cube_root(-q + t) + _cube_root(-q - t) - a
-        # d == 0: two.
-        t0 = _cube_root(-q)
-        # d < 0: three (trigonometric form).
-        phi = np.arccos(-q / np.sqrt(-(p * p * p)))
-        tt = np.sqrt(-p)
-        pc = np.cos(phi / 3)
-        qc = np.sqrt(3 - 3 * pc * pc)
-        pos, zero = cubic & (d > 0.0), cubic & (d == 0.0)
-        neg = cubic & ~(d > 0.0) & ~(d == 0.0)
-        roots[pos, 0] = one[pos]
-        roots[zero, 0] = (2 * t0 - a)[zero]
-        roots[zero, 1] = (-t0 - a)[zero]
-        roots[neg, 0] = (2 * tt * pc - a)[neg]
-        roots[neg, 1] = (-tt * (pc + qc) - a)[neg]
-        roots[neg, 2] = (-tt * (pc - qc) - a)[neg]
-        # Not cubic: a c2 u^2 + c1 u + c0 = 0.
-        quad = ~cubic & (c2 != 0.0)
-        disc = c1 * c1 - 4 * c2 * c0
-        sq = np.sqrt(disc)
-        two = quad & (disc > 0)
-        roots[two, 0] = ((-c1 - sq) / (2 * c2))[two]
-        roots[two, 1] = ((-c1 + sq) / (2 * c2))[two]
-        double = quad & (disc == 0)
-        roots[double, 0] = (-c1 / (2 * c2))[double]
-        lin = ~cubic & (c2 == 0.0) & (c1 != 0.0)
-        roots[lin, 0] = (-c0 / c1)[lin]
-        roots[~cubic & (c2 == 0.0) & (c1 == 0.0) & (c0 == 0.0), 0] = 0.0
-        r32 = roots.astype(np.float32)
-        ok = (r32 >= ROOT_LO) & (r32 <= ROOT_HI)
-    first = np.argmax(ok, axis=1)
-    rows = np.arange(n)
-    return r32[rows, first], ok[rows, first]
+        p3 = p * p * p
+        table = dict(
+            kind=kind, x0=x0, y0=y0, y1=y1, change=y1 - y0, dur=dur,
+            q=(x0, v2x, v3x, x1), cubic=c3 != 0.0, c3=c3, a=a, p=p, p3=p3,
+            aab=2 * a * a * a - a * b, s=np.sqrt(-p3), sp=np.sqrt(-p),
+            # ... and the value cubic (berekeny, float32).
+            y=(y0, f3 * (v2y - y0), f3 * (y0 - f2 * v2y + v3y), y1 - y0 + f3 * (v2y - v3y)))
+    return table
+
+
+def _table_values(table, g, t):
+    """(values float32, done): key segments ``g`` of ``table`` at frames ``t`` (float32),
+    strictly inside them; done is False where Blender must be asked (an easing, no root)."""
+    kind = table["kind"][g]
+    values = table["y0"][g].copy()
+    done = kind != _OTHER
+    i = np.flatnonzero(kind == _LINEAR)
+    if i.size:
+        gi = g[i]
+        values[i] = table["change"][gi] * (t[i] - table["x0"][gi]) / table["dur"][gi] \
+            + table["y0"][gi]
+    i = np.flatnonzero(kind == _BEZIER)
+    if i.size:
+        gi = g[i]
+        u = np.zeros(i.size, dtype=np.float32)
+        found = np.zeros(i.size, dtype=bool)
+        cubic = table["cubic"][gi]
+        j = np.flatnonzero(cubic)
+        if j.size:
+            gj = gi[j]
+            _cubic_parameter(table, gj, t[i[j]], u, found, j)
+        j = np.flatnonzero(~cubic)
+        if j.size:                     # a segment whose frame cubic is of lower degree
+            gj = gi[j]
+            q0, q1, q2, q3 = (q[gj] for q in table["q"])
+            u[j], found[j] = bezier_parameter(t[i[j]], q0, q1, q2, q3)
+        y0, y1, y2, y3 = (c[gi] for c in table["y"])
+        uu = u * u
+        values[i] = y0 + u * y1 + uu * y2 + uu * u * y3
+        done[i] = found
+    return values, done
+
+
+def _cubic_parameter(table, g, t, u, found, rows):
+    """u[rows], found[rows]: :func:`bezier_parameter` for segments whose frame cubic is
+    cubic, from the segment parts of ``table`` (the same float64 operations)."""
+    c0 = (table["q"][0][g] - t).astype(np.float64)
+    with np.errstate(all="ignore"):
+        a = table["a"][g]
+        q = (table["aab"][g] + c0 / table["c3"][g]) / 2
+        d = q * q + table["p3"][g]
+        pos = d > 0.0
+        zero = d == 0.0
+        j = np.flatnonzero(pos)
+        if j.size:                    # one real root
+            tj = np.sqrt(d[j])
+            qj = q[j]
+            _first_root(u, found, rows[j], _cube_root(-qj + tj) + _cube_root(-qj - tj) - a[j])
+        j = np.flatnonzero(zero)
+        if j.size:                    # a double root
+            tj = _cube_root(-q[j])
+            _first_root(u, found, rows[j], 2 * tj - a[j], -tj - a[j])
+        j = np.flatnonzero(~pos & ~zero)
+        if j.size:                    # three real roots
+            gj = g[j]
+            phi = np.arccos(-q[j] / table["s"][gj])
+            tj = table["sp"][gj]
+            pc = np.cos(phi / 3)
+            qc = np.sqrt(3 - 3 * pc * pc)
+            aj = a[j]
+            _first_root(u, found, rows[j], 2 * tj * pc - aj, -tj * (pc + qc) - aj,
+                        -tj * (pc - qc) - aj)
 
 
 def segment_values(t, x0, y0, x1, y1, hr, hl, ipo):
     """(values, done): Blender's values of key segments at frames ``t`` (float32 arrays of
     one length: the frames, each segment's start key (x0, y0), end key (x1, y1), the start
     key's right handle ``hr`` and the end key's left handle ``hl`` ((.., 2) frame, value),
-    and the start key's interpolation ``ipo``), for frames strictly between the two keys.
-
-    CONSTANT holds the start value; LINEAR is ``change * time / duration + begin``; BEZIER
-    holds the start value when keys and handles are flat (within float32 epsilon), else the
-    handles are shortened to the segment's duration (BKE_fcurve_correct_bezpart: a handle
-    reaching past the other key is scaled about its key, frame and value), the curve's
-    parameter at ``t`` is found (:func:`bezier_parameter`) and its value evaluated there,
-    all in float32 as Blender computes it. ``done`` is False where Blender's own
-    evaluation must be asked: other interpolations (the easings), no root found.
+    and the start key's interpolation ``ipo``), for frames strictly between the two keys
+    (:func:`_segment_table`, the parameter by :func:`bezier_parameter`'s formulas, the
+    value at it), all in float32 as Blender computes it. ``done`` is False where Blender's
+    own evaluation must be asked: other interpolations (the easings), no root found.
     """
-    const = (ipo == CONSTANT) | (x1 - x0 == 0)
-    lin = (ipo == LINEAR) & ~const
-    bez = (ipo == BEZIER) & ~const
-    values = y0.copy()
-    done = const | lin | bez
-    if lin.any():
-        values[lin] = ((y1 - y0) * (t - x0) / (x1 - x0) + y0)[lin]
-    b = np.flatnonzero(bez)
-    if b.size:
-        v1x, v1y, v4x, v4y, tb = x0[b], y0[b], x1[b], y1[b], t[b]
-        v2x, v2y, v3x, v3y = hr[b, 0], hr[b, 1], hl[b, 0], hl[b, 1]
-        flat = ((np.abs(v1y - v4y) < _FLAT) & (np.abs(v2y - v3y) < _FLAT)
-                & (np.abs(v3y - v4y) < _FLAT))
-        # Handle correction: no handle longer (in frames) than the segment.
-        h1x, h1y, h2x, h2y = v1x - v2x, v1y - v2y, v4x - v3x, v4y - v3y
-        span, len1, len2 = v4x - v1x, np.abs(h1x), np.abs(h2x)
-        some = (len1 + len2) != 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            long1, long2 = some & (len1 > span), some & (len2 > span)
-            fac1, fac2 = span / len1, span / len2
-            v2x = np.where(long1, v1x - fac1 * h1x, v2x)
-            v2y = np.where(long1, v1y - fac1 * h1y, v2y)
-            v3x = np.where(long2, v4x - fac2 * h2x, v3x)
-            v3y = np.where(long2, v4y - fac2 * h2y, v3y)
-        u, found = bezier_parameter(tb, v1x, v2x, v3x, v4x)
-        f3 = _F32(3.0)
-        c0 = v1y
-        c1 = f3 * (v2y - v1y)
-        c2 = f3 * (v1y - _F32(2.0) * v2y + v3y)
-        c3 = v4y - v1y + f3 * (v2y - v3y)
-        uu = u * u
-        y = c0 + u * c1 + uu * c2 + uu * u * c3
-        values[b] = np.where(flat, v1y, y)
-        done[b] = flat | found
-    return values, done
+    table = _segment_table(x0, y0, x1, y1, hr, hl, ipo)
+    return _table_values(table, np.arange(len(t)), t)
 
 
-def _fast_values(curves, t):
-    """(values (len(curves), n) float32, done (len(curves), n)) of ``curves`` at frames
-    ``t`` (float32) by :func:`segment_values`, every curve's samples at once: done where a
-    frame lies strictly inside the curve's key range and away from keys closer than
-    Blender's threshold to it (a key within the threshold gives its own value)."""
-    n = len(t)
-    pos, inside, start = [], [], 0
-    kt_all, y_all, hl_all, hr_all, ipo_all = [], [], [], [], []
-    for c in curves:
-        kt = c.co[:, 0].astype(np.float32)
-        k = len(kt)
-        hl, hr = c.handles()
-        pos.append(np.clip(np.searchsorted(kt, t), 1, k - 1) + start)
-        # Keys closer than twice the threshold: which one Blender's search meets is not
-        # known here, so the curve is left to Blender.
-        spaced = bool(np.all(np.diff(kt) > 2 * EXACT_GAP))
-        inside.append((t > kt[0]) & (t < kt[-1]) & spaced)
-        kt_all.append(kt)
-        y_all.append(c.co[:, 1])
-        hl_all.append(hl)
-        hr_all.append(hr)
-        ipo_all.append(c.shape()[2])
-        start += k
-    g1 = np.concatenate(pos)
-    g = g1 - 1
-    inside = np.concatenate(inside)
-    kt = np.concatenate(kt_all)
-    y = np.concatenate(y_all).astype(np.float32)
-    hl = np.concatenate(hl_all).astype(np.float32)
-    hr = np.concatenate(hr_all).astype(np.float32)
-    ipo = np.concatenate(ipo_all)
-    tt = np.tile(t, len(curves))
-    x0, x1 = kt[g], kt[g1]
-    near0, near1 = (tt - x0) <= EXACT_GAP, (x1 - tt) <= EXACT_GAP
-    values, done = segment_values(tt, x0, y[g], x1, y[g1], hr[g], hl[g1], ipo[g])
-    values = np.where(near0, y[g], np.where(near1, y[g1], values))
-    # Both keys within the threshold: which one Blender's search meets first is not known.
-    done = inside & (done | near0 | near1) & ~(near0 & near1)
-    return values.reshape(len(curves), n), done.reshape(len(curves), n)
+def sample_values(curves, which, times, segment=None) -> np.ndarray:
+    """(N,): the keys' own motion of curve ``curves[which[i]]`` at frame ``times[i]``, what
+    ``FCurve.evaluate`` gives with the value-changing modifiers muted.
+
+    ``segment`` (N,), optional: the index of the key starting the segment that holds each
+    frame, where the caller knows it (a curve keyed at the item's key times, a frame in an
+    interval of those), else -1; the others are searched, one ``searchsorted`` per curve.
+
+    Computed in numpy (:func:`segment_values`, all frames of all curves at once) on curves
+    without value-changing modifiers whose keys lie more than twice Blender's search
+    threshold apart, at the frames strictly inside the key range (a Cycles modifier changes
+    no time there); a frame within the threshold of a key takes the key's value, as
+    Blender's search gives it. ``FCurve.evaluate`` (value-changing modifiers muted) for the
+    rest: frames at or outside the key range (extrapolation, cycling), easing
+    interpolations, curves with value-changing modifiers or keys that close, the rare frame
+    whose cubic has no root in range.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    which = np.asarray(which, dtype=np.intp)
+    out = np.empty(len(times))
+    if not len(times):
+        return out
+    fast_curve = np.array([not c.modifiers and len(c.co) >= 2 and c.segments()[5]
+                           for c in curves], dtype=bool)
+    done = np.zeros(len(times), dtype=bool)
+    if fast_curve.any():
+        fast = [c for c, f in zip(curves, fast_curve.tolist(), strict=True) if f]
+        parts = [c.segments() for c in fast]
+        lens = np.array([len(part[0]) for part in parts], dtype=np.intp)
+        start = np.zeros(len(curves), dtype=np.intp)
+        start[fast_curve] = np.cumsum(lens) - lens
+        count = np.zeros(len(curves), dtype=np.intp)
+        count[fast_curve] = lens
+        kt, y, hl, hr, ipo = (np.concatenate([part[j] for part in parts]) for j in range(5))
+        table = _segment_table(kt[:-1], y[:-1], kt[1:], y[1:], hr[:-1], hl[1:], ipo[:-1])
+        segment = None if segment is None else np.asarray(segment, dtype=np.intp)
+        candidates = np.flatnonzero(fast_curve[which])
+        # In blocks: the many temporaries of a block stay in the processor's cache.
+        for lo in range(0, len(candidates), _BLOCK):
+            rows = candidates[lo:lo + _BLOCK]
+            w, tr = which[rows], times[rows].astype(np.float32)
+            first, n_keys = start[w], count[w]
+            seg = np.full(len(rows), -1, dtype=np.intp) if segment is None else segment[rows]
+            unknown = np.flatnonzero(seg < 0)
+            if unknown.size:
+                order = unknown[np.argsort(w[unknown], kind="stable")]
+                for part in np.split(order, np.flatnonzero(np.diff(w[order])) + 1):
+                    c = int(w[part[0]])
+                    seg[part] = np.searchsorted(kt[start[c]:start[c] + count[c]],
+                                                tr[part]) - 1
+            g = first + np.clip(seg, 0, n_keys - 2)
+            g1 = g + 1
+            x0, x1 = kt[g], kt[g1]
+            inside = ((tr > kt[first]) & (tr < kt[first + n_keys - 1]) & (x0 <= tr)
+                      & (tr <= x1))
+            near0, near1 = (tr - x0) <= EXACT_GAP, (x1 - tr) <= EXACT_GAP
+            values, ok = _table_values(table, g, tr)
+            values = np.where(near0, y[g], np.where(near1, y[g1], values))
+            # Both keys within the threshold: which one Blender's search meets is not known.
+            out[rows] = values
+            done[rows] = inside & (ok | near0 | near1) & ~(near0 & near1)
+    rest = np.flatnonzero(~done)
+    if rest.size:
+        order = rest[np.argsort(which[rest], kind="stable")]
+        groups = np.split(order, np.flatnonzero(np.diff(which[order])) + 1)
+        slow = [curves[int(which[grp[0]])] for grp in groups]
+        with without_modifiers(slow):
+            for c, grp in zip(slow, groups, strict=True):
+                ev = c.fcurve.evaluate
+                out[grp] = [ev(x) for x in times[grp].tolist()]
+    return out
 
 
 def curve_values(curves, times) -> np.ndarray:
-    """(len(curves), len(times)): the keys' own motion of each :class:`Curve` at ``times``,
-    what ``FCurve.evaluate`` gives with the value-changing modifiers muted.
-
-    Computed in numpy (:func:`segment_values`) for every curve without value-changing
-    modifiers, at the frames strictly inside its key range (a Cycles modifier changes no
-    time there); ``FCurve.evaluate`` (value-changing modifiers muted) for the rest: frames
-    at or outside the key range (extrapolation, cycling), easing interpolations, curves with
-    value-changing modifiers, the rare frame the numpy root search rejects.
-    """
+    """(len(curves), len(times)): the keys' own motion of each :class:`Curve` at every one
+    of ``times`` (:func:`sample_values`)."""
     times = np.asarray(times, dtype=np.float64)
-    out = np.empty((len(curves), len(times)))
-    fast = [i for i, c in enumerate(curves) if not c.modifiers and len(c.co) >= 2]
-    done = np.zeros(out.shape, dtype=bool)
-    if fast and len(times):
-        values, ok = _fast_values([curves[i] for i in fast], times.astype(np.float32))
-        out[fast] = values
-        done[fast] = ok
-    rest = [i for i in range(len(curves)) if not done[i].all()]
-    if rest:
-        with without_modifiers([curves[i] for i in rest]):
-            for i in rest:
-                miss = np.flatnonzero(~done[i])
-                ev = curves[i].fcurve.evaluate
-                out[i, miss] = [ev(t) for t in times[miss].tolist()]
-    return out
+    n = len(times)
+    which = np.repeat(np.arange(len(curves)), n)
+    return sample_values(curves, which, np.tile(times, len(curves))).reshape(len(curves), n)
 
 
 def key_values(curve: Curve, times, out) -> None:

@@ -55,7 +55,7 @@ from .spins import (
     keyed_paths,
     rotation_boxes,
     rotation_step,
-    segment_samples,
+    spin_samples,
     values_to_rigid,
 )
 
@@ -392,12 +392,19 @@ def _read_mode(sources, mode, cyclic, path) -> list:
     elif path == "AUTO":
         keyed = keyed_paths(values, poses, rots, start, first_iv, lens, mode)
     same = _same_poses(poses[starts], poses[last], scales[starts], scales[last])
+    cycles = [_cycle(s, bool(same[j]), cyclic) for j, s in enumerate(sources)]
+    played = [None] * len(sources)
+    if bounds is not None:
+        # The played motion's samples where needed, all items of the batch at once.
+        played = spin_samples(
+            [(s.label, s.curve_of_col(), s.static_values, s.times,
+              poses[starts[j]:last[j] + 1], cyc[0] and not cyc[2], bounds[j])
+             for j, (s, cyc) in enumerate(zip(sources, cycles, strict=True))], mode)
     for j, (b, s) in enumerate(zip(good, sources, strict=True)):
         f, e = int(starts[j]), int(last[j]) + 1
         try:
             out[b] = _item_keys(
-                s, poses[f:e], scales[f:e], rots[f:e], bool(same[j]), cyclic,
-                bound=None if bounds is None else bounds[j],
+                s, poses[f:e], scales[f:e], rots[f:e], cycles[j], played=played[j],
                 keyed=None if keyed is None else keyed.get(j),
                 flips=int(flips[j]), sign=signs[j])
         except ChannelError as err:
@@ -408,11 +415,9 @@ def _read_mode(sources, mode, cyclic, path) -> list:
 # ------------------------------------------------------------------ step 4: per item
 
 
-def _item_keys(s: _Source, poses, scales, rot_values, same, cyclic, *, bound, keyed, flips,
-               sign) -> ItemKeys:
-    """Cyclic detection, the closing key, the spin samples and the NLA time map of one
-    item. ``bound``: the played rotation's bound per interval (KEYED, else None); ``keyed``:
-    the keyed values' path samples (AUTO, where needed, else None)."""
+def _cycle(s: _Source, same, cyclic):
+    """(cyclic, period, closing key dropped) of one item: cyclic detection, the closing
+    key."""
     times, action = s.times, s.action
     n = len(times)
     frame_range_cyclic = None
@@ -443,12 +448,23 @@ def _item_keys(s: _Source, poses, scales, rot_values, same, cyclic, *, bound, ke
                 rng = float(action.frame_end - action.frame_start)
                 if rng > span + _TIME_EPS:
                     period = rng
+    return is_cyclic, period, closing_dropped
 
+
+def _item_keys(s: _Source, poses, scales, rot_values, cycle, *, played, keyed, flips,
+               sign) -> ItemKeys:
+    """The spin samples and the NLA time map of one item. ``cycle``: its :func:`_cycle`;
+    ``played``: the samples of the played motion (KEYED: an array, None or the item's
+    ChannelError, else None); ``keyed``: the keyed values' path samples (AUTO, where needed,
+    else None)."""
+    times = s.times
+    is_cyclic, period, closing_dropped = cycle
     closed_extra = is_cyclic and not closing_dropped
     samples = keyed
-    if bound is not None:
-        samples = segment_samples(s.label, s.curve_of_col(), s.static_values, times, poses,
-                                  s.mode, closed_extra=closed_extra, bound=bound)
+    if isinstance(played, ChannelError):
+        raise played
+    if played is not None:
+        samples = played
     elif samples is not None and closed_extra:
         closing = closing_samples(poses[-1], poses[0], samples.shape[1])
         samples = np.concatenate([samples, closing[None]], axis=0)

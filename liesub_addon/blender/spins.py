@@ -30,12 +30,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..core import conversions as conv
-from .curves import BEZIER, CONSTANT, LINEAR, Curve, evaluate, finite
+from .curves import BEZIER, CONSTANT, LINEAR, Curve, finite, sample_values
 from .items import ChannelError
 
 __all__ = ["closing_samples", "interval_bounds", "keyed_paths", "keyed_samples",
-           "rotation_boxes",
-           "rotation_step", "segment_samples", "values_to_rigid"]
+           "rotation_boxes", "rotation_step", "segment_samples", "spin_samples",
+           "values_to_rigid"]
 
 # Interval rotations below this bound (radians) are far enough from pi that the principal
 # logarithm is the branch Blender plays; above it the interval is sampled.
@@ -171,47 +171,101 @@ def interval_bounds(mode, lo, hi, start):
 
 def segment_samples(label, curve_of_col, static_values, times, poses, mode, closed_extra,
                     bound):
-    """Poses sampled along the played motion of each key interval, or None.
+    """Poses sampled along the played motion of each key interval of one item, or None
+    (:func:`spin_samples` of one item; raises its :class:`.items.ChannelError`)."""
+    (out,) = spin_samples([(label, curve_of_col, static_values, times, poses, closed_extra,
+                            bound)], mode)
+    if isinstance(out, ChannelError):
+        raise out
+    return out
+
+
+def _start_samples(bound):
+    """m to start with: 16, or enough for the largest finite bound in pi/4 steps."""
+    finite_bound = bound[(bound >= SAFE_ANGLE) & np.isfinite(bound)]
+    if not finite_bound.size:
+        return _SAMPLES
+    return int(np.clip(np.ceil(finite_bound.max() / _MAX_SAMPLE_STEP) + 1, _SAMPLES,
+                       _MAX_SAMPLES))
+
+
+def spin_samples(items, mode) -> list:
+    """Per item: poses sampled along the played motion of each key interval, None, or the
+    item's :class:`.items.ChannelError`. ``items``: (label, curve_of_col, static_values,
+    times, poses, closed_extra, bound) of items of one rotation mode.
 
     ``bound`` (n - 1,): the upper bound of the rotation played on each key interval. When
     an interval's bound reaches 0.9 pi (or, with ``closed_extra``, the closing interval
-    last key -> first key turns that far), every interval is sampled at m points, ends
-    included, m from 16 until consecutive samples are at most pi/4 apart; the closing
-    interval (a jump in Blender, refined along the short way) is appended as a
-    quaternion nlerp. Returns (intervals, m, 4, 4) with the exact key poses at the ends.
+    last key -> first key turns that far), every interval of the item is sampled at m
+    points, ends included, m from 16 until consecutive samples are at most pi/4 apart; the
+    closing interval (a jump in Blender, refined along the short way) is appended as a
+    quaternion nlerp. A sample array is (intervals, m, 4, 4) with the exact key poses at
+    the ends. Each round evaluates the F-curves of all items still sampling at once
+    (:func:`.curves.sample_values`); an item's samples do not depend on the others'.
     """
-    t0, t1 = times[:-1], times[1:]
-    k = len(t0)
-    need = bound >= SAFE_ANGLE
-    extra_need = False
-    if closed_extra:
-        extra_need = rotation_step(poses[-1, :3, :3], poses[0, :3, :3]) >= SAFE_ANGLE
-    if not np.any(need) and not extra_need:
-        return None
-    finite_bound = bound[need & np.isfinite(bound)]
-    m = _SAMPLES
-    if finite_bound.size:
-        m = int(np.clip(np.ceil(finite_bound.max() / _MAX_SAMPLE_STEP) + 1, _SAMPLES,
-                        _MAX_SAMPLES))
-    s = np.linspace(0.0, 1.0, m)
-    while True:
-        tt = (t0[:, None] + s[None, :] * (t1 - t0)[:, None]).ravel()
-        sampled = evaluate(curve_of_col, static_values, tt).reshape(k, m, -1)
-        if not np.all(finite(sampled)):
-            raise ChannelError(label, "a transform F-curve evaluates to a value that is "
-                               "not finite between two keys", "not_finite")
-        rigid, _, _ = values_to_rigid(sampled, mode)
-        steps = rotation_step(rigid[:, :-1, :3, :3], rigid[:, 1:, :3, :3])
-        if m >= _MAX_SAMPLES or steps.max(initial=0.0) <= _MAX_SAMPLE_STEP:
-            break
-        m = min(2 * m - 1, _MAX_SAMPLES)
-        s = np.linspace(0.0, 1.0, m)
-    # The exact key poses at the ends (sampling may differ from them by rounding only).
-    rigid[:, 0] = poses[:-1]
-    rigid[:, -1] = poses[1:]
-    if closed_extra:
-        rigid = np.concatenate([rigid, closing_samples(poses[-1], poses[0], m)[None]], axis=0)
-    return rigid
+    out = [None] * len(items)
+    work = {}
+    for j, (_, _, _, _, poses, closed_extra, bound) in enumerate(items):
+        extra_need = False
+        if closed_extra:
+            extra_need = rotation_step(poses[-1, :3, :3], poses[0, :3, :3]) >= SAFE_ANGLE
+        if np.any(bound >= SAFE_ANGLE) or extra_need:
+            work[j] = _start_samples(bound)
+    while work:
+        members = list(work)
+        curves, index, col_of, which, tt, seg, static_cols = [], {}, [], [], [], [], []
+        sizes = []
+        for j in members:
+            _, curve_of_col, static_values, times, _, _, _ = items[j]
+            m = work[j]
+            k = len(times) - 1
+            s = np.linspace(0.0, 1.0, m)
+            t = (times[:-1, None] + s[None, :] * (times[1:] - times[:-1])[:, None]).ravel()
+            interval = np.repeat(np.arange(k), m)
+            sizes.append((k, m, len(curve_of_col)))
+            for col, c in enumerate(curve_of_col):
+                if c is None:
+                    static_cols.append((j, col, static_values[col]))
+                    continue
+                ci = index.setdefault(id(c), len(curves))
+                if ci == len(curves):
+                    curves.append(c)
+                which.append(np.full(len(t), ci))
+                tt.append(t)
+                seg.append(interval if c.aligned else np.full(len(t), -1))
+                col_of.append((j, col))
+        values = sample_values(curves, np.concatenate(which), np.concatenate(tt),
+                               np.concatenate(seg)) if curves else np.zeros(0)
+        sampled = {j: np.empty((k * m, cols)) for j, (k, m, cols) in zip(members, sizes,
+                                                                           strict=True)}
+        pos = 0
+        for (j, col), t in zip(col_of, tt, strict=True):
+            sampled[j][:, col] = values[pos:pos + len(t)]
+            pos += len(t)
+        for j, col, v in static_cols:
+            sampled[j][:, col] = v
+        for j, (k, m, cols) in zip(members, sizes, strict=True):
+            label, _, _, times, poses, closed_extra, _ = items[j]
+            vals = sampled[j].reshape(k, m, cols)
+            if not np.all(finite(vals)):
+                out[j] = ChannelError(label, "a transform F-curve evaluates to a value that "
+                                      "is not finite between two keys", "not_finite")
+                del work[j]
+                continue
+            rigid, _, _ = values_to_rigid(vals, mode)
+            steps = rotation_step(rigid[:, :-1, :3, :3], rigid[:, 1:, :3, :3])
+            if m < _MAX_SAMPLES and steps.max(initial=0.0) > _MAX_SAMPLE_STEP:
+                work[j] = min(2 * m - 1, _MAX_SAMPLES)
+                continue
+            del work[j]
+            # The exact key poses at the ends (sampling may differ from them by rounding).
+            rigid[:, 0] = poses[:-1]
+            rigid[:, -1] = poses[1:]
+            if closed_extra:
+                rigid = np.concatenate([rigid, closing_samples(poses[-1], poses[0], m)[None]],
+                                       axis=0)
+            out[j] = rigid
+    return out
 
 
 def closing_samples(last, first, m):

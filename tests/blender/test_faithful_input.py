@@ -48,7 +48,7 @@ def no_sampling(monkeypatch):
     """Make the per-interval F-curve sampling (the played motion) fail if it is used."""
     def refuse(*args, **kwargs):
         raise AssertionError("the played motion was sampled")
-    monkeypatch.setattr(read_module, "segment_samples", refuse)
+    monkeypatch.setattr(read_module, "spin_samples", refuse)
 
 
 # ------------------------------------------------------------------ quaternion sign flips
