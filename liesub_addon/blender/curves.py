@@ -41,8 +41,8 @@ import bpy
 import numpy as np
 
 __all__ = ["Curve", "bezier_parameter", "curve_values", "evaluate", "find_fcurves", "finite",
-           "get_floats", "key_values", "read_curve", "sample_values", "segment_values",
-           "without_modifiers"]
+           "get_floats", "key_values", "numpy_values", "read_curve", "sample_values",
+           "segment_values", "without_modifiers"]
 
 # Blender clamps an infinite value set through RNA to the largest float32: treat as infinite.
 FLT_MAX = float(np.finfo(np.float32).max)
@@ -429,31 +429,17 @@ def segment_values(t, x0, y0, x1, y1, hr, hl, ipo):
     return _table_values(table, np.arange(len(t)), t)
 
 
-def sample_values(curves, which, times, segment=None) -> np.ndarray:
-    """(N,): the keys' own motion of curve ``curves[which[i]]`` at frame ``times[i]``, what
-    ``FCurve.evaluate`` gives with the value-changing modifiers muted.
-
-    ``segment`` (N,), optional: the index of the key starting the segment that holds each
-    frame, where the caller knows it (a curve keyed at the item's key times, a frame in an
-    interval of those), else -1; the others are searched, one ``searchsorted`` per curve.
-
-    Computed in numpy (:func:`segment_values`, all frames of all curves at once) on curves
-    without value-changing modifiers whose keys lie more than twice Blender's search
-    threshold apart, at the frames strictly inside the key range (a Cycles modifier changes
-    no time there); a frame within the threshold of a key takes the key's value, as
-    Blender's search gives it. ``FCurve.evaluate`` (value-changing modifiers muted) for the
-    rest: frames at or outside the key range (extrapolation, cycling), easing
-    interpolations, curves with value-changing modifiers or keys that close, the rare frame
-    whose cubic has no root in range.
-    """
+def numpy_values(curves, which, times, segment=None):
+    """(values (N,), done (N,)): the numpy part of :func:`sample_values` (same arguments);
+    values are valid where done, the frames Blender must evaluate are not done."""
     times = np.asarray(times, dtype=np.float64)
     which = np.asarray(which, dtype=np.intp)
     out = np.empty(len(times))
+    done = np.zeros(len(times), dtype=bool)
     if not len(times):
-        return out
+        return out, done
     fast_curve = np.array([not c.modifiers and len(c.co) >= 2 and c.segments()[5]
                            for c in curves], dtype=bool)
-    done = np.zeros(len(times), dtype=bool)
     if fast_curve.any():
         fast = [c for c, f in zip(curves, fast_curve.tolist(), strict=True) if f]
         parts = [c.segments() for c in fast]
@@ -490,6 +476,29 @@ def sample_values(curves, which, times, segment=None) -> np.ndarray:
             # Both keys within the threshold: which one Blender's search meets is not known.
             out[rows] = values
             done[rows] = inside & (ok | near0 | near1) & ~(near0 & near1)
+    return out, done
+
+
+def sample_values(curves, which, times, segment=None) -> np.ndarray:
+    """(N,): the keys' own motion of curve ``curves[which[i]]`` at frame ``times[i]``, what
+    ``FCurve.evaluate`` gives with the value-changing modifiers muted.
+
+    ``segment`` (N,), optional: the index of the key starting the segment that holds each
+    frame, where the caller knows it (a curve keyed at the item's key times, a frame in an
+    interval of those), else -1; the others are searched, one ``searchsorted`` per curve.
+
+    Computed in numpy (:func:`segment_values`, all frames of all curves at once) on curves
+    without value-changing modifiers whose keys lie more than twice Blender's search
+    threshold apart, at the frames strictly inside the key range (a Cycles modifier changes
+    no time there); a frame within the threshold of a key takes the key's value, as
+    Blender's search gives it. ``FCurve.evaluate`` (value-changing modifiers muted) for the
+    rest: frames at or outside the key range (extrapolation, cycling), easing
+    interpolations, curves with value-changing modifiers or keys that close, the rare frame
+    whose cubic has no root in range.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    which = np.asarray(which, dtype=np.intp)
+    out, done = numpy_values(curves, which, times, segment)
     rest = np.flatnonzero(~done)
     if rest.size:
         order = rest[np.argsort(which[rest], kind="stable")]
