@@ -12,16 +12,19 @@ and keeps acting on the refined keys, so it is not read into them (it would act 
 playback). A Cycles modifier keeps acting: it makes the keys periodic, which is part of what
 they mean.
 
-Where values come from, between and beyond the keys (:func:`curve_values`):
+Where values come from, between and beyond the keys (:func:`sample_values`, any frames of
+any curves in one call; :func:`curve_values`, :func:`evaluate`):
 
-- numpy (:func:`segment_values`), for frames strictly inside a curve's key range on a curve
+- numpy (:func:`numpy_values`), for frames strictly inside a curve's key range on a curve
   without value-changing modifiers, in CONSTANT, LINEAR and BEZIER segments: Blender's own
-  evaluation of a key segment redone in float32, all samples of all curves in one pass (the
-  handles shortened to the segment, BKE_fcurve_correct_bezpart; the cubic's root found as
-  Blender's findzero finds it; the value evaluated at that root; a frame within 0.0001 of a
-  key takes the key's value). It gives what ``FCurve.evaluate`` gives, bit for bit in the
-  tests (random Bezier, LINEAR and CONSTANT curves; the test suite allows float32 rounding).
-  A Cycles modifier changes no time inside the key range, so it plays no part there.
+  evaluation of a key segment redone in float32, all frames of all curves in one pass, no
+  Python loop per frame or key (per segment once: the handles shortened to the segment,
+  BKE_fcurve_correct_bezpart, and the frame cubic's coefficients; per frame: the cubic's
+  root found as Blender's findzero finds it, the value cubic evaluated there; a frame within
+  0.0001 of a key takes the key's value). It gives what ``FCurve.evaluate`` gives: bit for
+  bit on bpy 4.2, 4.4 and 5.0 in the tests (random Bezier curves of every handle type,
+  LINEAR and CONSTANT curves), which allow float32 rounding (relative 1e-6). A Cycles
+  modifier changes no time inside the key range, so it plays no part there.
 - ``FCurve.evaluate`` for everything else: frames at or outside the key range
   (extrapolation, cycling), easing interpolations (SINE, BACK, ELASTIC, ...), curves with
   value-changing modifiers, keys closer than Blender's search threshold, the rare frame

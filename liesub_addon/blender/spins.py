@@ -12,17 +12,19 @@ choose the branch. Two motions, chosen by the ``rotation_path`` option:
 - the played motion (``KEYED``): :func:`rotation_boxes` bounds each rotation channel on each
   key interval from the F-curve control values (Bezier convex hull, the key values for
   LINEAR and CONSTANT), all intervals of all items at once; :func:`interval_bounds` turns
-  the boxes into a bound of the rotation angle; :func:`segment_samples` evaluates the
-  F-curves' own motion (:func:`.curves.evaluate`: numpy for CONSTANT, LINEAR and BEZIER
-  segments, ``FCurve.evaluate`` with value-changing modifiers muted for the rest) along the
-  intervals that cannot be proven below 0.9 pi.
+  the boxes into a bound of the rotation angle; :func:`spin_samples` evaluates the
+  F-curves' own motion (:func:`.curves.sample_values`: numpy for CONSTANT, LINEAR and
+  BEZIER segments, ``FCurve.evaluate`` with value-changing modifiers muted for the rest)
+  along the intervals of the items with an interval that cannot be proven below 0.9 pi,
+  all items of a batch at once.
 
 Cost: the keyed values' path is a few numpy calls per batch. The played motion costs one
 ``foreach_get("interpolation")`` per rotation F-curve (and the handles of curves with
-Bezier keys); its sampling is a few numpy passes per item with such an interval (all its
-samples of all its curves at once), plus ``FCurve.evaluate`` per sample only where numpy
-does not evaluate (the interval ends on a curve's first and last keys, easing
-interpolations, curves with value-changing modifiers).
+Bezier keys; every F-curve of an item that is sampled); its sampling is one numpy
+evaluation per round for all the batch's samples (a round per doubling of m), a few numpy
+calls per sampled item, and ``FCurve.evaluate`` per sample only where numpy does not
+evaluate (the interval ends on a curve's first and last keys, easing interpolations, curves
+with value-changing modifiers).
 """
 
 from __future__ import annotations
