@@ -253,28 +253,8 @@ def bezier_parameter(x, q0, q1, q2, q3):
             p = b / 3 - a * a
             q = (2 * a * a * a - a * b + c) / 2
             d = q * q + p * p * p
-            pos = d > 0.0
-            zero = d == 0.0
-            neg = ~pos & ~zero
-            j = np.flatnonzero(pos)
-            if j.size:                    # one real root
-                t = np.sqrt(d[j])
-                qj = q[j]
-                _first_root(u, found, i[j], _cube_root(-qj + t) + _cube_root(-qj - t) - a[j])
-            j = np.flatnonzero(zero)
-            if j.size:                    # a double root
-                t = _cube_root(-q[j])
-                _first_root(u, found, i[j], 2 * t - a[j], -t - a[j])
-            j = np.flatnonzero(neg)
-            if j.size:                    # three real roots
-                pj = p[j]
-                phi = np.arccos(-q[j] / np.sqrt(-(pj * pj * pj)))
-                t = np.sqrt(-pj)
-                pc = np.cos(phi / 3)
-                qc = np.sqrt(3 - 3 * pc * pc)
-                aj = a[j]
-                _first_root(u, found, i[j], 2 * t * pc - aj, -t * (pc + qc) - aj,
-                            -t * (pc - qc) - aj)
+            _cardano(u, found, i, a, q, d, lambda j: (np.sqrt(-(p[j] * p[j] * p[j])),
+                                                      np.sqrt(-p[j])))
         i = np.flatnonzero(~cubic)
         if i.size:                        # c2 u^2 + c1 u + c0 = 0
             a, b, c = c2[i], c1[i], c0[i]
@@ -396,27 +376,32 @@ def _cubic_parameter(table, g, t, u, found, rows):
         a = table["a"][g]
         q = (table["aab"][g] + c0 / table["c3"][g]) / 2
         d = q * q + table["p3"][g]
-        pos = d > 0.0
-        zero = d == 0.0
-        j = np.flatnonzero(pos)
-        if j.size:                    # one real root
-            tj = np.sqrt(d[j])
-            qj = q[j]
-            _first_root(u, found, rows[j], _cube_root(-qj + tj) + _cube_root(-qj - tj) - a[j])
-        j = np.flatnonzero(zero)
-        if j.size:                    # a double root
-            tj = _cube_root(-q[j])
-            _first_root(u, found, rows[j], 2 * tj - a[j], -tj - a[j])
-        j = np.flatnonzero(~pos & ~zero)
-        if j.size:                    # three real roots
-            gj = g[j]
-            phi = np.arccos(-q[j] / table["s"][gj])
-            tj = table["sp"][gj]
-            pc = np.cos(phi / 3)
-            qc = np.sqrt(3 - 3 * pc * pc)
-            aj = a[j]
-            _first_root(u, found, rows[j], 2 * tj * pc - aj, -tj * (pc + qc) - aj,
-                        -tj * (pc - qc) - aj)
+        _cardano(u, found, rows, a, q, d, lambda j: (table["s"][g[j]], table["sp"][g[j]]))
+
+
+def _cardano(u, found, rows, a, q, d, trig):
+    """u[rows], found[rows]: the root of Blender's solve_cubic for the depressed cubic of
+    ``a`` (c2 / c3 / 3), ``q`` and the discriminant ``d`` (float64, one per row), by the
+    branch of the sign of d. ``trig(j)``: sqrt(-p^3) and sqrt(-p) of rows j (d < 0)."""
+    pos = d > 0.0
+    zero = d == 0.0
+    j = np.flatnonzero(pos)
+    if j.size:                    # one real root
+        t = np.sqrt(d[j])
+        qj = q[j]
+        _first_root(u, found, rows[j], _cube_root(-qj + t) + _cube_root(-qj - t) - a[j])
+    j = np.flatnonzero(zero)
+    if j.size:                    # a double root
+        t = _cube_root(-q[j])
+        _first_root(u, found, rows[j], 2 * t - a[j], -t - a[j])
+    j = np.flatnonzero(~pos & ~zero)
+    if j.size:                    # three real roots
+        s, t = trig(j)
+        phi = np.arccos(-q[j] / s)
+        pc = np.cos(phi / 3)
+        qc = np.sqrt(3 - 3 * pc * pc)
+        aj = a[j]
+        _first_root(u, found, rows[j], 2 * t * pc - aj, -t * (pc + qc) - aj, -t * (pc - qc) - aj)
 
 
 def segment_values(t, x0, y0, x1, y1, hr, hl, ipo):
