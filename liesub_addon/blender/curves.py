@@ -93,7 +93,6 @@ class Curve:
     keys_exact: bool = False  # its keys are its values at the key frames: keys more than
     #                           KEY_GAP apart (set by the reader)
     _shape: tuple | None = None
-    _f32: tuple | None = None
 
     def shape(self):
         """(handle_left values, handle_right values, interpolation) of the keys, read once."""
@@ -116,18 +115,6 @@ class Curve:
         keys themselves when the curve has no Bezier segment), read once."""
         self.shape()
         return self._shape[0], self._shape[1]
-
-    def segments(self):
-        """(key frames, key values, handle_left (k, 2), handle_right (k, 2)) as float32,
-        interpolation, and whether the keys are far enough apart for :func:`_fast_values`
-        (more than twice Blender's search threshold), made once."""
-        if self._f32 is None:
-            hl, hr = self.handles()
-            kt = self.co[:, 0].astype(np.float32)
-            self._f32 = (kt, self.co[:, 1].astype(np.float32), hl.astype(np.float32),
-                         hr.astype(np.float32), self.shape()[2],
-                         bool(np.all(np.diff(kt) > 2 * EXACT_GAP)))
-        return self._f32
 
 
 def find_fcurves(fcurves, table) -> dict:
@@ -426,17 +413,30 @@ def numpy_values(curves, which, times, segment=None):
     done = np.zeros(len(times), dtype=bool)
     if not len(times):
         return out, done
-    fast_curve = np.array([not c.modifiers and len(c.co) >= 2 and c.segments()[5]
-                           for c in curves], dtype=bool)
-    if fast_curve.any():
-        fast = [c for c, f in zip(curves, fast_curve.tolist(), strict=True) if f]
-        parts = [c.segments() for c in fast]
-        lens = np.array([len(part[0]) for part in parts], dtype=np.intp)
+    # Curves numpy may evaluate, their keys and handles as float32, all in one table.
+    cand = [i for i, c in enumerate(curves) if not c.modifiers and len(c.co) >= 2]
+    fast_curve = np.zeros(len(curves), dtype=bool)
+    if cand:
+        sel = [curves[i] for i in cand]
+        handles = [c.handles() for c in sel]
+        lens = np.array([len(c.co) for c in sel], dtype=np.intp)
+        co = np.concatenate([c.co for c in sel]).astype(np.float32)
+        kt, y = co[:, 0], co[:, 1]
+        hl = np.concatenate([hh[0] for hh in handles]).astype(np.float32)
+        hr = np.concatenate([hh[1] for hh in handles]).astype(np.float32)
+        ipo = np.concatenate([c.shape()[2] for c in sel])
+        first_key = np.cumsum(lens) - lens
+        # Keys closer than twice the threshold: which one Blender's search meets is not
+        # known here, so such a curve is left to Blender.
+        apart = np.ones(len(kt), dtype=bool)
+        apart[1:] = np.diff(kt) > 2 * EXACT_GAP
+        apart[first_key] = True
+        fast_curve[cand] = np.logical_and.reduceat(apart, first_key)
         start = np.zeros(len(curves), dtype=np.intp)
-        start[fast_curve] = np.cumsum(lens) - lens
+        start[cand] = first_key
         count = np.zeros(len(curves), dtype=np.intp)
-        count[fast_curve] = lens
-        kt, y, hl, hr, ipo = (np.concatenate([part[j] for part in parts]) for j in range(5))
+        count[cand] = lens
+    if fast_curve.any():
         table = _segment_table(kt[:-1], y[:-1], kt[1:], y[1:], hr[:-1], hl[1:], ipo[:-1])
         segment = None if segment is None else np.asarray(segment, dtype=np.intp)
         candidates = np.flatnonzero(fast_curve[which])
