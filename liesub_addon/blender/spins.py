@@ -238,28 +238,41 @@ def spin_samples(items, mode) -> list:
                 col_of.append((j, col))
         values = sample_values(curves, np.concatenate(which), np.concatenate(tt),
                                np.concatenate(seg)) if curves else np.zeros(0)
-        sampled = {j: np.empty((k * m, cols)) for j, (k, m, cols) in zip(members, sizes,
-                                                                           strict=True)}
+        # All members' samples one after the other: rows of (k, m) per member.
+        rows = np.array([k * m for k, m, _ in sizes], dtype=np.intp)
+        offset = np.cumsum(rows) - rows
+        at = dict(zip(members, offset.tolist(), strict=True))
+        sampled = np.empty((int(rows.sum()), sizes[0][2]))
         pos = 0
         for (j, col), t in zip(col_of, tt, strict=True):
-            sampled[j][:, col] = values[pos:pos + len(t)]
+            sampled[at[j]:at[j] + len(t), col] = values[pos:pos + len(t)]
             pos += len(t)
         for j, col, v in static_cols:
-            sampled[j][:, col] = v
-        for j, (k, m, cols) in zip(members, sizes, strict=True):
+            n = rows[members.index(j)]
+            sampled[at[j]:at[j] + n, col] = v
+        good = np.logical_and.reduceat(finite(sampled).all(axis=1), offset)
+        rigid_all, _, _ = values_to_rigid(sampled, mode)
+        with np.errstate(invalid="ignore"):
+            steps = rotation_step(rigid_all[:-1, :3, :3], rigid_all[1:, :3, :3])
+        # Steps within an interval only (not from one interval's end to the next's start).
+        m_row = np.repeat([m for _, m, _ in sizes], rows)
+        local = np.arange(len(sampled)) - np.repeat(offset, rows)
+        within = (local[:-1] % m_row[:-1]) != m_row[:-1] - 1
+        steps = np.append(np.where(within, steps, 0.0), 0.0)
+        largest = np.maximum.reduceat(steps, offset)
+        for j, (k, m, _), f, ok, big in zip(members, sizes, offset.tolist(), good.tolist(),
+                                            largest.tolist(), strict=True):
             label, _, _, times, poses, closed_extra, _ = items[j]
-            vals = sampled[j].reshape(k, m, cols)
-            if not np.all(finite(vals)):
+            if not ok:
                 out[j] = ChannelError(label, "a transform F-curve evaluates to a value that "
                                       "is not finite between two keys", "not_finite")
                 del work[j]
                 continue
-            rigid, _, _ = values_to_rigid(vals, mode)
-            steps = rotation_step(rigid[:, :-1, :3, :3], rigid[:, 1:, :3, :3])
-            if m < _MAX_SAMPLES and steps.max(initial=0.0) > _MAX_SAMPLE_STEP:
+            if m < _MAX_SAMPLES and big > _MAX_SAMPLE_STEP:
                 work[j] = min(2 * m - 1, _MAX_SAMPLES)
                 continue
             del work[j]
+            rigid = rigid_all[f:f + k * m].reshape(k, m, 4, 4)
             # The exact key poses at the ends (sampling may differ from them by rounding).
             rigid[:, 0] = poses[:-1]
             rigid[:, -1] = poses[1:]
