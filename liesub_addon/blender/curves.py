@@ -1,21 +1,38 @@
 """Transform F-curves as read: their keys in bulk, their modifiers, values at given frames.
 
 :func:`read_curve` takes a curve's keys with one ``foreach_get("co")``; its interpolation
-and handles are read later only when the spin bounds need them (:meth:`Curve.shape`).
-:func:`key_values` gives a curve's values at the item's key times: a key's own value where
-the time is one of the curve's keys, an ``FCurve.evaluate`` call everywhere else.
+and handles are read later only when the spin bounds or the evaluation need them
+(:meth:`Curve.shape`, :meth:`Curve.handles`). :func:`key_values` gives a curve's values at
+the item's key times: a key's own value where the time is one of the curve's keys, the keys'
+own motion (:func:`curve_values`) everywhere else.
 
 The keys are the control poses; the F-modifiers act on top of them. A modifier that changes
 values (Noise, Generator, Built-In Function, Envelope, Stepped, Limits) stays on the curve
 and keeps acting on the refined keys, so it is not read into them (it would act twice on
-playback). Where a curve is evaluated (times between its keys, spin samples), those
-modifiers are muted for the call and unmuted right after (:func:`without_modifiers`), so
-``FCurve.evaluate`` gives the keys' own motion with Blender's own interpolation (every
-interpolation and easing type, handle correction, extrapolation). A Cycles modifier keeps
-acting: it makes the keys periodic, which is part of what they mean. Muting was chosen over
-evaluating the key segments here because it is Blender's evaluation, exactly; its only
-trace is the mute flag, set back to what it was in a ``finally``, and the animation update
-tag that setting the flag gives the action (the next evaluation gives what it gave before).
+playback). A Cycles modifier keeps acting: it makes the keys periodic, which is part of what
+they mean.
+
+Where values come from, between and beyond the keys (:func:`sample_values`, any frames of
+any curves in one call; :func:`curve_values`, :func:`evaluate`):
+
+- numpy (:func:`numpy_values`), for frames strictly inside a curve's key range on a curve
+  without value-changing modifiers, in CONSTANT, LINEAR and BEZIER segments: Blender's own
+  evaluation of a key segment redone in float32, all frames of all curves in one pass, no
+  Python loop per frame or key (per segment once: the handles shortened to the segment,
+  BKE_fcurve_correct_bezpart, and the frame cubic's coefficients; per frame: the cubic's
+  root found as Blender's findzero finds it, the value cubic evaluated there; a frame within
+  0.0001 of a key takes the key's value). It gives what ``FCurve.evaluate`` gives: bit for
+  bit on bpy 4.2, 4.4 and 5.0 in the tests (random Bezier curves of every handle type,
+  LINEAR and CONSTANT curves), which allow float32 rounding (relative 1e-6). A Cycles
+  modifier changes no time inside the key range, so it plays no part there.
+- ``FCurve.evaluate`` for everything else: frames at or outside the key range
+  (extrapolation, cycling), easing interpolations (SINE, BACK, ELASTIC, ...), curves with
+  value-changing modifiers, keys closer than Blender's search threshold, the rare frame
+  whose cubic has no root in range. The value-changing modifiers are muted for the call and
+  unmuted right after (:func:`without_modifiers`), so the call gives the keys' own motion
+  with Blender's own interpolation. Muting's only trace is the mute flag, set back to what
+  it was in a ``finally``, and the animation update tag that setting the flag gives the
+  action (the next evaluation gives what it gave before).
 """
 
 from __future__ import annotations
@@ -26,8 +43,9 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-__all__ = ["Curve", "evaluate", "find_fcurves", "finite", "get_floats", "key_values",
-           "read_curve", "without_modifiers"]
+__all__ = ["Curve", "bezier_parameter", "curve_values", "evaluate", "find_fcurves", "finite",
+           "get_floats", "key_values", "numpy_values", "read_curve", "sample_values",
+           "segment_values", "without_modifiers"]
 
 # Blender clamps an infinite value set through RNA to the largest float32: treat as infinite.
 FLT_MAX = float(np.finfo(np.float32).max)
@@ -84,13 +102,19 @@ class Curve:
             ipo = np.empty(k, dtype=np.uint8)          # Blender's own byte: a bulk copy
             kp.foreach_get("interpolation", ipo)
             if np.any(ipo == BEZIER):
-                hl, hr = get_floats(kp, "handle_left", 2 * k), get_floats(kp, "handle_right",
-                                                                          2 * k)
-                hl, hr = hl[1::2], hr[1::2]
+                hl = get_floats(kp, "handle_left", 2 * k).reshape(k, 2)
+                hr = get_floats(kp, "handle_right", 2 * k).reshape(k, 2)
             else:                # handles play no part without Bezier segments
-                hl = hr = self.co[:, 1]
+                hl = hr = self.co
             self._shape = (hl, hr, ipo)
-        return self._shape
+        hl, hr, ipo = self._shape
+        return hl[:, 1], hr[:, 1], ipo
+
+    def handles(self):
+        """(handle_left (k, 2), handle_right (k, 2)) frame, value of each key's handles (the
+        keys themselves when the curve has no Bezier segment), read once."""
+        self.shape()
+        return self._shape[0], self._shape[1]
 
 
 def find_fcurves(fcurves, table) -> dict:
@@ -156,12 +180,340 @@ def without_modifiers(curves):
             m.mute = False
 
 
+# Blender's evaluation of a key segment (BKE fcurve_eval_keyframes_interpolate), in float32
+# as Blender computes it. A time within EXACT_GAP of a key takes that key's value (Blender's
+# binary search threshold); the cubic root search accepts roots in [ROOT_LO, ROOT_HI].
+_F32 = np.float32
+EXACT_GAP = _F32(0.0001)
+_FLAT = _F32(np.finfo(np.float32).eps)
+ROOT_LO = _F32(-1.0e-10)
+ROOT_HI = _F32(1.000001)
+
+
+def _cube_root(d):
+    """Blender's real cube root, float64: exp(log(|d|) / 3) with the sign of d (0 at 0:
+    exp(-inf))."""
+    with np.errstate(divide="ignore"):
+        return np.copysign(np.exp(np.log(np.abs(d)) / 3.0), d)
+
+
+def _first_root(u, found, rows, *candidates):
+    """u[rows], found[rows]: the first of ``candidates`` (float64, Blender's order) that
+    lies in [ROOT_LO, ROOT_HI] once rounded to float32."""
+    best = np.zeros(len(rows), dtype=np.float32)
+    ok = np.zeros(len(rows), dtype=bool)
+    for r in candidates:
+        r32 = r.astype(np.float32)
+        new = ~ok & (r32 >= ROOT_LO) & (r32 <= ROOT_HI)
+        best[new] = r32[new]
+        ok |= new
+    u[rows] = best
+    found[rows] = ok
+
+
+def bezier_parameter(x, q0, q1, q2, q3):
+    """(u, found): the parameter u (float32) of a Bezier segment whose frames are the
+    control values q0..q3 (float32, handles corrected) where it reaches frame ``x``, as
+    Blender's root search finds it: the cubic's coefficients in float32, its roots in
+    float64 by Cardano's formulas (one branch by the sign of the discriminant, a quadratic,
+    linear or constant equation when the leading terms vanish), rounded to float32, the first
+    root in [ROOT_LO, ROOT_HI] in Blender's order. ``found`` is False where no root lies
+    there (Blender then returns 0.0; the callers evaluate those through Blender). Each
+    branch is computed on its own samples only."""
+    f3 = _F32(3.0)
+    c0 = (q0 - x).astype(np.float64)
+    c1 = (f3 * (q1 - q0)).astype(np.float64)
+    c2 = (f3 * (q0 - _F32(2.0) * q1 + q2)).astype(np.float64)
+    c3 = (q3 - q0 + f3 * (q1 - q2)).astype(np.float64)
+    n = len(c0)
+    u = np.zeros(n, dtype=np.float32)
+    found = np.zeros(n, dtype=bool)
+    cubic = c3 != 0.0
+    with np.errstate(all="ignore"):
+        i = np.flatnonzero(cubic)
+        if i.size:
+            d3 = c3[i]
+            a = c2[i] / d3
+            b = c1[i] / d3
+            c = c0[i] / d3
+            a = a / 3
+            p = b / 3 - a * a
+            q = (2 * a * a * a - a * b + c) / 2
+            d = q * q + p * p * p
+            _cardano(u, found, i, a, q, d, lambda j: (np.sqrt(-(p[j] * p[j] * p[j])),
+                                                      np.sqrt(-p[j])))
+        i = np.flatnonzero(~cubic)
+        if i.size:                        # c2 u^2 + c1 u + c0 = 0
+            a, b, c = c2[i], c1[i], c0[i]
+            quad = a != 0.0
+            disc = b * b - 4 * a * c
+            j = np.flatnonzero(quad & (disc > 0))
+            if j.size:
+                sq = np.sqrt(disc[j])
+                _first_root(u, found, i[j], (-b[j] - sq) / (2 * a[j]),
+                            (-b[j] + sq) / (2 * a[j]))
+            j = np.flatnonzero(quad & (disc == 0))
+            if j.size:
+                _first_root(u, found, i[j], -b[j] / (2 * a[j]))
+            j = np.flatnonzero(~quad & (b != 0.0))
+            if j.size:
+                _first_root(u, found, i[j], -c[j] / b[j])
+            j = np.flatnonzero(~quad & (b == 0.0) & (c == 0.0))
+            found[i[j]] = True            # u = 0
+    return u, found
+
+
+# Samples per numpy block in sample_values.
+_BLOCK = 8192
+# What a key segment evaluates by (:func:`_segment_table`).
+_HOLD, _LINEAR, _BEZIER, _OTHER = 0, 1, 2, 3
+
+
+def _segment_table(x0, y0, x1, y1, hr, hl, ipo) -> dict:
+    """Everything about key segments that does not depend on the frame (float32 inputs, one
+    entry per segment: start key (x0, y0), end key (x1, y1), the start key's right handle
+    ``hr`` and the end key's left handle ``hl`` ((.., 2) frame, value), the start key's
+    interpolation ``ipo``), computed once per segment as Blender computes it per frame.
+
+    CONSTANT (or a segment of no duration) holds the start value; LINEAR is
+    ``change * time / duration + begin``; BEZIER holds the start value when keys and handles
+    are flat (within float32 epsilon), else its handles are shortened to the segment's
+    duration (BKE_fcurve_correct_bezpart: a handle reaching past the other key is scaled
+    about its key, frame and value) and the frame cubic's coefficients and the parts of
+    Cardano's formulas that depend on them only are kept, with the value cubic's
+    coefficients. Other interpolations (the easings) are marked for Blender.
+    """
+    kind = np.full(len(x0), _OTHER, dtype=np.int8)
+    dur = x1 - x0
+    const = (ipo == CONSTANT) | (dur == 0)
+    kind[(ipo == BEZIER) & ~const] = _BEZIER
+    kind[(ipo == LINEAR) & ~const] = _LINEAR
+    v2x, v2y, v3x, v3y = hr[:, 0], hr[:, 1], hl[:, 0], hl[:, 1]
+    flat = ((np.abs(y0 - y1) < _FLAT) & (np.abs(v2y - v3y) < _FLAT)
+            & (np.abs(v3y - y1) < _FLAT))
+    kind[const | ((kind == _BEZIER) & flat)] = _HOLD
+    # Handle correction: no handle longer (in frames) than the segment.
+    h1x, h1y, h2x, h2y = x0 - v2x, y0 - v2y, x1 - v3x, y1 - v3y
+    len1, len2 = np.abs(h1x), np.abs(h2x)
+    some = (len1 + len2) != 0
+    f3, f2 = _F32(3.0), _F32(2.0)
+    with np.errstate(all="ignore"):
+        long1, long2 = some & (len1 > dur), some & (len2 > dur)
+        fac1, fac2 = dur / len1, dur / len2
+        v2x = np.where(long1, x0 - fac1 * h1x, v2x)
+        v2y = np.where(long1, y0 - fac1 * h1y, v2y)
+        v3x = np.where(long2, x1 - fac2 * h2x, v3x)
+        v3y = np.where(long2, y1 - fac2 * h2y, v3y)
+        # The frame cubic (findzero: float32 coefficients, float64 solution) ...
+        c1 = (f3 * (v2x - x0)).astype(np.float64)
+        c2 = (f3 * (x0 - f2 * v2x + v3x)).astype(np.float64)
+        c3 = (x1 - x0 + f3 * (v2x - v3x)).astype(np.float64)
+        a = c2 / c3
+        b = c1 / c3
+        a = a / 3
+        p = b / 3 - a * a
+        p3 = p * p * p
+        table = dict(
+            kind=kind, x0=x0, y0=y0, y1=y1, change=y1 - y0, dur=dur,
+            q=(x0, v2x, v3x, x1), cubic=c3 != 0.0, c3=c3, a=a, p=p, p3=p3,
+            aab=2 * a * a * a - a * b, s=np.sqrt(-p3), sp=np.sqrt(-p),
+            # ... and the value cubic (berekeny, float32).
+            y=(y0, f3 * (v2y - y0), f3 * (y0 - f2 * v2y + v3y), y1 - y0 + f3 * (v2y - v3y)))
+    return table
+
+
+def _table_values(table, g, t):
+    """(values float32, done): key segments ``g`` of ``table`` at frames ``t`` (float32),
+    strictly inside them; done is False where Blender must be asked (an easing, no root)."""
+    kind = table["kind"][g]
+    values = table["y0"][g].copy()
+    done = kind != _OTHER
+    i = np.flatnonzero(kind == _LINEAR)
+    if i.size:
+        gi = g[i]
+        values[i] = table["change"][gi] * (t[i] - table["x0"][gi]) / table["dur"][gi] \
+            + table["y0"][gi]
+    i = np.flatnonzero(kind == _BEZIER)
+    if i.size:
+        gi = g[i]
+        u = np.zeros(i.size, dtype=np.float32)
+        found = np.zeros(i.size, dtype=bool)
+        cubic = table["cubic"][gi]
+        j = np.flatnonzero(cubic)
+        if j.size:
+            gj = gi[j]
+            _cubic_parameter(table, gj, t[i[j]], u, found, j)
+        j = np.flatnonzero(~cubic)
+        if j.size:                     # a segment whose frame cubic is of lower degree
+            gj = gi[j]
+            q0, q1, q2, q3 = (q[gj] for q in table["q"])
+            u[j], found[j] = bezier_parameter(t[i[j]], q0, q1, q2, q3)
+        y0, y1, y2, y3 = (c[gi] for c in table["y"])
+        uu = u * u
+        values[i] = y0 + u * y1 + uu * y2 + uu * u * y3
+        done[i] = found
+    return values, done
+
+
+def _cubic_parameter(table, g, t, u, found, rows):
+    """u[rows], found[rows]: :func:`bezier_parameter` for segments whose frame cubic is
+    cubic, from the segment parts of ``table`` (the same float64 operations)."""
+    c0 = (table["q"][0][g] - t).astype(np.float64)
+    with np.errstate(all="ignore"):
+        a = table["a"][g]
+        q = (table["aab"][g] + c0 / table["c3"][g]) / 2
+        d = q * q + table["p3"][g]
+        _cardano(u, found, rows, a, q, d, lambda j: (table["s"][g[j]], table["sp"][g[j]]))
+
+
+def _cardano(u, found, rows, a, q, d, trig):
+    """u[rows], found[rows]: the root of Blender's solve_cubic for the depressed cubic of
+    ``a`` (c2 / c3 / 3), ``q`` and the discriminant ``d`` (float64, one per row), by the
+    branch of the sign of d. ``trig(j)``: sqrt(-p^3) and sqrt(-p) of rows j (d < 0)."""
+    pos = d > 0.0
+    zero = d == 0.0
+    j = np.flatnonzero(pos)
+    if j.size:                    # one real root
+        t = np.sqrt(d[j])
+        qj = q[j]
+        _first_root(u, found, rows[j], _cube_root(-qj + t) + _cube_root(-qj - t) - a[j])
+    j = np.flatnonzero(zero)
+    if j.size:                    # a double root
+        t = _cube_root(-q[j])
+        _first_root(u, found, rows[j], 2 * t - a[j], -t - a[j])
+    j = np.flatnonzero(~pos & ~zero)
+    if j.size:                    # three real roots
+        s, t = trig(j)
+        phi = np.arccos(-q[j] / s)
+        pc = np.cos(phi / 3)
+        qc = np.sqrt(3 - 3 * pc * pc)
+        aj = a[j]
+        _first_root(u, found, rows[j], 2 * t * pc - aj, -t * (pc + qc) - aj, -t * (pc - qc) - aj)
+
+
+def segment_values(t, x0, y0, x1, y1, hr, hl, ipo):
+    """(values, done): Blender's values of key segments at frames ``t`` (float32 arrays of
+    one length: the frames, each segment's start key (x0, y0), end key (x1, y1), the start
+    key's right handle ``hr`` and the end key's left handle ``hl`` ((.., 2) frame, value),
+    and the start key's interpolation ``ipo``), for frames strictly between the two keys
+    (:func:`_segment_table`, the parameter by :func:`bezier_parameter`'s formulas, the
+    value at it), all in float32 as Blender computes it. ``done`` is False where Blender's
+    own evaluation must be asked: other interpolations (the easings), no root found.
+    """
+    table = _segment_table(x0, y0, x1, y1, hr, hl, ipo)
+    return _table_values(table, np.arange(len(t)), t)
+
+
+def numpy_values(curves, which, times, segment=None):
+    """(values (N,), done (N,)): the numpy part of :func:`sample_values` (same arguments);
+    values are valid where done, the frames Blender must evaluate are not done."""
+    times = np.asarray(times, dtype=np.float64)
+    which = np.asarray(which, dtype=np.intp)
+    out = np.empty(len(times))
+    done = np.zeros(len(times), dtype=bool)
+    if not len(times):
+        return out, done
+    # Curves numpy may evaluate, their keys and handles as float32, all in one table.
+    cand = [i for i, c in enumerate(curves) if not c.modifiers and len(c.co) >= 2]
+    fast_curve = np.zeros(len(curves), dtype=bool)
+    if cand:
+        sel = [curves[i] for i in cand]
+        handles = [c.handles() for c in sel]
+        lens = np.array([len(c.co) for c in sel], dtype=np.intp)
+        co = np.concatenate([c.co for c in sel]).astype(np.float32)
+        kt, y = co[:, 0], co[:, 1]
+        hl = np.concatenate([hh[0] for hh in handles]).astype(np.float32)
+        hr = np.concatenate([hh[1] for hh in handles]).astype(np.float32)
+        ipo = np.concatenate([c.shape()[2] for c in sel])
+        first_key = np.cumsum(lens) - lens
+        # Keys closer than twice the threshold: which one Blender's search meets is not
+        # known here, so such a curve is left to Blender.
+        apart = np.ones(len(kt), dtype=bool)
+        apart[1:] = np.diff(kt) > 2 * EXACT_GAP
+        apart[first_key] = True
+        fast_curve[cand] = np.logical_and.reduceat(apart, first_key)
+        start = np.zeros(len(curves), dtype=np.intp)
+        start[cand] = first_key
+        count = np.zeros(len(curves), dtype=np.intp)
+        count[cand] = lens
+    if fast_curve.any():
+        table = _segment_table(kt[:-1], y[:-1], kt[1:], y[1:], hr[:-1], hl[1:], ipo[:-1])
+        segment = None if segment is None else np.asarray(segment, dtype=np.intp)
+        candidates = np.flatnonzero(fast_curve[which])
+        # In blocks: the many temporaries of a block stay in the processor's cache.
+        for lo in range(0, len(candidates), _BLOCK):
+            rows = candidates[lo:lo + _BLOCK]
+            w, tr = which[rows], times[rows].astype(np.float32)
+            first, n_keys = start[w], count[w]
+            seg = np.full(len(rows), -1, dtype=np.intp) if segment is None else segment[rows]
+            unknown = np.flatnonzero(seg < 0)
+            if unknown.size:
+                order = unknown[np.argsort(w[unknown], kind="stable")]
+                for part in np.split(order, np.flatnonzero(np.diff(w[order])) + 1):
+                    c = int(w[part[0]])
+                    seg[part] = np.searchsorted(kt[start[c]:start[c] + count[c]],
+                                                tr[part]) - 1
+            g = first + np.clip(seg, 0, n_keys - 2)
+            g1 = g + 1
+            x0, x1 = kt[g], kt[g1]
+            inside = ((tr > kt[first]) & (tr < kt[first + n_keys - 1]) & (x0 <= tr)
+                      & (tr <= x1))
+            near0, near1 = (tr - x0) <= EXACT_GAP, (x1 - tr) <= EXACT_GAP
+            values, ok = _table_values(table, g, tr)
+            values = np.where(near0, y[g], np.where(near1, y[g1], values))
+            # Both keys within the threshold: which one Blender's search meets is not known.
+            out[rows] = values
+            done[rows] = inside & (ok | near0 | near1) & ~(near0 & near1)
+    return out, done
+
+
+def sample_values(curves, which, times, segment=None) -> np.ndarray:
+    """(N,): the keys' own motion of curve ``curves[which[i]]`` at frame ``times[i]``, what
+    ``FCurve.evaluate`` gives with the value-changing modifiers muted.
+
+    ``segment`` (N,), optional: the index of the key starting the segment that holds each
+    frame, where the caller knows it (a curve keyed at the item's key times, a frame in an
+    interval of those), else -1; the others are searched, one ``searchsorted`` per curve.
+
+    Computed in numpy (:func:`segment_values`, all frames of all curves at once) on curves
+    without value-changing modifiers whose keys lie more than twice Blender's search
+    threshold apart, at the frames strictly inside the key range (a Cycles modifier changes
+    no time there); a frame within the threshold of a key takes the key's value, as
+    Blender's search gives it. ``FCurve.evaluate`` (value-changing modifiers muted) for the
+    rest: frames at or outside the key range (extrapolation, cycling), easing
+    interpolations, curves with value-changing modifiers or keys that close, the rare frame
+    whose cubic has no root in range.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    which = np.asarray(which, dtype=np.intp)
+    out, done = numpy_values(curves, which, times, segment)
+    rest = np.flatnonzero(~done)
+    if rest.size:
+        order = rest[np.argsort(which[rest], kind="stable")]
+        groups = np.split(order, np.flatnonzero(np.diff(which[order])) + 1)
+        slow = [curves[int(which[grp[0]])] for grp in groups]
+        with without_modifiers(slow):
+            for c, grp in zip(slow, groups, strict=True):
+                ev = c.fcurve.evaluate
+                out[grp] = [ev(x) for x in times[grp].tolist()]
+    return out
+
+
+def curve_values(curves, times) -> np.ndarray:
+    """(len(curves), len(times)): the keys' own motion of each :class:`Curve` at every one
+    of ``times`` (:func:`sample_values`)."""
+    times = np.asarray(times, dtype=np.float64)
+    n = len(times)
+    which = np.repeat(np.arange(len(curves)), n)
+    return sample_values(curves, which, np.tile(times, len(curves))).reshape(len(curves), n)
+
+
 def key_values(curve: Curve, times, out) -> None:
     """Write the keys' values at ``times`` into ``out`` (len(times),).
 
     Where ``times`` hits one of the curve's own keys and ``curve.keys_exact``, that is the
     key's value (what ``FCurve.evaluate`` returns there without modifiers); every other
-    time is evaluated with the value-changing modifiers muted.
+    time is the keys' own motion there (:func:`curve_values`).
     """
     co = curve.co
     kt = co[:, 0]
@@ -173,22 +525,19 @@ def key_values(curve: Curve, times, out) -> None:
         out[hit] = co[pos[hit], 1]
     miss = np.flatnonzero(~hit)
     if miss.size:
-        ev = curve.fcurve.evaluate
-        with without_modifiers((curve,)):
-            out[miss] = [ev(t) for t in times[miss].tolist()]
+        out[miss] = curve_values([curve], times[miss])[0]
 
 
 def evaluate(curve_of_col, static_values, times) -> np.ndarray:
-    """Channel values (len(times), columns) at ``times``: ``FCurve.evaluate`` of the keyed
-    columns (``curve_of_col[c]`` a :class:`Curve` or None) with their value-changing
-    modifiers muted, the static value elsewhere."""
+    """Channel values (len(times), columns) at ``times``: the keys' own motion of the keyed
+    columns (``curve_of_col[c]`` a :class:`Curve` or None; :func:`curve_values`, what
+    ``FCurve.evaluate`` gives with the value-changing modifiers muted), the static value
+    elsewhere."""
     out = np.empty((len(times), len(curve_of_col)))
-    tl = [float(t) for t in times]
-    with without_modifiers([c for c in curve_of_col if c is not None]):
-        for col, c in enumerate(curve_of_col):
-            if c is None:
-                out[:, col] = static_values[col]
-            else:
-                ev = c.fcurve.evaluate
-                out[:, col] = [ev(t) for t in tl]
+    keyed = [col for col, c in enumerate(curve_of_col) if c is not None]
+    for col, c in enumerate(curve_of_col):
+        if c is None:
+            out[:, col] = static_values[col]
+    if keyed:
+        out[:, keyed] = curve_values([curve_of_col[col] for col in keyed], times).T
     return out

@@ -8,7 +8,7 @@ batch; :func:`read_item` is a batch of one. The steps, each over the whole batch
 2. masks over all keys of all items: keys that are not finite; the key times of each item
    (union over its curves); fewer than two key times;
 3. per rotation mode, masks over all key rows: channel values at the key times (a key's own
-   value where it is one, ``FCurve.evaluate`` without value-changing modifiers elsewhere),
+   value where it is one, the keys' own motion elsewhere: :func:`.curves.curve_values`),
    values that are not finite, zero scale, a scale that changes sign, zero quaternions; the
    conversion to poses; the rotation path (:mod:`.spins`): quaternion sign flips counted,
    spin bounds and, where needed, the samples of the keyed values' path;
@@ -21,12 +21,13 @@ exactly as they would alone.
 
 Cost: Blender calls (RNA) are the floor, so they are kept few per item and per F-curve; the
 numerical work is a fixed number of numpy calls per batch, no Python loop per key.
-``FCurve.evaluate`` is called only where the values are not the keys' own (frames keyed on
-other curves, keys within Blender's 0.01 frame threshold) and for the samples of the played
-motion (``rotation_path="KEYED"``); with the default ``"AUTO"``, quaternion sign flips and
-Euler or axis-angle spins cost a few numpy calls per batch, no F-curve evaluation. The
-F-curves of a large action (an armature's) are found with
-``FCurves.find``, or one lookup table for its items after a few.
+F-curves are evaluated only where the values are not the keys' own (frames keyed on other
+curves, keys within Blender's 0.01 frame threshold) and for the samples of the played motion
+(``rotation_path="KEYED"``), in numpy for CONSTANT, LINEAR and BEZIER segments and with
+``FCurve.evaluate`` for the rest (:mod:`.curves`); with the default ``"AUTO"``, quaternion
+sign flips and Euler or axis-angle spins cost a few numpy calls per batch, no F-curve
+evaluation. The F-curves of a large action (an armature's) are found with ``FCurves.find``,
+or one lookup table for its items after a few.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ from .spins import (
     keyed_paths,
     rotation_boxes,
     rotation_step,
-    segment_samples,
+    spin_samples,
     values_to_rigid,
 )
 
@@ -391,12 +392,19 @@ def _read_mode(sources, mode, cyclic, path) -> list:
     elif path == "AUTO":
         keyed = keyed_paths(values, poses, rots, start, first_iv, lens, mode)
     same = _same_poses(poses[starts], poses[last], scales[starts], scales[last])
+    cycles = [_cycle(s, bool(same[j]), cyclic) for j, s in enumerate(sources)]
+    played = [None] * len(sources)
+    if bounds is not None:
+        # The played motion's samples where needed, all items of the batch at once.
+        played = spin_samples(
+            [(s.label, s.curve_of_col(), s.static_values, s.times,
+              poses[starts[j]:last[j] + 1], cyc[0] and not cyc[2], bounds[j])
+             for j, (s, cyc) in enumerate(zip(sources, cycles, strict=True))], mode)
     for j, (b, s) in enumerate(zip(good, sources, strict=True)):
         f, e = int(starts[j]), int(last[j]) + 1
         try:
             out[b] = _item_keys(
-                s, poses[f:e], scales[f:e], rots[f:e], bool(same[j]), cyclic,
-                bound=None if bounds is None else bounds[j],
+                s, poses[f:e], scales[f:e], rots[f:e], cycles[j], played=played[j],
                 keyed=None if keyed is None else keyed.get(j),
                 flips=int(flips[j]), sign=signs[j])
         except ChannelError as err:
@@ -407,11 +415,9 @@ def _read_mode(sources, mode, cyclic, path) -> list:
 # ------------------------------------------------------------------ step 4: per item
 
 
-def _item_keys(s: _Source, poses, scales, rot_values, same, cyclic, *, bound, keyed, flips,
-               sign) -> ItemKeys:
-    """Cyclic detection, the closing key, the spin samples and the NLA time map of one
-    item. ``bound``: the played rotation's bound per interval (KEYED, else None); ``keyed``:
-    the keyed values' path samples (AUTO, where needed, else None)."""
+def _cycle(s: _Source, same, cyclic):
+    """(cyclic, period, closing key dropped) of one item: cyclic detection, the closing
+    key."""
     times, action = s.times, s.action
     n = len(times)
     frame_range_cyclic = None
@@ -442,12 +448,23 @@ def _item_keys(s: _Source, poses, scales, rot_values, same, cyclic, *, bound, ke
                 rng = float(action.frame_end - action.frame_start)
                 if rng > span + _TIME_EPS:
                     period = rng
+    return is_cyclic, period, closing_dropped
 
+
+def _item_keys(s: _Source, poses, scales, rot_values, cycle, *, played, keyed, flips,
+               sign) -> ItemKeys:
+    """The spin samples and the NLA time map of one item. ``cycle``: its :func:`_cycle`;
+    ``played``: the samples of the played motion (KEYED: an array, None or the item's
+    ChannelError, else None); ``keyed``: the keyed values' path samples (AUTO, where needed,
+    else None)."""
+    times = s.times
+    is_cyclic, period, closing_dropped = cycle
     closed_extra = is_cyclic and not closing_dropped
     samples = keyed
-    if bound is not None:
-        samples = segment_samples(s.label, s.curve_of_col(), s.static_values, times, poses,
-                                  s.mode, closed_extra=closed_extra, bound=bound)
+    if isinstance(played, ChannelError):
+        raise played
+    if played is not None:
+        samples = played
     elif samples is not None and closed_extra:
         closing = closing_samples(poses[-1], poses[0], samples.shape[1])
         samples = np.concatenate([samples, closing[None]], axis=0)
