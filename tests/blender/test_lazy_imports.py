@@ -14,7 +14,6 @@ ROOT = Path(__file__).resolve().parents[2]
 UI = ("control_ops", "live", "operators", "preferences", "preview", "ui")
 
 
-@pytest.mark.bpy_module  # a new interpreter that imports bpy: the bpy module's, not a binary's
 def test_api_import_leaves_the_user_interface_out():
     code = ("import sys, bpy, liesub_addon.api, liesub_addon.batch\n"
             f"print(sorted(m for m in {UI!r} if 'liesub_addon.blender.' + m in sys.modules))\n"

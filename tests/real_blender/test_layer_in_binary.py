@@ -28,7 +28,7 @@ pytestmark = pytest.mark.real_blender
 LAYER_PACKAGES = "python3-pytest python3-hypothesis python3-scipy"
 LAYER_TESTS = REPO / "tests" / "blender"
 #: Files of tests/blender that need a separate bpy-module Python or the bpy wheel.
-BPY_MODULE_ONLY = ("test_batch.py", "test_demo.py", "test_package.py")
+BPY_MODULE_ONLY = ("test_batch.py", "test_demo.py", "test_lazy_imports.py", "test_package.py")
 MODULES = sorted(p.name for p in LAYER_TESTS.glob("test_*.py") if p.name not in BPY_MODULE_ONLY)
 
 #: Runs inside Blender (``--python``); argv after ``--``: repository, JUnit XML path, then
