@@ -102,10 +102,10 @@ def add_option_flags(parser: argparse.ArgumentParser, table=None) -> None:
             kw["action"] = "store_false" if option.default else "store_true"
         elif option.kind == "enum":
             kw.update(choices=tuple(i.lower() for i in option.identifiers),
-                      default=option.default.lower())
+                      default=_flag_default(option))
         else:
             kw.update(type=int if option.kind == "int" else float,
-                      default=None if option.schemes else option.default)
+                      default=_flag_default(option))
         parser.add_argument(option.flag, **kw)
 
 
@@ -193,6 +193,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _flag_default(option):
+    """What :func:`add_option_flags` makes an option's value when its flag is not given."""
+    if option.kind == "enum":
+        return option.default.lower()
+    if option.kind in ("int", "float") and option.schemes:
+        return None
+    return option.default
+
+
 def check_options(parser: argparse.ArgumentParser, args, table=None) -> None:
     """Refuse option values outside the table's limits, and options that do not apply to
     the chosen scheme (through ``parser.error``: exit code 2)."""
@@ -218,6 +227,12 @@ def parse_args(argv):
         parser.error("nothing to refine: give --objects, --bones, --collection and/or "
                      "--all-animated")
     check_options(parser, args)
+    if not getattr(args, "fit", False):
+        table = option_table()
+        given = [o.flag for o in table.OPTIONS if o.operations == {table.FIT}
+                 and getattr(args, o.name) != _flag_default(o)]
+        if given:
+            parser.error(f"{', '.join(given)} applies to --fit only")
     for spec in args.bones:
         arm, sep, bone = spec.partition(":")
         if not sep or not arm or not bone:

@@ -501,6 +501,10 @@ def parse(*argv):
     (["a.blend", "--objects", "A"], ["--output", "--output-dir"]),
     (["a.blend", "--objects", "A", "--output", "o.blend", "--output-dir", "d"], ["--output"]),
     (["a.blend", "--output", "o.blend"], ["nothing to refine", "--all-animated"]),
+    (["a.blend", "--objects", "A", "--output", "o.blend", "--fit-distance", "2"],
+     ["--fit-distance applies to --fit only"]),
+    (["a.blend", "--objects", "A", "--output", "o.blend", "--no-fit-impacts", "--fit-count",
+      "9"], ["--fit-count, --no-fit-impacts applies to --fit only"]),
 ])
 def test_bad_argument_combinations(argv, words, capsys):
     with pytest.raises(SystemExit) as exc:
@@ -508,6 +512,14 @@ def test_bad_argument_combinations(argv, words, capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert all(w in err for w in words), err
+
+
+def test_fit_flags_with_fit_are_taken():
+    args = parse("a.blend", "--objects", "A", "--output", "o.blend", "--fit",
+                 "--fit-distance", "2", "--no-fit-impacts")
+    assert args.fit and args.fit_distance == 2.0 and args.fit_impacts is False
+    plain = parse("a.blend", "--objects", "A", "--output", "o.blend", "--rounds", "2")
+    assert not plain.fit and plain.rounds == 2
 
 
 def test_plan_files_refuses_collisions(tmp_path):

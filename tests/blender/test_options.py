@@ -230,7 +230,8 @@ def test_batch_limits_are_the_table(option, capsys):
     schemes = sorted(option.schemes) or ["CUBIC_BSPLINE"]
     step = 1 if option.kind == "int" else 1e-9
     for scheme in schemes:
-        core = ["--scheme", table.CORE_SCHEMES[scheme]]
+        core = ["--scheme", table.CORE_SCHEMES[scheme],
+                *(["--fit"] if option.operations == {table.FIT} else [])]
         for value in (option.min, option.max):
             args = parse(*core, option.flag, str(value))
             assert getattr(args, option.name) == value
