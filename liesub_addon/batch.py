@@ -227,7 +227,7 @@ def parse_args(argv):
         parser.error("nothing to refine: give --objects, --bones, --collection and/or "
                      "--all-animated")
     check_options(parser, args)
-    if not getattr(args, "fit", False):
+    if not args.fit:
         table = option_table()
         given = [o.flag for o in table.OPTIONS if o.operations == {table.FIT}
                  and getattr(args, o.name) != _flag_default(o)]
