@@ -17,7 +17,15 @@ import bpy
 from . import fitting
 from . import refine as steps
 from .items import ChannelError
-from .run import Report, _item_report, make_options, options_dict, refine_with, resolve_items
+from .run import (
+    Report,
+    _item_report,
+    make_options,
+    options_dict,
+    refine_with,
+    resolve_items,
+    settle,
+)
 
 
 def fit(items, **options) -> Report:
@@ -169,17 +177,9 @@ _NAMED = 3
 
 
 def _finish(report: Report, options, scheme) -> None:
-    if report.failed:
-        report.status = "failed"
-        report.message = "Nothing changed: " + "; ".join(report.errors)
-        return
-    fitted = report.refined
+    fitted = settle(report, "fitted", "no selected item has dense keys enough")
     if not fitted:
-        report.status = "nothing"
-        report.message = ("Nothing fitted: no item given" if not report.items else
-                          "Nothing fitted: no selected item has dense keys enough")
         return
-    report.status = "skipped" if report.skipped else "refined"
     report.keys_written = sum(r.keys_written for r in fitted)
     report.notes.extend(n for r in fitted for n in r.notes)
     n = len(fitted)

@@ -453,18 +453,27 @@ def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> 
     return report
 
 
-def _finish(report: Report, options, scheme) -> None:
+def settle(report: Report, verb: str, none_text: str) -> list:
+    """The run's status from its items: ``failed`` / ``nothing`` (with their message) or
+    ``skipped`` / ``refined``; returns the items changed (empty when there are none)."""
     if report.failed:
         report.status = "failed"
         report.message = "Nothing changed: " + "; ".join(report.errors)
-        return
-    refined = report.refined
-    if not refined:
+        return []
+    changed = report.refined
+    if not changed:
         report.status = "nothing"
-        report.message = ("Nothing refined: no item given" if not report.items else
-                          "Nothing refined: no selected item has two or more keys")
-        return
+        report.message = (f"Nothing {verb}: no item given" if not report.items else
+                          f"Nothing {verb}: {none_text}")
+        return []
     report.status = "skipped" if report.skipped else "refined"
+    return changed
+
+
+def _finish(report: Report, options, scheme) -> None:
+    refined = settle(report, "refined", "no selected item has two or more keys")
+    if not refined:
+        return
     fallback = [r.label for r in refined if FALLBACK_NOTE in r.notes]
     if fallback:
         report.notes.append("monotone time fallback used for " + ", ".join(fallback)
