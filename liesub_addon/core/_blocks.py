@@ -8,6 +8,7 @@ mirrored for open curves), :func:`_alt_combine` forms the tangent vectors of T~ 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -82,11 +83,14 @@ def _folded(kernel, rows, *blocks):
 
 
 # ----------------------------------------------------------------------------- rounds
-def _extend(V, lo, hi, n, closed):
-    """Differences for indices ``lo .. n - 1 + hi`` (last axis): periodic, or mirrored."""
+def _extend(V, lo, hi, n, closed, ends="reflect"):
+    """Differences for indices ``lo .. n - 1 + hi`` (last axis): periodic, mirrored, or
+    (``ends="extrapolate"``) continued by extrapolation (:func:`_extrapolated`)."""
     left = max(0, -lo)
     right = max(0, hi) + (0 if closed else 1)  # entries after the last difference
     k = n if closed else n - 1
+    if not closed and ends == "extrapolate":  # differences: quadratic; points: cubic
+        return _continued(V, left, right, 2), left
     if left <= k and right <= k:  # slices: periodic, or mirrored about both ends
         if closed:
             parts = (V[..., k - left:], V, V[..., :right])
@@ -100,6 +104,28 @@ def _extend(V, lo, hi, n, closed):
     k = n - 1
     idx = np.mod(idx, 2 * k)
     return V[..., np.where(idx < k, idx, 2 * k - 1 - idx)], left
+
+def _continued(X, left, right, degree):
+    """``X`` (last axis) with ``left`` entries before and ``right`` after, each continuing the
+    polynomial of ``degree`` through the ``degree + 1`` nearest entries (at most as many as
+    there are): ``x_{-1} = sum_j (-1)^j C(d+1, j+1) x_j``."""
+    k = X.shape[-1]
+    d = min(degree, k - 1)
+    coeffs = [(-1) ** j * math.comb(d + 1, j + 1) for j in range(d + 1)]
+    parts = []
+    for count, step in ((left, 1), (right, -1)):
+        near = [X[..., j if step > 0 else k - 1 - j] for j in range(d + 1)]
+        ghosts = []
+        for _ in range(count):
+            g = sum(c * near[j] for j, c in enumerate(coeffs))
+            ghosts.append(g)
+            near.insert(0, g)
+        if ghosts:  # outward order: reversed before the first entry
+            parts.append(np.stack(ghosts[::-1] if step > 0 else ghosts, axis=-1))
+        else:
+            parts.append(None)
+    return np.concatenate([p for p in (parts[0], X, parts[1]) if p is not None], axis=-1)
+
 
 def _alt_combine(ops, Vx, left, n, js, coeffs):
     """Section 6: ``sum_j a_j v_{ij}``, with ``exp(v_{ij})`` the chain from ``p_i`` to ``p_{i+j}``.

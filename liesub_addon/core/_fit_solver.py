@@ -69,7 +69,7 @@ class _Model:
         """Colours of the free controls (no two of a colour influence one dense frame) and
         ``owner (colours, n_dense)``: the free control of each colour behind each frame."""
         ctx, m, free = self.ctx, self.m, self.free
-        basis = subdivide(np.eye(m), ctx.scheme, ctx.rounds, "Rn", ctx.closed)
+        basis = subdivide(np.eye(m), ctx.scheme, ctx.rounds, "Rn", ctx.closed, ends=ctx.ends)
         mask = np.abs(basis) > 1e-14
         if ctx.closed:
             mask = np.concatenate((mask, mask[:1]))
@@ -104,7 +104,7 @@ class _Model:
         ctx = self.ctx
         # The engine's batched rounds: the controls of a Jacobian's batch are valid by
         # construction, so refine_many's per-sequence checks are not repeated here.
-        Q, W = _run(ctx.G, _rules(ctx.scheme), C, self._diffs(C), ctx.rounds, ctx.closed,
+        Q, W = _run(ctx.G, _rules(ctx.scheme, ctx.ends), C, self._diffs(C), ctx.rounds, ctx.closed,
                     "difference")
         if ctx.closed:
             Q = np.concatenate((Q, Q[:, :1]), axis=1)
@@ -124,7 +124,7 @@ class _Ctx:
     """The settings of one fit."""
 
     __slots__ = ("G", "scheme", "rounds", "closed", "period", "tol", "api",
-                 "max_iterations", "converge", "spacing")
+                 "max_iterations", "converge", "spacing", "ends")
 
     def __init__(self, G, scheme, rounds, closed, period, tol, exact_count, max_iterations):
         self.G, self.scheme, self.rounds, self.closed = G, scheme, rounds, closed
@@ -134,6 +134,7 @@ class _Ctx:
         # a given count converges fully; a count search stops once a count is judged
         self.converge = 1e-12 if exact_count else 1e-2
         self.spacing = "uniform"
+        self.ends = "reflect"
 
 
 def _residual(ctx, R, D):

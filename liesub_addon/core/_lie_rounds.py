@@ -167,7 +167,7 @@ def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final, ext=None):
     dof = L.dof
     lo, hi = rules.reach
     # ``ext``: the extended differences, given when ``V`` itself is no longer needed
-    Vx, left = _extend(V, lo, hi + 1, n, closed) if ext is None else ext
+    Vx, left = _extend(V, lo, hi + 1, n, closed, rules.ends) if ext is None else ext
     a, b, off, M, at_start, at_end = _layout(rules, n, closed)
     if final:  # every store below writes whole elements, bottom rows included
         out = np.empty((B, M, L.width))
@@ -398,7 +398,7 @@ def _run_lie(G, rules, P, V, rounds, closed, variant, need_w):
         final = r == rounds - 1
         if final and not need_w:  # the last round reads only the extended differences
             lo, hi = rules.reach
-            ext = _extend(Vb, lo, hi + 1, Pb.shape[-1], closed)
+            ext = _extend(Vb, lo, hi + 1, Pb.shape[-1], closed, rules.ends)
             Vb = None
             Pb, _ = _lie_round(L, ops, rules, Pb, None, closed, variant, False, True, ext)
             break

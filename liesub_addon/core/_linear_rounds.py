@@ -10,7 +10,7 @@ import functools
 
 import numpy as np
 
-from ._blocks import _alt_combine, _cat, _extend, _kept, _layout
+from ._blocks import _alt_combine, _cat, _continued, _extend, _kept, _layout
 
 
 # ----------------------------------------------------------------------------- block rounds
@@ -46,7 +46,7 @@ def _round(ops, rules, P, V, closed, variant):
     """
     n = P.shape[-1]
     lo, hi = rules.reach
-    Vx, left = _extend(V, lo, hi, n, closed)
+    Vx, left = _extend(V, lo, hi, n, closed, rules.ends)
     if variant == "difference":
         X0 = _combine(Vx, left, n, *rules.rows[0])
         X1 = _combine(Vx, left, n, *rules.rows[1])
@@ -112,7 +112,7 @@ def _point_rows(scheme):
     return tuple(out)
 
 
-def _window(P, lo, hi, closed, lift):
+def _window(P, lo, hi, closed, lift, ends="reflect"):
     """Points ``lo .. hi - 1`` of the extended sequence (axis 1 of ``P`` (B, n, D))."""
     n = P.shape[1]
     if 0 <= lo and hi <= n:
@@ -124,6 +124,10 @@ def _window(P, lo, hi, closed, lift):
             W = W + (idx // n)[None, :, None] * lift[:, None, :]
         return W
     k = n - 1
+    if ends == "extrapolate":  # the cubic through the four end points
+        left = max(0, -lo)
+        X = _continued(np.moveaxis(P, 1, -1), left, max(0, hi - n), 3)
+        return np.moveaxis(X, -1, 1)[:, idx + left]
     W = P[:, np.clip(idx, 0, k)]
     for j in np.flatnonzero((idx < 0) | (idx > k)):  # the ghost points: a few at either end
         W[:, j] = _reflect(P, int(idx[j]), k)
@@ -157,7 +161,7 @@ def _linear_round(rules, P, closed, lift):
             p0 = 2 * k0 + eps - a + off
             dst = out[:, p0: p0 + 2 * cnt: 2]
             ks, cs = prow[eps]
-            src = _window(P, k0 + ks[0], k1 + ks[-1], closed, lift)
+            src = _window(P, k0 + ks[0], k1 + ks[-1], closed, lift, rules.ends)
             t = tmp[:, :cnt]
             for m, (k, c) in enumerate(zip(ks, cs, strict=True)):
                 s = src[:, k - ks[0]: k - ks[0] + cnt]

@@ -49,6 +49,7 @@ from ._fit_solver import _Ctx, _Model, _solve
 from .groups import SO3, get_group
 from .impacts import closed_velocity_jumps, velocity_jumps
 from .schemes import get_scheme
+from .subdivide import _rules
 
 __all__ = ["FitPiece", "FitResult", "fit_controls", "find_impacts"]
 
@@ -406,7 +407,7 @@ def _spin_minimum(ctx, piece):
 
 def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", closed=False,
                  tolerance=None, count=None, period=None, differences=None, impacts=True,
-                 impact_threshold=0.5, spacing="uniform", max_iterations=30):
+                 impact_threshold=0.5, spacing="uniform", max_iterations=30, ends="reflect"):
     """Control poses whose refinement reproduces dense motion (see the module docstring).
 
     Parameters
@@ -434,6 +435,11 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         control intervals that hold frames out of tolerance.
     max_iterations : int
         Levenberg-Marquardt steps per control count tried.
+    ends : {"reflect", "extrapolate"}
+        The refinement's end rule at the ends of every open piece
+        (:func:`~.subdivide.subdivide`); ``"extrapolate"`` (interpolatory schemes) lets
+        each piece accelerate up to its end poses, so that free flight between impacts
+        takes few controls.
     """
     G = get_group(group)
     if G.name not in ("SE3", "SO3xR3"):
@@ -456,6 +462,7 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         raise ValueError(f"spacing must be 'adaptive' or 'uniform', got {spacing!r}")
     ctx = _Ctx(G, sch, int(rounds), closed, period, tol, count is not None, max_iterations)
     ctx.spacing = spacing
+    ctx.ends = _rules(sch, ends).ends  # checked against the scheme
     splits = np.zeros(0, dtype=np.intp)
     if impacts:
         floor = _visible(t, tol)

@@ -147,7 +147,8 @@ def split_at(parts, keys) -> list[Piece]:
 
 
 def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision",
-                  holds=True, spans=None, neighbours=NEIGHBOURS, tol=HOLD_TOL, breaks=None):
+                  holds=True, spans=None, neighbours=NEIGHBOURS, tol=HOLD_TOL, breaks=None,
+                  ends="reflect"):
     """Refine open sequences piece by piece: holds stay still, spans keep their ends.
 
     ``sequences``: a list of ``(times (n,), poses (n, 4, 4), scales (n, 3), differences
@@ -159,6 +160,7 @@ def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision
     two keys inside its span: ``"too_few_keys"``). ``breaks``: None, or per sequence the
     key times (None or empty: none) where its motion is cut: each stretch is refined up to
     such a key and again from it, as at a hold (fitted motion split at impacts).
+    ``ends``: the end rule of every stretch (:func:`~.subdivide.subdivide`).
     """
     G = get_group(group)
     work = []           # (sequence, piece, times, poses, scales, differences)
@@ -201,7 +203,8 @@ def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision
             out = refine_many(np.stack([w[2] for w in members]),
                               np.stack([w[3] for w in members]),
                               np.stack([w[4] for w in members]), scheme, rounds,
-                              group=group, differences=diffs, placement=placement)
+                              group=group, differences=diffs, placement=placement,
+                              ends=ends)
         except KeysError as err:
             index = members[err.index][0] if err.index is not None else members[0][0]
             raise KeysError(index, err.reason, err.message) from err

@@ -161,6 +161,7 @@ def refine_many(
     period=None,
     differences=None,
     placement="subdivision",
+    ends="reflect",
 ):
     """:func:`refine_keys` for a batch of B sequences with the same number of keys at once.
 
@@ -174,7 +175,8 @@ def refine_many(
     G = get_group(group)
     if G.name not in ("SE3", "SO3xR3"):
         raise ValueError(f"refine_keys refines rigid poses in SE3 or SO3xR3, not {G.name}")
-    rules = _rules(get_scheme(scheme))
+    sch = get_scheme(scheme)
+    rules = _rules(sch, ends)
     rounds = _check_rounds(rounds)
     closed = bool(closed)
     t = Rn.validate(times, "key times")
@@ -190,7 +192,7 @@ def refine_many(
     Q, W = _run(G, rules, P, V, rounds, closed, "difference")
     Vs = _batch_differences(Scale, S, closed, None)
     Sq, Ws = _run(Scale, rules, S, Vs, rounds, closed, "difference")
-    new_t, fallback = _refine_times(t, rules, rounds, closed, period)
+    new_t, fallback = _refine_times(t, _rules(sch), rounds, closed, period)
     if closed:
         new_t = np.concatenate((new_t, new_t[:, :1] + period[:, None]), axis=1)
         Q = np.concatenate((Q, Q[:, :1]), axis=1)
@@ -233,6 +235,7 @@ def refine_keys(
     period=None,
     differences=None,
     placement="subdivision",
+    ends="reflect",
 ):
     """Refine keyed rigid-body motion: key times, poses and scales together.
 
@@ -244,6 +247,8 @@ def refine_keys(
     equal to the first refined pose, one period after the first refined time.
     ``placement="frames"`` samples the refined motion at every whole frame (geodesics between
     refined poses) and keeps the exact first and last key times of an open animation.
+    ``ends``: how an open animation continues past its first and last key
+    (:func:`~.subdivide.subdivide`); the key times always reflect.
     :func:`refine_many` does the same for many sequences at once. Bad keys raise a
     :class:`KeysError` with ``index`` None.
     """
@@ -257,6 +262,6 @@ def refine_keys(
         return refine_many(t[None], np.asarray(poses, dtype=np.float64)[None],
                            np.asarray(scales, dtype=np.float64)[None], scheme, rounds,
                            group, closed, None if period is None else [period], diffs,
-                           placement)[0]
+                           placement, ends)[0]
     except KeysError as err:
         raise KeysError(None, err.reason, err.message) from None

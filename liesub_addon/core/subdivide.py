@@ -36,6 +36,15 @@ logarithm and works for any ``n >= 2``. New points are kept where their paramete
 prepended or appended for dual schemes, whose new points fall strictly inside the intervals.
 So a primal scheme maps ``n`` points to ``2n - 1``, a dual scheme to ``2n``; a cubic B-spline
 with this rule interpolates its end points, as with the linear point reflection.
+
+The point reflection reproduces lines only: next to the ends, the refined curve has no
+acceleration (its second differences vanish at the end points). ``ends="extrapolate"``
+(interpolatory schemes) continues the differences instead by the quadratic through the three
+nearest ones, ``v_{-1} = 3 v_0 - 3 v_1 + v_2`` (the line, or the constant, when there are
+fewer): in a vector space the points continue the cubic through the four end points, so the
+four-point and six-point schemes reproduce cubics up to the ends; in a Lie group it is the
+same combination of the same differences, which needs no further logarithm and keeps the
+branch of a spin. Key times are refined with the reflection either way.
 """
 
 from __future__ import annotations
@@ -68,10 +77,26 @@ class _Rules:
     rows: tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
     alt: tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
     reach: tuple[int, int]
+    ends: str = "reflect"
+
+
+#: How an open curve is continued past its ends (see the module docstring).
+ENDS = ("reflect", "extrapolate")
+
+
+def _check_ends(ends, scheme: Scheme) -> str:
+    if ends not in ENDS:
+        raise ValueError(f"ends must be one of {ENDS}, got {ends!r}")
+    if ends == "extrapolate" and not scheme.is_interpolatory:
+        raise ValueError(
+            f"ends='extrapolate' needs an interpolatory scheme (four_point, six_point), "
+            f"not {scheme.name!r}: an approximating scheme would no longer keep its end points"
+        )
+    return ends
 
 
 @functools.lru_cache(maxsize=64)
-def _rules(scheme: Scheme) -> _Rules:
+def _rules(scheme: Scheme, ends: str = "reflect") -> _Rules:
     best = None
     span = len(scheme.mask) + 4
     for shift in range(-2 * span, 2 * span + 1):
@@ -104,7 +129,8 @@ def _rules(scheme: Scheme) -> _Rules:
         )
         if js:
             lo, hi = min(lo, min(js)), max(hi, max(js))
-    return _Rules(s, (float(t0), float(t1)), tuple(rows), tuple(alt), (lo, hi))
+    return _Rules(s, (float(t0), float(t1)), tuple(rows), tuple(alt), (lo, hi),
+                  _check_ends(ends, scheme))
 
 # ----------------------------------------------------------------------------- validation
 def _check_rounds(rounds):
@@ -204,7 +230,8 @@ def _run1(G, rules, P, V, rounds, closed, variant, need_w=True):
     return Q[0], (W[0] if W is not None else None)
 
 
-def _prepare(points, scheme, rounds, group, closed, variant, differences, what="points"):
+def _prepare(points, scheme, rounds, group, closed, variant, differences, what="points",
+             ends="reflect"):
     G = get_group(group)
     sch = get_scheme(scheme)
     rounds = _check_rounds(rounds)
@@ -222,7 +249,7 @@ def _prepare(points, scheme, rounds, group, closed, variant, differences, what="
     else:
         V = _initial_differences(G, P, bool(closed), differences,
                                  what[:-1] if what.endswith("s") else what)
-    return G, _rules(sch), P, V, rounds
+    return G, _rules(sch, ends), P, V, rounds
 
 
 # ----------------------------------------------------------------------------- public API
@@ -235,6 +262,7 @@ def subdivide(
     variant="difference",
     differences=None,
     return_differences=False,
+    ends="reflect",
 ):
     """Refine ``points`` by ``rounds`` rounds of the log-exponential analogue of ``scheme``.
 
@@ -264,8 +292,12 @@ def subdivide(
         far the sequence moves per period, zero for the principal one).
     return_differences : bool
         Also return the difference vectors of the refined sequence.
+    ends : {"reflect", "extrapolate"}
+        Open curves: how the differences continue past the ends (module docstring).
+        ``"extrapolate"`` needs an interpolatory scheme.
     """
-    G, rules, P, V, rounds = _prepare(points, scheme, rounds, group, closed, variant, differences)
+    G, rules, P, V, rounds = _prepare(points, scheme, rounds, group, closed, variant, differences,
+                                      ends=ends)
     Q, W = _run1(G, rules, P, V, rounds, bool(closed), variant, bool(return_differences))
     return (Q, W) if return_differences else Q
 
