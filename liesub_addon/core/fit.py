@@ -31,8 +31,12 @@ poses as ``placement="frames"`` does) passes within a tolerance of every dense p
   velocity jumps beyond its local trend (a running median of the changes, which removes
   gravity) by more than ``impact_threshold`` times the RMS speed, and by more than the
   tolerance can see (twice the tolerance per frame step: a body at rest has a tiny RMS
-  speed, and its noise would count). Each piece between impacts is fitted on its own, the
-  split pose ending one piece and starting the next.
+  speed, and its noise would count); the frames next to an impact with jumps above half the
+  threshold are impacts too (a contact between frames, or over a few). Each piece between
+  impacts is fitted on its own, the split pose ending one piece and starting the next. With
+  ``ends="extrapolate"`` (interpolatory schemes) a piece keeps its acceleration up to its
+  end poses: free flight between contacts takes a few controls, where the reflected ends
+  (no acceleration at the split poses) need many.
 - Rests (open motion): a run of at least 8 frames within half the tolerance of one pose
   (a body lying still) is a piece of its own, so that it takes two controls (the geodesic
   between its end poses) and the moving piece before it keeps its controls where it moves.
@@ -187,7 +191,11 @@ def find_impacts(times, poses, threshold=0.5, group="SE3", differences=None, min
     beyond the running median of ``dv`` over five frames, relative to the motion's RMS speed
     (linear and angular each on their own); frames where it exceeds ``threshold`` and is a
     local maximum are impacts. Impacts closer than ``min_frames - 1`` frames to each other or
-    to the ends are dropped (the weaker first). With ``tolerance`` (translation, rotation in
+    to the ends are dropped (the weaker first). A contact that falls between two frames, or
+    lasts a few (rolling, sliding), changes the velocity at each of them: the frames next to
+    an impact whose jumps exceed half the threshold are impacts too (grown as edges are with
+    hysteresis), so that each step of the contact is a piece of its own and the free motion
+    on either side stays smooth. With ``tolerance`` (translation, rotation in
     radians) a jump counts only where the tolerance can see it (see :func:`_visible`): a
     motion that barely moves has a small RMS speed, and its noise would otherwise count.
     """

@@ -44,7 +44,22 @@ def velocity_jumps(t, P, V, threshold, min_frames, floor=None):
         if min(j, n - 1 - j) >= min_frames - 1 and all(
                 abs(j - k) >= min_frames - 1 for k in keep):
             keep.append(int(j))
-    return np.array(sorted(keep), dtype=np.intp)
+    # A contact between two frames changes the velocity at both (the step across it mixes
+    # the motions before and after), and a rolling or sliding contact at several in a row:
+    # every frame of the run above half the threshold around an impact is one, each step of the
+    # run a piece of its own.
+    above = np.zeros(n, dtype=bool)  # grown like edges with hysteresis: half the threshold
+    above[1:-1] = score[1:-1] > 0.5 * threshold
+    found = np.zeros(n, dtype=bool)
+    found[keep] = True
+    for step in (1, -1):
+        for _ in range(n):
+            grow = np.roll(found, step) & above & ~found
+            grow[[0, -1]] = False
+            if not grow.any():
+                break
+            found |= grow
+    return np.flatnonzero(found).astype(np.intp)
 
 
 def closed_velocity_jumps(t, P, V, period, threshold, floor=None):

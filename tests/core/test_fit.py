@@ -36,10 +36,11 @@ def controls(rng, m, group, closed, spin):
     return C, V
 
 
-def dense_of(T, C, V, scheme, group, closed, rounds=3):
+def dense_of(T, C, V, scheme, group, closed, rounds=3, ends="reflect"):
     m = len(T)
     out = refine_keys(T, C, np.ones((m, 3)), scheme, rounds, group, closed,
-                      period=m * H if closed else None, differences=V, placement="frames")
+                      period=m * H if closed else None, differences=V, placement="frames",
+                      ends=ends)
     if closed:  # one period: the closing frame repeats the first
         return out.times[:-1], out.poses[:-1]
     return out.times, out.poses
@@ -84,6 +85,31 @@ def test_fit_recovers_known_controls(rng, scheme, closed, group, spin):
         inner = slice(None) if closed else slice(1, -1)
         dt, _ = pose_errors(C[inner], D[np.searchsorted(t, T)][inner])
         assert dt.min() > 1e-3
+
+
+@pytest.mark.parametrize("group", ["SE3", "SO3xR3"])
+@pytest.mark.parametrize("scheme", ["four_point", "six_point"])
+@pytest.mark.parametrize("spin", [False, True])
+def test_fit_recovers_controls_refined_with_extrapolated_ends(rng, scheme, group, spin):
+    m = 6
+    T = H * np.arange(m)
+    C, V = controls(rng, m, group, False, spin)
+    t, D = dense_of(T, C, V, scheme, group, False, ends="extrapolate")
+    # the reflected ends cannot follow this motion next to its ends
+    assert not fit_controls(t, D, scheme, 3, group, count=m, impacts=False).met
+    r = fit_controls(t, D, scheme, 3, group, count=m, impacts=False, ends="extrapolate")
+    assert r.met and r.count == m
+    np.testing.assert_allclose(r.poses, C, atol=1e-7)
+    np.testing.assert_allclose(r.differences, V, atol=1e-6)
+    np.testing.assert_allclose(r.refined, D, atol=1e-7)
+    searched = fit_controls(t, D, scheme, 3, group, impacts=False, ends="extrapolate")
+    assert searched.met and searched.count == m
+
+
+def test_extrapolated_ends_need_an_interpolatory_scheme_to_fit():
+    t, D = bounce()
+    with pytest.raises(ValueError, match="cubic_bspline"):
+        fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", ends="extrapolate")
 
 
 @pytest.mark.parametrize("group", ["SE3", "SO3xR3"])
@@ -317,6 +343,33 @@ def test_fit_splits_at_impacts_with_shared_end_poses():
     # without the split the same tolerance takes far more controls
     whole = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", tolerance=tol, impacts=False)
     assert whole.splits.size == 0 and whole.count > r.count
+
+
+def test_a_contact_between_frames_is_an_impact_at_both():
+    t, D = bounce(contacts=(30.5, 75.5, 110.25, 135.75))
+    np.testing.assert_array_equal(find_impacts(t, D, tolerance=TOL),
+                                  [30, 31, 75, 76, 110, 111, 135, 136])
+    r = fit_controls(t, D, "four_point", 3, "SO3xR3", tolerance=TOL, ends="extrapolate")
+    assert r.met
+    # each step across a contact is a piece of its own: its two end poses
+    steps = [p for p in r.pieces if p.last == p.first + 1]
+    assert [p.first for p in steps] == [30, 75, 110, 135]
+    assert all(len(p.times) == 2 for p in steps)
+    dt, da = pose_errors(r.refined, D)
+    assert dt.max() <= TOL[0] * (1 + 1e-9) and da.max() <= TOL[1] * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("contacts", [(30, 75, 110, 135), (30.5, 75.5, 110.25, 135.75)])
+def test_free_flight_keeps_its_acceleration_with_extrapolated_ends(contacts):
+    """Parabolic arcs between contacts: with the reflected ends every arc must bend to no
+    acceleration at its contacts and takes many controls; extrapolated, a few."""
+    t, D = bounce(contacts=contacts)
+    ext = fit_controls(t, D, "four_point", 3, "SO3xR3", tolerance=TOL, ends="extrapolate")
+    ref = fit_controls(t, D, "four_point", 3, "SO3xR3", tolerance=TOL)
+    assert ext.met and ref.met
+    arcs = [p for p in ext.pieces if p.last - p.first > 1]
+    assert len(arcs) == 5 and all(len(p.times) <= 10 for p in arcs)
+    assert 2 * ext.count < ref.count
 
 
 def slide_to_rest(rng, moving=40, still=160, a=0.002, noise=1e-6):
