@@ -7,9 +7,10 @@ frame, ``matrix_world`` read on every frame), 250 frames; (b) a smooth camera pa
 frames; (c) a spinning (10 turns), translating prop, 1000 frames. Tolerance 1 mm (the motions
 are in metres) and 0.5 degrees.
 
-- LieSub: ``fit_controls`` (the core, bpy-free), cubic B-spline, 3 rounds, in SE(3) and in
-  SO(3) x R^3, uniform and adaptive control times, impacts on (the default; only the die has
-  any): control poses (one pose = a key on every channel), worst translation and rotation
+- LieSub: ``fit_controls`` (the core, bpy-free), 3 rounds, in SE(3) and in SO(3) x R^3:
+  the cubic B-spline with reflected ends (uniform and adaptive control times) and the
+  four-point scheme with extrapolated ends (uniform), impacts on (the default; only the die
+  has any): control poses (one pose = a key on every channel), worst translation and rotation
   errors over every dense frame, fit time (min of k interleaved repeats).
 - Blender's Decimate: ``bpy.ops.graph.decimate(mode='ERROR', remove_error_margin=e)``, the
   Graph Editor operator itself, run in this process (the bpy module) with
@@ -56,8 +57,13 @@ from liesub_addon.core.conversions import (  # noqa: E402
 
 TOL = (1e-3, np.radians(0.5))
 REPEATS = 1 if QUICK else 3
-SCHEME, ROUNDS = "cubic_bspline", 3
-FITS = [(g, s) for s in ("uniform", "adaptive") for g in ("SE3", "SO3xR3")]
+ROUNDS = 3
+#: (scheme, end rule, spacing) of the fits, each in both groups: the cubic B-spline with the
+#: reflected ends (uniform and adaptive control times) and the four-point scheme with the
+#: extrapolated ends.
+CONFIGS = (("cubic_bspline", "reflect", "uniform"), ("cubic_bspline", "reflect", "adaptive"),
+           ("four_point", "extrapolate", "uniform"))
+FITS = [(g, c) for c in CONFIGS for g in ("SE3", "SO3xR3")]
 ROTATION_MODES = ("QUATERNION", "XYZ")
 SEARCH_STEPS = 8 if QUICK else 16
 
@@ -250,14 +256,20 @@ class Decimate:
 
 
 # ----------------------------------------------------------------------------- run
-def _fit(t, D, group, spacing):
-    return fit_controls(t, D, SCHEME, ROUNDS, group, tolerance=TOL, spacing=spacing)
+def _fit(t, D, group, config):
+    scheme, ends, spacing = config
+    return fit_controls(t, D, scheme, ROUNDS, group, tolerance=TOL, spacing=spacing, ends=ends)
+
+
+def _label(group, config):
+    scheme, ends, spacing = config
+    return f"{scheme} {ends} {group} {spacing}"
 
 
 def run(results=None):
     sec = Section("Fitting control poses to dense motion: fit_controls against Blender's "
                   "Decimate")
-    sec.say(f"{load()} (start); tolerance 1 mm and 0.5 degrees; {SCHEME}, {ROUNDS} rounds; "
+    sec.say(f"{load()} (start); tolerance 1 mm and 0.5 degrees; {ROUNDS} rounds; "
             f"fit times min of {REPEATS} interleaved repeats.")
     import bpy
 
@@ -266,7 +278,7 @@ def run(results=None):
     rows, data, notes = [], {}, []
     for name, make in (("(a) die", die), ("(b) camera", camera), ("(c) prop", prop)):
         t, D = make()
-        alts = {f"{g} {s}": (lambda t=t, D=D, g=g, s=s: _fit(t, D, g, s)) for g, s in FITS}
+        alts = {_label(g, c): (lambda t=t, D=D, g=g, c=c: _fit(t, D, g, c)) for g, c in FITS}
         keep = {}
         secs = interleaved(alts, REPEATS, keep=keep)
         entry = dict(frames=len(t), seconds=secs, fit={}, decimate={})
