@@ -33,7 +33,9 @@ poses as ``placement="frames"`` does) passes within a tolerance of every dense p
   tolerance can see (twice the tolerance per frame step: a body at rest has a tiny RMS
   speed, and its noise would count); the frames next to an impact with jumps above half the
   threshold are impacts too (a contact between frames, or over a few). Each piece between
-  impacts is fitted on its own, the split pose ending one piece and starting the next. With
+  impacts is fitted on its own, the split pose ending one piece and starting the next. A
+  motion with impacts may also be split one to three steps from its first or last frame,
+  where that saves controls (a body released from a few keyed frames). With
   ``ends="extrapolate"`` (interpolatory schemes) a piece keeps its acceleration up to its
   end poses: free flight between contacts takes a few controls, where the reflected ends
   (no acceleration at the split poses) need many.
@@ -498,6 +500,9 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
                   for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
         counts = _share(count, [p["last"] - p["first"] + 1 for p in pieces])
     fitted = [_fit_piece(ctx, p, c) for p, c in zip(pieces, counts, strict=True)]
+    if count is None and len(splits) and not closed:  # a motion with impacts: its two ends
+        pieces, fitted, cut = _released(ctx, pieces, fitted)
+        splits = np.union1d(splits, cut).astype(np.intp)
     done = tuple(f[0] for f in fitted)
     R, et, er = (np.concatenate([f[k][:-1] for f in fitted[:-1]] + [fitted[-1][k]])
                  for k in (1, 2, 3))
@@ -516,6 +521,42 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         fr, float(t0[ft]), float(t0[fr]), et, er, sum(p.iterations for p in done),
         np.asarray(splits, dtype=np.intp), done, all(p.met for p in done),
         closed and len(splits) == 0, period, rests)
+
+
+def _released(ctx, pieces, fitted):
+    """The motion's first and last piece with up to three steps at the motion's end split
+    off, where that saves controls: a simulated body is often released from a few keyed
+    frames (Blender's Animated rigid body, for an initial velocity), and its acceleration
+    jumps there, which no smooth piece follows. Returns the pieces, their fits and the new
+    split frames."""
+    pieces, fitted, cut = list(pieces), list(fitted), []
+    for side in (0, -1):
+        piece, fit = pieces[side], fitted[side]
+        if len(fit[0].times) <= 4 or piece["last"] - piece["first"] < 8:
+            continue
+        best = None
+        for k in (1, 2, 3):
+            at = piece["first"] + k if side == 0 else piece["last"] - k
+            parts = [_part(piece, piece["first"], at), _part(piece, at, piece["last"])]
+            fits = [_fit_piece(ctx, q, None) for q in parts]
+            total = sum(len(f[0].times) for f in fits) - 1
+            if all(f[0].met for f in fits) and total < len(fit[0].times) - 1 and (
+                    best is None or total < best[0]):
+                best = (total, at, parts, fits)
+        if best is None:
+            continue
+        _, at, parts, fits = best
+        cut.append(at)
+        i = 0 if side == 0 else len(pieces) - 1
+        pieces[i:i + 1], fitted[i:i + 1] = parts, fits
+    return pieces, fitted, np.array(cut, dtype=np.intp)
+
+
+def _part(piece, a, b):
+    """The frames ``a .. b`` (dense indices) of ``piece`` as a piece of their own."""
+    i, j = a - piece["first"], b - piece["first"]
+    return dict(t=piece["t"][i:j + 1], D=piece["D"][i:j + 1], V=piece["V"][i:j], first=a,
+                last=b)
 
 
 def _share(count, sizes):

@@ -372,6 +372,24 @@ def test_free_flight_keeps_its_acceleration_with_extrapolated_ends(contacts):
     assert 2 * ext.count < ref.count
 
 
+def test_a_body_released_from_keyed_frames_is_split_where_it_is_released():
+    """Three keyed frames of steady motion (a kinematic throw), then free flight and
+    bounces: the acceleration jumps at the release, which no smooth piece follows."""
+    t, D = bounce(contacts=(30, 75, 110, 135))
+    p = D[:, :3, 3].copy()
+    v = p[4] - p[3]
+    p[:3] = p[3] - np.outer(3 - np.arange(3), v)  # steady before the release at frame 3
+    D = D.copy()
+    D[:, :3, 3] = p
+    r = fit_controls(t, D, "four_point", 3, "SO3xR3", tolerance=TOL, ends="extrapolate")
+    assert r.met
+    assert r.pieces[0].last in (1, 2, 3) and r.pieces[0].first == 0
+    assert r.pieces[0].last in r.splits
+    kept = fit_controls(t[3:], D[3:], "four_point", 3, "SO3xR3", tolerance=TOL,
+                        ends="extrapolate")
+    assert r.count <= kept.count + 2
+
+
 def slide_to_rest(rng, moving=40, still=160, a=0.002, noise=1e-6):
     """A body sliding along x and turning about z, both slowing down evenly until frame
     ``moving``, then lying still for ``still`` frames with noise of ``noise`` (metres and
