@@ -9,7 +9,7 @@ of its centre, thin and dark, on top of the dense one) and the contacts where th
 the motion (small yellow balls on the table, under the die); the caption gives the counts
 and the worst errors. Dice are drawn at half size.
 
-    python demo_scenes/fit_die.py [--rounds 3] [--scheme cubic_bspline]
+    python demo_scenes/fit_die.py [--rounds 3] [--scheme four_point]
                                   [--resolution 1920 1080] [--samples 8] [--out DIR]
     blender -b --python demo_scenes/fit_die.py -- [same options]
 
@@ -35,6 +35,10 @@ from liesub_addon.core import fit_controls  # noqa: E402
 FRAMES = 250
 GROUP = "SO3xR3"
 SPACING = "uniform"
+#: The interpolatory schemes fit with extrapolated ends (each flight keeps its fall up to its
+#: contacts); the others with the reflection they allow.
+EXTRAPOLATING = ("four_point", "six_point")
+ENDS_LABEL = {"extrapolate": "extrapolated", "reflect": "reflected"}
 TOLERANCE = (1e-3, math.radians(0.5))
 #: The dense motion is drawn every DENSE_EVERY frames while the die moves.
 DENSE_EVERY = 4
@@ -100,8 +104,9 @@ def build(args) -> dict:
     thrown = rigid_die.throw(scene, frames=FRAMES)
     frames, dense = thrown.frames, thrown.poses
     t0 = time.perf_counter()
+    ends = "extrapolate" if args.scheme in EXTRAPOLATING else "reflect"
     fit = fit_controls(frames, dense, args.scheme, args.rounds[0], GROUP,
-                       tolerance=TOLERANCE, spacing=SPACING)
+                       tolerance=TOLERANCE, spacing=SPACING, ends=ends)
     seconds = time.perf_counter() - t0
     # The simulated bodies leave the picture; a table top of the same place catches shadows.
     thrown.table.hide_render = True
@@ -150,8 +155,9 @@ def build(args) -> dict:
             f"{at_rest} more control poses while it lies still (not drawn)")
     lines = [
         f"Blender rigid-body die, {FRAMES} frames (one pose per frame): {fit.count} control "
-        f"poses (red; {name}, {args.rounds[0]} rounds, {group}, {SPACING} times), "
-        f"{len(fit.splits)} contacts found (yellow)",
+        f"poses (red; {name}, {ENDS_LABEL[ends]} ends, {args.rounds[0]} rounds, {group}, {SPACING} "
+        "times), "
+        f"split at {len(fit.splits)} frames (yellow: contacts, and where it is released)",
         f"worst error {fit.error_translation * 1e3:.2f} mm (frame "
         f"{fit.time_translation:.0f}) and {math.degrees(fit.error_rotation):.2f} deg (frame "
         f"{fit.time_rotation:.0f}); tolerance 1 mm, 0.5 deg; {rest}; dice at half size; "
@@ -172,7 +178,7 @@ def build(args) -> dict:
 
 def main(argv=None) -> None:
     args = C.parse_args(__doc__.splitlines()[0], rounds=(3,), resolution=(1920, 1080),
-                        samples=8, argv=argv)
+                        samples=8, scheme="four_point", argv=argv)
     built = build(args)
     fit = built["fit"]
     print(f"[demo] die: {len(built['dense'])} dense frames, {fit.count} control poses, "

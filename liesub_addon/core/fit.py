@@ -88,7 +88,8 @@ class FitResult:
     ``error_rotation`` (radians) are the worst errors, at dense frame index
     ``frame_translation`` / ``frame_rotation`` (times ``time_translation`` /
     ``time_rotation``); ``errors_translation`` / ``errors_rotation`` hold every frame's.
-    ``splits`` are the dense frame indices where the motion was split at impacts; ``rests``
+    ``splits`` are the dense frame indices where the motion was split at impacts (and where
+    a body is released near the motion's ends, see :func:`_released`); ``rests``
     ``(k, 2)`` the first and last dense frame of each rest (open motion: a run of frames that
     stays within half the tolerance of one pose), each fitted as a piece of its own (two
     controls, when its end poses' geodesic holds it within the tolerance). ``met``:
