@@ -51,7 +51,11 @@ class Option:
     (empty: every scheme). ``flag`` is the batch command's flag; ``help`` its help text
     (enum values are spelled in lower case there). ``affects_preview``: a change of the
     setting recomputes the preview. ``shown_when`` ``(option name, value)``: the panels draw
-    it only while that option has that value (the custom frame range's start and end).
+    it only while that option has that value, or one of them when the value is a tuple (the
+    custom frame range's start and end; the end rule of the interpolatory schemes). An
+    option shown for some schemes only (``shown_when`` on ``scheme``) means nothing to the
+    others: :func:`check_options` and the batch command refuse a value other than its
+    default with them.
     """
 
     name: str
@@ -76,6 +80,21 @@ class Option:
     def applies_to(self, scheme: str) -> bool:
         return not self.schemes or scheme in self.schemes
 
+    def shown_with(self, values) -> bool:
+        """Whether the panels draw the option at ``values`` (an object with the current
+        option values as attributes) as far as ``shown_when`` goes."""
+        if self.shown_when is None:
+            return True
+        name, wanted = self.shown_when
+        return _one_of(getattr(values, name), wanted)
+
+    def scheme_values(self) -> tuple[str, ...]:
+        """The schemes the option is shown for by ``shown_when`` (empty: not limited so)."""
+        if self.shown_when is None or self.shown_when[0] != "scheme":
+            return ()
+        wanted = self.shown_when[1]
+        return wanted if isinstance(wanted, tuple) else (wanted,)
+
     def belongs_to(self, operation: str) -> bool:
         """The option is one of ``operation``'s (``"refine"``: Refine Keys, ``"fit"``: Fit
         Controls)."""
@@ -84,6 +103,11 @@ class Option:
     @property
     def identifiers(self) -> tuple[str, ...]:
         return tuple(item.identifier for item in self.items)
+
+
+def _one_of(value, wanted) -> bool:
+    """``value`` is ``wanted``, or one of them when ``wanted`` is a tuple."""
+    return value in wanted if isinstance(wanted, tuple) else value == wanted
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,6 +164,10 @@ TENSION_SCHEMES = frozenset(t.scheme for t in TENSIONS)
 #: The standard tension of each scheme that has one (exact).
 STANDARD_TENSION = {t.scheme: t.standard for t in TENSIONS}
 
+#: The interpolatory schemes (they keep every key): the open-curve end rule EXTRAPOLATE is
+#: theirs (an approximating scheme would no longer keep the first and the last key).
+INTERPOLATORY_SCHEMES = ("FOUR_POINT", "SIX_POINT")
+
 #: The operations an option may belong to (:attr:`Option.operations`): refining keys
 #: (``anim.liesub_subdivide``) and fitting control poses to dense keys (``anim.liesub_fit``).
 REFINE = "refine"
@@ -161,6 +189,17 @@ OPTIONS = (
            "scheme",
            min=0.0, max=TENSION_MAX, step=0.01, precision=6, schemes=TENSION_SCHEMES,
            flag="--tension", help="tension w of 'four_point' or 'dfh'"),
+    Option("ends", "enum", "REFLECT", "Ends", items=(
+        EnumItem("REFLECT", "Reflected",
+                 "The open curve continues by point reflection at its first and last key: "
+                 "no acceleration at the ends"),
+        EnumItem("EXTRAPOLATE", "Extrapolated",
+                 "The motion keeps its acceleration up to the first and last key "
+                 "(interpolatory schemes only)"),
+    ), flag="--ends", shown_when=("scheme", INTERPOLATORY_SCHEMES),
+           help="open curves: reflect (no acceleration at the first and last key) or "
+                "extrapolate (the motion keeps its acceleration up to them; four_point and "
+                "six_point only)"),
     Option("rounds", "int", 3, "Rounds",
            "Subdivision rounds: each round doubles the number of keys",
            min=1, max=8, flag="--rounds", help="subdivision rounds"),
@@ -316,9 +355,8 @@ def shown_options(scheme: str, values=None, operation: str = REFINE,
     the options of ``operation`` alone (not shared with another operation)."""
     return tuple(option for option in OPTIONS if option.belongs_to(operation)
                  and (not only or option.operations == {operation})
-                 and option.applies_to(scheme) and (
-        values is None or option.shown_when is None
-        or getattr(values, option.shown_when[0]) == option.shown_when[1]))
+                 and option.applies_to(scheme)
+                 and (values is None or option.shown_with(values)))
 
 
 def tension_setting(scheme: str) -> str:
@@ -404,7 +442,8 @@ def check_options(values) -> dict:
 
     Returns ``{name: normalized value}`` (see :func:`check_value`) for the options given.
     Unknown names, bad values and options that do not apply to the scheme (given, or the
-    default one) raise :class:`OptionError` naming the option. ``tension=None`` means the
+    default one; for an option shown for some schemes only, a value other than its
+    default) raise :class:`OptionError` naming the option. ``tension=None`` means the
     scheme's standard tension and is kept as None.
     """
     out = {}
@@ -420,4 +459,8 @@ def check_options(values) -> dict:
         if value is not None and not option.applies_to(scheme):
             names = " or ".join(sorted(option.schemes))
             raise OptionError(name, f"applies to scheme {names} only, not {scheme}")
+        shown_for = option.scheme_values()
+        if shown_for and scheme not in shown_for and value != option.default:
+            names = " or ".join(shown_for)
+            raise OptionError(name, f"{value} applies to scheme {names} only, not {scheme}")
     return out

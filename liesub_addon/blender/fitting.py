@@ -5,7 +5,7 @@ The steps of ``anim.liesub_fit``, :func:`liesub_addon.api.fit` and ``batch --fit
 1. :func:`plan_fits` reads each item's dense keys through :mod:`.read` (from its dense
    action when it was fitted before), with the spin-aware differences of
    :func:`.refine.item_groups`, and fits control poses to them in the core (the scheme,
-   rounds and group of the options; tolerance in millimetres at the scene's unit scale and
+   rounds, group and end rule of the options; tolerance in millimetres at the scene's unit scale and
    degrees; split at impacts). Nothing is changed yet; an item with a problem gets the
    :class:`.items.ChannelError` naming it.
 2. :func:`write_fits` writes the fitted control poses into each owner's *fit action*
@@ -82,7 +82,7 @@ def unit_scale(scene) -> float:
 
 def refine_options(options: refine.Options) -> refine.Options:
     """The options the fitted controls are refined (and recorded) with: the fit's scheme,
-    rounds, group and reading options; keys on whole frames (the dense frames), no holds,
+    rounds, group, end rule and reading options; keys on whole frames (the dense frames), no holds,
     every key, LINEAR."""
     return replace(options, key_placement="FRAMES", keep_holds=False, frame_range="ALL",
                    keep_original=True, interpolation="LINEAR")
@@ -157,7 +157,8 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
                 tolerance=tol,
                 count=count, period=keys.period, differences=diffs,
                 impacts=bool(options.fit_impacts) and not keys.cyclic,
-                impact_threshold=float(options.fit_impact_threshold))
+                impact_threshold=float(options.fit_impact_threshold),
+                ends=options.core_ends())
         except (ValueError, FloatingPointError) as err:
             out[i] = ChannelError(keys.label, f"cannot fit control poses: {err}", "bad_fit")
             continue

@@ -24,6 +24,7 @@ from ..options import (
     BY_NAME,
     CORE_SCHEMES,
     DEGREE_SCHEMES,
+    INTERPOLATORY_SCHEMES,
     SETTING_NAMES,
     STANDARD_TENSION,
     TENSION_SCHEMES,
@@ -49,6 +50,7 @@ class Options:
     scheme: str = BY_NAME["scheme"].default
     degree: int = BY_NAME["degree"].default
     tension: Fraction | None = None
+    ends: str = BY_NAME["ends"].default
     rounds: int = BY_NAME["rounds"].default
     group: str = BY_NAME["group"].default
     cyclic: str = BY_NAME["cyclic"].default
@@ -81,6 +83,15 @@ class Options:
     def core_scheme(self) -> Scheme:
         """The :class:`~liesub_addon.core.schemes.Scheme` these options name."""
         return make_scheme(self.scheme, self.degree, self.tension)
+
+    def core_ends(self) -> str:
+        """The core's end rule of open curves (``ends`` of :func:`liesub_addon.core.
+        subdivide`): ``"extrapolate"`` for EXTRAPOLATE with an interpolatory scheme, else
+        ``"reflect"`` (a setting left at EXTRAPOLATE while another scheme is chosen, where
+        it is not shown, does not apply)."""
+        if self.ends == "EXTRAPOLATE" and self.scheme in INTERPOLATORY_SCHEMES:
+            return "extrapolate"
+        return "reflect"
 
 
 def tension_fraction(value) -> Fraction:
@@ -278,6 +289,7 @@ def refine_batch(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
             period=period,
             differences=diffs,
             placement=options.key_placement.lower(),
+            ends=options.core_ends(),
         )
     except KeysError as err:
         label = batch[err.index][0].label if err.index is not None else keys0.label
@@ -524,7 +536,8 @@ def refine_split(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
         refined = refine_pieces([e[4] for e in batch], scheme, options.rounds, group=group,
                                 placement=options.key_placement.lower(),
                                 holds=options.keep_holds, spans=[e[5] for e in batch],
-                                breaks=[e[6] if len(e) == 7 else None for e in batch])
+                                breaks=[e[6] if len(e) == 7 else None for e in batch],
+                                ends=options.core_ends())
     except KeysError as err:
         label = batch[err.index][0].label if err.index is not None else batch[0][0].label
         raise PlanError(f"{label}: {err.message}") from err

@@ -251,7 +251,8 @@ def make_options(**options) -> steps.Options:
 
 def options_dict(options: steps.Options) -> dict:
     """The options as JSON-ready data: the tension as a fraction string (the standard one
-    when none was given; None for a scheme without a tension)."""
+    when none was given; None for a scheme without a tension), the end rule the one used
+    (REFLECT for a scheme that is not interpolatory)."""
     out = {}
     for option in OPTIONS:
         value = getattr(options, option.name)
@@ -260,6 +261,8 @@ def options_dict(options: steps.Options) -> dict:
                 value = str(steps.STANDARD_TENSION[options.scheme] if value is None else value)
             else:
                 value = None
+        elif option.name == "ends":
+            value = options.core_ends().upper()
         out[option.name] = value
     return out
 

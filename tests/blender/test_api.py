@@ -128,6 +128,9 @@ BAD_OPTIONS = [
     ({"scheme": "four_point", "tension": float("nan")}, "tension"),
     ({"scheme": "four_point", "tension": "one"}, "tension"),
     ({"keep_original": "yes"}, "keep_original"),
+    ({"ends": "extrapolate"}, "ends"),  # the default scheme is not interpolatory
+    ({"scheme": "dfh", "ends": "extrapolate"}, "ends"),
+    ({"scheme": "four_point", "ends": "linear"}, "ends"),
     ({"shortest_rotation": 1}, "shortest_rotation"),
     ({"smoothness": 2}, "smoothness"),  # unknown
 ]

@@ -265,10 +265,15 @@ def shown(scheme, values=None, operation=table.REFINE, only=False) -> list[str]:
     """The option names of ``operation`` (``only``: of it alone) the table says apply to
     ``scheme``, in table order, at the table's defaults (or the ``values`` given by name)
     of the options that others are shown with."""
-    current = {o.name: o.default for o in table.OPTIONS} | (values or {})
+    current = {o.name: o.default for o in table.OPTIONS} | (values or {}) | {"scheme": scheme}
     return [o.name for o in table.OPTIONS if (not o.schemes or scheme in o.schemes) and (
-        o.shown_when is None or current[o.shown_when[0]] == o.shown_when[1])
+        o.shown_when is None or current[o.shown_when[0]] in as_values(o.shown_when[1]))
         and operation in o.operations and (not only or o.operations == {operation})]
+
+
+def as_values(wanted) -> tuple:
+    """The values of a ``shown_when`` (one value, or a tuple of them)."""
+    return wanted if isinstance(wanted, tuple) else (wanted,)
 
 
 def fit_only(scheme, values=None) -> list[str]:
@@ -334,6 +339,20 @@ def test_the_impact_threshold_is_shown_while_splitting_at_impacts():
     assert set(drawn[True]) - set(drawn[False]) == {"fit_impact_threshold"}
 
 
+def test_the_end_rule_is_shown_for_the_interpolatory_schemes():
+    settings = bpy.context.window_manager.liesub
+    drawn = {}
+    try:
+        for scheme in SCHEMES:
+            settings.scheme = scheme
+            layout = h.FakeLayout()
+            bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+            drawn[scheme] = "ends" in layout.props()
+    finally:
+        settings.scheme = table.BY_NAME["scheme"].default
+    assert {s for s, shown in drawn.items() if shown} == {"FOUR_POINT", "SIX_POINT"}
+
+
 def test_the_custom_frame_range_shows_start_and_end():
     settings = bpy.context.window_manager.liesub
     drawn = {}
@@ -350,7 +369,8 @@ def test_the_custom_frame_range_shows_start_and_end():
 
 def test_every_option_is_drawn_for_some_scheme():
     # a table entry no scheme shows would pass the draw tests above unnoticed
-    conditions = {o.shown_when[0]: o.shown_when[1] for o in table.OPTIONS if o.shown_when}
+    conditions = {o.shown_when[0]: as_values(o.shown_when[1])[0] for o in table.OPTIONS
+                  if o.shown_when and o.shown_when[0] != "scheme"}
     assert {name for s in SCHEMES for op in OPERATORS.values()
             for name in shown(s, conditions, op)} == {o.name for o in table.OPTIONS}
     assert all(o.schemes <= set(SCHEMES) for o in table.OPTIONS)
