@@ -203,12 +203,19 @@ def _flag_default(option):
 
 
 def check_options(parser: argparse.ArgumentParser, args, table=None) -> None:
-    """Refuse option values outside the table's limits, and options that do not apply to
-    the chosen scheme (through ``parser.error``: exit code 2)."""
+    """Refuse option values outside the table's limits, options that do not apply to the
+    chosen scheme, and values other than the default of options shown for other schemes
+    only (``--ends extrapolate`` with an approximating scheme), through ``parser.error``:
+    exit code 2."""
     table = table or option_table()
     scheme = table.SCHEME_IDENTIFIERS[args.scheme]
     for option in table.OPTIONS:
         value = getattr(args, option.name)
+        shown_for = option.scheme_values()
+        if shown_for and scheme not in shown_for and value != _flag_default(option):
+            names = " or ".join(table.CORE_SCHEMES[s] for s in shown_for)
+            parser.error(f"{option.flag} {value} applies to --scheme {names} only, not "
+                         f"{args.scheme}")
         if option.kind not in ("int", "float") or value is None:
             continue
         if not option.applies_to(scheme):

@@ -149,6 +149,29 @@ def test_options_reach_the_operator(in_blend, original, tmp_path):
                                curve(original, "Mover", "location[0]")[:, 1], atol=1e-6)
 
 
+def test_extrapolated_ends_with_four_point(in_blend, original, tmp_path):
+    runs = {}
+    for ends in ("reflect", "extrapolate"):
+        out, report = tmp_path / f"{ends}.blend", tmp_path / f"{ends}.json"
+        proc = batch_module(in_blend, "--objects", "Mover", "--scheme", "four_point",
+                            "--rounds", "2", "--ends", ends, "--report", report,
+                            "--output", out)
+        assert proc.returncode == 0, describe(proc)
+        data = json.loads(report.read_text())
+        assert data["options"]["ends"] == data["files"][0]["report"]["options"]["ends"] == (
+            ends.upper())
+        runs[ends] = h.dump_keys(out)
+    for j in range(3):
+        before = curve(original, "Mover", f"location[{j}]")
+        reflect = curve(runs["reflect"], "Mover", f"location[{j}]")
+        extrapolate = curve(runs["extrapolate"], "Mover", f"location[{j}]")
+        np.testing.assert_allclose(extrapolate[::4], before, atol=1e-6)   # keys kept
+        np.testing.assert_array_equal(extrapolate[[0, -1]], reflect[[0, -1]])
+        if j == 0:
+            next_to_ends = np.r_[1:4, -4:-1]
+            assert np.abs(extrapolate[next_to_ends, 1] - reflect[next_to_ends, 1]).min() > 1e-4
+
+
 def test_bspline_degree_and_shortest_rotation_path(in_blend, tmp_path):
     out = tmp_path / "degree.blend"
     proc = batch_module(in_blend, "--objects", "Spinner", "--scheme", "bspline", "--degree", "5",
@@ -209,6 +232,8 @@ def test_script_path_with_input_given(in_blend, tmp_path):
         (["--objects", "Mover", "--tension", "0.1"], ["--tension"]),
         (["--objects", "Mover", "--scheme", "chaikin", "--degree", "4"], ["--degree"]),
         (["--objects", "Mover", "--group", "se2"], ["se2"]),
+        (["--objects", "Mover", "--ends", "extrapolate"],
+         ["--ends extrapolate", "four_point or six_point", "cubic_bspline"]),
         ([], ["nothing to refine"]),
     ],
 )
@@ -300,14 +325,15 @@ def test_parse_args_maps_options_to_operator_properties():
     assert batch.operator_kwargs(args) == {
         "scheme": "DFH", "rounds": 4, "group": "SO3_R3", "cyclic": "ON",
         "key_placement": "FRAMES", "keep_original": False, "rotation_path": "KEYED",
-        "tension": 0.01, "interpolation": "BEZIER", **SCOPE_DEFAULTS, **FIT_DEFAULTS,
+        "tension": 0.01, "interpolation": "BEZIER", "ends": "REFLECT", **SCOPE_DEFAULTS,
+        **FIT_DEFAULTS,
     }
     assert json.dumps(batch.operator_kwargs(batch.parse_args(
         ["--objects", "A", "--output", "o.blend"])), sort_keys=True) == json.dumps({
             "scheme": "CUBIC_BSPLINE", "rounds": 3, "group": "SE3", "cyclic": "AUTO",
             "key_placement": "SUBDIVISION", "keep_original": True,
-            "rotation_path": "AUTO", "interpolation": "LINEAR", **SCOPE_DEFAULTS,
-            **FIT_DEFAULTS},
+            "rotation_path": "AUTO", "interpolation": "LINEAR", "ends": "REFLECT",
+            **SCOPE_DEFAULTS, **FIT_DEFAULTS},
         sort_keys=True)
     args = batch.parse_args(["--objects", "A", "--output", "o.blend", "--no-keep-holds",
                              "--single-user", "--frame-range", "custom", "--frame-start",

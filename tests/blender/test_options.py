@@ -249,6 +249,26 @@ def test_batch_limits_are_the_table(option, capsys):
         assert f"{option.flag} applies to --scheme" in capsys.readouterr().err
 
 
+def test_batch_refuses_a_value_of_an_option_shown_for_other_schemes(capsys):
+    limited = [o for o in table.OPTIONS if o.scheme_values()]
+    assert [o.name for o in limited] == ["ends"]
+    for option in limited:
+        other = next(i.lower() for i in option.identifiers if i != option.default)
+        for scheme in SCHEMES:
+            name = table.CORE_SCHEMES[scheme]
+            args = parse("--scheme", name, option.flag, option.default.lower())
+            assert batch.operator_kwargs(args)[option.name] == option.default
+            if scheme in option.scheme_values():
+                args = parse("--scheme", name, option.flag, other)
+                assert batch.operator_kwargs(args)[option.name] == other.upper()
+                continue
+            with pytest.raises(SystemExit) as exc:
+                parse("--scheme", name, option.flag, other)
+            assert exc.value.code == 2
+            err = capsys.readouterr().err
+            assert f"{option.flag} {other} applies to --scheme" in err and name in err, err
+
+
 def test_batch_defaults_reach_the_operator_as_the_table_defaults():
     kwargs = batch.operator_kwargs(parse())
     expected = {o.name: o.default for o in table.OPTIONS if not o.schemes}
