@@ -5,9 +5,9 @@ The steps of ``anim.liesub_fit``, :func:`liesub_addon.api.fit` and ``batch --fit
 1. :func:`plan_fits` reads each item's dense keys through :mod:`.read` (from its dense
    action when it was fitted before), with the spin-aware differences of
    :func:`.refine.item_groups`, and fits control poses to them in the core (the scheme,
-   rounds, group and end rule of the options; tolerance in millimetres at the scene's unit scale and
-   degrees; split at impacts). Nothing is changed yet; an item with a problem gets the
-   :class:`.items.ChannelError` naming it.
+   rounds, group and end rule of the options; tolerance in millimetres at the scene's
+   unit scale and degrees; split at impacts). Nothing is changed yet; an item with a
+   problem gets the :class:`.items.ChannelError` naming it.
 2. :func:`write_fits` writes the fitted control poses into each owner's *fit action*
    ``"<dense>.fit"`` (a copy of the dense action, made once; :mod:`.controls`), records the
    fit there and makes the owner play it. The dense action is not changed (it gets a fake
@@ -82,8 +82,8 @@ def unit_scale(scene) -> float:
 
 def refine_options(options: refine.Options) -> refine.Options:
     """The options the fitted controls are refined (and recorded) with: the fit's scheme,
-    rounds, group, end rule and reading options; keys on whole frames (the dense frames), no holds,
-    every key, LINEAR."""
+    rounds, group, end rule and reading options; keys on whole frames (the dense frames),
+    no holds, every key, LINEAR."""
     return replace(options, key_placement="FRAMES", keep_holds=False, frame_range="ALL",
                    keep_original=True, interpolation="LINEAR")
 
