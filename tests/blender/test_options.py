@@ -249,6 +249,26 @@ def test_batch_limits_are_the_table(option, capsys):
         assert f"{option.flag} applies to --scheme" in capsys.readouterr().err
 
 
+def test_batch_refuses_a_value_of_an_option_shown_for_other_schemes(capsys):
+    limited = [o for o in table.OPTIONS if o.scheme_values()]
+    assert [o.name for o in limited] == ["ends"]
+    for option in limited:
+        other = next(i.lower() for i in option.identifiers if i != option.default)
+        for scheme in SCHEMES:
+            name = table.CORE_SCHEMES[scheme]
+            args = parse("--scheme", name, option.flag, option.default.lower())
+            assert batch.operator_kwargs(args)[option.name] == option.default
+            if scheme in option.scheme_values():
+                args = parse("--scheme", name, option.flag, other)
+                assert batch.operator_kwargs(args)[option.name] == other.upper()
+                continue
+            with pytest.raises(SystemExit) as exc:
+                parse("--scheme", name, option.flag, other)
+            assert exc.value.code == 2
+            err = capsys.readouterr().err
+            assert f"{option.flag} {other} applies to --scheme" in err and name in err, err
+
+
 def test_batch_defaults_reach_the_operator_as_the_table_defaults():
     kwargs = batch.operator_kwargs(parse())
     expected = {o.name: o.default for o in table.OPTIONS if not o.schemes}
@@ -265,10 +285,15 @@ def shown(scheme, values=None, operation=table.REFINE, only=False) -> list[str]:
     """The option names of ``operation`` (``only``: of it alone) the table says apply to
     ``scheme``, in table order, at the table's defaults (or the ``values`` given by name)
     of the options that others are shown with."""
-    current = {o.name: o.default for o in table.OPTIONS} | (values or {})
+    current = {o.name: o.default for o in table.OPTIONS} | (values or {}) | {"scheme": scheme}
     return [o.name for o in table.OPTIONS if (not o.schemes or scheme in o.schemes) and (
-        o.shown_when is None or current[o.shown_when[0]] == o.shown_when[1])
+        o.shown_when is None or current[o.shown_when[0]] in as_values(o.shown_when[1]))
         and operation in o.operations and (not only or o.operations == {operation})]
+
+
+def as_values(wanted) -> tuple:
+    """The values of a ``shown_when`` (one value, or a tuple of them)."""
+    return wanted if isinstance(wanted, tuple) else (wanted,)
 
 
 def fit_only(scheme, values=None) -> list[str]:
@@ -334,6 +359,20 @@ def test_the_impact_threshold_is_shown_while_splitting_at_impacts():
     assert set(drawn[True]) - set(drawn[False]) == {"fit_impact_threshold"}
 
 
+def test_the_end_rule_is_shown_for_the_interpolatory_schemes():
+    settings = bpy.context.window_manager.liesub
+    drawn = {}
+    try:
+        for scheme in SCHEMES:
+            settings.scheme = scheme
+            layout = h.FakeLayout()
+            bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+            drawn[scheme] = "ends" in layout.props()
+    finally:
+        settings.scheme = table.BY_NAME["scheme"].default
+    assert {s for s, shown in drawn.items() if shown} == {"FOUR_POINT", "SIX_POINT"}
+
+
 def test_the_custom_frame_range_shows_start_and_end():
     settings = bpy.context.window_manager.liesub
     drawn = {}
@@ -350,7 +389,8 @@ def test_the_custom_frame_range_shows_start_and_end():
 
 def test_every_option_is_drawn_for_some_scheme():
     # a table entry no scheme shows would pass the draw tests above unnoticed
-    conditions = {o.shown_when[0]: o.shown_when[1] for o in table.OPTIONS if o.shown_when}
+    conditions = {o.shown_when[0]: as_values(o.shown_when[1])[0] for o in table.OPTIONS
+                  if o.shown_when and o.shown_when[0] != "scheme"}
     assert {name for s in SCHEMES for op in OPERATORS.values()
             for name in shown(s, conditions, op)} == {o.name for o in table.OPTIONS}
     assert all(o.schemes <= set(SCHEMES) for o in table.OPTIONS)
