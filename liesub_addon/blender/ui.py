@@ -31,7 +31,7 @@ def active_item(context):
 
 def control_status(item) -> dict | None:
     """What the panel says about a refined item: ``{"label", "control_keys",
-    "refined_keys", "scheme", "rounds", "group", "editing", "changed", "record"}``, or
+    "refined_keys", "scheme", "rounds", "group", "ends", "editing", "changed", "record"}``, or
     None when the item is not linked to control keys."""
     link = controls.link_of(item) if item is not None else None
     if link is None or link.record is None:
@@ -46,6 +46,7 @@ def control_status(item) -> dict | None:
         "scheme": refine.scheme_label(options),
         "rounds": options.rounds,
         "group": "SE(3)" if rec.get("group_used") == "SE3" else "SO(3) x R3",
+        "ends": options.core_ends(),
         "editing": link.editing,
         "changed": fingerprint != rec.get("fingerprint"),
         "record": rec,
@@ -63,7 +64,8 @@ def draw_status(layout, context) -> None:
     col = box.column(align=True)
     col.label(text=f"Control keys: {status['control_keys']}")
     col.label(text=f"Refined keys: {status['refined_keys']}")
-    col.label(text=f"{status['scheme']}, {status['rounds']} rounds, {status['group']}")
+    ends = ", extrapolated ends" if status["ends"] == "extrapolate" else ""
+    col.label(text=f"{status['scheme']}, {status['rounds']} rounds, {status['group']}{ends}")
     fit = status["fit"]
     if fit is not None:
         col.label(text=f"Fitted to {fit['dense_keys']} dense keys", icon="IPO_EASE_IN_OUT")

@@ -582,6 +582,10 @@ def test_status_of_an_item_that_is_not_refined_is_none(scene):
     assert status["refined_keys"] == len(h.key_frames(ob))
     assert status["scheme"] == "dfh (w = 1/128)" and status["rounds"] == 2
     assert status["group"] == "SE(3)" and not status["changed"]
+    assert status["ends"] == "reflect"
+    assert refine(rounds=2, scheme="FOUR_POINT", ends="EXTRAPOLATE") == {"FINISHED"}
+    assert ui.control_status(ob)["ends"] == "extrapolate"
+    assert refine(rounds=2, scheme="DFH") == {"FINISHED"}
     # a control key changed behind the link's back (in the control action)
     control = bpy.data.actions["CubeAction"]
     fc = next(fc for fc in every_fcurve(control) if fc.data_path == "location")
