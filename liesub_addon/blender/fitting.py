@@ -35,8 +35,8 @@ from .read import read_items
 from .scope import resolve_shared
 from .write import write_items
 
-__all__ = ["FitPlan", "Written", "dense_source", "plan_fits", "refine_options", "tolerance",
-           "undo", "write_fits"]
+__all__ = ["FitPlan", "Written", "dense_source", "max_turn", "plan_fits", "refine_options",
+           "tolerance", "undo", "write_fits"]
 
 
 @dataclass(slots=True, eq=False)
@@ -86,6 +86,21 @@ def refine_options(options: refine.Options) -> refine.Options:
     no holds, every key, LINEAR."""
     return replace(options, key_placement="FRAMES", keep_holds=False, frame_range="ALL",
                    keep_original=True, interpolation="LINEAR")
+
+
+#: The most a fitted control step may turn where the control keys are read the short way.
+SHORT_WAY = 0.9 * math.pi
+
+
+def max_turn(keys, options: refine.Options) -> float | None:
+    """The most the dense motion may turn between two fitted controls, so that the control
+    keys written read back as the fit's motion: quaternion keys are read the short way
+    (``rotation_path`` AUTO or SHORTEST; KEYED turns the long way only up to a whole turn),
+    and so is every rotation mode under SHORTEST; Euler and axis-angle keys keep a keyed
+    spin otherwise (None: no limit)."""
+    if keys.rotation_mode == "QUATERNION" or options.rotation_path == "SHORTEST":
+        return SHORT_WAY
+    return None
 
 
 def min_keys(scheme) -> int:
@@ -158,7 +173,7 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
                 count=count, period=keys.period, differences=diffs,
                 impacts=bool(options.fit_impacts) and not keys.cyclic,
                 impact_threshold=float(options.fit_impact_threshold),
-                ends=options.core_ends())
+                ends=options.core_ends(), max_turn=max_turn(keys, options))
         except (ValueError, FloatingPointError) as err:
             out[i] = ChannelError(keys.label, f"cannot fit control poses: {err}", "bad_fit")
             continue

@@ -124,7 +124,7 @@ class _Ctx:
     """The settings of one fit."""
 
     __slots__ = ("G", "scheme", "rounds", "closed", "period", "tol", "api",
-                 "max_iterations", "converge", "spacing", "ends")
+                 "max_iterations", "converge", "spacing", "ends", "max_turn")
 
     def __init__(self, G, scheme, rounds, closed, period, tol, exact_count, max_iterations):
         self.G, self.scheme, self.rounds, self.closed = G, scheme, rounds, closed
@@ -135,6 +135,7 @@ class _Ctx:
         self.converge = 1e-12 if exact_count else 1e-2
         self.spacing = "uniform"
         self.ends = "reflect"
+        self.max_turn = None
 
 
 def _residual(ctx, R, D):

@@ -273,7 +273,7 @@ def _fit_piece(ctx, piece, count, spacing=None):
         if m not in tried:
             model = _Model(ctx, piece, m)
             C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), count is None, most)
-            worst = max(et.max() / ctx.tol[0], er.max() / ctx.tol[1])
+            worst = max(et.max() / ctx.tol[0], er.max() / ctx.tol[1], _turned(ctx, model))
             tried[m] = (model, C, R, et, er, it, bool(worst <= 1.0), worst)
         return tried[m]
 
@@ -363,15 +363,17 @@ def _fit_adaptive(ctx, piece):
         C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), True)
         iterations += it
         worst = np.maximum(et / ctx.tol[0], er / ctx.tol[1])
-        if worst.max() <= 1.0 or len(T) >= n:
+        turn = (np.linalg.norm(model.Vref[:, :3], axis=1) / ctx.max_turn
+                if ctx.max_turn is not None else np.zeros(len(T) - 1))
+        if (worst.max() <= 1.0 and turn.max() <= 1.0) or len(T) >= n:
             break
         gap = np.clip(np.searchsorted(T, t, side="right") - 1, 0, len(T) - 2)
-        over = np.zeros(len(T) - 1)
+        over = turn.copy()
         np.maximum.at(over, gap, worst)
         gaps = np.flatnonzero(over > 1.0)
         gaps = gaps[np.argsort(-over[gaps], kind="stable")][: n - len(T)]  # worst first
         T = _graded(np.union1d(T, 0.5 * (T[gaps] + T[gaps + 1])), n)
-    met = bool(worst.max() <= 1.0)
+    met = bool(worst.max() <= 1.0 and turn.max() <= 1.0)
     adaptive = (FitPiece(int(piece["first"]), int(piece["last"]), T.copy(), C,
                          model._diffs(C[None])[0], iterations, met), R, et, er)
     if met:
@@ -379,7 +381,7 @@ def _fit_adaptive(ctx, piece):
             model = _Model(ctx, piece, m)
             C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), True, _screen(ctx))
             adaptive[0].iterations += it
-            if et.max() <= ctx.tol[0] and er.max() <= ctx.tol[1]:
+            if et.max() <= ctx.tol[0] and er.max() <= ctx.tol[1] and _turned(ctx, model) <= 1:
                 return (FitPiece(int(piece["first"]), int(piece["last"]), model.T.copy(), C,
                                  model._diffs(C[None])[0], adaptive[0].iterations, True),
                         R, et, er)
@@ -406,19 +408,36 @@ def _graded(T, most):
 
 
 def _spin_minimum(ctx, piece):
-    """SE3: the fewest uniform controls whose intervals each turn by less than 0.9 pi on the
-    path (a screw with sideways travel degenerates at whole turns). SO3xR3 follows any
-    turn, the rotation apart."""
-    if ctx.G.name != "SE3":
+    """The fewest uniform controls whose intervals each turn by less than the most a control
+    step may turn (:func:`_most_turn`) on the path, were the turning even."""
+    most = _most_turn(ctx)
+    if most is None:
         return 0
     angle = np.linalg.norm(piece["V"][:, :3], axis=1)
     total = float(angle.sum())
-    return int(math.ceil(total / (0.9 * math.pi))) + (0 if ctx.closed else 1)
+    return int(math.ceil(total / most)) + (0 if ctx.closed else 1)
+
+
+def _most_turn(ctx):
+    """The most one control step may turn: 0.9 pi in SE3 (a screw with sideways travel
+    degenerates at whole turns), ``max_turn`` when given (the smaller of the two)."""
+    most = 0.9 * math.pi if ctx.G.name == "SE3" else None
+    if ctx.max_turn is not None:
+        most = ctx.max_turn if most is None else min(most, ctx.max_turn)
+    return most
+
+
+def _turned(ctx, model) -> float:
+    """The largest turn of a control step of ``model`` over ``max_turn`` (0 without)."""
+    if ctx.max_turn is None:
+        return 0.0
+    return float(np.linalg.norm(model.Vref[:, :3], axis=1).max()) / ctx.max_turn
 
 
 def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", closed=False,
                  tolerance=None, count=None, period=None, differences=None, impacts=True,
-                 impact_threshold=0.5, spacing="uniform", max_iterations=30, ends="reflect"):
+                 impact_threshold=0.5, spacing="uniform", max_iterations=30, ends="reflect",
+                 max_turn=None):
     """Control poses whose refinement reproduces dense motion (see the module docstring).
 
     Parameters
@@ -451,6 +470,11 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         (:func:`~.subdivide.subdivide`); ``"extrapolate"`` (interpolatory schemes) lets
         each piece accelerate up to its end poses, so that free flight between impacts
         takes few controls.
+    max_turn : float, optional
+        The most (radians) the dense path may turn between two consecutive controls: keys
+        that store a rotation as a quaternion hold less than a whole turn between two keys
+        (half a turn read the short way), so controls written as such keys must not turn
+        further. Default: no limit (SE3 keeps its own 0.9 pi).
     """
     G = get_group(group)
     if G.name not in ("SE3", "SO3xR3"):
@@ -474,6 +498,11 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
     ctx = _Ctx(G, sch, int(rounds), closed, period, tol, count is not None, max_iterations)
     ctx.spacing = spacing
     ctx.ends = _rules(sch, ends).ends  # checked against the scheme
+    if max_turn is not None:
+        max_turn = float(max_turn)
+        if not (math.isfinite(max_turn) and max_turn > 0):
+            raise ValueError(f"max_turn must be a positive angle, got {max_turn!r}")
+    ctx.max_turn = max_turn
     splits = np.zeros(0, dtype=np.intp)
     if impacts:
         floor = _visible(t, tol)

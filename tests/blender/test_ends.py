@@ -286,3 +286,61 @@ def test_extrapolated_fit_of_free_flight_takes_fewer_controls(scene):
             np.testing.assert_array_equal(restored[key], values)
         np.testing.assert_allclose(world(ob, DENSE), before, atol=1e-6)
     assert counts["EXTRAPOLATE"] < counts["REFLECT"], counts
+
+
+def fast_spin(name, mode):
+    """A die in free flight turning 40 degrees a frame about a tilted axis (one key per
+    frame; Euler keys continuous, as a simulation baked to Euler keys gives them)."""
+    from scipy.spatial.transform import Rotation
+
+    ob = h.new_object(name, mode)
+    s = (DENSE - 1.0) / 24.0
+    loc = np.stack([2.0 * s, 0.5 * s, 5.0 * s - 0.5 * 9.81 * s ** 2], axis=1)
+    axis = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
+    rot = Rotation.from_rotvec(np.outer(np.radians(40.0) * (DENSE - 1.0), axis))
+    if mode == "QUATERNION":
+        q = rot.as_quat()[:, [3, 0, 1, 2]]
+        flips = np.concatenate(([1.0], np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0,
+                                                1.0)))
+        rotation = q * np.cumprod(flips)[:, None]  # sign-continuous, as Blender bakes them
+    else:
+        rotation = np.unwrap(rot.as_euler("xyz"), axis=0)
+    h.insert_keys(ob, DENSE.tolist(), location=loc, rotation=rotation)
+    return ob
+
+
+def turns(P):
+    """Rotation angles (degrees) between consecutive poses (4x4)."""
+    R = np.einsum("nji,njk->nik", P[:-1, :3, :3], P[1:, :3, :3])
+    return np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+
+
+@pytest.mark.parametrize("mode", ["QUATERNION", "XYZ"])
+def test_a_fast_spin_plays_as_fitted(scene, mode):
+    """Few controls of a fast spin turn far between them. Quaternion control keys are read
+    the short way, so the fit keeps each control step under half a turn there; the motion
+    played is the dense one within the tolerance on every frame, rotation included."""
+    ob = fast_spin(f"Spin{mode}", mode)
+    before = world(ob, DENSE)
+    h.select_objects([ob])
+    assert bpy.ops.anim.liesub_fit("EXEC_DEFAULT", scheme="FOUR_POINT", ends="EXTRAPOLATE",
+                                   group="SO3_R3", fit_distance=TOL_MM,
+                                   fit_angle=TOL_DEG) == {"FINISHED"}
+    rep = h.operators_module().LAST_FIT.items[0]
+    assert rep.status == "refined" and rep.fit_met, rep
+    after = world(ob, DENSE)
+    assert np.linalg.norm(after[:, :3, 3] - before[:, :3, 3], axis=1).max() <= (
+        TOL_MM * 1e-3 + 2e-5)
+    rel = np.einsum("nji,njk->nik", before[:, :3, :3], after[:, :3, :3])
+    angle = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    assert angle.max() <= TOL_DEG + 1e-3
+    fit = bpy.data.actions[ob.animation_data.action.name.removesuffix(".liesub")]
+    frames = h.key_coords(h.action_fcurves(fit)[0])[:, 0]
+    assert len(frames) == rep.fit_controls
+    # how far the dense path turns between consecutive control frames
+    idx = np.searchsorted(DENSE, frames)
+    path = np.add.reduceat(np.concatenate((turns(before), [0.0])), idx[:-1])[:len(idx) - 1]
+    if mode == "QUATERNION":
+        assert path.max() < 180.0
+    else:  # Euler keys keep a spin: fewer controls, each turning further
+        assert path.max() > 180.0

@@ -490,3 +490,31 @@ def test_bad_input():
         skew = D.copy()
         skew[3, :3, :3] *= 2.0
         fit_controls(t, skew)
+
+
+@pytest.mark.parametrize("spacing", ["uniform", "adaptive"])
+def test_max_turn_bounds_every_control_step(spacing):
+    """A prop turning 30 degrees a frame: without a limit SO3xR3 lets controls turn far
+    apart; with ``max_turn`` every control step turns less, and the tolerance still holds."""
+    t = np.arange(120, dtype=np.float64)
+    rv = np.stack([0.2 * np.sin(t / 20), 0 * t, np.radians(30.0) * t], axis=1)
+    p = np.stack([0.02 * t, np.sin(t / 30), 0 * t], axis=1)
+    D = rigid(Rotation.from_euler("xyz", rv).as_matrix(), p)
+    free = fit_controls(t, D, "four_point", 3, "SO3xR3", tolerance=TOL, ends="extrapolate",
+                        spacing=spacing)
+    most = np.radians(90.0)
+    capped = fit_controls(t, D, "four_point", 3, "SO3xR3", tolerance=TOL, ends="extrapolate",
+                          spacing=spacing, max_turn=most)
+    assert free.met and capped.met
+    assert angles(free.differences).max() > most
+    assert angles(capped.differences).max() <= most * (1 + 1e-6)
+    assert capped.count > free.count
+    dt, da = pose_errors(capped.refined, D)
+    assert dt.max() <= TOL[0] * (1 + 1e-9) and da.max() <= TOL[1] * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf")])
+def test_max_turn_must_be_a_positive_angle(bad):
+    t, D = bounce()
+    with pytest.raises(ValueError, match="max_turn"):
+        fit_controls(t, D, "four_point", 3, "SO3xR3", max_turn=bad)
