@@ -8,6 +8,13 @@ operation's), and the batch command's flags all read :data:`OPTIONS`;
 bpy here: the batch entry reads the table before Blender is imported, and the table reads
 the same everywhere.
 
+Defaults per operation. An option may have a default of its own for the fit
+(:attr:`Option.fit_default`: the scheme, the group and the end rule; fitting needs far fewer
+control poses with the four-point scheme, extrapolated ends and SO(3) x R3). Such an
+option's ``default`` stays the Refine Keys one; the settings blocks hold the fit's value
+apart (:data:`FIT_SETTINGS`: ``fit_scheme``, ...), so the two operations' choices are
+independent.
+
 Tension limit. Both tension schemes share one tension property on the operator, so they share
 one range, 0 to :data:`TENSION_MAX` = 1/4, on every surface (the operator, the preferences
 and ``--tension`` of the batch command). 1/4 is the classical convergence bound of the
@@ -55,7 +62,8 @@ class Option:
     custom frame range's start and end; the end rule of the interpolatory schemes). An
     option shown for some schemes only (``shown_when`` on ``scheme``) means nothing to the
     others: :func:`check_options` and the batch command refuse a value other than its
-    default with them.
+    default with them. ``fit_default``: the fit's default when it differs from ``default``
+    (which is Refine Keys'); None: the same (:meth:`default_for`).
     """
 
     name: str
@@ -76,6 +84,13 @@ class Option:
     affects_preview: bool = True
     shown_when: tuple[str, object] | None = None
     operations: frozenset[str] = frozenset({"refine", "fit"})
+    fit_default: object = None
+
+    def default_for(self, operation: str):
+        """The default of the option for ``operation`` (:data:`REFINE` or :data:`FIT`)."""
+        if operation == FIT and self.fit_default is not None:
+            return self.fit_default
+        return self.default
 
     def applies_to(self, scheme: str) -> bool:
         return not self.schemes or scheme in self.schemes
@@ -179,7 +194,7 @@ _FIT_ONLY = frozenset({FIT})
 # The entries are data of one shape (neighbouring options look alike to a duplicate finder).
 OPTIONS = (
     Option("scheme", "enum", "CUBIC_BSPLINE", "Scheme", items=SCHEME_ITEMS, flag="--scheme",
-           help="subdivision scheme"),
+           help="subdivision scheme", fit_default="FOUR_POINT"),
     Option("degree", "int", 3, "Degree",
            "Degree of the B-spline scheme (C^(degree-1) linear limit curves)",
            min=1, max=15, soft_max=9, schemes=DEGREE_SCHEMES, flag="--degree",
@@ -196,7 +211,7 @@ OPTIONS = (
         EnumItem("EXTRAPOLATE", "Extrapolated",
                  "The motion keeps its acceleration up to the first and last key "
                  "(interpolatory schemes only)"),
-    ), flag="--ends", shown_when=("scheme", INTERPOLATORY_SCHEMES),
+    ), flag="--ends", shown_when=("scheme", INTERPOLATORY_SCHEMES), fit_default="EXTRAPOLATE",
            help="open curves: reflect (no acceleration at the first and last key) or "
                 "extrapolate (the motion keeps its acceleration up to them; four_point and "
                 "six_point only)"),
@@ -208,7 +223,8 @@ OPTIONS = (
         EnumItem("SO3_R3", "SO(3) x R3",
                  "Rotation and translation refined separately (rotation in SO(3), location "
                  "linearly)"),
-    ), flag="--group", help="se3: rotation and translation together; so3_r3: separately"),
+    ), flag="--group", help="se3: rotation and translation together; so3_r3: separately",
+           fit_default="SO3_R3"),
     Option("cyclic", "enum", "AUTO", "Cyclic", items=(
         EnumItem("AUTO", "Auto",
                  "Periodic when the transform F-curves have a Cycles modifier (or the action "
@@ -342,6 +358,50 @@ OPERATION_SETTINGS = {operation: tuple(name for name in SETTING_NAMES
                       for operation in (REFINE, FIT)}
 
 
+#: The options with a default of their own for the fit, and the settings property holding
+#: the fit's value of each (the option's own name holds the Refine Keys value).
+FIT_SETTINGS = {option.name: f"fit_{option.name}" for option in OPTIONS
+                if option.fit_default is not None}
+
+
+def setting_name(name: str, operation: str = REFINE) -> str:
+    """The settings property holding option ``name`` for ``operation`` (``fit_scheme`` for
+    the fit's scheme; the option's name otherwise)."""
+    return FIT_SETTINGS.get(name, name) if operation == FIT else name
+
+
+class OperationValues:
+    """The option values a settings block holds for one operation, by option name
+    (``values.scheme`` is the block's ``fit_scheme`` for the fit), for
+    :meth:`Option.shown_with` and :func:`shown_options`."""
+
+    __slots__ = ("settings", "operation")
+
+    def __init__(self, settings, operation: str):
+        self.settings = settings
+        self.operation = operation
+
+    def __getattr__(self, name):
+        return getattr(self.settings, setting_name(name, self.operation))
+
+
+def operation_defaults(operation: str, given) -> dict:
+    """The values of ``operation``'s own defaults (:attr:`Option.fit_default`) for those
+    options that ``given`` (names -> values) leaves out. An option shown for some schemes
+    only keeps its ``default`` with another scheme (a fit with a B-spline scheme and no end
+    rule given reflects its ends: extrapolation is the interpolatory schemes')."""
+    scheme = str(given.get("scheme", BY_NAME["scheme"].default_for(operation))).upper()
+    out = {}
+    for name in FIT_SETTINGS:
+        if name in given:
+            continue
+        option = BY_NAME[name]
+        shown_for = option.scheme_values()
+        out[name] = (option.default if shown_for and scheme not in shown_for
+                     else option.default_for(operation))
+    return out
+
+
 def options_of(operation: str) -> tuple[Option, ...]:
     """The options of one operation (:data:`REFINE` or :data:`FIT`), in table order."""
     return tuple(option for option in OPTIONS if option.belongs_to(operation))
@@ -351,12 +411,24 @@ def shown_options(scheme: str, values=None, operation: str = REFINE,
                   only: bool = False) -> tuple[Option, ...]:
     """The options of ``operation`` that apply to ``scheme``, in the order the panels draw
     them; with ``values`` (an object with the current option values as attributes: a
-    settings block, the operator) only those whose ``shown_when`` holds for them. ``only``:
-    the options of ``operation`` alone (not shared with another operation)."""
+    settings block, the operator; :class:`OperationValues`) only those whose ``shown_when``
+    holds for them. ``only``: the options a box of ``operation`` draws beside the shared ones
+    (:func:`own_option`)."""
     return tuple(option for option in OPTIONS if option.belongs_to(operation)
-                 and (not only or option.operations == {operation})
+                 and (not only or own_option(option, operation))
                  and option.applies_to(scheme)
                  and (values is None or option.shown_with(values)))
+
+
+def own_option(option: Option, operation: str) -> bool:
+    """The option is drawn in ``operation``'s own box of the panel: it is ``operation``'s
+    alone, or the fit's value is held apart (:data:`FIT_SETTINGS`), or it follows a scheme
+    held apart (the degree, the tension: shown for the box's own scheme)."""
+    if option.operations == {operation}:
+        return True
+    if operation != FIT:
+        return False
+    return option.name in FIT_SETTINGS or bool(option.schemes or option.scheme_values())
 
 
 def tension_setting(scheme: str) -> str:
@@ -437,8 +509,9 @@ def check_value(option: Option, value):
     return number
 
 
-def check_options(values) -> dict:
-    """Refine options given by name (a mapping), checked against the table.
+def check_options(values, operation: str = REFINE) -> dict:
+    """Refine options given by name (a mapping), checked against the table for
+    ``operation`` (the scheme not given is its default scheme).
 
     Returns ``{name: normalized value}`` (see :func:`check_value`) for the options given.
     Unknown names, bad values and options that do not apply to the scheme (given, or the
@@ -453,7 +526,7 @@ def check_options(values) -> dict:
             known = ", ".join(o.name for o in OPTIONS)
             raise OptionError(name, f"unknown option (the options are {known})")
         out[name] = None if name == "tension" and value is None else check_value(option, value)
-    scheme = out.get("scheme", BY_NAME["scheme"].default)
+    scheme = out.get("scheme", BY_NAME["scheme"].default_for(operation))
     for name, value in out.items():
         option = BY_NAME[name]
         if value is not None and not option.applies_to(scheme):

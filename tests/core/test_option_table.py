@@ -18,7 +18,8 @@ SCHEMES = [item.identifier for item in table.SCHEME_ITEMS]
 
 def test_names_and_flags_are_unique():
     names = [o.name for o in (*table.OPTIONS, *table.PREVIEW_OPTIONS)]
-    settings = [*table.SETTING_NAMES, *(t.setting for t in table.TENSIONS)]
+    settings = [*table.SETTING_NAMES, *(t.setting for t in table.TENSIONS),
+                *table.FIT_SETTINGS.values()]
     assert len(set(names)) == len(names)
     assert len(set(settings)) == len(settings)
     flags = [o.flag for o in table.OPTIONS]
@@ -91,3 +92,44 @@ def test_operation_settings_are_the_options_of_each_operation():
     for operation in (table.REFINE, table.FIT):
         assert table.OPERATION_SETTINGS[operation] == tuple(
             o.name for o in table.options_of(operation) if o.name != "tension")
+
+
+def test_the_fit_has_its_own_scheme_group_and_ends():
+    assert table.FIT_SETTINGS == {"scheme": "fit_scheme", "ends": "fit_ends",
+                                  "group": "fit_group"}
+    for name, fit in (("scheme", "FOUR_POINT"), ("group", "SO3_R3"), ("ends", "EXTRAPOLATE")):
+        option = table.BY_NAME[name]
+        assert option.default_for(table.FIT) == fit != option.default
+        assert option.default_for(table.REFINE) == option.default
+        assert fit in option.identifiers
+    # the fit's default end rule is one its default scheme shows
+    assert table.BY_NAME["scheme"].default_for(table.FIT) in table.INTERPOLATORY_SCHEMES
+    assert table.setting_name("scheme", table.FIT) == "fit_scheme"
+    assert table.setting_name("scheme") == "scheme"
+    assert table.setting_name("rounds", table.FIT) == "rounds"
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_operation_defaults_fill_what_is_not_given(scheme):
+    fit = table.operation_defaults(table.FIT, {"scheme": scheme})
+    ends = "EXTRAPOLATE" if scheme in ("FOUR_POINT", "SIX_POINT") else "REFLECT"
+    assert fit == {"group": "SO3_R3", "ends": ends}
+    assert table.operation_defaults(table.FIT, {"scheme": scheme.lower(), "ends": "REFLECT"}) == {
+        "group": "SO3_R3"}
+    assert table.operation_defaults(table.REFINE, {"scheme": scheme}) == {
+        "group": "SE3", "ends": "REFLECT"}
+    assert table.operation_defaults(table.FIT, {}) == {
+        "scheme": "FOUR_POINT", "group": "SO3_R3", "ends": "EXTRAPOLATE"}
+
+
+def test_check_options_reads_the_scheme_of_the_operation():
+    # no scheme given: the operation's; extrapolation is the interpolatory schemes'
+    assert table.check_options({"ends": "extrapolate"}, table.FIT) == {"ends": "EXTRAPOLATE"}
+    with pytest.raises(table.OptionError):
+        table.check_options({"ends": "extrapolate"})
+    with pytest.raises(table.OptionError):
+        table.check_options({"ends": "extrapolate", "scheme": "chaikin"}, table.FIT)
+    # a tension: the fit's four-point scheme has one, Refine Keys' cubic B-spline not
+    assert table.check_options({"tension": "1/20"}, table.FIT) == {"tension": Fraction(1, 20)}
+    with pytest.raises(table.OptionError):
+        table.check_options({"tension": "1/20"})
