@@ -80,7 +80,13 @@ def _flag_help(option, table) -> str:
         return option.help
     text = option.help
     if option.kind == "enum":
-        return f"{text} (default {option.default.lower()})"
+        fit = option.fit_default
+        if fit is None:
+            return f"{text} (default {option.default.lower()})"
+        if option.scheme_values():
+            return (f"{text} (default {option.default.lower()}; with --fit {fit.lower()} "
+                    f"for {' or '.join(s.lower() for s in option.scheme_values())})")
+        return f"{text} (default {option.default.lower()}; with --fit {fit.lower()})"
     text += f", {_number(option.min)}-{_number(option.max)}"
     if option.name == "tension":
         defaults = ", ".join(f"{t.standard} for {t.scheme.lower()}" for t in table.TENSIONS)
@@ -92,8 +98,9 @@ def add_option_flags(parser: argparse.ArgumentParser, table=None) -> None:
     """One flag per option of the table (``--scheme``, ``--rounds``, ...).
 
     Enum values are spelled in lower case (the schemes by their core registry names). An
-    option that applies to some schemes only defaults to None (not given); a bool option
-    whose default is on has a ``--no-...`` flag that switches it off.
+    option that applies to some schemes only, or that has a default of its own for the fit
+    (:func:`fill_defaults`), defaults to None (not given); a bool option whose default is on
+    has a ``--no-...`` flag that switches it off.
     """
     table = table or option_table()
     for option in table.OPTIONS:
@@ -132,8 +139,9 @@ def add_control_flags(parser: argparse.ArgumentParser) -> None:
                        help="fit control poses to the dense keys of the named items instead "
                             "of refining them (--fit-distance, --fit-angle, --fit-count, "
                             "--no-fit-impacts, --fit-impact-threshold; the scheme, rounds "
-                            "and group flags say how the controls are refined); the "
-                            "report has each item's controls, worst errors and splits")
+                            "and group flags say how the controls are refined, by default "
+                            "four_point, extrapolated ends and so3_r3); the report has each "
+                            "item's controls, worst errors and splits")
 
 
 def control_step(args) -> str | None:
@@ -195,6 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _flag_default(option):
     """What :func:`add_option_flags` makes an option's value when its flag is not given."""
+    if option.fit_default is not None:
+        return None
     if option.kind == "enum":
         return option.default.lower()
     if option.kind in ("int", "float") and option.schemes:
@@ -202,17 +212,31 @@ def _flag_default(option):
     return option.default
 
 
+def fill_defaults(args, table=None) -> None:
+    """Give the options with a default of their own for the fit (``--scheme``, ``--group``,
+    ``--ends``) whose flag was not given the default of the run's operation: the fit's with
+    ``--fit``, else Refine Keys' (:func:`liesub_addon.options.operation_defaults`: with a
+    scheme that is not interpolatory a fit reflects its ends)."""
+    table = table or option_table()
+    operation = table.FIT if args.fit else table.REFINE
+    given = {name: getattr(args, name) for name in table.FIT_SETTINGS
+             if getattr(args, name) is not None}
+    for name, value in table.operation_defaults(operation, given).items():
+        setattr(args, name, value.lower())
+
+
 def check_options(parser: argparse.ArgumentParser, args, table=None) -> None:
     """Refuse option values outside the table's limits, options that do not apply to the
     chosen scheme, and values other than the default of options shown for other schemes
     only (``--ends extrapolate`` with an approximating scheme), through ``parser.error``:
-    exit code 2."""
+    exit code 2. The operation's defaults are filled in (:func:`fill_defaults`)."""
     table = table or option_table()
     scheme = table.SCHEME_IDENTIFIERS[args.scheme]
     for option in table.OPTIONS:
         value = getattr(args, option.name)
         shown_for = option.scheme_values()
-        if shown_for and scheme not in shown_for and value != _flag_default(option):
+        neutral = option.default.lower() if option.kind == "enum" else _flag_default(option)
+        if shown_for and scheme not in shown_for and value != neutral:
             names = " or ".join(table.CORE_SCHEMES[s] for s in shown_for)
             parser.error(f"{option.flag} {value} applies to --scheme {names} only, not "
                          f"{args.scheme}")
@@ -233,6 +257,7 @@ def parse_args(argv):
     if not (args.objects or args.bones or args.collection or args.all_animated):
         parser.error("nothing to refine: give --objects, --bones, --collection and/or "
                      "--all-animated")
+    fill_defaults(args)
     check_options(parser, args)
     if not args.fit:
         table = option_table()
@@ -607,7 +632,8 @@ def main(argv=None) -> int:
         files = plan_files(args, bpy.data.filepath)
         mod = addon_module()
         api = importlib.import_module(f"{mod.__name__}.api")
-        options = api.make_options(**operator_kwargs(args))
+        options = api.make_options(operation="fit" if args.fit else "refine",
+                                   **operator_kwargs(args))
     except (BatchError, ValueError) as err:
         console.error(str(err))
         code = err.code if isinstance(err, BatchError) else 2

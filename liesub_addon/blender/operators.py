@@ -23,6 +23,7 @@ from ..options import (
     STANDARD_TENSION,
     TENSION_SCHEMES,
     options_of,
+    setting_name,
     shown_options,
 )
 from . import fitrun, fitting, preferences, preview, refine, run, scope
@@ -35,14 +36,15 @@ LAST_RUN = None
 
 def _option_props(operation: str):
     """A class decorator attaching the properties of the options of ``operation``
-    (:func:`liesub_addon.options.options_of`) to an operator class (SKIP_SAVE: the defaults
+    (:func:`liesub_addon.options.options_of`) to an operator class, with the operation's
+    defaults (:meth:`~liesub_addon.options.Option.default_for`; SKIP_SAVE: the defaults
     come from the add-on preferences in invoke, not from the last run)."""
 
     def attach(cls):
         annotations = {}
         for option in options_of(operation):
-            annotations[option.name] = preferences.bpy_property(option,
-                                                                options={"SKIP_SAVE"})
+            annotations[option.name] = preferences.bpy_property(
+                option, default=option.default_for(operation), options={"SKIP_SAVE"})
             if option.name == "tension":
                 # Which scheme the tension value was chosen for; when the scheme changes
                 # in the redo panel the new scheme's standard tension is used instead of
@@ -71,12 +73,12 @@ class OptionsOperator:
 
     def invoke_defaults(self, context, operation: str):
         """Copy the settings' defaults into every option of ``operation`` the caller did
-        not set."""
+        not set (the fit's scheme, group and ends from their ``fit_...`` settings)."""
         prefs = preferences.settings(context)
         props = self.properties
         for name in OPERATION_SETTINGS[operation]:
             if not props.is_property_set(name):
-                setattr(self, name, getattr(prefs, name))
+                setattr(self, name, getattr(prefs, setting_name(name, operation)))
         if not props.is_property_set("tension"):
             self.tension = preferences.tension_for(prefs, self.scheme)
             self.tension_scheme = self.scheme

@@ -8,8 +8,14 @@ table (:func:`bpy_property`):
 - :class:`LIESUB_PG_settings` (``WindowManager.liesub``) holds the same options when the
   add-on's classes were registered without enabling the add-on (a script calling
   ``register()`` directly), so the panel and the preview work there too;
-- the operator ``anim.liesub_subdivide`` has the same properties; its ``invoke()`` copies the
-  defaults from :func:`settings` into every property the caller did not set.
+- the operators ``anim.liesub_subdivide`` and ``anim.liesub_fit`` have the same properties
+  (each its operation's); their ``invoke()`` copies the defaults from :func:`settings` into
+  every property the caller did not set.
+
+The options with a default of their own for the fit (scheme, group, ends:
+:data:`liesub_addon.options.FIT_SETTINGS`) are held twice in a settings block: under their
+name for Refine Keys and as ``fit_<name>`` for Fit Control Poses, so the panel's two boxes
+choose them apart.
 """
 
 from __future__ import annotations
@@ -17,7 +23,16 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
-from ..options import FIT, OPTIONS, PREVIEW_OPTIONS, TENSIONS, shown_options, tension_setting
+from ..options import (
+    FIT,
+    FIT_SETTINGS,
+    OPTIONS,
+    PREVIEW_OPTIONS,
+    TENSIONS,
+    OperationValues,
+    shown_options,
+    tension_setting,
+)
 from . import preview
 
 #: The add-on's module name: ``liesub_addon`` from a checkout, ``bl_ext.<repo>.liesub``
@@ -62,12 +77,16 @@ def _preview_changed(self, context):
 
 def _settings_annotations(update=None) -> dict:
     """The properties of a settings block: every option (the tension once per tension
-    scheme), then the preview settings."""
+    scheme; the fit's value of an option with a fit default apart, after it), then the
+    preview settings. The fit's values do not change the preview (it shows Refine Keys)."""
     annotations = {}
     for option in (*OPTIONS, *PREVIEW_OPTIONS):
         kw = {"update": update} if update is not None and option.affects_preview else {}
         if option.name != "tension":
             annotations[option.name] = bpy_property(option, **kw)
+            if option.name in FIT_SETTINGS:
+                annotations[FIT_SETTINGS[option.name]] = bpy_property(
+                    option, default=option.default_for(FIT))
             continue
         for tension in TENSIONS:
             annotations[tension.setting] = bpy_property(
@@ -96,13 +115,19 @@ def draw_settings(layout, settings):
 
 
 def draw_fit_settings(layout, settings):
-    """Draw the options of a fit that Refine Keys does not have (the shared ones, scheme to
-    single user, are drawn by :func:`draw_settings`)."""
+    """Draw the fit's own options: its scheme, group and ends (``fit_...`` settings), the
+    degree or tension of its scheme, and the options Refine Keys does not have (the shared
+    ones, rounds, cyclic, rotation path and single user, are drawn by
+    :func:`draw_settings`)."""
     col = layout.column()
     col.use_property_split = True
     col.use_property_decorate = False
-    for option in shown_options(settings.scheme, settings, FIT, only=True):
-        col.prop(settings, option.name)
+    values = OperationValues(settings, FIT)
+    for option in shown_options(values.scheme, values, FIT, only=True):
+        if option.name == "tension":
+            col.prop(settings, tension_setting(values.scheme), text="Tension")
+        else:
+            col.prop(settings, FIT_SETTINGS.get(option.name, option.name))
     return col
 
 
@@ -122,8 +147,8 @@ class LIESUB_AP_preferences(bpy.types.AddonPreferences):
         layout = self.layout
         layout.label(text="Defaults of Refine Keys (the redo panel changes them per run)")
         draw_settings(layout, self)
-        layout.label(text="Defaults of Fit Control Poses (with the scheme, rounds and group "
-                     "above)")
+        layout.label(text="Defaults of Fit Control Poses (with the rounds, cyclic, rotation "
+                     "path and single user above)")
         draw_fit_settings(layout, self)
         col = layout.column()
         col.use_property_split = True

@@ -25,9 +25,11 @@ from ..options import (
     CORE_SCHEMES,
     DEGREE_SCHEMES,
     INTERPOLATORY_SCHEMES,
+    REFINE,
     SETTING_NAMES,
     STANDARD_TENSION,
     TENSION_SCHEMES,
+    setting_name,
     tension_setting,
 )
 from . import compat, controls
@@ -71,12 +73,15 @@ class Options:
     fit_impact_threshold: float = BY_NAME["fit_impact_threshold"].default
 
     @classmethod
-    def from_settings(cls, settings) -> Options:
-        """From a settings block (add-on preferences or ``WindowManager.liesub``)."""
-        values = {name: getattr(settings, name) for name in SETTING_NAMES}
-        if settings.scheme in TENSION_SCHEMES:
+    def from_settings(cls, settings, operation: str = REFINE) -> Options:
+        """From a settings block (add-on preferences or ``WindowManager.liesub``): the
+        values it holds for ``operation`` (the fit's scheme, group and ends are its
+        ``fit_...`` settings)."""
+        values = {name: getattr(settings, setting_name(name, operation))
+                  for name in SETTING_NAMES}
+        if values["scheme"] in TENSION_SCHEMES:
             values["tension"] = tension_fraction(
-                getattr(settings, tension_setting(settings.scheme))
+                getattr(settings, tension_setting(values["scheme"]))
             )
         return cls(**values)
 

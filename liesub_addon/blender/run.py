@@ -13,7 +13,15 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..options import BY_NAME, OPTIONS, OptionError, check_options
+from ..options import (
+    BY_NAME,
+    FIT,
+    OPTIONS,
+    REFINE,
+    OptionError,
+    check_options,
+    operation_defaults,
+)
 from . import derive
 from . import refine as steps
 from .compat import item_fcurves
@@ -231,12 +239,17 @@ class Report:
 
 
 # ------------------------------------------------------------------------------ options
-def make_options(**options) -> steps.Options:
+def make_options(operation: str = REFINE, **options) -> steps.Options:
     """:class:`liesub_addon.blender.refine.Options` from options given by name, checked
     against the table (:func:`liesub_addon.options.check_options`); the others take the
-    table's defaults. Raises :class:`~liesub_addon.options.OptionError` (a ValueError)
-    naming a bad or unknown option."""
-    values = check_options(options)
+    table's defaults for ``operation`` (``"refine"``, or ``"fit"``: its own scheme, group
+    and ends, :func:`liesub_addon.options.operation_defaults`). Raises
+    :class:`~liesub_addon.options.OptionError` (a ValueError) naming a bad or unknown
+    option."""
+    if operation not in (REFINE, FIT):
+        raise ValueError(f"operation must be {REFINE!r} or {FIT!r}, got {operation!r}")
+    values = check_options(options, operation)
+    values = operation_defaults(operation, values) | values
     for name, value in values.items():   # float options but the tension (exact) as floats
         if BY_NAME[name].kind == "float" and name != "tension":
             values[name] = float(value)

@@ -266,7 +266,8 @@ def test_extrapolated_fit_of_free_flight_takes_fewer_controls(scene):
         before = world(ob, DENSE)
         h.select_objects([ob])
         assert bpy.ops.anim.liesub_fit("EXEC_DEFAULT", scheme="FOUR_POINT", ends=ends,
-                                       fit_distance=TOL_MM, fit_angle=TOL_DEG) == {"FINISHED"}
+                                       group="SE3", fit_distance=TOL_MM,
+                                       fit_angle=TOL_DEG) == {"FINISHED"}
         rep = h.operators_module().LAST_FIT.items[0]
         assert rep.status == "refined" and rep.fit_met, rep
         fit_action = bpy.data.actions[dense_action.name + ".fit"]

@@ -94,7 +94,7 @@ def test_fit_plays_within_the_tolerance_on_every_dense_frame(scene):
     before = world(ob, DENSE)
     dense_keys = transform_keys(dense_action)
     h.select_objects([ob])
-    assert fit_op() == {"FINISHED"}
+    assert fit_op(scheme="CUBIC_BSPLINE", group="SE3") == {"FINISHED"}
     report = h.operators_module().LAST_FIT
     rep = report.items[0]
     assert report.operation == "fit" and rep.status == "refined" and rep.fit_met
@@ -385,7 +385,7 @@ def test_too_few_dense_keys_for_the_scheme_is_skipped(scene):
     few = h.new_object("Few", "XYZ")
     h.insert_keys(few, [1, 11, 21, 31], location=[(0, 0, 0), (1, 0, 0), (2, 1, 0), (3, 1, 1)])
     snap = h.snapshot(few)
-    report = api.fit([few])                       # the cubic B-spline needs 5
+    report = api.fit([few], scheme="cubic_bspline")    # the cubic B-spline needs 5
     assert report.status == "nothing" and report.items[0].status == "skipped"
     assert "Few: has 4 keys" in report.items[0].warnings[0]
     assert "at least 5" in report.items[0].warnings[0]
@@ -545,3 +545,127 @@ def test_invoke_takes_the_fit_defaults_from_the_settings(scene):
         h.reset_scene()
     assert (op.fit_distance, op.rounds, op.fit_impacts, op.fit_count) == (3.0, 2, False, 7)
     assert not hasattr(op, "key_placement")       # a refine option: not the fit's
+
+
+# ------------------------------------------------------------------------ the fit's defaults
+FIT_DEFAULTS = {"scheme": "FOUR_POINT", "group": "SO3_R3", "ends": "EXTRAPOLATE"}
+REFINE_DEFAULTS = {"scheme": "CUBIC_BSPLINE", "group": "SE3", "ends": "REFLECT"}
+
+
+def thrown_spinner(name):
+    """A body thrown up and spinning as it flies (a parabola, a steady spin about a tilted
+    axis), keyed on every frame as a baked simulation is."""
+    ob = h.new_object(name, "XYZ")
+    s = (DENSE - 1.0) / 24.0                                   # seconds at 24 fps
+    locs = np.stack([1.5 * s, 0.4 * s, 6.0 * s - 0.5 * 9.81 * s * s], axis=1)
+    spin = np.radians(9.0) * (DENSE - 1.0)                      # 9 degrees a frame
+    rots = np.stack([np.full_like(spin, 0.4), np.zeros_like(spin), spin], axis=1)  # tilted
+    h.insert_keys(ob, DENSE.tolist(), location=locs, rotation=rots)
+    return ob
+
+
+def test_a_script_fit_with_no_options_takes_the_fit_defaults(scene):
+    ob = thrown_spinner("Thrown")
+    before = world(ob, DENSE)
+    h.select_objects([ob])
+    assert bpy.ops.anim.liesub_fit() == {"FINISHED"}
+    report = h.operators_module().LAST_FIT
+    rep = report.items[0]
+    assert rep.status == "refined" and rep.fit_met
+    assert {n: report.options[n] for n in FIT_DEFAULTS} == FIT_DEFAULTS
+    assert rep.group == "SO3xR3"
+    # the controls are refined with the fit's options: the link's record says so
+    from liesub_addon.blender import controls
+    record = controls.link_of(ob).record
+    assert (record["scheme"], record["group"], record["ends"]) == tuple(FIT_DEFAULTS.values())
+    dt, dr = errors(world(ob, DENSE), before)
+    assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+    # the Refine Keys defaults need more control poses for the same tolerance
+    assert bpy.ops.anim.liesub_restore() == {"FINISHED"}
+    assert bpy.ops.anim.liesub_fit(scheme="CUBIC_BSPLINE", group="SE3") == {"FINISHED"}
+    old = h.operators_module().LAST_FIT
+    assert old.items[0].fit_met and old.options["scheme"] == "CUBIC_BSPLINE"
+    assert old.options["ends"] == "REFLECT"
+    assert rep.fit_controls < old.items[0].fit_controls, (rep.fit_controls,
+                                                          old.items[0].fit_controls)
+
+
+def test_the_fit_box_settings_are_apart_from_the_refine_ones(scene):
+    import types
+
+    settings = bpy.context.window_manager.liesub
+    assert {n: getattr(settings, f"fit_{n}") for n in FIT_DEFAULTS} == FIT_DEFAULTS
+    assert {n: getattr(settings, n) for n in REFINE_DEFAULTS} == REFINE_DEFAULTS
+    settings.fit_scheme, settings.fit_group, settings.fit_ends = "DFH", "SE3", "REFLECT"
+    assert {n: getattr(settings, n) for n in REFINE_DEFAULTS} == REFINE_DEFAULTS
+    settings.scheme, settings.group, settings.ends = "SIX_POINT", "SO3_R3", "EXTRAPOLATE"
+    assert (settings.fit_scheme, settings.fit_group, settings.fit_ends) == (
+        "DFH", "SE3", "REFLECT")
+    settings.dfh_tension = 0.01
+
+    def fake(operator):
+        op = types.SimpleNamespace(tension=0.0625, tension_scheme="")
+        op.properties = types.SimpleNamespace(is_property_set=lambda name: False)
+        op.execute = lambda context: {"FINISHED"}
+        assert operator.invoke(op, bpy.context, None) == {"FINISHED"}
+        return op
+
+    try:
+        fit = fake(bpy.types.ANIM_OT_liesub_fit)
+        refine = fake(bpy.types.ANIM_OT_liesub_subdivide)
+    finally:
+        h.reset_scene()
+    # each operator takes its own box's values, under the same keyword names
+    assert (fit.scheme, fit.group, fit.ends) == ("DFH", "SE3", "REFLECT")
+    assert fit.tension == pytest.approx(0.01) and fit.tension_scheme == "DFH"
+    assert (refine.scheme, refine.group, refine.ends) == ("SIX_POINT", "SO3_R3", "EXTRAPOLATE")
+
+
+def test_the_api_fit_takes_the_fit_defaults(scene):
+    opts = api.make_options(operation="fit")
+    assert (opts.scheme, opts.group, opts.ends) == tuple(FIT_DEFAULTS.values())
+    opts = api.make_options()
+    assert (opts.scheme, opts.group, opts.ends) == tuple(REFINE_DEFAULTS.values())
+    # a fit with an approximating scheme and no end rule reflects its ends
+    opts = api.make_options(operation="fit", scheme="cubic_bspline")
+    assert (opts.scheme, opts.group, opts.ends) == ("CUBIC_BSPLINE", "SO3_R3", "REFLECT")
+    opts = api.make_options(operation="fit", scheme="six_point", group="se3")
+    assert (opts.scheme, opts.group, opts.ends) == ("SIX_POINT", "SE3", "EXTRAPOLATE")
+    # an explicit extrapolation with an approximating scheme is refused, as for a refinement
+    for operation in ("fit", "refine"):
+        with pytest.raises(api.OptionError) as err:
+            api.make_options(operation=operation, scheme="cubic_bspline", ends="extrapolate")
+        assert err.value.name == "ends"
+    with pytest.raises(api.OptionError):
+        api.make_options(ends="extrapolate")                 # refine: a cubic B-spline
+    assert api.make_options(operation="fit", ends="extrapolate").ends == "EXTRAPOLATE"
+    with pytest.raises(ValueError, match="operation"):
+        api.make_options(operation="bake")
+    ob = thrown_spinner("Api")
+    report = api.fit([ob])
+    assert report.ok and {n: report.options[n] for n in FIT_DEFAULTS} == FIT_DEFAULTS
+    api.control_step("restore", [ob])
+    report = api.fit([ob], scheme="CUBIC_BSPLINE")
+    assert report.ok and report.items[0].fit_met
+    assert (report.options["scheme"], report.options["ends"]) == ("CUBIC_BSPLINE", "REFLECT")
+
+
+@pytest.mark.bpy_module
+def test_batch_fit_takes_the_fit_defaults_and_a_b_spline_reflects(scene, tmp_path):
+    thrown_spinner("Shot")
+    src = tmp_path / "in.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src))
+    used = {}
+    for name, flags in (("default", []), ("bspline", ["--scheme", "cubic_bspline"])):
+        dst = tmp_path / f"{name}.blend"
+        proc = h.run_python(["-m", "liesub_addon.batch", str(src), "--objects", "Shot",
+                             "--fit", *flags, "--output", str(dst), "--report", "-"],
+                            module=True)
+        assert proc.returncode == 0, proc.stderr
+        data = json.loads(proc.stdout)
+        item = data["files"][0]["report"]["items"][0]
+        assert item["fit_met"] and dst.is_file()
+        used[name] = {n: data["options"][n] for n in FIT_DEFAULTS}
+    assert used["default"] == FIT_DEFAULTS
+    assert used["bspline"] == {"scheme": "CUBIC_BSPLINE", "group": "SO3_R3",
+                               "ends": "REFLECT"}

@@ -26,6 +26,12 @@ RNA_TYPE = {"enum": "ENUM", "int": "INT", "float": "FLOAT", "bool": "BOOLEAN"}
 SCHEMES = [item.identifier for item in table.SCHEME_ITEMS]
 PREVIEW_NAMES = [option.name for option in table.PREVIEW_OPTIONS]
 TENSION_SETTINGS = {t.setting: t for t in table.TENSIONS}
+#: The options whose default differs between the operations: the fit's defaults (the
+#: measured fewest control poses), Refine Keys' being each option's ``default``.
+FIT_DEFAULTS = {"scheme": "FOUR_POINT", "group": "SO3_R3", "ends": "EXTRAPOLATE"}
+REFINE_DEFAULTS = {"scheme": "CUBIC_BSPLINE", "group": "SE3", "ends": "REFLECT"}
+#: The settings holding the fit's values of those options, by option name.
+FIT_SETTINGS = {name: f"fit_{name}" for name in FIT_DEFAULTS}
 
 
 def blender_module(name):
@@ -101,7 +107,7 @@ def test_operator_properties_are_the_table(name):
     assert own_names(props, bpy.types.Operator) == {*(o.name for o in mine), "tension_scheme"}
     for option in mine:
         prop = props[option.name]
-        assert_property(prop, option)
+        assert_property(prop, option, default=option.default_for(operation))
         assert prop.is_skip_save, option.name  # defaults come from invoke, not the last run
     assert props["tension_scheme"].is_hidden and props["tension_scheme"].is_skip_save
 
@@ -120,6 +126,24 @@ def test_each_option_belongs_to_an_operation_and_the_fit_options_to_the_fit_only
     assert {"scheme", "rounds", "group", "cyclic"} <= fit_props & refine_props
 
 
+def test_the_table_defaults_per_operation():
+    for name in FIT_DEFAULTS:
+        option = table.BY_NAME[name]
+        assert option.default == REFINE_DEFAULTS[name] == option.default_for(table.REFINE)
+        assert option.default_for(table.FIT) == FIT_DEFAULTS[name]
+    assert set(table.FIT_SETTINGS) == set(FIT_DEFAULTS)
+    assert all(o.default_for(table.FIT) == o.default for o in table.OPTIONS
+               if o.name not in FIT_DEFAULTS)
+
+
+@pytest.mark.parametrize("name", OPERATORS)
+def test_operator_defaults_are_the_operations(name):
+    # what a script calling bpy.ops.anim.<name>() with no keywords gets, and the redo panel
+    props = operator_rna(name)
+    expected = FIT_DEFAULTS if OPERATORS[name] == table.FIT else REFINE_DEFAULTS
+    assert {n: props[n].default for n in expected} == expected
+
+
 def test_operator_tension_default_is_the_first_tension_schemes_standard():
     assert operator_rna()["tension"].default == pytest.approx(
         float(table.TENSIONS[0].standard))
@@ -128,11 +152,14 @@ def test_operator_tension_default_is_the_first_tension_schemes_standard():
 # ------------------------------------------------------------------------------ settings
 def expected_setting_names() -> set[str]:
     names = {o.name for o in table.OPTIONS if o.name != "tension"}
-    return names | set(TENSION_SETTINGS) | set(PREVIEW_NAMES)
+    return names | set(FIT_SETTINGS.values()) | set(TENSION_SETTINGS) | set(PREVIEW_NAMES)
 
 
 def assert_settings(props):
     for option in (*table.OPTIONS, *table.PREVIEW_OPTIONS):
+        if option.name in FIT_SETTINGS:
+            assert_property(props[FIT_SETTINGS[option.name]], option,
+                            default=FIT_DEFAULTS[option.name])
         if option.name != "tension":
             assert_property(props[option.name], option)
             continue
@@ -173,6 +200,8 @@ def test_settings_that_change_the_preview_refresh_it(monkeypatch):
     affects = {o.name: o.affects_preview for o in (*table.OPTIONS, *table.PREVIEW_OPTIONS)}
     tension = affects.pop("tension")
     affects.update(dict.fromkeys(TENSION_SETTINGS, tension))
+    # the preview shows what Refine Keys would make: the fit's own values leave it alone
+    affects.update(dict.fromkeys(FIT_SETTINGS.values(), False))
     assert set(affects) == expected_setting_names()
     try:
         for name, expected in affects.items():
@@ -209,7 +238,10 @@ def test_batch_flags_are_the_table():
             assert action.default is option.default, option.name
         elif option.kind == "enum":
             assert list(action.choices) == [i.lower() for i in option.identifiers]
-            assert action.default == option.default.lower(), option.name
+            # an option with a default per operation: not given unless on the command line
+            # (parse_args gives it the operation's default)
+            expected = None if option.name in FIT_DEFAULTS else option.default.lower()
+            assert action.default == expected, option.name
         else:
             assert action.type is {"int": int, "float": float}[option.kind], option.name
             # options of some schemes only: not given unless on the command line
@@ -270,14 +302,48 @@ def test_batch_refuses_a_value_of_an_option_shown_for_other_schemes(capsys):
 
 
 def test_batch_defaults_reach_the_operator_as_the_table_defaults():
-    kwargs = batch.operator_kwargs(parse())
-    expected = {o.name: o.default for o in table.OPTIONS if not o.schemes}
-    assert kwargs == expected
     for operator, operation in OPERATORS.items():
+        kwargs = batch.operator_kwargs(parse(*(["--fit"] if operation == table.FIT else [])))
+        expected = {o.name: o.default for o in table.OPTIONS if not o.schemes}
+        expected |= FIT_DEFAULTS if operation == table.FIT else REFINE_DEFAULTS
+        assert kwargs == expected, operator
         props = operator_rna(operator)
         for name, value in kwargs.items():
             if operation in table.BY_NAME[name].operations:
                 assert props[name].default == pytest.approx(value), (operator, name)
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_batch_fit_ends_follow_the_scheme_given(scheme):
+    # --fit with a scheme and no --ends: the fit's EXTRAPOLATE where the scheme shows the end
+    # rule, else REFLECT (an approximating scheme does not extrapolate)
+    core = table.CORE_SCHEMES[scheme]
+    kwargs = batch.operator_kwargs(parse("--fit", "--scheme", core))
+    assert kwargs["scheme"] == scheme and kwargs["group"] == "SO3_R3"
+    expected = "EXTRAPOLATE" if scheme in ("FOUR_POINT", "SIX_POINT") else "REFLECT"
+    assert kwargs["ends"] == expected
+    assert batch.operator_kwargs(parse("--scheme", core))["ends"] == "REFLECT"
+    kwargs = batch.operator_kwargs(parse("--fit", "--scheme", core, "--group", "se3",
+                                         "--ends", "reflect"))
+    assert (kwargs["group"], kwargs["ends"]) == ("SE3", "REFLECT")
+
+
+def test_batch_refuses_extrapolate_with_an_approximating_scheme_also_for_a_fit(capsys):
+    with pytest.raises(SystemExit) as exc:
+        parse("--fit", "--scheme", "cubic_bspline", "--ends", "extrapolate")
+    assert exc.value.code == 2
+    assert "--ends extrapolate applies to --scheme" in capsys.readouterr().err
+    # the fit's default scheme takes the end rule, given or not
+    assert batch.operator_kwargs(parse("--fit", "--ends", "extrapolate"))["ends"] == (
+        "EXTRAPOLATE")
+
+
+def test_batch_help_names_both_defaults():
+    text = " ".join(batch.build_parser().format_help().split())
+    for name, fit in FIT_DEFAULTS.items():
+        option = table.BY_NAME[name]
+        assert f"(default {REFINE_DEFAULTS[name].lower()}; with --fit {fit.lower()}" in text, (
+            option.flag)
 
 
 # ------------------------------------------------------------------------------ panels
@@ -296,39 +362,83 @@ def as_values(wanted) -> tuple:
     return wanted if isinstance(wanted, tuple) else (wanted,)
 
 
-def fit_only(scheme, values=None) -> list[str]:
-    return shown(scheme, values, table.FIT, only=True)
+#: The shared options the Fit box draws itself: those the fit holds apart, and the degree
+#: and tension, which follow the box's scheme.
+FIT_BOX_SHARED = {*FIT_DEFAULTS, "degree", "tension"}
 
 
-def as_options(drawn, scheme) -> list[str]:
-    """Drawn settings names as option names (a tension setting is the tension)."""
+def fit_box(scheme, values=None) -> list[str]:
+    """The option names the Fit box draws with its scheme ``scheme``: the fit's alone and
+    :data:`FIT_BOX_SHARED`, shown as :func:`shown` says."""
+    fit = {o.name for o in table.OPTIONS if o.operations == {table.FIT}} | FIT_BOX_SHARED
+    return [name for name in shown(scheme, values, table.FIT) if name in fit]
+
+
+def as_options(drawn, scheme, operation=table.REFINE) -> list[str]:
+    """Drawn settings names as option names (a tension setting is the tension of
+    ``scheme``; in the fit's box a ``fit_...`` setting is its option, never the Refine Keys
+    setting of the same option)."""
     out = []
+    fit_names = {setting: name for name, setting in FIT_SETTINGS.items()}
     for name in drawn:
         if name in TENSION_SETTINGS:
             assert TENSION_SETTINGS[name].scheme == scheme, (name, scheme)
             name = "tension"
+        elif operation == table.FIT:
+            assert name not in FIT_SETTINGS, name  # the refine value, drawn in the fit box
+            name = fit_names.get(name, name)
+        else:
+            assert name not in fit_names, name
         out.append(name)
     return out
 
 
-@pytest.mark.parametrize("scheme", SCHEMES)
-def test_sidebar_panel_draws_the_options_of_the_scheme(scheme):
-    settings = bpy.context.window_manager.liesub
-    settings.scheme = scheme
+def split_log(layout, marker) -> tuple[list[str], list[str]]:
+    """The properties a layout drew before and after the first log entry whose second
+    field is ``marker`` (an operator's idname, a label's text)."""
+    at = next(i for i, entry in enumerate(layout.log) if entry[1] == marker)
+    before, after = h.FakeLayout(layout.log[:at]), h.FakeLayout(layout.log[at:])
+    return before.props(), after.props()
+
+
+def panel_sections(settings) -> tuple[list[str], list[str]]:
+    """What the sidebar panel draws in its Refine part and in its Fit box."""
     layout = h.FakeLayout()
     bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
-    # the refine options, then the fit's own (the preview settings: when it is on)
-    assert as_options(layout.props(), scheme) == shown(scheme) + fit_only(scheme)
+    refine, fit = split_log(layout, "anim.liesub_subdivide")
+    assert ("operator", "anim.liesub_fit", "Fit Control Poses") in layout.log
+    return refine, fit
 
 
+@pytest.mark.parametrize("fit_scheme", SCHEMES)
 @pytest.mark.parametrize("scheme", SCHEMES)
-def test_preferences_draw_the_options_of_the_scheme(scheme):
+def test_sidebar_panel_draws_the_options_of_the_scheme(scheme, fit_scheme):
+    settings = bpy.context.window_manager.liesub
+    try:
+        settings.scheme, settings.fit_scheme = scheme, fit_scheme
+        refine, fit = panel_sections(settings)
+    finally:
+        h.reset_scene()
+    # the refine options with the refine scheme, then the Fit box with the fit's scheme (the
+    # preview settings: when it is on)
+    assert as_options(refine, scheme) == shown(scheme)
+    assert as_options(fit, fit_scheme, table.FIT) == fit_box(fit_scheme)
+
+
+@pytest.mark.parametrize("fit_scheme", SCHEMES)
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_preferences_draw_the_options_of_the_scheme(scheme, fit_scheme):
     layout = h.FakeLayout()
     prefs_cls = blender_module("preferences").LIESUB_AP_preferences
-    prefs_cls.draw(types.SimpleNamespace(layout=layout, scheme=scheme, frame_range="ALL",
-                                         fit_impacts=True), bpy.context)
-    assert as_options(layout.props(), scheme) == (shown(scheme) + fit_only(scheme)
-                                                  + PREVIEW_NAMES)
+    values = {"scheme": scheme, "frame_range": "ALL", "fit_impacts": True,
+              "fit_scheme": fit_scheme, "ends": "REFLECT", "fit_ends": "EXTRAPOLATE"}
+    prefs_cls.draw(types.SimpleNamespace(layout=layout, **values), bpy.context)
+    marker = next(e[1] for e in layout.log if e[0] == "label" and "Fit" in e[1])
+    refine, rest = split_log(layout, marker)
+    assert as_options(refine, scheme) == shown(scheme)
+    fit = rest[:len(rest) - len(PREVIEW_NAMES)]
+    assert as_options(fit, fit_scheme, table.FIT) == fit_box(fit_scheme)
+    assert rest[len(fit):] == PREVIEW_NAMES
 
 
 @pytest.mark.parametrize("operator", OPERATORS)
@@ -350,27 +460,33 @@ def test_the_impact_threshold_is_shown_while_splitting_at_impacts():
     drawn = {}
     try:
         for value in (True, False):
-            settings.scheme, settings.fit_impacts = "CUBIC_BSPLINE", value
-            layout = h.FakeLayout()
-            bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
-            drawn[value] = as_options(layout.props(), "CUBIC_BSPLINE")
+            settings.fit_scheme, settings.fit_impacts = "CUBIC_BSPLINE", value
+            drawn[value] = as_options(panel_sections(settings)[1], "CUBIC_BSPLINE", table.FIT)
     finally:
-        settings.fit_impacts = True
+        h.reset_scene()
     assert set(drawn[True]) - set(drawn[False]) == {"fit_impact_threshold"}
 
 
 def test_the_end_rule_is_shown_for_the_interpolatory_schemes():
+    # each box's end rule follows its own scheme: the other box's scheme does not matter
     settings = bpy.context.window_manager.liesub
     drawn = {}
     try:
         for scheme in SCHEMES:
-            settings.scheme = scheme
-            layout = h.FakeLayout()
-            bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
-            drawn[scheme] = "ends" in layout.props()
+            # the other box at an interpolatory scheme, then at an approximating one
+            for other in ("SIX_POINT", "CHAIKIN"):
+                settings.scheme, settings.fit_scheme = scheme, other
+                refine, _ = panel_sections(settings)
+                settings.scheme, settings.fit_scheme = other, scheme
+                _, fit = panel_sections(settings)
+                drawn[scheme, other] = ("ends" in refine, "fit_ends" in fit,
+                                        "ends" in fit, "fit_ends" in refine)
     finally:
-        settings.scheme = table.BY_NAME["scheme"].default
-    assert {s for s, shown in drawn.items() if shown} == {"FOUR_POINT", "SIX_POINT"}
+        h.reset_scene()
+    for (scheme, _), (refine_ends, fit_ends, *wrong) in drawn.items():
+        interpolatory = scheme in ("FOUR_POINT", "SIX_POINT")
+        assert (refine_ends, fit_ends) == (interpolatory, interpolatory), scheme
+        assert wrong == [False, False], scheme
 
 
 def test_the_custom_frame_range_shows_start_and_end():
@@ -378,12 +494,9 @@ def test_the_custom_frame_range_shows_start_and_end():
     drawn = {}
     for value in ("ALL", "CUSTOM"):
         settings.scheme, settings.frame_range = "CUBIC_BSPLINE", value
-        layout = h.FakeLayout()
-        bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
-        drawn[value] = as_options(layout.props(), "CUBIC_BSPLINE")
+        drawn[value] = as_options(panel_sections(settings)[0], "CUBIC_BSPLINE")
     settings.frame_range = "ALL"
-    assert drawn["CUSTOM"] == (shown("CUBIC_BSPLINE", {"frame_range": "CUSTOM"})
-                               + fit_only("CUBIC_BSPLINE"))
+    assert drawn["CUSTOM"] == shown("CUBIC_BSPLINE", {"frame_range": "CUSTOM"})
     assert set(drawn["CUSTOM"]) - set(drawn["ALL"]) == {"frame_start", "frame_end"}
 
 

@@ -126,7 +126,9 @@ def test_panel_shows_the_theorem5_verdict_of_the_chosen_scheme(scene, scheme):
     bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
     labels = [e[1] for e in layout.log if e[0] == "label"]
     assert expected in labels
-    props = [e[1] for e in layout.log if e[0] == "prop"]
+    # the Refine part (the Fit box, after the Refine Keys button, follows its own scheme)
+    at = layout.log.index(("operator", "anim.liesub_subdivide", "Refine Keys"))
+    props = [e[1] for e in layout.log[:at] if e[0] == "prop"]
     assert ("degree" in props) == (scheme == "BSPLINE")
     assert ("four_point_tension" in props) == (scheme == "FOUR_POINT")
     assert ("dfh_tension" in props) == (scheme == "DFH")
@@ -251,12 +253,18 @@ def test_addon_preferences_are_the_settings_when_enabled(scene):
         # defaults equal the operator's defaults
         op_props = bpy.ops.anim.liesub_subdivide.get_rna_type().properties
         for name in ("scheme", "degree", "rounds", "group", "cyclic", "key_placement",
-                     "keep_original", "rotation_path"):
+                     "keep_original", "rotation_path", "ends"):
             assert getattr(prefs, name) == op_props[name].default, name
+        # the fit's own values, apart: the fit operator's defaults
+        fit_props = bpy.ops.anim.liesub_fit.get_rna_type().properties
+        for name in ("scheme", "group", "ends"):
+            assert getattr(prefs, f"fit_{name}") == fit_props[name].default, name
+            assert fit_props[name].default != op_props[name].default, name
         assert prefs.four_point_tension == pytest.approx(1 / 16)
         assert prefs.dfh_tension == pytest.approx(1 / 128)
         layout = h.FakeLayout()
-        values = {n: getattr(prefs, n) for n in ("scheme", "frame_range", "fit_impacts")}
+        values = {n: getattr(prefs, n) for n in ("scheme", "frame_range", "fit_impacts",
+                                                 "fit_scheme", "ends", "fit_ends")}
         prefs_mod.LIESUB_AP_preferences.draw(types.SimpleNamespace(layout=layout, **values),
                                              bpy.context)
         assert any(e[0] == "prop" and e[1] == "rounds" for e in layout.log)
