@@ -173,7 +173,7 @@ def test_the_fit_from_the_menu_search_plays_its_control_poses(fit_run):
     assert dense["action"] + ".fit" in fitted["actions"]
     assert len(dense["keys"]["location[0]"]) == 2 * FRAMES  # (frame, value) per key
     assert dense["controls"] is None
-    assert 2 <= fitted["controls"] < FRAMES  # fewer control keys than dense ones
+    assert 2 <= fitted["controls"] < FRAMES // 4  # a few control keys for the dense ones
 
 
 def test_undo_of_a_fit_brings_the_dense_keys_back(fit_run):
