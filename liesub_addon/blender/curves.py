@@ -43,8 +43,8 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-__all__ = ["Curve", "bezier_parameter", "curve_values", "evaluate", "find_fcurves", "finite",
-           "get_floats", "key_values", "numpy_values", "read_curve", "sample_values",
+__all__ = ["Curve", "Sampler", "bezier_parameter", "curve_values", "evaluate", "find_fcurves",
+           "finite", "get_floats", "key_values", "numpy_values", "read_curve", "sample_values",
            "segment_values", "without_modifiers"]
 
 # Blender clamps an infinite value set through RNA to the largest float32: treat as infinite.
@@ -404,20 +404,23 @@ def segment_values(t, x0, y0, x1, y1, hr, hl, ipo):
     return _table_values(table, np.arange(len(t)), t)
 
 
-def numpy_values(curves, which, times, segment=None):
-    """(values (N,), done (N,)): the numpy part of :func:`sample_values` (same arguments);
-    values are valid where done, the frames Blender must evaluate are not done."""
-    times = np.asarray(times, dtype=np.float64)
-    which = np.asarray(which, dtype=np.intp)
-    out = np.empty(len(times))
-    done = np.zeros(len(times), dtype=bool)
-    if not len(times):
-        return out, done
-    # Curves numpy may evaluate, their keys and handles as float32, all in one table.
-    cand = [i for i, c in enumerate(curves) if not c.modifiers and len(c.co) >= 2]
-    fast_curve = np.zeros(len(curves), dtype=bool)
-    if cand:
-        sel = [curves[i] for i in cand]
+class Sampler:
+    """:func:`sample_values` of a fixed list of curves, their keys and key segments tabled
+    once (float32 keys and handles, :func:`_segment_table`), for callers that evaluate the
+    same curves again and again (the rounds of :func:`.spins.spin_samples`). A frame's
+    value depends on its curve and frame only, not on the other curves or frames."""
+
+    __slots__ = ("curves", "fast_curve", "kt", "y", "start", "count", "table")
+
+    def __init__(self, curves):
+        self.curves = list(curves)
+        # Curves numpy may evaluate, their keys and handles as float32, all in one table.
+        cand = [i for i, c in enumerate(self.curves) if not c.modifiers and len(c.co) >= 2]
+        self.fast_curve = np.zeros(len(self.curves), dtype=bool)
+        self.table = None
+        if not cand:
+            return
+        sel = [self.curves[i] for i in cand]
         handles = [c.handles() for c in sel]
         lens = np.array([len(c.co) for c in sel], dtype=np.intp)
         co = np.concatenate([c.co for c in sel]).astype(np.float32)
@@ -431,15 +434,27 @@ def numpy_values(curves, which, times, segment=None):
         apart = np.ones(len(kt), dtype=bool)
         apart[1:] = np.diff(kt) > 2 * EXACT_GAP
         apart[first_key] = True
-        fast_curve[cand] = np.logical_and.reduceat(apart, first_key)
-        start = np.zeros(len(curves), dtype=np.intp)
-        start[cand] = first_key
-        count = np.zeros(len(curves), dtype=np.intp)
-        count[cand] = lens
-    if fast_curve.any():
-        table = _segment_table(kt[:-1], y[:-1], kt[1:], y[1:], hr[:-1], hl[1:], ipo[:-1])
+        self.fast_curve[cand] = np.logical_and.reduceat(apart, first_key)
+        self.kt, self.y = kt, y
+        self.start = np.zeros(len(self.curves), dtype=np.intp)
+        self.start[cand] = first_key
+        self.count = np.zeros(len(self.curves), dtype=np.intp)
+        self.count[cand] = lens
+        if self.fast_curve.any():
+            self.table = _segment_table(kt[:-1], y[:-1], kt[1:], y[1:], hr[:-1], hl[1:],
+                                        ipo[:-1])
+
+    def numpy_values(self, which, times, segment=None):
+        """(values (N,), done (N,)): :func:`numpy_values` of these curves."""
+        times = np.asarray(times, dtype=np.float64)
+        which = np.asarray(which, dtype=np.intp)
+        out = np.empty(len(times))
+        done = np.zeros(len(times), dtype=bool)
+        if not len(times) or self.table is None:
+            return out, done
+        kt, y, start, count, table = self.kt, self.y, self.start, self.count, self.table
         segment = None if segment is None else np.asarray(segment, dtype=np.intp)
-        candidates = np.flatnonzero(fast_curve[which])
+        candidates = np.flatnonzero(self.fast_curve[which])
         # In blocks: the many temporaries of a block stay in the processor's cache.
         for lo in range(0, len(candidates), _BLOCK):
             rows = candidates[lo:lo + _BLOCK]
@@ -464,7 +479,29 @@ def numpy_values(curves, which, times, segment=None):
             # Both keys within the threshold: which one Blender's search meets is not known.
             out[rows] = values
             done[rows] = inside & (ok | near0 | near1) & ~(near0 & near1)
-    return out, done
+        return out, done
+
+    def values(self, which, times, segment=None) -> np.ndarray:
+        """(N,): :func:`sample_values` of these curves."""
+        times = np.asarray(times, dtype=np.float64)
+        which = np.asarray(which, dtype=np.intp)
+        out, done = self.numpy_values(which, times, segment)
+        rest = np.flatnonzero(~done)
+        if rest.size:
+            order = rest[np.argsort(which[rest], kind="stable")]
+            groups = np.split(order, np.flatnonzero(np.diff(which[order])) + 1)
+            slow = [self.curves[int(which[grp[0]])] for grp in groups]
+            with without_modifiers(slow):
+                for c, grp in zip(slow, groups, strict=True):
+                    ev = c.fcurve.evaluate
+                    out[grp] = [ev(x) for x in times[grp].tolist()]
+        return out
+
+
+def numpy_values(curves, which, times, segment=None):
+    """(values (N,), done (N,)): the numpy part of :func:`sample_values` (same arguments);
+    values are valid where done, the frames Blender must evaluate are not done."""
+    return Sampler(curves).numpy_values(which, times, segment)
 
 
 def sample_values(curves, which, times, segment=None) -> np.ndarray:
@@ -482,21 +519,10 @@ def sample_values(curves, which, times, segment=None) -> np.ndarray:
     Blender's search gives it. ``FCurve.evaluate`` (value-changing modifiers muted) for the
     rest: frames at or outside the key range (extrapolation, cycling), easing
     interpolations, curves with value-changing modifiers or keys that close, the rare frame
-    whose cubic has no root in range.
+    whose cubic has no root in range. Evaluating the same curves many times:
+    :class:`Sampler`.
     """
-    times = np.asarray(times, dtype=np.float64)
-    which = np.asarray(which, dtype=np.intp)
-    out, done = numpy_values(curves, which, times, segment)
-    rest = np.flatnonzero(~done)
-    if rest.size:
-        order = rest[np.argsort(which[rest], kind="stable")]
-        groups = np.split(order, np.flatnonzero(np.diff(which[order])) + 1)
-        slow = [curves[int(which[grp[0]])] for grp in groups]
-        with without_modifiers(slow):
-            for c, grp in zip(slow, groups, strict=True):
-                ev = c.fcurve.evaluate
-                out[grp] = [ev(x) for x in times[grp].tolist()]
-    return out
+    return Sampler(curves).values(which, times, segment)
 
 
 def curve_values(curves, times) -> np.ndarray:
