@@ -20,11 +20,13 @@ choose the branch. Two motions, chosen by the ``rotation_path`` option:
 
 Cost: the keyed values' path is a few numpy calls per batch. The played motion costs one
 ``foreach_get("interpolation")`` per rotation F-curve (and the handles of curves with
-Bezier keys; every F-curve of an item that is sampled); its sampling is one numpy
-evaluation per round for all the batch's samples (a round per doubling of m), a few numpy
-calls per sampled item, and ``FCurve.evaluate`` per sample only where numpy does not
-evaluate (the interval ends on a curve's first and last keys, easing interpolations, curves
-with value-changing modifiers).
+Bezier keys; every F-curve of an item that is sampled); its sampling tables the curves
+once (:class:`.curves.Sampler`), then is one numpy evaluation per round for all the batch's
+samples (a round per doubling of m; a round evaluates and converts only its new samples,
+the previous round's being every other one of its own), a few numpy calls per sampled item,
+and ``FCurve.evaluate`` per sample only where numpy does not evaluate (the interval ends on
+a curve's first and last keys, easing interpolations, curves with value-changing
+modifiers).
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core import conversions as conv
-from .curves import BEZIER, CONSTANT, LINEAR, Curve, finite, sample_values
+from .curves import BEZIER, CONSTANT, LINEAR, Curve, Sampler, finite
 from .items import ChannelError
 
 __all__ = ["closing_samples", "interval_bounds", "keyed_paths", "keyed_samples",
@@ -202,8 +204,11 @@ def spin_samples(items, mode) -> list:
     points, ends included, m from 16 until consecutive samples are at most pi/4 apart; the
     closing interval (a jump in Blender, refined along the short way) is appended as a
     quaternion nlerp. A sample array is (intervals, m, 4, 4) with the exact key poses at
-    the ends. Each round evaluates the F-curves of all items still sampling at once
-    (:func:`.curves.sample_values`); an item's samples do not depend on the others'.
+    the ends. Each round evaluates the F-curves of all items still sampling at once (one
+    :class:`.curves.Sampler` for every round); an item's samples do not depend on the
+    others'. A round that doubles an item's m (m -> 2 m - 1) evaluates and converts only
+    the new samples, half way between the previous round's: the previous samples are
+    those at the even places (the same frames, so the same values and poses).
     """
     out = [None] * len(items)
     work = {}
@@ -213,74 +218,155 @@ def spin_samples(items, mode) -> list:
             extra_need = rotation_step(poses[-1, :3, :3], poses[0, :3, :3]) >= SAFE_ANGLE
         if np.any(bound >= SAFE_ANGLE) or extra_need:
             work[j] = _start_samples(bound)
+    if not work:
+        return out
+    plan = _SamplingPlan(items, list(work))
+    previous = None
     while work:
         members = list(work)
-        curves, index, col_of, which, tt, seg, static_cols = [], {}, [], [], [], [], []
-        sizes = []
-        for j in members:
-            _, curve_of_col, static_values, times, _, _, _ = items[j]
-            m = work[j]
-            k = len(times) - 1
-            s = np.linspace(0.0, 1.0, m)
-            t = (times[:-1, None] + s[None, :] * (times[1:] - times[:-1])[:, None]).ravel()
-            interval = np.repeat(np.arange(k), m)
-            sizes.append((k, m, len(curve_of_col)))
-            for col, c in enumerate(curve_of_col):
-                if c is None:
-                    static_cols.append((j, col, static_values[col]))
-                    continue
-                ci = index.setdefault(id(c), len(curves))
-                if ci == len(curves):
-                    curves.append(c)
-                which.append(np.full(len(t), ci))
-                tt.append(t)
-                seg.append(interval if c.aligned else np.full(len(t), -1))
-                col_of.append((j, col))
-        values = sample_values(curves, np.concatenate(which), np.concatenate(tt),
-                               np.concatenate(seg)) if curves else np.zeros(0)
-        # All members' samples one after the other: rows of (k, m) per member.
-        rows = np.array([k * m for k, m, _ in sizes], dtype=np.intp)
-        offset = np.cumsum(rows) - rows
-        at = dict(zip(members, offset.tolist(), strict=True))
-        sampled = np.empty((int(rows.sum()), sizes[0][2]))
-        pos = 0
-        for (j, col), t in zip(col_of, tt, strict=True):
-            sampled[at[j]:at[j] + len(t), col] = values[pos:pos + len(t)]
-            pos += len(t)
-        for j, col, v in static_cols:
-            n = rows[members.index(j)]
-            sampled[at[j]:at[j] + n, col] = v
-        good = np.logical_and.reduceat(finite(sampled).all(axis=1), offset)
-        rigid_all, _, _ = values_to_rigid(sampled, mode)
+        m = np.array([work[j] for j in members], dtype=np.intp)
+        rigid_all, offset, rows, good = plan.round(members, m, mode, previous)
         with np.errstate(invalid="ignore"):
             steps = rotation_step(rigid_all[:-1, :3, :3], rigid_all[1:, :3, :3])
         # Steps within an interval only (not from one interval's end to the next's start).
-        m_row = np.repeat([m for _, m, _ in sizes], rows)
-        local = np.arange(len(sampled)) - np.repeat(offset, rows)
+        m_row = np.repeat(m, rows)
+        local = np.arange(len(rigid_all)) - np.repeat(offset, rows)
         within = (local[:-1] % m_row[:-1]) != m_row[:-1] - 1
         steps = np.append(np.where(within, steps, 0.0), 0.0)
         largest = np.maximum.reduceat(steps, offset)
-        for j, (k, m, _), f, ok, big in zip(members, sizes, offset.tolist(), good.tolist(),
-                                            largest.tolist(), strict=True):
+        for j, mj, f, ok, big in zip(members, m.tolist(), offset.tolist(), good.tolist(),
+                                     largest.tolist(), strict=True):
             label, _, _, times, poses, closed_extra, _ = items[j]
+            k = len(times) - 1
             if not ok:
                 out[j] = ChannelError(label, "a transform F-curve evaluates to a value that "
                                       "is not finite between two keys", "not_finite")
                 del work[j]
                 continue
-            if m < _MAX_SAMPLES and big > _MAX_SAMPLE_STEP:
-                work[j] = min(2 * m - 1, _MAX_SAMPLES)
+            if mj < _MAX_SAMPLES and big > _MAX_SAMPLE_STEP:
+                work[j] = min(2 * mj - 1, _MAX_SAMPLES)
                 continue
             del work[j]
-            rigid = rigid_all[f:f + k * m].reshape(k, m, 4, 4)
+            rigid = rigid_all[f:f + k * mj].reshape(k, mj, 4, 4)
             # The exact key poses at the ends (sampling may differ from them by rounding).
             rigid[:, 0] = poses[:-1]
             rigid[:, -1] = poses[1:]
             if closed_extra:
-                rigid = np.concatenate([rigid, closing_samples(poses[-1], poses[0], m)[None]],
+                rigid = np.concatenate([rigid, closing_samples(poses[-1], poses[0], mj)[None]],
                                        axis=0)
             out[j] = rigid
+        # The items sampled again keep their rows of this round (not changed above).
+        previous = _Round(members, m, offset, rigid_all)
     return out
+
+
+class _Round:
+    """One round of :func:`spin_samples`: its items, their m, their first rows in
+    ``rigid`` ((rows, 4, 4) poses, each item's intervals one after the other)."""
+
+    __slots__ = ("m", "offset", "rigid")
+
+    def __init__(self, members, m, offset, rigid):
+        self.m = dict(zip(members, m.tolist(), strict=True))
+        self.offset = dict(zip(members, offset.tolist(), strict=True))
+        self.rigid = rigid
+
+
+class _SamplingPlan:
+    """What does not change from round to round in :func:`spin_samples`: the curves of the
+    sampled items in one :class:`.curves.Sampler`, which curve fills which column of which
+    item, the static values."""
+
+    def __init__(self, items, sampled):
+        self.items = items
+        curves, index = [], {}
+        e_item, e_col, e_curve, e_aligned = [], [], [], []
+        cols = len(items[sampled[0]][1])
+        self.static = np.zeros((len(items), cols))
+        for j in sampled:
+            _, curve_of_col, static_values, _, _, _, _ = items[j]
+            for col, c in enumerate(curve_of_col):
+                if c is None:
+                    self.static[j, col] = static_values[col]
+                    continue
+                ci = index.setdefault(id(c), len(curves))
+                if ci == len(curves):
+                    curves.append(c)
+                e_item.append(j)
+                e_col.append(col)
+                e_curve.append(ci)
+                e_aligned.append(c.aligned)
+        self.sampler = Sampler(curves) if curves else None
+        # One entry per keyed column of a sampled item, in item then column order.
+        self.e_item = np.array(e_item, dtype=np.intp)
+        self.e_col = np.array(e_col, dtype=np.intp)
+        self.e_curve = np.array(e_curve, dtype=np.intp)
+        self.e_aligned = np.array(e_aligned, dtype=bool)
+
+    def round(self, members, m, mode, previous):
+        """(poses (rows, 4, 4), first row of each member, rows of each member, each
+        member's samples all finite) of the members sampled at m points per interval.
+
+        A member whose m doubled since ``previous`` (m = 2 m' - 1, the m' fractions those
+        at the even places of the m) takes its previous poses there; only the others are
+        evaluated and converted."""
+        k = np.array([len(self.items[j][3]) - 1 for j in members], dtype=np.intp)
+        n_eval = m.copy()
+        reuse = np.zeros(len(members), dtype=bool)
+        parts = []
+        for p, j in enumerate(members):
+            times = self.items[j][3]
+            s = np.linspace(0.0, 1.0, int(m[p]))
+            if previous is not None and j in previous.m:
+                half = previous.m[j]
+                if (m[p] == 2 * half - 1
+                        and np.array_equal(s[::2], np.linspace(0.0, 1.0, half))):
+                    s = s[1::2]
+                    reuse[p] = True
+                    n_eval[p] = len(s)
+            parts.append((times[:-1, None] + s[None, :] * (times[1:] - times[:-1])[:, None])
+                         .ravel())
+        t_new = np.concatenate(parts)
+        rows_new = k * n_eval
+        off_new = np.cumsum(rows_new) - rows_new
+        n_row = np.repeat(n_eval, rows_new)
+        local = np.arange(len(t_new)) - np.repeat(off_new, rows_new)
+        interval, place = np.divmod(local, n_row)
+        # The channel values at the new frames: the static values, the curves' motion.
+        new = np.repeat(self.static[members], rows_new, axis=0)
+        pos = np.full(len(self.items), -1, dtype=np.intp)
+        pos[members] = np.arange(len(members))
+        sel = np.flatnonzero(pos[self.e_item] >= 0)
+        if sel.size:
+            e_pos = pos[self.e_item[sel]]
+            count = rows_new[e_pos]
+            first = np.cumsum(count) - count
+            src = np.repeat(off_new[e_pos] - first, count) + np.arange(int(count.sum()))
+            seg = np.where(np.repeat(self.e_aligned[sel], count), interval[src], -1)
+            values = self.sampler.values(np.repeat(self.e_curve[sel], count), t_new[src],
+                                         seg)
+            new[src, np.repeat(self.e_col[sel], count)] = values
+        good = np.logical_and.reduceat(finite(new).all(axis=1), off_new)
+        rigid_new, _, _ = values_to_rigid(new, mode)
+        # All members' poses in place: rows of (k, m) per member.
+        rows = k * m
+        offset = np.cumsum(rows) - rows
+        rigid = np.empty((int(rows.sum()), 4, 4))
+        m_row = np.repeat(m, rows_new)
+        place = np.where(np.repeat(reuse, rows_new), 2 * place + 1, place)
+        rigid[np.repeat(offset, rows_new) + interval * m_row + place] = rigid_new
+        again = np.flatnonzero(reuse)
+        if again.size:
+            half = np.array([previous.m[members[p]] for p in again.tolist()], dtype=np.intp)
+            start = np.array([previous.offset[members[p]] for p in again.tolist()],
+                             dtype=np.intp)
+            count = k[again] * half
+            first = np.cumsum(count) - count
+            local = np.arange(int(count.sum())) - np.repeat(first, count)
+            interval, place = np.divmod(local, np.repeat(half, count))
+            rigid[np.repeat(offset[again], count) + interval * np.repeat(m[again], count)
+                  + 2 * place] = previous.rigid[np.repeat(start, count) + local]
+        return rigid, offset, rows, good
 
 
 def closing_samples(last, first, m):
