@@ -59,6 +59,7 @@ _KEY_PROPS = bpy.types.Keyframe.bl_rna.properties
 LINEAR = _KEY_PROPS["interpolation"].enum_items["LINEAR"].value
 CONSTANT = _KEY_PROPS["interpolation"].enum_items["CONSTANT"].value
 BEZIER = _KEY_PROPS["interpolation"].enum_items["BEZIER"].value
+_BEZIER_BYTE = bytes([BEZIER])      # a key's interpolation byte (a bytes search is fast)
 
 
 def get_floats(collection, name: str, size: int, out=None) -> np.ndarray:
@@ -101,7 +102,7 @@ class Curve:
             k = len(self.co)
             ipo = np.empty(k, dtype=np.uint8)          # Blender's own byte: a bulk copy
             kp.foreach_get("interpolation", ipo)
-            if np.any(ipo == BEZIER):
+            if _BEZIER_BYTE in ipo.tobytes():
                 hl = get_floats(kp, "handle_left", 2 * k).reshape(k, 2)
                 hr = get_floats(kp, "handle_right", 2 * k).reshape(k, 2)
             else:                # handles play no part without Bezier segments

@@ -31,6 +31,8 @@ modifiers).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from ..core import conversions as conv
@@ -260,6 +262,17 @@ def spin_samples(items, mode) -> list:
     return out
 
 
+@lru_cache(maxsize=64)
+def _fractions(m, half=None):
+    """(the m fractions of an interval sampled at m points, ends included; whether those
+    at the even places are exactly the ``half`` fractions of the previous round)."""
+    s = np.linspace(0.0, 1.0, m)
+    s.flags.writeable = False
+    nested = (half is not None and m == 2 * half - 1
+              and np.array_equal(s[::2], np.linspace(0.0, 1.0, half)))
+    return s, nested
+
+
 class _Round:
     """One round of :func:`spin_samples`: its items, their m, their first rows in
     ``rigid`` ((rows, 4, 4) poses, each item's intervals one after the other)."""
@@ -316,14 +329,12 @@ class _SamplingPlan:
         parts = []
         for p, j in enumerate(members):
             times = self.items[j][3]
-            s = np.linspace(0.0, 1.0, int(m[p]))
-            if previous is not None and j in previous.m:
-                half = previous.m[j]
-                if (m[p] == 2 * half - 1
-                        and np.array_equal(s[::2], np.linspace(0.0, 1.0, half))):
-                    s = s[1::2]
-                    reuse[p] = True
-                    n_eval[p] = len(s)
+            half = previous.m.get(j) if previous is not None else None
+            s, nested = _fractions(int(m[p]), half)
+            if nested:
+                s = s[1::2]
+                reuse[p] = True
+                n_eval[p] = len(s)
             parts.append((times[:-1, None] + s[None, :] * (times[1:] - times[:-1])[:, None])
                          .ravel())
         t_new = np.concatenate(parts)
