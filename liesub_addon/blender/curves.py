@@ -445,6 +445,45 @@ class Sampler:
             self.table = _segment_table(kt[:-1], y[:-1], kt[1:], y[1:], hr[:-1], hl[1:],
                                         ipo[:-1])
 
+    def finite_everywhere(self) -> np.ndarray:
+        """(len(curves),) bool: True where every value the curve takes at any frame (the
+        keys' own motion, what ``FCurve.evaluate`` gives) is proven finite and below
+        float32's largest value (:func:`finite`) without evaluating it.
+
+        Proven for a curve numpy evaluates, without modifiers (Cycles neither), with
+        constant extrapolation (the end keys' values outside the key range), whose key
+        segments are CONSTANT, LINEAR or BEZIER, when for every segment the float32
+        quantities Blender's evaluation combines are finite and their magnitudes sum (in
+        float64) to less than FLT_MAX / (1 + 1e-5): the two key values, the value change
+        times max(duration, 1) (a LINEAR segment multiplies the change by the time into the
+        segment before dividing by the duration), and the value cubic's three other
+        coefficients (of the handles as Blender corrects them; evaluated at a parameter in
+        [-1e-10, 1.000001], a root not found giving 0). Any value Blender computes there is
+        then at most that sum times (1 + 1e-5) in magnitude: float32 rounding adds a few
+        parts in 1e7. False where not proven (the curve may still be finite).
+        """
+        ok = np.zeros(len(self.curves), dtype=bool)
+        if self.table is None:
+            return ok
+        tb = self.table
+        with np.errstate(all="ignore"):
+            size = (np.abs(tb["y0"].astype(np.float64)) + np.abs(tb["y1"].astype(np.float64))
+                    + np.abs(tb["change"].astype(np.float64))
+                    * np.maximum(tb["dur"].astype(np.float64), 1.0))
+            for c in tb["y"][1:]:
+                size = size + np.abs(c.astype(np.float64))
+            good = (tb["kind"] != _OTHER) & np.isfinite(size) & (size * (1 + 1e-5) < FLT_MAX)
+        # Segment g joins keys g and g + 1 of the concatenated keys: a curve's segments are
+        # start .. start + count - 2 (the pairs across two curves are never used).
+        bad = np.concatenate([[0], np.cumsum(~good)])
+        first, count = self.start, self.count
+        last = np.maximum(first + count - 1, first)
+        ok = self.fast_curve & (bad[last] - bad[first] == 0)
+        for i in np.flatnonzero(ok).tolist():
+            c = self.curves[i]
+            ok[i] = not c.modifiers and not c.cycles and c.fcurve.extrapolation == "CONSTANT"
+        return ok
+
     def numpy_values(self, which, times, segment=None):
         """(values (N,), done (N,)): :func:`numpy_values` of these curves."""
         times = np.asarray(times, dtype=np.float64)

@@ -23,9 +23,10 @@ Cost: the keyed values' path is a few numpy calls per batch. The played motion c
 Bezier keys; every F-curve of an item that is sampled); its sampling tables the curves
 once (:class:`.curves.Sampler`), then is one numpy evaluation per round for all the batch's
 samples (a round per doubling of m; a round evaluates and converts only its new samples,
-the previous round's being every other one of its own), a few numpy calls per sampled item,
-and ``FCurve.evaluate`` per sample only where numpy does not evaluate (the interval ends on
-a curve's first and last keys, easing interpolations, curves with value-changing
+the previous round's being every other one of its own; scale curves proven finite at
+every frame are not sampled, the poses do not use them), a few numpy calls per sampled
+item, and ``FCurve.evaluate`` per sample only where numpy does not evaluate (the interval
+ends on a curve's first and last keys, easing interpolations, curves with value-changing
 modifiers).
 """
 
@@ -222,7 +223,7 @@ def spin_samples(items, mode) -> list:
             work[j] = _start_samples(bound)
     if not work:
         return out
-    plan = _SamplingPlan(items, list(work))
+    plan = _SamplingPlan(items, list(work), mode)
     previous = None
     while work:
         members = list(work)
@@ -288,19 +289,25 @@ class _Round:
 class _SamplingPlan:
     """What does not change from round to round in :func:`spin_samples`: the curves of the
     sampled items in one :class:`.curves.Sampler`, which curve fills which column of which
-    item, the static values."""
+    item, the static values.
 
-    def __init__(self, items, sampled):
+    The scale columns play no part in the poses; they are sampled only to find a value
+    that is not finite (the item's error), so a scale curve proven finite at every frame
+    (:meth:`.curves.Sampler.finite_everywhere`) is not sampled: its column keeps the static
+    value."""
+
+    def __init__(self, items, sampled, mode):
         self.items = items
         curves, index = [], {}
         e_item, e_col, e_curve, e_aligned = [], [], [], []
         cols = len(items[sampled[0]][1])
+        first_scale = 3 + conv.rotation_size(mode)
         self.static = np.zeros((len(items), cols))
         for j in sampled:
             _, curve_of_col, static_values, _, _, _, _ = items[j]
+            self.static[j] = static_values
             for col, c in enumerate(curve_of_col):
                 if c is None:
-                    self.static[j, col] = static_values[col]
                     continue
                 ci = index.setdefault(id(c), len(curves))
                 if ci == len(curves):
@@ -315,6 +322,11 @@ class _SamplingPlan:
         self.e_col = np.array(e_col, dtype=np.intp)
         self.e_curve = np.array(e_curve, dtype=np.intp)
         self.e_aligned = np.array(e_aligned, dtype=bool)
+        if curves:
+            proven = self.sampler.finite_everywhere()
+            keep = ~((self.e_col >= first_scale) & proven[self.e_curve])
+            self.e_item, self.e_col, self.e_curve, self.e_aligned = (
+                self.e_item[keep], self.e_col[keep], self.e_curve[keep], self.e_aligned[keep])
 
     def round(self, members, m, mode, previous):
         """(poses (rows, 4, 4), first row of each member, rows of each member, each

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from mathutils import Euler
 
+from liesub_addon.blender import curves as cv
 from liesub_addon.blender import read as read_module
 from liesub_addon.blender import refine
 from liesub_addon.blender.items import ChannelError
@@ -193,3 +194,74 @@ def test_keyed_refined_and_written_keys_are_those_of_the_slow_path(scene, monkey
             assert len(fa.keyframe_points) > len(FRAMES)
             np.testing.assert_array_equal(h.key_coords(fa), h.key_coords(fb),
                                           err_msg=f"{a.name} {fa.data_path}")
+
+
+def _curve(ob, path, index, values, frames=(1.0, 26.0, 51.0), interpolation="BEZIER"):
+    for f, v in zip(frames, values, strict=True):
+        getattr(ob, path)[index] = v
+        ob.keyframe_insert(path, index=index, frame=f)
+    fc = h.item_fcurve(ob, path, index)
+    for k in fc.keyframe_points:
+        k.interpolation = interpolation
+    return fc
+
+
+def test_finite_everywhere_holds_where_proven(scene):
+    """Sampler.finite_everywhere: proven only where FCurve.evaluate is finite at every frame
+    (checked densely here, inside and outside the key range), and proven for plain keys."""
+    ob = h.new_object("Curves")
+    cases = {}                      # name: (F-curve, proven expected)
+    cases["bezier"] = (_curve(ob, "location", 0, [0.0, 5.0, -2.0]), True)
+    cases["linear"] = (_curve(ob, "location", 1, [1.0, 1e30, 3.0],
+                              interpolation="LINEAR"), True)
+    cases["constant"] = (_curve(ob, "location", 2, [1.0, 1e30, -1e30],
+                                interpolation="CONSTANT"), True)
+    # The change times the time into a LINEAR segment overflows float32 (inf mid-way).
+    cases["linear overflow"] = (_curve(ob, "scale", 0, [-1e38, 1e38, 0.0],
+                                       interpolation="LINEAR"), False)
+    # The value cubic's coefficients overflow (NaN between the keys).
+    cases["bezier overflow"] = (_curve(ob, "scale", 1, [-1e38, 1e38, 0.0]), False)
+    fc = _curve(ob, "scale", 2, [1.0, 2.0, 1.5])
+    fc.keyframe_points[1].interpolation = "SINE"
+    cases["easing"] = (fc, False)
+    fc = _curve(ob, "rotation_euler", 0, [0.0, 1.0, 2.0])
+    fc.extrapolation = "LINEAR"
+    cases["linear extrapolation"] = (fc, False)
+    fc = _curve(ob, "rotation_euler", 1, [0.0, 1.0, 2.0])
+    fc.modifiers.new("CYCLES")
+    cases["cycles"] = (fc, False)
+    fc = _curve(ob, "rotation_euler", 2, [0.0, 1.0, 2.0])
+    fc.modifiers.new("NOISE")
+    cases["noise"] = (fc, False)
+    curves = [cv.read_curve(fc, 0) for fc, _ in cases.values()]
+    proven = cv.Sampler(curves).finite_everywhere()
+    frames = np.linspace(-20.0, 80.0, 4001)
+    for (name, (fc, want)), got in zip(cases.items(), proven.tolist(), strict=True):
+        assert got == want, name
+        if got:
+            values = np.array([fc.evaluate(f) for f in frames.tolist()])
+            assert cv.finite(values).all(), name
+    for name in ("linear overflow", "bezier overflow"):
+        fc = cases[name][0]
+        assert not cv.finite(np.array([fc.evaluate(f) for f in frames.tolist()])).all()
+
+
+def test_a_spin_whose_scale_is_not_finite_between_keys_is_an_error(scene, monkeypatch):
+    """Scale curves proven finite are not sampled; one that is not (its values overflow
+    between the keys) still makes the spin's item an error, as the reference finds."""
+    objs = build("Spin")[:2]
+    _curve(objs[1], "scale", 2, [1e38, 1e38, 1e38], frames=(1.0, 25.0, 49.0),
+           interpolation="LINEAR")
+    fast = read_module.spin_samples
+    reference = []
+
+    def spy(items, mode):
+        reference.extend(slow_samples(items, mode))
+        return fast(items, mode)
+
+    monkeypatch.setattr(read_module, "spin_samples", spy)
+    got = read_module.read_items(objs, rotation_path="KEYED")
+    assert isinstance(reference[0], np.ndarray) and isinstance(reference[1], ChannelError)
+    assert isinstance(got[0], read_module.ItemKeys)
+    assert isinstance(got[1], ChannelError) and got[1].reason == "not_finite"
+    assert "not finite between two keys" in got[1].message
