@@ -24,9 +24,11 @@ any curves in one call; :func:`curve_values`, :func:`evaluate`):
   0.0001 of a key takes the key's value). It gives what ``FCurve.evaluate`` gives: bit for
   bit on bpy 4.2, 4.4 and 5.0 in the tests (random Bezier curves of every handle type,
   LINEAR and CONSTANT curves), which allow float32 rounding (relative 1e-6). A Cycles
-  modifier changes no time inside the key range, so it plays no part there.
-- ``FCurve.evaluate`` for everything else: frames at or outside the key range
-  (extrapolation, cycling), easing interpolations (SINE, BACK, ELASTIC, ...), curves with
+  modifier changes no time inside the key range, so it plays no part there. Frames at or
+  beyond the end keys of such a curve with constant extrapolation and no Cycles take the
+  end key's value (Blender's constant extrapolation returns it as stored).
+- ``FCurve.evaluate`` for everything else: frames at or outside the key range with linear
+  extrapolation or Cycles, easing interpolations (SINE, BACK, ELASTIC, ...), curves with
   value-changing modifiers, keys closer than Blender's search threshold, the rare frame
   whose cubic has no root in range. The value-changing modifiers are muted for the call and
   unmuted right after (:func:`without_modifiers`), so the call gives the keys' own motion
@@ -411,7 +413,7 @@ class Sampler:
     same curves again and again (the rounds of :func:`.spins.spin_samples`). A frame's
     value depends on its curve and frame only, not on the other curves or frames."""
 
-    __slots__ = ("curves", "fast_curve", "kt", "y", "start", "count", "table")
+    __slots__ = ("curves", "fast_curve", "kt", "y", "start", "count", "table", "_holds")
 
     def __init__(self, curves):
         self.curves = list(curves)
@@ -419,6 +421,7 @@ class Sampler:
         cand = [i for i, c in enumerate(self.curves) if not c.modifiers and len(c.co) >= 2]
         self.fast_curve = np.zeros(len(self.curves), dtype=bool)
         self.table = None
+        self._holds = np.full(len(self.curves), -1, dtype=np.int8)   # see _end_holds
         if not cand:
             return
         sel = [self.curves[i] for i in cand]
@@ -517,9 +520,29 @@ class Sampler:
             values, ok = _table_values(table, g, tr)
             values = np.where(near0, y[g], np.where(near1, y[g1], values))
             # Both keys within the threshold: which one Blender's search meets is not known.
+            ok = inside & (ok | near0 | near1) & ~(near0 & near1)
+            # At or beyond the end keys: constant extrapolation holds the end key's value.
+            last = first + n_keys - 1
+            before, after = tr <= kt[first], tr >= kt[last]
+            ends = np.flatnonzero(before | after)
+            if ends.size:
+                held = ends[self._end_holds(w[ends])]
+                values[held] = np.where(before[held], y[first[held]], y[last[held]])
+                ok[held] = True
             out[rows] = values
-            done[rows] = inside & (ok | near0 | near1) & ~(near0 & near1)
+            done[rows] = ok
         return out, done
+
+    def _end_holds(self, which) -> np.ndarray:
+        """Per entry of ``which`` (curve indices of fast curves): the curve holds its end
+        keys' values at and beyond them in ``FCurve.evaluate`` (constant extrapolation, no
+        modifiers, Cycles neither). Read from Blender once per curve, when first asked."""
+        need = np.unique(which[self._holds[which] < 0])
+        for i in need.tolist():
+            c = self.curves[i]
+            self._holds[i] = (not c.modifiers and not c.cycles
+                              and c.fcurve.extrapolation == "CONSTANT")
+        return self._holds[which] == 1
 
     def values(self, which, times, segment=None) -> np.ndarray:
         """(N,): :func:`sample_values` of these curves."""
@@ -556,10 +579,11 @@ def sample_values(curves, which, times, segment=None) -> np.ndarray:
     without value-changing modifiers whose keys lie more than twice Blender's search
     threshold apart, at the frames strictly inside the key range (a Cycles modifier changes
     no time there); a frame within the threshold of a key takes the key's value, as
-    Blender's search gives it. ``FCurve.evaluate`` (value-changing modifiers muted) for the
-    rest: frames at or outside the key range (extrapolation, cycling), easing
-    interpolations, curves with value-changing modifiers or keys that close, the rare frame
-    whose cubic has no root in range. Evaluating the same curves many times:
+    Blender's search gives it; at and beyond the end keys with constant extrapolation and
+    no Cycles, the end key's value. ``FCurve.evaluate`` (value-changing modifiers muted) for
+    the rest: frames at or outside the key range otherwise (linear extrapolation, cycling),
+    easing interpolations, curves with value-changing modifiers or keys that close, the rare
+    frame whose cubic has no root in range. Evaluating the same curves many times:
     :class:`Sampler`.
     """
     return Sampler(curves).values(which, times, segment)
