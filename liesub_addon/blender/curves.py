@@ -325,9 +325,11 @@ def _segment_table(x0, y0, x1, y1, hr, hl, ipo) -> dict:
     return table
 
 
-def _table_values(table, g, t):
+def _table_values(table, g, t, parameters=None):
     """(values float32, done): key segments ``g`` of ``table`` at frames ``t`` (float32),
-    strictly inside them; done is False where Blender must be asked (an easing, no root)."""
+    strictly inside them; done is False where Blender must be asked (an easing, no root).
+    ``parameters(i)``: (u, found) of the rows i (those of Bezier segments) when already
+    known (:func:`_bezier_parameters` of the same segments and frames), else searched."""
     kind = table["kind"][g]
     values = table["y0"][g].copy()
     done = kind != _OTHER
@@ -339,23 +341,30 @@ def _table_values(table, g, t):
     i = np.flatnonzero(kind == _BEZIER)
     if i.size:
         gi = g[i]
-        u = np.zeros(i.size, dtype=np.float32)
-        found = np.zeros(i.size, dtype=bool)
-        cubic = table["cubic"][gi]
-        j = np.flatnonzero(cubic)
-        if j.size:
-            gj = gi[j]
-            _cubic_parameter(table, gj, t[i[j]], u, found, j)
-        j = np.flatnonzero(~cubic)
-        if j.size:                     # a segment whose frame cubic is of lower degree
-            gj = gi[j]
-            q0, q1, q2, q3 = (q[gj] for q in table["q"])
-            u[j], found[j] = bezier_parameter(t[i[j]], q0, q1, q2, q3)
+        u, found = (_bezier_parameters(table, gi, t[i]) if parameters is None
+                    else parameters(i))
         y0, y1, y2, y3 = (c[gi] for c in table["y"])
         uu = u * u
         values[i] = y0 + u * y1 + uu * y2 + uu * u * y3
         done[i] = found
     return values, done
+
+
+def _bezier_parameters(table, g, t):
+    """(u float32, found): the parameter of Bezier segments ``g`` of ``table`` where they
+    reach frames ``t`` (float32), as :func:`bezier_parameter` finds it. A function of the
+    segment's frame geometry (its corrected frames ``table["q"]``) and the frame only."""
+    u = np.zeros(len(g), dtype=np.float32)
+    found = np.zeros(len(g), dtype=bool)
+    cubic = table["cubic"][g]
+    j = np.flatnonzero(cubic)
+    if j.size:
+        _cubic_parameter(table, g[j], t[j], u, found, j)
+    j = np.flatnonzero(~cubic)
+    if j.size:                     # a segment whose frame cubic is of lower degree
+        q0, q1, q2, q3 = (q[g[j]] for q in table["q"])
+        u[j], found[j] = bezier_parameter(t[j], q0, q1, q2, q3)
+    return u, found
 
 
 def _cubic_parameter(table, g, t, u, found, rows):
@@ -413,7 +422,8 @@ class Sampler:
     same curves again and again (the rounds of :func:`.spins.spin_samples`). A frame's
     value depends on its curve and frame only, not on the other curves or frames."""
 
-    __slots__ = ("curves", "fast_curve", "kt", "y", "start", "count", "table", "_holds")
+    __slots__ = ("curves", "fast_curve", "kt", "y", "start", "count", "table", "_holds",
+                 "_geom")
 
     def __init__(self, curves):
         self.curves = list(curves)
@@ -422,6 +432,7 @@ class Sampler:
         self.fast_curve = np.zeros(len(self.curves), dtype=bool)
         self.table = None
         self._holds = np.full(len(self.curves), -1, dtype=np.int8)   # see _end_holds
+        self._geom = None                                              # see _geometry
         if not cand:
             return
         sel = [self.curves[i] for i in cand]
@@ -487,8 +498,15 @@ class Sampler:
             ok[i] = not c.modifiers and not c.cycles and c.fcurve.extrapolation == "CONSTANT"
         return ok
 
-    def numpy_values(self, which, times, segment=None):
-        """(values (N,), done (N,)): :func:`numpy_values` of these curves."""
+    def numpy_values(self, which, times, segment=None, lead=None):
+        """(values (N,), done (N,)): :func:`numpy_values` of these curves.
+
+        ``lead`` (N,), optional: for each frame, the index of a frame whose Bezier
+        parameter it may take (itself when none). It is taken only where it is the same:
+        the same frame, both in Bezier segments of the same frame geometry (bit for bit)
+        and the lead's own parameter searched; anywhere else the frame's own is searched.
+        (The curves of one item keyed at the same frames with the same handle frames, as
+        Blender's automatic handles are, share the parameter of every frame.)"""
         times = np.asarray(times, dtype=np.float64)
         which = np.asarray(which, dtype=np.intp)
         out = np.empty(len(times))
@@ -498,26 +516,25 @@ class Sampler:
         kt, y, start, count, table = self.kt, self.y, self.start, self.count, self.table
         segment = None if segment is None else np.asarray(segment, dtype=np.intp)
         candidates = np.flatnonzero(self.fast_curve[which])
+        w_all, t_all = which[candidates], times[candidates].astype(np.float32)
+        g_all = self._segments(w_all, t_all, None if segment is None else segment[candidates])
+        shared = None
+        if lead is not None:
+            shared = self._shared_parameters(candidates, w_all, t_all, g_all,
+                                             np.asarray(lead, dtype=np.intp))
         # In blocks: the many temporaries of a block stay in the processor's cache.
         for lo in range(0, len(candidates), _BLOCK):
             rows = candidates[lo:lo + _BLOCK]
-            w, tr = which[rows], times[rows].astype(np.float32)
+            w, tr, g = w_all[lo:lo + _BLOCK], t_all[lo:lo + _BLOCK], g_all[lo:lo + _BLOCK]
             first, n_keys = start[w], count[w]
-            seg = np.full(len(rows), -1, dtype=np.intp) if segment is None else segment[rows]
-            unknown = np.flatnonzero(seg < 0)
-            if unknown.size:
-                order = unknown[np.argsort(w[unknown], kind="stable")]
-                for part in np.split(order, np.flatnonzero(np.diff(w[order])) + 1):
-                    c = int(w[part[0]])
-                    seg[part] = np.searchsorted(kt[start[c]:start[c] + count[c]],
-                                                tr[part]) - 1
-            g = first + np.clip(seg, 0, n_keys - 2)
             g1 = g + 1
             x0, x1 = kt[g], kt[g1]
             inside = ((tr > kt[first]) & (tr < kt[first + n_keys - 1]) & (x0 <= tr)
                       & (tr <= x1))
             near0, near1 = (tr - x0) <= EXACT_GAP, (x1 - tr) <= EXACT_GAP
-            values, ok = _table_values(table, g, tr)
+            given = None if shared is None else (
+                lambda i, lo=lo: (shared[0][lo + i], shared[1][lo + i]))
+            values, ok = _table_values(table, g, tr, given)
             values = np.where(near0, y[g], np.where(near1, y[g1], values))
             # Both keys within the threshold: which one Blender's search meets is not known.
             ok = inside & (ok | near0 | near1) & ~(near0 & near1)
@@ -533,22 +550,63 @@ class Sampler:
             done[rows] = ok
         return out, done
 
-    def _end_holds(self, which) -> np.ndarray:
-        """Per entry of ``which`` (curve indices of fast curves): the curve holds its end
-        keys' values at and beyond them in ``FCurve.evaluate`` (constant extrapolation, no
-        modifiers, Cycles neither). Read from Blender once per curve, when first asked."""
-        need = np.unique(which[self._holds[which] < 0])
-        for i in need.tolist():
-            c = self.curves[i]
-            self._holds[i] = (not c.modifiers and not c.cycles
-                              and c.fcurve.extrapolation == "CONSTANT")
-        return self._holds[which] == 1
+    def _segments(self, w, tr, seg):
+        """The key segment (row of the table) holding each frame ``tr`` (float32) of curve
+        ``w``: ``seg`` where given (>= 0), else searched (one searchsorted per curve);
+        clipped to the curve's segments."""
+        kt, start, count = self.kt, self.start, self.count
+        seg = np.full(len(w), -1, dtype=np.intp) if seg is None else seg.copy()
+        unknown = np.flatnonzero(seg < 0)
+        if unknown.size:
+            order = unknown[np.argsort(w[unknown], kind="stable")]
+            for part in np.split(order, np.flatnonzero(np.diff(w[order])) + 1):
+                c = int(w[part[0]])
+                seg[part] = np.searchsorted(kt[start[c]:start[c] + count[c]], tr[part]) - 1
+        return start[w] + np.clip(seg, 0, count[w] - 2)
 
-    def values(self, which, times, segment=None) -> np.ndarray:
-        """(N,): :func:`sample_values` of these curves."""
+    def _shared_parameters(self, candidates, w, tr, g, lead):
+        """(u, found) per candidate frame (valid for those in Bezier segments): searched
+        for the frames that lead, taken from the lead for the frames that may share it
+        (:meth:`numpy_values`)."""
+        table = self.table
+        n = len(candidates)
+        bez = table["kind"][g] == _BEZIER
+        if n == len(lead):                    # every frame a candidate (the usual case)
+            ld, has = lead, bez
+        else:
+            pos = np.full(len(lead), -1, dtype=np.intp)
+            pos[candidates] = np.arange(n)
+            ld = pos[lead[candidates]]
+            has = bez & (ld >= 0)
+            ld = np.where(has, ld, 0)
+        geometry = self._geometry()
+        follow = (has & bez[ld] & (ld != np.arange(n)) & (tr == tr[ld])
+                  & (geometry[g] == geometry[g[ld]]))
+        follow &= ~follow[ld]                 # the lead searches its own parameter
+        u = np.zeros(n, dtype=np.float32)
+        found = np.zeros(n, dtype=bool)
+        solve = np.flatnonzero(bez & ~follow)
+        for lo in range(0, len(solve), _BLOCK):
+            r = solve[lo:lo + _BLOCK]
+            u[r], found[r] = _bezier_parameters(table, g[r], tr[r])
+        f = np.flatnonzero(follow)
+        u[f], found[f] = u[ld[f]], found[ld[f]]
+        return u, found
+
+    def _geometry(self) -> np.ndarray:
+        """Per table row (key segment): an id equal for segments whose corrected frames
+        (``table["q"]``, the only inputs of the parameter search besides the frame) are
+        equal bit for bit."""
+        if self._geom is None:
+            q = np.stack([c.view(np.uint32) for c in self.table["q"]], axis=1)
+            self._geom = np.unique(q, axis=0, return_inverse=True)[1].ravel()
+        return self._geom
+
+    def values(self, which, times, segment=None, lead=None) -> np.ndarray:
+        """(N,): :func:`sample_values` of these curves (``lead``: :meth:`numpy_values`)."""
         times = np.asarray(times, dtype=np.float64)
         which = np.asarray(which, dtype=np.intp)
-        out, done = self.numpy_values(which, times, segment)
+        out, done = self.numpy_values(which, times, segment, lead)
         rest = np.flatnonzero(~done)
         if rest.size:
             order = rest[np.argsort(which[rest], kind="stable")]
@@ -560,6 +618,16 @@ class Sampler:
                     out[grp] = [ev(x) for x in times[grp].tolist()]
         return out
 
+    def _end_holds(self, which) -> np.ndarray:
+        """Per entry of ``which`` (curve indices of fast curves): the curve holds its end
+        keys' values at and beyond them in ``FCurve.evaluate`` (constant extrapolation, no
+        modifiers, Cycles neither). Read from Blender once per curve, when first asked."""
+        need = np.unique(which[self._holds[which] < 0])
+        for i in need.tolist():
+            c = self.curves[i]
+            self._holds[i] = (not c.modifiers and not c.cycles
+                              and c.fcurve.extrapolation == "CONSTANT")
+        return self._holds[which] == 1
 
 def numpy_values(curves, which, times, segment=None):
     """(values (N,), done (N,)): the numpy part of :func:`sample_values` (same arguments);

@@ -366,8 +366,14 @@ class _SamplingPlan:
             first = np.cumsum(count) - count
             src = np.repeat(off_new[e_pos] - first, count) + np.arange(int(count.sum()))
             seg = np.where(np.repeat(self.e_aligned[sel], count), interval[src], -1)
+            # A member's curves are sampled at the same frames: each frame of its first
+            # curve leads the same frame of the others (they share the Bezier parameter
+            # where their segments' frame geometry is the same, as automatic handles are).
+            opens = np.flatnonzero(np.diff(e_pos, prepend=-1) != 0)
+            lead_entry = opens[np.searchsorted(opens, np.arange(len(e_pos)), side="right") - 1]
+            lead = np.repeat(first[lead_entry] - first, count) + np.arange(int(count.sum()))
             values = self.sampler.values(np.repeat(self.e_curve[sel], count), t_new[src],
-                                         seg)
+                                         seg, lead)
             new[src, np.repeat(self.e_col[sel], count)] = values
         good = np.logical_and.reduceat(finite(new).all(axis=1), off_new)
         rigid_new, _, _ = values_to_rigid(new, mode)
