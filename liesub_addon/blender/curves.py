@@ -598,8 +598,13 @@ class Sampler:
         (``table["q"]``, the only inputs of the parameter search besides the frame) are
         equal bit for bit."""
         if self._geom is None:
-            q = np.stack([c.view(np.uint32) for c in self.table["q"]], axis=1)
-            self._geom = np.unique(q, axis=0, return_inverse=True)[1].ravel()
+            bits = [c.view(np.uint32) for c in self.table["q"]]
+            order = np.lexsort(bits[::-1])
+            rows = np.stack([b[order] for b in bits], axis=1)
+            step = np.ones(len(order), dtype=bool)
+            step[1:] = (rows[1:] != rows[:-1]).any(axis=1)
+            self._geom = np.empty(len(order), dtype=np.intp)
+            self._geom[order] = np.cumsum(step)
         return self._geom
 
     def values(self, which, times, segment=None, lead=None) -> np.ndarray:
