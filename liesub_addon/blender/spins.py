@@ -293,8 +293,8 @@ class _SamplingPlan:
 
     The scale columns play no part in the poses; they are sampled only to find a value
     that is not finite (the item's error), so a scale curve proven finite at every frame
-    (:meth:`.curves.Sampler.finite_everywhere`) is not sampled: its column keeps the static
-    value."""
+    (:meth:`.curves.Sampler.finite_everywhere`) is not sampled: its column holds 0 (a keyed
+    column's property value plays no part, as when it is sampled)."""
 
     def __init__(self, items, sampled, mode):
         self.items = items
@@ -302,12 +302,12 @@ class _SamplingPlan:
         e_item, e_col, e_curve, e_aligned = [], [], [], []
         cols = len(items[sampled[0]][1])
         first_scale = 3 + conv.rotation_size(mode)
-        self.static = np.zeros((len(items), cols))
+        self.static = np.zeros((len(items), cols))      # 0 in the keyed columns
         for j in sampled:
             _, curve_of_col, static_values, _, _, _, _ = items[j]
-            self.static[j] = static_values
             for col, c in enumerate(curve_of_col):
                 if c is None:
+                    self.static[j, col] = static_values[col]
                     continue
                 ci = index.setdefault(id(c), len(curves))
                 if ci == len(curves):
