@@ -35,6 +35,12 @@ any curves in one call; :func:`curve_values`, :func:`evaluate`):
   with Blender's own interpolation. Muting's only trace is the mute flag, set back to what
   it was in a ``finally``, and the animation update tag that setting the flag gives the
   action (the next evaluation gives what it gave before).
+
+:class:`Sampler` does the same for a fixed list of curves evaluated many times (the rounds
+of the spin sampling): their keys, handles and segments tabled once; frames of curves with
+the same frame geometry (curves keyed at the same frames with automatic handles) sharing
+the Bezier parameter search; and :meth:`Sampler.finite_everywhere`, curves proven finite at
+every frame without evaluating them.
 """
 
 from __future__ import annotations
