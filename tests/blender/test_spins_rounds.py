@@ -61,6 +61,12 @@ def build(prefix, seed=7):
         h.insert_keys(ob, FRAMES, location=[tuple(v) for v in loc],
                       rotation=[tuple(v) for v in rot], scale=[tuple(v) for v in scl])
         objs.append(ob)
+    # Curves keyed at other frames than the item's others (segments searched, the frame
+    # geometry of other curves): an extra location key, a scale key removed.
+    objs[2].location[0] += 0.5
+    objs[2].keyframe_insert("location", index=0, frame=13.0)
+    kp = h.item_fcurve(objs[3], "scale", 1).keyframe_points
+    kp.remove(kp[3])
     last = objs[-1]                               # an easing key and a dragged handle
     kp = h.item_fcurve(last, "rotation_euler", 0).keyframe_points
     kp[2].interpolation = "SINE"
