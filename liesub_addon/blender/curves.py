@@ -528,15 +528,17 @@ class Sampler:
         if lead is not None:
             shared = self._shared_parameters(candidates, w_all, t_all, g_all,
                                              np.asarray(lead, dtype=np.intp))
+        every = len(candidates) == len(times)     # then the rows of a block are a slice
         # In blocks: the many temporaries of a block stay in the processor's cache.
         for lo in range(0, len(candidates), _BLOCK):
-            rows = candidates[lo:lo + _BLOCK]
+            rows = slice(lo, lo + _BLOCK) if every else candidates[lo:lo + _BLOCK]
             w, tr, g = w_all[lo:lo + _BLOCK], t_all[lo:lo + _BLOCK], g_all[lo:lo + _BLOCK]
             first, n_keys = start[w], count[w]
+            last = first + n_keys - 1
+            k_first, k_last = kt[first], kt[last]
             g1 = g + 1
             x0, x1 = kt[g], kt[g1]
-            inside = ((tr > kt[first]) & (tr < kt[first + n_keys - 1]) & (x0 <= tr)
-                      & (tr <= x1))
+            inside = (tr > k_first) & (tr < k_last) & (x0 <= tr) & (tr <= x1)
             near0, near1 = (tr - x0) <= EXACT_GAP, (x1 - tr) <= EXACT_GAP
             given = None if shared is None else (
                 lambda i, lo=lo: (shared[0][lo + i], shared[1][lo + i]))
@@ -545,8 +547,7 @@ class Sampler:
             # Both keys within the threshold: which one Blender's search meets is not known.
             ok = inside & (ok | near0 | near1) & ~(near0 & near1)
             # At or beyond the end keys: constant extrapolation holds the end key's value.
-            last = first + n_keys - 1
-            before, after = tr <= kt[first], tr >= kt[last]
+            before, after = tr <= k_first, tr >= k_last
             ends = np.flatnonzero(before | after)
             if ends.size:
                 held = ends[self._end_holds(w[ends])]
