@@ -1,11 +1,13 @@
 """Profiles behind the benchmark misses (not part of ``make bench``).
 
-    .venv/bin/python bench/profile_hotspots.py [kernels] [operator]
+    .venv/bin/python bench/profile_hotspots.py [kernels] [operator] [keyed]
 
 kernels: line profile (line_profiler, if installed) or cProfile of ``SE3.log`` and
 ``SE3.exp`` on the section 1 data. operator: cProfile of the operator's read, compute and
 write steps on 100 keyed objects and on a 200-bone armature (the section 3 scenes), the
-functions with the largest own time first.
+functions with the largest own time first. keyed: cProfile of the read with
+``rotation_path='KEYED'`` (the played motion sampled) on the input-class scenes of 100
+objects with Euler spins (3 whole turns between keys) and with quaternion sign flips.
 """
 
 from __future__ import annotations
@@ -89,9 +91,32 @@ def operator():
         keys.restore()
 
 
+def keyed():
+    import blender_e2e as e2e
+    import bpy
+
+    from liesub_addon.blender import items, read
+
+    for kind, kw in (("euler spins", {"turns": e2e.SPIN_TURNS}), ("quaternion flips", {})):
+        e2e.reset_scene()
+        objs, _ = e2e.build_input_objects(100, kind, **kw)
+        e2e._select(objs)
+        selected = items.selected_items(bpy.context)
+        read.read_items(selected, rotation_path="KEYED")        # once, untimed
+        pr = cProfile.Profile()
+        pr.enable()
+        for _ in range(3):
+            read.read_items(selected, rotation_path="KEYED")
+        pr.disable()
+        print(f"\n### 100 objects, {kind}: read, rotation_path=KEYED (3 runs)\n")
+        print(_top(pr))
+
+
 if __name__ == "__main__":
-    which = sys.argv[1:] or ["kernels", "operator"]
+    which = sys.argv[1:] or ["kernels", "operator", "keyed"]
     if "kernels" in which:
         kernels()
     if "operator" in which:
         operator()
+    if "keyed" in which:
+        keyed()
