@@ -24,7 +24,8 @@ def scene():
 
 def keyed_curves(rng):
     """Curves of one empty keyed at the same frames: automatic handles (the same handle
-    frames), one with a dragged free handle, one LINEAR and one with other frames."""
+    frames), one with a dragged free handle, one LINEAR, some with other frames, one with
+    a modifier."""
     ob = h.new_object("Keys")
     for f in FRAMES:
         ob.location = rng.normal(size=3) * 5
@@ -39,6 +40,9 @@ def keyed_curves(rng):
     kp[2].handle_right = (kp[2].co[0] + 4.0, kp[2].co[1] + 2.0)
     for k in h.item_fcurve(ob, "rotation_euler", 2).keyframe_points:
         k.interpolation = "LINEAR"
+    # A curve Blender evaluates (a value-changing modifier, muted while evaluated): not
+    # every frame is numpy's, a lead may be one of Blender's.
+    h.item_fcurve(ob, "scale", 2).modifiers.new("NOISE")
     return [cv.read_curve(fc, 0) for fc in h.curves(ob)]
 
 
@@ -51,9 +55,10 @@ def test_leads_never_change_values(scene, monkeypatch):
     times = np.tile(t, n)
     sampler = cv.Sampler(curves)
     plain = sampler.values(which, times)
-    want = np.array([curves[w].fcurve.evaluate(x) for w, x in zip(which.tolist(),
-                                                                  times.tolist(),
-                                                                  strict=True)])
+    with cv.without_modifiers(curves):          # the keys' own motion
+        want = np.array([curves[w].fcurve.evaluate(x) for w, x in zip(which.tolist(),
+                                                                      times.tolist(),
+                                                                      strict=True)])
     err = np.abs(plain - want) / np.maximum(1.0, np.abs(want))
     assert err.max() <= 1e-6
     searched = []
