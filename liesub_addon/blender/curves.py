@@ -24,15 +24,23 @@ any curves in one call; :func:`curve_values`, :func:`evaluate`):
   0.0001 of a key takes the key's value). It gives what ``FCurve.evaluate`` gives: bit for
   bit on bpy 4.2, 4.4 and 5.0 in the tests (random Bezier curves of every handle type,
   LINEAR and CONSTANT curves), which allow float32 rounding (relative 1e-6). A Cycles
-  modifier changes no time inside the key range, so it plays no part there.
-- ``FCurve.evaluate`` for everything else: frames at or outside the key range
-  (extrapolation, cycling), easing interpolations (SINE, BACK, ELASTIC, ...), curves with
+  modifier changes no time inside the key range, so it plays no part there. Frames at or
+  beyond the end keys of such a curve with constant extrapolation and no Cycles take the
+  end key's value (Blender's constant extrapolation returns it as stored).
+- ``FCurve.evaluate`` for everything else: frames at or outside the key range with linear
+  extrapolation or Cycles, easing interpolations (SINE, BACK, ELASTIC, ...), curves with
   value-changing modifiers, keys closer than Blender's search threshold, the rare frame
   whose cubic has no root in range. The value-changing modifiers are muted for the call and
   unmuted right after (:func:`without_modifiers`), so the call gives the keys' own motion
   with Blender's own interpolation. Muting's only trace is the mute flag, set back to what
   it was in a ``finally``, and the animation update tag that setting the flag gives the
   action (the next evaluation gives what it gave before).
+
+:class:`Sampler` does the same for a fixed list of curves evaluated many times (the rounds
+of the spin sampling): their keys, handles and segments tabled once; frames of curves with
+the same frame geometry (curves keyed at the same frames with automatic handles) sharing
+the Bezier parameter search; and :meth:`Sampler.finite_everywhere`, curves proven finite at
+every frame without evaluating them.
 """
 
 from __future__ import annotations
@@ -43,8 +51,8 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-__all__ = ["Curve", "bezier_parameter", "curve_values", "evaluate", "find_fcurves", "finite",
-           "get_floats", "key_values", "numpy_values", "read_curve", "sample_values",
+__all__ = ["Curve", "Sampler", "bezier_parameter", "curve_values", "evaluate", "find_fcurves",
+           "finite", "get_floats", "key_values", "numpy_values", "read_curve", "sample_values",
            "segment_values", "without_modifiers"]
 
 # Blender clamps an infinite value set through RNA to the largest float32: treat as infinite.
@@ -59,6 +67,7 @@ _KEY_PROPS = bpy.types.Keyframe.bl_rna.properties
 LINEAR = _KEY_PROPS["interpolation"].enum_items["LINEAR"].value
 CONSTANT = _KEY_PROPS["interpolation"].enum_items["CONSTANT"].value
 BEZIER = _KEY_PROPS["interpolation"].enum_items["BEZIER"].value
+_BEZIER_BYTE = bytes([BEZIER])      # a key's interpolation byte (a bytes search is fast)
 
 
 def get_floats(collection, name: str, size: int, out=None) -> np.ndarray:
@@ -101,7 +110,7 @@ class Curve:
             k = len(self.co)
             ipo = np.empty(k, dtype=np.uint8)          # Blender's own byte: a bulk copy
             kp.foreach_get("interpolation", ipo)
-            if np.any(ipo == BEZIER):
+            if _BEZIER_BYTE in ipo.tobytes():
                 hl = get_floats(kp, "handle_left", 2 * k).reshape(k, 2)
                 hr = get_floats(kp, "handle_right", 2 * k).reshape(k, 2)
             else:                # handles play no part without Bezier segments
@@ -322,9 +331,11 @@ def _segment_table(x0, y0, x1, y1, hr, hl, ipo) -> dict:
     return table
 
 
-def _table_values(table, g, t):
+def _table_values(table, g, t, parameters=None):
     """(values float32, done): key segments ``g`` of ``table`` at frames ``t`` (float32),
-    strictly inside them; done is False where Blender must be asked (an easing, no root)."""
+    strictly inside them; done is False where Blender must be asked (an easing, no root).
+    ``parameters(i)``: (u, found) of the rows i (those of Bezier segments) when already
+    known (:func:`_bezier_parameters` of the same segments and frames), else searched."""
     kind = table["kind"][g]
     values = table["y0"][g].copy()
     done = kind != _OTHER
@@ -336,23 +347,30 @@ def _table_values(table, g, t):
     i = np.flatnonzero(kind == _BEZIER)
     if i.size:
         gi = g[i]
-        u = np.zeros(i.size, dtype=np.float32)
-        found = np.zeros(i.size, dtype=bool)
-        cubic = table["cubic"][gi]
-        j = np.flatnonzero(cubic)
-        if j.size:
-            gj = gi[j]
-            _cubic_parameter(table, gj, t[i[j]], u, found, j)
-        j = np.flatnonzero(~cubic)
-        if j.size:                     # a segment whose frame cubic is of lower degree
-            gj = gi[j]
-            q0, q1, q2, q3 = (q[gj] for q in table["q"])
-            u[j], found[j] = bezier_parameter(t[i[j]], q0, q1, q2, q3)
+        u, found = (_bezier_parameters(table, gi, t[i]) if parameters is None
+                    else parameters(i))
         y0, y1, y2, y3 = (c[gi] for c in table["y"])
         uu = u * u
         values[i] = y0 + u * y1 + uu * y2 + uu * u * y3
         done[i] = found
     return values, done
+
+
+def _bezier_parameters(table, g, t):
+    """(u float32, found): the parameter of Bezier segments ``g`` of ``table`` where they
+    reach frames ``t`` (float32), as :func:`bezier_parameter` finds it. A function of the
+    segment's frame geometry (its corrected frames ``table["q"]``) and the frame only."""
+    u = np.zeros(len(g), dtype=np.float32)
+    found = np.zeros(len(g), dtype=bool)
+    cubic = table["cubic"][g]
+    j = np.flatnonzero(cubic)
+    if j.size:
+        _cubic_parameter(table, g[j], t[j], u, found, j)
+    j = np.flatnonzero(~cubic)
+    if j.size:                     # a segment whose frame cubic is of lower degree
+        q0, q1, q2, q3 = (q[g[j]] for q in table["q"])
+        u[j], found[j] = bezier_parameter(t[j], q0, q1, q2, q3)
+    return u, found
 
 
 def _cubic_parameter(table, g, t, u, found, rows):
@@ -404,20 +422,26 @@ def segment_values(t, x0, y0, x1, y1, hr, hl, ipo):
     return _table_values(table, np.arange(len(t)), t)
 
 
-def numpy_values(curves, which, times, segment=None):
-    """(values (N,), done (N,)): the numpy part of :func:`sample_values` (same arguments);
-    values are valid where done, the frames Blender must evaluate are not done."""
-    times = np.asarray(times, dtype=np.float64)
-    which = np.asarray(which, dtype=np.intp)
-    out = np.empty(len(times))
-    done = np.zeros(len(times), dtype=bool)
-    if not len(times):
-        return out, done
-    # Curves numpy may evaluate, their keys and handles as float32, all in one table.
-    cand = [i for i, c in enumerate(curves) if not c.modifiers and len(c.co) >= 2]
-    fast_curve = np.zeros(len(curves), dtype=bool)
-    if cand:
-        sel = [curves[i] for i in cand]
+class Sampler:
+    """:func:`sample_values` of a fixed list of curves, their keys and key segments tabled
+    once (float32 keys and handles, :func:`_segment_table`), for callers that evaluate the
+    same curves again and again (the rounds of :func:`.spins.spin_samples`). A frame's
+    value depends on its curve and frame only, not on the other curves or frames."""
+
+    __slots__ = ("curves", "fast_curve", "kt", "y", "start", "count", "table", "_holds",
+                 "_geom")
+
+    def __init__(self, curves):
+        self.curves = list(curves)
+        # Curves numpy may evaluate, their keys and handles as float32, all in one table.
+        cand = [i for i, c in enumerate(self.curves) if not c.modifiers and len(c.co) >= 2]
+        self.fast_curve = np.zeros(len(self.curves), dtype=bool)
+        self.table = None
+        self._holds = np.full(len(self.curves), -1, dtype=np.int8)   # see _end_holds
+        self._geom = None                                              # see _geometry
+        if not cand:
+            return
+        sel = [self.curves[i] for i in cand]
         handles = [c.handles() for c in sel]
         lens = np.array([len(c.co) for c in sel], dtype=np.intp)
         co = np.concatenate([c.co for c in sel]).astype(np.float32)
@@ -431,40 +455,196 @@ def numpy_values(curves, which, times, segment=None):
         apart = np.ones(len(kt), dtype=bool)
         apart[1:] = np.diff(kt) > 2 * EXACT_GAP
         apart[first_key] = True
-        fast_curve[cand] = np.logical_and.reduceat(apart, first_key)
-        start = np.zeros(len(curves), dtype=np.intp)
-        start[cand] = first_key
-        count = np.zeros(len(curves), dtype=np.intp)
-        count[cand] = lens
-    if fast_curve.any():
-        table = _segment_table(kt[:-1], y[:-1], kt[1:], y[1:], hr[:-1], hl[1:], ipo[:-1])
+        self.fast_curve[cand] = np.logical_and.reduceat(apart, first_key)
+        self.kt, self.y = kt, y
+        self.start = np.zeros(len(self.curves), dtype=np.intp)
+        self.start[cand] = first_key
+        self.count = np.zeros(len(self.curves), dtype=np.intp)
+        self.count[cand] = lens
+        if self.fast_curve.any():
+            self.table = _segment_table(kt[:-1], y[:-1], kt[1:], y[1:], hr[:-1], hl[1:],
+                                        ipo[:-1])
+
+    def finite_everywhere(self) -> np.ndarray:
+        """(len(curves),) bool: True where every value the curve takes at any frame (the
+        keys' own motion, what ``FCurve.evaluate`` gives) is proven finite and below
+        float32's largest value (:func:`finite`) without evaluating it.
+
+        Proven for a curve numpy evaluates, without modifiers (Cycles neither), with
+        constant extrapolation (the end keys' values outside the key range), whose key
+        segments are CONSTANT, LINEAR or BEZIER, when for every segment the float32
+        quantities Blender's evaluation combines are finite and their magnitudes sum (in
+        float64) to less than FLT_MAX / (1 + 1e-5): the two key values, the value change
+        times max(duration, 1) (a LINEAR segment multiplies the change by the time into the
+        segment before dividing by the duration), and the value cubic's three other
+        coefficients (of the handles as Blender corrects them; evaluated at a parameter in
+        [-1e-10, 1.000001], a root not found giving 0). Any value Blender computes there is
+        then at most that sum times (1 + 1e-5) in magnitude: float32 rounding adds a few
+        parts in 1e7. False where not proven (the curve may still be finite).
+        """
+        ok = np.zeros(len(self.curves), dtype=bool)
+        if self.table is None:
+            return ok
+        tb = self.table
+        with np.errstate(all="ignore"):
+            size = (np.abs(tb["y0"].astype(np.float64)) + np.abs(tb["y1"].astype(np.float64))
+                    + np.abs(tb["change"].astype(np.float64))
+                    * np.maximum(tb["dur"].astype(np.float64), 1.0))
+            for c in tb["y"][1:]:
+                size = size + np.abs(c.astype(np.float64))
+            good = (tb["kind"] != _OTHER) & np.isfinite(size) & (size * (1 + 1e-5) < FLT_MAX)
+        # Segment g joins keys g and g + 1 of the concatenated keys: a curve's segments are
+        # start .. start + count - 2 (the pairs across two curves are never used).
+        bad = np.concatenate([[0], np.cumsum(~good)])
+        first, count = self.start, self.count
+        last = np.maximum(first + count - 1, first)
+        ok = self.fast_curve & (bad[last] - bad[first] == 0)
+        for i in np.flatnonzero(ok).tolist():
+            c = self.curves[i]
+            ok[i] = not c.modifiers and not c.cycles and c.fcurve.extrapolation == "CONSTANT"
+        return ok
+
+    def numpy_values(self, which, times, segment=None, lead=None):
+        """(values (N,), done (N,)): :func:`numpy_values` of these curves.
+
+        ``lead`` (N,), optional: for each frame, the index of a frame whose Bezier
+        parameter it may take (itself when none). It is taken only where it is the same:
+        the same frame, both in Bezier segments of the same frame geometry (bit for bit)
+        and the lead's own parameter searched; anywhere else the frame's own is searched.
+        (The curves of one item keyed at the same frames with the same handle frames, as
+        Blender's automatic handles are, share the parameter of every frame.)"""
+        times = np.asarray(times, dtype=np.float64)
+        which = np.asarray(which, dtype=np.intp)
+        out = np.empty(len(times))
+        done = np.zeros(len(times), dtype=bool)
+        if not len(times) or self.table is None:
+            return out, done
+        kt, y, start, count, table = self.kt, self.y, self.start, self.count, self.table
         segment = None if segment is None else np.asarray(segment, dtype=np.intp)
-        candidates = np.flatnonzero(fast_curve[which])
+        candidates = np.flatnonzero(self.fast_curve[which])
+        w_all, t_all = which[candidates], times[candidates].astype(np.float32)
+        g_all = self._segments(w_all, t_all, None if segment is None else segment[candidates])
+        shared = None
+        if lead is not None:
+            shared = self._shared_parameters(candidates, w_all, t_all, g_all,
+                                             np.asarray(lead, dtype=np.intp))
+        every = len(candidates) == len(times)     # then the rows of a block are a slice
         # In blocks: the many temporaries of a block stay in the processor's cache.
         for lo in range(0, len(candidates), _BLOCK):
-            rows = candidates[lo:lo + _BLOCK]
-            w, tr = which[rows], times[rows].astype(np.float32)
+            rows = slice(lo, lo + _BLOCK) if every else candidates[lo:lo + _BLOCK]
+            w, tr, g = w_all[lo:lo + _BLOCK], t_all[lo:lo + _BLOCK], g_all[lo:lo + _BLOCK]
             first, n_keys = start[w], count[w]
-            seg = np.full(len(rows), -1, dtype=np.intp) if segment is None else segment[rows]
-            unknown = np.flatnonzero(seg < 0)
-            if unknown.size:
-                order = unknown[np.argsort(w[unknown], kind="stable")]
-                for part in np.split(order, np.flatnonzero(np.diff(w[order])) + 1):
-                    c = int(w[part[0]])
-                    seg[part] = np.searchsorted(kt[start[c]:start[c] + count[c]],
-                                                tr[part]) - 1
-            g = first + np.clip(seg, 0, n_keys - 2)
+            last = first + n_keys - 1
+            k_first, k_last = kt[first], kt[last]
             g1 = g + 1
             x0, x1 = kt[g], kt[g1]
-            inside = ((tr > kt[first]) & (tr < kt[first + n_keys - 1]) & (x0 <= tr)
-                      & (tr <= x1))
+            inside = (tr > k_first) & (tr < k_last) & (x0 <= tr) & (tr <= x1)
             near0, near1 = (tr - x0) <= EXACT_GAP, (x1 - tr) <= EXACT_GAP
-            values, ok = _table_values(table, g, tr)
+            given = None if shared is None else (
+                lambda i, lo=lo: (shared[0][lo + i], shared[1][lo + i]))
+            values, ok = _table_values(table, g, tr, given)
             values = np.where(near0, y[g], np.where(near1, y[g1], values))
             # Both keys within the threshold: which one Blender's search meets is not known.
+            ok = inside & (ok | near0 | near1) & ~(near0 & near1)
+            # At or beyond the end keys: constant extrapolation holds the end key's value.
+            before, after = tr <= k_first, tr >= k_last
+            ends = np.flatnonzero(before | after)
+            if ends.size:
+                held = ends[self._end_holds(w[ends])]
+                values[held] = np.where(before[held], y[first[held]], y[last[held]])
+                ok[held] = True
             out[rows] = values
-            done[rows] = inside & (ok | near0 | near1) & ~(near0 & near1)
-    return out, done
+            done[rows] = ok
+        return out, done
+
+    def _segments(self, w, tr, seg):
+        """The key segment (row of the table) holding each frame ``tr`` (float32) of curve
+        ``w``: ``seg`` where given (>= 0), else searched (one searchsorted per curve);
+        clipped to the curve's segments."""
+        kt, start, count = self.kt, self.start, self.count
+        seg = np.full(len(w), -1, dtype=np.intp) if seg is None else seg.copy()
+        unknown = np.flatnonzero(seg < 0)
+        if unknown.size:
+            order = unknown[np.argsort(w[unknown], kind="stable")]
+            for part in np.split(order, np.flatnonzero(np.diff(w[order])) + 1):
+                c = int(w[part[0]])
+                seg[part] = np.searchsorted(kt[start[c]:start[c] + count[c]], tr[part]) - 1
+        return start[w] + np.clip(seg, 0, count[w] - 2)
+
+    def _shared_parameters(self, candidates, w, tr, g, lead):
+        """(u, found) per candidate frame (valid for those in Bezier segments): searched
+        for the frames that lead, taken from the lead for the frames that may share it
+        (:meth:`numpy_values`)."""
+        table = self.table
+        n = len(candidates)
+        bez = table["kind"][g] == _BEZIER
+        if n == len(lead):                    # every frame a candidate (the usual case)
+            ld, has = lead, bez
+        else:
+            pos = np.full(len(lead), -1, dtype=np.intp)
+            pos[candidates] = np.arange(n)
+            ld = pos[lead[candidates]]
+            has = bez & (ld >= 0)
+            ld = np.where(has, ld, 0)
+        geometry = self._geometry()
+        follow = (has & bez[ld] & (ld != np.arange(n)) & (tr == tr[ld])
+                  & (geometry[g] == geometry[g[ld]]))
+        follow &= ~follow[ld]                 # the lead searches its own parameter
+        u = np.zeros(n, dtype=np.float32)
+        found = np.zeros(n, dtype=bool)
+        solve = np.flatnonzero(bez & ~follow)
+        for lo in range(0, len(solve), _BLOCK):
+            r = solve[lo:lo + _BLOCK]
+            u[r], found[r] = _bezier_parameters(table, g[r], tr[r])
+        f = np.flatnonzero(follow)
+        u[f], found[f] = u[ld[f]], found[ld[f]]
+        return u, found
+
+    def _geometry(self) -> np.ndarray:
+        """Per table row (key segment): an id equal for segments whose corrected frames
+        (``table["q"]``, the only inputs of the parameter search besides the frame) are
+        equal bit for bit."""
+        if self._geom is None:
+            bits = [c.view(np.uint32) for c in self.table["q"]]
+            order = np.lexsort(bits[::-1])
+            rows = np.stack([b[order] for b in bits], axis=1)
+            step = np.ones(len(order), dtype=bool)
+            step[1:] = (rows[1:] != rows[:-1]).any(axis=1)
+            self._geom = np.empty(len(order), dtype=np.intp)
+            self._geom[order] = np.cumsum(step)
+        return self._geom
+
+    def values(self, which, times, segment=None, lead=None) -> np.ndarray:
+        """(N,): :func:`sample_values` of these curves (``lead``: :meth:`numpy_values`)."""
+        times = np.asarray(times, dtype=np.float64)
+        which = np.asarray(which, dtype=np.intp)
+        out, done = self.numpy_values(which, times, segment, lead)
+        rest = np.flatnonzero(~done)
+        if rest.size:
+            order = rest[np.argsort(which[rest], kind="stable")]
+            groups = np.split(order, np.flatnonzero(np.diff(which[order])) + 1)
+            slow = [self.curves[int(which[grp[0]])] for grp in groups]
+            with without_modifiers(slow):
+                for c, grp in zip(slow, groups, strict=True):
+                    ev = c.fcurve.evaluate
+                    out[grp] = [ev(x) for x in times[grp].tolist()]
+        return out
+
+    def _end_holds(self, which) -> np.ndarray:
+        """Per entry of ``which`` (curve indices of fast curves): the curve holds its end
+        keys' values at and beyond them in ``FCurve.evaluate`` (constant extrapolation, no
+        modifiers, Cycles neither). Read from Blender once per curve, when first asked."""
+        need = np.unique(which[self._holds[which] < 0])
+        for i in need.tolist():
+            c = self.curves[i]
+            self._holds[i] = (not c.modifiers and not c.cycles
+                              and c.fcurve.extrapolation == "CONSTANT")
+        return self._holds[which] == 1
+
+def numpy_values(curves, which, times, segment=None):
+    """(values (N,), done (N,)): the numpy part of :func:`sample_values` (same arguments);
+    values are valid where done, the frames Blender must evaluate are not done."""
+    return Sampler(curves).numpy_values(which, times, segment)
 
 
 def sample_values(curves, which, times, segment=None) -> np.ndarray:
@@ -479,24 +659,14 @@ def sample_values(curves, which, times, segment=None) -> np.ndarray:
     without value-changing modifiers whose keys lie more than twice Blender's search
     threshold apart, at the frames strictly inside the key range (a Cycles modifier changes
     no time there); a frame within the threshold of a key takes the key's value, as
-    Blender's search gives it. ``FCurve.evaluate`` (value-changing modifiers muted) for the
-    rest: frames at or outside the key range (extrapolation, cycling), easing
-    interpolations, curves with value-changing modifiers or keys that close, the rare frame
-    whose cubic has no root in range.
+    Blender's search gives it; at and beyond the end keys with constant extrapolation and
+    no Cycles, the end key's value. ``FCurve.evaluate`` (value-changing modifiers muted) for
+    the rest: frames at or outside the key range otherwise (linear extrapolation, cycling),
+    easing interpolations, curves with value-changing modifiers or keys that close, the rare
+    frame whose cubic has no root in range. Evaluating the same curves many times:
+    :class:`Sampler`.
     """
-    times = np.asarray(times, dtype=np.float64)
-    which = np.asarray(which, dtype=np.intp)
-    out, done = numpy_values(curves, which, times, segment)
-    rest = np.flatnonzero(~done)
-    if rest.size:
-        order = rest[np.argsort(which[rest], kind="stable")]
-        groups = np.split(order, np.flatnonzero(np.diff(which[order])) + 1)
-        slow = [curves[int(which[grp[0]])] for grp in groups]
-        with without_modifiers(slow):
-            for c, grp in zip(slow, groups, strict=True):
-                ev = c.fcurve.evaluate
-                out[grp] = [ev(x) for x in times[grp].tolist()]
-    return out
+    return Sampler(curves).values(which, times, segment)
 
 
 def curve_values(curves, times) -> np.ndarray:
