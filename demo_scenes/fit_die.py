@@ -154,10 +154,9 @@ def build(args) -> dict:
             f"pose{'' if at_rest == 1 else 's'} (not drawn)" if len(fit.rests) else
             f"{at_rest} more control poses while it lies still (not drawn)")
     lines = [
-        f"Blender rigid-body die, {FRAMES} frames (one pose per frame): {fit.count} control "
-        f"poses (red; {name}, {ENDS_LABEL[ends]} ends, {args.rounds[0]} rounds, {group}, {SPACING} "
-        "times), "
-        f"split at {len(fit.splits)} frames (yellow: contacts, and where it is released)",
+        f"Blender rigid-body die, {FRAMES} frames, one pose each: {fit.count} control poses "
+        f"(red; {name}, {ENDS_LABEL[ends]} ends, {args.rounds[0]} rounds, {group}), split at "
+        f"{len(fit.splits)} frames (yellow)",
         f"worst error {fit.error_translation * 1e3:.2f} mm (frame "
         f"{fit.time_translation:.0f}) and {math.degrees(fit.error_rotation):.2f} deg (frame "
         f"{fit.time_rotation:.0f}); tolerance 1 mm, 0.5 deg; {rest}; dice at half size; "
