@@ -84,7 +84,9 @@ def hue_share(px: np.ndarray, target_hex: str, *, tol: float = 0.09) -> float:
 
 def check_not_blank(px: np.ndarray):
     grey = px.mean(-1)
-    assert grey.std() > 0.05, "picture is (almost) uniform"
+    # a blank or one-colour render has a spread near 0; the scenes on a grey table top,
+    # with few objects drawn, near 0.05
+    assert grey.std() > 0.02, "picture is (almost) uniform"
     background = np.all(np.abs(px - px[0, 0]) < 0.02, axis=-1)
     drawn = 1.0 - background.mean()
     assert 0.02 < drawn < 0.9, f"{drawn:.1%} of the picture differs from the background"
