@@ -85,7 +85,8 @@ def _folded(kernel, rows, *blocks):
 # ----------------------------------------------------------------------------- rounds
 def _extend(V, lo, hi, n, closed, ends="reflect"):
     """Differences for indices ``lo .. n - 1 + hi`` (last axis): periodic, mirrored, or
-    (``ends="extrapolate"``) continued by extrapolation (:func:`_extrapolated`)."""
+    (``ends="extrapolate"``, open) continued by the quadratic through the three nearest
+    (:func:`_continued`)."""
     left = max(0, -lo)
     right = max(0, hi) + (0 if closed else 1)  # entries after the last difference
     k = n if closed else n - 1
@@ -104,6 +105,7 @@ def _extend(V, lo, hi, n, closed, ends="reflect"):
     k = n - 1
     idx = np.mod(idx, 2 * k)
     return V[..., np.where(idx < k, idx, 2 * k - 1 - idx)], left
+
 
 def _continued(X, left, right, degree):
     """``X`` (last axis) with ``left`` entries before and ``right`` after, each continuing the

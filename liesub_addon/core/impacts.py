@@ -46,19 +46,14 @@ def velocity_jumps(t, P, V, threshold, min_frames, floor=None):
             keep.append(int(j))
     # A contact between two frames changes the velocity at both (the step across it mixes
     # the motions before and after), and a rolling or sliding contact at several in a row:
-    # every frame of the run above half the threshold around an impact is one, each step of the
-    # run a piece of its own.
-    above = np.zeros(n, dtype=bool)  # grown like edges with hysteresis: half the threshold
+    # every frame of a run above half the threshold that holds an impact is one (grown as
+    # edges are, with hysteresis), each step of the run a piece of its own.
+    above = np.zeros(n, dtype=bool)
     above[1:-1] = score[1:-1] > 0.5 * threshold
+    run = np.cumsum(above & ~np.roll(above, 1))  # the run each frame above belongs to
     found = np.zeros(n, dtype=bool)
     found[keep] = True
-    for step in (1, -1):
-        for _ in range(n):
-            grow = np.roll(found, step) & above & ~found
-            grow[[0, -1]] = False
-            if not grow.any():
-                break
-            found |= grow
+    found |= above & np.isin(run, run[found & above])
     return np.flatnonzero(found).astype(np.intp)
 
 
