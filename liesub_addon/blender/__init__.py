@@ -1,16 +1,16 @@
 """The Blender layer of LieSub: operators, panel, menus, preferences and the preview.
 
 Modules, in the direction the data flows (F-curves -> read -> core -> write -> F-curves):
-:mod:`.compat` (every Blender-version difference), :mod:`.items` (selection, labels,
-errors, editability), :mod:`.scope` (shared actions, frame ranges), :mod:`.curves`
-(F-curves as read), :mod:`.read` (keys -> arrays, with :mod:`.spins` for the played
-motion), :mod:`.write` (arrays -> keys, with :mod:`.keyframes` for one F-curve's keys),
-:mod:`.controls` (the link between control keys and refined motion), :mod:`.refine`
-(read -> core -> write), :mod:`.derive` (refining through the control keys), :mod:`.run`
-(one run and its report, behind the Python API), :mod:`.fitting` and :mod:`.fitrun`
-(control poses fitted to dense keys, and one fit run); then the thin layers :mod:`.preview`,
-:mod:`.live` (the preview while controls are edited), :mod:`.preferences`,
-:mod:`.operators`, :mod:`.control_ops`, :mod:`.ui`.
+:mod:`.compat` (every Blender-version difference), :mod:`.items` (selection, labels, errors,
+editability), :mod:`.scope` (shared actions, frame ranges), :mod:`.curves` (F-curves as
+read, with :mod:`.segments` for Blender's key segment evaluation in numpy), :mod:`.read`
+(keys -> arrays, with :mod:`.spins` for the played motion), :mod:`.write` (arrays -> keys,
+with :mod:`.keyframes` for one F-curve's keys), :mod:`.controls` (the link between control
+keys and refined motion), :mod:`.refine` (read -> core -> write), :mod:`.derive` (refining
+through the control keys), :mod:`.run` (one run and its report, behind the Python API),
+:mod:`.fitting` and :mod:`.fitrun` (control poses fitted to dense keys, and one fit run);
+then the thin layers :mod:`.preview`, :mod:`.live` (the preview while controls are edited),
+:mod:`.preferences`, :mod:`.operators`, :mod:`.control_ops`, :mod:`.ui`.
 """
 
 import bpy

@@ -37,8 +37,9 @@ from functools import lru_cache
 import numpy as np
 
 from ..core import conversions as conv
-from .curves import BEZIER, CONSTANT, LINEAR, Curve, Sampler, finite
+from .curves import Curve, Sampler, finite
 from .items import ChannelError
+from .segments import BEZIER, CONSTANT, LINEAR
 
 __all__ = ["closing_samples", "interval_bounds", "keyed_paths", "keyed_samples",
            "rotation_boxes", "rotation_step", "segment_samples", "spin_samples",

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from liesub_addon.blender import curves as cv
+from liesub_addon.blender import segments
 
 pytestmark = pytest.mark.bpy
 
@@ -62,13 +63,13 @@ def test_leads_never_change_values(scene, monkeypatch):
     err = np.abs(plain - want) / np.maximum(1.0, np.abs(want))
     assert err.max() <= 1e-6
     searched = []
-    search = cv._bezier_parameters
+    search = segments.bezier_parameters
 
     def counted(table, g, tt):
         searched.append(len(g))
         return search(table, g, tt)
 
-    monkeypatch.setattr(cv, "_bezier_parameters", counted)
+    monkeypatch.setattr(segments, "bezier_parameters", counted)
     cv.Sampler(curves).values(which, times)
     alone = sum(searched)
     # The same frame of the first curve leads (what the spin sampling gives); random
