@@ -21,6 +21,7 @@ from .run import (
     Report,
     _item_report,
     make_options,
+    not_planned,
     options_dict,
     refine_with,
     resolve_items,
@@ -94,12 +95,8 @@ def _run(items, reports, options, progress, scene) -> None:
         if isinstance(outcome, fitting.FitPlan):
             _fill(rep, outcome)
             plans.append((rep, outcome))
-        elif isinstance(outcome, ChannelError) and outcome.too_few_keys:
-            rep.status = "skipped"
-            rep.warnings.append(str(outcome))
         else:
-            rep.status = "failed"
-            rep.errors.append(str(outcome))
+            not_planned(rep, outcome)
     if any(rep.status == "failed" for rep in reports) or not plans:
         shared.copies.undo()
         for rep, _ in plans:

@@ -422,12 +422,8 @@ def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> 
                     rep.notes.append(f"refined once for {', '.join(outcome.shared_with)} "
                                      "(one action)")
                 plans.append((rep, outcome))
-            elif isinstance(outcome, ChannelError) and outcome.too_few_keys:
-                rep.status = "skipped"
-                rep.warnings.append(str(outcome))
             else:
-                rep.status = "failed"
-                rep.errors.append(str(outcome))
+                not_planned(rep, outcome)
     if plans and not report.failed:
         try:
             counts: list = []
@@ -467,6 +463,17 @@ def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> 
     _finish(report, options, scheme)
     report.seconds = time.perf_counter() - start
     return report
+
+
+def not_planned(rep, outcome) -> None:
+    """An item's report when it got no plan: ``skipped`` with a warning for too few keys,
+    else ``failed`` with the error ``outcome``."""
+    if isinstance(outcome, ChannelError) and outcome.too_few_keys:
+        rep.status = "skipped"
+        rep.warnings.append(str(outcome))
+    else:
+        rep.status = "failed"
+        rep.errors.append(str(outcome))
 
 
 def settle(report: Report, verb: str, none_text: str) -> list:
