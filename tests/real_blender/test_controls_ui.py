@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from realblender import EXTENSION_MODULE, describe
-from window import WINDOW_HELPERS, WINDOW_TAIL, axis_hits
+from realblender import describe
+from window import WINDOW_HELPERS, WINDOW_TAIL, axis_hits, run_in_window
 
 pytestmark = pytest.mark.real_blender
 
@@ -221,9 +221,7 @@ def step():
     except Exception:
         report["errors"].append(traceback.format_exc())
         print(report["errors"][-1], file=sys.stderr)
-    with open(os.path.join(OUT, "report.json"), "w") as f:
-        json.dump(report, f)
-    bpy.ops.wm.quit_blender()
+    finish()
     return None
 ''' + WINDOW_TAIL
 
@@ -231,21 +229,8 @@ def step():
 @pytest.fixture(scope="session")
 def controls_run(gui_ready, installed, blender, workdir):
     out = workdir / "controls_gui"
-    out.mkdir()
-    (out / "controls_gui.py").write_text(GUI_SCRIPT)
-    env = {"BLENDER_USER_RESOURCES": str(blender.user_resources), "TMPDIR": str(out)}
-    proc = blender.tool(
-        "run", "xvfb-run", "-a", "-s", "-screen 0 1600x900x24",
-        "blender", "--factory-startup", "--enable-event-simulate",
-        "--addons", EXTENSION_MODULE, "--python", str(out / "controls_gui.py"),
-        "--", str(out), json.dumps(POSES), str(EDIT_FRAME), json.dumps(EDIT_MOVE),
-        env=env, cwd=out,
-    )
-    assert proc.returncode == 0, describe(proc)
-    report_path = out / "report.json"
-    assert report_path.is_file(), describe(proc)
-    report = json.loads(report_path.read_text())
-    assert not report["errors"], "\n".join(report["errors"]) + describe(proc)
+    proc, report = run_in_window(blender, out, "controls_gui.py", GUI_SCRIPT, json.dumps(POSES),
+                                 str(EDIT_FRAME), json.dumps(EDIT_MOVE))
     before = np.load(out / "before.npy")
     after = np.load(out / "after.npy")
     docs = os.environ.get("LIESUB_CONTROLS_DOCS")

@@ -16,12 +16,10 @@ step; the dense keys must come back bit for bit.
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
-from realblender import EXTENSION_MODULE, describe
-from window import WINDOW_HELPERS, WINDOW_TAIL
+from realblender import describe
+from window import WINDOW_HELPERS, WINDOW_TAIL, run_in_window
 
 pytestmark = pytest.mark.real_blender
 
@@ -138,30 +136,15 @@ def step():
     except Exception:
         report["errors"].append(traceback.format_exc())
         print(report["errors"][-1], file=sys.stderr)
-    with open(os.path.join(OUT, "report.json"), "w") as f:
-        json.dump(report, f)
-    bpy.ops.wm.quit_blender()
+    finish()
     return None
 ''' + WINDOW_TAIL
 
 
 @pytest.fixture(scope="session")
 def fit_run(gui_ready, installed, blender, workdir):
-    out = workdir / "fit_gui"
-    out.mkdir()
-    (out / "fit_gui.py").write_text(GUI_SCRIPT)
-    env = {"BLENDER_USER_RESOURCES": str(blender.user_resources), "TMPDIR": str(out)}
-    proc = blender.tool(
-        "run", "xvfb-run", "-a", "-s", "-screen 0 1600x900x24",
-        "blender", "--factory-startup", "--enable-event-simulate",
-        "--addons", EXTENSION_MODULE, "--python", str(out / "fit_gui.py"),
-        "--", str(out), str(FRAMES), env=env, cwd=out,
-    )
-    assert proc.returncode == 0, describe(proc)
-    report_path = out / "report.json"
-    assert report_path.is_file(), describe(proc)
-    report = json.loads(report_path.read_text())
-    assert not report["errors"], "\n".join(report["errors"]) + describe(proc)
+    proc, report = run_in_window(blender, workdir / "fit_gui", "fit_gui.py", GUI_SCRIPT,
+                                 str(FRAMES))
     assert report.get("ok"), describe(proc)
     return proc, report
 

@@ -22,7 +22,7 @@ import os
 import numpy as np
 import pytest
 from realblender import EXTENSION_MODULE, describe
-from window import WINDOW_HELPERS, WINDOW_TAIL, axis_hits
+from window import WINDOW_HELPERS, WINDOW_TAIL, axis_hits, run_in_window
 
 pytestmark = pytest.mark.real_blender
 
@@ -137,9 +137,7 @@ def step():
     except Exception:
         report["errors"].append(traceback.format_exc())
         print(report["errors"][-1], file=sys.stderr)
-    with open(os.path.join(OUT, "report.json"), "w") as f:
-        json.dump(report, f)
-    bpy.ops.wm.quit_blender()
+    finish()
     return None
 ''' + WINDOW_TAIL
 
@@ -148,22 +146,7 @@ def step():
 def gui_run(gui_ready, installed, blender, workdir):
     """One windowed Blender session: its process, its report and the two screen grabs."""
     out = workdir / "gui"
-    out.mkdir()
-    (out / "gui_shot.py").write_text(GUI_SCRIPT)
-    # TMPDIR: xvfb-run's auth file and Blender's quit.blend stay in the test's directory.
-    env = {"BLENDER_USER_RESOURCES": str(blender.user_resources), "TMPDIR": str(out)}
-    proc = blender.tool(
-        "run", "xvfb-run", "-a", "-s", "-screen 0 1600x900x24",
-        "blender", "--factory-startup", "--enable-event-simulate",
-        "--addons", EXTENSION_MODULE, "--python", out / "gui_shot.py",
-        "--", out, json.dumps(POSES),
-        env=env, cwd=out,
-    )
-    assert proc.returncode == 0, describe(proc)
-    report_path = out / "report.json"
-    assert report_path.is_file(), describe(proc)
-    report = json.loads(report_path.read_text())
-    assert not report["errors"], "\n".join(report["errors"]) + describe(proc)
+    proc, report = run_in_window(blender, out, "gui_shot.py", GUI_SCRIPT, json.dumps(POSES))
     before = np.load(out / "before.npy")
     after = np.load(out / "after.npy")
     keep = os.environ.get("LIESUB_UI_SCREENSHOT")

@@ -8,14 +8,17 @@ Each test writes its own script: its header (imports, arguments, ``report``), th
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
+from realblender import EXTENSION_MODULE, describe
 
 GUI_PACKAGES = "xvfb xauth x11-apps libgl1-mesa-dri libglx-mesa0"
 
 #: Functions for a script inside Blender's window: ``capture`` (the X screen through xwd),
 #: ``save_png``, ``viewport``, ``build_scene`` (the cube "Mover" keyed at ``POSES``),
-#: ``project`` (world points to window pixels), ``axis_probes``. They use the script's
-#: ``OUT``, ``POSES`` and ``np``.
+#: ``project`` (world points to window pixels), ``axis_probes``, ``finish`` (the report
+#: written, Blender quit). They use the script's ``OUT``, ``POSES``, ``report`` and ``np``.
 WINDOW_HELPERS = r'''
 def capture(name):
     """The X screen (xwd) as an (h, w, 3) uint8 array saved as .npy, top row first."""
@@ -86,6 +89,13 @@ def project(points):
     return out
 
 
+def finish():
+    """Write ``report`` to ``OUT/report.json`` and quit Blender."""
+    with open(os.path.join(OUT, "report.json"), "w") as f:
+        json.dump(report, f)
+    bpy.ops.wm.quit_blender()
+
+
 def axis_probes(matrices, length):
     """World points at 60% along each tripod axis (x, y, z) of (n, 4, 4) matrices."""
     m = np.asarray(matrices, dtype=np.float64)
@@ -97,14 +107,34 @@ def axis_probes(matrices, length):
 WINDOW_TAIL = r'''
 def watchdog():
     report["errors"].append(f"stuck at step {state['step']}")
-    with open(os.path.join(OUT, "report.json"), "w") as f:
-        json.dump(report, f)
-    bpy.ops.wm.quit_blender()
+    finish()
 
 
 bpy.app.timers.register(step, first_interval=1.0)
 bpy.app.timers.register(watchdog, first_interval=300.0)
 '''
+
+
+def run_in_window(blender, out, name: str, script: str, *args):
+    """Run ``script`` (saved as ``out/name``) in a windowed Blender on an Xvfb display, with
+    the extension enabled and ``out`` and ``args`` after ``--``; returns (process, report)
+    once it exited cleanly and its ``report.json`` lists no errors."""
+    out.mkdir()
+    (out / name).write_text(script)
+    # TMPDIR: xvfb-run's auth file and Blender's quit.blend stay in the test's directory.
+    env = {"BLENDER_USER_RESOURCES": str(blender.user_resources), "TMPDIR": str(out)}
+    proc = blender.tool(
+        "run", "xvfb-run", "-a", "-s", "-screen 0 1600x900x24",
+        "blender", "--factory-startup", "--enable-event-simulate",
+        "--addons", EXTENSION_MODULE, "--python", str(out / name),
+        "--", str(out), *args, env=env, cwd=out,
+    )
+    assert proc.returncode == 0, describe(proc)
+    report_path = out / "report.json"
+    assert report_path.is_file(), describe(proc)
+    report = json.loads(report_path.read_text())
+    assert not report["errors"], "\n".join(report["errors"]) + describe(proc)
+    return proc, report
 
 
 def is_axis_color(pixels: np.ndarray, axis: int) -> np.ndarray:
