@@ -19,9 +19,12 @@ class _Model:
 
     def __init__(self, ctx, piece, m, T=None):
         refine_many, resample, path_differences, subdivide, _ = ctx.api
-        m = m if T is None else len(T)
-        self.ctx, self.m = ctx, m
         t, D, Vd, closed = piece["t"], piece["D"], piece["V"], ctx.closed
+        # controls past the piece's first / last dense frame (see fit_controls' overhang)
+        before, after = (0, 0) if closed else (piece.get("lead", 0), piece.get("trail", 0))
+        m = m if T is None else len(T) + before + after
+        self.ctx, self.m = ctx, m
+        self.before, self.after = before, after
         G = ctx.G
         if closed:  # phased so that the first refined pose falls on the first dense frame
             lead = ctx.api[4](m, ctx.scheme, ctx.rounds, closed=True)[0]
@@ -29,7 +32,10 @@ class _Model:
             tt = np.append(t, t[0] + ctx.period)
             DD = np.concatenate((D, D[:1]))
         else:
-            T = np.linspace(t[0], t[-1], m) if T is None else T
+            T = np.linspace(t[0], t[-1], m - before - after) if T is None else T
+            # overhanging controls at the spacing of the end intervals
+            T = np.concatenate((T[0] - (T[1] - T[0]) * np.arange(before, 0, -1), T,
+                                T[-1] + (T[-1] - T[-2]) * np.arange(1, after + 1)))
             tt, DD = t, D
         self.T = T
         ends = np.append(T, T[0] + ctx.period) if closed else T
@@ -46,8 +52,18 @@ class _Model:
         self.C0 = np.concatenate((samples[:, 0], samples[-1:, -1])) if not closed \
             else samples[:, 0]
         if not closed:
-            self.C0[0], self.C0[-1] = D[0], D[-1]
-        self.free = np.arange(m) if closed else np.arange(1, m - 1)
+            a, b = before, m - 1 - after  # the controls on the first and last dense frame
+            self.C0[a], self.C0[b] = D[0], D[-1]
+            # past the dense frames: the end intervals' differences continue (a geodesic)
+            self.Vref[:a] = self.Vref[a]
+            self.Vref[b:] = self.Vref[b - 1]
+            for j in range(a - 1, -1, -1):
+                self.C0[j] = G.compose(self.C0[j + 1], G.exp(-self.Vref[j]))
+            for j in range(b + 1, m):
+                self.C0[j] = G.compose(self.C0[j - 1], G.exp(self.Vref[j - 1]))
+        # open: a control on an end frame is fixed (pieces share it) unless it overhangs
+        self.free = np.arange(m) if closed else np.arange(0 if before else 1,
+                                                            m if after else m - 1)
         # refined times (shared by every batch member) and where each dense frame falls
         out = refine_many(T[None], self.C0[None], np.ones((1, m, 3)), ctx.scheme, ctx.rounds,
                           G.name, closed, None if not closed else [ctx.period],

@@ -264,9 +264,10 @@ def _fit_piece(ctx, piece, count, spacing=None):
     few iterations (:func:`_screen`), and the fewest that meets wins.
     """
     t, D = piece["t"], piece["D"]
-    n = len(t)
-    lo = 3 if ctx.closed else 2
-    gap = 0 if ctx.closed else 1  # intervals = m - gap
+    extra = _extra(ctx, piece)
+    n = len(t) + extra
+    lo = 3 if ctx.closed else 2 + extra
+    gap = 0 if ctx.closed else 1 + extra  # intervals over the dense frames = m - gap
     tried = {}
 
     def attempt(m, most=None):
@@ -291,7 +292,7 @@ def _fit_piece(ctx, piece, count, spacing=None):
         best = count
         attempt(best)
     else:
-        m = max(lo, _spin_minimum(ctx, piece))
+        m = max(lo, _spin_minimum(ctx, piece) + extra)
         prev = None
         while not attempt(m)[6] and m < n:
             if prev is None:
@@ -313,9 +314,9 @@ def _fit_piece(ctx, piece, count, spacing=None):
             else:
                 fail = mid
         best = ok
-        for m in _aligned_counts(t, ctx.closed, lo, best):
-            if attempt(m, _screen(ctx))[6]:
-                best = m
+        for m in _aligned_counts(t, ctx.closed, lo - extra, best - extra):
+            if attempt(m + extra, _screen(ctx))[6]:
+                best = m + extra
                 break
     model, C, R, et, er = tried[best][:5]
     iterations = sum(v[5] for v in tried.values())
@@ -356,14 +357,16 @@ def _fit_adaptive(ctx, piece):
     the one that meets the tolerance with fewer controls, else the smaller worst error."""
     t, D = piece["t"], piece["D"]
     n = len(t)
+    extra = _extra(ctx, piece)
     T = np.linspace(t[0], t[-1], min(n, max(2, _spin_minimum(ctx, piece))))
     iterations = 0
     while True:
-        model = _Model(ctx, piece, 0, T)
+        model = _Model(ctx, piece, 0, T)  # T: the control times over the dense frames
         C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), True)
         iterations += it
         worst = np.maximum(et / ctx.tol[0], er / ctx.tol[1])
-        turn = (np.linalg.norm(model.Vref[:, :3], axis=1) / ctx.max_turn
+        inner = model.Vref[model.before:len(model.Vref) - model.after]
+        turn = (np.linalg.norm(inner[:, :3], axis=1) / ctx.max_turn
                 if ctx.max_turn is not None else np.zeros(len(T) - 1))
         if (worst.max() <= 1.0 and turn.max() <= 1.0) or len(T) >= n:
             break
@@ -374,11 +377,11 @@ def _fit_adaptive(ctx, piece):
         gaps = gaps[np.argsort(-over[gaps], kind="stable")][: n - len(T)]  # worst first
         T = _graded(np.union1d(T, 0.5 * (T[gaps] + T[gaps + 1])), n)
     met = bool(worst.max() <= 1.0 and turn.max() <= 1.0)
-    adaptive = (FitPiece(int(piece["first"]), int(piece["last"]), T.copy(), C,
+    adaptive = (FitPiece(int(piece["first"]), int(piece["last"]), model.T.copy(), C,
                          model._diffs(C[None])[0], iterations, met), R, et, er)
     if met:
         for m in _aligned_counts(t, False, 2, len(T)):  # a refinement: its own count
-            model = _Model(ctx, piece, m)
+            model = _Model(ctx, piece, m + extra)
             C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), True, _screen(ctx))
             adaptive[0].iterations += it
             if et.max() <= ctx.tol[0] and er.max() <= ctx.tol[1] and _turned(ctx, model) <= 1:
@@ -418,6 +421,11 @@ def _spin_minimum(ctx, piece):
     return int(math.ceil(total / most)) + (0 if ctx.closed else 1)
 
 
+def _extra(ctx, piece) -> int:
+    """The controls of an open piece past its dense frames (``fit_controls``' overhang)."""
+    return 0 if ctx.closed else piece.get("lead", 0) + piece.get("trail", 0)
+
+
 def _most_turn(ctx):
     """The most one control step may turn: 0.9 pi in SE3 (a screw with sideways travel
     degenerates at whole turns), ``max_turn`` when given (the smaller of the two)."""
@@ -437,7 +445,7 @@ def _turned(ctx, model) -> float:
 def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", closed=False,
                  tolerance=None, count=None, period=None, differences=None, impacts=True,
                  impact_threshold=0.5, spacing="uniform", max_iterations=30, ends="reflect",
-                 max_turn=None):
+                 max_turn=None, overhang=0):
     """Control poses whose refinement reproduces dense motion (see the module docstring).
 
     Parameters
@@ -475,6 +483,13 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         that store a rotation as a quaternion hold less than a whole turn between two keys
         (half a turn read the short way), so controls written as such keys must not turn
         further. Default: no limit (SE3 keeps its own 0.9 pi).
+    overhang : int
+        Controls past each end of an open motion, at the spacing of the end interval (not
+        at splits, and not at a rest). They are free like the others, and so is the
+        control on the end frame: the refinement is then followed only over the dense
+        times, ``times[0] .. times[-1]`` (``refine_pieces(crops=...)``). The end rule
+        no longer bends the motion near its ends: a B-spline keeps its full order of
+        approximation up to them. Counted in ``count`` and in the result's ``count``.
     """
     G = get_group(group)
     if G.name not in ("SE3", "SO3xR3"):
@@ -486,13 +501,18 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
     t, P, V, period = _check_input(times, poses, G, closed, period, differences)
     tol = _check_tolerance(_DEFAULT_TOLERANCE if tolerance is None else tolerance)
     n = len(t)
-    lo = 3 if closed else 2
+    if isinstance(overhang, bool) or not isinstance(overhang, (int, np.integer)) or \
+            overhang < 0:
+        raise ValueError(f"overhang must be an int >= 0, got {overhang!r}")
+    overhang = 0 if closed else int(overhang)
+    lo = 3 if closed else 2 + 2 * overhang
     if count is not None:
         if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
             raise ValueError(f"count must be an int, got {count!r}")
-        if not lo <= count <= n:
+        if not lo <= count <= n + 2 * overhang:
             raise ValueError(f"count must lie between {lo} and the number of dense frames "
-                             f"({n}), got {count}")
+                             f"({n}{f' plus 2 x {overhang} overhanging' if overhang else ''})"
+                             f", got {count}")
     if spacing not in ("adaptive", "uniform"):
         raise ValueError(f"spacing must be 'adaptive' or 'uniform', got {spacing!r}")
     ctx = _Ctx(G, sch, int(rounds), closed, period, tol, count is not None, max_iterations)
@@ -515,7 +535,6 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
     t0 = t
     if len(cuts) == 0:
         pieces = [dict(t=t, D=P, V=V, first=0, last=n - 1)]
-        counts = [count]
     else:
         if closed:  # one open motion from the first split around to it again
             s0 = int(splits[0])
@@ -528,7 +547,17 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         ctx.closed = False
         pieces = [dict(t=t[a:b + 1], D=P[a:b + 1], V=V[a:b], first=a, last=b)
                   for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-        counts = _share(count, [p["last"] - p["first"] + 1 for p in pieces])
+    if overhang:  # the motion's own ends, unless a rest ends it there
+        rest = {(int(a), int(b)) for a, b in rests}
+        if (pieces[0]["first"], pieces[0]["last"]) not in rest:
+            pieces[0]["lead"] = overhang
+        if (pieces[-1]["first"], pieces[-1]["last"]) not in rest:
+            pieces[-1]["trail"] = overhang
+    extras = [p.get("lead", 0) + p.get("trail", 0) for p in pieces]
+    counts = ([None] * len(pieces) if count is None else
+              [c + e for c, e in zip(_share(count - sum(extras),
+                                            [p["last"] - p["first"] + 1 for p in pieces]),
+                                     extras, strict=True)])
     fitted = [_fit_piece(ctx, p, c) for p, c in zip(pieces, counts, strict=True)]
     if count is None and len(splits) and not closed:  # a motion with impacts: its two ends
         pieces, fitted, cut = _released(ctx, pieces, fitted)
@@ -585,8 +614,13 @@ def _released(ctx, pieces, fitted):
 def _part(piece, a, b):
     """The frames ``a .. b`` (dense indices) of ``piece`` as a piece of their own."""
     i, j = a - piece["first"], b - piece["first"]
-    return dict(t=piece["t"][i:j + 1], D=piece["D"][i:j + 1], V=piece["V"][i:j], first=a,
-                last=b)
+    out = dict(t=piece["t"][i:j + 1], D=piece["D"][i:j + 1], V=piece["V"][i:j], first=a,
+               last=b)
+    if a == piece["first"] and piece.get("lead"):
+        out["lead"] = piece["lead"]
+    if b == piece["last"] and piece.get("trail"):
+        out["trail"] = piece["trail"]
+    return out
 
 
 def _share(count, sizes):

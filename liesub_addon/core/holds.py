@@ -148,7 +148,7 @@ def split_at(parts, keys) -> list[Piece]:
 
 def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision",
                   holds=True, spans=None, neighbours=NEIGHBOURS, tol=HOLD_TOL, breaks=None,
-                  ends="reflect"):
+                  ends="reflect", crops=None):
     """Refine open sequences piece by piece: holds stay still, spans keep their ends.
 
     ``sequences``: a list of ``(times (n,), poses (n, 4, 4), scales (n, 3), differences
@@ -160,7 +160,11 @@ def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision
     two keys inside its span: ``"too_few_keys"``). ``breaks``: None, or per sequence the
     key times (None or empty: none) where its motion is cut: each stretch is refined up to
     such a key and again from it, as at a hold (fitted motion split at impacts).
-    ``ends``: the end rule of every stretch (:func:`~.subdivide.subdivide`).
+    ``ends``: the end rule of every stretch (:func:`~.subdivide.subdivide`). ``crops``: None,
+    or per sequence None or ``(lo, hi)``: the refined motion is kept only over
+    ``lo <= t <= hi`` (strictly inside the first and last key), its poses at ``lo`` and
+    ``hi`` taken on the refined motion's geodesics (controls fitted past the ends of dense
+    motion, :func:`~.fit.fit_controls` ``overhang``).
     """
     G = get_group(group)
     work = []           # (sequence, piece, times, poses, scales, differences)
@@ -257,6 +261,50 @@ def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision
             Ps += [rQ[inside], P[e1:e1 + 1]]
             Ss += [rS[inside], S[e1:e1 + 1]]
         Q = np.concatenate(Ps)
-        results.append(RefinedKeys(np.concatenate(ts).astype(np.float64), Q,
-                                   np.concatenate(Ss), fallback, _steps(G, Q, preds)))
+        out = RefinedKeys(np.concatenate(ts).astype(np.float64), Q, np.concatenate(Ss),
+                          fallback, _steps(G, Q, preds))
+        crop = None if crops is None else crops[b]
+        results.append(out if crop is None else _cropped(G, out, *crop, b))
     return results
+
+
+def _cropped(G, r: RefinedKeys, lo: float, hi: float, index: int) -> RefinedKeys:
+    """``r`` over ``lo <= t <= hi`` only, with a key at ``lo`` and at ``hi`` (on the
+    geodesic of the step that holds it, ``p_i exp(s v_i)``; the cut step keeps the rest of
+    its difference, ``(1 - s) v_i``)."""
+    t = r.times
+    lo, hi = float(lo), float(hi)
+    if not (t[0] <= lo < hi <= t[-1]):
+        raise KeysError(index, "too_few_keys",
+                        f"the crop {lo:g}..{hi:g} is not inside the refined keys' times "
+                        f"{t[0]:g}..{t[-1]:g}")
+    eps = 1e-9 * max(1.0, abs(t[0]), abs(t[-1]))
+    V = r.differences
+    i0 = min(int(np.searchsorted(t, lo + eps, side="right")) - 1, len(t) - 2)
+    i1 = max(int(np.searchsorted(t, hi - eps, side="left")), 1)  # t[i1 - 1] < hi <= t[i1]
+    s0 = (lo - t[i0]) / (t[i0 + 1] - t[i0])
+    s1 = (hi - t[i1 - 1]) / (t[i1] - t[i1 - 1])
+    if s0 <= eps:
+        s0 = 0.0
+    if s1 >= 1.0 - eps:
+        s1 = 1.0
+
+    def at(i, s):
+        if s == 0.0:
+            return r.poses[i], r.scales[i]
+        if s == 1.0:
+            return r.poses[i + 1], r.scales[i + 1]
+        ratio = r.scales[i + 1] / r.scales[i]
+        return G.compose(r.poses[i], G.exp(s * V[i])), r.scales[i] * ratio ** s
+
+    p0, c0 = at(i0, s0)
+    p1, c1 = at(i1 - 1, s1)
+    if i1 - 1 == i0:  # both ends on one step
+        times = np.array([lo, hi])
+        return RefinedKeys(times, np.stack((p0, p1)), np.stack((c0, c1)),
+                           r.monotone_fallback, ((s1 - s0) * V[i0])[None])
+    times = np.concatenate(([lo], t[i0 + 1:i1], [hi]))
+    poses = np.concatenate((p0[None], r.poses[i0 + 1:i1], p1[None]))
+    scales = np.concatenate((c0[None], r.scales[i0 + 1:i1], c1[None]))
+    diffs = np.concatenate((((1.0 - s0) * V[i0])[None], V[i0 + 1:i1 - 1], (s1 * V[i1 - 1])[None]))
+    return RefinedKeys(times, poses, scales, r.monotone_fallback, diffs)
