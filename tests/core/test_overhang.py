@@ -334,21 +334,22 @@ def crop_keys(group):
 def check_crop(group, full, out, lo, hi):
     """``out`` is ``full`` over ``lo .. hi``: end keys at lo and hi on ``full``'s geodesics,
     the keys of ``full`` strictly between them, differences that carry each pose to the
-    next, each the part of ``full``'s step that it covers."""
+    next, each the part of ``full``'s step that it covers. (An end within about 1e-8 of a
+    refined key is that key: hence 1e-6 on 200 degree steps.)"""
     rt, rW = full.times, np.asarray(full.differences)
     assert out.times[0] == lo and out.times[-1] == hi
     np.testing.assert_array_equal(out.times[1:-1], rt[(rt > lo) & (rt < hi)])
     np.testing.assert_allclose(out.poses, resample(rt, full.poses, out.times, group,
-                                                   differences=rW), atol=1e-7)
+                                                   differences=rW), atol=1e-6)
     np.testing.assert_allclose(out.scales, resample(rt, full.scales, out.times, "scale"),
-                               rtol=1e-9)
+                               atol=1e-7)
     W = np.asarray(out.differences)
     assert W.shape == (len(out.times) - 1, 6)
     np.testing.assert_allclose(carried(group, out.poses, W), out.poses[1:], atol=1e-9)
     mid = 0.5 * (out.times[:-1] + out.times[1:])
     i = np.searchsorted(rt, mid) - 1
     share = np.diff(out.times) / (rt[i + 1] - rt[i])
-    np.testing.assert_allclose(W, share[:, None] * rW[i], atol=1e-7)
+    np.testing.assert_allclose(W, share[:, None] * rW[i], atol=1e-6)
 
 
 @pytest.mark.parametrize("group", ["SE3", "SO3xR3"])
