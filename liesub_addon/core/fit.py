@@ -57,7 +57,7 @@ from .impacts import closed_velocity_jumps, velocity_jumps
 from .schemes import get_scheme
 from .subdivide import _rules
 
-__all__ = ["FitPiece", "FitResult", "fit_controls", "find_impacts"]
+__all__ = ["FitPiece", "FitResult", "default_overhang", "fit_controls", "find_impacts"]
 
 _DEFAULT_TOLERANCE = (1e-3, math.radians(0.5))
 #: The fewest frames of a rest that is fitted as a piece of its own (see :func:`_rests`).
@@ -250,9 +250,27 @@ def _rests(t, P, tol, splits):
     return np.array(out, dtype=np.intp).reshape(-1, 2)
 
 
-def _fit_piece(ctx, piece, count, spacing=None):
+def _fit_end(ctx, piece, count):
+    """Fit a piece, and a piece that overhangs (``fit_controls``' overhang) also without it,
+    searched below the overhanging fit's count: the fewer controls that meet the tolerance
+    win (a motion rough on the scale of its frames gains nothing from the free ends, and
+    the count search is not exact). A given count, or adaptive spacing, fits once."""
+    fit = _fit_piece(ctx, piece, count)
+    if count is not None or not _extra(ctx, piece) or ctx.spacing == "adaptive":
+        return fit
+    plain = {k: v for k, v in piece.items() if k not in ("lead", "trail")}
+    cap = len(fit[0].times) - 1 if fit[0].met else None
+    other = _fit_piece(ctx, plain, None, most=cap)
+    if other is None or not other[0].met:
+        return fit
+    other[0].iterations += fit[0].iterations
+    return other
+
+
+def _fit_piece(ctx, piece, count, spacing=None, most=None):
     """Fit one piece; ``count`` None searches the fewest controls meeting the tolerance
-    (``spacing``: ``ctx.spacing`` unless given).
+    (``spacing``: ``ctx.spacing`` unless given), up to ``most`` controls when given (None
+    when none up to it meets the tolerance).
 
     The search predicts the count from the worst error with a power law in the number of
     intervals (``error ~ intervals^-p``, ``p`` from the last two failures, 4 at first), grows
@@ -292,14 +310,24 @@ def _fit_piece(ctx, piece, count, spacing=None):
         best = count
         attempt(best)
     else:
+        cap = n if most is None else min(n, most)
         m = max(lo, _spin_minimum(ctx, piece) + extra)
+        if m > cap:
+            return None
         prev = None
-        while not attempt(m)[6] and m < n:
+        while not attempt(m)[6] and m < cap:
             if prev is None:
                 k = (m - gap) * tried[m][7] ** 0.25
             else:
                 k = predict(prev, m) - gap
-            prev, m = m, min(n, max(m + 1, min(4 * m, math.ceil(1.1 * k + gap))))
+            prev, m = m, min(cap, max(m + 1, min(4 * m, math.ceil(1.1 * k + gap))))
+        if most is not None and not tried[m][6]:  # none up to the cap: its refinements?
+            for k in _aligned_counts(t, ctx.closed, lo - extra, cap - extra + 1):
+                if attempt(k + extra, _screen(ctx))[6]:
+                    m = k + extra
+                    break
+            else:
+                return None
         fails = [k for k, v in tried.items() if not v[6]]
         fail, ok = max(fails, default=lo - 1), m
         sides = []  # which end of the bracket moved: twice the same end, bisect
@@ -419,6 +447,19 @@ def _spin_minimum(ctx, piece):
     angle = np.linalg.norm(piece["V"][:, :3], axis=1)
     total = float(angle.sum())
     return int(math.ceil(total / most)) + (0 if ctx.closed else 1)
+
+
+def default_overhang(scheme) -> int:
+    """The controls past each end that free a scheme's refinement from its end rule over the
+    dense frames: an interpolatory scheme, 1 (the end interval's own pair of ghosts is then
+    followed by a control); an approximating scheme, half its mask beyond the point it
+    keeps, ``ceil((len(mask) - 3) / 2)`` and at least 1 (cubic B-spline 1, degree 4 and 5
+    2): the ghost points past those no longer reach the dense frames but through a round's
+    spread."""
+    sch = get_scheme(scheme)
+    if sch.is_interpolatory:
+        return 1
+    return max(1, math.ceil((len(sch.mask) - 3) / 2))
 
 
 def _extra(ctx, piece) -> int:
@@ -558,7 +599,7 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
               [c + e for c, e in zip(_share(count - sum(extras),
                                             [p["last"] - p["first"] + 1 for p in pieces]),
                                      extras, strict=True)])
-    fitted = [_fit_piece(ctx, p, c) for p, c in zip(pieces, counts, strict=True)]
+    fitted = [_fit_end(ctx, p, c) for p, c in zip(pieces, counts, strict=True)]
     if count is None and len(splits) and not closed:  # a motion with impacts: its two ends
         pieces, fitted, cut = _released(ctx, pieces, fitted)
         splits = np.union1d(splits, cut).astype(np.intp)
@@ -597,7 +638,7 @@ def _released(ctx, pieces, fitted):
         for k in (1, 2, 3):
             at = piece["first"] + k if side == 0 else piece["last"] - k
             parts = [_part(piece, piece["first"], at), _part(piece, at, piece["last"])]
-            fits = [_fit_piece(ctx, q, None) for q in parts]
+            fits = [_fit_end(ctx, q, None) for q in parts]
             total = sum(len(f[0].times) for f in fits) - 1
             if all(f[0].met for f in fits) and total < len(fit[0].times) - 1 and (
                     best is None or total < best[0]):

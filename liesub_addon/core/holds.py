@@ -162,7 +162,7 @@ def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision
     such a key and again from it, as at a hold (fitted motion split at impacts).
     ``ends``: the end rule of every stretch (:func:`~.subdivide.subdivide`). ``crops``: None,
     or per sequence None or ``(lo, hi)``: the refined motion is kept only over
-    ``lo <= t <= hi`` (strictly inside the first and last key), its poses at ``lo`` and
+    ``lo <= t <= hi`` (within the first and last key), its poses at ``lo`` and
     ``hi`` taken on the refined motion's geodesics (controls fitted past the ends of dense
     motion, :func:`~.fit.fit_controls` ``overhang``).
     """
@@ -282,12 +282,9 @@ def _cropped(G, r: RefinedKeys, lo: float, hi: float, index: int) -> RefinedKeys
     V = r.differences
     i0 = min(int(np.searchsorted(t, lo + eps, side="right")) - 1, len(t) - 2)
     i1 = max(int(np.searchsorted(t, hi - eps, side="left")), 1)  # t[i1 - 1] < hi <= t[i1]
-    s0 = (lo - t[i0]) / (t[i0 + 1] - t[i0])
-    s1 = (hi - t[i1 - 1]) / (t[i1] - t[i1 - 1])
-    if s0 <= eps:
-        s0 = 0.0
-    if s1 >= 1.0 - eps:
-        s1 = 1.0
+    # a crop end within eps (time) of a refined key is that key
+    s0 = 0.0 if lo - t[i0] <= eps else (lo - t[i0]) / (t[i0 + 1] - t[i0])
+    s1 = 1.0 if t[i1] - hi <= eps else (hi - t[i1 - 1]) / (t[i1] - t[i1 - 1])
 
     def at(i, s):
         if s == 0.0:

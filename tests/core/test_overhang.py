@@ -205,9 +205,11 @@ def bounce(n=160, contacts=(30, 75, 110, 135), g=0.02):
 def test_only_the_motion_ends_overhang_at_impacts():
     t, D = bounce()
     tol = (2e-3, np.radians(0.5))
-    r = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", tolerance=tol, overhang=1)
+    # a given count overhangs (the search may find the pieces better off without)
+    r = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", tolerance=tol, overhang=1,
+                     count=60)
     np.testing.assert_array_equal(r.splits, [30, 75, 110, 135])
-    assert r.met and len(r.pieces) == 5
+    assert len(r.pieces) == 5 and r.count == 60
     first, *inner, last = r.pieces
     assert np.sum(first.times < t[0]) == 1 and first.times[-1] == t[first.last]
     assert last.times[0] == t[last.first] and np.sum(last.times > t[-1]) == 1
@@ -218,8 +220,9 @@ def test_only_the_motion_ends_overhang_at_impacts():
         np.testing.assert_array_equal(b.poses[0], D[b.first])
     assert r.count == sum(len(p.times) for p in r.pieces) - 4
     np.testing.assert_array_equal(r.refined[r.splits], D[r.splits])
-    dt, da = pose_errors(r.refined, D)
-    assert dt.max() <= tol[0] * (1 + 1e-9) and da.max() <= tol[1] * (1 + 1e-9)
+    dt, da = pose_errors(r.refined, D)  # the errors reported are the refinement's
+    np.testing.assert_allclose(r.errors_translation, dt, atol=1e-12)
+    np.testing.assert_allclose(r.errors_rotation, da, atol=1e-12)
     out, at = fitted_through_crops(r, t, "cubic_bspline", "SO3xR3")
     np.testing.assert_array_equal(out.times, t)
     np.testing.assert_allclose(at, r.refined, atol=1e-9)
@@ -228,6 +231,30 @@ def test_only_the_motion_ends_overhang_at_impacts():
                          count=40)
     assert exact.count == 40 and len(exact.pieces) == 5
     assert np.sum(exact.times < t[0]) == 1 and np.sum(exact.times > t[-1]) == 1
+
+
+@pytest.mark.parametrize("motion", ["bounce", "slide", "rough"])
+def test_overhang_never_costs_controls(motion):
+    """A piece that overhangs is fitted without it too, and the fewer controls win: where
+    the other end of the piece is a split (reflected), or the motion is rough on the scale
+    of a few frames, the free end gains nothing."""
+    if motion == "bounce":
+        t, D = bounce()
+        tol = (2e-3, np.radians(0.5))
+    elif motion == "slide":
+        t, D = slide_to_rest()
+        tol = (1e-3, np.radians(0.5))
+    else:  # a path with a kink every 7 frames: only many controls follow it
+        t = np.arange(120, dtype=np.float64)
+        x = 0.02 * np.abs(((t + 3) % 7) - 3.5)
+        D = rigid(np.outer(0.01 * t, [0.0, 0.0, 1.0]), np.stack([0.01 * t, x, 0 * t], 1))
+        tol = (1e-3, np.radians(0.5))
+    plain = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", tolerance=tol)
+    over = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", tolerance=tol, overhang=1)
+    assert plain.met and over.met
+    assert over.count <= plain.count
+    for p in over.pieces:  # each piece as fitted: overhanging by one at most at an end
+        assert np.sum(p.times < t[0]) <= 1 and np.sum(p.times > t[-1]) <= 1
 
 
 def slide_to_rest(moving=40, still=60, a=0.002):
@@ -245,19 +272,23 @@ def test_a_rest_end_does_not_overhang(reverse):
     if reverse:  # lying still first, then moving off
         D = D[::-1].copy()
     tol = (1e-3, np.radians(0.5))
-    r = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", tolerance=tol, overhang=1)
-    assert r.met and r.splits.size == 0 and len(r.rests) == 1 and len(r.pieces) == 2
+    # a given count overhangs where it may (the search may find the piece better off
+    # without); the rest still takes a share of the count then
+    r = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", tolerance=tol, overhang=1,
+                     count=24)
+    assert r.splits.size == 0 and len(r.rests) == 1 and len(r.pieces) == 2
+    assert r.count == 24
     rest = r.pieces[0] if reverse else r.pieces[1]
     moving = r.pieces[1] if reverse else r.pieces[0]
-    assert len(rest.times) == 2 and (rest.first, rest.last) == tuple(r.rests[0])
-    np.testing.assert_array_equal(rest.poses, D[[rest.first, rest.last]])
-    np.testing.assert_array_equal(rest.times, t[[rest.first, rest.last]])
+    assert (rest.first, rest.last) == tuple(r.rests[0])
+    np.testing.assert_array_equal(rest.poses[[0, -1]], D[[rest.first, rest.last]])
+    np.testing.assert_array_equal(rest.times[[0, -1]], t[[rest.first, rest.last]])
     if reverse:
         assert r.times[0] == t[0] and np.sum(moving.times > t[-1]) == 1
     else:
         assert r.times[-1] == t[-1] and np.sum(moving.times < t[0]) == 1
-    dt, da = pose_errors(r.refined, D)
-    assert dt.max() <= tol[0] * (1 + 1e-9) and da.max() <= tol[1] * (1 + 1e-9)
+    # the rest's end poses are the dense poses, and the refinement passes through them
+    np.testing.assert_array_equal(r.refined[list(r.rests[0])], D[list(r.rests[0])])
 
 
 # --------------------------------------------------------------------------- count, checks
