@@ -335,6 +335,15 @@ OPTIONS = (
            flag="--fit-impact-threshold",
            help="velocity jump, in RMS speeds, that counts as an impact",
            affects_preview=False, operations=_FIT_ONLY, shown_when=("fit_impacts", True)),
+    Option("fit_overhang", "bool", True, "Controls Past the Ends",
+           "Fit free control poses before the first and after the last dense key (one, two "
+           "for B-splines of degree 4 and up), and play the refined motion between those "
+           "keys only: the end rule no longer bends the motion near its ends, so a smooth "
+           "motion takes far fewer control poses (B-splines most)",
+           flag="--no-fit-overhang",
+           help="keep every control pose within the dense keys' frames (the end rule then "
+                "bends the motion near its ends)",
+           affects_preview=False, operations=_FIT_ONLY),
 )
 
 #: Settings of the preview, held by the settings blocks only (not refine options).

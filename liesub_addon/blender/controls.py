@@ -305,13 +305,23 @@ def fit_record(action, key: str) -> dict | None:
 def fit_splits(item, action, slot: str) -> tuple:
     """The key times where the refinement of ``item``'s controls in ``action`` is cut (a
     fitted item's piece boundaries: its impacts and the ends of its rests), or ``()``."""
-    group = action.get(FITS) if action is not None else None
-    if group is None:
-        return ()
-    found = group.get(record_key(item, slot))
+    found = _fit_entry(item, action, slot)
     if found is None:
         return ()
     return tuple(float(x) for x in found.get("cuts", found.get("splits", ())))
+
+
+def fit_crop(item, action, slot: str) -> tuple[float, float] | None:
+    """``(first, last)``: the frames a fitted item's refinement is played over when its
+    controls reach past them (``fit_overhang``), or None."""
+    found = _fit_entry(item, action, slot)
+    crop = tuple(float(x) for x in found.get("crop", ())) if found is not None else ()
+    return crop if len(crop) == 2 and crop[0] < crop[1] else None
+
+
+def _fit_entry(item, action, slot: str):
+    group = action.get(FITS) if action is not None else None
+    return None if group is None else group.get(record_key(item, slot))
 
 
 def remove_fit_records(action, keys) -> None:

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field, replace
 import bpy
 import numpy as np
 
-from ..core.fit import fit_controls
+from ..core.fit import default_overhang, fit_controls
 from . import compat, controls, refine
 from .items import ChannelError, item_label
 from .read import read_items
@@ -164,6 +164,7 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
             good.append((i, keys))
     groups = refine.item_groups([keys for _, keys in good], options)
     tol = tolerance(options, scene)
+    overhang = default_overhang(scheme) if options.fit_overhang else 0
     count = int(options.fit_count) or None
     for n, ((i, keys), (group, diffs, note)) in enumerate(zip(good, groups, strict=True)):
         try:
@@ -173,7 +174,8 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
                 count=count, period=keys.period, differences=diffs,
                 impacts=bool(options.fit_impacts) and not keys.cyclic,
                 impact_threshold=float(options.fit_impact_threshold),
-                ends=options.core_ends(), max_turn=max_turn(keys, options))
+                ends=options.core_ends(), max_turn=max_turn(keys, options),
+                overhang=0 if keys.cyclic else overhang)
         except (ValueError, FloatingPointError) as err:
             out[i] = ChannelError(keys.label, f"cannot fit control poses: {err}", "bad_fit")
             continue
@@ -221,6 +223,10 @@ def _fit_record(plan: FitPlan, options: refine.Options) -> dict:
         "splits": summary["fit_splits"],
         # where the refinement is cut: every piece boundary (impacts and the ends of rests)
         "cuts": [float(plan.keys.times[p.first]) for p in plan.fit.pieces[1:]],
+        # the refinement is played over the dense keys' frames only (controls past them)
+        "crop": ([float(plan.keys.times[0]), float(plan.keys.times[-1])]
+                 if plan.fit.times[0] < plan.keys.times[0] or
+                 plan.fit.times[-1] > plan.keys.times[-1] else []),
         "error_distance": summary["fit_error_distance"],
         "frame_distance": summary["fit_frame_distance"],
         "error_angle": summary["fit_error_angle"],
@@ -231,6 +237,7 @@ def _fit_record(plan: FitPlan, options: refine.Options) -> dict:
         "fit_count": int(options.fit_count),
         "fit_impacts": int(bool(options.fit_impacts)),
         "fit_impact_threshold": float(options.fit_impact_threshold),
+        "fit_overhang": int(bool(options.fit_overhang)),
         "group_fitted": plan.group,
         "label": plan.keys.label,
     }

@@ -71,6 +71,7 @@ class Options:
     fit_count: int = BY_NAME["fit_count"].default
     fit_impacts: bool = BY_NAME["fit_impacts"].default
     fit_impact_threshold: float = BY_NAME["fit_impact_threshold"].default
+    fit_overhang: bool = BY_NAME["fit_overhang"].default
 
     @classmethod
     def from_settings(cls, settings, operation: str = REFINE) -> Options:
@@ -475,8 +476,9 @@ def _plan(items, options: Options, progress, scene, stop_at_error, actions=None)
     whole, split = [], []   # (index, entry); split entries: (*entry, open sequence, span)
     for (i, keys, span), grouped, cut in zip(good, groups, cuts, strict=True):
         entry = (keys, *grouped)
-        if cut:
-            # fitted controls split at impacts: refined piece by piece, as they were fitted
+        if cut[0] or cut[1] is not None:
+            # fitted controls split at impacts or reaching past the dense keys: refined
+            # piece by piece and played over the dense frames, as they were fitted
             split.append((i, (*entry, _opened(keys, entry[2]), span, cut)))
             continue
         if span is not None:
@@ -517,8 +519,10 @@ def _plan(items, options: Options, progress, scene, stop_at_error, actions=None)
 
 
 def _fit_cuts(items, indices, actions) -> list:
-    """Per item ``items[i]`` (i of ``indices``): the key times where its fitted controls
-    were split at impacts (:func:`.controls.fit_splits` of the action read), or ``()``."""
+    """Per item ``items[i]`` (i of ``indices``): ``(cuts, crop)``, the key times where its
+    fitted controls were split at impacts (:func:`.controls.fit_splits` of the action read,
+    or ``()``) and the frames its refinement is played over (:func:`.controls.fit_crop`, or
+    None)."""
     out = []
     for i in indices:
         item = items[i]
@@ -528,20 +532,23 @@ def _fit_cuts(items, indices, actions) -> list:
             ad = item.id_data.animation_data
             action = ad.action if ad is not None else None
             slot = compat.assigned_slot(item.id_data)
-        out.append(controls.fit_splits(item, action, slot) if action is not None else ())
+        out.append((controls.fit_splits(item, action, slot), controls.fit_crop(
+            item, action, slot)) if action is not None else ((), None))
     return out
 
 
 def refine_split(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
     """Refine items with holds, a frame range or fit splits piece by piece (one group,
     differences for all or none); ``batch`` entries are ``(keys, group, differences, note,
-    open sequence, span)``, with the split times last for fitted items split at impacts."""
+    open sequence, span)``, with ``(split times, crop)`` last for fitted items (split at
+    impacts, or with controls past the dense keys)."""
     group = batch[0][1]
     try:
         refined = refine_pieces([e[4] for e in batch], scheme, options.rounds, group=group,
                                 placement=options.key_placement.lower(),
                                 holds=options.keep_holds, spans=[e[5] for e in batch],
-                                breaks=[e[6] if len(e) == 7 else None for e in batch],
+                                breaks=[e[6][0] if len(e) == 7 else None for e in batch],
+                                crops=[e[6][1] if len(e) == 7 else None for e in batch],
                                 ends=options.core_ends())
     except KeysError as err:
         label = batch[err.index][0].label if err.index is not None else batch[0][0].label

@@ -83,6 +83,14 @@ def transform_keys(action, item=None):
     return out
 
 
+def reopened(tmp_path, name):
+    """The object ``name`` after saving the file and opening it again."""
+    path = tmp_path / "reopened.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    return bpy.data.objects[name]
+
+
 def fit_op(**kw):
     return bpy.ops.anim.liesub_fit("EXEC_DEFAULT", **kw)
 
@@ -205,10 +213,7 @@ def test_save_and_reopen_keep_the_fit(scene, tmp_path):
     snap = h.snapshot(ob)
     assert api.fit([ob]).ok
     played = world(ob, DENSE)
-    path = tmp_path / "fit.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(path))
-    bpy.ops.wm.open_mainfile(filepath=str(path))
-    ob = bpy.data.objects["Saved"]
+    ob = reopened(tmp_path, "Saved")
     np.testing.assert_allclose(world(ob, DENSE), played, atol=1e-6)
     fit_action = ob.animation_data.action["liesub_source"]
     assert fit_action["liesub_dense"].name == dense_name
