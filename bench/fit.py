@@ -7,11 +7,14 @@ frame, ``matrix_world`` read on every frame), 250 frames; (b) a smooth camera pa
 frames; (c) a spinning (10 turns), translating prop, 1000 frames. Tolerance 1 mm (the motions
 are in metres) and 0.5 degrees.
 
-- LieSub: ``fit_controls`` (the core, bpy-free), 3 rounds, in SE(3) and in SO(3) x R^3:
-  the cubic B-spline with reflected ends (uniform and adaptive control times) and the
-  four-point scheme with extrapolated ends (uniform), impacts on (the default; only the die
-  has any): control poses (one pose = a key on every channel), worst translation and rotation
-  errors over every dense frame, fit time (min of k interleaved repeats).
+- LieSub: ``fit_controls`` (the core, bpy-free), in SE(3) and in SO(3) x R^3, 3 rounds: the
+  cubic B-spline with reflected ends and every control within the dense frames (uniform and
+  adaptive control times), the four-point scheme with extrapolated ends and one control past
+  each end (the Blender fit's defaults); in SO(3) x R^3 also the cubic B-spline with one
+  control past each end (3 rounds) and the B-spline of degree 5 with two (5 rounds);
+  impacts on (the default; only the die has any): control poses (one pose = a key on every
+  channel; the controls past the ends counted), worst translation and rotation errors over
+  every dense frame, fit time (min of k interleaved repeats).
 - Blender's Decimate: ``bpy.ops.graph.decimate(mode='ERROR', remove_error_margin=e)``, the
   Graph Editor operator itself, run in this process (the bpy module) with
   ``context.temp_override`` on the window's largest area switched to the Graph Editor. The
@@ -47,7 +50,7 @@ sys.path.append(str(Path(__file__).resolve().parents[1] / "demo_scenes"))
 
 from common import QUICK, Section, interleaved, load, sig, table  # noqa: E402
 
-from liesub_addon.core import fit_controls  # noqa: E402
+from liesub_addon.core import fit_controls, get_scheme  # noqa: E402
 from liesub_addon.core.conversions import (  # noqa: E402
     euler_continuous,
     euler_to_matrix,
@@ -58,12 +61,18 @@ from liesub_addon.core.conversions import (  # noqa: E402
 TOL = (1e-3, np.radians(0.5))
 REPEATS = 1 if QUICK else 3
 ROUNDS = 3
-#: (scheme, end rule, spacing) of the fits, each in both groups: the cubic B-spline with the
-#: reflected ends (uniform and adaptive control times) and the four-point scheme with the
-#: extrapolated ends.
-CONFIGS = (("cubic_bspline", "reflect", "uniform"), ("cubic_bspline", "reflect", "adaptive"),
-           ("four_point", "extrapolate", "uniform"))
-FITS = [(g, c) for c in CONFIGS for g in ("SE3", "SO3xR3")]
+#: (scheme, end rule, spacing, controls past each end, rounds) of the fits in both groups:
+#: the cubic B-spline with the reflected ends (uniform and adaptive control times) and the
+#: four-point scheme with the extrapolated ends and one control past each end (the Blender
+#: fit's defaults) ...
+CONFIGS = (("cubic_bspline", "reflect", "uniform", 0, ROUNDS),
+           ("cubic_bspline", "reflect", "adaptive", 0, ROUNDS),
+           ("four_point", "extrapolate", "uniform", 1, ROUNDS))
+#: ... and in SO(3) x R3 only, B-splines with controls past the ends (smooth motion).
+OVERHANG_CONFIGS = (("cubic_bspline", "reflect", "uniform", 1, ROUNDS),
+                    ("bspline5", "reflect", "uniform", 2, 5))
+FITS = [(g, c) for c in CONFIGS for g in ("SE3", "SO3xR3")] + [
+    ("SO3xR3", c) for c in OVERHANG_CONFIGS]
 ROTATION_MODES = ("QUATERNION", "XYZ")
 SEARCH_STEPS = 8 if QUICK else 16
 
@@ -256,20 +265,26 @@ class Decimate:
 
 
 # ----------------------------------------------------------------------------- run
+def _scheme(name):
+    return get_scheme("bspline", degree=5) if name == "bspline5" else name
+
+
 def _fit(t, D, group, config):
-    scheme, ends, spacing = config
-    return fit_controls(t, D, scheme, ROUNDS, group, tolerance=TOL, spacing=spacing, ends=ends)
+    scheme, ends, spacing, overhang, rounds = config
+    return fit_controls(t, D, _scheme(scheme), rounds, group, tolerance=TOL, spacing=spacing,
+                        ends=ends, overhang=overhang)
 
 
 def _label(group, config):
-    scheme, ends, spacing = config
-    return f"{scheme} {ends} {group} {spacing}"
+    scheme, ends, spacing, overhang, rounds = config
+    past = f" +{overhang}" if overhang else ""
+    return f"{scheme} {ends}{past} {group} {spacing}, {rounds} rounds"
 
 
 def run(results=None):
     sec = Section("Fitting control poses to dense motion: fit_controls against Blender's "
                   "Decimate")
-    sec.say(f"{load()} (start); tolerance 1 mm and 0.5 degrees; {ROUNDS} rounds; "
+    sec.say(f"{load()} (start); tolerance 1 mm and 0.5 degrees; {ROUNDS} rounds unless named; "
             f"fit times min of {REPEATS} interleaved repeats.")
     import bpy
 
@@ -321,8 +336,10 @@ def run(results=None):
     for note in notes:
         sec.say(note)
     sec.say("A LieSub control pose is one key on every channel (7 with a quaternion), all on "
-            "the same frame; Decimate keeps each F-curve on its own, so its keys fall on "
-            "different frames per channel. 'keys per channel' is the mean over the channels "
+            "the same frame ('+k': k control poses past each end of the motion, counted, the "
+            "refinement played over the dense frames only); Decimate keeps each F-curve on "
+            "its own, so its keys fall on different frames per channel. 'keys per channel' "
+            "is the mean over the channels "
             "(Decimate) or the control count (LieSub); 'keys in all' counts every channel's "
             "keys (LieSub: quaternion channels). 'numbers': what the keys store, 7 per "
             "control pose (its frame and 6 degrees of freedom) against 5 per Decimate key "
