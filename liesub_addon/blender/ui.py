@@ -72,6 +72,9 @@ def draw_status(layout, context) -> None:
         col.label(text=f"Worst {fit['error_distance']:.3g} mm, {fit['error_angle']:.3g} deg")
         if fit.get("splits"):
             col.label(text="Split at frames " + ", ".join(f"{f:g}" for f in fit["splits"]))
+        if len(fit.get("crop", ())) == 2:
+            first, last = fit["crop"]
+            col.label(text=f"Controls past the ends, played from {first:g} to {last:g}")
     if status["changed"]:
         col.alert = True
         col.label(text="Controls changed since", icon="ERROR")

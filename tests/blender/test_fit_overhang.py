@@ -9,6 +9,7 @@ F-curves and custom properties, or the dense keys recorded before the fit.
 from __future__ import annotations
 
 import json
+import sys
 
 import bpy
 import helpers as h
@@ -76,6 +77,21 @@ def test_controls_reach_past_the_ends_and_the_motion_plays_over_the_dense_frames
     record = fit_action_of(ob)["liesub_fits"]
     (entry,) = [record[k] for k in record.keys()]
     assert list(entry["crop"]) == [FRAMES[0], FRAMES[-1]] and entry["fit_overhang"] == 1
+
+
+def test_the_status_box_says_where_the_motion_plays(scene):
+    ui = sys.modules["liesub_addon.blender.ui"]
+    texts = {}
+    for flag in (True, False):
+        ob = smooth_path(f"Box{int(flag)}")
+        assert api.fit([ob], scheme="cubic_bspline", fit_overhang=flag).ok
+        h.select_objects([ob])
+        layout = h.FakeLayout()
+        ui.draw_status(layout, bpy.context)
+        texts[flag] = [e[1] for e in layout.log if e[0] == "label"]
+    assert "Controls past the ends, played from 1 to 121" in texts[True]
+    assert not any("past the ends" in str(t) for t in texts[False])
+    assert any(str(t).startswith("Fitted to 121 dense keys") for t in texts[False])
 
 
 def test_without_overhang_the_controls_stay_within_the_frames_and_are_more(scene):
