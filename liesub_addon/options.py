@@ -319,7 +319,8 @@ OPTIONS = (
            help="rotation tolerance in degrees", affects_preview=False,
            operations=_FIT_ONLY),
     Option("fit_count", "int", 0, "Control Poses",
-           "Number of control poses (0: the fewest that meet the tolerances)",
+           "Number of control poses, those past the ends included (0: the fewest that meet "
+           "the tolerances)",
            min=0, max=100000, soft_max=500, flag="--fit-count",
            help="number of control poses (0: the fewest within the tolerances)",
            affects_preview=False, operations=_FIT_ONLY),
