@@ -8,18 +8,29 @@ from __future__ import annotations
 
 import bpy
 
-from ..options import DEGREE_SCHEMES, PREVIEW_OPTIONS, TENSION_SCHEMES
+from ..options import DEGREE_SCHEMES, FIT, PREVIEW_OPTIONS, REFINE, TENSION_SCHEMES
 from . import control_ops, controls, derive, live, operators, preferences, preview, refine
 from .items import item_label, selected_items
 
 
-def settings_verdict(settings) -> str:
-    """Theorem 5 verdict of the scheme a settings block selects (cached in the core)."""
+def settings_verdict(settings, operation: str = REFINE) -> str:
+    """Theorem 5 verdict of the scheme a settings block selects for ``operation`` (Refine
+    Keys, or the fit's own ``fit_scheme``; cached in the core)."""
     try:
-        options = refine.Options.from_settings(settings)
+        options = refine.Options.from_settings(settings, operation)
         return refine.scheme_verdict(options.core_scheme())
     except (ValueError, TypeError) as err:
         return f"Bad scheme options: {err}"
+
+
+def draw_verdict(layout, settings, operation: str = REFINE) -> None:
+    """The Theorem 5 verdict of ``operation``'s scheme, and the proviso of the schemes with
+    a degree or tension."""
+    verdict = settings_verdict(settings, operation)
+    layout.label(text=verdict, icon="CHECKMARK" if verdict.startswith("C2") else "INFO")
+    scheme = settings.fit_scheme if operation == FIT else settings.scheme
+    if scheme in DEGREE_SCHEMES or scheme in TENSION_SCHEMES:
+        layout.label(text="Smoothness for poses close enough together")
 
 
 def active_item(context):
@@ -128,11 +139,7 @@ class VIEW3D_PT_liesub(bpy.types.Panel):
         settings = preferences.settings(context)
         preferences.draw_settings(layout, settings)
 
-        box = layout.box()
-        verdict = settings_verdict(settings)
-        box.label(text=verdict, icon="CHECKMARK" if verdict.startswith("C2") else "INFO")
-        if settings.scheme in DEGREE_SCHEMES or settings.scheme in TENSION_SCHEMES:
-            box.label(text="Smoothness for poses close enough together")
+        draw_verdict(layout.box(), settings)
 
         layout.label(text=selection_text(context))
         row = layout.row(align=True)
@@ -141,6 +148,7 @@ class VIEW3D_PT_liesub(bpy.types.Panel):
         box = layout.box()
         box.label(text="Fit Dense Keys", icon="IPO_EASE_IN_OUT")
         preferences.draw_fit_settings(box, settings)
+        draw_verdict(box.box(), settings, FIT)
         row = box.row(align=True)
         row.scale_y = 1.3
         row.operator(operators.ANIM_OT_liesub_fit.bl_idname, text="Fit Control Poses")

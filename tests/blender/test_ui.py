@@ -146,6 +146,32 @@ def test_verdicts_differ_between_schemes(scene):
     assert ui.settings_verdict(settings).startswith("C1 for dense keys")
 
 
+def test_the_fit_box_shows_the_verdict_of_its_own_scheme(scene):
+    settings = bpy.context.window_manager.liesub
+    ui = blender_module("ui")
+    settings.scheme, settings.fit_scheme = "CUBIC_BSPLINE", "FOUR_POINT"
+    settings.four_point_tension = 0.0625
+    refine_verdict = ui.settings_verdict(settings)
+    fit_verdict = ui.settings_verdict(settings, "fit")
+    assert refine_verdict.startswith("C2") and fit_verdict.startswith("C1 for dense keys")
+    layout = h.FakeLayout()
+    ui.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+    labels = [e[1] for e in layout.log if e[0] == "label"]
+    at = layout.log.index(("operator", "anim.liesub_subdivide", "Refine Keys"))
+    fit_at = layout.log.index(("operator", "anim.liesub_fit", "Fit Control Poses"))
+    before = [e[1] for e in layout.log[:at] if e[0] == "label"]
+    fit_part = [e[1] for e in layout.log[at:fit_at] if e[0] == "label"]
+    assert refine_verdict in before and fit_verdict not in before
+    assert fit_verdict in fit_part and refine_verdict not in fit_part
+    assert "Smoothness for poses close enough together" in fit_part  # the tension's proviso
+    settings.fit_scheme = "CUBIC_BSPLINE"
+    layout = h.FakeLayout()
+    ui.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+    fit_at = layout.log.index(("operator", "anim.liesub_fit", "Fit Control Poses"))
+    fit_part = [e[1] for e in layout.log[:fit_at] if e[0] == "label"]
+    assert fit_part.count(refine_verdict) == 2 and labels.count(refine_verdict) == 1
+
+
 class FakeOperator(types.SimpleNamespace):
     """Stands in for an operator instance: assigning a property marks it as set, as in
     Blender (invoke and execute cannot be driven through bpy.ops in background mode, where
