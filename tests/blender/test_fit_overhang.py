@@ -156,6 +156,7 @@ def test_restore_and_save_reopen_with_controls_past_the_ends(scene, tmp_path):
     assert h.snapshot(ob) == snap and ob.animation_data.action.name == dense_name
 
 
+@pytest.mark.bpy_module
 def test_batch_no_fit_overhang(scene, tmp_path):
     smooth_path("Shot")
     src = tmp_path / "in.blend"
