@@ -336,7 +336,7 @@ OPTIONS = (
            flag="--fit-impact-threshold",
            help="velocity jump, in RMS speeds, that counts as an impact",
            affects_preview=False, operations=_FIT_ONLY, shown_when=("fit_impacts", True)),
-    Option("fit_overhang", "bool", True, "Controls Past the Ends",
+    Option("fit_overhang", "bool", True, "Past the Ends",
            "Fit free control poses before the first and after the last dense key (one, two "
            "for B-splines of degree 4 and up), and play the refined motion between those "
            "keys only: the end rule no longer bends the motion near its ends, so a smooth "

@@ -24,13 +24,18 @@ def settings_verdict(settings, operation: str = REFINE) -> str:
 
 
 def draw_verdict(layout, settings, operation: str = REFINE) -> None:
-    """The Theorem 5 verdict of ``operation``'s scheme, and the proviso of the schemes with
-    a degree or tension."""
+    """The Theorem 5 verdict of ``operation``'s scheme: for Refine Keys in a box of its own,
+    with the proviso of the schemes with a degree or tension; in the Fit box one short line
+    (the box is narrow, and the proviso is the same)."""
     verdict = settings_verdict(settings, operation)
-    layout.label(text=verdict, icon="CHECKMARK" if verdict.startswith("C2") else "INFO")
-    scheme = settings.fit_scheme if operation == FIT else settings.scheme
-    if scheme in DEGREE_SCHEMES or scheme in TENSION_SCHEMES:
-        layout.label(text="Smoothness for poses close enough together")
+    icon = "CHECKMARK" if verdict.startswith("C2") else "INFO"
+    if operation == FIT:
+        layout.label(text=verdict.replace(" for dense keys", ""), icon=icon)
+        return
+    box = layout.box()
+    box.label(text=verdict, icon=icon)
+    if settings.scheme in DEGREE_SCHEMES or settings.scheme in TENSION_SCHEMES:
+        box.label(text="Smoothness for poses close enough together")
 
 
 def active_item(context):
@@ -139,7 +144,7 @@ class VIEW3D_PT_liesub(bpy.types.Panel):
         settings = preferences.settings(context)
         preferences.draw_settings(layout, settings)
 
-        draw_verdict(layout.box(), settings)
+        draw_verdict(layout, settings)
 
         layout.label(text=selection_text(context))
         row = layout.row(align=True)
@@ -148,7 +153,7 @@ class VIEW3D_PT_liesub(bpy.types.Panel):
         box = layout.box()
         box.label(text="Fit Dense Keys", icon="IPO_EASE_IN_OUT")
         preferences.draw_fit_settings(box, settings)
-        draw_verdict(box.box(), settings, FIT)
+        draw_verdict(box, settings, FIT)
         row = box.row(align=True)
         row.scale_y = 1.3
         row.operator(operators.ANIM_OT_liesub_fit.bl_idname, text="Fit Control Poses")

@@ -161,15 +161,16 @@ def test_the_fit_box_shows_the_verdict_of_its_own_scheme(scene):
     fit_at = layout.log.index(("operator", "anim.liesub_fit", "Fit Control Poses"))
     before = [e[1] for e in layout.log[:at] if e[0] == "label"]
     fit_part = [e[1] for e in layout.log[at:fit_at] if e[0] == "label"]
-    assert refine_verdict in before and fit_verdict not in before
-    assert fit_verdict in fit_part and refine_verdict not in fit_part
-    assert "Smoothness for poses close enough together" in fit_part  # the tension's proviso
+    short = fit_verdict.replace(" for dense keys", "")  # one short line in the narrow box
+    assert short.startswith("C1 (Theorem 5") and refine_verdict in before
+    assert short in fit_part and all(v not in fit_part for v in (refine_verdict, fit_verdict))
+    assert labels.count(short) == 1
     settings.fit_scheme = "CUBIC_BSPLINE"
     layout = h.FakeLayout()
     ui.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
     fit_at = layout.log.index(("operator", "anim.liesub_fit", "Fit Control Poses"))
     fit_part = [e[1] for e in layout.log[:fit_at] if e[0] == "label"]
-    assert fit_part.count(refine_verdict) == 2 and labels.count(refine_verdict) == 1
+    assert refine_verdict.replace(" for dense keys", "") in fit_part
 
 
 class FakeOperator(types.SimpleNamespace):
