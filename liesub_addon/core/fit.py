@@ -39,6 +39,12 @@ poses as ``placement="frames"`` does) passes within a tolerance of every dense p
   ``ends="extrapolate"`` (interpolatory schemes) a piece keeps its acceleration up to its
   end poses: free flight between contacts takes a few controls, where the reflected ends
   (no acceleration at the split poses) need many.
+- Controls past the ends (``overhang=k``, open motion): ``k`` free controls before the first
+  and after the last dense frame, at the spacing of the end interval, and the control on
+  the end frame free too; the refinement is followed over the dense frames only (cropped,
+  ``refine_pieces(crops=...)``), so the end rule acts outside them and a B-spline keeps its
+  full order up to the ends. Not at splits and not at a rest. A piece that overhangs is
+  also fitted without it (below the overhanging count); the fewer controls win.
 - Rests (open motion): a run of at least 8 frames within half the tolerance of one pose
   (a body lying still) is a piece of its own, so that it takes two controls (the geodesic
   between its end poses) and the moving piece before it keeps its controls where it moves.
