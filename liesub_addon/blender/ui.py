@@ -47,7 +47,8 @@ def active_item(context):
 
 def control_status(item) -> dict | None:
     """What the panel says about a refined item: ``{"label", "control_keys",
-    "refined_keys", "scheme", "rounds", "group", "ends", "editing", "changed", "record"}``, or
+    "refined_keys", "scheme", "rounds", "group", "ends", "editing", "changed", "record",
+    "fit", "crop"}`` (``fit``: the fit record, ``crop``: :func:`.controls.fit_crop`), or
     None when the item is not linked to control keys."""
     link = controls.link_of(item) if item is not None else None
     if link is None or link.record is None:
@@ -67,6 +68,7 @@ def control_status(item) -> dict | None:
         "changed": fingerprint != rec.get("fingerprint"),
         "record": rec,
         "fit": controls.fit_record(link.control, link.key),
+        "crop": controls.fit_crop(item, link.control, link.slot),
     }
 
 
@@ -88,8 +90,8 @@ def draw_status(layout, context) -> None:
         col.label(text=f"Worst {fit['error_distance']:.3g} mm, {fit['error_angle']:.3g} deg")
         if fit.get("splits"):
             col.label(text="Split at frames " + ", ".join(f"{f:g}" for f in fit["splits"]))
-        if len(fit.get("crop", ())) == 2:
-            first, last = fit["crop"]
+        if status["crop"] is not None:
+            first, last = status["crop"]
             col.label(text=f"Controls past the ends, played from {first:g} to {last:g}")
     if status["changed"]:
         col.alert = True

@@ -8,14 +8,13 @@ F-curves and custom properties, or the dense keys recorded before the fit.
 
 from __future__ import annotations
 
-import json
 import sys
 
 import bpy
 import helpers as h
 import numpy as np
 import pytest
-from test_fitting import errors, reopened, transform_keys, world
+from test_fitting import batch_fit, errors, reopened, transform_keys, world
 
 from liesub_addon import api
 
@@ -164,11 +163,7 @@ def test_batch_no_fit_overhang(scene, tmp_path):
     found = {}
     for name, flags in (("on", []), ("off", ["--no-fit-overhang"])):
         dst = tmp_path / f"{name}.blend"
-        proc = h.run_python(["-m", "liesub_addon.batch", str(src), "--objects", "Shot",
-                             "--fit", "--scheme", "cubic_bspline", *flags, "--output",
-                             str(dst), "--report", "-"], module=True)
-        assert proc.returncode == 0, proc.stderr
-        data = json.loads(proc.stdout)
+        data = batch_fit(src, dst, "--scheme", "cubic_bspline", *flags)
         item = data["files"][0]["report"]["items"][0]
         assert item["fit_met"]
         found[name] = (data["options"]["fit_overhang"], item["fit_controls"])

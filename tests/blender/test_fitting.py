@@ -91,6 +91,15 @@ def reopened(tmp_path, name):
     return bpy.data.objects[name]
 
 
+def batch_fit(src, dst, *flags):
+    """``batch --fit`` of the object "Shot" in ``src`` (extra ``flags``) saved to ``dst``:
+    its JSON report, once the command exited with 0."""
+    proc = h.run_python(["-m", "liesub_addon.batch", str(src), "--objects", "Shot", "--fit",
+                         *flags, "--output", str(dst), "--report", "-"], module=True)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
 def fit_op(**kw):
     return bpy.ops.anim.liesub_fit("EXEC_DEFAULT", **kw)
 
@@ -519,11 +528,7 @@ def test_batch_fit_writes_the_json_report(scene, tmp_path):
     controls_motion("Shot", seed=22)
     src, dst = tmp_path / "in.blend", tmp_path / "out.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(src))
-    proc = h.run_python(["-m", "liesub_addon.batch", str(src), "--objects", "Shot", "--fit",
-                         "--fit-distance", "0.5", "--fit-angle", "0.25", "--output", str(dst),
-                         "--report", "-"], module=True)
-    assert proc.returncode == 0, proc.stderr
-    data = json.loads(proc.stdout)
+    data = batch_fit(src, dst, "--fit-distance", "0.5", "--fit-angle", "0.25")
     item = data["files"][0]["report"]["items"][0]
     assert data["options"]["fit_distance"] == 0.5 and data["options"]["fit_angle"] == 0.25
     assert data["files"][0]["report"]["operation"] == "fit"
@@ -663,11 +668,7 @@ def test_batch_fit_takes_the_fit_defaults_and_a_b_spline_reflects(scene, tmp_pat
     used = {}
     for name, flags in (("default", []), ("bspline", ["--scheme", "cubic_bspline"])):
         dst = tmp_path / f"{name}.blend"
-        proc = h.run_python(["-m", "liesub_addon.batch", str(src), "--objects", "Shot",
-                             "--fit", *flags, "--output", str(dst), "--report", "-"],
-                            module=True)
-        assert proc.returncode == 0, proc.stderr
-        data = json.loads(proc.stdout)
+        data = batch_fit(src, dst, *flags)
         item = data["files"][0]["report"]["items"][0]
         assert item["fit_met"] and dst.is_file()
         used[name] = {n: data["options"][n] for n in FIT_DEFAULTS}

@@ -6,6 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
+from test_fit import camera  # the smooth curved camera path over frames 0 .. n - 1
 
 from liesub_addon.core import fit_controls, get_scheme, refine_keys, resample
 from liesub_addon.core.groups import get_group
@@ -68,16 +69,6 @@ def carried(group, poses, differences):
     """``poses[i] exp(differences[i])``: each pose carried by its difference."""
     G = get_group(group)
     return G.compose(poses[:-1], G.exp(np.asarray(differences)))
-
-
-def camera(n):
-    """A smooth curved camera path over frames 0 .. n - 1."""
-    u = np.linspace(0.0, 1.0, n)
-    p = np.stack([4 * np.sin(2 * np.pi * u) + 0.5 * np.sin(6 * np.pi * u),
-                  3 * np.cos(2 * np.pi * u), 1.5 + 0.3 * np.sin(4 * np.pi * u)], axis=1)
-    rv = np.stack([0.3 * np.sin(2 * np.pi * u), 0.2 * np.cos(4 * np.pi * u),
-                   1.6 * np.pi * u], axis=1)
-    return np.arange(n, dtype=np.float64), rigid(rv, p)
 
 
 def fitted_through_crops(r, t, scheme, group, ends="reflect"):

@@ -64,11 +64,6 @@ report = {"errors": [], "clicks": 0}
 bpy.context.preferences.view.show_splash = False
 ''' + WINDOW_HELPERS + r'''
 
-def override():
-    win, area, region, _ui = viewport()
-    return bpy.context.temp_override(window=win, area=area, region=region)
-
-
 def key_count():
     ob = bpy.data.objects["Mover"]
     ad = ob.animation_data
@@ -84,7 +79,6 @@ def regions_box(region):
             win.height - region.y]
 
 
-state = {"step": 0}
 crops = {}
 
 
@@ -94,135 +88,102 @@ def panel_crop(img, name):
     crops[name] = img[y0:min(y1, y0 + 560), x0:x1]
 
 
-def step():
-    try:
-        s = state["step"]
-        state["step"] += 1
-        win, area, region, ui = viewport()
-        live = sys.modules.get(MODULE + ".blender.live")
-        if s == 0:
-            build_scene()
-            area.spaces.active.show_region_ui = True
-            with override():
-                bpy.ops.view3d.view_axis(type="TOP")
-            r3d = area.spaces.active.region_3d
-            r3d.view_location = (3.0, 0.0, 0.75)
-            r3d.view_distance = 11.0
-            with override():
-                bpy.ops.ed.undo_push(message="Keyed cube")
-            return 0.3
-        if ui.active_panel_category != "Animation":
-            if report["clicks"] >= 60:
-                raise RuntimeError(f"no Animation tab (at {ui.active_panel_category})")
-            scale = bpy.context.preferences.system.ui_scale
-            x = ui.x + ui.width - round(12 * scale)
-            y = ui.y + ui.height - round((10 + 12 * report["clicks"]) * scale)
-            report["clicks"] += 1
-            win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
-            win.event_simulate(type="LEFTMOUSE", value="PRESS", x=x, y=y)
-            win.event_simulate(type="LEFTMOUSE", value="RELEASE", x=x, y=y)
-            state["step"] = 1
-            return 0.1
-        if s == 1:
-            # Refine as a user does: F3 menu search, type the entry's name, Enter (an
-            # operator run from the UI pushes its undo step; one called from Python does
-            # not).
-            x, y = region.x + region.width // 2, region.y + region.height // 2
-            win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
-            report["category"] = ui.active_panel_category
-            report["before_refine"] = key_count()
-            win.event_simulate(type="F3", value="PRESS", x=x, y=y)
-            win.event_simulate(type="F3", value="RELEASE", x=x, y=y)
-            return 0.5
-        if s == 2:
-            win, area, region, ui = viewport()
-            x, y = region.x + region.width // 2, region.y + region.height // 2
-            for ch in "refine keys (liesub":
-                kind = "SPACE" if ch == " " else {"(": "NINE"}.get(ch, ch.upper())
-                win.event_simulate(type=kind, value="PRESS", unicode=ch, x=x, y=y,
-                                   shift=ch == "(")
-                win.event_simulate(type=kind, value="RELEASE", x=x, y=y)
-            return 0.5
-        if s == 3:
-            win.event_simulate(type="RET", value="PRESS", x=region.x + region.width // 2,
-                               y=region.y + region.height // 2)
-            win.event_simulate(type="RET", value="RELEASE", x=region.x + region.width // 2,
-                               y=region.y + region.height // 2)
-            return 0.8
-        if s == 4:
-            report["after_refine"] = key_count()
-            with override():
-                report["undo"] = sorted(bpy.ops.ed.undo())
-            return 0.3
-        if s == 5:
-            report["after_undo"] = key_count()
-            report["actions_after_undo"] = sorted(a.name for a in bpy.data.actions)
-            ob = bpy.data.objects["Mover"]
-            ob.select_set(True)
-            bpy.context.view_layer.objects.active = ob
-            with override():
-                report["refine_again"] = sorted(bpy.ops.anim.liesub_subdivide("EXEC_DEFAULT"))
-                report["edit_on"] = sorted(bpy.ops.anim.liesub_edit_controls())
-            report["editing"] = key_count()
-            return 0.8
-        if s == 6:
-            live = sys.modules[MODULE + ".blender.live"]
-            preview = sys.modules[MODULE + ".blender.preview"]
-            report["refreshes_before_edit"] = live.refreshes()
-            report["drawn"] = preview._state["batch"] is not None
-            panel_crop(capture("before"), "editing")
-            # Move the control key at EDIT_FRAME with the UI's operators.
-            bpy.context.scene.frame_set(EDIT_FRAME)
-            with override():
-                report["translate"] = sorted(bpy.ops.transform.translate(value=EDIT_MOVE))
-                report["insert"] = sorted(bpy.ops.anim.keyframe_insert_by_name(
-                    type="Location"))
-            bpy.context.scene.frame_set(1)
-            return 1.0
-        if s == 7:
-            live = sys.modules[MODULE + ".blender.live"]
-            preview = sys.modules[MODULE + ".blender.preview"]
-            report["refreshes_after_edit"] = live.refreshes()
-            refine = sys.modules[MODULE + ".blender.refine"]
-            derive = sys.modules[MODULE + ".blender.derive"]
-            (item, link) = live.edited_items()[0]
-            options = derive.record_options(link.record)
-            (shown,) = preview.compute(bpy.context, options)
-            settings = sys.modules[MODULE + ".blender.preferences"].settings(bpy.context)
-            report["refined_probes"] = [project(p) for p in
-                                        axis_probes(shown.refined, settings.preview_size)]
-            report["refined_origins"] = [list(m[:3, 3]) for m in shown.refined]
-            report["ui_box"] = regions_box(ui)
-            report["view_box"] = regions_box(region)
-            after = capture("after")
-            save_png(after, "after")
-            panel_crop(after, "changed")
-            keys = [project(p) for p in axis_probes(shown.keys, 2 * settings.preview_size)]
-            pts = np.array([p for t in report["refined_probes"] + keys for p in t
-                            if p is not None])
-            vx0, vy0, vx1, vy1 = report["view_box"]
-            lo = np.maximum(pts.min(axis=0) - 40, [vx0, vy0]).astype(int)
-            hi = np.minimum(pts.max(axis=0) + 40, [vx1, vy1]).astype(int)
-            save_png(after[lo[1]:hi[1], lo[0]:hi[0]], "controls_live")
-            return 0.1
-        if s == 8:
-            with override():
-                report["edit_off"] = sorted(bpy.ops.anim.liesub_edit_controls())
-            return 0.5
-        if s == 9:
-            report["applied"] = key_count()
-            panel_crop(capture("applied"), "refined")
-            parts = [crops[k] for k in ("refined", "editing", "changed")]
-            height = min(p.shape[0] for p in parts)
-            gap = np.full((height, 8, 3), 255, np.uint8)
-            save_png(np.hstack([parts[0][:height], gap, parts[1][:height], gap,
-                                parts[2][:height]]), "controls_panel")
-            report["ok"] = True
-    except Exception:
-        report["errors"].append(traceback.format_exc())
-        print(report["errors"][-1], file=sys.stderr)
-    finish()
-    return None
+def steps(s):
+    win, area, region, ui = viewport()
+    x, y = region.x + region.width // 2, region.y + region.height // 2
+    if s == 0:
+        build_scene()
+        top_view((3.0, 0.0, 0.75), 11.0)
+        with override():
+            bpy.ops.ed.undo_push(message="Keyed cube")
+        return 0.3
+    if ui.active_panel_category != "Animation":
+        click_tab_strip(win, ui)
+        state["step"] = 1
+        return 0.1
+    if s == 1:
+        # Refine as a user does: F3 menu search, type the entry's name, Enter (an
+        # operator run from the UI pushes its undo step; one called from Python does
+        # not).
+        win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+        report["category"] = ui.active_panel_category
+        report["before_refine"] = key_count()
+        press(win, "F3", x, y)
+        return 0.5
+    if s == 2:
+        type_text(win, "refine keys (liesub", x, y)
+        return 0.5
+    if s == 3:
+        press(win, "RET", x, y)
+        return 0.8
+    if s == 4:
+        report["after_refine"] = key_count()
+        with override():
+            report["undo"] = sorted(bpy.ops.ed.undo())
+        return 0.3
+    if s == 5:
+        report["after_undo"] = key_count()
+        report["actions_after_undo"] = sorted(a.name for a in bpy.data.actions)
+        ob = bpy.data.objects["Mover"]
+        ob.select_set(True)
+        bpy.context.view_layer.objects.active = ob
+        with override():
+            report["refine_again"] = sorted(bpy.ops.anim.liesub_subdivide("EXEC_DEFAULT"))
+            report["edit_on"] = sorted(bpy.ops.anim.liesub_edit_controls())
+        report["editing"] = key_count()
+        return 0.8
+    if s == 6:
+        live = sys.modules[MODULE + ".blender.live"]
+        preview = sys.modules[MODULE + ".blender.preview"]
+        report["refreshes_before_edit"] = live.refreshes()
+        report["drawn"] = preview._state["batch"] is not None
+        panel_crop(capture("before"), "editing")
+        # Move the control key at EDIT_FRAME with the UI's operators.
+        bpy.context.scene.frame_set(EDIT_FRAME)
+        with override():
+            report["translate"] = sorted(bpy.ops.transform.translate(value=EDIT_MOVE))
+            report["insert"] = sorted(bpy.ops.anim.keyframe_insert_by_name(
+                type="Location"))
+        bpy.context.scene.frame_set(1)
+        return 1.0
+    if s == 7:
+        live = sys.modules[MODULE + ".blender.live"]
+        preview = sys.modules[MODULE + ".blender.preview"]
+        report["refreshes_after_edit"] = live.refreshes()
+        derive = sys.modules[MODULE + ".blender.derive"]
+        (item, link) = live.edited_items()[0]
+        options = derive.record_options(link.record)
+        (shown,) = preview.compute(bpy.context, options)
+        settings = sys.modules[MODULE + ".blender.preferences"].settings(bpy.context)
+        report["refined_probes"] = [project(p) for p in
+                                    axis_probes(shown.refined, settings.preview_size)]
+        report["refined_origins"] = [list(m[:3, 3]) for m in shown.refined]
+        report["ui_box"] = regions_box(ui)
+        report["view_box"] = regions_box(region)
+        after = capture("after")
+        save_png(after, "after")
+        panel_crop(after, "changed")
+        keys = [project(p) for p in axis_probes(shown.keys, 2 * settings.preview_size)]
+        pts = np.array([p for t in report["refined_probes"] + keys for p in t
+                        if p is not None])
+        vx0, vy0, vx1, vy1 = report["view_box"]
+        lo = np.maximum(pts.min(axis=0) - 40, [vx0, vy0]).astype(int)
+        hi = np.minimum(pts.max(axis=0) + 40, [vx1, vy1]).astype(int)
+        save_png(after[lo[1]:hi[1], lo[0]:hi[0]], "controls_live")
+        return 0.1
+    if s == 8:
+        with override():
+            report["edit_off"] = sorted(bpy.ops.anim.liesub_edit_controls())
+        return 0.5
+    if s == 9:
+        report["applied"] = key_count()
+        panel_crop(capture("applied"), "refined")
+        parts = [crops[k] for k in ("refined", "editing", "changed")]
+        height = min(p.shape[0] for p in parts)
+        gap = np.full((height, 8, 3), 255, np.uint8)
+        save_png(np.hstack([parts[0][:height], gap, parts[1][:height], gap,
+                            parts[2][:height]]), "controls_panel")
+        report["ok"] = True
 ''' + WINDOW_TAIL
 
 

@@ -44,11 +44,6 @@ report = {"errors": []}
 bpy.context.preferences.view.show_splash = False
 ''' + WINDOW_HELPERS + r'''
 
-def override():
-    win, area, region, _ui = viewport()
-    return bpy.context.temp_override(window=win, area=area, region=region)
-
-
 def build_die():
     for ob in list(bpy.context.scene.objects):
         bpy.data.objects.remove(ob, do_unlink=True)
@@ -89,55 +84,38 @@ def state_of():
             "controls": controls}
 
 
-state = {"step": 0}
-
-
-def step():
-    try:
-        s = state["step"]
-        state["step"] += 1
-        win, area, region, ui = viewport()
-        x, y = region.x + region.width // 2, region.y + region.height // 2
-        if s == 0:
-            build_die()
-            with override():
-                bpy.ops.ed.undo_push(message="Keyed die")
-            report["dense"] = state_of()
-            return 0.3
-        if s == 1:
-            win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
-            win.event_simulate(type="F3", value="PRESS", x=x, y=y)
-            win.event_simulate(type="F3", value="RELEASE", x=x, y=y)
-            return 0.5
-        if s == 2:
-            for ch in "fit control poses (liesub":
-                kind = "SPACE" if ch == " " else {"(": "NINE"}.get(ch, ch.upper())
-                win.event_simulate(type=kind, value="PRESS", unicode=ch, x=x, y=y,
-                                   shift=ch == "(")
-                win.event_simulate(type=kind, value="RELEASE", x=x, y=y)
-            return 0.5
-        if s == 3:
-            win.event_simulate(type="RET", value="PRESS", x=x, y=y)
-            win.event_simulate(type="RET", value="RELEASE", x=x, y=y)
-            return 1.0
-        if s == 4:
-            report["fitted"] = state_of()
-            with override():
-                report["undo"] = sorted(bpy.ops.ed.undo())
-            return 0.5
-        if s == 5:
-            report["undone"] = state_of()
-            with override():
-                report["redo"] = sorted(bpy.ops.ed.redo())
-            return 0.5
-        if s == 6:
-            report["redone"] = state_of()
-            report["ok"] = True
-    except Exception:
-        report["errors"].append(traceback.format_exc())
-        print(report["errors"][-1], file=sys.stderr)
-    finish()
-    return None
+def steps(s):
+    win, area, region, ui = viewport()
+    x, y = region.x + region.width // 2, region.y + region.height // 2
+    if s == 0:
+        build_die()
+        with override():
+            bpy.ops.ed.undo_push(message="Keyed die")
+        report["dense"] = state_of()
+        return 0.3
+    if s == 1:
+        win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+        press(win, "F3", x, y)
+        return 0.5
+    if s == 2:
+        type_text(win, "fit control poses (liesub", x, y)
+        return 0.5
+    if s == 3:
+        press(win, "RET", x, y)
+        return 1.0
+    if s == 4:
+        report["fitted"] = state_of()
+        with override():
+            report["undo"] = sorted(bpy.ops.ed.undo())
+        return 0.5
+    if s == 5:
+        report["undone"] = state_of()
+        with override():
+            report["redo"] = sorted(bpy.ops.ed.redo())
+        return 0.5
+    if s == 6:
+        report["redone"] = state_of()
+        report["ok"] = True
 ''' + WINDOW_TAIL
 
 

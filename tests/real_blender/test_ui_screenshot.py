@@ -64,81 +64,56 @@ def count_panel_draws():
     cls.draw = counted
 
 
-state = {"step": 0}
-
-
-def step():
-    try:
-        s = state["step"]
-        state["step"] += 1
-        win, area, region, ui = viewport()
-        if s == 0:
-            count_panel_draws()
-            build_scene()
-            area.spaces.active.show_region_ui = True
-            with bpy.context.temp_override(window=win, area=area, region=region):
-                bpy.ops.view3d.view_axis(type="TOP")
-            r3d = area.spaces.active.region_3d
-            r3d.view_location = (3.0, 0.6, 0.75)
-            r3d.view_distance = 9.0
-            return 0.3
-        if ui.active_panel_category != "Animation":
-            # Region.active_panel_category is read-only: click down the tab strip.
-            if report["clicks"] >= 60:
-                raise RuntimeError(f"no Animation tab (at {ui.active_panel_category})")
-            scale = bpy.context.preferences.system.ui_scale
-            x = ui.x + ui.width - round(12 * scale)
-            y = ui.y + ui.height - round((10 + 12 * report["clicks"]) * scale)
-            report["clicks"] += 1
-            win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
-            win.event_simulate(type="LEFTMOUSE", value="PRESS", x=x, y=y)
-            win.event_simulate(type="LEFTMOUSE", value="RELEASE", x=x, y=y)
-            state["step"] = 1
-            return 0.1
-        if s == 1:
-            # Park the pointer off the panels, wait for a redraw of the Animation tab.
-            win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=region.x + 20, y=region.y + 20)
-            return 0.3
-        if s == 2:
-            report["category"] = ui.active_panel_category
-            report["panel_draws_before_preview"] = report["panel_draws"]
-            capture("before")
-            with bpy.context.temp_override(window=win, area=area, region=region):
-                report["preview_op"] = sorted(bpy.ops.anim.liesub_preview())
-            return 0.5
-        if s == 3:
-            preview = sys.modules[MODULE + ".blender.preview"]
-            settings = sys.modules[MODULE + ".blender.preferences"].settings(bpy.context)
-            batch = preview._state["batch"]
-            report["drawn"] = batch is not None
-            report["segments"] = len(preview._state["geometry"][0]) // 2
-            report["shader"] = None if batch is None else batch[0]
-            size = settings.preview_size
-            report["preview_size"] = size
-            refine = sys.modules[MODULE + ".blender.refine"]
-            (item,) = preview.compute(bpy.context, refine.Options.from_settings(settings))
-            report["n_refined"] = len(item.refined)
-            # The key tripods: the object's own world matrix at each key frame.
-            keys = []
-            ob = bpy.data.objects["Mover"]
-            for frame, _loc, _rot in POSES:
-                bpy.context.scene.frame_set(frame)
-                keys.append(np.array(ob.matrix_world))
-            bpy.context.scene.frame_set(1)
-            report["key_probes"] = [project(p) for p in axis_probes(keys, 2.0 * size)]
-            report["refined_probes"] = [project(p) for p in axis_probes(item.refined, size)]
-            report["menus"] = {
-                m: [f.__module__ + "." + f.__name__
-                    for f in getattr(getattr(bpy.types, m).draw, "_draw_funcs", [])]
-                for m in ("GRAPH_MT_key", "DOPESHEET_MT_key", "VIEW3D_MT_object_animation")
-            }
-            save_png(capture("after"), "after")
-            report["ok"] = True
-    except Exception:
-        report["errors"].append(traceback.format_exc())
-        print(report["errors"][-1], file=sys.stderr)
-    finish()
-    return None
+def steps(s):
+    win, area, region, ui = viewport()
+    if s == 0:
+        count_panel_draws()
+        build_scene()
+        top_view((3.0, 0.6, 0.75), 9.0)
+        return 0.3
+    if ui.active_panel_category != "Animation":
+        click_tab_strip(win, ui)
+        state["step"] = 1
+        return 0.1
+    if s == 1:
+        # Park the pointer off the panels, wait for a redraw of the Animation tab.
+        win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=region.x + 20, y=region.y + 20)
+        return 0.3
+    if s == 2:
+        report["category"] = ui.active_panel_category
+        report["panel_draws_before_preview"] = report["panel_draws"]
+        capture("before")
+        with override():
+            report["preview_op"] = sorted(bpy.ops.anim.liesub_preview())
+        return 0.5
+    if s == 3:
+        preview = sys.modules[MODULE + ".blender.preview"]
+        settings = sys.modules[MODULE + ".blender.preferences"].settings(bpy.context)
+        batch = preview._state["batch"]
+        report["drawn"] = batch is not None
+        report["segments"] = len(preview._state["geometry"][0]) // 2
+        report["shader"] = None if batch is None else batch[0]
+        size = settings.preview_size
+        report["preview_size"] = size
+        refine = sys.modules[MODULE + ".blender.refine"]
+        (item,) = preview.compute(bpy.context, refine.Options.from_settings(settings))
+        report["n_refined"] = len(item.refined)
+        # The key tripods: the object's own world matrix at each key frame.
+        keys = []
+        ob = bpy.data.objects["Mover"]
+        for frame, _loc, _rot in POSES:
+            bpy.context.scene.frame_set(frame)
+            keys.append(np.array(ob.matrix_world))
+        bpy.context.scene.frame_set(1)
+        report["key_probes"] = [project(p) for p in axis_probes(keys, 2.0 * size)]
+        report["refined_probes"] = [project(p) for p in axis_probes(item.refined, size)]
+        report["menus"] = {
+            m: [f.__module__ + "." + f.__name__
+                for f in getattr(getattr(bpy.types, m).draw, "_draw_funcs", [])]
+            for m in ("GRAPH_MT_key", "DOPESHEET_MT_key", "VIEW3D_MT_object_animation")
+        }
+        save_png(capture("after"), "after")
+        report["ok"] = True
 ''' + WINDOW_TAIL
 
 

@@ -2,8 +2,8 @@
 scripts run inside Blender's window, and the pixel checks of their screen grabs.
 
 Each test writes its own script: its header (imports, arguments, ``report``), then
-:data:`WINDOW_HELPERS`, its own steps (a ``step`` timer function and ``state``), then
-:data:`WINDOW_TAIL`.
+:data:`WINDOW_HELPERS`, its own steps (a function ``steps(s)``), then :data:`WINDOW_TAIL`,
+which runs them on a timer.
 """
 
 from __future__ import annotations
@@ -18,7 +18,9 @@ GUI_PACKAGES = "xvfb xauth x11-apps libgl1-mesa-dri libglx-mesa0"
 #: Functions for a script inside Blender's window: ``capture`` (the X screen through xwd),
 #: ``save_png``, ``viewport``, ``build_scene`` (the cube "Mover" keyed at ``POSES``),
 #: ``project`` (world points to window pixels), ``axis_probes``, ``finish`` (the report
-#: written, Blender quit). They use the script's ``OUT``, ``POSES``, ``report`` and ``np``.
+#: written, Blender quit), ``override`` (a context of the viewport), ``top_view``, ``press`` and
+#: ``type_text`` (simulated keys), ``click_tab_strip`` (towards the sidebar's Animation tab).
+#: They use the script's ``OUT``, ``POSES``, ``report`` and ``np``.
 WINDOW_HELPERS = r'''
 def capture(name):
     """The X screen (xwd) as an (h, w, 3) uint8 array saved as .npy, top row first."""
@@ -96,6 +98,51 @@ def finish():
     bpy.ops.wm.quit_blender()
 
 
+def override():
+    """A context override of the window's 3D viewport (its main region)."""
+    win, area, region, _ui = viewport()
+    return bpy.context.temp_override(window=win, area=area, region=region)
+
+
+def top_view(location, distance):
+    """The viewport seen from the top, centred on ``location`` at ``distance``, with its
+    sidebar open."""
+    _win, area, _region, _ui = viewport()
+    area.spaces.active.show_region_ui = True
+    with override():
+        bpy.ops.view3d.view_axis(type="TOP")
+    r3d = area.spaces.active.region_3d
+    r3d.view_location = location
+    r3d.view_distance = distance
+
+
+def press(win, kind, x, y):
+    """Press and release ``kind`` (an event type) with the pointer at ``x, y``."""
+    win.event_simulate(type=kind, value="PRESS", x=x, y=y)
+    win.event_simulate(type=kind, value="RELEASE", x=x, y=y)
+
+
+def type_text(win, text, x, y):
+    """Type ``text`` (lower-case letters, spaces and '(') as key events."""
+    for ch in text:
+        kind = "SPACE" if ch == " " else {"(": "NINE"}.get(ch, ch.upper())
+        win.event_simulate(type=kind, value="PRESS", unicode=ch, x=x, y=y, shift=ch == "(")
+        win.event_simulate(type=kind, value="RELEASE", x=x, y=y)
+
+
+def click_tab_strip(win, ui):
+    """Click the next tab down the sidebar's tab strip (``Region.active_panel_category`` is
+    read-only), counted in ``report["clicks"]``; raises after 60 clicks."""
+    if report["clicks"] >= 60:
+        raise RuntimeError(f"no Animation tab (at {ui.active_panel_category})")
+    scale = bpy.context.preferences.system.ui_scale
+    x = ui.x + ui.width - round(12 * scale)
+    y = ui.y + ui.height - round((10 + 12 * report["clicks"]) * scale)
+    report["clicks"] += 1
+    win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+    press(win, "LEFTMOUSE", x, y)
+
+
 def axis_probes(matrices, length):
     """World points at 60% along each tripod axis (x, y, z) of (n, 4, 4) matrices."""
     m = np.asarray(matrices, dtype=np.float64)
@@ -103,8 +150,28 @@ def axis_probes(matrices, length):
     return m[:, None, :3, 3] + 0.6 * length * np.swapaxes(axes, 1, 2)
 '''
 
-#: The end of a script: a watchdog that reports a stuck ``step`` and quits, and the timers.
+#: The end of a script: the timer that runs the script's ``steps(s)`` for s = 0, 1, ...
+#: (each returns the seconds until the next, or None when done, and may set
+#: ``state["step"]`` to go back; an exception is reported; either way the report is
+#: written and Blender quits), and a watchdog that reports a stuck step and quits.
 WINDOW_TAIL = r'''
+state = {"step": 0}
+
+
+def step():
+    try:
+        s = state["step"]
+        state["step"] += 1
+        wait = steps(s)
+        if wait is not None:
+            return wait
+    except Exception:
+        report["errors"].append(traceback.format_exc())
+        print(report["errors"][-1], file=sys.stderr)
+    finish()
+    return None
+
+
 def watchdog():
     report["errors"].append(f"stuck at step {state['step']}")
     finish()
