@@ -138,11 +138,10 @@ def add_control_flags(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--fit", action="store_true",
                        help="fit control poses to the dense keys of the named items instead "
                             "of refining them (--fit-distance, --fit-angle, --fit-count, "
-                            "--no-fit-impacts, --fit-impact-threshold, --no-fit-overhang; the "
-                            "scheme, rounds "
-                            "and group flags say how the controls are refined, by default "
-                            "four_point, extrapolated ends and so3_r3); the report has each "
-                            "item's controls, worst errors and splits")
+                            "--no-fit-impacts, --fit-impact-threshold, --no-fit-overhang; "
+                            "the scheme, rounds and group flags say how the controls are "
+                            "refined, by default four_point, extrapolated ends and so3_r3); "
+                            "the report has each item's controls, worst errors and splits")
 
 
 def control_step(args) -> str | None:
