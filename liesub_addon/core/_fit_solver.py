@@ -1,12 +1,18 @@
 """The solver of :mod:`.fit`: one piece's model (control times, reference differences,
 the refinement sampled at the dense frames, the Jacobian's colouring) and
-Levenberg-Marquardt over right perturbations of the free controls."""
+Levenberg-Marquardt over right perturbations of the free controls.
+
+In SO(3) x R3 the refinement is the scheme on the rotations (in SO(3)) and the linear
+scheme on the translations, apart: the model refines the rotations alone and takes the
+translations at the dense frames as one fixed linear map of the control translations, so
+the Jacobian's translation columns are exact and only its rotation columns are differenced.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from .groups import SO3
+from .groups import SO3, SO3xR3
 from .keys import refine_many
 from .paths import path_differences, resample
 from .subdivide import _rules, _run, subdivide, subdivide_params
@@ -72,7 +78,14 @@ class _Model:
         local = nt[0] + np.mod(t - nt[0], ctx.period) if closed else t
         self.idx = np.clip(np.searchsorted(nt, local, side="right") - 1, 0, len(nt) - 2)
         self.s = np.clip((local - nt[self.idx]) / (nt[self.idx + 1] - nt[self.idx]), 0, 1)
-        self.colour, self.owner = self._colouring(subdivide, len(t))
+        basis = subdivide(np.eye(m), ctx.scheme, ctx.rounds, "Rn", closed, ends=ctx.ends)
+        if closed:
+            basis = np.concatenate((basis, basis[:1]))
+        # the refinement at the dense frames of a linear scheme: (n_dense, m)
+        self.weights = (basis[self.idx] * (1.0 - self.s)[:, None]
+                        + basis[self.idx + 1] * self.s[:, None])
+        self.split = G is SO3xR3  # rotations refined alone, translations by ``weights``
+        self.colour, self.owner = self._colouring(basis, len(t))
 
     def _diffs(self, C):
         G = self.ctx.G
@@ -81,15 +94,11 @@ class _Model:
             rel = np.concatenate((rel, G.compose(G.inverse(C[:, -1:]), C[:, :1])), axis=1)
         return G.log_near(rel, np.broadcast_to(self.Vref, rel.shape[:2] + (6,)))
 
-    def _colouring(self, subdivide, n_dense):
+    def _colouring(self, basis, n_dense):
         """Colours of the free controls (no two of a colour influence one dense frame) and
         ``owner (colours, n_dense)``: the free control of each colour behind each frame."""
-        ctx, m, free = self.ctx, self.m, self.free
-        basis = subdivide(np.eye(m), ctx.scheme, ctx.rounds, "Rn", ctx.closed, ends=ctx.ends)
-        mask = np.abs(basis) > 1e-14
-        if ctx.closed:
-            mask = np.concatenate((mask, mask[:1]))
-        dep = mask  # the log-exp rule has the linear rule's dependencies (tested)
+        ctx, free = self.ctx, self.free
+        dep = np.abs(basis) > 1e-14  # the log-exp rule has the linear rule's dependencies
         S = (dep[self.idx] | dep[self.idx + 1])[:, free].T.astype(np.float64)  # (f, n_dense)
         overlap = (S @ S.T) > 0
         f = len(free)
@@ -126,14 +135,36 @@ class _Model:
             Q = np.concatenate((Q, Q[:, :1]), axis=1)
         return Q, W
 
-    def evaluate(self, C):
-        """Refined motion at the dense frames for controls ``C (B, m, 4, 4)``."""
-        G = self.ctx.G
-        Q, W = self.refine(C)
+    def _at_frames(self, G, Q, W):
         R = G.compose(Q[:, self.idx], G.exp(W[:, self.idx] * self.s[None, :, None]))
         exact = self.s == 0
         R[:, exact] = Q[:, self.idx[exact]]
         return R
+
+    def rotations(self, Rc):
+        """SO(3) x R3: the refined rotations at the dense frames for control rotations
+        ``Rc (B, m, 3, 3)``."""
+        ctx = self.ctx
+        rel = SO3.compose(SO3.inverse(Rc[:, :-1]), Rc[:, 1:])
+        if ctx.closed:
+            rel = np.concatenate((rel, SO3.compose(SO3.inverse(Rc[:, -1:]), Rc[:, :1])), axis=1)
+        V = SO3.log_near(rel, np.broadcast_to(self.Vref[:, :3], rel.shape[:2] + (3,)))
+        Q, W = _run(SO3, _rules(ctx.scheme, ctx.ends), Rc, V, ctx.rounds, ctx.closed,
+                    "difference")
+        if ctx.closed:
+            Q = np.concatenate((Q, Q[:, :1]), axis=1)
+        return self._at_frames(SO3, Q, W)
+
+    def evaluate(self, C):
+        """Refined motion at the dense frames for controls ``C (B, m, 4, 4)``."""
+        if self.split:
+            R = np.zeros(C.shape[:1] + (len(self.idx), 4, 4))
+            R[..., :3, :3] = self.rotations(C[..., :3, :3])
+            R[..., :3, 3] = np.matmul(self.weights, C[..., :3, 3])
+            R[..., 3, 3] = 1.0
+            return R
+        Q, W = self.refine(C)
+        return self._at_frames(self.ctx.G, Q, W)
 
 
 class _Ctx:
@@ -189,6 +220,32 @@ def _normal_equations(dR, owner, r, nf):
     return A[:P, :P], g
 
 
+def _jacobian(ctx, model, D, C, r, h):
+    """``dR (colours, 6, n, 6)``: the residuals' change when every free control of colour
+    ``c`` moves along axis ``d``, per unit. Forward differences in one batch; in SO(3) x R3
+    only the rotation axes are differenced (on the rotations alone), the translation axes
+    are the linear weights themselves."""
+    G, free, n = ctx.G, model.free, len(D)
+    nc = model.owner.shape[0]
+    dof = 3 if model.split else 6
+    step = np.zeros((nc, dof, model.m, dof))
+    for d in range(dof):
+        step[model.colour, d, free, d] = h[d]
+    step = step.reshape(nc * dof, model.m, dof)
+    if not model.split:
+        dR = (_residual(ctx, model.evaluate(G.compose(C[None], G.exp(step))), D)[0] - r)
+        return dR.reshape(nc, 6, n, 6) / h[None, :, None, None]
+    Rb = model.rotations(SO3.compose(C[None, :, :3, :3], SO3.exp(step)))
+    rot = SO3.log(np.matmul(np.swapaxes(D[..., :3, :3], -1, -2), Rb)) / ctx.tol[1]
+    dR = np.zeros((nc, 6, n, 6))
+    dR[:, :3, :, :3] = (rot - r[:, :3]).reshape(nc, 3, n, 3) / h[None, :3, None, None]
+    own = model.owner
+    w = np.where(own >= 0, model.weights[np.arange(n)[None], free[np.maximum(own, 0)]], 0.0)
+    for d in range(3):
+        dR[:, 3 + d, :, 3 + d] = w / ctx.tol[0]
+    return dR
+
+
 def _solve(ctx, model, D, C, stop_when_met, most=None):
     """Levenberg-Marquardt on the free controls (at most ``most`` steps, default
     ``ctx.max_iterations``); returns (C, R, e_t, e_r, iterations)."""
@@ -206,15 +263,7 @@ def _solve(ctx, model, D, C, stop_when_met, most=None):
         met = et.max() <= ctx.tol[0] and er.max() <= ctx.tol[1]
         if met and stop_when_met:
             break
-        # forward-difference Jacobian, one batch: colour c, axis d perturbs every free
-        # control of colour c along axis d
-        nc = model.owner.shape[0]
-        step = np.zeros((nc, dof, model.m, dof))
-        for d in range(dof):
-            step[model.colour, d, free, d] = h[d]
-        Cb = G.compose(C[None], G.exp(step.reshape(nc * dof, model.m, dof)))
-        dR = (_residual(ctx, model.evaluate(Cb), D)[0] - r).reshape(nc, dof, n, 6)
-        dR /= h[None, :, None, None]
+        dR = _jacobian(ctx, model, D, C, r, h)
         A, g = _normal_equations(dR, model.owner, r, nf)
         diag = np.diag(A).copy() + 1e-12 * (np.trace(A) / len(A) + 1e-300)
         accepted = False
