@@ -1,4 +1,5 @@
-"""Sidebar panel (3D Viewport > Sidebar > Animation) and menu entries.
+"""Sidebar panel (3D Viewport > Sidebar > Animation) with its Fit Dense Keys sub-panel,
+and menu entries.
 
 Menu entries: Graph Editor > Key, Dope Sheet > Key, and Object > Animation in Object Mode
 (the same ``VIEW3D_MT_object_animation`` menu is Pose > Animation in Pose Mode).
@@ -25,8 +26,8 @@ def settings_verdict(settings, operation: str = REFINE) -> str:
 
 def draw_verdict(layout, settings, operation: str = REFINE) -> None:
     """The Theorem 5 verdict of ``operation``'s scheme: for Refine Keys in a box of its own,
-    with the proviso of the schemes with a degree or tension; in the Fit box one short line
-    (the box is narrow, and the proviso is the same)."""
+    with the proviso of the schemes with a degree or tension; in the Fit Dense Keys
+    sub-panel one short line above its button (the proviso is the same)."""
     verdict = settings_verdict(settings, operation)
     icon = "CHECKMARK" if verdict.startswith("C2") else "INFO"
     if operation == FIT:
@@ -152,13 +153,6 @@ class VIEW3D_PT_liesub(bpy.types.Panel):
         row = layout.row(align=True)
         row.scale_y = 1.3
         row.operator(operators.ANIM_OT_liesub_subdivide.bl_idname, text="Refine Keys")
-        box = layout.box()
-        box.label(text="Fit Dense Keys", icon="IPO_EASE_IN_OUT")
-        preferences.draw_fit_settings(box, settings)
-        draw_verdict(box, settings, FIT)
-        row = box.row(align=True)
-        row.scale_y = 1.3
-        row.operator(operators.ANIM_OT_liesub_fit.bl_idname, text="Fit Control Poses")
         draw_status(layout, context)
         active = preview.is_active()
         row = layout.row(align=True)
@@ -174,6 +168,33 @@ class VIEW3D_PT_liesub(bpy.types.Panel):
             sub.use_property_decorate = False
             for option in PREVIEW_OPTIONS:
                 sub.prop(settings, option.name)
+
+
+class VIEW3D_PT_liesub_fit(bpy.types.Panel):
+    """Fit control poses to dense keys (simulations, captured motion)"""
+
+    bl_label = "Fit Dense Keys"
+    bl_idname = "VIEW3D_PT_liesub_fit"
+    bl_parent_id = VIEW3D_PT_liesub.bl_idname
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Animation"
+
+    @classmethod
+    def poll(cls, context):
+        return VIEW3D_PT_liesub.poll(context)
+
+    def draw_header(self, context):
+        self.layout.label(icon="IPO_EASE_IN_OUT")
+
+    def draw(self, context):
+        layout = self.layout
+        settings = preferences.settings(context)
+        preferences.draw_fit_settings(layout, settings)
+        draw_verdict(layout, settings, FIT)
+        row = layout.row(align=True)
+        row.scale_y = 1.3
+        row.operator(operators.ANIM_OT_liesub_fit.bl_idname, text="Fit Control Poses")
 
 
 def menu_func(self, context):
@@ -192,4 +213,6 @@ MENUS = (
     ("VIEW3D_MT_object_animation", menu_func),
 )
 
-classes = (VIEW3D_PT_liesub,)
+#: The panel before its sub-panel (Blender registers a sub-panel under a registered parent).
+PANELS = (VIEW3D_PT_liesub, VIEW3D_PT_liesub_fit)
+classes = PANELS

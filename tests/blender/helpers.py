@@ -456,6 +456,18 @@ def deg(x):
 
 
 # ----------------------------------------------------------------------------- panels
+def draw_panels(context=None):
+    """A :class:`FakeLayout` with what the sidebar shows, in Blender's order: the LieSub
+    panel, then its sub-panels (Fit Dense Keys)."""
+    import types
+
+    ui = sys.modules["liesub_addon.blender.ui"]
+    layout = FakeLayout()
+    for panel in ui.PANELS:
+        panel.draw(types.SimpleNamespace(layout=layout), context or bpy.context)
+    return layout
+
+
 class FakeLayout:
     """Records what a draw function puts in a layout: ``log`` holds ``("prop", name,
     text)``, ``("operator", idname, text)``, ``("label", text, icon)``, ... in order."""

@@ -362,13 +362,13 @@ def as_values(wanted) -> tuple:
     return wanted if isinstance(wanted, tuple) else (wanted,)
 
 
-#: The shared options the Fit box draws itself: those the fit holds apart, and the degree
+#: The shared options the Fit sub-panel draws itself: those the fit holds apart, and the degree
 #: and tension, which follow the box's scheme.
 FIT_BOX_SHARED = {*FIT_DEFAULTS, "degree", "tension"}
 
 
 def fit_box(scheme, values=None) -> list[str]:
-    """The option names the Fit box draws with its scheme ``scheme``: the fit's alone and
+    """The option names the Fit sub-panel draws with its scheme ``scheme``: the fit's alone and
     :data:`FIT_BOX_SHARED`, shown as :func:`shown` says."""
     fit = {o.name for o in table.OPTIONS if o.operations == {table.FIT}} | FIT_BOX_SHARED
     return [name for name in shown(scheme, values, table.FIT) if name in fit]
@@ -402,9 +402,8 @@ def split_log(layout, marker) -> tuple[list[str], list[str]]:
 
 
 def panel_sections(settings) -> tuple[list[str], list[str]]:
-    """What the sidebar panel draws in its Refine part and in its Fit box."""
-    layout = h.FakeLayout()
-    bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+    """What the sidebar panel draws in its Refine part and in its Fit sub-panel."""
+    layout = h.draw_panels()
     refine, fit = split_log(layout, "anim.liesub_subdivide")
     assert ("operator", "anim.liesub_fit", "Fit Control Poses") in layout.log
     return refine, fit
@@ -419,8 +418,8 @@ def test_sidebar_panel_draws_the_options_of_the_scheme(scheme, fit_scheme):
         refine, fit = panel_sections(settings)
     finally:
         h.reset_scene()
-    # the refine options with the refine scheme, then the Fit box with the fit's scheme (the
-    # preview settings: when it is on)
+    # the refine options with the refine scheme, then the Fit sub-panel with the fit's
+    # scheme (the preview settings: when it is on)
     assert as_options(refine, scheme) == shown(scheme)
     assert as_options(fit, fit_scheme, table.FIT) == fit_box(fit_scheme)
 

@@ -22,7 +22,8 @@ from liesub_addon.options import OPTIONS
 pytestmark = pytest.mark.bpy
 
 MENUS = ("GRAPH_MT_key", "DOPESHEET_MT_key", "VIEW3D_MT_object_animation")
-CLASSES = ("VIEW3D_PT_liesub", "ANIM_OT_liesub_subdivide", "ANIM_OT_liesub_fit",
+CLASSES = ("VIEW3D_PT_liesub", "VIEW3D_PT_liesub_fit", "ANIM_OT_liesub_subdivide",
+           "ANIM_OT_liesub_fit",
            "ANIM_OT_liesub_preview",
            "LIESUB_PG_settings", "LIESUB_AP_preferences", "ANIM_OT_liesub_edit_controls",
            "ANIM_OT_liesub_apply", "ANIM_OT_liesub_restore", "ANIM_OT_liesub_freeze")
@@ -76,18 +77,37 @@ def test_classes_tuple_registers_in_order():
     blender = sys.modules["liesub_addon.blender"]
     names = [c.__name__ for c in blender.classes]
     assert set(names) == set(CLASSES)
-    # the property group comes before the preferences that mirror it, the panel last
+    # the property group comes before the preferences that mirror it, the panels last,
+    # the sub-panel after its parent
     assert names.index("LIESUB_PG_settings") < names.index("LIESUB_AP_preferences")
-    assert names[-1] == "VIEW3D_PT_liesub"
+    assert names[-2:] == ["VIEW3D_PT_liesub", "VIEW3D_PT_liesub_fit"]
 
 
 # --------------------------------------------------------------------------- panel, menus
 def test_panel_is_in_the_sidebar_animation_tab():
     h.ensure_registered()
-    panel = bpy.types.VIEW3D_PT_liesub
-    assert panel.bl_space_type == "VIEW_3D"
-    assert panel.bl_region_type == "UI"
-    assert panel.bl_category == "Animation"
+    for panel in (bpy.types.VIEW3D_PT_liesub, bpy.types.VIEW3D_PT_liesub_fit):
+        assert panel.bl_space_type == "VIEW_3D"
+        assert panel.bl_region_type == "UI"
+        assert panel.bl_category == "Animation"
+        assert panel.is_registered
+
+
+def test_fit_is_a_sub_panel_below_the_refine_part(scene):
+    fit = bpy.types.VIEW3D_PT_liesub_fit
+    assert fit.bl_parent_id == "VIEW3D_PT_liesub" and fit.bl_label == "Fit Dense Keys"
+    assert "DEFAULT_CLOSED" not in getattr(fit, "bl_options", set())
+    # the parent draws no fit option or button: the status box follows Refine Keys
+    layout = h.FakeLayout()
+    bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+    assert not any(e[0] == "operator" and e[1] == "anim.liesub_fit" for e in layout.log)
+    assert not any(e[0] == "prop" and e[1].startswith("fit_") for e in layout.log)
+    layout = h.FakeLayout()
+    fit.draw(types.SimpleNamespace(layout=layout), bpy.context)
+    assert layout.log[-1] == ("operator", "anim.liesub_fit", "Fit Control Poses")
+    assert ("prop", "fit_scheme", None) in layout.log
+    # and both poll as the panel does (Object and Pose Mode)
+    assert fit.poll(bpy.context) == bpy.types.VIEW3D_PT_liesub.poll(bpy.context)
 
 
 def test_pose_animation_menu_is_the_object_animation_menu():
@@ -106,8 +126,7 @@ def test_menu_entry_draws_the_operator():
 
 
 def test_panel_has_the_fit_button(scene):
-    layout = h.FakeLayout()
-    bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+    layout = h.draw_panels()
     assert ("operator", "anim.liesub_fit", "Fit Control Poses") in layout.log
 
 
@@ -122,11 +141,11 @@ def test_panel_shows_the_theorem5_verdict_of_the_chosen_scheme(scene, scheme):
     refine = blender_module("refine")
     w = {"FOUR_POINT": "1/20", "DFH": "1/100"}.get(scheme)
     expected = verdict(refine.make_scheme(scheme, 4, w))
-    layout = h.FakeLayout()
-    bpy.types.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+    layout = h.draw_panels()
     labels = [e[1] for e in layout.log if e[0] == "label"]
     assert expected in labels
-    # the Refine part (the Fit box, after the Refine Keys button, follows its own scheme)
+    # the Refine part (the Fit sub-panel, after the Refine Keys button, follows its own
+    # scheme)
     at = layout.log.index(("operator", "anim.liesub_subdivide", "Refine Keys"))
     props = [e[1] for e in layout.log[:at] if e[0] == "prop"]
     assert ("degree" in props) == (scheme == "BSPLINE")
@@ -154,8 +173,7 @@ def test_the_fit_box_shows_the_verdict_of_its_own_scheme(scene):
     refine_verdict = ui.settings_verdict(settings)
     fit_verdict = ui.settings_verdict(settings, "fit")
     assert refine_verdict.startswith("C2") and fit_verdict.startswith("C1 for dense keys")
-    layout = h.FakeLayout()
-    ui.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+    layout = h.draw_panels()
     labels = [e[1] for e in layout.log if e[0] == "label"]
     at = layout.log.index(("operator", "anim.liesub_subdivide", "Refine Keys"))
     fit_at = layout.log.index(("operator", "anim.liesub_fit", "Fit Control Poses"))
@@ -166,8 +184,7 @@ def test_the_fit_box_shows_the_verdict_of_its_own_scheme(scene):
     assert short in fit_part and all(v not in fit_part for v in (refine_verdict, fit_verdict))
     assert labels.count(short) == 1
     settings.fit_scheme = "CUBIC_BSPLINE"
-    layout = h.FakeLayout()
-    ui.VIEW3D_PT_liesub.draw(types.SimpleNamespace(layout=layout), bpy.context)
+    layout = h.draw_panels()
     fit_at = layout.log.index(("operator", "anim.liesub_fit", "Fit Control Poses"))
     fit_part = [e[1] for e in layout.log[:fit_at] if e[0] == "label"]
     assert refine_verdict.replace(" for dense keys", "") in fit_part

@@ -112,6 +112,11 @@ def steps(s):
                 for f in getattr(getattr(bpy.types, m).draw, "_draw_funcs", [])]
             for m in ("GRAPH_MT_key", "DOPESHEET_MT_key", "VIEW3D_MT_object_animation")
         }
+        # The panel grew by the preview's options: its Fit Dense Keys sub-panel slides down
+        # over a few redraws; the picture waits for them.
+        ui.tag_redraw()
+        return 1.0
+    if s == 4:
         save_png(capture("after"), "after")
         report["ok"] = True
 ''' + WINDOW_TAIL
