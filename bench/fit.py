@@ -4,14 +4,18 @@ Three dense motions, one pose per frame: (a) a die thrown onto a table, simulate
 Blender's rigid-body world (``demo_scenes/rigid_die.py``: an active cube, animated for the
 first frames and then dynamic, bouncing on a passive table; the simulation stepped frame by
 frame, ``matrix_world`` read on every frame), 250 frames; (b) a smooth camera path, 1000
-frames; (c) a spinning (10 turns), translating prop, 1000 frames. Tolerance 1 mm (the motions
-are in metres) and 0.5 degrees.
+frames; (c) a spinning (10 turns), translating prop, 1000 frames: its rotation is Euler XYZ
+with a linear Z angle (the spin about the world's z axis, after a small wobble about x and
+y), so that in Euler channels the spin is one straight F-curve; (d) the same prop spinning
+about its own, wobbling axis (the wobble after the spin), which every rotation channel
+sees. Tolerance 1 mm (the motions are in metres) and 0.5 degrees.
 
 - LieSub: ``fit_controls`` (the core, bpy-free), in SE(3) and in SO(3) x R^3, 3 rounds: the
   cubic B-spline with reflected ends and every control within the dense frames (uniform and
   adaptive control times), the four-point scheme with extrapolated ends and one control past
   each end (the Blender fit's defaults); in SO(3) x R^3 also the cubic B-spline with one
-  control past each end (3 rounds) and the B-spline of degree 5 with two (5 rounds);
+  control past each end (3 rounds) and the B-spline of degree 5 with two (5 rounds); (d) only
+  the Blender fit's defaults and the cubic B-spline with one control past each end;
   impacts on (the default; only the die has any): control poses (one pose = a key on every
   channel; the controls past the ends counted), worst translation and rotation errors over
   every dense frame, fit time (min of k interleaved repeats).
@@ -73,6 +77,8 @@ OVERHANG_CONFIGS = (("cubic_bspline", "reflect", "uniform", 1, ROUNDS),
                     ("bspline5", "reflect", "uniform", 2, 5))
 FITS = [(g, c) for c in CONFIGS for g in ("SE3", "SO3xR3")] + [
     ("SO3xR3", c) for c in OVERHANG_CONFIGS]
+#: (d), the prop about its own axis: the Blender fit's defaults and the best fit of (c)
+OWN_AXIS_FITS = [("SO3xR3", CONFIGS[2]), ("SO3xR3", OVERHANG_CONFIGS[0])]
 ROTATION_MODES = ("QUATERNION", "XYZ")
 SEARCH_STEPS = 8 if QUICK else 16
 
@@ -108,6 +114,16 @@ def prop(n=1000, turns=10):
                    2 * np.pi * turns * u], axis=1)
     p = np.stack([5 * u, np.sin(2 * np.pi * u), 0.5 * u * u], axis=1)
     return np.arange(n, dtype=np.float64), _rigid(Rotation.from_euler("xyz", rv).as_matrix(), p)
+
+
+def prop_own_axis(n=1000, turns=10):
+    """(c)'s prop, its wobble applied after its spin: it spins about its own axis."""
+    u = np.linspace(0.0, 1.0, n)
+    wobble = Rotation.from_euler("xyz", np.stack([0.2 * np.sin(2 * np.pi * u),
+                                                  0.1 * np.cos(2 * np.pi * u), 0 * u], axis=1))
+    spin = Rotation.from_rotvec(np.outer(2 * np.pi * turns * u, [0.0, 0.0, 1.0]))
+    p = np.stack([5 * u, np.sin(2 * np.pi * u), 0.5 * u * u], axis=1)
+    return np.arange(n, dtype=np.float64), _rigid((wobble * spin).as_matrix(), p)
 
 
 def pose_errors(A, B):
@@ -291,9 +307,11 @@ def run(results=None):
     sec.say(f"Decimate: Blender {bpy.app.version_string} (the bpy module, in the background; "
             "the operator under a Graph Editor override of the session's window).")
     rows, data, notes = [], {}, []
-    for name, make in (("(a) die", die), ("(b) camera", camera), ("(c) prop", prop)):
+    for name, make, fits in (("(a) die", die, FITS), ("(b) camera", camera, FITS),
+                             ("(c) prop", prop, FITS),
+                             ("(d) prop, own axis", prop_own_axis, OWN_AXIS_FITS)):
         t, D = make()
-        alts = {_label(g, c): (lambda t=t, D=D, g=g, c=c: _fit(t, D, g, c)) for g, c in FITS}
+        alts = {_label(g, c): (lambda t=t, D=D, g=g, c=c: _fit(t, D, g, c)) for g, c in fits}
         keep = {}
         secs = interleaved(alts, REPEATS, keep=keep)
         entry = dict(frames=len(t), seconds=secs, fit={}, decimate={})
