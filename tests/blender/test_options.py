@@ -385,7 +385,7 @@ def as_options(drawn, scheme, operation=table.REFINE) -> list[str]:
             assert TENSION_SETTINGS[name].scheme == scheme, (name, scheme)
             name = "tension"
         elif operation == table.FIT:
-            assert name not in FIT_SETTINGS, name  # the refine value, drawn in the fit box
+            assert name not in FIT_SETTINGS, name  # the refine value, drawn in the fit sub-panel
             name = fit_names.get(name, name)
         else:
             assert name not in fit_names, name
