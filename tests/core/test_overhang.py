@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
-from test_fit import camera  # the smooth curved camera path over frames 0 .. n - 1
+from test_fit import bounce, camera  # a bouncing body; the smooth camera path (frames 0 ..)
 
 from liesub_addon.core import fit_controls, get_scheme, refine_keys, resample
 from liesub_addon.core.groups import get_group
@@ -179,18 +179,6 @@ def test_overhang_takes_markedly_fewer_bspline_controls():
 
 
 # --------------------------------------------------------------------------- pieces
-
-
-def bounce(n=160, contacts=(30, 75, 110, 135), g=0.02):
-    """A body thrown along x: parabolic arcs touching z = 0 at the contacts, turning about y
-    more slowly after each."""
-    t = np.arange(n, dtype=np.float64)
-    c = np.concatenate(([-contacts[0]], contacts, [2 * (n - 1) - contacts[-1]]))
-    arc = np.clip(np.searchsorted(c, t, side="right") - 1, 0, len(c) - 2)
-    z = 0.5 * g * (t - c[arc]) * (c[arc + 1] - t)
-    rate = np.linspace(0.08, 0.02, len(c) - 1)[arc]
-    turn = np.concatenate(([0.0], np.cumsum(rate[:-1])))
-    return t, rigid(np.outer(turn, [0.0, 1.0, 0.0]), np.stack([0.05 * t, 0 * t, z], axis=1))
 
 
 def test_only_the_motion_ends_overhang_at_impacts():
