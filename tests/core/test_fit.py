@@ -54,7 +54,7 @@ def pose_errors(A, B):
 
 
 def angles(V):
-    return np.linalg.norm(V[:, :3], axis=1)
+    return np.linalg.norm(np.asarray(V)[:, :3], axis=1)
 
 
 # --------------------------------------------------------------------------- recovery

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
-from test_fit import bounce, camera  # a bouncing body; the smooth camera path (frames 0 ..)
+from test_fit import angles, bounce, camera, pose_errors  # shared motions and measures
 
 from liesub_addon.core import fit_controls, get_scheme, refine_keys, resample
 from liesub_addon.core.groups import get_group
@@ -52,17 +52,6 @@ def dense_past(T, C, V, scheme, group, lo, hi, ends="reflect"):
     i = np.searchsorted(out.times, frames)
     np.testing.assert_allclose(out.times[i], frames, atol=1e-12)  # the setup is as meant
     return frames, out.poses[i], np.asarray(out.differences)[i[:-1]]
-
-
-def pose_errors(A, B):
-    """Translation distances and rotation angles (scipy) between pose arrays."""
-    dt = np.linalg.norm(A[:, :3, 3] - B[:, :3, 3], axis=1)
-    rel = Rotation.from_matrix(A[:, :3, :3]).inv() * Rotation.from_matrix(B[:, :3, :3])
-    return dt, rel.magnitude()
-
-
-def angles(V):
-    return np.linalg.norm(np.asarray(V)[:, :3], axis=1)
 
 
 def carried(group, poses, differences):
