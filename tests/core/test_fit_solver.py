@@ -7,7 +7,7 @@ covers the pieces, control times, overhang and periodic phase the fit really use
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from test_fit import camera  # the smooth curved camera path over frames 0 .. n - 1
+from test_fit import camera, rigid  # the smooth camera path over frames 0 .. n - 1
 
 from liesub_addon.core import _fit_solver, fit_controls, get_scheme
 from liesub_addon.core import fit as fit_module
@@ -79,10 +79,8 @@ def spinning_prop(n=400, turns=10):
     u = np.linspace(0.0, 1.0, n)
     rv = np.stack([0.2 * np.sin(2 * np.pi * u), 0.1 * np.cos(2 * np.pi * u),
                    2 * np.pi * turns * u], axis=1)
-    P = np.tile(np.eye(4), (n, 1, 1))
-    P[:, :3, :3] = Rotation.from_euler("xyz", rv).as_matrix()
-    P[:, :3, 3] = np.stack([5 * u, np.sin(2 * np.pi * u), 0.5 * u * u], axis=1)
-    return np.arange(n, dtype=np.float64), P
+    p = np.stack([5 * u, np.sin(2 * np.pi * u), 0.5 * u * u], axis=1)
+    return np.arange(n, dtype=np.float64), rigid(Rotation.from_euler("xyz", rv).as_matrix(), p)
 
 
 def test_split_model_keeps_spins(monkeypatch):
