@@ -175,7 +175,7 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
                 impacts=bool(options.fit_impacts) and not keys.cyclic,
                 impact_threshold=float(options.fit_impact_threshold),
                 ends=options.core_ends(), max_turn=max_turn(keys, options),
-                overhang=0 if keys.cyclic else overhang)
+                overhang=overhang)  # the core ignores it on closed motion
         except (ValueError, FloatingPointError) as err:
             out[i] = ChannelError(keys.label, f"cannot fit control poses: {err}", "bad_fit")
             continue
