@@ -214,5 +214,4 @@ MENUS = (
 )
 
 #: The panel before its sub-panel (Blender registers a sub-panel under a registered parent).
-PANELS = (VIEW3D_PT_liesub, VIEW3D_PT_liesub_fit)
-classes = PANELS
+classes = (VIEW3D_PT_liesub, VIEW3D_PT_liesub_fit)

@@ -463,7 +463,7 @@ def draw_panels(context=None):
 
     ui = sys.modules["liesub_addon.blender.ui"]
     layout = FakeLayout()
-    for panel in ui.PANELS:
+    for panel in ui.classes:  # the panels, parent first
         panel.draw(types.SimpleNamespace(layout=layout), context or bpy.context)
     return layout
 
