@@ -108,22 +108,17 @@ def camera(n=1000):
     return np.arange(n, dtype=np.float64), _rigid(Rotation.from_euler("xyz", ang).as_matrix(), p)
 
 
-def prop(n=1000, turns=10):
-    u = np.linspace(0.0, 1.0, n)
-    rv = np.stack([0.2 * np.sin(2 * np.pi * u), 0.1 * np.cos(2 * np.pi * u),
-                   2 * np.pi * turns * u], axis=1)
-    p = np.stack([5 * u, np.sin(2 * np.pi * u), 0.5 * u * u], axis=1)
-    return np.arange(n, dtype=np.float64), _rigid(Rotation.from_euler("xyz", rv).as_matrix(), p)
-
-
-def prop_own_axis(n=1000, turns=10):
-    """(c)'s prop, its wobble applied after its spin: it spins about its own axis."""
+def prop(n=1000, turns=10, own_axis=False):
+    """(c): a wobble about x and y, then the spin about the world's z axis (Euler XYZ with a
+    linear Z angle); ``own_axis`` (d): the spin first, then the wobble, so that the prop
+    spins about its own axis."""
     u = np.linspace(0.0, 1.0, n)
     wobble = Rotation.from_euler("xyz", np.stack([0.2 * np.sin(2 * np.pi * u),
                                                   0.1 * np.cos(2 * np.pi * u), 0 * u], axis=1))
     spin = Rotation.from_rotvec(np.outer(2 * np.pi * turns * u, [0.0, 0.0, 1.0]))
     p = np.stack([5 * u, np.sin(2 * np.pi * u), 0.5 * u * u], axis=1)
-    return np.arange(n, dtype=np.float64), _rigid((wobble * spin).as_matrix(), p)
+    R = wobble * spin if own_axis else spin * wobble
+    return np.arange(n, dtype=np.float64), _rigid(R.as_matrix(), p)
 
 
 def pose_errors(A, B):
@@ -309,7 +304,7 @@ def run(results=None):
     rows, data, notes = [], {}, []
     for name, make, fits in (("(a) die", die, FITS), ("(b) camera", camera, FITS),
                              ("(c) prop", prop, FITS),
-                             ("(d) prop, own axis", prop_own_axis, OWN_AXIS_FITS)):
+                             ("(d) prop, own axis", lambda: prop(own_axis=True), OWN_AXIS_FITS)):
         t, D = make()
         alts = {_label(g, c): (lambda t=t, D=D, g=g, c=c: _fit(t, D, g, c)) for g, c in fits}
         keep = {}
