@@ -6,10 +6,11 @@ Nothing here imports Blender. Public names::
     from liesub_addon.core import analysis
     from liesub_addon.core import refine_keys, refine_many, resample, path_differences
     from liesub_addon.core import fit_controls, find_impacts, FitResult, FitPiece
+    from liesub_addon.core import noise_level, Noise
 """
 
 from . import groups
-from .fit import FitPiece, FitResult, find_impacts, fit_controls
+from .fit import FitPiece, FitResult, Noise, find_impacts, fit_controls, noise_level
 from .keys import KeysError, RefinedKeys, refine_keys, refine_many
 from .paths import path_differences, resample
 from .schemes import Scheme, get_scheme, scheme_names
@@ -21,11 +22,13 @@ __all__ = [
     "find_impacts",
     "fit_controls",
     "KeysError",
+    "Noise",
     "RefinedKeys",
     "Scheme",
     "analysis",
     "get_scheme",
     "groups",
+    "noise_level",
     "path_differences",
     "refine_keys",
     "refine_many",

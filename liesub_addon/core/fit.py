@@ -45,6 +45,8 @@ poses as ``placement="frames"`` does) passes within a tolerance of every dense p
   ``refine_pieces(crops=...)``), so the end rule acts outside them and a B-spline keeps its
   full order up to the ends. Not at splits and not at a rest. A piece that overhangs is
   also fitted without it (below the overhanging count); the fewer controls win.
+- Noise (``above_noise=True``, a capture's jitter, :func:`noise_level`): the tolerance is
+  counted from the noise's worst, and an impact must stand out of the noise as well.
 - Rests (open motion): a run of at least 8 frames within half the tolerance of one pose
   (a body lying still) is a piece of its own, so that it takes two controls (the geodesic
   between its end poses) and the moving piece before it keeps its controls where it moves.
@@ -60,10 +62,12 @@ import numpy as np
 from ._fit_solver import _Ctx, _Model, _solve
 from .groups import SO3, get_group
 from .impacts import closed_velocity_jumps, velocity_jumps
+from .noise import Noise, measure_noise
 from .schemes import get_scheme
 from .subdivide import _rules
 
-__all__ = ["FitPiece", "FitResult", "default_overhang", "fit_controls", "find_impacts"]
+__all__ = ["FitPiece", "FitResult", "Noise", "default_overhang", "fit_controls", "find_impacts",
+           "noise_level"]
 
 _DEFAULT_TOLERANCE = (1e-3, math.radians(0.5))
 #: The fewest frames of a rest that is fitted as a piece of its own (see :func:`_rests`).
@@ -103,6 +107,9 @@ class FitResult:
     over every control count tried. ``closed``: the controls form one periodic sequence of
     ``period``; a periodic motion split at impacts gives open pieces instead, from the first
     split around to it again (times past the period continue by ``period``).
+    ``tolerance`` (translation, rotation in radians) is the tolerance the fit met or missed:
+    the one asked for, plus the noise's worst with ``above_noise``; ``noise`` the
+    :class:`~.noise.Noise` of the dense poses.
     """
 
     times: np.ndarray
@@ -124,6 +131,8 @@ class FitResult:
     closed: bool
     period: float | None
     rests: np.ndarray
+    tolerance: tuple
+    noise: Noise
 
     @property
     def count(self) -> int:
@@ -212,6 +221,19 @@ def find_impacts(times, poses, threshold=0.5, group="SE3", differences=None, min
     t, P, V, _ = _check_input(times, poses, G, False, None, differences)
     floor = None if tolerance is None else _visible(t, _check_tolerance(tolerance))
     return velocity_jumps(t, P, V, float(threshold), int(min_frames), floor)
+
+
+def noise_level(times, poses, group="SE3", differences=None) -> Noise:
+    """The noise of dense motion (:mod:`.noise`): how far its poses jitter about a smooth
+    motion, per axis and at worst over its frames; zero below 8 frames.
+
+    ``times``, ``poses`` and ``differences`` as for :func:`fit_controls` (open motion).
+    Clean motion (a simulation, an animated path) measures near zero; a capture's
+    jitter of standard deviation ``s`` per axis measures about ``s``.
+    """
+    G = get_group(group)
+    t, P, V, _ = _check_input(times, poses, G, False, None, differences)
+    return measure_noise(t, P, V)
 
 
 def _visible(t, tol):
@@ -492,7 +514,7 @@ def _turned(ctx, model) -> float:
 def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", closed=False,
                  tolerance=None, count=None, period=None, differences=None, impacts=True,
                  impact_threshold=0.5, spacing="uniform", max_iterations=30, ends="reflect",
-                 max_turn=None, overhang=0):
+                 max_turn=None, overhang=0, above_noise=False):
     """Control poses whose refinement reproduces dense motion (see the module docstring).
 
     Parameters
@@ -537,6 +559,12 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         times, ``times[0] .. times[-1]`` (``refine_pieces(crops=...)``). The end rule
         no longer bends the motion near its ends: a B-spline keeps its full order of
         approximation up to them. Counted in ``count`` and in the result's ``count``.
+    above_noise : bool
+        Count the tolerance from the noise of the dense poses (the jitter of a capture,
+        :func:`noise_level`): every dense pose may then be off by the tolerance plus the
+        noise's worst, the distance some pose's noise alone reaches, so that the fit follows
+        the motion, not its noise; impacts must stand out of the noise as well. The result's
+        ``tolerance`` is the tolerance used, its ``noise`` the noise measured either way.
     """
     G = get_group(group)
     if G.name not in ("SE3", "SO3xR3"):
@@ -548,6 +576,11 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
     t, P, V, period = _check_input(times, poses, G, closed, period, differences)
     tol = _check_tolerance(_DEFAULT_TOLERANCE if tolerance is None else tolerance)
     n = len(t)
+    noise = measure_noise(t, P, V)
+    seen = tol  # the tolerance an impact must stand out of
+    if above_noise:
+        tol = (tol[0] + noise.worst_translation, tol[1] + noise.worst_rotation)
+        seen = (tol[0] + noise.worst_translation, tol[1] + noise.worst_rotation)
     if isinstance(overhang, bool) or not isinstance(overhang, (int, np.integer)) or \
             overhang < 0:
         raise ValueError(f"overhang must be an int >= 0, got {overhang!r}")
@@ -572,7 +605,7 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
     ctx.max_turn = max_turn
     splits = np.zeros(0, dtype=np.intp)
     if impacts:
-        floor = _visible(t, tol)
+        floor = _visible(t, seen)
         splits = (closed_velocity_jumps(t, P, V, period, float(impact_threshold), floor)
                   if closed else velocity_jumps(t, P, V, float(impact_threshold), 4, floor))
     rests = np.zeros((0, 2), dtype=np.intp) if closed else _rests(t, P, tol, splits)
@@ -626,7 +659,7 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         np.concatenate([p.differences for p in done]), R, float(et[ft]), float(er[fr]), ft,
         fr, float(t0[ft]), float(t0[fr]), et, er, sum(p.iterations for p in done),
         np.asarray(splits, dtype=np.intp), done, all(p.met for p in done),
-        closed and len(splits) == 0, period, rests)
+        closed and len(splits) == 0, period, rests, tol, noise)
 
 
 def _released(ctx, pieces, fitted):

@@ -1,0 +1,111 @@
+"""The noise of dense motion: how far a capture's keys jitter about the motion under them.
+
+A tracked or captured body's keys carry noise: every frame is off the true motion by a
+small random amount. No smooth motion follows it, so a fit whose tolerance lies below the
+noise needs about as many control poses as there are frames. :func:`noise_level` measures
+the noise from the keys alone:
+
+- Translation: third differences of the positions (divided differences on uneven times,
+  brought back to the median step). A smooth motion's third differences are of the order
+  of ``h^3`` (``h`` the frame step), gravity's are zero; white noise of standard deviation
+  ``s`` per axis gives third differences of standard deviation ``sqrt(20) s``.
+- Rotation: second differences of the angular steps ``log(R_j^T R_{j+1})`` (the
+  spin-aware differences when given), the same third differences of the orientation, in
+  the body and in the world frame; the smaller of the two (a fast spin about an axis fixed
+  in the body turns the rest of the motion every frame as the world sees it, and one about
+  a world axis as the body sees it).
+- Both through the median absolute deviation (``1.4826 MAD`` is the standard deviation of
+  a normal law), per axis: the few frames of an impact or a contact do not move it.
+
+The noise's *worst* is the distance from the motion that the noise exceeds about once in
+the ``n`` frames: ``s`` times the ``1 - 1/n`` quantile of the chi distribution with three
+degrees of freedom (the norm of a three-axis normal error), 4.0 for 1000 frames. A smooth
+motion through the keys leaves some key about that far, whatever its control count.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Noise", "chi3_quantile", "measure_noise"]
+
+#: Fewer dense frames than this tell no noise from motion (the estimate is zero).
+MIN_FRAMES = 8
+
+
+@dataclass(frozen=True, slots=True)
+class Noise:
+    """The noise of ``frames`` dense poses: standard deviation per axis of translation
+    (``translation``, in the poses' units) and rotation (``rotation``, radians), and its
+    worst over the frames (``worst_translation``, ``worst_rotation``, see the module)."""
+
+    translation: float
+    rotation: float
+    worst_translation: float
+    worst_rotation: float
+    frames: int
+
+    @property
+    def worst(self) -> tuple[float, float]:
+        return self.worst_translation, self.worst_rotation
+
+
+def chi3_quantile(p: float) -> float:
+    """``r`` with ``P(X > r) = p`` for the chi distribution with three degrees of freedom
+    (the norm of a standard normal 3-vector), ``0 < p < 1``."""
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"p must lie strictly between 0 and 1, got {p!r}")
+
+    def tail(r):
+        return math.erfc(r / math.sqrt(2.0)) + math.sqrt(2.0 / math.pi) * r * math.exp(
+            -0.5 * r * r)
+
+    lo, hi = 0.0, 1.0
+    while tail(hi) > p:
+        hi *= 2.0
+    for _ in range(200):  # the tail decreases: bisection to the last bit
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        lo, hi = (mid, hi) if tail(mid) > p else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def _robust_sigma(d) -> float:
+    """Standard deviation per axis of the rows of ``d (k, 3)``: 1.4826 MAD per axis about
+    its median, the root mean square over the axes."""
+    mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0)
+    return float(np.sqrt(np.mean((1.4826 * mad) ** 2)))
+
+
+def _divided(values, times, order):
+    """``order``-th differences of ``values (k, 3)`` over ``times (k,)``, as the plain
+    differences of evenly spaced samples at the median step would be."""
+    d, h = values, float(np.median(np.diff(times)))
+    for k in range(1, order + 1):
+        d = np.diff(d, axis=0) / (times[k:] - times[:-k])[:, None]
+    return d * (math.factorial(order) * h ** order)
+
+
+def measure_noise(t, P, V) -> Noise:
+    """The :class:`Noise` of checked dense times ``t (n,)``, poses ``P (n, 4, 4)`` and their
+    step differences ``V`` (at least ``n - 1`` rows, rotation first)."""
+    n = len(t)
+    if n < MIN_FRAMES:
+        return Noise(0.0, 0.0, 0.0, 0.0, n)
+    # sqrt(20): the standard deviation of a third difference of unit white noise
+    s_t = _robust_sigma(_divided(P[:, :3, 3], t, 3)) / math.sqrt(20.0)
+    # angular velocity per step at the step's middle, in the body and in the world: its
+    # second differences. A spin about an axis fixed in the body is smooth in the world, one
+    # about an axis fixed in the world is smooth in the body (the other frame sees the
+    # rest of the motion turned by the spin, every frame): the smoother one tells the noise.
+    mid = 0.5 * (t[1:] + t[:-1])
+    body = V[: n - 1, :3] / np.diff(t)[:, None]
+    world = np.einsum("kij,kj->ki", P[:-1, :3, :3], body)
+    h = float(np.median(np.diff(t)))
+    s_r = min(_robust_sigma(_divided(w, mid, 2) * h) for w in (body, world)) / math.sqrt(20.0)
+    q = chi3_quantile(1.0 / n)
+    return Noise(s_t, s_r, q * s_t, q * s_r, n)

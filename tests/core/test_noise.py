@@ -1,0 +1,183 @@
+"""noise_level and fit_controls(above_noise=True): the jitter of captured motion."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi
+from test_fit import TOL, bounce, camera, pose_errors, rigid  # shared motions and measures
+
+from liesub_addon.core import Noise, fit_controls, noise_level
+from liesub_addon.core.groups import get_group
+from liesub_addon.core.noise import MIN_FRAMES, chi3_quantile
+
+
+def jitter(rng, P, mm, deg):
+    """``P`` with white noise: ``mm`` millimetres per axis of translation, ``deg`` degrees
+    per axis of rotation (right perturbations)."""
+    Q = P.copy()
+    Q[:, :3, 3] += rng.normal(0.0, mm * 1e-3, (len(P), 3))
+    turn = Rotation.from_rotvec(rng.normal(0.0, np.radians(deg), (len(P), 3))).as_matrix()
+    Q[:, :3, :3] = np.matmul(P[:, :3, :3], turn)
+    return Q
+
+
+SPIN = np.radians(200.0)  # a frame
+
+
+def spinning(n=400, step=SPIN, own_axis=True):
+    """A prop turning 200 degrees a frame about its own axis as it wobbles (``own_axis``;
+    else about the world's z axis), with its spin-aware differences (the principal
+    logarithm would read every step the short way back)."""
+    t = np.arange(n, dtype=np.float64)
+    wob = Rotation.from_rotvec(np.stack([0.2 * np.sin(t / 60), 0 * t, 0 * t], axis=1))
+    spin = Rotation.from_rotvec(np.outer(step * t, [0.0, 0.0, 1.0]))
+    R = (wob * spin if own_axis else spin * wob).as_matrix()
+    P = rigid(R, np.stack([0.01 * t, np.sin(t / 50), 0 * t], axis=1))
+    G = get_group("SO3xR3")
+    rel = G.compose(G.inverse(P[:-1]), P[1:])
+    V = G.log(rel)
+    # the branch of each step: the one near the spin
+    V[:, :3] = get_group("SO3").log_near(rel[:, :3, :3], np.tile([0.0, 0.0, step], (n - 1, 1)))
+    return t, P, V
+
+
+# ----------------------------------------------------------------------------- quantile
+@pytest.mark.parametrize("p", [0.5, 0.1, 1e-3, 4e-5, 1e-9])
+def test_chi3_quantile_matches_scipy(p):
+    assert chi3_quantile(p) == pytest.approx(chi(3).isf(p), rel=1e-12)
+
+
+@pytest.mark.parametrize("p", [0.0, 1.0, -0.1, 2.0])
+def test_chi3_quantile_refuses_probabilities_outside_0_1(p):
+    with pytest.raises(ValueError, match="strictly between 0 and 1"):
+        chi3_quantile(p)
+
+
+# ----------------------------------------------------------------------------- measure
+@pytest.mark.parametrize("mm,deg", [(0.1, 0.05), (0.5, 0.2), (2.0, 1.0)])
+def test_noise_level_recovers_white_noise(rng, mm, deg):
+    t, P = camera(1000)
+    noise = noise_level(t, jitter(rng, P, mm, deg))
+    assert noise.translation * 1e3 == pytest.approx(mm, rel=0.12)
+    assert np.degrees(noise.rotation) == pytest.approx(deg, rel=0.12)
+    q = chi(3).isf(1.0 / 1000)
+    assert noise.worst == pytest.approx((q * noise.translation, q * noise.rotation))
+    assert noise.frames == 1000
+
+
+def test_clean_motion_measures_next_to_no_noise():
+    for t, P in (camera(1000), bounce()):
+        noise = noise_level(t, P)
+        assert noise.worst_translation < 0.01 * TOL[0]
+        assert noise.worst_rotation < 0.01 * TOL[1]
+
+
+def test_the_worst_is_what_the_noise_reaches_about_once(rng):
+    """On pure noise the largest error of the frames lies near the worst."""
+    t = np.arange(5000, dtype=np.float64)
+    P = np.tile(np.eye(4), (len(t), 1, 1))
+    Q = jitter(rng, P, 1.0, 0.3)
+    noise = noise_level(t, Q)
+    dist, ang = pose_errors(Q, P)
+    assert 0.75 < dist.max() / noise.worst_translation < 1.35
+    assert 0.75 < ang.max() / noise.worst_rotation < 1.35
+
+
+def test_impacts_do_not_count_as_noise(rng):
+    """A bouncing body's velocity jumps are a few frames: the median does not see them."""
+    t, P = bounce()
+    clean, noisy = noise_level(t, P), noise_level(t, jitter(rng, P, 0.3, 0.1))
+    assert clean.worst_translation < 0.02 * TOL[0]
+    assert noisy.translation * 1e3 == pytest.approx(0.3, rel=0.2)
+
+
+def test_uneven_frame_times(rng):
+    t = np.arange(1000.0) + rng.uniform(-0.3, 0.3, 1000)  # sub-frame capture times
+    u = t / 999.0
+    R = Rotation.from_euler("xyz", np.stack([0.3 * np.sin(2 * np.pi * u), 0 * u,
+                                             1.6 * np.pi * u], axis=1)).as_matrix()
+    P = rigid(R, np.stack([4 * np.sin(2 * np.pi * u), 3 * np.cos(2 * np.pi * u), u], axis=1))
+    assert noise_level(t, P).worst_translation < 0.01 * TOL[0]
+    noise = noise_level(t, jitter(rng, P, 0.5, 0.2))
+    assert noise.translation * 1e3 == pytest.approx(0.5, rel=0.15)
+
+
+@pytest.mark.parametrize("own_axis", [True, False])
+def test_fast_spins_about_the_own_or_the_world_axis(rng, own_axis):
+    """A fast spin turns the rest of the motion every frame, as the world sees it (own
+    axis) or as the body does (world axis): neither is noise."""
+    t, P, V = spinning(own_axis=own_axis)
+    # (the axis drifts by 3.5 radians a frame times its tilt: a little curvature remains)
+    assert noise_level(t, P, "SO3xR3", differences=V).worst_rotation < 0.02 * TOL[1]
+    Q = jitter(rng, P, 0.4, 0.15)
+    G = get_group("SO3xR3")
+    VQ = G.log(G.compose(G.inverse(Q[:-1]), Q[1:]))
+    VQ[:, :3] = get_group("SO3").log_near(
+        G.compose(G.inverse(Q[:-1]), Q[1:])[:, :3, :3], V[:, :3])
+    noise = noise_level(t, Q, "SO3xR3", differences=VQ)
+    assert np.degrees(noise.rotation) == pytest.approx(0.15, rel=0.15)
+
+
+def test_too_few_frames_tell_no_noise(rng):
+    t, P = camera(MIN_FRAMES - 1)
+    assert noise_level(t, jitter(rng, P, 5.0, 2.0)) == Noise(0.0, 0.0, 0.0, 0.0,
+                                                             MIN_FRAMES - 1)
+    t, P = camera(MIN_FRAMES)
+    assert noise_level(t, jitter(rng, P, 5.0, 2.0)).translation > 0
+
+
+def test_noise_level_checks_its_input():
+    t, P = camera(20)
+    P[5, 0, 3] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        noise_level(t, P)
+    with pytest.raises(ValueError, match="increase"):
+        noise_level(t[::-1], camera(20)[1])
+
+
+# ----------------------------------------------------------------------------- fitting
+def test_above_noise_fits_the_motion_not_its_noise(rng):
+    t, P = camera(300)
+    Q = jitter(rng, P, 0.3, 0.1)
+    kw = dict(scheme="four_point", rounds=3, group="SO3xR3", tolerance=TOL,
+              ends="extrapolate", overhang=1)
+    clean = fit_controls(t, P, **kw)
+    plain = fit_controls(t, Q, **kw)
+    above = fit_controls(t, Q, **kw, above_noise=True)
+    assert plain.tolerance == TOL and above.noise == plain.noise
+    assert above.tolerance == pytest.approx((TOL[0] + above.noise.worst_translation,
+                                             TOL[1] + above.noise.worst_rotation))
+    assert above.met and plain.met
+    assert np.all(above.errors_translation <= above.tolerance[0])
+    assert np.all(above.errors_rotation <= above.tolerance[1])
+    # the noise alone would take a control every few frames; above it, about the clean count
+    assert plain.count > 2 * above.count
+    assert above.count <= clean.count + 2
+    # and the fitted motion stays near the motion under the noise
+    dist, ang = pose_errors(above.refined, P)
+    assert dist.max() < above.tolerance[0] and ang.max() < above.tolerance[1]
+
+
+def test_above_noise_changes_nothing_on_clean_motion():
+    for (t, P), kw in ((camera(300), dict(scheme="cubic_bspline", overhang=1)),
+                       (bounce(), dict(scheme="four_point", ends="extrapolate"))):
+        a = fit_controls(t, P, group="SO3xR3", tolerance=TOL, **kw)
+        b = fit_controls(t, P, group="SO3xR3", tolerance=TOL, above_noise=True, **kw)
+        assert a.count == b.count
+        np.testing.assert_array_equal(a.splits, b.splits)
+        np.testing.assert_allclose(a.poses, b.poses, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_impacts_stand_out_of_the_noise(seed):
+    """Noise near the tolerance makes velocity jumps of its own at some frames; above the
+    noise only the contacts are impacts."""
+    rng = np.random.default_rng(seed)
+    kw = dict(scheme="four_point", rounds=3, group="SO3xR3", tolerance=TOL,
+              ends="extrapolate", above_noise=True)
+    t, P = bounce()
+    fit = fit_controls(t, jitter(rng, P, 0.8, 0.3), **kw)
+    np.testing.assert_array_equal(fit.splits, [30, 75, 110, 135])
+    t, P = camera(400)  # smooth: its noise makes no impact
+    fit = fit_controls(t, jitter(rng, P, 0.8, 0.3), **kw)
+    assert fit.splits.size == 0 and fit.met
