@@ -5,16 +5,20 @@ small random amount. No smooth motion follows it, so a fit whose tolerance lies 
 noise needs about as many control poses as there are frames. :func:`noise_level` measures
 the noise from the keys alone:
 
-- Translation: third differences of the positions (divided differences on uneven times,
-  brought back to the median step). A smooth motion's third differences are of the order
-  of ``h^3`` (``h`` the frame step), gravity's are zero; white noise of standard deviation
-  ``s`` per axis gives third differences of standard deviation ``sqrt(20) s``.
-- Rotation: second differences of the angular steps ``log(R_j^T R_{j+1})`` (the
-  spin-aware differences when given), the same third differences of the orientation, in
-  the body and in the world frame; the smaller of the two (a fast spin about an axis fixed
-  in the body turns the rest of the motion every frame as the world sees it, and one about
-  a world axis as the body sees it).
-- Both through the median absolute deviation (``1.4826 MAD`` is the standard deviation of
+- Translation: the ``k``-th differences of the positions, ``k`` = 3 to 6 (divided
+  differences on uneven times, brought back to the median step). A smooth motion's are of
+  the order of ``h^k`` (``h`` the frame step over the motion's own time scale), gravity's
+  are zero; white noise of standard deviation ``s`` per axis gives ``k``-th differences of
+  standard deviation ``sqrt(C(2k, k)) s`` (``sqrt(20) s`` for the third). Each order
+  estimates ``s``; the motion adds to each, less the higher the order while the motion is
+  smooth at the frame step, so the least estimate is taken (a fast motion, or one rough at
+  the frame step, still adds some).
+- Rotation: the same differences of the orientation, as differences of the angular steps
+  ``log(R_j^T R_{j+1})`` (the spin-aware differences when given), in the body and in the
+  world frame; the least of them (a fast spin about an axis fixed in the body turns the
+  rest of the motion every frame as the world sees it, and one about a world axis as the
+  body sees it).
+- All through the median absolute deviation (``1.4826 MAD`` is the standard deviation of
   a normal law), per axis: the few frames of an impact or a contact do not move it.
 
 The noise's *worst* is the distance from the motion that the noise exceeds about once in
@@ -34,6 +38,8 @@ __all__ = ["Noise", "chi3_quantile", "measure_noise"]
 
 #: Fewer dense frames than this tell no noise from motion (the estimate is zero).
 MIN_FRAMES = 8
+#: Orders of the differences: the noise is the least of their estimates.
+ORDERS = (3, 4, 5, 6)
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,16 +102,22 @@ def measure_noise(t, P, V) -> Noise:
     n = len(t)
     if n < MIN_FRAMES:
         return Noise(0.0, 0.0, 0.0, 0.0, n)
-    # sqrt(20): the standard deviation of a third difference of unit white noise
-    s_t = _robust_sigma(_divided(P[:, :3, 3], t, 3)) / math.sqrt(20.0)
-    # angular velocity per step at the step's middle, in the body and in the world: its
-    # second differences. A spin about an axis fixed in the body is smooth in the world, one
-    # about an axis fixed in the world is smooth in the body (the other frame sees the
-    # rest of the motion turned by the spin, every frame): the smoother one tells the noise.
+    # angular velocity per step at the step's middle, in the body and in the world. A spin
+    # about an axis fixed in the body is smooth in the world, one about an axis fixed in the
+    # world is smooth in the body (the other frame sees the rest of the motion turned by
+    # the spin, every frame): the smoother one tells the noise.
     mid = 0.5 * (t[1:] + t[:-1])
     body = V[: n - 1, :3] / np.diff(t)[:, None]
     world = np.einsum("kij,kj->ki", P[:-1, :3, :3], body)
     h = float(np.median(np.diff(t)))
-    s_r = min(_robust_sigma(_divided(w, mid, 2) * h) for w in (body, world)) / math.sqrt(20.0)
+    s_t = s_r = math.inf
+    for k in ORDERS:
+        if n <= k + 1:
+            break
+        # the standard deviation of a k-th difference of unit white noise: sqrt(C(2k, k))
+        norm = math.sqrt(math.comb(2 * k, k))
+        s_t = min(s_t, _robust_sigma(_divided(P[:, :3, 3], t, k)) / norm)
+        s_r = min(s_r, *(_robust_sigma(_divided(w, mid, k - 1) * h) / norm
+                         for w in (body, world)))
     q = chi3_quantile(1.0 / n)
     return Noise(s_t, s_r, q * s_t, q * s_r, n)

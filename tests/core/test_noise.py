@@ -115,7 +115,10 @@ def test_fast_spins_about_the_own_or_the_world_axis(rng, own_axis):
     VQ[:, :3] = get_group("SO3").log_near(
         G.compose(G.inverse(Q[:-1]), Q[1:])[:, :3, :3], V[:, :3])
     noise = noise_level(t, Q, "SO3xR3", differences=VQ)
-    assert np.degrees(noise.rotation) == pytest.approx(0.15, rel=0.15)
+    # a step of 200 degrees turns one frame's noise against the next one's: the noise
+    # across the spin axis partly cancels in the steps' differences, measured a little low
+    assert 0.7 * 0.15 < np.degrees(noise.rotation) < 1.1 * 0.15
+    assert noise.translation * 1e3 == pytest.approx(0.4, rel=0.15)
 
 
 def test_too_few_frames_tell_no_noise(rng):
