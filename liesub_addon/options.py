@@ -318,6 +318,15 @@ OPTIONS = (
            min=1e-4, max=180.0, soft_max=10.0, step=10, precision=3, flag="--fit-angle",
            help="rotation tolerance in degrees", affects_preview=False,
            operations=_FIT_ONLY),
+    Option("fit_above_noise", "bool", True, "Above the Noise",
+           "Count the tolerances from the noise of the dense keys (the jitter of a capture or "
+           "a tracker): a key may be off by the tolerance plus the distance its noise alone "
+           "reaches, so that the fit follows the motion, not the noise. Clean keys (a "
+           "simulation's) have no noise to add",
+           flag="--no-fit-above-noise",
+           help="hold every dense key within the tolerances themselves, noise or not (a "
+                "noisy capture then takes about a control pose per key)",
+           affects_preview=False, operations=_FIT_ONLY),
     Option("fit_count", "int", 0, "Control Poses",
            "Number of control poses, those past the ends included (0: the fewest that meet "
            "the tolerances)",

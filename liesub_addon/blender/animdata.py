@@ -12,17 +12,23 @@
   says how to refine a strip (:func:`nla_skip`).
 - **Drivers** on transform channels are evaluated after the action and override the
   written keys: :func:`driven_channels` names them for the report.
+- **Rigid bodies.** An object that Blender's rigid-body simulation moves (an active,
+  dynamic body not marked Animated) plays the simulation, not its keys: without keys it is
+  skipped with a message that says how to bake it to keys (:func:`simulation_skip`);
+  with keys the report warns that the simulation overrides them (:func:`simulated`).
 
 Cost: a few RNA calls per item; the drivers of one ID are listed once per read.
 """
 
 from __future__ import annotations
 
+import bpy
+
 from . import compat
 from .curves import find_fcurves
 from .items import ChannelError
 
-__all__ = ["driven_channels", "nla_skip", "tweak_time_map"]
+__all__ = ["driven_channels", "nla_skip", "simulated", "simulation_skip", "tweak_time_map"]
 
 
 def tweak_time_map(anim_data, label, t0: float, t1: float) -> tuple[float, float]:
@@ -91,3 +97,23 @@ def driven_channels(id_data, table, cols, lookups: dict) -> tuple[str, ...]:
         if (path, index) in driven:
             out.append(f"{path.rpartition('.')[2]}[{index}]")
     return tuple(out)
+
+
+def simulated(item) -> bool:
+    """The rigid-body simulation moves ``item`` (an object whose rigid body is active,
+    dynamic and not Animated), overriding its keys."""
+    if not isinstance(item, bpy.types.Object):  # a pose bone
+        return False
+    body = item.rigid_body
+    return (body is not None and body.type == "ACTIVE" and body.enabled
+            and not body.kinematic)
+
+
+def simulation_skip(item, label) -> ChannelError | None:
+    """The skip message of an item without keys that the rigid-body simulation moves
+    (reason ``"simulated"``), or None."""
+    if not simulated(item):
+        return None
+    return ChannelError(label, "has no keys: Blender's rigid-body simulation moves it; "
+                        "bake the simulation to keys first (Object > Rigid Body > Bake To "
+                        "Keyframes), then refine or fit them", "simulated")

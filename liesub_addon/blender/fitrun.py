@@ -10,6 +10,7 @@ is written; when the refinement is refused the fit's writes are undone.
 
 from __future__ import annotations
 
+import math
 import time
 
 import bpy
@@ -33,7 +34,7 @@ def fit(items, **options) -> Report:
     """Fit control poses to the dense keys of ``items`` (objects, pose bones or
     ``(armature, bone name)`` pairs) with the options given by name (the option table's
     refine options that a fit uses, and ``fit_distance`` in millimetres at the scene's unit
-    scale, ``fit_angle`` in degrees, ``fit_count``, ``fit_impacts``,
+    scale, ``fit_angle`` in degrees, ``fit_above_noise``, ``fit_count``, ``fit_impacts``,
     ``fit_impact_threshold``, ``fit_overhang``); the others take the table's defaults for
     the fit (scheme FOUR_POINT, group SO3_R3, ends EXTRAPOLATE; REFLECT with a scheme that
     is not interpolatory, when no ends are given). The fitted controls
@@ -152,6 +153,9 @@ def _fill(rep, plan) -> None:
         rep.notes.append(plan.note)
     for name, value in record.items():
         setattr(rep, name, value)
+    noise = _noise_message(rep, plan)
+    if noise is not None:
+        (rep.notes if noise[0] else rep.warnings).append(noise[1])
     if not rep.fit_met:
         rep.warnings.append(
             f"{rep.label}: the tolerance is not met: {rep.fit_error_distance:.3g} mm at frame "
@@ -159,6 +163,27 @@ def _fill(rep, plan) -> None:
             f"{rep.fit_frame_angle:g} (tolerance {plan.tolerance[0]:g} mm, "
             f"{plan.tolerance[1]:g} degrees)" + (
                 "; more control poses would" if plan.count_given else ""))
+
+
+def _noise_message(rep, plan) -> tuple[bool, str] | None:
+    """``(True, note)`` when the tolerance was counted from noise that matters, ``(False,
+    warning)`` when noise beyond the tolerance was fitted as motion, else None."""
+    noise, (mm, deg) = plan.fit.noise, plan.tolerance
+    worst = (noise.worst_translation * plan.mm_per_unit, math.degrees(noise.worst_rotation))
+    if worst[0] < fitting.NOISE_SHARE * mm and worst[1] < fitting.NOISE_SHARE * deg:
+        return None
+    jitter = (f"{rep.label}: its dense keys jitter by about {rep.fit_noise_distance:.2g} mm "
+              f"and {rep.fit_noise_angle:.2g} degrees (noise)")
+    if rep.fit_tolerance_distance > mm or rep.fit_tolerance_angle > deg:
+        return True, (f"{jitter}; the tolerance counts from it: "
+                      f"{rep.fit_tolerance_distance:.3g} mm, {rep.fit_tolerance_angle:.3g} "
+                      "degrees")
+    if worst[0] <= mm and worst[1] <= deg:
+        return None
+    return False, (f"{jitter}, more than the tolerance leaves room for: the fit follows the "
+                   f"noise ({rep.fit_controls} control poses); turn on Above the Noise, or "
+                   f"raise the tolerance to about {mm + worst[0]:.2g} mm and "
+                   f"{deg + worst[1]:.2g} degrees")
 
 
 def _describe(rep) -> str:

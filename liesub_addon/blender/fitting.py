@@ -35,8 +35,11 @@ from .read import read_items
 from .scope import resolve_shared
 from .write import write_items
 
-__all__ = ["FitPlan", "Written", "dense_source", "max_turn", "plan_fits", "refine_options",
-           "tolerance", "undo", "write_fits"]
+#: Noise whose worst is below this share of a tolerance goes unmentioned (report, panel).
+NOISE_SHARE = 0.1
+
+__all__ = ["NOISE_SHARE", "FitPlan", "Written", "dense_source", "max_turn", "plan_fits",
+           "refine_options", "tolerance", "undo", "write_fits"]
 
 
 @dataclass(slots=True, eq=False)
@@ -175,7 +178,8 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
                 impacts=bool(options.fit_impacts) and not keys.cyclic,
                 impact_threshold=float(options.fit_impact_threshold),
                 ends=options.core_ends(), max_turn=max_turn(keys, options),
-                overhang=overhang)  # the core ignores it on closed motion
+                overhang=overhang,  # the core ignores it on closed motion
+                above_noise=bool(options.fit_above_noise))
         except (ValueError, FloatingPointError) as err:
             out[i] = ChannelError(keys.label, f"cannot fit control poses: {err}", "bad_fit")
             continue
@@ -201,7 +205,8 @@ def _scales_at(keys, times) -> np.ndarray:
 
 def fit_summary(plan: FitPlan) -> dict:
     """The report's fit fields of a plan (:data:`.run.FIT_FIELDS`): errors in millimetres
-    at the scene's unit scale and degrees, frames of the dense keys."""
+    at the scene's unit scale and degrees, frames of the dense keys; the noise (per axis)
+    and the tolerance used (the one asked for, plus the noise's worst above the noise)."""
     fit, times = plan.fit, plan.keys.times
     return {
         "fit_controls": int(fit.count),
@@ -212,6 +217,10 @@ def fit_summary(plan: FitPlan) -> dict:
         "fit_frame_angle": float(fit.time_rotation),
         "fit_splits": [float(times[j]) for j in fit.splits.tolist()],
         "fit_met": bool(fit.met),
+        "fit_noise_distance": float(fit.noise.translation) * plan.mm_per_unit,
+        "fit_noise_angle": math.degrees(float(fit.noise.rotation)),
+        "fit_tolerance_distance": float(fit.tolerance[0]) * plan.mm_per_unit,
+        "fit_tolerance_angle": math.degrees(float(fit.tolerance[1])),
     }
 
 
@@ -232,8 +241,13 @@ def _fit_record(plan: FitPlan, options: refine.Options) -> dict:
         "error_angle": summary["fit_error_angle"],
         "frame_angle": summary["fit_frame_angle"],
         "met": int(summary["fit_met"]),
+        "noise_distance": summary["fit_noise_distance"],
+        "noise_angle": summary["fit_noise_angle"],
+        "tolerance_distance": summary["fit_tolerance_distance"],
+        "tolerance_angle": summary["fit_tolerance_angle"],
         "fit_distance": float(options.fit_distance),
         "fit_angle": float(options.fit_angle),
+        "fit_above_noise": int(bool(options.fit_above_noise)),
         "fit_count": int(options.fit_count),
         "fit_impacts": int(bool(options.fit_impacts)),
         "fit_impact_threshold": float(options.fit_impact_threshold),

@@ -34,7 +34,7 @@ __all__ = [
 OBJECT_GROUP = "Object Transforms"
 
 #: Reasons of a ChannelError for which the item is skipped instead of failing the run.
-SKIP_REASONS = frozenset({"too_few_keys", "nla_strips"})
+SKIP_REASONS = frozenset({"too_few_keys", "nla_strips", "simulated"})
 
 
 class ChannelError(ValueError):
@@ -42,7 +42,7 @@ class ChannelError(ValueError):
 
     ``label`` names the item, ``message`` says what is wrong, ``reason`` is a code for it
     (``"linked"``, ``"not_editable"``, ``"not_finite"``, ``"too_few_keys"``,
-    ``"nla_strips"``, ``"bad_scale"``, ``"scale_sign"``, ``"zero_quaternion"``,
+    ``"nla_strips"``, ``"simulated"``, ``"bad_scale"``, ``"scale_sign"``, ``"zero_quaternion"``,
     ``"reversed_strip"``, ``"bad_shape"``, ``"no_keys"``, ``"not_increasing"``).
     ``str(err)`` is ``"label: message"``.
     """
@@ -56,7 +56,8 @@ class ChannelError(ValueError):
     @property
     def too_few_keys(self) -> bool:
         """Fewer than two key times in the active action (``"too_few_keys"``, or
-        ``"nla_strips"``: the keys are in NLA strips): the item is skipped rather than
+        ``"nla_strips"``: the keys are in NLA strips; ``"simulated"``: a rigid-body
+        simulation moves it, unbaked): the item is skipped rather than
         failing a run."""
         return self.reason in SKIP_REASONS
 

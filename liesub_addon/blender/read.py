@@ -39,7 +39,7 @@ import numpy as np
 from ..core import conversions as conv
 from ..options import BY_NAME
 from . import compat
-from .animdata import driven_channels, nla_skip, tweak_time_map
+from .animdata import driven_channels, nla_skip, simulation_skip, tweak_time_map
 from .curves import KEY_GAP, find_fcurves, finite, key_values, read_curve
 from .items import (
     ChannelError,
@@ -185,7 +185,7 @@ def _source(item, lookups: dict, given=None) -> _Source | ChannelError:
         if c is not None:
             curves.append(c)
     if not curves:
-        err = nla_skip(ad, label, table)
+        err = nla_skip(ad, label, table) or simulation_skip(item, label)
         if err is not None:
             return err
     drivers = driven_channels(id_data, table, [c.col for c in curves], lookups)

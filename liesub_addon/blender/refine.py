@@ -33,6 +33,7 @@ from ..options import (
     tension_setting,
 )
 from . import compat, controls
+from .animdata import simulated
 from .items import ChannelError, item_label
 from .read import read_items
 from .scope import RangeError, frame_spans, resolve_shared
@@ -68,6 +69,7 @@ class Options:
     # fitting control poses to dense keys (:mod:`.fitting`)
     fit_distance: float = BY_NAME["fit_distance"].default
     fit_angle: float = BY_NAME["fit_angle"].default
+    fit_above_noise: bool = BY_NAME["fit_above_noise"].default
     fit_count: int = BY_NAME["fit_count"].default
     fit_impacts: bool = BY_NAME["fit_impacts"].default
     fit_impact_threshold: float = BY_NAME["fit_impact_threshold"].default
@@ -605,6 +607,14 @@ def drivers_warning(keys) -> str | None:
     if not keys.drivers:
         return None
     return f"drivers override the refined keys of {keys.label}: " + ", ".join(keys.drivers)
+
+
+def simulation_warning(keys) -> str | None:
+    """The warning for an item whose keys the rigid-body simulation overrides, or None."""
+    if not simulated(keys.item):
+        return None
+    return (f"the rigid-body simulation moves {keys.label} and overrides its refined keys "
+            "(its rigid body is Dynamic and not Animated)")
 
 
 def summary_message(summary: RunSummary, options: Options, scheme: Scheme) -> str:

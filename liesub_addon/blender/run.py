@@ -47,7 +47,9 @@ _NUMBER = {"type": ["number", "null"]}
 #: where they are, the frames where the motion was split at impacts, and whether both
 #: tolerances hold on every dense frame.
 FIT_FIELDS = ("fit_controls", "fit_dense_keys", "fit_error_distance", "fit_frame_distance",
-              "fit_error_angle", "fit_frame_angle", "fit_splits", "fit_met")
+              "fit_error_angle", "fit_frame_angle", "fit_splits", "fit_met",
+              "fit_noise_distance", "fit_noise_angle", "fit_tolerance_distance",
+              "fit_tolerance_angle")
 
 #: The schema of :meth:`ItemReport.to_dict` (a JSON-schema subset: type, properties,
 #: required, additionalProperties, items, enum, minimum).
@@ -80,6 +82,10 @@ ITEM_SCHEMA = {
         "fit_frame_angle": _NUMBER,
         "fit_splits": {"type": "array", "items": {"type": "number"}},
         "fit_met": {"type": ["boolean", "null"]},
+        "fit_noise_distance": _NUMBER,
+        "fit_noise_angle": _NUMBER,
+        "fit_tolerance_distance": _NUMBER,
+        "fit_tolerance_angle": _NUMBER,
     },
 }
 
@@ -152,6 +158,10 @@ class ItemReport:
     fit_frame_angle: float | None = None
     fit_splits: list[float] = field(default_factory=list)
     fit_met: bool | None = None
+    fit_noise_distance: float | None = None
+    fit_noise_angle: float | None = None
+    fit_tolerance_distance: float | None = None
+    fit_tolerance_angle: float | None = None
 
     def to_dict(self) -> dict:
         out = {name: getattr(self, name) for name in ITEM_SCHEMA["required"]}
@@ -415,9 +425,9 @@ def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> 
                 if outcome.refined.monotone_fallback:
                     rep.notes.append(FALLBACK_NOTE)
                 rep.sign_flips = int(keys.sign_flips)
-                warning = steps.drivers_warning(keys)
-                if warning:
-                    rep.warnings.append(warning)
+                for warning in (steps.drivers_warning(keys), steps.simulation_warning(keys)):
+                    if warning:
+                        rep.warnings.append(warning)
                 if outcome.shared_with:
                     rep.notes.append(f"refined once for {', '.join(outcome.shared_with)} "
                                      "(one action)")

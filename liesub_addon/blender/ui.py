@@ -10,7 +10,7 @@ from __future__ import annotations
 import bpy
 
 from ..options import DEGREE_SCHEMES, FIT, PREVIEW_OPTIONS, REFINE, TENSION_SCHEMES
-from . import control_ops, controls, derive, live, operators, preferences, preview, refine
+from . import control_ops, controls, derive, fitting, live, operators, preferences, preview, refine
 from .items import item_label, selected_items
 
 
@@ -73,6 +73,21 @@ def control_status(item) -> dict | None:
     }
 
 
+def noise_raised(fit: dict):
+    """``(mm, degrees)``: the tolerance a fit record's fit met or missed, when its noise
+    raised it above the one asked for by a share that matters (Above the Noise,
+    :data:`.fitting.NOISE_SHARE`); None otherwise, and for records written before the
+    noise was measured."""
+    used = (fit.get("tolerance_distance"), fit.get("tolerance_angle"))
+    asked = (fit.get("fit_distance"), fit.get("fit_angle"))
+    if None in used or None in asked:
+        return None
+    grow = 1.0 + fitting.NOISE_SHARE
+    if used[0] < asked[0] * grow and used[1] < asked[1] * grow:
+        return None
+    return used
+
+
 def draw_status(layout, context) -> None:
     """The status box of the active item and the control-pose buttons."""
     status = control_status(active_item(context))
@@ -89,6 +104,9 @@ def draw_status(layout, context) -> None:
     if fit is not None:
         col.label(text=f"Fitted to {fit['dense_keys']} dense keys", icon="IPO_EASE_IN_OUT")
         col.label(text=f"Worst {fit['error_distance']:.3g} mm, {fit['error_angle']:.3g} deg")
+        raised = noise_raised(fit)
+        if raised is not None:
+            col.label(text=f"Noise counted: within {raised[0]:.3g} mm, {raised[1]:.3g} deg")
         if fit.get("splits"):
             col.label(text="Split at frames " + ", ".join(f"{f:g}" for f in fit["splits"]))
         if status["crop"] is not None:

@@ -1,0 +1,182 @@
+"""Captured and simulated input to the fit: the noise of a capture (Above the Noise) and
+bodies that Blender's rigid-body simulation moves.
+
+The noisy dense keys are a known smooth motion plus seeded white noise, keyed on every
+frame; what plays is read back from Blender (``matrix_world``) and compared with the motion
+under the noise, and the report's noise with the noise that was added.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import bpy
+import helpers as h
+import numpy as np
+import pytest
+import schema_check
+from mathutils import Matrix
+from test_fitting import batch_fit, errors, world
+
+from liesub_addon import api
+
+pytestmark = pytest.mark.bpy
+
+FRAMES = np.arange(1, 241, dtype=np.float64)
+NOISE_MM, NOISE_DEG = 0.5, 0.15
+
+
+@pytest.fixture
+def scene():
+    return h.reset_scene()
+
+
+def smooth(frames):
+    """The motion under the noise: poses (n, 4, 4) along a loop, turning about z."""
+    u = (frames - frames[0]) / (frames[-1] - frames[0])
+    P = np.tile(np.eye(4), (len(u), 1, 1))
+    P[:, :3, 3] = np.stack([2 * np.sin(2 * np.pi * u), np.cos(2 * np.pi * u), 0.3 * u], axis=1)
+    for k, a in enumerate(2.0 * u):
+        P[k, :3, :3] = np.array(Matrix.Rotation(a, 3, "Z") @ Matrix.Rotation(0.3 * u[k], 3, "X"))
+    return P
+
+
+def tracked(name="Tracked", seed=5, mm=NOISE_MM, deg=NOISE_DEG, mode="QUATERNION"):
+    """An empty keyed on every frame with the smooth motion plus white noise (``mm`` per
+    axis, ``deg`` per axis of rotation)."""
+    rng = np.random.default_rng(seed)
+    ob = h.new_object(name, mode)
+    P = smooth(FRAMES)
+    loc = P[:, :3, 3] + rng.normal(0.0, mm * 1e-3, (len(P), 3))
+    rots, prev = [], None
+    for R, e in zip(P[:, :3, :3], rng.normal(0.0, np.radians(deg), (len(P), 3)), strict=True):
+        a = float(np.linalg.norm(e))
+        turn = Matrix.Rotation(a, 3, e / a) if a > 0 else Matrix.Identity(3)
+        prev = h.rotation_value(Matrix(R.tolist()) @ turn, mode, prev)
+        rots.append(prev)
+    h.insert_keys(ob, list(FRAMES), location=loc, rotation=rots)
+    return ob, P
+
+
+def noise_lines(report):
+    return [m for m in report.items[0].notes + report.items[0].warnings if "noise" in m]
+
+
+# ----------------------------------------------------------------------------- capture
+def test_a_noisy_capture_is_fitted_above_its_noise(scene):
+    ob, under = tracked()
+    report = api.fit([ob])
+    rep = report.items[0]
+    assert report.ok and rep.status == "refined" and rep.fit_met
+    # the noise measured is the noise added
+    assert rep.fit_noise_distance == pytest.approx(NOISE_MM, rel=0.2)
+    assert rep.fit_noise_angle == pytest.approx(NOISE_DEG, rel=0.2)
+    # the tolerance counts from it: about four standard deviations over 240 frames
+    assert 1.0 + 3 * NOISE_MM < rep.fit_tolerance_distance < 1.0 + 5 * NOISE_MM
+    assert 0.5 + 3 * NOISE_DEG < rep.fit_tolerance_angle < 0.5 + 5 * NOISE_DEG
+    (note,) = noise_lines(report)
+    assert note in rep.notes and note.startswith("Tracked: ") and "counts from it" in note
+    # a few control poses, whose motion plays within the tolerance used of every dense key
+    # and near the motion under the noise
+    assert rep.fit_controls < 30
+    played = world(ob, FRAMES)
+    dist, ang = errors(played, under)
+    assert dist * 1e3 < rep.fit_tolerance_distance and ang < rep.fit_tolerance_angle
+    # the panel's status box says the tolerance was counted from the noise
+    h.select_objects([ob])
+    labels = [e[1] for e in h.draw_panels().log if e[0] == "label"]
+    assert any(t.startswith("Noise counted: within ") for t in labels), labels
+
+
+def test_below_the_noise_the_fit_follows_it_and_warns(scene):
+    ob, _ = tracked()
+    above = api.fit([ob]).items[0]
+    api.control_step("restore", [ob])
+    report = api.fit([ob], fit_above_noise=False)
+    rep = report.items[0]
+    assert (rep.fit_tolerance_distance, rep.fit_tolerance_angle) == (1.0, 0.5)
+    assert rep.fit_noise_distance == pytest.approx(above.fit_noise_distance)
+    (warning,) = noise_lines(report)
+    assert warning in rep.warnings and "turn on Above the Noise" in warning
+    assert rep.fit_controls > 2 * above.fit_controls
+    h.select_objects([ob])
+    labels = [e[1] for e in h.draw_panels().log if e[0] == "label"]
+    assert not any(t.startswith("Noise counted") for t in labels)
+
+
+def test_clean_dense_keys_say_nothing_of_noise(scene):
+    ob, _ = tracked("Clean", mm=0.0, deg=0.0)
+    report = api.fit([ob])
+    rep = report.items[0]
+    assert report.ok and not noise_lines(report)
+    assert rep.fit_noise_distance < 0.01 and rep.fit_noise_angle < 0.01
+    assert rep.fit_tolerance_distance < 1.1 and rep.fit_tolerance_angle < 0.55
+    ui = sys.modules["liesub_addon.blender.ui"]
+    assert ui.noise_raised(ui.control_status(ob)["fit"]) is None
+    # a fit record saved before the noise was measured has no noise to show
+    assert ui.noise_raised({"fit_distance": 1.0, "fit_angle": 0.5}) is None
+
+
+def test_the_report_has_the_noise_fields_and_its_schema(scene):
+    ob, _ = tracked(seed=6)
+    data = api.fit([ob]).to_dict()
+    schema_check.assert_valid(data, api.REPORT_SCHEMA)
+    item = data["items"][0]
+    assert {"fit_noise_distance", "fit_noise_angle", "fit_tolerance_distance",
+            "fit_tolerance_angle"} <= set(api.FIT_FIELDS) <= set(item)
+    assert data["options"]["fit_above_noise"] is True
+    refined = api.refine([h.new_object("Other")]).to_dict()
+    assert refined["items"][0]["fit_noise_distance"] is None
+
+
+@pytest.mark.bpy_module
+def test_batch_no_fit_above_noise(scene, tmp_path):
+    tracked("Shot", seed=7, mm=0.3, deg=0.1)
+    src, dst = tmp_path / "in.blend", tmp_path / "out.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src))
+    data = batch_fit(src, dst, "--no-fit-above-noise", "--fit-distance", "2")
+    item = data["files"][0]["report"]["items"][0]
+    assert data["options"]["fit_above_noise"] is False
+    assert item["fit_tolerance_distance"] == 2.0 and item["fit_tolerance_angle"] == 0.5
+    assert item["fit_noise_distance"] == pytest.approx(0.3, rel=0.25)
+    schema_check.assert_valid(data["files"][0]["report"], api.REPORT_SCHEMA)
+
+
+# ----------------------------------------------------------------------------- rigid bodies
+def rigid_body(name, body_type="ACTIVE"):
+    """A mesh cube in the scene's rigid-body world."""
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([(x, y, z) for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], [], [])
+    ob = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(ob)
+    h.select_objects([ob])
+    with bpy.context.temp_override(object=ob, active_object=ob, selected_objects=[ob]):
+        bpy.ops.rigidbody.object_add(type=body_type)
+    assert ob.rigid_body is not None
+    return ob
+
+
+@pytest.mark.parametrize("run", [api.fit, api.refine])
+def test_an_unbaked_simulated_body_is_skipped_with_how_to_bake_it(scene, run):
+    ob = rigid_body("Falling")
+    report = run([ob])
+    rep = report.items[0]
+    assert rep.status == "skipped" and report.status == "nothing"
+    (warning,) = rep.warnings
+    assert warning.startswith("Falling: has no keys: Blender's rigid-body simulation moves it")
+    assert "Bake To Keyframes" in warning
+    assert ob.animation_data is None                       # nothing written
+
+
+def test_keys_that_the_simulation_overrides_are_warned_of(scene):
+    ob = rigid_body("Keyed")
+    h.insert_keys(ob, [1, 10, 20], location=[(0, 0, 0), (1, 0, 1), (2, 0, 0)])
+    rep = api.refine([ob]).items[0]
+    assert rep.status == "refined"
+    assert any("rigid-body simulation moves Keyed" in w for w in rep.warnings), rep.warnings
+    api.control_step("restore", [ob])
+    ob.rigid_body.kinematic = True                         # Animated: its keys play
+    assert not [w for w in api.refine([ob]).items[0].warnings if "rigid-body" in w]
+    passive = rigid_body("Floor", "PASSIVE")
+    h.insert_keys(passive, [1, 10, 20], location=[(0, 0, 0), (1, 0, 0), (2, 0, 0)])
+    assert not [w for w in api.refine([passive]).items[0].warnings if "rigid-body" in w]
