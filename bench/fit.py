@@ -79,6 +79,10 @@ FITS = [(g, c) for c in CONFIGS for g in ("SE3", "SO3xR3")] + [
     ("SO3xR3", c) for c in OVERHANG_CONFIGS]
 #: (d), the prop about its own axis: the Blender fit's defaults and the best fit of (c)
 OWN_AXIS_FITS = [("SO3xR3", CONFIGS[2]), ("SO3xR3", OVERHANG_CONFIGS[0])]
+#: (e), the camera path captured with noise: the Blender fit's defaults, above the noise
+#: (its default) and not
+CAPTURE_NOISE = (0.3e-3, np.radians(0.1))  # standard deviation per axis (metres, radians)
+CAPTURE_FITS = [("SO3xR3", CONFIGS[2] + (True,)), ("SO3xR3", CONFIGS[2])]
 ROTATION_MODES = ("QUATERNION", "XYZ")
 SEARCH_STEPS = 8 if QUICK else 16
 
@@ -106,6 +110,18 @@ def camera(n=1000):
     ang = np.stack([0.3 * np.sin(2 * np.pi * u), 0.2 * np.cos(4 * np.pi * u),
                     1.6 * np.pi * u], axis=1)
     return np.arange(n, dtype=np.float64), _rigid(Rotation.from_euler("xyz", ang).as_matrix(), p)
+
+
+def captured(n=1000, seed=2026):
+    """(e): the camera path (b) with seeded white noise of ``CAPTURE_NOISE`` per axis, as a
+    tracker gives it; returns frames, the noisy poses and the clean ones."""
+    t, P = camera(n)
+    rng = np.random.default_rng(seed)
+    D = P.copy()
+    D[:, :3, 3] += rng.normal(0.0, CAPTURE_NOISE[0], (n, 3))
+    turn = Rotation.from_rotvec(rng.normal(0.0, CAPTURE_NOISE[1], (n, 3))).as_matrix()
+    D[:, :3, :3] = np.matmul(P[:, :3, :3], turn)
+    return t, D, P
 
 
 def prop(n=1000, turns=10, own_axis=False):
@@ -281,15 +297,16 @@ def _scheme(name):
 
 
 def _fit(t, D, group, config):
-    scheme, ends, spacing, overhang, rounds = config
+    scheme, ends, spacing, overhang, rounds, *noise = config
     return fit_controls(t, D, _scheme(scheme), rounds, group, tolerance=TOL, spacing=spacing,
-                        ends=ends, overhang=overhang)
+                        ends=ends, overhang=overhang, above_noise=bool(noise and noise[0]))
 
 
 def _label(group, config):
-    scheme, ends, spacing, overhang, rounds = config
+    scheme, ends, spacing, overhang, rounds, *noise = config
     past = f" +{overhang}" if overhang else ""
-    return f"{scheme} {ends}{past} {group} {spacing}, {rounds} rounds"
+    above = " above the noise" if noise and noise[0] else ""
+    return f"{scheme} {ends}{past} {group} {spacing}{above}, {rounds} rounds"
 
 
 def run(results=None):
@@ -302,9 +319,11 @@ def run(results=None):
     sec.say(f"Decimate: Blender {bpy.app.version_string} (the bpy module, in the background; "
             "the operator under a Graph Editor override of the session's window).")
     rows, data, notes = [], {}, []
+    t_e, D_e, clean_e = captured()
     for name, make, fits in (("(a) die", die, FITS), ("(b) camera", camera, FITS),
                              ("(c) prop", prop, FITS),
-                             ("(d) prop, own axis", lambda: prop(own_axis=True), OWN_AXIS_FITS)):
+                             ("(d) prop, own axis", lambda: prop(own_axis=True), OWN_AXIS_FITS),
+                             ("(e) camera, captured", lambda: (t_e, D_e), CAPTURE_FITS)):
         t, D = make()
         alts = {_label(g, c): (lambda t=t, D=D, g=g, c=c: _fit(t, D, g, c)) for g, c in fits}
         keep = {}
@@ -318,10 +337,22 @@ def run(results=None):
                          "yes" if r.met else "no", sig(secs[label])])
             entry["fit"][label] = dict(count=r.count, splits=len(r.splits), rests=len(r.rests),
                                        error_translation=r.error_translation,
-                                       error_rotation=r.error_rotation, met=r.met)
+                                       error_rotation=r.error_rotation, met=r.met,
+                                       tolerance=r.tolerance)
+            if name.startswith("(e)"):
+                ct, cr = pose_errors(r.refined, clean_e)
+                notes.append(
+                    f"(e) LieSub {label}: noise measured {sig(r.noise.translation * 1e3)} mm "
+                    f"and {sig(np.degrees(r.noise.rotation))} degrees per axis (added: "
+                    f"{sig(CAPTURE_NOISE[0] * 1e3)}, {sig(np.degrees(CAPTURE_NOISE[1]))}); "
+                    f"tolerance used {sig(r.tolerance[0] * 1e3)} mm, "
+                    f"{sig(np.degrees(r.tolerance[1]))} degrees; worst against the path "
+                    f"under the noise {sig(ct * 1e3)} mm, {sig(np.degrees(cr))} degrees.")
         targets = [("tolerance", TOL)]
         targets += [(f"= {label}", (keep[label].error_translation, keep[label].error_rotation))
                     for label in keep]
+        # Decimate's rows are within the tolerance, or (e) within the largest one used
+        within = max((r.tolerance for r in keep.values()), key=lambda x: x[0])
         for mode in ROTATION_MODES:
             dec = Decimate(t, D, mode)
             if not dec.available:
@@ -333,7 +364,7 @@ def run(results=None):
                 continue
             for what, target in targets:
                 (dsecs, keys, et, er), margins = dec.search(target)
-                ok = et <= TOL[0] * (1 + 1e-9) and er <= TOL[1] * (1 + 1e-9)
+                ok = et <= within[0] * (1 + 1e-9) and er <= within[1] * (1 + 1e-9)
                 rows.append([name, len(t), f"Decimate {mode.lower()}, at {what}",
                              f"{max(keys)} on one channel", sig(sum(keys) / len(keys)),
                              sum(keys), 5 * sum(keys), "-", sig(et * 1e3), sig(np.degrees(er)),
@@ -362,7 +393,12 @@ def run(results=None):
             "0.5 degrees; rows '= LieSub ...' stay within that fit's own worst errors. "
             "Decimate's seconds: the two operator calls (location, rotation) at the margins "
             "found. 'splits (rests)': the impacts where the fit split the motion and the "
-            "rests fitted as pieces of their own.")
+            "rests fitted as pieces of their own. (e): the camera path (b) with seeded white "
+            "noise per axis; 'above the noise' counts the tolerance from the noise (the "
+            "Blender fit's default, its 'within tol.' against the tolerance used), the other "
+            "fit holds every noisy frame within 1 mm and 0.5 degrees; no smooth motion can "
+            "follow noise, Decimate's neither (its 'within tol.' against the larger of the "
+            "two).")
     sec.say(f"{load()} (end)")
     if results is not None:
         results["fit"] = data
