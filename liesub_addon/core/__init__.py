@@ -5,6 +5,7 @@ Nothing here imports Blender. Public names::
     from liesub_addon.core import subdivide, subdivide_params, get_scheme, Scheme
     from liesub_addon.core import analysis
     from liesub_addon.core import refine_keys, refine_many, resample, path_differences
+    from liesub_addon.core import resampled_differences
     from liesub_addon.core import fit_controls, find_impacts, FitResult, FitPiece
     from liesub_addon.core import noise_level, Noise
 """
@@ -12,7 +13,7 @@ Nothing here imports Blender. Public names::
 from . import groups
 from .fit import FitPiece, FitResult, Noise, find_impacts, fit_controls, noise_level
 from .keys import KeysError, RefinedKeys, refine_keys, refine_many
-from .paths import path_differences, resample
+from .paths import path_differences, resample, resampled_differences
 from .schemes import Scheme, get_scheme, scheme_names
 from .subdivide import subdivide, subdivide_params
 
@@ -33,6 +34,7 @@ __all__ = [
     "refine_keys",
     "refine_many",
     "resample",
+    "resampled_differences",
     "scheme_names",
     "subdivide",
     "subdivide_params",

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .groups import Rn, Scale, get_group
-from .paths import resample
+from .paths import resample, resampled_differences
 from .schemes import Scheme, get_scheme
 from .subdivide import _bad_differences, _check_rounds, _relative, _rules, _run
 
@@ -220,7 +220,11 @@ def _frames(new_t, Q, Sq, W, Ws, group, closed, period, fallback):
     # Closed: W has one difference per refined pose, the last one reaching the closing key.
     Qf = resample(new_t, Q, local, group, differences=W)
     Sf = resample(new_t, Sq, local, "scale", differences=Ws)
-    return RefinedKeys(frames.astype(np.float64), Qf, Sf, fallback, None)
+    # the frames' own steps, spin-aware (a refined step of more than half a turn per frame
+    # would otherwise be read the short way back)
+    Vf = resampled_differences(new_t, Q, local, Qf, group, differences=W,
+                               period=period if closed else None)
+    return RefinedKeys(frames.astype(np.float64), Qf, Sf, fallback, Vf)
 
 
 # The parameters of refine_many, for one sequence: refine_keys is its batch of one.

@@ -13,7 +13,7 @@ import numpy as np
 from .groups import Rn, get_group
 from .subdivide import _check_points
 
-__all__ = ["resample", "path_differences"]
+__all__ = ["resample", "resampled_differences", "path_differences"]
 
 
 def resample(times, points, new_times, group="SE3", differences=None):
@@ -47,6 +47,38 @@ def resample(times, points, new_times, group="SE3", differences=None):
     if np.any(exact):
         out[exact] = P[np.searchsorted(t, q[exact])]
     return out
+
+
+def resampled_differences(times, points, new_times, resampled, group="SE3",
+                          differences=None, period=None):
+    """The difference vectors between consecutive ``resampled`` points (``resample`` of
+    ``points`` at ``new_times``), on the branch that follows the path: nearest the sum of
+    the pieces of ``differences`` the path passes between them (spins faster than half a
+    turn from one new time to the next stay spins; default principal logarithms).
+
+    ``period``: the path is closed and ``new_times`` may wrap (decrease) once, from the end
+    of the period to its start; that step goes on forward through the closing interval.
+    """
+    G = get_group(group)
+    t = np.asarray(times, dtype=np.float64)
+    P = np.asarray(points, dtype=np.float64)
+    q = np.asarray(new_times, dtype=np.float64)
+    R = np.asarray(resampled, dtype=np.float64)
+    n = len(t)
+    if differences is None:
+        V = G.log(G.compose(G.inverse(P[:-1]), P[1:]))
+    else:
+        V = np.asarray(differences, dtype=np.float64)[: n - 1]
+    i = np.clip(np.searchsorted(t, q, side="right") - 1, 0, n - 2)
+    s = np.clip((q - t[i]) / (t[i + 1] - t[i]), 0.0, 1.0)
+    # the path's summed vector from its start to each new time
+    C = np.concatenate((np.zeros((1,) + V.shape[1:]), np.cumsum(V, axis=0)))
+    A = C[i] + V[i] * s.reshape((-1,) + (1,) * (V.ndim - 1))
+    ref = A[1:] - A[:-1]
+    if period is not None:
+        back = np.diff(q) < 0
+        ref[back] += C[-1]
+    return G.log_near(G.compose(G.inverse(R[:-1]), R[1:]), ref)
 
 
 def path_differences(samples, group="SE3"):

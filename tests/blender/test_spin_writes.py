@@ -50,3 +50,20 @@ def test_a_spin_refined_in_a_frame_range_joins_the_keys_outside(scene):
     np.testing.assert_allclose(z[:, 0], [1, 11, 16, 21, 26, 31])
     np.testing.assert_allclose(z[:, 1], [0, 2 * math.pi, 3 * math.pi, 4 * math.pi,
                                          5 * math.pi, 6 * math.pi], atol=1e-5)
+
+
+@pytest.mark.parametrize("rounds", [2, 4])
+@pytest.mark.parametrize("keep_holds", [True, False])
+def test_whole_frame_keys_keep_a_spin_faster_than_half_a_turn_a_frame(scene, rounds,
+                                                                      keep_holds):
+    # 1.5 turns per key, 10 frames apart: 54 degrees a frame. 6 turns per key: 216 degrees a
+    # frame, which the frames' poses alone read as 144 back.
+    for turns in (1.5, 6.0):
+        h.reset_scene()
+        ob = spinner(turns)
+        bpy.ops.anim.liesub_subdivide(scheme="FOUR_POINT", rounds=rounds,
+                                      key_placement="FRAMES", keep_holds=keep_holds)
+        z = h.key_coords(h.fcurve(ob, "rotation_euler", 2))
+        np.testing.assert_array_equal(z[:, 0], np.arange(1, 32))
+        np.testing.assert_allclose(z[:, 1], 2 * math.pi * turns * (z[:, 0] - 1) / 10,
+                                   atol=1e-4)

@@ -12,10 +12,11 @@ from liesub_addon.core import (
     refine_keys,
     refine_many,
     resample,
+    resampled_differences,
     subdivide,
     subdivide_params,
 )
-from liesub_addon.core.groups import SE3
+from liesub_addon.core.groups import SE3, get_group
 
 SCHEMES = o.REGISTRY
 PRIMAL = [s for s in SCHEMES if o.PRIMAL[s]]
@@ -235,6 +236,52 @@ def test_frames_placement_non_integer_ends(rng):
     assert set(others.tolist()) <= {0.5, 9.25}
     assert np.all(np.diff(out.times) > 0)
     assert out.times[0] >= times[0] and out.times[-1] <= times[-1]
+
+
+@pytest.mark.parametrize("closed", [False, True])
+@pytest.mark.parametrize("group", ["SE3", "SO3xR3"])
+def test_frames_placement_keeps_spins_faster_than_half_a_turn_a_frame(closed, group):
+    """Keys two frames apart that turn 420 degrees each (six of them close a loop of seven
+    turns): every frame turns about 210 degrees, and the frames' differences say so (their
+    principal logarithms would read 150 back)."""
+    G = get_group(group)
+    m, step = 6, np.radians(420.0)
+    V = np.zeros((m if closed else m - 1, 6))
+    V[:, 2], V[:, 1], V[:, 3] = step, 0.05, 0.3
+    C = [np.eye(4)]
+    for v in V[: m - 1]:
+        C.append(G.compose(C[-1], G.exp(v)))
+    if closed:  # the closing step back to the start: the same turn (about z)
+        V[-1] = G.log_near(G.compose(G.inverse(C[-1]), C[0]), V[0])
+        assert abs(V[-1, 2] - step) < 0.2
+    times = 2.0 * np.arange(m)
+    out = refine_keys(times, np.array(C), np.ones((m, 3)), "four_point", 3, group, closed,
+                      period=2.0 * m if closed else None, differences=V, placement="frames")
+    W = out.differences
+    assert W is not None and len(W) == len(out.times) - 1
+    # every step carries one frame to the next ...
+    rel = G.compose(G.inverse(out.poses[:-1]), out.poses[1:])
+    np.testing.assert_allclose(G.exp(W), rel, atol=1e-10)
+    # ... turning the way of the keys, about 210 degrees a frame, not 150 back
+    turn = W[:, 2]
+    assert np.all(turn > np.radians(160)) and np.all(turn < np.radians(260))
+    # and over all the frames as far as the keys: (m - 1) or, closed, m steps of 420
+    np.testing.assert_allclose(turn.sum(), V[:, 2].sum(), rtol=0.02)
+
+
+def test_resampled_differences_within_one_step_are_its_part():
+    """Two new times on one geodesic: the difference is the step's own part, on its
+    branch."""
+    P = np.stack([np.eye(4), SE3.exp(np.array([0, 0, 3 * PI, 1.0, 0, 0]))])
+    V = np.array([[0, 0, 3 * PI, 1.0, 0, 0]])
+    q = np.array([0.0, 0.25, 0.5, 1.0])
+    R = resample([0.0, 1.0], P, q, "SE3", differences=V)
+    W = resampled_differences([0.0, 1.0], P, q, R, "SE3", differences=V)
+    np.testing.assert_allclose(W, np.diff(q)[:, None] * V, atol=1e-12)
+    # without the differences: the principal logarithm (3 pi is read as pi)
+    R0 = resample([0.0, 1.0], P, q, "SE3")
+    W0 = resampled_differences([0.0, 1.0], P, q, R0, "SE3")
+    assert np.all(np.abs(W0[:, 2]) <= PI + 1e-12)
 
 
 # --------------------------------------------------------------------------- bad input
