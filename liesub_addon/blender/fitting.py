@@ -29,6 +29,7 @@ import bpy
 import numpy as np
 
 from ..core.fit import default_overhang, fit_controls
+from ..core.groups import get_group
 from . import compat, controls, refine
 from .items import ChannelError, item_label
 from .read import read_items
@@ -37,6 +38,7 @@ from .write import write_items
 
 #: Noise whose worst is below this share of a tolerance goes unmentioned (report, panel).
 NOISE_SHARE = 0.1
+_NAMED = 5  # frames named in a note
 
 __all__ = ["NOISE_SHARE", "FitPlan", "Written", "dense_source", "max_turn", "plan_fits",
            "refine_options", "tolerance", "undo", "write_fits"]
@@ -170,6 +172,10 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
     overhang = default_overhang(scheme) if options.fit_overhang else 0
     count = int(options.fit_count) or None
     for n, ((i, keys), (group, diffs, note)) in enumerate(zip(good, groups, strict=True)):
+        if diffs is not None and options.rotation_path == "AUTO":
+            diffs, wraps = unwrap_steps(keys, diffs, group)
+            if wraps:
+                note = "; ".join(filter(None, (note, wraps)))
         try:
             fit = fit_controls(
                 keys.times, keys.poses, scheme, options.rounds, group, bool(keys.cyclic),
@@ -193,6 +199,40 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
         if progress is not None:
             progress(n + 1)
     return out, shared
+
+
+def unwrap_steps(keys, diffs, group) -> tuple[np.ndarray, str | None]:
+    """The dense differences with their *wraps* read the short way, and the note naming
+    them (or None).
+
+    Exporters write Euler angles within +-180 degrees, so a channel that passes 180 jumps by
+    360 from one key to the next. Read as keyed values (rotation path Auto) that step turns
+    nearly a whole turn the long way in one frame, and a fit would split the motion there.
+    A step is a wrap when its keyed turn exceeds the short way by more than half a turn
+    while the steps beside it turn less than a quarter turn each: a spin turns fast at
+    every step, a wrap at one.
+    """
+    G = get_group(group)
+    P = keys.poses
+    rel = G.compose(G.inverse(P[:-1]), P[1:])
+    if keys.cyclic:
+        rel = np.concatenate((rel, G.compose(G.inverse(P[-1:]), P[:1])))
+    short = G.log(rel)
+    turn = np.linalg.norm(diffs[:, :3], axis=1)
+    calm = turn < 0.5 * math.pi
+    before = np.roll(calm, 1) if keys.cyclic else np.concatenate(([True], calm[:-1]))
+    after = np.roll(calm, -1) if keys.cyclic else np.concatenate((calm[1:], [True]))
+    wrap = (turn - np.linalg.norm(short[:, :3], axis=1) > math.pi) & before & after
+    if not wrap.any():
+        return diffs, None
+    out = diffs.copy()
+    out[wrap] = short[wrap]
+    frames = keys.times[1:][wrap[: len(keys.times) - 1]]
+    k = int(wrap.sum())
+    named = ", ".join(f"{f:g}" for f in frames[:_NAMED]) + (" ..." if k > _NAMED else "")
+    return out, (f"{keys.label}: {k} key{'s' if k > 1 else ''} turning about a whole turn "
+                 f"from the key before (frame{'s' if k > 1 else ''} {named}: an angle "
+                 "written within +-180 degrees) read the short way")
 
 
 def _scales_at(keys, times) -> np.ndarray:

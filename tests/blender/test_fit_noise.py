@@ -8,6 +8,7 @@ under the noise, and the report's noise with the noise that was added.
 
 from __future__ import annotations
 
+import math
 import sys
 
 import bpy
@@ -180,3 +181,57 @@ def test_keys_that_the_simulation_overrides_are_warned_of(scene):
     passive = rigid_body("Floor", "PASSIVE")
     h.insert_keys(passive, [1, 10, 20], location=[(0, 0, 0), (1, 0, 0), (2, 0, 0)])
     assert not [w for w in api.refine([passive]).items[0].warnings if "rigid-body" in w]
+
+
+# ----------------------------------------------------------------------------- wraps
+def wrapped(name="Mocap", n=200, rate=3.0, start=1.75):
+    """An Euler XYZ item keyed on every frame whose Z angle (from ``start`` radians, 100
+    degrees) passes 180 degrees, written within +-180 as exporters do (one 360 degree jump);
+    its frames and Z angles."""
+    ob = h.new_object(name, "XYZ")
+    frames = np.arange(1, n + 1, dtype=np.float64)
+    u = (frames - 1) / (n - 1)
+    z = (start + rate * u + math.pi) % (2 * math.pi) - math.pi
+    rot = np.stack([0.2 * np.sin(4 * u), 0.1 + 0 * u, z], axis=1)
+    h.insert_keys(ob, list(frames), location=np.stack([2 * u, np.sin(3 * u), 0 * u], axis=1),
+                  rotation=rot)
+    return ob, frames, z
+
+
+def z_values(ob, frames):
+    fc = next(c for c in h.curves(ob) if c.data_path == "rotation_euler" and c.array_index == 2)
+    return np.array([fc.evaluate(f) for f in frames])
+
+
+def test_euler_wraps_of_a_capture_are_read_the_short_way(scene):
+    ob, frames, z = wrapped()
+    jump = int(np.flatnonzero(np.abs(np.diff(z)) > math.pi)[0])  # frames[jump] -> next
+    before = world(ob, frames)
+    report = api.fit([ob])
+    rep = report.items[0]
+    assert report.ok and rep.fit_met and rep.fit_splits == []
+    (note,) = [m for m in rep.notes if "whole turn" in m]
+    assert note.startswith("Mocap: 1 key ") and f"frame {frames[jump + 1]:g}:" in note
+    dist, ang = errors(world(ob, frames), before)
+    assert dist * 1e3 <= 1.0 + 2e-2 and ang <= 0.5 + 2e-3
+    # the played Euler angle no longer turns the long way between the two keys
+    between = np.linspace(frames[jump], frames[jump + 1], 9)
+    assert np.ptp(z_values(ob, between)) < math.radians(5)
+    api.control_step("restore", [ob])
+    # followed as Blender plays the keys, the jump stays: the motion is split there
+    rep = api.fit([ob], rotation_path="KEYED").items[0]
+    assert not [m for m in rep.notes if "whole turn" in m] and rep.fit_splits
+
+
+def test_a_fast_spin_is_no_wrap(scene):
+    """A spin of 200 degrees a frame turns the long way at every key: it stays a spin."""
+    ob = h.new_object("Rotor", "XYZ")
+    frames = np.arange(1, 61, dtype=np.float64)
+    spin = math.radians(200) * (frames - 1)
+    h.insert_keys(ob, list(frames), location=np.stack([0.05 * frames, 0 * frames, 0 * frames],
+                                                      axis=1),
+                  rotation=np.stack([0 * frames, 0 * frames, spin], axis=1))
+    rep = api.fit([ob]).items[0]
+    assert rep.status == "refined" and not [m for m in rep.notes if "whole turn" in m]
+    played = z_values(ob, frames)
+    np.testing.assert_allclose(played, spin, atol=math.radians(0.5))
