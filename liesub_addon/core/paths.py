@@ -16,6 +16,19 @@ from .subdivide import _check_points
 __all__ = ["resample", "resampled_differences", "path_differences"]
 
 
+def _where(G, t, P, q, differences):
+    """The steps' vectors ``V`` (``differences`` or principal logarithms), and for each new
+    time ``q`` its step ``i`` and fraction ``s`` along it."""
+    n = len(t)
+    if differences is None:
+        V = G.log(G.compose(G.inverse(P[:-1]), P[1:]))
+    else:
+        V = np.asarray(differences, dtype=np.float64)[: n - 1]
+    i = np.clip(np.searchsorted(t, q, side="right") - 1, 0, n - 2)
+    s = np.clip((q - t[i]) / (t[i + 1] - t[i]), 0.0, 1.0)
+    return V, i, s
+
+
 def resample(times, points, new_times, group="SE3", differences=None):
     """Points at ``new_times`` on the geodesics between consecutive ``points``.
 
@@ -36,12 +49,7 @@ def resample(times, points, new_times, group="SE3", differences=None):
     span = t[-1] - t[0]
     if np.any(q < t[0] - 1e-9 * span) or np.any(q > t[-1] + 1e-9 * span):
         raise ValueError(f"new times must lie within [{t[0]}, {t[-1]}]")
-    if differences is None:
-        V = G.log(G.compose(G.inverse(P[:-1]), P[1:]))
-    else:
-        V = np.asarray(differences, dtype=np.float64)[: n - 1]
-    i = np.clip(np.searchsorted(t, q, side="right") - 1, 0, n - 2)
-    s = np.clip((q - t[i]) / (t[i + 1] - t[i]), 0.0, 1.0)
+    V, i, s = _where(G, t, P, q, differences)
     out = G.compose(P[i], G.exp(V[i] * s.reshape((-1,) + (1,) * (V.ndim - 1))))
     exact = np.isin(q, t)
     if np.any(exact):
@@ -64,13 +72,7 @@ def resampled_differences(times, points, new_times, resampled, group="SE3",
     P = np.asarray(points, dtype=np.float64)
     q = np.asarray(new_times, dtype=np.float64)
     R = np.asarray(resampled, dtype=np.float64)
-    n = len(t)
-    if differences is None:
-        V = G.log(G.compose(G.inverse(P[:-1]), P[1:]))
-    else:
-        V = np.asarray(differences, dtype=np.float64)[: n - 1]
-    i = np.clip(np.searchsorted(t, q, side="right") - 1, 0, n - 2)
-    s = np.clip((q - t[i]) / (t[i + 1] - t[i]), 0.0, 1.0)
+    V, i, s = _where(G, t, P, q, differences)
     # the path's summed vector from its start to each new time
     C = np.concatenate((np.zeros((1,) + V.shape[1:]), np.cumsum(V, axis=0)))
     A = C[i] + V[i] * s.reshape((-1,) + (1,) * (V.ndim - 1))
