@@ -186,10 +186,15 @@ def _noise_message(rep, plan) -> tuple[bool, str] | None:
                    f"{deg + worst[1]:.2g} degrees")
 
 
-def _describe(rep) -> str:
+def _describe(rep, options) -> str:
     text = (f"{rep.label} {rep.fit_controls} control poses for {rep.fit_dense_keys} keys, "
             f"worst {rep.fit_error_distance:.3g} mm at frame {rep.fit_frame_distance:g}, "
             f"{rep.fit_error_angle:.3g} degrees at frame {rep.fit_frame_angle:g}")
+    grow = 1.0 + fitting.NOISE_SHARE
+    if (rep.fit_tolerance_distance >= grow * options.fit_distance
+            or rep.fit_tolerance_angle >= grow * options.fit_angle):
+        text += (f" (within {rep.fit_tolerance_distance:.3g} mm and "
+                 f"{rep.fit_tolerance_angle:.3g} degrees, above its noise)")
     if rep.fit_splits:
         text += ", split at frame" + ("s " if len(rep.fit_splits) > 1 else " ") + ", ".join(
             f"{f:g}" for f in rep.fit_splits)
@@ -207,7 +212,7 @@ def _finish(report: Report, options, scheme) -> None:
     report.keys_written = sum(r.keys_written for r in fitted)
     report.notes.extend(n for r in fitted for n in r.notes)
     n = len(fitted)
-    described = [_describe(r) for r in fitted if r.fit_controls is not None]
+    described = [_describe(r, options) for r in fitted if r.fit_controls is not None]
     text = f"Fitted {n} item{'s' if n != 1 else ''}: " + "; ".join(described[:_NAMED])
     if len(described) > _NAMED:
         text += f"; and {len(described) - _NAMED} more items"

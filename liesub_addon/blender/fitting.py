@@ -4,7 +4,8 @@ The steps of ``anim.liesub_fit``, :func:`liesub_addon.api.fit` and ``batch --fit
 
 1. :func:`plan_fits` reads each item's dense keys through :mod:`.read` (from its dense
    action when it was fitted before), with the spin-aware differences of
-   :func:`.refine.item_groups`, and fits control poses to them in the core (the scheme,
+   :func:`.refine.item_groups` (angles written within +-180 degrees read the short way:
+   :func:`unwrap_steps`), and fits control poses to them in the core (the scheme,
    rounds, group and end rule of the options; tolerance in millimetres at the scene's
    unit scale and degrees; split at impacts). Nothing is changed yet; an item with a
    problem gets the :class:`.items.ChannelError` naming it.

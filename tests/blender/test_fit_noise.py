@@ -77,6 +77,8 @@ def test_a_noisy_capture_is_fitted_above_its_noise(scene):
     assert 0.5 + 3 * NOISE_DEG < rep.fit_tolerance_angle < 0.5 + 5 * NOISE_DEG
     (note,) = noise_lines(report)
     assert note in rep.notes and note.startswith("Tracked: ") and "counts from it" in note
+    assert (f"(within {rep.fit_tolerance_distance:.3g} mm and {rep.fit_tolerance_angle:.3g} "
+            "degrees, above its noise)") in report.message
     # a few control poses, whose motion plays within the tolerance used of every dense key
     # and near the motion under the noise
     assert rep.fit_controls < 30
@@ -96,6 +98,7 @@ def test_below_the_noise_the_fit_follows_it_and_warns(scene):
     report = api.fit([ob], fit_above_noise=False)
     rep = report.items[0]
     assert (rep.fit_tolerance_distance, rep.fit_tolerance_angle) == (1.0, 0.5)
+    assert "above its noise" not in report.message
     assert rep.fit_noise_distance == pytest.approx(above.fit_noise_distance)
     (warning,) = noise_lines(report)
     assert warning in rep.warnings and "turn on Above the Noise" in warning
