@@ -184,3 +184,23 @@ def test_impacts_stand_out_of_the_noise(seed):
     t, P = camera(400)  # smooth: its noise makes no impact
     fit = fit_controls(t, jitter(rng, P, 0.8, 0.3), **kw)
     assert fit.splits.size == 0 and fit.met
+
+
+def test_a_noisy_loop_stays_one_closed_sequence_above_its_noise(rng):
+    """A closed path with noise near the tolerance: held to the tolerance the noise's jumps
+    split it into open pieces; above the noise it is fitted as one loop of a few controls."""
+    n = 240
+    t = np.arange(n, dtype=np.float64)
+    u = t / n
+    R = Rotation.from_euler("xyz", np.stack([0.2 * np.sin(2 * np.pi * u), 0 * u,
+                                             2 * np.pi * u], axis=1)).as_matrix()
+    P = rigid(R, np.stack([np.cos(2 * np.pi * u), np.sin(2 * np.pi * u),
+                           0.1 * np.sin(4 * np.pi * u)], axis=1))
+    Q = jitter(rng, P, 0.4, 0.15)
+    kw = dict(scheme="cubic_bspline", rounds=3, group="SO3xR3", closed=True, tolerance=TOL)
+    above = fit_controls(t, Q, **kw, above_noise=True)
+    assert above.closed and above.splits.size == 0 and above.met
+    clean = fit_controls(t, P, **kw)
+    assert above.count <= clean.count + 2
+    plain = fit_controls(t, Q, **kw)
+    assert plain.count > 3 * above.count
