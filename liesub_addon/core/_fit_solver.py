@@ -87,12 +87,15 @@ class _Model:
         self.split = G is SO3xR3  # rotations refined alone, translations by ``weights``
         self.colour, self.owner = self._colouring(basis, len(t))
 
-    def _diffs(self, C):
-        G = self.ctx.G
+    def _diffs(self, C, G=None):
+        """The control differences of ``C (B, m, ...)`` in ``G`` (default the fit's group;
+        SO(3): rotations alone), each on the branch nearest the reference differences."""
+        G = self.ctx.G if G is None else G
         rel = G.compose(G.inverse(C[:, :-1]), C[:, 1:])
         if self.ctx.closed:
             rel = np.concatenate((rel, G.compose(G.inverse(C[:, -1:]), C[:, :1])), axis=1)
-        return G.log_near(rel, np.broadcast_to(self.Vref, rel.shape[:2] + (6,)))
+        ref = self.Vref[:, :G.dof]  # rotation first: SO(3) takes the rotation part
+        return G.log_near(rel, np.broadcast_to(ref, rel.shape[:2] + ref.shape[1:]))
 
     def _colouring(self, basis, n_dense):
         """Colours of the free controls (no two of a colour influence one dense frame) and
@@ -124,13 +127,15 @@ class _Model:
         owner[colour[ci], jj] = ci
         return colour, owner
 
-    def refine(self, C):
-        """Refined poses ``(B, M, 4, 4)`` and their differences for controls ``C``."""
+    def refine(self, C, G=None):
+        """Refined poses ``(B, M, 4, 4)`` and their differences for controls ``C`` (in
+        ``G``, default the fit's group; SO(3): rotations ``(B, m, 3, 3)`` alone)."""
         ctx = self.ctx
+        G = ctx.G if G is None else G
         # The engine's batched rounds: the controls of a Jacobian's batch are valid by
         # construction, so refine_many's per-sequence checks are not repeated here.
-        Q, W = _run(ctx.G, _rules(ctx.scheme, ctx.ends), C, self._diffs(C), ctx.rounds, ctx.closed,
-                    "difference")
+        Q, W = _run(G, _rules(ctx.scheme, ctx.ends), C, self._diffs(C, G), ctx.rounds,
+                    ctx.closed, "difference")
         if ctx.closed:
             Q = np.concatenate((Q, Q[:, :1]), axis=1)
         return Q, W
@@ -144,16 +149,7 @@ class _Model:
     def rotations(self, Rc):
         """SO(3) x R3: the refined rotations at the dense frames for control rotations
         ``Rc (B, m, 3, 3)``."""
-        ctx = self.ctx
-        rel = SO3.compose(SO3.inverse(Rc[:, :-1]), Rc[:, 1:])
-        if ctx.closed:
-            rel = np.concatenate((rel, SO3.compose(SO3.inverse(Rc[:, -1:]), Rc[:, :1])), axis=1)
-        V = SO3.log_near(rel, np.broadcast_to(self.Vref[:, :3], rel.shape[:2] + (3,)))
-        Q, W = _run(SO3, _rules(ctx.scheme, ctx.ends), Rc, V, ctx.rounds, ctx.closed,
-                    "difference")
-        if ctx.closed:
-            Q = np.concatenate((Q, Q[:, :1]), axis=1)
-        return self._at_frames(SO3, Q, W)
+        return self._at_frames(SO3, *self.refine(Rc, SO3))
 
     def evaluate(self, C):
         """Refined motion at the dense frames for controls ``C (B, m, 4, 4)``."""
