@@ -34,7 +34,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Noise", "chi3_quantile", "measure_noise"]
+from ._fit_input import _check_input
+from .groups import get_group
+
+__all__ = ["Noise", "chi3_quantile", "measure_noise", "noise_level"]
 
 #: Fewer dense frames than this tell no noise from motion (the estimate is zero).
 MIN_FRAMES = 8
@@ -121,3 +124,16 @@ def measure_noise(t, P, V) -> Noise:
                          for w in (body, world)))
     q = chi3_quantile(1.0 / n)
     return Noise(s_t, s_r, q * s_t, q * s_r, n)
+
+
+def noise_level(times, poses, group="SE3", differences=None) -> Noise:
+    """The noise of dense motion (see the module): how far its poses jitter about a smooth
+    motion, per axis and at worst over its frames; zero below 8 frames.
+
+    ``times``, ``poses`` and ``differences`` as for :func:`.fit.fit_controls` (open motion).
+    Clean motion (a simulation, an animated path) measures near zero; a capture's
+    jitter of standard deviation ``s`` per axis measures about ``s``.
+    """
+    G = get_group(group)
+    t, P, V, _ = _check_input(times, poses, G, False, None, differences)
+    return measure_noise(t, P, V)
