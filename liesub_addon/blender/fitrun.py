@@ -170,15 +170,13 @@ def _noise_message(rep, plan) -> tuple[bool, str] | None:
     warning)`` when noise beyond the tolerance was fitted as motion, else None."""
     noise, (mm, deg) = plan.fit.noise, plan.tolerance
     worst = (noise.worst_translation * plan.mm_per_unit, math.degrees(noise.worst_rotation))
-    if worst[0] < fitting.NOISE_SHARE * mm and worst[1] < fitting.NOISE_SHARE * deg:
-        return None
     jitter = (f"{rep.label}: its dense keys jitter by about {rep.fit_noise_distance:.2g} mm "
               f"and {rep.fit_noise_angle:.2g} degrees (noise)")
-    if rep.fit_tolerance_distance > mm or rep.fit_tolerance_angle > deg:
+    if fitting.noise_counted(_used(rep), plan.tolerance):
         return True, (f"{jitter}; the tolerance counts from it: "
                       f"{rep.fit_tolerance_distance:.3g} mm, {rep.fit_tolerance_angle:.3g} "
                       "degrees")
-    if worst[0] <= mm and worst[1] <= deg:
+    if worst[0] <= mm and worst[1] <= deg:  # (counted or not, too small to mention)
         return None
     return False, (f"{jitter}, more than the tolerance leaves room for: the fit follows the "
                    f"noise ({rep.fit_controls} control poses); turn on Above the Noise, or "
@@ -186,13 +184,16 @@ def _noise_message(rep, plan) -> tuple[bool, str] | None:
                    f"{deg + worst[1]:.2g} degrees")
 
 
+def _used(rep) -> tuple[float, float]:
+    """The tolerance an item's fit used (millimetres, degrees)."""
+    return rep.fit_tolerance_distance, rep.fit_tolerance_angle
+
+
 def _describe(rep, options) -> str:
     text = (f"{rep.label} {rep.fit_controls} control poses for {rep.fit_dense_keys} keys, "
             f"worst {rep.fit_error_distance:.3g} mm at frame {rep.fit_frame_distance:g}, "
             f"{rep.fit_error_angle:.3g} degrees at frame {rep.fit_frame_angle:g}")
-    grow = 1.0 + fitting.NOISE_SHARE
-    if (rep.fit_tolerance_distance >= grow * options.fit_distance
-            or rep.fit_tolerance_angle >= grow * options.fit_angle):
+    if fitting.noise_counted(_used(rep), (options.fit_distance, options.fit_angle)):
         text += (f" (within {rep.fit_tolerance_distance:.3g} mm and "
                  f"{rep.fit_tolerance_angle:.3g} degrees, above its noise)")
     if rep.fit_splits:

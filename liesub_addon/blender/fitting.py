@@ -41,8 +41,15 @@ from .write import write_items
 NOISE_SHARE = 0.1
 _NAMED = 5  # frames named in a note
 
-__all__ = ["NOISE_SHARE", "FitPlan", "Written", "dense_source", "max_turn", "plan_fits",
-           "refine_options", "tolerance", "undo", "write_fits"]
+__all__ = ["NOISE_SHARE", "FitPlan", "Written", "dense_source", "max_turn", "noise_counted",
+           "plan_fits", "refine_options", "tolerance", "undo", "write_fits"]
+
+
+def noise_counted(used, asked) -> bool:
+    """The tolerance used, ``(mm, degrees)``, lies above the one asked for by a share that
+    matters (:data:`NOISE_SHARE`): the fit counted it from the dense keys' noise."""
+    grow = 1.0 + NOISE_SHARE
+    return used[0] >= grow * asked[0] or used[1] >= grow * asked[1]
 
 
 @dataclass(slots=True, eq=False)

@@ -80,10 +80,7 @@ def noise_raised(fit: dict):
     noise was measured."""
     used = (fit.get("tolerance_distance"), fit.get("tolerance_angle"))
     asked = (fit.get("fit_distance"), fit.get("fit_angle"))
-    if None in used or None in asked:
-        return None
-    grow = 1.0 + fitting.NOISE_SHARE
-    if used[0] < asked[0] * grow and used[1] < asked[1] * grow:
+    if None in used or None in asked or not fitting.noise_counted(used, asked):
         return None
     return used
 
