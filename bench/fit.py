@@ -1,6 +1,6 @@
 """Fitting control poses to dense motion: ``fit_controls`` against Blender's own Decimate.
 
-Three dense motions, one pose per frame: (a) a die thrown onto a table, simulated by
+Five dense motions, one pose per frame: (a) a die thrown onto a table, simulated by
 Blender's rigid-body world (``demo_scenes/rigid_die.py``: an active cube, animated for the
 first frames and then dynamic, bouncing on a passive table; the simulation stepped frame by
 frame, ``matrix_world`` read on every frame), 250 frames; (b) a smooth camera path, 1000
@@ -8,14 +8,16 @@ frames; (c) a spinning (10 turns), translating prop, 1000 frames: its rotation i
 with a linear Z angle (the spin about the world's z axis, after a small wobble about x and
 y), so that in Euler channels the spin is one straight F-curve; (d) the same prop spinning
 about its own, wobbling axis (the wobble after the spin), which every rotation channel
-sees. Tolerance 1 mm (the motions are in metres) and 0.5 degrees.
+sees; (e) the camera path (b) captured, with seeded white noise of 0.3 mm and 0.1 degrees
+per axis on every frame. Tolerance 1 mm (the motions are in metres) and 0.5 degrees.
 
 - LieSub: ``fit_controls`` (the core, bpy-free), in SE(3) and in SO(3) x R^3, 3 rounds: the
   cubic B-spline with reflected ends and every control within the dense frames (uniform and
   adaptive control times), the four-point scheme with extrapolated ends and one control past
   each end (the Blender fit's defaults); in SO(3) x R^3 also the cubic B-spline with one
   control past each end (3 rounds) and the B-spline of degree 5 with two (5 rounds); (d) only
-  the Blender fit's defaults and the cubic B-spline with one control past each end;
+  the Blender fit's defaults and the cubic B-spline with one control past each end; (e)
+  only the Blender fit's defaults, above the noise (``above_noise=True``) and not;
   impacts on (the default; only the die has any): control poses (one pose = a key on every
   channel; the controls past the ends counted), worst translation and rotation errors over
   every dense frame, fit time (min of k interleaved repeats).
