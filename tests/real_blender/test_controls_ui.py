@@ -97,10 +97,9 @@ def steps(s):
         with override():
             bpy.ops.ed.undo_push(message="Keyed cube")
         return 0.3
-    if ui.active_panel_category != "Animation":
-        click_tab_strip(win, ui)
-        state["step"] = 1
-        return 0.1
+    wait = open_animation_tab(win, ui)
+    if wait is not None:
+        return wait
     if s == 1:
         # Refine as a user does: F3 menu search, type the entry's name, Enter (an
         # operator run from the UI pushes its undo step; one called from Python does

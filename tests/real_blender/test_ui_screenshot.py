@@ -71,10 +71,9 @@ def steps(s):
         build_scene()
         top_view((3.0, 0.6, 0.75), 9.0)
         return 0.3
-    if ui.active_panel_category != "Animation":
-        click_tab_strip(win, ui)
-        state["step"] = 1
-        return 0.1
+    wait = open_animation_tab(win, ui)
+    if wait is not None:
+        return wait
     if s == 1:
         # Park the pointer off the panels, wait for a redraw of the Animation tab.
         win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=region.x + 20, y=region.y + 20)

@@ -19,8 +19,9 @@ GUI_PACKAGES = "xvfb xauth x11-apps libgl1-mesa-dri libglx-mesa0"
 #: ``save_png``, ``viewport``, ``build_scene`` (the cube "Mover" keyed at ``POSES``),
 #: ``project`` (world points to window pixels), ``axis_probes``, ``finish`` (the report
 #: written, Blender quit), ``override`` (a context of the viewport), ``top_view``, ``press`` and
-#: ``type_text`` (simulated keys), ``click_tab_strip`` (towards the sidebar's Animation tab).
-#: They use the script's ``OUT``, ``POSES``, ``report`` and ``np``.
+#: ``type_text`` (simulated keys), ``click_tab_strip`` and ``open_animation_tab`` (towards
+#: the sidebar's Animation tab). They use the script's ``OUT``, ``POSES``, ``report``, ``np``
+#: and the timer's ``state``.
 WINDOW_HELPERS = r'''
 def capture(name):
     """The X screen (xwd) as an (h, w, 3) uint8 array saved as .npy, top row first."""
@@ -141,6 +142,16 @@ def click_tab_strip(win, ui):
     report["clicks"] += 1
     win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
     press(win, "LEFTMOUSE", x, y)
+
+
+def open_animation_tab(win, ui):
+    """None once the sidebar shows the Animation tab; else the next tab is clicked, the
+    script goes back to step 1 and the delay before it is returned."""
+    if ui.active_panel_category == "Animation":
+        return None
+    click_tab_strip(win, ui)
+    state["step"] = 1  # (state: the timer's, defined by WINDOW_TAIL)
+    return 0.1
 
 
 def axis_probes(matrices, length):
