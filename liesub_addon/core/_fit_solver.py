@@ -242,13 +242,6 @@ def _jacobian(ctx, model, D, C, r, h):
     return dR
 
 
-#: A count search judges a count failing once a step leaves its worst error above
-#: ``_HOPELESS`` times the tolerance and lowers the cost by less than ``_HOPELESS_GAIN``:
-#: far from the tolerance, further steps only refine an error that predicts the next count.
-_HOPELESS = 4.0
-_HOPELESS_GAIN = 0.5
-
-
 def _solve(ctx, model, D, C, stop_when_met, most=None):
     """Levenberg-Marquardt on the free controls (at most ``most`` steps, default
     ``ctx.max_iterations``); returns (C, R, e_t, e_r, iterations)."""
@@ -293,7 +286,4 @@ def _solve(ctx, model, D, C, stop_when_met, most=None):
         lam = max(lam / 3.0, 1e-12)
         if gain < ctx.converge or small:
             break
-        if stop_when_met and gain < _HOPELESS_GAIN and \
-                max(et.max() / ctx.tol[0], er.max() / ctx.tol[1]) > _HOPELESS:
-            break  # a count search: this count fails; its error still predicts the next
     return C, R, et, er, it

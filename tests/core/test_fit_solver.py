@@ -139,37 +139,3 @@ def test_se3_models_are_not_split(monkeypatch):
     model = models_of(monkeypatch, t, D, "cubic_bspline", 3, "SE3", tolerance=TOL,
                       count=10, max_iterations=1)[-1]
     assert model.ctx.G is SE3 and not model.split
-
-
-# ------------------------------------------------------------------ the count search
-@pytest.mark.parametrize("group", ["SE3", "SO3xR3"])
-def test_a_count_far_from_the_tolerance_is_judged_in_few_steps(monkeypatch, group):
-    """In a count search, a count whose worst error stays many tolerances off after a step
-    that gains little is judged failing there; a given count keeps converging."""
-    t, D = camera(400)
-    model = models_of(monkeypatch, t, D, "four_point", 3, group, tolerance=TOL, count=5,
-                      ends="extrapolate")[-1]
-    ctx = model.ctx
-    given = _fit_solver._solve(ctx, model, D, model.C0.copy(), False)
-    searched = _fit_solver._solve(ctx, model, D, model.C0.copy(), True)
-    worst = max(searched[2].max() / TOL[0], searched[3].max() / TOL[1])
-    assert worst > _fit_solver._HOPELESS
-    assert searched[4] < given[4]
-    # it stopped at the first step that left it hopeless: the steps before it gained more
-    steps = [_fit_solver._solve(ctx, model, D, model.C0.copy(), False, k)
-             for k in range(1, searched[4] + 1)]
-    cost = [np.sum(_fit_solver._residual(ctx, s[1][None], D)[0] ** 2) for s in steps]
-    first = np.sum(_fit_solver._residual(ctx, model.evaluate(model.C0[None]), D)[0] ** 2)
-    gains = 1.0 - np.array(cost) / np.array([first] + cost[:-1])
-    assert gains[-1] < _fit_solver._HOPELESS_GAIN
-    assert np.all(gains[:-1] >= _fit_solver._HOPELESS_GAIN)
-
-
-def test_the_count_search_finds_the_same_counts_with_the_early_judgement(monkeypatch):
-    t, D = camera(400)
-    kw = dict(tolerance=TOL, ends="extrapolate", overhang=1)
-    quick = fit_controls(t, D, "four_point", 3, "SE3", **kw)
-    monkeypatch.setattr(_fit_solver, "_HOPELESS", np.inf)  # every count fully converged
-    full = fit_controls(t, D, "four_point", 3, "SE3", **kw)
-    assert quick.met and full.met and quick.count == full.count
-    assert quick.iterations < full.iterations
