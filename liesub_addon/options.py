@@ -307,11 +307,12 @@ OPTIONS = (
            affects_preview=False, operations=_REFINE_ONLY),
     # ------------------------------------------- fitting control poses to dense keys
     Option("fit_distance", "float", 1.0, "Distance Tolerance (mm)",
-           "Largest distance between the dense keys and the refined motion, in millimetres "
-           "of the scene's units (Unit Scale: 1 mm is 0.001 / Unit Scale Blender units)",
+           "Largest distance between the dense keys and the refined motion in the scene, in "
+           "millimetres (Unit Scale: 1 mm is 0.001 / Unit Scale Blender units; under a "
+           "scaled parent, divided by its scale on the item's channels)",
            min=1e-4, max=1e6, soft_max=1000.0, step=10, precision=3,
            flag="--fit-distance",
-           help="distance tolerance in millimetres at the scene's unit scale",
+           help="distance tolerance in millimetres in the scene (at its unit scale)",
            affects_preview=False, operations=_FIT_ONLY),
     Option("fit_angle", "float", 0.5, "Angle Tolerance (degrees)",
            "Largest rotation between the dense keys and the refined motion, in degrees",

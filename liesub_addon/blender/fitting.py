@@ -7,8 +7,9 @@ The steps of ``anim.liesub_fit``, :func:`liesub_addon.api.fit` and ``batch --fit
    :func:`.refine.item_groups` (angles written within +-180 degrees read the short way:
    :func:`unwrap_steps`), and fits control poses to them in the core (the scheme,
    rounds, group and end rule of the options; tolerance in millimetres at the scene's
-   unit scale and degrees; split at impacts). Nothing is changed yet; an item with a
-   problem gets the :class:`.items.ChannelError` naming it.
+   unit scale and degrees, held in the scene: divided by the scale of the space the
+   item's channels are in, :func:`space_scale`; split at impacts). Nothing is changed
+   yet; an item with a problem gets the :class:`.items.ChannelError` naming it.
 2. :func:`write_fits` writes the fitted control poses into each owner's *fit action*
    ``"<dense>.fit"`` (a copy of the dense action, made once; :mod:`.controls`), records the
    fit there and makes the owner play it. The dense action is not changed (it gets a fake
@@ -32,7 +33,7 @@ import numpy as np
 from ..core.fit import default_overhang, fit_controls
 from ..core.groups import get_group
 from . import compat, controls, refine
-from .items import ChannelError, item_label
+from .items import ChannelError, item_label, parent_matrix, parent_static
 from .read import read_items
 from .scope import resolve_shared
 from .write import write_items
@@ -66,7 +67,7 @@ class FitPlan:
     copies: object = None      # scope.Copies of the run
     tolerance: tuple = (1.0, 0.5)  # (millimetres, degrees) asked for
     count_given: bool = False
-    mm_per_unit: float = 1e3   # millimetres of one Blender unit (the scene's unit scale)
+    mm_per_unit: float = 1e3   # millimetres in the scene of one unit of the item's channels
 
 
 @dataclass(slots=True)
@@ -85,6 +86,20 @@ def tolerance(options: refine.Options, scene) -> tuple[float, float]:
     unit_settings.scale_length`` Blender units)."""
     return (float(options.fit_distance) * 1e-3 / unit_scale(scene),
             math.radians(float(options.fit_angle)))
+
+
+def space_scale(item) -> float:
+    """Scene units per unit of the item's own channels: the largest stretch of the
+    transform they are applied in (:func:`.items.parent_matrix`: the parent's, the
+    armature's and the parent bone's, at the current frame). 1 for an object without
+    parent and constraints, and where the stretch is within 1e-5 of 1 (world matrices are
+    single precision)."""
+    if parent_static(item):
+        return 1.0
+    stretch = float(np.linalg.svd(parent_matrix(item)[:3, :3], compute_uv=False)[0])
+    if not (math.isfinite(stretch) and stretch > 0) or abs(stretch - 1.0) < 1e-5:
+        return 1.0
+    return stretch
 
 
 def unit_scale(scene) -> float:
@@ -177,6 +192,7 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
             good.append((i, keys))
     groups = refine.item_groups([keys for _, keys in good], options)
     tol = tolerance(options, scene)
+    _evaluate(good, scene)
     overhang = default_overhang(scheme) if options.fit_overhang else 0
     count = int(options.fit_count) or None
     for n, ((i, keys), (group, diffs, note)) in enumerate(zip(good, groups, strict=True)):
@@ -184,10 +200,13 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
             diffs, wraps = unwrap_steps(keys, diffs, group)
             if wraps:
                 note = "; ".join(filter(None, (note, wraps)))
+        stretch = space_scale(keys.item)
+        if stretch != 1.0:
+            note = "; ".join(filter(None, (note, _space_note(keys, stretch, options))))
         try:
             fit = fit_controls(
                 keys.times, keys.poses, scheme, options.rounds, group, bool(keys.cyclic),
-                tolerance=tol,
+                tolerance=(tol[0] / stretch, tol[1]),
                 count=count, period=keys.period, differences=diffs,
                 impacts=bool(options.fit_impacts) and not keys.cyclic,
                 impact_threshold=float(options.fit_impact_threshold),
@@ -203,10 +222,29 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
         out[i] = FitPlan(keys, group, note, fit, _scales_at(keys, fit.times), dense, slot,
                          shared.copies, (float(options.fit_distance),
                                          float(options.fit_angle)),
-                         count is not None, _mm_per_unit(scene))
+                         count is not None, _mm_per_unit(scene) * stretch)
         if progress is not None:
             progress(n + 1)
     return out, shared
+
+
+def _evaluate(good, scene) -> None:
+    """World matrices of the current frame for :func:`space_scale` (a script may have
+    changed a parent or a scale since the last evaluation): the view layer is updated
+    when an item has a parent space."""
+    if all(parent_static(keys.item) for _, keys in good):
+        return
+    layer = bpy.context.view_layer if scene is None or scene == bpy.context.scene \
+        else scene.view_layers[0]
+    layer.update()
+
+
+def _space_note(keys, stretch, options) -> str:
+    """The note of an item whose channels are in a scaled space."""
+    mm = float(options.fit_distance)
+    return (f"{keys.label}: its channels are in a space scaled by {stretch:.4g} (its "
+            f"parent's, at the current frame): {mm:g} mm in the scene is "
+            f"{mm / stretch:.4g} mm of its channels")
 
 
 def unwrap_steps(keys, diffs, group) -> tuple[np.ndarray, str | None]:

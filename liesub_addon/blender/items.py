@@ -25,6 +25,8 @@ __all__ = [
     "editability_error",
     "first_problem",
     "item_label",
+    "parent_matrix",
+    "parent_static",
     "paths",
     "rotation_path",
     "selected_items",
@@ -173,3 +175,26 @@ def first_problem(mask, lens) -> np.ndarray:
     hit = first < starts[nonempty] + lens[nonempty]
     out[nonempty[hit]] = first[hit] - starts[nonempty][hit]
     return out
+
+
+def parent_matrix(item) -> np.ndarray:
+    """The world transform that the item's own channels (matrix_basis) are applied in.
+
+    Object: ``matrix_world @ matrix_basis^-1`` (parent, parent inverse, constraints of the
+    current frame). Pose bone: ``armature.matrix_world @ bone.matrix @ matrix_basis^-1``
+    (rest pose and parent chain of the current frame).
+    """
+    if isinstance(item, bpy.types.PoseBone):
+        outer = np.array(item.id_data.matrix_world, dtype=np.float64) @ \
+            np.array(item.matrix, dtype=np.float64)
+    else:
+        outer = np.array(item.matrix_world, dtype=np.float64)
+    return outer @ np.linalg.pinv(np.array(item.matrix_basis, dtype=np.float64))
+
+
+def parent_static(item) -> bool:
+    """The parent transform cannot change over time: an object without parent and
+    constraints, whose channels are in the world. (A pose bone's rest chain and armature
+    may move.)"""
+    return (not isinstance(item, bpy.types.PoseBone) and item.parent is None
+            and len(item.constraints) == 0)

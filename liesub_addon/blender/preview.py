@@ -32,7 +32,7 @@ import bpy
 import numpy as np
 
 from . import compat, derive, refine
-from .items import ChannelError, selected_items
+from .items import ChannelError, parent_matrix, parent_static, selected_items
 
 #: The preview's state; the draw handler is the one resource to release. ``options``: the
 #: last run's options while they are shown; ``look``: (tripod size, show keys);
@@ -57,36 +57,11 @@ class ItemPreview:
     keys: np.ndarray  # (n, 4, 4) world matrices of the original key poses
 
 
-def _np(matrix) -> np.ndarray:
-    return np.array(matrix, dtype=np.float64)
-
-
-def parent_matrix(item) -> np.ndarray:
-    """The world transform that the item's own channels (matrix_basis) are applied in.
-
-    Object: ``matrix_world @ matrix_basis^-1`` (parent, parent inverse, constraints of the
-    current frame). Pose bone: ``armature.matrix_world @ bone.matrix @ matrix_basis^-1``
-    (rest pose and parent chain of the current frame).
-    """
-    if isinstance(item, bpy.types.PoseBone):
-        outer = _np(item.id_data.matrix_world) @ _np(item.matrix)
-    else:
-        outer = _np(item.matrix_world)
-    return outer @ np.linalg.pinv(_np(item.matrix_basis))
-
-
 def local_matrices(poses: np.ndarray, scales: np.ndarray) -> np.ndarray:
     """``[[R, t], [0, 1]] @ diag(s, 1)`` for each pose: the channels' matrix_basis."""
     out = np.array(poses, dtype=np.float64, copy=True)
     out[:, :3, :3] *= np.asarray(scales, dtype=np.float64)[:, None, :]
     return out
-
-
-def parent_static(item) -> bool:
-    """The parent transform cannot change over time: an object without parent and
-    constraints. (A pose bone's rest chain and armature may move: always sampled.)"""
-    return (not isinstance(item, bpy.types.PoseBone) and item.parent is None
-            and len(item.constraints) == 0)
 
 
 def _sample_frames(t0: float, t1: float) -> np.ndarray:
