@@ -100,14 +100,32 @@ def in_blend(blender, workdir) -> Path:
     return path
 
 
-@pytest.fixture(scope="session")
-def gui_ready(blender) -> None:
-    """Xvfb, xauth, xwd and Mesa's OpenGL drivers in the suite's chroot (windowed tests)."""
+def _ensure_packages(blender, present: str, packages: str) -> None:
+    """Debian ``packages`` installed into the suite's chroot unless the shell test
+    ``present`` passes there."""
     proc = blender.tool(
         "run", "/bin/sh", "-c",
-        "command -v xvfb-run >/dev/null && command -v xwd >/dev/null || "
+        f"{present} || "
         "{ export DEBIAN_FRONTEND=noninteractive; apt-get update -qq && "
-        f"apt-get install -y -qq --no-install-recommends {GUI_PACKAGES} >/dev/null && "
+        f"apt-get install -y -qq --no-install-recommends {packages} >/dev/null && "
         "apt-get clean; }",
     )
     assert proc.returncode == 0, describe(proc)
+
+
+@pytest.fixture(scope="session")
+def gui_ready(blender) -> None:
+    """Xvfb, xauth, xwd and Mesa's OpenGL drivers in the suite's chroot (windowed tests)."""
+    _ensure_packages(blender, "command -v xvfb-run >/dev/null && command -v xwd >/dev/null",
+                     GUI_PACKAGES)
+
+
+#: Debian's packages of the test tools, for test suites run in a binary's own Python.
+TEST_PACKAGES = "python3-pytest python3-hypothesis python3-scipy"
+
+
+@pytest.fixture(scope="session")
+def test_packages(blender) -> None:
+    """pytest, hypothesis and scipy in the binary's chroot (installed on first use)."""
+    _ensure_packages(blender, "python3 -c 'import pytest, hypothesis, scipy' 2>/dev/null",
+                     TEST_PACKAGES)

@@ -12,7 +12,8 @@ plain Python) or use the bpy wheel's extension tool. They run through bpy, and t
 paths in a binary (the batch script, the extension tool, installing the zip) are tested in
 test_real_blender.py.
 
-pytest, hypothesis and scipy (Debian's packages) are installed into the chroot on first use.
+pytest, hypothesis and scipy (Debian's packages) are installed into the chroot on first use
+(the ``test_packages`` fixture).
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ from realblender import REPO, describe
 
 pytestmark = pytest.mark.real_blender
 
-LAYER_PACKAGES = "python3-pytest python3-hypothesis python3-scipy"
 LAYER_TESTS = REPO / "tests" / "blender"
 #: Files of tests/blender that need a separate bpy-module Python or the bpy wheel.
 BPY_MODULE_ONLY = ("test_batch.py", "test_demo.py", "test_lazy_imports.py", "test_package.py")
@@ -49,16 +49,8 @@ sys.exit(pytest.main([*args, "--junitxml", junit]))
 
 
 @pytest.fixture(scope="session")
-def layer_run(blender, workdir):
+def layer_run(blender, workdir, test_packages):
     """One run of the layer tests in the binary: its process and its JUnit XML root."""
-    proc = blender.tool(
-        "run", "/bin/sh", "-c",
-        "python3 -c 'import pytest, hypothesis, scipy' 2>/dev/null || "
-        "{ export DEBIAN_FRONTEND=noninteractive; apt-get update -qq && "
-        f"apt-get install -y -qq --no-install-recommends {LAYER_PACKAGES} >/dev/null && "
-        "apt-get clean; }",
-    )
-    assert proc.returncode == 0, describe(proc)
     script = workdir / "layer_tests.py"
     script.write_text(INNER)
     junit = workdir / "layer_tests.xml"
