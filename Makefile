@@ -20,7 +20,7 @@ PY := $(VENV)/bin/python
 PY42 := $(VENV42)/bin/python
 PY44 := $(VENV44)/bin/python
 
-.PHONY: all test test-core test-blender test-bpy42 test-bpy44 test-real real-blender lint demo build bench clean
+.PHONY: all test test-core test-blender test-bpy42 test-bpy44 test-older-files test-real real-blender lint demo build bench clean
 
 all: test
 
@@ -63,10 +63,14 @@ test-bpy42: $(VENV42)/.done
 test-bpy44: $(VENV44)/.done
 	$(PY44) -m pytest -q tests/blender -m "not real_blender"
 
+# Files saved by bpy 4.2 (legacy actions) and 4.4 (slotted), fitted and refined in bpy 5.0.
+test-older-files: $(VENV)/.done $(VENV42)/.done $(VENV44)/.done
+	$(PY) -m pytest -q tests/older_files
+
 # The whole suite: lint, core, Blender layer on bpy 5.0, 4.2 and 4.4 (including the built zip's
-# install test), and the zip in Debian's real Blender binaries 4.3 and 5.2 (needs root for the
-# chroots).
-test: lint test-core test-blender test-bpy42 test-bpy44 test-real
+# install test), files saved by the older two opened in 5.0, and the zip in Debian's real
+# Blender binaries 4.3 and 5.2 (needs root for the chroots).
+test: lint test-core test-blender test-bpy42 test-bpy44 test-older-files test-real
 
 # The demo scenes, rendered headless (Workbench) into demo_scenes/out/, with their .blend
 # files; small copies of the pictures shown in the README are refreshed in docs/.
@@ -93,8 +97,9 @@ REAL_SUITES := trixie sid
 real-blender:
 	for suite in $(REAL_SUITES); do LIESUB_SUITE=$$suite tools/real_blender.sh setup || exit 1; done
 
-# The built zip installed into and run by each real Blender binary (every test once per binary).
-test-real: build real-blender
+# The built zip installed into and run by each real Blender binary (every test once per binary;
+# 4.3 also opens a file bpy 4.2 saved, and 5.2 one that 4.3 saved).
+test-real: build real-blender $(VENV42)/.done
 	LIESUB_REAL_SUITES="$(REAL_SUITES)" LIESUB_ZIP=dist/liesub-$(VERSION).zip \
 		$(PY) -m pytest -q tests/real_blender
 
