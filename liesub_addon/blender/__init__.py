@@ -41,7 +41,7 @@ def __getattr__(name):
 
 
 def register():
-    from . import live, preferences, preview, ui
+    from . import controls, live, preferences, preview, ui
 
     for cls in _classes():
         bpy.utils.register_class(cls)
@@ -50,11 +50,13 @@ def register():
         getattr(bpy.types, menu).append(func)
     preview.register()
     live.register()
+    controls.register()
 
 
 def unregister():
-    from . import live, preferences, preview, ui
+    from . import controls, live, preferences, preview, ui
 
+    controls.unregister()
     live.unregister()
     preview.unregister()
     for menu, func in reversed(ui.MENUS):

@@ -46,6 +46,7 @@ __all__ = [
     "assign_action",
     "assigned_slot",
     "channels_key",
+    "only_slot",
     "bone_selected",
     "enable_nodes",
     "ensure_fcurves",
@@ -127,6 +128,15 @@ def assigned_slot(id_data) -> str:
     if not SLOTTED_ACTIONS or ad is None or ad.action_slot is None:
         return ""
     return ad.action_slot.identifier
+
+
+def only_slot(action) -> str | None:
+    """The identifier of the one slot of ``action`` (4.4+), or None: no slots (4.2/4.3),
+    none, or several. An action of a 4.2/4.3 file gets one slot as a later Blender opens
+    it."""
+    if not SLOTTED_ACTIONS or len(action.slots) != 1:
+        return None
+    return action.slots[0].identifier
 
 
 def action_fcurves(action, slot: str = "", *, ensure=False):

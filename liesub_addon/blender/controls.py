@@ -57,6 +57,7 @@ __all__ = [
     "link_of",
     "looks_refined",
     "record_key",
+    "adopt_slotless_records",
     "has_slot_records",
     "record_of",
     "records",
@@ -117,6 +118,51 @@ def record_key(item, slot: str) -> str:
     """``"<slot>|<bone name>"`` (``"<slot>|"`` for an object)."""
     bone = item.name if isinstance(item, bpy.types.PoseBone) else ""
     return f"{slot}|{bone}"
+
+
+def adopt_slotless_records() -> int:
+    """Move the records of files saved where actions had no slots to the slot each action
+    got since; returns how many moved.
+
+    Blender 4.2 / 4.3 key a record ``"|<bone name>"``. A later Blender opening that file
+    gives every action one slot (``"OBLegacy Slot"``) and plays it through that slot, so
+    the records (``liesub_items`` of generated actions, ``liesub_fits`` of fit actions)
+    are renamed to ``"<that slot>|<bone name>"``, the keys :func:`link_of` looks up.
+    Nothing happens on 4.2 / 4.3, for actions with several slots or linked ones, or where
+    the slot already has a record of that name. Run after a file is loaded (a handler) and
+    by every run of the Python API and the batch command.
+    """
+    moved = 0
+    for action in bpy.data.actions:
+        if action.library is not None:
+            continue
+        groups = [g for g in (action.get(RECORDS), action.get(FITS)) if g is not None]
+        stale = [(g, k) for g in groups for k in g.keys() if k.startswith("|")]
+        slot = compat.only_slot(action) if stale else None
+        if slot is None:
+            continue
+        for group, key in stale:
+            if slot + key not in group:
+                group[slot + key] = group[key].to_dict()
+            del group[key]
+            moved += 1
+    return moved
+
+
+@bpy.app.handlers.persistent
+def on_load(*_args) -> None:
+    """``load_post``: :func:`adopt_slotless_records`."""
+    adopt_slotless_records()
+
+
+def register() -> None:
+    if on_load not in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.append(on_load)
+
+
+def unregister() -> None:
+    if on_load in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.remove(on_load)
 
 
 def is_generated(action) -> bool:

@@ -15,7 +15,7 @@ import time
 
 import bpy
 
-from . import fitting
+from . import controls, fitting
 from . import refine as steps
 from .items import ChannelError
 from .run import (
@@ -55,6 +55,7 @@ def fit_with(items, options: steps.Options, *, progress=None, scene=None) -> Rep
     the distance tolerance (default: the context's scene). See :func:`liesub_addon.api.fit`.
     """
     start = time.perf_counter()
+    controls.adopt_slotless_records()
     scene = scene if scene is not None else bpy.context.scene
     scheme = options.core_scheme()
     reports = [_item_report(item) for item in items]

@@ -22,7 +22,7 @@ from ..options import (
     check_options,
     operation_defaults,
 )
-from . import derive
+from . import controls, derive
 from . import refine as steps
 from .compat import item_fcurves
 from .items import ChannelError, item_label
@@ -389,6 +389,7 @@ def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> 
     ``scene`` for the ``PREVIEW`` frame range (default: the context's scene). See
     :func:`refine`."""
     start = time.perf_counter()
+    controls.adopt_slotless_records()
     scheme = options.core_scheme()
     reports = [_item_report(item) for item in items]
     report = Report(
@@ -528,4 +529,6 @@ def control_step(step: str, items):
     steps_by_name = {"restore": derive.restore, "freeze": derive.freeze}
     if step not in steps_by_name:
         raise ValueError(f"step must be 'restore' or 'freeze', not {step!r}")
-    return steps_by_name[step](resolve_items(items))
+    items = resolve_items(items)
+    controls.adopt_slotless_records()
+    return steps_by_name[step](items)

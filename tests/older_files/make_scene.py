@@ -7,7 +7,10 @@ Blender binary: ``blender -b --python make_scene.py -- <out.blend> <out.npz>``.
 - ``Shaker``: an empty with five Euler keys and a Noise modifier on its z location: keys
   to refine, the modifier on top;
 - ``Imported``: an armature object at scale 0.01 (a centimetre file) whose bone ``Hips`` is
-  keyed on every frame in the armature's units.
+  keyed on every frame in the armature's units;
+- LieSub's own data, made by the older version: ``Fitted``, dense Euler keys fitted
+  (``api.fit``: a dense, a fit and a generated action), and ``Refined``, five Euler keys
+  refined with the four-point scheme (a control and a generated action).
 
 The npz holds what the older Blender plays at every frame (``matrix_world``; the bone's
 world matrix; ``Shaker keys``: the Shaker with its Noise modifier muted) and its version.
@@ -26,7 +29,10 @@ import helpers as h  # noqa: E402
 import numpy as np  # noqa: E402
 from mathutils import Matrix  # noqa: E402
 
+from liesub_addon import api  # noqa: E402
+
 FRAMES = list(range(1, 121))
+REFINED_KEYS = [1, 31, 61, 91, 120]
 
 
 def smooth(u):
@@ -73,12 +79,40 @@ def main(blend, npz):
         rots.append(prev)
     h.insert_keys(hips, FRAMES, location=locs, rotation=rots)
 
-    played = {"Tumbler": [], "Shaker": [], "Imported: Hips": [], "Shaker keys": []}
+    fitted = h.new_object("Fitted", "XYZ")
+    locs, rots, prev = [], [], None
+    for x in u:
+        loc, R = smooth(1.0 - 0.8 * x)
+        locs.append(loc)
+        prev = h.rotation_value(R, "XYZ", prev)
+        rots.append(prev)
+    h.insert_keys(fitted, FRAMES, location=locs, rotation=rots)
+    refined = h.new_object("Refined", "XYZ")
+    h.insert_keys(refined, REFINED_KEYS,
+                  location=[(0, 0, 0), (2, 1, 0), (3, -1, 1), (5, 0, 2), (6, 2, 1)],
+                  rotation=[(0, 0, 0), (0.4, 0.1, 0.8), (0.2, 0.5, 1.6), (0.6, 0.2, 2.2),
+                            (0.1, 0, 3.0)])
+    before = {name: [] for name in ("Fitted dense", "Refined keys")}
+    for f in FRAMES:
+        scene.frame_set(f)
+        before["Fitted dense"].append(np.array(fitted.matrix_world))
+        before["Refined keys"].append(np.array(refined.matrix_world))
+    dense_keys = {f"keys:{fc.data_path}:{fc.array_index}": h.key_coords(fc)
+                  for fc in h.id_fcurves(fitted)}
+    h.ensure_registered()
+    fit = api.fit([fitted])
+    assert fit.ok and fit.items[0].fit_met, fit.message
+    assert api.refine([refined], scheme="four_point", rounds=3).ok
+
+    played = {"Tumbler": [], "Shaker": [], "Imported: Hips": [], "Shaker keys": [],
+              "Fitted": [], "Refined": [], **before}
     for f in FRAMES:
         scene.frame_set(f)
         played["Tumbler"].append(np.array(tumbler.matrix_world))
         played["Shaker"].append(np.array(shaker.matrix_world))
         played["Imported: Hips"].append(np.array(arm.matrix_world) @ np.array(hips.matrix))
+        played["Fitted"].append(np.array(fitted.matrix_world))
+        played["Refined"].append(np.array(refined.matrix_world))
     noise.mute = True        # the keys' own motion, under the modifier
     for f in FRAMES:
         scene.frame_set(f)
@@ -87,7 +121,8 @@ def main(blend, npz):
     scene.frame_set(FRAMES[0])
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
     np.savez(npz, frames=np.array(FRAMES, dtype=np.float64),
-             version=np.array(bpy.app.version), **{k: np.array(v) for k, v in played.items()})
+             version=np.array(bpy.app.version), fitted_controls=fit.items[0].fit_controls,
+             **{k: np.array(v) for k, v in played.items()}, **dense_keys)
 
 
 if __name__ == "__main__":

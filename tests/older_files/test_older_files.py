@@ -24,8 +24,9 @@ SLACK_MM = 0.05   # world matrices are single precision
 
 
 def opened(path):
-    bpy.ops.wm.open_mainfile(filepath=str(path))
+    """The file opened with the add-on enabled (as Blender opens it for a user)."""
     h.ensure_registered()
+    bpy.ops.wm.open_mainfile(filepath=str(path))
     return bpy.context.scene
 
 
@@ -68,6 +69,16 @@ def playing(scene, frames):
             out["Imported: Hips"].append(np.array(arm.matrix_world)
                                          @ np.array(arm.pose.bones["Hips"].matrix))
     noise.mute = False
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def playing_items(scene, frames, *items):
+    """``{name: world matrices at frames}`` of ``items``."""
+    out = {ob.name: [] for ob in items}
+    for f in frames:
+        scene.frame_set(int(f))
+        for ob in items:
+            out[ob.name].append(np.array(ob.matrix_world))
     return {k: np.array(v) for k, v in out.items()}
 
 
@@ -131,3 +142,79 @@ def test_an_older_file_is_fitted_refined_saved_and_restored(saved, tmp_path):
         assert np.array_equal(after[k], before[k]), k
     dt, dr = distances(playing(scene, frames)["Tumbler"], then["Tumbler"])
     assert dt < 1e-3 and dr < 1e-4
+
+
+def test_liesub_data_of_an_older_file_stays_editable(saved, tmp_path):
+    """The fit and the refinement that the older version made: they play as they did, a
+    control edited and applied changes the motion at its key, Restore brings the keys
+    back exactly, and a fit again works from the dense keys."""
+    version, blend, npz = saved
+    then = np.load(npz)
+    frames = then["frames"]
+    scene = opened(blend)
+    fitted, refined = bpy.data.objects["Fitted"], bpy.data.objects["Refined"]
+    now = playing_items(scene, frames, fitted, refined)
+    for name in ("Fitted", "Refined"):
+        dt, dr = distances(now[name], then[name])
+        assert dt < 1e-3 and dr < 1e-4, name
+    fit_action = fitted.animation_data.action["liesub_source"]
+    assert fit_action["liesub_dense"] is not None
+
+    # Edit Controls on the refinement: a control key moved up by 0.5, applied
+    h.select_objects([refined])
+    assert bpy.ops.anim.liesub_edit_controls() == {"FINISHED"}
+    control = refined.animation_data.action
+    (fc,) = [fc for fc in h.action_fcurves(control)
+             if fc.data_path == "location" and fc.array_index == 2]
+    key = fc.keyframe_points[2]
+    assert key.co.x == 61.0
+    key.co.y += 0.5
+    key.handle_left.y += 0.5
+    key.handle_right.y += 0.5
+    fc.update()
+    assert bpy.ops.anim.liesub_apply() == {"FINISHED"}
+    assert refined.animation_data.action["liesub_source"] == control
+    moved = playing_items(scene, frames, fitted, refined)["Refined"]
+    j = int(np.flatnonzero(frames == 61.0)[0])
+    assert moved[j, 2, 3] == pytest.approx(then["Refined"][j, 2, 3] + 0.5, abs=1e-5)
+    assert distances(moved[:1], then["Refined"][:1])[0] < 1e-3     # the first key stays
+
+    # Restore: the fitted item plays its dense keys, the refined one its control keys
+    # (with the edit)
+    assert api.control_step("restore", [fitted, refined]).changed == ["Fitted", "Refined"]
+    back = playing_items(scene, frames, fitted, refined)
+    dt, dr = distances(back["Fitted"], then["Fitted dense"])
+    assert dt < 1e-6 and dr < 1e-5
+    assert refined.animation_data.action == control
+    at_keys = np.searchsorted(frames, [1.0, 31.0, 61.0, 91.0, 120.0])
+    edited = then["Refined keys"][at_keys].copy()
+    edited[2, 2, 3] += 0.5
+    dt, dr = distances(back["Refined"][at_keys], edited)
+    assert dt < 1e-6 and dr < 1e-5
+    keys = {f"keys:{c.data_path}:{c.array_index}": h.key_coords(c)
+            for c in h.id_fcurves(fitted)}
+    assert keys.keys() == {k for k in then.files if k.startswith("keys:")}
+    for k, v in keys.items():
+        assert np.array_equal(v, then[k]), k
+
+    # and the dense keys fit again in this version, as many controls as the older one found
+    report = api.fit([fitted])
+    assert report.ok and report.items[0].fit_met
+    assert report.items[0].fit_controls == int(then["fitted_controls"])
+
+
+@pytest.mark.bpy_module
+def test_the_batch_command_restores_an_older_files_refinement(saved, tmp_path):
+    """``batch --restore`` on the older file (a fresh process, the add-on not registered):
+    the records of the version without slots are found all the same."""
+    version, blend, npz = saved
+    then = np.load(npz)
+    out = tmp_path / "restored.blend"
+    proc = h.run_python(["-m", "liesub_addon.batch", str(blend), "--objects", "Fitted",
+                         "--restore", "--output", str(out)], module=True)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    scene = opened(out)
+    fitted = bpy.data.objects["Fitted"]
+    dt, dr = distances(playing_items(scene, then["frames"], fitted)["Fitted"],
+                       then["Fitted dense"])
+    assert dt < 1e-6 and dr < 1e-5

@@ -1,8 +1,10 @@
 """Files saved by an older Blender, opened in each real binary: the older-files suite
 (tests/older_files) runs inside Blender 5.2 (sid) on the scene that Blender 4.3 (trixie's
 binary) saved, and inside 4.3 on the scene that bpy 4.2 LTS saved. Each file is made by
-``tests/older_files/make_scene.py``; the suite checks that it plays as it did, fits and
-refines it, saves and reopens it and restores the dense keys exactly.
+``tests/older_files/make_scene.py`` (with a fit and a refinement LieSub made in that
+version); the suite checks that it plays as it did, fits and refines it, saves and reopens
+it and restores the dense keys exactly, and edits and restores LieSub's own controls. (The
+batch command's test starts a bpy-module Python: bpy only.)
 """
 
 from __future__ import annotations
@@ -72,7 +74,7 @@ def test_a_file_saved_by_an_older_blender_is_fitted_and_refined_in_this_one(
     proc = blender.run(
         "-b", "--factory-startup", "--python-exit-code", "1", "--python", script,
         "--", REPO, junit, older_scene, "-q", "-p", "no:cacheprovider",
-        f"--basetemp={workdir / 'older_tmp'}", "-m", "bpy", SUITE,
+        f"--basetemp={workdir / 'older_tmp'}", "-m", "bpy and not bpy_module", SUITE,
     )
     assert junit.is_file(), describe(proc)
     cases = list(ET.parse(junit).getroot().iter("testcase"))
@@ -81,5 +83,6 @@ def test_a_file_saved_by_an_older_blender_is_fitted_and_refined_in_this_one(
     assert not bad, "\n\n".join(bad)
     names = {c.get("name").split("[")[0] for c in cases}
     assert names == {"test_an_older_file_plays_as_it_did",
-                     "test_an_older_file_is_fitted_refined_saved_and_restored"}, describe(proc)
+                     "test_an_older_file_is_fitted_refined_saved_and_restored",
+                     "test_liesub_data_of_an_older_file_stays_editable"}, describe(proc)
     assert proc.returncode == 0, describe(proc)
