@@ -238,3 +238,37 @@ def test_a_fast_spin_is_no_wrap(scene):
     assert rep.status == "refined" and not [m for m in rep.notes if "whole turn" in m]
     played = z_values(ob, frames)
     np.testing.assert_allclose(played, spin, atol=math.radians(0.5))
+
+
+# ----------------------------------------------------------------------------- F-modifiers
+def test_a_noise_modifier_on_dense_keys_stays_on_top_of_the_fit(scene):
+    """A camera shake added as a Noise modifier over tracked keys: the fit fits the keys
+    (not the shake, which would need a control every few frames), keeps the modifier on
+    the fitted and the refined curves, and the shake plays over the fitted motion as it
+    played over the keys; Restore gives the keys and the modifier back."""
+    ob, _ = tracked("Shaky", mm=0.0, deg=0.0)
+    keys_fc = next(fc for fc in h.id_fcurves(ob)
+                   if fc.data_path == "location" and fc.array_index == 1)
+    shake = keys_fc.modifiers.new("NOISE")
+    shake.strength, shake.scale, shake.phase = 0.2, 3.0, 7.0
+    before = world(ob, FRAMES)
+    shake.mute = True
+    keys_only = world(ob, FRAMES)
+    shake.mute = False
+    assert errors(before, keys_only)[0] > 0.05            # the shake moves it by cm
+    dense_action = ob.animation_data.action
+    report = api.fit([ob])
+    rep = report.items[0]
+    assert report.ok and rep.fit_met
+    assert rep.fit_controls < 20                         # the keys' motion, not the shake
+    assert rep.fit_noise_distance < 0.01                 # the shake is not read as noise
+    for action in (ob.animation_data.action, ob.animation_data.action["liesub_source"]):
+        (fc,) = [fc for fc in h.action_fcurves(action)
+                 if fc.data_path == "location" and fc.array_index == 1]
+        assert [(m.type, m.strength, m.scale, m.phase) for m in fc.modifiers] == [
+            ("NOISE", pytest.approx(0.2), pytest.approx(3.0), pytest.approx(7.0))]
+    dist, ang = errors(world(ob, FRAMES), before)         # the shake on the fitted motion
+    assert dist * 1e3 <= 1.0 + 0.01 and ang <= 0.5 + 1e-3
+    api.control_step("restore", [ob])
+    assert ob.animation_data.action == dense_action
+    assert errors(world(ob, FRAMES), before)[0] < 1e-9
