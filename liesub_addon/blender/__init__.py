@@ -8,7 +8,8 @@ read, with :mod:`.segments` for Blender's key segment evaluation in numpy), :mod
 with :mod:`.keyframes` for one F-curve's keys), :mod:`.controls` (the link between control
 keys and refined motion), :mod:`.refine` (read -> core -> write), :mod:`.derive` (refining
 through the control keys), :mod:`.run` (one run and its report, behind the Python API),
-:mod:`.fitting` and :mod:`.fitrun` (control poses fitted to dense keys, and one fit run);
+:mod:`.fitting` and :mod:`.fitrun` (control poses fitted to dense keys, and one fit run;
+:mod:`.chains`, fitted bones' errors in their armature);
 then the thin layers :mod:`.preview`, :mod:`.live` (the preview while controls are edited),
 :mod:`.preferences`, :mod:`.operators`, :mod:`.control_ops`, :mod:`.ui`.
 """

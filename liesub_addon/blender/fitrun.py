@@ -15,7 +15,7 @@ import time
 
 import bpy
 
-from . import controls, fitting
+from . import chains, controls, fitting
 from . import refine as steps
 from .items import ChannelError
 from .run import (
@@ -99,6 +99,9 @@ def _run(items, reports, options, progress, scene) -> None:
             plans.append((rep, outcome))
         else:
             not_planned(rep, outcome)
+    found = chains.chain_errors([p for _, p in plans])
+    for rep, plan in plans:
+        _fill_chain(rep, found.get(id(plan)))
     if any(rep.status == "failed" for rep in reports) or not plans:
         shared.copies.undo()
         for rep, _ in plans:
@@ -164,6 +167,16 @@ def _fill(rep, plan) -> None:
             f"{rep.fit_frame_angle:g} (tolerance {plan.tolerance[0]:g} mm, "
             f"{plan.tolerance[1]:g} degrees)" + (
                 "; more control poses would" if plan.count_given else ""))
+
+
+def _fill_chain(rep, chain) -> None:
+    """A bone's armature error with its fitted parents (:func:`.chains.chain_errors`)."""
+    if chain is None:
+        return
+    rep.fit_chain_distance, rep.fit_chain_angle = chain[0], chain[1]
+    warning = chains.chain_message(rep, chain)
+    if warning is not None:
+        rep.warnings.append(warning)
 
 
 def _noise_message(rep, plan) -> tuple[bool, str] | None:

@@ -49,7 +49,7 @@ _NUMBER = {"type": ["number", "null"]}
 FIT_FIELDS = ("fit_controls", "fit_dense_keys", "fit_error_distance", "fit_frame_distance",
               "fit_error_angle", "fit_frame_angle", "fit_splits", "fit_met",
               "fit_noise_distance", "fit_noise_angle", "fit_tolerance_distance",
-              "fit_tolerance_angle")
+              "fit_tolerance_angle", "fit_chain_distance", "fit_chain_angle")
 
 #: The schema of :meth:`ItemReport.to_dict` (a JSON-schema subset: type, properties,
 #: required, additionalProperties, items, enum, minimum).
@@ -86,6 +86,8 @@ ITEM_SCHEMA = {
         "fit_noise_angle": _NUMBER,
         "fit_tolerance_distance": _NUMBER,
         "fit_tolerance_angle": _NUMBER,
+        "fit_chain_distance": _NUMBER,
+        "fit_chain_angle": _NUMBER,
     },
 }
 
@@ -162,6 +164,8 @@ class ItemReport:
     fit_noise_angle: float | None = None
     fit_tolerance_distance: float | None = None
     fit_tolerance_angle: float | None = None
+    fit_chain_distance: float | None = None   # a bone with fitted parents, in the armature
+    fit_chain_angle: float | None = None
 
     def to_dict(self) -> dict:
         out = {name: getattr(self, name) for name in ITEM_SCHEMA["required"]}

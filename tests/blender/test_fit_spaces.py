@@ -13,6 +13,7 @@ import bpy
 import helpers as h
 import numpy as np
 import pytest
+import schema_check
 from mathutils import Matrix
 from test_fit_noise import FRAMES, smooth
 from test_fitting import errors, world
@@ -127,3 +128,84 @@ def test_a_parent_scaled_after_the_last_evaluation_counts(scene):
     rep = api.fit([child]).items[0]
     (note,) = scaled_notes(rep)
     assert "scaled by 0.01" in note
+
+
+# ------------------------------------------------------------------------ bone chains
+def chain_rig(name="Rig", scale=1.0, bones=("Root", "Arm", "Hand")):
+    """A chain of bones one unit apart (the armature object at ``scale``), each keyed on
+    every frame with its own turning (and the root with a travel)."""
+    arm = h.new_armature(name, list(bones), axis=1)
+    bpy.ops.object.mode_set(mode="POSE")
+    u = (FRAMES - FRAMES[0]) / (FRAMES[-1] - FRAMES[0])
+    for k, pb in enumerate(arm.pose.bones):
+        pb.rotation_mode = "XYZ"
+        rot = np.stack([0.3 * np.sin(2 * np.pi * u * (k + 1)), 0.2 * np.cos(2 * np.pi * u),
+                        0.5 * np.sin(np.pi * u * (k + 2))], axis=1)
+        loc = np.zeros((len(u), 3))
+        if k == 0:
+            loc = np.stack([0.1 * np.sin(2 * np.pi * u), 0 * u, 0.05 * u], axis=1) / scale
+        h.insert_keys(pb, list(FRAMES), location=loc, rotation=rot)
+    arm.scale = (scale,) * 3
+    bpy.context.view_layer.update()
+    return arm
+
+
+def armature_poses(arm):
+    """``pose_bone.matrix`` (frames, bones, 4, 4) over FRAMES, with the armature object's
+    world matrix (the scene)."""
+    out, sc = [], bpy.context.scene
+    for f in FRAMES:
+        sc.frame_set(int(f))
+        out.append([np.array(arm.matrix_world) @ np.array(pb.matrix)
+                    for pb in arm.pose.bones])
+    return np.array(out)
+
+
+def chain_warnings(rep):
+    return [w for w in rep.warnings if "in the armature" in w]
+
+
+@pytest.mark.parametrize("scale", [1.0, 0.01])
+def test_a_bone_fitted_with_its_parents_reports_its_error_in_the_armature(scene, scale):
+    arm = chain_rig(scale=scale)
+    before = armature_poses(arm)
+    report = api.fit(list(arm.pose.bones))
+    assert report.ok
+    after = armature_poses(arm)
+    root, mid, hand = report.items
+    assert root.fit_chain_distance is None and root.fit_chain_angle is None
+    for i, rep in ((1, mid), (2, hand)):
+        dt, dr = errors(after[:, i], before[:, i])
+        assert rep.fit_chain_distance == pytest.approx(dt * 1e3, rel=1e-3, abs=SLACK_MM)
+        assert rep.fit_chain_angle == pytest.approx(dr, abs=2e-3)
+        assert rep.fit_met and rep.fit_error_distance <= 1.0    # its own channels
+    # the hand, two bones down, turns and (over one metre of chain) moves by more than
+    # the tolerance, and says so
+    assert hand.fit_chain_angle > 0.5
+    if scale == 1.0:
+        assert hand.fit_chain_distance > 2.0
+    (warning,) = chain_warnings(hand)
+    assert warning.startswith(f"{hand.label}: ")
+    assert f"({mid.label}, {root.label})" in warning
+    schema_check.assert_valid(report.to_dict(), api.REPORT_SCHEMA)
+
+
+def test_a_bone_fitted_without_its_parent_has_no_chain_figure(scene):
+    arm = chain_rig()
+    report = api.fit([arm.pose.bones["Hand"]])
+    (hand,) = report.items
+    assert hand.fit_met and hand.fit_chain_distance is None and not chain_warnings(hand)
+
+
+def test_a_chain_with_a_constraint_is_not_followed(scene):
+    """A Copy Rotation constraint makes Blender's pose differ from the product of the
+    channels: no figure, rather than a wrong one."""
+    arm = chain_rig()
+    hand = arm.pose.bones["Hand"]
+    copy = hand.constraints.new("COPY_ROTATION")
+    copy.target, copy.subtarget, copy.influence = arm, "Root", 0.5
+    bpy.context.view_layer.update()
+    report = api.fit(list(arm.pose.bones))
+    assert report.ok
+    assert report.items[1].fit_chain_distance is not None     # Arm: no constraint
+    assert report.items[2].fit_chain_distance is None and not chain_warnings(report.items[2])

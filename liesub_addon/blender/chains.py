@@ -1,0 +1,119 @@
+"""Fitted bones in their armature: the error that a bone's fit and the fits of its parent
+bones make together.
+
+The fit holds its tolerance on each item's own channels. A bone fitted with its parent
+moves with the parent's fitted motion, so in the armature it is off by both errors: the
+parent's rotation error turns the bone about the parent's head (over the bone's distance
+from it), and the parent's distance error moves it. :func:`chain_errors` measures that, on
+every dense frame, from the dense and the fitted motion the fit already holds: a bone's
+pose in the space of its topmost fitted ancestor's parent is the product, down the chain,
+of each bone's rest offset from its parent and its channels (``matrix_basis``).
+
+That product is Blender's pose for bones that inherit rotation and scale in full and have
+no constraints; it is checked against Blender's own pose matrices at the current frame, and
+chains where it differs (constraints, other inherit options) get no figure, nor do chains
+whose bones have different dense frames or scales that change over time (the fit does not
+fit scale), or a fitted bone above an unfitted one.
+"""
+
+from __future__ import annotations
+
+import math
+
+import bpy
+import numpy as np
+
+from ..core.groups import SO3
+
+__all__ = ["chain_errors", "chain_message"]
+
+
+def _offset(pb) -> np.ndarray:
+    """The bone's rest pose in its parent's rest frame (the armature's for a root)."""
+    rest = np.array(pb.bone.matrix_local, dtype=np.float64)
+    if pb.parent is None:
+        return rest
+    return np.linalg.solve(np.array(pb.parent.bone.matrix_local, dtype=np.float64), rest)
+
+
+def _basis(poses, scales) -> np.ndarray:
+    """Channel matrices ``[[R, t], [0, 1]] @ diag(s, 1)`` (n, 4, 4)."""
+    out = np.array(poses, dtype=np.float64, copy=True)
+    out[:, :3, :3] *= np.asarray(scales, dtype=np.float64)[:, None, :]
+    return out
+
+
+def _followed(chain) -> bool:
+    """The product of rest offsets and channels gives Blender's pose matrix of the chain's
+    first bone at the current frame."""
+    product = np.eye(4)
+    for pb in reversed(chain):
+        product = product @ _offset(pb) @ np.array(pb.matrix_basis, dtype=np.float64)
+    top = chain[-1].parent
+    outer = np.eye(4) if top is None else np.array(top.matrix, dtype=np.float64)
+    want = np.array(chain[0].matrix, dtype=np.float64)
+    return bool(np.abs(outer @ product - want).max() <= 1e-4 * max(1.0, np.abs(want).max()))
+
+
+def _chain(pb, fitted: dict) -> list | None:
+    """The bone and its fitted ancestors up to the first that is not fitted, or None when a
+    fitted bone lies above that one (its motion would be needed too)."""
+    arm = pb.id_data.as_pointer()
+    chain, parent = [pb], pb.parent
+    while parent is not None and (arm, parent.name) in fitted:
+        chain.append(parent)
+        parent = parent.parent
+    while parent is not None:
+        if (arm, parent.name) in fitted:
+            return None
+        parent = parent.parent
+    return chain
+
+
+def chain_errors(plans) -> dict:
+    """``{id(plan): (millimetres, degrees, parent labels)}`` for every fitted pose bone of
+    ``plans`` with
+    a fitted parent bone among them: the worst distance and angle, over its dense frames,
+    between its pose under the fits and under the dense keys in the space of its topmost
+    fitted ancestor's parent (millimetres in the scene through that space's stretch).
+    Chains that the product does not follow (see the module docstring) are left out."""
+    fitted = {(p.keys.item.id_data.as_pointer(), p.keys.item.name): p for p in plans
+              if isinstance(p.keys.item, bpy.types.PoseBone)}
+    out = {}
+    for (_, _name), plan in fitted.items():
+        chain = _chain(plan.keys.item, fitted)
+        if chain is None or len(chain) < 2:
+            continue
+        arm = chain[0].id_data.as_pointer()
+        own = [fitted[(arm, b.name)] for b in chain]
+        times = own[0].keys.times
+        if any(not np.array_equal(p.keys.times, times) for p in own) or any(
+                np.ptp(p.keys.scales, axis=0).max() > 1e-9 for p in own):
+            continue
+        if not _followed(chain):
+            continue
+        dense = fit = np.eye(4)
+        for p, pb in zip(reversed(own), reversed(chain), strict=True):
+            offset = _offset(pb)
+            dense = dense @ offset @ _basis(p.keys.poses, p.keys.scales)
+            fit = fit @ offset @ _basis(p.fit.refined, p.keys.scales)
+        distance = float(np.linalg.norm(fit[:, :3, 3] - dense[:, :3, 3], axis=1).max())
+        rel = np.linalg.solve(dense[:, :3, :3], fit[:, :3, :3])
+        u, _, vt = np.linalg.svd(rel)
+        turn = np.linalg.norm(SO3.log(u @ vt), axis=1)
+        out[id(plan)] = (distance * own[-1].mm_per_unit, math.degrees(float(turn.max())),
+                         [p.keys.label for p in own[1:]])
+    return out
+
+
+def chain_message(rep, chain) -> str | None:
+    """The warning of a bone whose armature pose (``chain``: millimetres, degrees, the
+    labels of its fitted parents) is off by more than the tolerance it was fitted to."""
+    mm, deg, parents = chain
+    used = (rep.fit_tolerance_distance, rep.fit_tolerance_angle)
+    if mm <= used[0] * (1 + 1e-6) and deg <= used[1] * (1 + 1e-6):
+        return None
+    return (f"{rep.label}: {mm:.3g} mm and {deg:.3g} degrees from its dense motion in the "
+            f"armature, where the fits of its parent bones ({', '.join(parents)}) add to "
+            f"its own (the tolerance, {used[0]:.3g} mm and {used[1]:.3g} degrees, holds on "
+            "each bone's own channels)")
