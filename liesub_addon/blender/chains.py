@@ -25,7 +25,7 @@ import numpy as np
 
 from ..core.groups import SO3
 
-__all__ = ["chain_errors", "chain_message"]
+__all__ = ["attach", "chain_errors", "chain_message"]
 
 
 def _offset(pb) -> np.ndarray:
@@ -104,6 +104,13 @@ def chain_errors(plans) -> dict:
         out[id(plan)] = (distance * own[-1].mm_per_unit, math.degrees(float(turn.max())),
                          [p.keys.label for p in own[1:]])
     return out
+
+
+def attach(plans) -> None:
+    """Set ``plan.chain`` of the fit plans whose bones have a figure (:func:`chain_errors`)."""
+    found = chain_errors(plans)
+    for plan in plans:
+        plan.chain = found.get(id(plan))
 
 
 def chain_message(rep, chain) -> str | None:

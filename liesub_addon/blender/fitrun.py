@@ -81,6 +81,7 @@ def _run(items, reports, options, progress, scene) -> None:
             rep.status = "failed" if rep is named[0] else "not_written"
         named[0].errors.append(str(err))
         return
+    chains.attach([o for o in outcomes if isinstance(o, fitting.FitPlan)])
     by_item = {id(item): o for item, o in zip(shared.items, outcomes, strict=True)}
     plans, followers = [], []
     for item, rep in zip(items, reports, strict=True):
@@ -99,9 +100,6 @@ def _run(items, reports, options, progress, scene) -> None:
             plans.append((rep, outcome))
         else:
             not_planned(rep, outcome)
-    found = chains.chain_errors([p for _, p in plans])
-    for rep, plan in plans:
-        _fill_chain(rep, found.get(id(plan)))
     if any(rep.status == "failed" for rep in reports) or not plans:
         shared.copies.undo()
         for rep, _ in plans:
@@ -160,6 +158,9 @@ def _fill(rep, plan) -> None:
     noise = _noise_message(rep, plan)
     if noise is not None:
         (rep.notes if noise[0] else rep.warnings).append(noise[1])
+    chain = None if plan.chain is None else chains.chain_message(rep, plan.chain)
+    if chain is not None:
+        rep.warnings.append(chain)
     if not rep.fit_met:
         rep.warnings.append(
             f"{rep.label}: the tolerance is not met: {rep.fit_error_distance:.3g} mm at frame "
@@ -167,16 +168,6 @@ def _fill(rep, plan) -> None:
             f"{rep.fit_frame_angle:g} (tolerance {plan.tolerance[0]:g} mm, "
             f"{plan.tolerance[1]:g} degrees)" + (
                 "; more control poses would" if plan.count_given else ""))
-
-
-def _fill_chain(rep, chain) -> None:
-    """A bone's armature error with its fitted parents (:func:`.chains.chain_errors`)."""
-    if chain is None:
-        return
-    rep.fit_chain_distance, rep.fit_chain_angle = chain[0], chain[1]
-    warning = chains.chain_message(rep, chain)
-    if warning is not None:
-        rep.warnings.append(warning)
 
 
 def _noise_message(rep, plan) -> tuple[bool, str] | None:

@@ -68,6 +68,7 @@ class FitPlan:
     tolerance: tuple = (1.0, 0.5)  # (millimetres, degrees) asked for
     count_given: bool = False
     mm_per_unit: float = 1e3   # millimetres in the scene of one unit of the item's channels
+    chain: tuple | None = None  # a bone with fitted parents: (mm, degrees, their labels)
 
 
 @dataclass(slots=True)
@@ -307,6 +308,8 @@ def fit_summary(plan: FitPlan) -> dict:
         "fit_noise_angle": math.degrees(float(fit.noise.rotation)),
         "fit_tolerance_distance": float(fit.tolerance[0]) * plan.mm_per_unit,
         "fit_tolerance_angle": math.degrees(float(fit.tolerance[1])),
+        "fit_chain_distance": None if plan.chain is None else float(plan.chain[0]),
+        "fit_chain_angle": None if plan.chain is None else float(plan.chain[1]),
     }
 
 
@@ -340,6 +343,9 @@ def _fit_record(plan: FitPlan, options: refine.Options) -> dict:
         "fit_overhang": int(bool(options.fit_overhang)),
         "group_fitted": plan.group,
         "label": plan.keys.label,
+        # a bone fitted with its parent bones: its error in the armature (.chains)
+        **({} if plan.chain is None else {"chain_distance": float(plan.chain[0]),
+                                          "chain_angle": float(plan.chain[1])}),
     }
 
 

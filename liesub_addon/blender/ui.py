@@ -104,6 +104,9 @@ def draw_status(layout, context) -> None:
         raised = noise_raised(fit)
         if raised is not None:
             col.label(text=f"Noise counted: within {raised[0]:.3g} mm, {raised[1]:.3g} deg")
+        if fit.get("chain_distance") is not None:
+            col.label(text=f"In the armature: {fit['chain_distance']:.3g} mm, "
+                      f"{fit['chain_angle']:.3g} deg")
         if fit.get("splits"):
             col.label(text="Split at frames " + ", ".join(f"{f:g}" for f in fit["splits"]))
         if status["crop"] is not None:

@@ -188,6 +188,14 @@ def test_a_bone_fitted_with_its_parents_reports_its_error_in_the_armature(scene,
     assert warning.startswith(f"{hand.label}: ")
     assert f"({mid.label}, {root.label})" in warning
     schema_check.assert_valid(report.to_dict(), api.REPORT_SCHEMA)
+    # the fit record keeps the figures, and the panel's status box of the bone shows them
+    h.select_bones(arm, ["Hand"])
+    labels = [e[1] for e in h.draw_panels().log if e[0] == "label"]
+    assert (f"In the armature: {hand.fit_chain_distance:.3g} mm, "
+            f"{hand.fit_chain_angle:.3g} deg") in labels
+    h.select_bones(arm, ["Root"])
+    labels = [e[1] for e in h.draw_panels().log if e[0] == "label"]
+    assert not any(t.startswith("In the armature") for t in labels)
 
 
 def test_a_bone_fitted_without_its_parent_has_no_chain_figure(scene):
