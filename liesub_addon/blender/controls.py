@@ -151,18 +151,26 @@ def adopt_slotless_records() -> int:
 
 @bpy.app.handlers.persistent
 def on_load(*_args) -> None:
-    """``load_post``: :func:`adopt_slotless_records`."""
+    """``load_post``, ``undo_post``, ``redo_post``: :func:`adopt_slotless_records` (an
+    undo may go back to the state the file was loaded in, before the records moved)."""
     adopt_slotless_records()
 
 
+_HANDLERS = ("load_post", "undo_post", "redo_post")
+
+
 def register() -> None:
-    if on_load not in bpy.app.handlers.load_post:
-        bpy.app.handlers.load_post.append(on_load)
+    for name in _HANDLERS:
+        handlers = getattr(bpy.app.handlers, name)
+        if on_load not in handlers:
+            handlers.append(on_load)
 
 
 def unregister() -> None:
-    if on_load in bpy.app.handlers.load_post:
-        bpy.app.handlers.load_post.remove(on_load)
+    for name in _HANDLERS:
+        handlers = getattr(bpy.app.handlers, name)
+        if on_load in handlers:
+            handlers.remove(on_load)
 
 
 def is_generated(action) -> bool:
