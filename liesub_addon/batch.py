@@ -530,7 +530,8 @@ def _control_file(api, step, items, dst, record, start, where, src, console) -> 
     try:
         done = api.control_step(step, items)
         if not done.changed:
-            raise BatchError(f"--{step} did nothing (nothing refined by LieSub)", code=1)
+            why = "; ".join(done.skipped) or "nothing refined by LieSub"
+            raise BatchError(f"--{step} did nothing ({why})", code=1)
         save_output(dst)
     except (BatchError, ValueError) as err:
         code = err.code if isinstance(err, BatchError) else 1
@@ -539,6 +540,8 @@ def _control_file(api, step, items, dst, record, start, where, src, console) -> 
     else:
         record.update(status="refined", exit_code=0, written=True)
         console.say(f"{step}: " + ", ".join(done.changed))
+        for message in done.skipped:
+            console.say(f"left alone: {message}")
         console.say(f"saved {dst}")
     record["seconds"] = time.perf_counter() - start
     console.note(f"{where} {src.name}: {record['status']}")

@@ -529,10 +529,31 @@ def _finish(report: Report, options, scheme) -> None:
 def control_step(step: str, items):
     """``"restore"`` or ``"freeze"`` the given items (objects, pose bones or ``(armature,
     bone name)`` pairs; see :func:`.derive.restore`, :func:`.derive.freeze`); returns
-    what was done (``.changed``: the labels of the items or IDs changed)."""
+    what was done (``.changed``: the labels of the items or IDs changed; ``.skipped``: a
+    message for each item that is not refined by LieSub)."""
     steps_by_name = {"restore": derive.restore, "freeze": derive.freeze}
     if step not in steps_by_name:
         raise ValueError(f"step must be 'restore' or 'freeze', not {step!r}")
     items = resolve_items(items)
     controls.adopt_slotless_records()
-    return steps_by_name[step](items)
+    index = controls.generated_index()
+    alone = [item for item in items if _unlinked(item, index)]
+    out = steps_by_name[step](items)
+    out.skipped.extend(_not_refined(item, index) for item in alone)
+    return out
+
+
+def _unlinked(item, index) -> bool:
+    link = controls.link_of(item, index)
+    return link is None or link.record is None
+
+
+def _not_refined(item, index) -> str:
+    """Why a control step left an item alone: it is not refined by LieSub (an armature
+    object whose bones are: the bones are the items)."""
+    label = item_label(item)
+    if isinstance(item, bpy.types.Object) and item.type == "ARMATURE" and item.pose and any(
+            not _unlinked(pb, index) for pb in item.pose.bones):
+        return (f"{label}: not refined by LieSub; its bones are: give the pose bones (or "
+                f"(armature, bone name) pairs) as the items")
+    return f"{label}: not refined by LieSub"

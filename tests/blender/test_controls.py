@@ -530,7 +530,8 @@ def test_batch_refines_from_controls_restores_and_freezes(scene, tmp_path):
     assert len(data["Cube"]["location[0]"]) == len(loc)
     proc = h.run_python(["-m", "liesub_addon.batch", str(frozen), "--objects", "Cube",
                          "--restore", "--output", str(tmp_path / "x.blend")], module=True)
-    assert proc.returncode == 1 and "nothing refined by LieSub" in proc.stderr
+    assert proc.returncode == 1
+    assert "--restore did nothing (Cube: not refined by LieSub)" in proc.stderr
 
 
 def test_batch_restore_and_freeze_exclude_each_other(capsys):
