@@ -328,6 +328,14 @@ OPTIONS = (
            help="hold every dense key within the tolerances themselves, noise or not (a "
                 "noisy capture then takes about a control pose per key)",
            affects_preview=False, operations=_FIT_ONLY),
+    Option("fit_in_armature", "bool", False, "Bones in the Armature",
+           "Fit each bone fitted with its parent bones to its dense pose under their fitted "
+           "motion, so that it keeps its pose in the armature within the tolerances (not "
+           "only its own channels); its fit then takes more control poses",
+           flag="--fit-in-armature",
+           help="hold each bone fitted with its parent bones within the tolerances in the "
+                "armature (its fit absorbs theirs: more control poses)",
+           affects_preview=False, operations=_FIT_ONLY),
     Option("fit_count", "int", 0, "Control Poses",
            "Number of control poses, those past the ends included (0: the fewest that meet "
            "the tolerances)",

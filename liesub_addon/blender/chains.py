@@ -23,9 +23,9 @@ import math
 import bpy
 import numpy as np
 
-from ..core.groups import SO3
+from ..core.groups import SO3, get_group
 
-__all__ = ["attach", "chain_errors", "chain_message"]
+__all__ = ["attach", "chain_errors", "chain_message", "depth", "in_armature"]
 
 
 def _offset(pb) -> np.ndarray:
@@ -68,6 +68,58 @@ def _chain(pb, fitted: dict) -> list | None:
             return None
         parent = parent.parent
     return chain
+
+
+def depth(item) -> int:
+    """How many parent bones a pose bone has (0 for an object): fit parents first."""
+    n, parent = 0, item.parent if isinstance(item, bpy.types.PoseBone) else None
+    while parent is not None:
+        n, parent = n + 1, parent.parent
+    return n
+
+
+def in_armature(keys, group, differences, done: dict):
+    """``(poses, differences, parent labels)``: the channel poses that keep the bone of
+    ``keys`` at its dense pose in the armature under the fitted motion of its fitted parent
+    bones (``done``: ``{(armature pointer, bone name): FitPlan}`` of the bones fitted so
+    far), ``C_j @ pose_j`` with ``C = O^-1 Pf^-1 Pd O`` (``O`` the bone's rest offset,
+    ``Pd`` / ``Pf`` the parents' chain under the dense / fitted motion); the location is
+    kept where it is not keyed (only the rotation can make up for the parents there). None
+    when the bone has no fitted parent, or the chain is not one the product follows (see
+    the module docstring), or a scale in it is not uniform."""
+    pb = keys.item
+    if not isinstance(pb, bpy.types.PoseBone) or pb.parent is None:
+        return None
+    chain = _chain(pb, done)
+    if chain is None or len(chain) < 2:
+        return None
+    arm = pb.id_data.as_pointer()
+    parents = [done[(arm, b.name)] for b in chain[1:]]
+    for s in [keys.scales] + [p.keys.scales for p in parents]:
+        if np.ptp(s) > 1e-9 * max(1.0, float(np.abs(s).max())):
+            return None          # animated or not uniform: the product is not rigid
+    if any(not np.array_equal(p.keys.times, keys.times) for p in parents) or \
+            not _followed(chain):
+        return None
+    dense = fit = np.eye(4)
+    for p, b in zip(reversed(parents), reversed(chain[1:]), strict=True):
+        offset = _offset(b)
+        dense = dense @ offset @ _basis(p.keys.poses, p.keys.scales)
+        fit = fit @ offset @ _basis(p.fit.refined, p.keys.scales)
+    offset = _offset(pb)
+    C = np.linalg.solve(offset, np.linalg.solve(fit, dense) @ offset)
+    u, _, vt = np.linalg.svd(C[:, :3, :3])
+    C[:, :3, :3] = u @ vt                  # rigid up to rounding: made exactly so
+    poses = C @ keys.poses
+    fixed = ~np.asarray(keys.keyed["location"], dtype=bool)
+    poses[:, :3, 3][:, fixed] = keys.poses[:, :3, 3][:, fixed]
+    if differences is not None:
+        G = get_group(group)
+        rel = G.compose(G.inverse(poses[:-1]), poses[1:])
+        if keys.cyclic:
+            rel = np.concatenate((rel, G.compose(G.inverse(poses[-1:]), poses[:1])))
+        differences = G.log_near(rel, differences)
+    return poses, differences, [p.keys.label for p in parents]
 
 
 def chain_errors(plans) -> dict:
@@ -113,14 +165,20 @@ def attach(plans) -> None:
         plan.chain = found.get(id(plan))
 
 
-def chain_message(rep, chain) -> str | None:
+def chain_message(rep, chain, held: bool) -> str | None:
     """The warning of a bone whose armature pose (``chain``: millimetres, degrees, the
-    labels of its fitted parents) is off by more than the tolerance it was fitted to."""
+    labels of its fitted parents) is off by more than the tolerance it was fitted to;
+    ``held``: it was fitted in the armature (``fit_in_armature``)."""
     mm, deg, parents = chain
     used = (rep.fit_tolerance_distance, rep.fit_tolerance_angle)
-    if mm <= used[0] * (1 + 1e-6) and deg <= used[1] * (1 + 1e-6):
+    if mm <= used[0] * (1 + 1e-3) and deg <= used[1] * (1 + 1e-3):
         return None
+    if held:   # only its rotation could make up for its parents (no location keys)
+        return (f"{rep.label}: {mm:.3g} mm and {deg:.3g} degrees from its dense motion in "
+                f"the armature: it has no location keys, so only its rotation makes up for "
+                f"the fits of its parent bones ({', '.join(parents)}); a smaller angle "
+                "tolerance holds them closer")
     return (f"{rep.label}: {mm:.3g} mm and {deg:.3g} degrees from its dense motion in the "
             f"armature, where the fits of its parent bones ({', '.join(parents)}) add to "
             f"its own (the tolerance, {used[0]:.3g} mm and {used[1]:.3g} degrees, holds on "
-            "each bone's own channels)")
+            "each bone's own channels; Bones in the Armature holds it there)")

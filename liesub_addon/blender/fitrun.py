@@ -158,7 +158,7 @@ def _fill(rep, plan) -> None:
     noise = _noise_message(rep, plan)
     if noise is not None:
         (rep.notes if noise[0] else rep.warnings).append(noise[1])
-    chain = None if plan.chain is None else chains.chain_message(rep, plan.chain)
+    chain = None if plan.chain is None else chains.chain_message(rep, plan.chain, plan.held)
     if chain is not None:
         rep.warnings.append(chain)
     if not rep.fit_met:

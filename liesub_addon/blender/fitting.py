@@ -30,9 +30,9 @@ from dataclasses import dataclass, field, replace
 import bpy
 import numpy as np
 
-from ..core.fit import default_overhang, fit_controls
+from ..core.fit import default_overhang, fit_controls, noise_level
 from ..core.groups import get_group
-from . import compat, controls, refine
+from . import chains, compat, controls, refine
 from .items import ChannelError, item_label, parent_matrix, parent_static
 from .read import read_items
 from .scope import resolve_shared
@@ -69,6 +69,7 @@ class FitPlan:
     count_given: bool = False
     mm_per_unit: float = 1e3   # millimetres in the scene of one unit of the item's channels
     chain: tuple | None = None  # a bone with fitted parents: (mm, degrees, their labels)
+    held: bool = False         # fitted to its pose in the armature (fit_in_armature)
 
 
 @dataclass(slots=True)
@@ -196,7 +197,11 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
     _evaluate(good, scene)
     overhang = default_overhang(scheme) if options.fit_overhang else 0
     count = int(options.fit_count) or None
-    for n, ((i, keys), (group, diffs, note)) in enumerate(zip(good, groups, strict=True)):
+    # parent bones first: with fit_in_armature a bone is fitted under its parents' fits
+    order = sorted(range(len(good)), key=lambda k: chains.depth(good[k][1].item))
+    done = {}   # (armature pointer, bone name) -> FitPlan of the bones fitted so far
+    for n, k in enumerate(order):
+        (i, keys), (group, diffs, note) = good[k], groups[k]
         if diffs is not None and options.rotation_path == "AUTO":
             diffs, wraps = unwrap_steps(keys, diffs, group)
             if wraps:
@@ -204,16 +209,26 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
         stretch = space_scale(keys.item)
         if stretch != 1.0:
             note = "; ".join(filter(None, (note, _space_note(keys, stretch, options))))
+        target = keys.poses
+        held = chains.in_armature(keys, group, diffs, done) if options.fit_in_armature \
+            else None
+        noise = None
+        if held is not None:   # the noise is the dense keys' (the correction is smooth)
+            noise = noise_level(keys.times, keys.poses, group, diffs) if not keys.cyclic \
+                else None
+            target, diffs = held[0], held[1]
+            note = "; ".join(filter(None, (note, f"{keys.label}: fitted to its pose in the "
+                                           f"armature under the fits of {', '.join(held[2])}")))
         try:
             fit = fit_controls(
-                keys.times, keys.poses, scheme, options.rounds, group, bool(keys.cyclic),
+                keys.times, target, scheme, options.rounds, group, bool(keys.cyclic),
                 tolerance=(tol[0] / stretch, tol[1]),
                 count=count, period=keys.period, differences=diffs,
                 impacts=bool(options.fit_impacts) and not keys.cyclic,
                 impact_threshold=float(options.fit_impact_threshold),
                 ends=options.core_ends(), max_turn=max_turn(keys, options),
                 overhang=overhang,  # the core ignores it on closed motion
-                above_noise=bool(options.fit_above_noise))
+                above_noise=bool(options.fit_above_noise), noise=noise)
         except (ValueError, FloatingPointError) as err:
             out[i] = ChannelError(keys.label, f"cannot fit control poses: {err}", "bad_fit")
             continue
@@ -224,6 +239,9 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
                          shared.copies, (float(options.fit_distance),
                                          float(options.fit_angle)),
                          count is not None, _mm_per_unit(scene) * stretch)
+        out[i].held = held is not None
+        if isinstance(keys.item, bpy.types.PoseBone):
+            done[(keys.item.id_data.as_pointer(), keys.item.name)] = out[i]
         if progress is not None:
             progress(n + 1)
     return out, shared
@@ -337,6 +355,7 @@ def _fit_record(plan: FitPlan, options: refine.Options) -> dict:
         "fit_distance": float(options.fit_distance),
         "fit_angle": float(options.fit_angle),
         "fit_above_noise": int(bool(options.fit_above_noise)),
+        "fit_in_armature": int(bool(options.fit_in_armature)),
         "fit_count": int(options.fit_count),
         "fit_impacts": int(bool(options.fit_impacts)),
         "fit_impact_threshold": float(options.fit_impact_threshold),

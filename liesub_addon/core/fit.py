@@ -443,7 +443,7 @@ def _turned(ctx, model) -> float:
 def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", closed=False,
                  tolerance=None, count=None, period=None, differences=None, impacts=True,
                  impact_threshold=0.5, spacing="uniform", max_iterations=30, ends="reflect",
-                 max_turn=None, overhang=0, above_noise=False):
+                 max_turn=None, overhang=0, above_noise=False, noise=None):
     """Control poses whose refinement reproduces dense motion (see the module docstring).
 
     Parameters
@@ -494,6 +494,10 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         noise's worst, the distance some pose's noise alone reaches, so that the fit follows
         the motion, not its noise; impacts must stand out of the noise as well. The result's
         ``tolerance`` is the tolerance used, its ``noise`` the noise measured either way.
+    noise : Noise, optional
+        The noise to count instead of the one measured on ``poses``: :func:`noise_level` of
+        other poses (the dense keys, when ``poses`` are made from them with a smooth
+        correction whose kinks would read as noise).
     """
     G = get_group(group)
     if G.name not in ("SE3", "SO3xR3"):
@@ -505,7 +509,10 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
     t, P, V, period = _check_input(times, poses, G, closed, period, differences)
     tol = _check_tolerance(_DEFAULT_TOLERANCE if tolerance is None else tolerance)
     n = len(t)
-    noise = measure_noise(t, P, V)
+    if noise is None:
+        noise = measure_noise(t, P, V)
+    elif not isinstance(noise, Noise):
+        raise TypeError(f"noise must be a Noise (see noise_level), got {type(noise).__name__}")
     seen = tol  # the tolerance an impact must stand out of
     if above_noise:
         tol = (tol[0] + noise.worst_translation, tol[1] + noise.worst_rotation)

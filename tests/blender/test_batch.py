@@ -347,8 +347,9 @@ def test_parse_args_maps_options_to_operator_properties():
 SCOPE_DEFAULTS = {"keep_holds": True, "single_user": False, "frame_range": "ALL",
                   "frame_start": 1, "frame_end": 250}
 #: The fit's own options by default (used by --fit only).
-FIT_DEFAULTS = {"fit_distance": 1.0, "fit_angle": 0.5, "fit_above_noise": True, "fit_count": 0,
-                "fit_impacts": True, "fit_impact_threshold": 0.5, "fit_overhang": True}
+FIT_DEFAULTS = {"fit_distance": 1.0, "fit_angle": 0.5, "fit_above_noise": True,
+                "fit_in_armature": False, "fit_count": 0, "fit_impacts": True,
+                "fit_impact_threshold": 0.5, "fit_overhang": True}
 
 
 

@@ -19,6 +19,7 @@ from test_fit_noise import FRAMES, smooth
 from test_fitting import errors, world
 
 from liesub_addon import api
+from liesub_addon.blender import controls
 
 pytestmark = pytest.mark.bpy
 
@@ -131,9 +132,10 @@ def test_a_parent_scaled_after_the_last_evaluation_counts(scene):
 
 
 # ------------------------------------------------------------------------ bone chains
-def chain_rig(name="Rig", scale=1.0, bones=("Root", "Arm", "Hand")):
+def chain_rig(name="Rig", scale=1.0, bones=("Root", "Arm", "Hand"), locations=True):
     """A chain of bones one unit apart (the armature object at ``scale``), each keyed on
-    every frame with its own turning (and the root with a travel)."""
+    every frame with its own turning, the root with a travel (and the others with their
+    location keyed at 0 unless not ``locations``)."""
     arm = h.new_armature(name, list(bones), axis=1)
     bpy.ops.object.mode_set(mode="POSE")
     u = (FRAMES - FRAMES[0]) / (FRAMES[-1] - FRAMES[0])
@@ -141,7 +143,7 @@ def chain_rig(name="Rig", scale=1.0, bones=("Root", "Arm", "Hand")):
         pb.rotation_mode = "XYZ"
         rot = np.stack([0.3 * np.sin(2 * np.pi * u * (k + 1)), 0.2 * np.cos(2 * np.pi * u),
                         0.5 * np.sin(np.pi * u * (k + 2))], axis=1)
-        loc = np.zeros((len(u), 3))
+        loc = np.zeros((len(u), 3)) if locations else None
         if k == 0:
             loc = np.stack([0.1 * np.sin(2 * np.pi * u), 0 * u, 0.05 * u], axis=1) / scale
         h.insert_keys(pb, list(FRAMES), location=loc, rotation=rot)
@@ -217,3 +219,65 @@ def test_a_chain_with_a_constraint_is_not_followed(scene):
     assert report.ok
     assert report.items[1].fit_chain_distance is not None     # Arm: no constraint
     assert report.items[2].fit_chain_distance is None and not chain_warnings(report.items[2])
+
+
+def test_bones_in_the_armature_hold_each_bone_there(scene):
+    arm = chain_rig()
+    own = api.fit(list(arm.pose.bones)).items
+    api.control_step("restore", list(arm.pose.bones))
+    before = armature_poses(arm)
+    report = api.fit(list(arm.pose.bones), fit_in_armature=True)
+    assert report.ok
+    after = armature_poses(arm)
+    root, mid, hand = report.items
+    assert root.fit_controls == own[0].fit_controls        # a root has no parents
+    for i, rep in ((1, mid), (2, hand)):
+        dt, dr = errors(after[:, i], before[:, i])
+        assert dt * 1e3 <= 1.0 + SLACK_MM and dr <= 0.5 + 1e-3, rep.label
+        assert rep.fit_met and rep.fit_chain_distance <= 1.0 + SLACK_MM
+        assert not chain_warnings(rep)
+        assert rep.fit_controls > own[i].fit_controls      # it makes up for its parents
+        assert f"{rep.label}: fitted to its pose in the armature under the fits of " in \
+            " ".join(rep.notes)
+        # the noise counted is the dense keys' (the correction's kinks are not noise)
+        assert rep.fit_noise_distance == pytest.approx(own[i].fit_noise_distance, abs=1e-3)
+    assert own[2].fit_chain_distance > 5 * hand.fit_chain_distance
+    link = controls.link_of(arm.pose.bones["Hand"])
+    assert controls.fit_record(link.control, link.key)["fit_in_armature"] == 1
+    api.control_step("restore", list(arm.pose.bones))
+    assert errors(armature_poses(arm)[:, 2], before[:, 2])[0] < 1e-9
+
+
+def test_without_location_keys_only_the_rotation_makes_up_for_the_parents(scene):
+    """Bones keyed by rotation alone (a capture's skeleton): held in the armature, a bone
+    keeps its orientation there, and the distance its parents' fits move it is warned of."""
+    arm = chain_rig(locations=False)
+    before = armature_poses(arm)
+    report = api.fit(list(arm.pose.bones), fit_in_armature=True)
+    assert report.ok
+    after = armature_poses(arm)
+    hand = report.items[2]
+    _, dr = errors(after[:, 2], before[:, 2])
+    assert dr <= 0.5 + 1e-3 and hand.fit_chain_angle <= 0.5 + 1e-3
+    assert hand.fit_chain_distance > 1.0
+    (warning,) = chain_warnings(hand)
+    assert "it has no location keys, so only its rotation makes up for" in warning
+
+
+def test_the_chain_warning_names_the_option_that_holds_it(scene):
+    arm = chain_rig()
+    (warning,) = chain_warnings(api.fit(list(arm.pose.bones)).items[2])
+    assert "Bones in the Armature holds it there" in warning
+
+
+def test_a_control_step_on_an_armature_object_says_its_bones_are_the_items(scene):
+    arm = chain_rig()
+    assert api.fit(list(arm.pose.bones)).ok
+    out = api.control_step("restore", [arm])
+    assert out.changed == []
+    assert out.skipped == ["Rig: not refined by LieSub; its bones are: give the pose bones "
+                           "(or (armature, bone name) pairs) as the items"]
+    plain = h.new_object("Plain")
+    assert api.control_step("freeze", [plain]).skipped == ["Plain: not refined by LieSub"]
+    out = api.control_step("restore", [(arm, "Hand")])
+    assert out.skipped == [] and "Rig: Hand" in out.changed

@@ -116,8 +116,8 @@ def test_each_option_belongs_to_an_operation_and_the_fit_options_to_the_fit_only
     assert all(o.operations and o.operations <= {table.REFINE, table.FIT}
                for o in table.OPTIONS)
     fit_only = {o.name for o in table.OPTIONS if o.operations == {table.FIT}}
-    assert fit_only == {"fit_distance", "fit_angle", "fit_above_noise", "fit_count",
-                        "fit_impacts", "fit_impact_threshold", "fit_overhang"}
+    assert fit_only == {"fit_distance", "fit_angle", "fit_above_noise", "fit_in_armature",
+                        "fit_count", "fit_impacts", "fit_impact_threshold", "fit_overhang"}
     refine_props = set(operator_rna().keys())
     fit_props = set(operator_rna("liesub_fit").keys())
     assert not fit_only & refine_props

@@ -161,6 +161,23 @@ def test_above_noise_fits_the_motion_not_its_noise(rng):
     assert dist.max() < above.tolerance[0] and ang.max() < above.tolerance[1]
 
 
+def test_a_noise_given_is_counted_instead_of_the_one_measured(rng):
+    """``noise=``: the noise of other poses (the dense keys a target was made from)."""
+    t, P = camera(300)
+    measured = noise_level(t, jitter(rng, P, 0.3, 0.1), "SO3xR3")
+    kw = dict(scheme="four_point", rounds=3, group="SO3xR3", tolerance=TOL,
+              ends="extrapolate", overhang=1)
+    given = fit_controls(t, P, **kw, above_noise=True, noise=measured)
+    assert given.noise == measured
+    assert given.tolerance == pytest.approx((TOL[0] + measured.worst_translation,
+                                             TOL[1] + measured.worst_rotation))
+    own = fit_controls(t, P, **kw, above_noise=True)
+    assert own.noise.translation < 1e-3 * measured.translation
+    assert given.count < own.count                 # the larger tolerance takes fewer
+    with pytest.raises(TypeError, match="noise must be a Noise"):
+        fit_controls(t, P, **kw, noise=(0.1, 0.1))
+
+
 def test_above_noise_changes_nothing_on_clean_motion():
     for (t, P), kw in ((camera(300), dict(scheme="cubic_bspline", overhang=1)),
                        (bounce(), dict(scheme="four_point", ends="extrapolate"))):
