@@ -328,7 +328,7 @@ OPTIONS = (
            help="hold every dense key within the tolerances themselves, noise or not (a "
                 "noisy capture then takes about a control pose per key)",
            affects_preview=False, operations=_FIT_ONLY),
-    Option("fit_in_armature", "bool", False, "Bones in the Armature",
+    Option("fit_in_armature", "bool", False, "In the Armature",
            "Fit each bone fitted with its parent bones to its dense pose under their fitted "
            "motion, so that it keeps its pose in the armature within the tolerances (not "
            "only its own channels); its fit then takes more control poses",

@@ -181,4 +181,4 @@ def chain_message(rep, chain, held: bool) -> str | None:
     return (f"{rep.label}: {mm:.3g} mm and {deg:.3g} degrees from its dense motion in the "
             f"armature, where the fits of its parent bones ({', '.join(parents)}) add to "
             f"its own (the tolerance, {used[0]:.3g} mm and {used[1]:.3g} degrees, holds on "
-            "each bone's own channels; Bones in the Armature holds it there)")
+            "each bone's own channels; turn on In the Armature to hold it there)")

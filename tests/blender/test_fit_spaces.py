@@ -267,7 +267,7 @@ def test_without_location_keys_only_the_rotation_makes_up_for_the_parents(scene)
 def test_the_chain_warning_names_the_option_that_holds_it(scene):
     arm = chain_rig()
     (warning,) = chain_warnings(api.fit(list(arm.pose.bones)).items[2])
-    assert "Bones in the Armature holds it there" in warning
+    assert "turn on In the Armature to hold it there" in warning
 
 
 def test_a_control_step_on_an_armature_object_says_its_bones_are_the_items(scene):
