@@ -537,23 +537,21 @@ def control_step(step: str, items):
     items = resolve_items(items)
     controls.adopt_slotless_records()
     index = controls.generated_index()
-    alone = [item for item in items if _unlinked(item, index)]
+    why = [_not_refined(item, index) for item in items]   # read before the step changes it
     out = steps_by_name[step](items)
-    out.skipped.extend(_not_refined(item, index) for item in alone)
+    out.skipped.extend(message for item, message in zip(items, why, strict=True)
+                       if item_label(item) not in out.changed
+                       and item.id_data.name not in out.changed)
     return out
 
 
-def _unlinked(item, index) -> bool:
-    link = controls.link_of(item, index)
-    return link is None or link.record is None
-
-
 def _not_refined(item, index) -> str:
-    """Why a control step left an item alone: it is not refined by LieSub (an armature
+    """Why a control step leaves an item alone: it is not refined by LieSub (an armature
     object whose bones are: the bones are the items)."""
     label = item_label(item)
     if isinstance(item, bpy.types.Object) and item.type == "ARMATURE" and item.pose and any(
-            not _unlinked(pb, index) for pb in item.pose.bones):
+            (link := controls.link_of(pb, index)) is not None and link.record is not None
+            for pb in item.pose.bones):
         return (f"{label}: not refined by LieSub; its bones are: give the pose bones (or "
                 f"(armature, bone name) pairs) as the items")
     return f"{label}: not refined by LieSub"

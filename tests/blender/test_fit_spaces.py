@@ -281,3 +281,7 @@ def test_a_control_step_on_an_armature_object_says_its_bones_are_the_items(scene
     assert api.control_step("freeze", [plain]).skipped == ["Plain: not refined by LieSub"]
     out = api.control_step("restore", [(arm, "Hand")])
     assert out.skipped == [] and "Rig: Hand" in out.changed
+    # Freeze of an armature object makes its generated action (every bone's) plain
+    assert api.fit(list(arm.pose.bones)).ok
+    out = api.control_step("freeze", [arm])
+    assert out.changed == ["Rig"] and out.skipped == []
