@@ -214,8 +214,8 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
             else None
         noise = None
         if held is not None:   # the noise is the dense keys' (the correction is smooth)
-            noise = noise_level(keys.times, keys.poses, group, diffs) if not keys.cyclic \
-                else None
+            steps = None if diffs is None else diffs[:len(keys.times) - 1]  # open: a cycle's
+            noise = noise_level(keys.times, keys.poses, group, steps)      # closing step off
             target, diffs = held[0], held[1]
             note = "; ".join(filter(None, (note, f"{keys.label}: fitted to its pose in the "
                                            f"armature under the fits of {', '.join(held[2])}")))
@@ -402,9 +402,8 @@ def write_fits(plans, options: refine.Options, followers=()) -> Written:
         return fcurves, bag
 
     try:
-        write_items([(p.keys, p.fit.times, p.fit.poses, p.scales, None, p.fit.differences)
-                     for p in plans], keep_original=False, destination=destination,
-                    controls=True)
+        write_items([(p.keys, *_written_controls(p)) for p in plans], keep_original=False,
+                    destination=destination, controls=True)
     except ChannelError:
         undo(done)
         raise
@@ -429,6 +428,20 @@ def write_fits(plans, options: refine.Options, followers=()) -> Written:
             done.assigned.append((id_data, playing, slot))
             compat.assign_action(id_data, fit_action, slot)
     return done
+
+
+def _written_controls(plan: FitPlan) -> tuple:
+    """``(times, poses, scales, None, differences)`` of the control keys written. A closed
+    fit of dense keys that closed their cycle with a key repeating the first pose gets
+    that closing key too (the first pose one period later), so that the control keys, and
+    the refined keys after them, span the period as the dense keys did: Blender's Cycles
+    modifier loops a curve over its keys' range."""
+    fit = plan.fit
+    if not (fit.closed and plan.keys.closing_key):
+        return fit.times, fit.poses, plan.scales, None, fit.differences
+    return (np.append(fit.times, fit.times[0] + fit.period),
+            np.concatenate((fit.poses, fit.poses[:1])),
+            np.concatenate((plan.scales, plan.scales[:1])), None, fit.differences)
 
 
 def _new_fit_action(dense, done: Written):

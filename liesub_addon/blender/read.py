@@ -98,6 +98,8 @@ class ItemKeys:
     drivers: tuple = ()     # "path[index]" of keyed channels that drivers override
     time_offset: float = 0.0   # scene frame = time_offset + time_scale * action frame (NLA
     time_scale: float = 1.0    # tweak mode; 0 and 1 otherwise)
+    closing_key: bool = False  # cyclic: the last key repeated the first pose (dropped from
+    #                            times; period is its distance from the first key)
 
 
 @dataclass(slots=True, eq=False)
@@ -494,6 +496,7 @@ def _item_keys(s: _Source, poses, scales, rot_values, cycle, *, played, keyed, f
         drivers=s.drivers,
         time_offset=offset,
         time_scale=scale,
+        closing_key=closing_dropped,
     )
 
 

@@ -285,3 +285,29 @@ def test_a_control_step_on_an_armature_object_says_its_bones_are_the_items(scene
     assert api.fit(list(arm.pose.bones)).ok
     out = api.control_step("freeze", [arm])
     assert out.changed == ["Rig"] and out.skipped == []
+
+
+def test_a_cycle_held_in_the_armature_counts_the_dense_keys_noise(scene):
+    """A looping chain (the last key repeats the first pose): held in the armature, each
+    bone is fitted as a cycle, and the noise counted is the dense keys' (none), not that of
+    the correction's kinks."""
+    arm = h.new_armature("Loop", ["Root", "Arm", "Hand"], axis=1)
+    bpy.ops.object.mode_set(mode="POSE")
+    u = (FRAMES - FRAMES[0]) / (FRAMES[-1] - FRAMES[0])
+    for k, pb in enumerate(arm.pose.bones):
+        pb.rotation_mode = "XYZ"
+        rot = np.stack([0.3 * np.sin(2 * np.pi * u * (k + 1)), 0.2 * np.cos(2 * np.pi * u),
+                        0.5 * np.sin(2 * np.pi * u * (k + 1))], axis=1)
+        loc = np.stack([0.1 * np.sin(2 * np.pi * u), 0 * u, 0.05 * np.cos(2 * np.pi * u)],
+                       axis=1) if k == 0 else np.zeros((len(u), 3))
+        h.insert_keys(pb, list(FRAMES), location=loc, rotation=rot)
+    bpy.context.view_layer.update()
+    before = armature_poses(arm)
+    report = api.fit(list(arm.pose.bones), fit_in_armature=True, cyclic="ON")
+    assert report.ok
+    after = armature_poses(arm)
+    for i, rep in enumerate(report.items):
+        assert rep.cyclic and rep.fit_met, rep.label
+        assert rep.fit_noise_distance < 1e-3 and rep.fit_tolerance_distance < 1.001
+        dt, dr = errors(after[:, i], before[:, i])
+        assert dt * 1e3 <= 1.0 + SLACK_MM and dr <= 0.5 + 1e-3, rep.label

@@ -378,6 +378,31 @@ def test_a_cycle_is_fitted_as_a_cycle(scene):
     assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
 
 
+def test_a_cycle_keyed_with_its_closing_key_keeps_its_period(scene):
+    """Dense keys 1 .. 121, the last repeating the first pose, under a Cycles modifier
+    (Blender loops a curve over its keys' range: a period of 120 frames). The fitted
+    control keys and the refined keys end on that closing frame too, so the fit loops with
+    the same period."""
+    ob = h.new_object("Closed", "XYZ")
+    frames = np.arange(1, 122, dtype=np.float64)
+    t = (frames - 1.0) / 120.0
+    locs = np.stack([3 * np.cos(2 * np.pi * t), 3 * np.sin(2 * np.pi * t),
+                     0.3 * np.sin(4 * np.pi * t)], axis=1)
+    rots = np.stack([0.2 * np.sin(2 * np.pi * t), 0.0 * t, 2.0 * np.pi * t], axis=1)
+    h.insert_keys(ob, frames.tolist(), location=locs, rotation=rots)
+    h.add_cycles(ob)
+    three = np.arange(1, 362)
+    before = world(ob, three)
+    rep = api.fit([ob]).items[0]
+    assert rep.cyclic and rep.fit_met and rep.fit_dense_keys == 120
+    fit_action = ob.animation_data.action["liesub_source"]
+    for action in (fit_action, ob.animation_data.action):
+        ends = {(k[0, 0], k[-1, 0]) for k in transform_keys(action).values()}
+        assert ends == {(1.0, 121.0)}, action.name
+    dt, dr = errors(world(ob, three), before)     # three periods
+    assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+
+
 def test_the_distance_tolerance_is_in_millimetres_at_the_unit_scale(scene):
     ob = controls_motion("Scaled", seed=13)
     bpy.context.scene.unit_settings.scale_length = 0.01     # 1 unit = 1 cm
