@@ -618,6 +618,13 @@ def write_report(target: str, report: dict, stdout_fd: int | None = None):
     os.replace(tmp, path)
 
 
+def _run_report(code, error, options, done, total, start, files) -> dict:
+    """The JSON report of a run (:func:`batch_schema`)."""
+    return {"schema": "liesub.batch", "version": BATCH_SCHEMA_VERSION, "exit_code": code,
+            "error": error, "options": options, "files_done": done, "files_total": total,
+            "seconds": time.perf_counter() - start, "files": files}
+
+
 # --------------------------------------------------------------------------- main
 def main(argv=None) -> int:
     if argv is None:
@@ -642,12 +649,8 @@ def main(argv=None) -> int:
         code = err.code if isinstance(err, BatchError) else 2
         if args.report == "-" or (args.report is not None
                                   and Path(args.report).resolve().parent.is_dir()):
-            write_report(args.report, {
-                "schema": "liesub.batch", "version": BATCH_SCHEMA_VERSION, "exit_code": code,
-                "error": str(err), "options": None, "files_done": 0,
-                "files_total": len(args.inputs), "seconds": time.perf_counter() - start,
-                "files": [],
-            }, stdout_fd)
+            write_report(args.report, _run_report(code, str(err), None, 0, len(args.inputs),
+                                                  start, []), stdout_fd)
         return code
     console.say(f"add-on {mod.__name__}")
     records = []
@@ -668,17 +671,8 @@ def main(argv=None) -> int:
         written = sum(r["written"] for r in records)
         console.say(f"{done}/{len(files)} files done, {written} written, exit code {code}")
     if args.report is not None:
-        write_report(args.report, {
-            "schema": "liesub.batch",
-            "version": BATCH_SCHEMA_VERSION,
-            "exit_code": code,
-            "error": None,
-            "options": api.options_dict(options),
-            "files_done": done,
-            "files_total": len(files),
-            "seconds": time.perf_counter() - start,
-            "files": records,
-        }, stdout_fd)
+        write_report(args.report, _run_report(code, None, api.options_dict(options), done,
+                                              len(files), start, records), stdout_fd)
     return code
 
 

@@ -101,11 +101,7 @@ def in_armature(keys, group, differences, done: dict):
     if any(not np.array_equal(p.keys.times, keys.times) for p in parents) or \
             not _followed(chain):
         return None
-    dense = fit = np.eye(4)
-    for p, b in zip(reversed(parents), reversed(chain[1:]), strict=True):
-        offset = _offset(b)
-        dense = dense @ offset @ _basis(p.keys.poses, p.keys.scales)
-        fit = fit @ offset @ _basis(p.fit.refined, p.keys.scales)
+    dense, fit = _products(parents, chain[1:])
     offset = _offset(pb)
     C = np.linalg.solve(offset, np.linalg.solve(fit, dense) @ offset)
     u, _, vt = np.linalg.svd(C[:, :3, :3])
@@ -122,17 +118,29 @@ def in_armature(keys, group, differences, done: dict):
     return poses, differences, [p.keys.label for p in parents]
 
 
+def _products(plans, bones):
+    """``(dense, fit)`` (n, 4, 4): down the chain ``bones`` (the bone first, as
+    :func:`_chain` lists them) with their fit ``plans``, the product of each bone's rest
+    offset and its channels under the dense and under the fitted motion."""
+    dense = fit = np.eye(4)
+    for p, b in zip(reversed(plans), reversed(bones), strict=True):
+        offset = _offset(b)
+        dense = dense @ offset @ _basis(p.keys.poses, p.keys.scales)
+        fit = fit @ offset @ _basis(p.fit.refined, p.keys.scales)
+    return dense, fit
+
+
 def chain_errors(plans) -> dict:
     """``{id(plan): (millimetres, degrees, parent labels)}`` for every fitted pose bone of
-    ``plans`` with
-    a fitted parent bone among them: the worst distance and angle, over its dense frames,
-    between its pose under the fits and under the dense keys in the space of its topmost
-    fitted ancestor's parent (millimetres in the scene through that space's stretch).
-    Chains that the product does not follow (see the module docstring) are left out."""
+    ``plans`` with a fitted parent bone among them: the worst distance and angle, over its
+    dense frames, between its pose under the fits and under the dense keys in the space of
+    its topmost fitted ancestor's parent (millimetres in the scene through that space's
+    stretch). Chains that the product does not follow (see the module docstring) are left
+    out."""
     fitted = {(p.keys.item.id_data.as_pointer(), p.keys.item.name): p for p in plans
               if isinstance(p.keys.item, bpy.types.PoseBone)}
     out = {}
-    for (_, _name), plan in fitted.items():
+    for plan in fitted.values():
         chain = _chain(plan.keys.item, fitted)
         if chain is None or len(chain) < 2:
             continue
@@ -144,11 +152,7 @@ def chain_errors(plans) -> dict:
             continue
         if not _followed(chain):
             continue
-        dense = fit = np.eye(4)
-        for p, pb in zip(reversed(own), reversed(chain), strict=True):
-            offset = _offset(pb)
-            dense = dense @ offset @ _basis(p.keys.poses, p.keys.scales)
-            fit = fit @ offset @ _basis(p.fit.refined, p.keys.scales)
+        dense, fit = _products(own, chain)
         distance = float(np.linalg.norm(fit[:, :3, 3] - dense[:, :3, 3], axis=1).max())
         rel = np.linalg.solve(dense[:, :3, :3], fit[:, :3, :3])
         u, _, vt = np.linalg.svd(rel)

@@ -204,21 +204,22 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
         (i, keys), (group, diffs, note) = good[k], groups[k]
         if diffs is not None and options.rotation_path == "AUTO":
             diffs, wraps = unwrap_steps(keys, diffs, group)
-            if wraps:
-                note = "; ".join(filter(None, (note, wraps)))
+            note = _noted(note, wraps)
         stretch = space_scale(keys.item)
         if stretch != 1.0:
-            note = "; ".join(filter(None, (note, _space_note(keys, stretch, options))))
+            note = _noted(note, _space_note(keys, stretch, options))
         target = keys.poses
         held = chains.in_armature(keys, group, diffs, done) if options.fit_in_armature \
             else None
         noise = None
-        if held is not None:   # the noise is the dense keys' (the correction is smooth)
-            steps = None if diffs is None else diffs[:len(keys.times) - 1]  # open: a cycle's
-            noise = noise_level(keys.times, keys.poses, group, steps)      # closing step off
+        if held is not None:
+            # the noise counted is the dense keys' (the correction's kinks are no noise),
+            # measured as open motion (a cycle's closing step left out)
+            steps = None if diffs is None else diffs[:len(keys.times) - 1]
+            noise = noise_level(keys.times, keys.poses, group, steps)
             target, diffs = held[0], held[1]
-            note = "; ".join(filter(None, (note, f"{keys.label}: fitted to its pose in the "
-                                           f"armature under the fits of {', '.join(held[2])}")))
+            note = _noted(note, f"{keys.label}: fitted to its pose in the armature under the "
+                                f"fits of {', '.join(held[2])}")
         try:
             fit = fit_controls(
                 keys.times, target, scheme, options.rounds, group, bool(keys.cyclic),
@@ -238,13 +239,18 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
         out[i] = FitPlan(keys, group, note, fit, _scales_at(keys, fit.times), dense, slot,
                          shared.copies, (float(options.fit_distance),
                                          float(options.fit_angle)),
-                         count is not None, _mm_per_unit(scene) * stretch)
-        out[i].held = held is not None
+                         count is not None, _mm_per_unit(scene) * stretch,
+                         held=held is not None)
         if isinstance(keys.item, bpy.types.PoseBone):
             done[(keys.item.id_data.as_pointer(), keys.item.name)] = out[i]
         if progress is not None:
             progress(n + 1)
     return out, shared
+
+
+def _noted(note: str | None, more: str | None) -> str | None:
+    """``note`` and ``more`` joined by "; " (either may be None)."""
+    return "; ".join(filter(None, (note, more))) or None
 
 
 def _evaluate(good, scene) -> None:
