@@ -148,7 +148,7 @@ def split_at(parts, keys) -> list[Piece]:
 
 def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision",
                   holds=True, spans=None, neighbours=NEIGHBOURS, tol=HOLD_TOL, breaks=None,
-                  ends="reflect", crops=None):
+                  ends="reflect", crops=None, also_at=None):
     """Refine open sequences piece by piece: holds stay still, spans keep their ends.
 
     ``sequences``: a list of ``(times (n,), poses (n, 4, 4), scales (n, 3), differences
@@ -164,8 +164,12 @@ def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision
     or per sequence None or ``(lo, hi)``: the refined motion is kept only over
     ``lo <= t <= hi`` (within the first and last key), its poses at ``lo`` and
     ``hi`` taken on the refined motion's geodesics (controls fitted past the ends of dense
-    motion, :func:`~.fit.fit_controls` ``overhang``).
+    motion, :func:`~.fit.fit_controls` ``overhang``). ``also_at``: None, or per sequence
+    None or times sampled too with ``placement="frames"`` (:func:`~.keys.refine_keys`).
     """
+    if also_at is not None and placement != "frames":
+        raise ValueError("also_at samples the refined motion between whole frames; it "
+                         "needs placement='frames'")
     G = get_group(group)
     work = []           # (sequence, piece, times, poses, scales, differences)
     plans = []          # per sequence: (first, last, [pieces])
@@ -208,7 +212,8 @@ def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision
                               np.stack([w[3] for w in members]),
                               np.stack([w[4] for w in members]), scheme, rounds,
                               group=group, differences=diffs, placement=placement,
-                              ends=ends)
+                              ends=ends, also_at=None if also_at is None else
+                              [also_at[w[0]] for w in members])
         except KeysError as err:
             index = members[err.index][0] if err.index is not None else members[0][0]
             raise KeysError(index, err.reason, err.message) from err

@@ -162,16 +162,21 @@ def refine_many(
     differences=None,
     placement="subdivision",
     ends="reflect",
+    also_at=None,
 ):
     """:func:`refine_keys` for a batch of B sequences with the same number of keys at once.
 
     ``times (B, n)``, ``poses (B, n, 4, 4)``, ``scales (B, n, 3)``, ``period (B,)`` when
-    closed, ``differences (B, n-1 or n, 6)`` or None. Every round is one set of array
-    operations over the whole batch. Returns a list of B :class:`RefinedKeys`. Raises
-    :class:`KeysError` (a ValueError) whose ``index`` names a bad sequence.
+    closed, ``differences (B, n-1 or n, 6)`` or None, ``also_at`` None or per sequence None
+    or times. Every round is one set of array operations over the whole batch. Returns a
+    list of B :class:`RefinedKeys`. Raises :class:`KeysError` (a ValueError) whose ``index``
+    names a bad sequence.
     """
     if placement not in ("subdivision", "frames"):
         raise ValueError(f"placement must be 'subdivision' or 'frames', got {placement!r}")
+    if also_at is not None and placement != "frames":
+        raise ValueError("also_at samples the refined motion between whole frames; it "
+                         "needs placement='frames'")
     G = get_group(group)
     if G.name not in ("SE3", "SO3xR3"):
         raise ValueError(f"refine_keys refines rigid poses in SE3 or SO3xR3, not {G.name}")
@@ -201,21 +206,29 @@ def refine_many(
     for b in range(len(t)):
         if placement == "frames":
             out.append(_frames(new_t[b], Q[b], Sq[b], W[b], Ws[b], G.name, closed, period[b],
-                               bool(fallback[b])))
+                               bool(fallback[b]), None if also_at is None else also_at[b]))
         else:
             out.append(RefinedKeys(new_t[b], Q[b], Sq[b], bool(fallback[b]), W[b]))
     return out
 
 
-def _frames(new_t, Q, Sq, W, Ws, group, closed, period, fallback):
-    """The refined motion sampled at whole frames (geodesics between refined poses)."""
+def _frames(new_t, Q, Sq, W, Ws, group, closed, period, fallback, also=None):
+    """The refined motion sampled at whole frames (geodesics between refined poses), and at
+    the times ``also`` that fall between whole frames inside its span (closed: taken into
+    the period)."""
     if closed:
         first = math.ceil(new_t[0] - 1e-9)
         frames = np.arange(first, first + period + 1e-9)
+        extra = _between_frames(also)
+        if len(extra):
+            extra = first + np.mod(extra - first, period)
+            frames = np.union1d(frames, extra[extra < first + period - 1e-6])
         local = new_t[0] + np.mod(frames - new_t[0], period)
     else:
         inner = np.arange(math.ceil(new_t[0] - 1e-9), math.floor(new_t[-1] + 1e-9) + 1.0)
-        frames = np.unique(np.concatenate(([new_t[0]], inner, [new_t[-1]])))
+        extra = _between_frames(also)
+        extra = extra[(extra > new_t[0] + 1e-6) & (extra < new_t[-1] - 1e-6)]
+        frames = np.unique(np.concatenate(([new_t[0]], inner, extra, [new_t[-1]])))
         local = frames
     # Closed: W has one difference per refined pose, the last one reaching the closing key.
     Qf = resample(new_t, Q, local, group, differences=W)
@@ -225,6 +238,15 @@ def _frames(new_t, Q, Sq, W, Ws, group, closed, period, fallback):
     Vf = resampled_differences(new_t, Q, local, Qf, group, differences=W,
                                period=period if closed else None)
     return RefinedKeys(frames.astype(np.float64), Qf, Sf, fallback, Vf)
+
+
+def _between_frames(times) -> np.ndarray:
+    """The finite ``times`` more than 1e-6 from a whole frame."""
+    if times is None:
+        return np.zeros(0)
+    a = np.asarray(times, dtype=np.float64).ravel()
+    a = a[np.isfinite(a)]
+    return a[np.abs(a - np.round(a)) > 1e-6]
 
 
 # The parameters of refine_many, for one sequence: refine_keys is its batch of one.
@@ -240,6 +262,7 @@ def refine_keys(
     differences=None,
     placement="subdivision",
     ends="reflect",
+    also_at=None,
 ):
     """Refine keyed rigid-body motion: key times, poses and scales together.
 
@@ -250,7 +273,10 @@ def refine_keys(
     length ``period`` (the closing key not included); the result ends with the closing key,
     equal to the first refined pose, one period after the first refined time.
     ``placement="frames"`` samples the refined motion at every whole frame (geodesics between
-    refined poses) and keeps the exact first and last key times of an open animation.
+    refined poses) and keeps the exact first and last key times of an open animation;
+    ``also_at`` (times, with ``placement="frames"`` only) samples it at those times too where
+    they fall between whole frames inside its span (the dense keys of a fit at half frames:
+    the motion then plays through them, not along a chord between two whole frames).
     ``ends``: how an open animation continues past its first and last key
     (:func:`~.subdivide.subdivide`); the key times always reflect.
     :func:`refine_many` does the same for many sequences at once. Bad keys raise a
@@ -266,6 +292,6 @@ def refine_keys(
         return refine_many(t[None], np.asarray(poses, dtype=np.float64)[None],
                            np.asarray(scales, dtype=np.float64)[None], scheme, rounds,
                            group, closed, None if period is None else [period], diffs,
-                           placement, ends)[0]
+                           placement, ends, None if also_at is None else [also_at])[0]
     except KeysError as err:
         raise KeysError(None, err.reason, err.message) from None

@@ -127,6 +127,32 @@ def test_the_fit_refines_as_the_crop_pipeline_does(scheme, k, ends, group):
     np.testing.assert_allclose(out.poses, r.refined, atol=1e-9)
 
 
+@pytest.mark.parametrize("step", [0.5, 0.4])
+def test_dense_keys_between_frames_are_keyed_through_also_at(step):
+    """Dense keys between whole frames (a capture at another frame rate): the refinement
+    keyed on whole frames and at ``also_at`` the dense times passes through the fit's own
+    refined poses at every dense key, where whole frames alone cut the chord."""
+    t, D = camera(241)
+    t = 1.0 + step * (t - t[0])
+    tol = (1e-3, np.radians(0.5))
+    r = fit_controls(t, D, "four_point", 3, "SO3xR3", tolerance=tol, overhang=1,
+                     ends="extrapolate")
+    assert r.met
+    pieces = [(r.times, r.poses, np.ones((r.count, 3)), r.differences)]
+    kw = dict(placement="frames", breaks=[t[r.splits]], crops=[(t[0], t[-1])],
+              ends="extrapolate")
+    out = refine_pieces(pieces, "four_point", 3, "SO3xR3", also_at=[t], **kw)[0]
+    at = np.isin(out.times, t)
+    assert at.sum() == len(t)
+    np.testing.assert_allclose(out.poses[at], r.refined, atol=1e-9)
+    whole = out.times[~at]
+    np.testing.assert_array_equal(whole, np.round(whole))   # the rest: whole frames
+    # whole frames alone: played LINEAR between them, the dense keys are off the chord
+    plain = refine_pieces(pieces, "four_point", 3, "SO3xR3", **kw)[0]
+    chord = np.array([np.interp(t, plain.times, plain.poses[:, i, 3]) for i in range(3)]).T
+    assert np.linalg.norm(chord - D[:, :3, 3], axis=1).max() > 1.5 * tol[0]
+
+
 # --------------------------------------------------------------------------- tolerance
 
 

@@ -269,6 +269,53 @@ def test_frames_placement_keeps_spins_faster_than_half_a_turn_a_frame(closed, gr
     np.testing.assert_allclose(turn.sum(), V[:, 2].sum(), rtol=0.02)
 
 
+@pytest.mark.parametrize("scheme", ["cubic_bspline", "four_point"])
+def test_frames_placement_also_at_times_between_frames(rng, scheme):
+    """``also_at`` adds the times between whole frames inside the span, on the refined
+    motion's geodesics; whole frames, times outside and the end keys stay as they were."""
+    times = np.array([1.0, 5.0, 13.0, 25.0])
+    poses = o.random_curve(rng, 4, "SE3", max_angle=1.0)
+    scales = o.random_curve(rng, 4, "scale")
+    plain = refine_keys(times, poses, scales, scheme, 2, placement="frames")
+    extra = [2.5, 7.25, 7.25, 9.0, 9.0000000001, 0.5, 24.75, 30.5, np.nan]
+    out = refine_keys(times, poses, scales, scheme, 2, placement="frames", also_at=extra)
+    want = np.union1d(np.arange(1.0, 26.0), [2.5, 7.25, 24.75])
+    np.testing.assert_array_equal(out.times, want)
+    whole = np.isin(out.times, plain.times)
+    np.testing.assert_allclose(out.poses[whole], plain.poses, atol=1e-13)
+    np.testing.assert_allclose(out.scales[whole], plain.scales, atol=1e-13)
+    ref = refine_keys(times, poses, scales, scheme, 2)
+    between = out.times[~whole]
+    np.testing.assert_allclose(out.poses[~whole], resample(ref.times, ref.poses, between),
+                               atol=1e-11)
+    # the steps still carry each key to the next
+    rel = SE3.compose(SE3.inverse(out.poses[:-1]), out.poses[1:])
+    np.testing.assert_allclose(SE3.exp(out.differences), rel, atol=1e-10)
+
+
+def test_frames_placement_also_at_a_closed_motion_takes_them_into_its_period(rng):
+    m = 5
+    times = 4.0 * np.arange(m)   # period 20 from frame 0
+    poses = o.random_curve(rng, m, "SE3", max_angle=0.8)
+    scales = np.ones((m, 3))
+    plain = refine_keys(times, poses, scales, "cubic_bspline", 3, closed=True, period=20.0,
+                        placement="frames")
+    out = refine_keys(times, poses, scales, "cubic_bspline", 3, closed=True, period=20.0,
+                      placement="frames", also_at=[3.5, 23.5, 41.25, -0.5])
+    np.testing.assert_array_equal(out.times, np.union1d(plain.times, [3.5, 19.5, 1.25]))
+    ref = refine_keys(times, poses, scales, "cubic_bspline", 3, closed=True, period=20.0)
+    at = np.isin(out.times, [1.25, 3.5, 19.5])
+    np.testing.assert_allclose(out.poses[at], resample(ref.times, ref.poses, [1.25, 3.5, 19.5]),
+                               atol=1e-11)
+    np.testing.assert_allclose(out.poses[-1], out.poses[0], atol=0)   # the closing key
+
+
+def test_also_at_needs_frames_placement(rng):
+    times, poses, scales = keys(rng, 4)
+    with pytest.raises(ValueError, match="placement='frames'"):
+        refine_keys(times, poses, scales, "cubic_bspline", 2, also_at=[11.5])
+
+
 def test_resampled_differences_within_one_step_are_its_part():
     """Two new times on one geodesic: the difference is the step's own part, on its
     branch."""
