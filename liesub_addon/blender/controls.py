@@ -46,6 +46,7 @@ __all__ = [
     "dense_of",
     "fit_record",
     "fit_records",
+    "fit_dense_times",
     "fit_splits",
     "remove_fit_records",
     "set_fit_record",
@@ -371,6 +372,23 @@ def fit_crop(item, action, slot: str) -> tuple[float, float] | None:
     found = _fit_entry(item, action, slot)
     crop = tuple(float(x) for x in found.get("crop", ())) if found is not None else ()
     return crop if len(crop) == 2 and crop[0] < crop[1] else None
+
+
+def fit_dense_times(item, action, slot: str) -> np.ndarray | None:
+    """The key times (sorted) of a fitted item's dense keys, from the dense action of the
+    fit action ``action``; None when the item in ``action`` is not fitted or the dense
+    action holds no keys of it."""
+    if _fit_entry(item, action, slot) is None:
+        return None
+    dense = dense_of(action)
+    if dense is None:
+        return None
+    times = []
+    for fc in _item_curves(item, dense, slot):
+        if fc is not None and len(fc.keyframe_points):
+            n = len(fc.keyframe_points)
+            times.append(get_floats(fc.keyframe_points, "co", 2 * n)[0::2])
+    return np.unique(np.concatenate(times).astype(np.float64)) if times else None
 
 
 def _fit_entry(item, action, slot: str):

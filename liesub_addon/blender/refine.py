@@ -18,7 +18,7 @@ import numpy as np
 from ..core.analysis import verdict as _theorem5_verdict
 from ..core.groups import SE3, SO3, get_group
 from ..core.holds import hold_intervals, refine_pieces, span_indices
-from ..core.keys import KeysError, refine_many
+from ..core.keys import KeysError, RefinedKeys, refine_many
 from ..core.schemes import Scheme, as_fraction, get_scheme
 from ..options import (
     BY_NAME,
@@ -280,10 +280,14 @@ class _SampledPaths:
 def refine_batch(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
     """Refine items of one kind (same key count, cycle flag and group) in one core call.
 
-    ``batch`` is a list of ``(keys, group, differences, note)``; every item in it has
+    ``batch`` is a list of ``(keys, group, differences, note)``, or with the item's dense
+    key times last (a fitted item, :func:`.controls.fit_dense_times`): with Whole Frames
+    it is keyed at those of them between whole frames too, and a cycle's refined keys end
+    on its last dense key (:func:`_fitted_cycle`). Every item in the batch has
     differences, or none has.
     """
     keys0, group = batch[0][0], batch[0][1]
+    dense = [b[4] if len(b) > 4 else None for b in batch]
     diffs = None if batch[0][2] is None else np.stack([b[2] for b in batch])
     period = [b[0].period for b in batch] if keys0.cyclic else None
     try:
@@ -299,14 +303,31 @@ def refine_batch(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
             differences=diffs,
             placement=options.key_placement.lower(),
             ends=options.core_ends(),
+            also_at=dense if options.key_placement == "FRAMES" and any(
+                d is not None for d in dense) else None,
         )
     except KeysError as err:
         label = batch[err.index][0].label if err.index is not None else keys0.label
         raise PlanError(f"{label}: {err.message}") from err
     except (ValueError, FloatingPointError) as err:
         raise PlanError(f"{keys0.label}: {err}") from err
-    return [RefinedItem(keys=k, group=g, refined=r, note=note)
-            for (k, g, _, note), r in zip(batch, refined, strict=True)]
+    return [RefinedItem(keys=b[0], group=b[1], note=b[3],
+                        refined=r if d is None or not b[0].cyclic else _fitted_cycle(r, d))
+            for b, d, r in zip(batch, dense, refined, strict=True)]
+
+
+def _fitted_cycle(refined: RefinedKeys, dense_times) -> RefinedKeys:
+    """A fitted cycle's refined keys up to its last dense key: Blender's Cycles modifier
+    loops a curve over its keys' range, so they loop as the dense keys did (through the
+    closing key when those had one, else to their last key; the refinement's closing key,
+    one period after the first, can fall a rounding of the key times past that)."""
+    keep = refined.times <= float(dense_times[-1]) + 1e-4
+    if keep.all():
+        return refined
+    n = int(keep.sum())
+    return RefinedKeys(refined.times[:n], refined.poses[:n], refined.scales[:n],
+                       refined.monotone_fallback,
+                       None if refined.differences is None else refined.differences[:n - 1])
 
 
 @dataclass(slots=True)
@@ -499,7 +520,8 @@ def _plan(items, options: Options, progress, scene, stop_at_error, actions=None)
         if options.keep_holds:
             split.append((i, (*entry, _opened(keys, entry[2]), None)))
         else:
-            whole.append((i, entry))
+            # a fitted item: keyed at its dense keys too, a cycle up to its last one
+            whole.append((i, entry if cut[2] is None else (*entry, cut[2])))
     if split:
         holds = _holds([e for _, e in split]).tolist()
         whole += [(i, e[:4]) for (i, e), h in zip(split, holds, strict=True)
@@ -508,7 +530,7 @@ def _plan(items, options: Options, progress, scene, stop_at_error, actions=None)
                  if h or e[5] is not None or len(e) == 7]
     batches: dict[tuple, list] = {}
     for i, entry in whole:
-        keys, group, differences, _ = entry
+        keys, group, differences = entry[:3]
         kind = (len(keys.times), bool(keys.cyclic), group, differences is None)
         batches.setdefault(kind, []).append((i, entry))
     for entry in split:
@@ -522,10 +544,11 @@ def _plan(items, options: Options, progress, scene, stop_at_error, actions=None)
 
 
 def _fit_cuts(items, indices, actions) -> list:
-    """Per item ``items[i]`` (i of ``indices``): ``(cuts, crop)``, the key times where its
-    fitted controls were split at impacts (:func:`.controls.fit_splits` of the action read,
-    or ``()``) and the frames its refinement is played over (:func:`.controls.fit_crop`, or
-    None)."""
+    """Per item ``items[i]`` (i of ``indices``): ``(cuts, crop, between)``, the key times
+    where its fitted controls were split at impacts (:func:`.controls.fit_splits` of the
+    action read, or ``()``), the frames its refinement is played over
+    (:func:`.controls.fit_crop`, or None) and its dense key times between whole frames
+    (:func:`.controls.fit_dense_times`, or None)."""
     out = []
     for i in indices:
         item = items[i]
@@ -536,15 +559,17 @@ def _fit_cuts(items, indices, actions) -> list:
             action = ad.action if ad is not None else None
             slot = compat.assigned_slot(item.id_data)
         out.append((controls.fit_splits(item, action, slot), controls.fit_crop(
-            item, action, slot)) if action is not None else ((), None))
+            item, action, slot), controls.fit_dense_times(item, action, slot))
+                   if action is not None else ((), None, None))
     return out
 
 
 def refine_split(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
     """Refine items with holds, a frame range or fit splits piece by piece (one group,
     differences for all or none); ``batch`` entries are ``(keys, group, differences, note,
-    open sequence, span)``, with ``(split times, crop)`` last for fitted items (split at
-    impacts, or with controls past the dense keys)."""
+    open sequence, span)``, with ``(split times, crop, between)`` last for fitted items
+    (split at impacts, or with controls past the dense keys; ``between``: the dense key
+    times between whole frames, keyed too)."""
     group = batch[0][1]
     try:
         refined = refine_pieces([e[4] for e in batch], scheme, options.rounds, group=group,
@@ -552,6 +577,8 @@ def refine_split(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
                                 holds=options.keep_holds, spans=[e[5] for e in batch],
                                 breaks=[e[6][0] if len(e) == 7 else None for e in batch],
                                 crops=[e[6][1] if len(e) == 7 else None for e in batch],
+                                also_at=None if options.key_placement != "FRAMES" else
+                                [e[6][2] if len(e) == 7 else None for e in batch],
                                 ends=options.core_ends())
     except KeysError as err:
         label = batch[err.index][0].label if err.index is not None else batch[0][0].label

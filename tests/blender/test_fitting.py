@@ -403,6 +403,94 @@ def test_a_cycle_keyed_with_its_closing_key_keeps_its_period(scene):
     assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
 
 
+def keyed_at(times, keyed) -> bool:
+    """Every time of ``times`` has a key of ``keyed`` within float32 rounding."""
+    i = np.clip(np.searchsorted(keyed, times), 1, len(keyed) - 1)
+    near = np.minimum(np.abs(keyed[i] - times), np.abs(keyed[i - 1] - times))
+    return bool(np.all(near <= 1e-4))
+
+
+def fast_keys(name, times, period=None):
+    """An object keyed at ``times`` (fractional frames allowed) with a motion fast on the
+    scale of a frame (a metre and a half-turn in a few frames); ``period``: one loop."""
+    ob = h.new_object(name, "XYZ")
+    span = period if period is not None else times[-1] - times[0]
+    u = (np.asarray(times) - times[0]) / span
+    w = 2 * np.pi * u
+    locs = np.stack([3 * np.sin(w), 2 * np.cos(w), 0.5 * np.sin(2 * w)], axis=1)
+    rots = np.stack([0.3 * np.sin(w), 0.2 * np.cos(w), w], axis=1)
+    h.insert_keys(ob, list(times), location=locs, rotation=rots)
+    return ob
+
+
+@pytest.mark.parametrize("step", [0.5, 0.4])
+def test_dense_keys_between_whole_frames_play_through_every_key(scene, step):
+    """Dense keys between whole frames (a capture at 48 or 60 keys a second in a 24 fps
+    scene): the refinement is keyed at them too, so what plays at each dense key is the fit
+    (whole frames alone would play the chord between two frames, off by more than the
+    tolerance on this motion). Editing a control and applying keeps them."""
+    times = 1.0 + step * np.arange(201)
+    ob = fast_keys("Capture", times)
+    before, _ = h.played(ob, times)
+    rep = api.fit([ob]).items[0]
+    assert rep.status == "refined" and rep.fit_met and rep.fit_dense_keys == len(times)
+    keyed = h.key_frames(ob)
+    assert keyed_at(times, keyed)                                       # every dense key
+    between = np.abs(keyed - np.round(keyed)) > 1e-4
+    assert between.sum() == np.sum(np.abs(times - np.round(times)) > 1e-4)
+    assert np.array_equal(keyed[~between], np.arange(1.0, times[-1] + 1e-9))  # whole frames
+    dt, dr = errors(h.played(ob, times)[0], before)
+    assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+    assert dt <= rep.fit_error_distance * 1e-3 + SLACK_T
+    # whole frames alone would not do: LINEAR between the whole-frame samples of the fit
+    frames = keyed[~between]
+    fit_frames, _ = h.played(ob, frames)
+    chord = np.array([np.interp(times, frames, fit_frames[:, i, 3]) for i in range(3)]).T
+    assert np.linalg.norm(chord - before[:, :3, 3], axis=1).max() > 1.5 * TOL_MM * 1e-3
+    # Edit Controls, a control moved and back, Apply: keyed at the dense keys again
+    fit_action = ob.animation_data.action["liesub_source"]
+    h.select_objects([ob])
+    assert bpy.ops.anim.liesub_edit_controls() == {"FINISHED"}
+    fc = next(fc for fc in h.action_fcurves(fit_action) if fc.data_path == "location")
+    fc.keyframe_points[3].co.y += 0.25
+    fc.update()
+    assert bpy.ops.anim.liesub_apply() == {"FINISHED"}
+    assert keyed_at(times, h.key_frames(ob))
+    assert errors(h.played(ob, times)[0], before)[0] > 0.01           # the edit plays
+
+
+def test_a_cycle_keyed_between_whole_frames_plays_through_every_key(scene):
+    times = 1.0 + 0.5 * np.arange(200)                 # one loop of 100 frames
+    ob = fast_keys("Spinner", times, period=100.0)
+    h.add_cycles(ob)
+    two = np.concatenate((times, times + 100.0))
+    before, _ = h.played(ob, two)
+    rep = api.fit([ob]).items[0]
+    assert rep.cyclic and rep.fit_met
+    keyed = h.key_frames(ob)
+    assert keyed_at(times, keyed) and keyed[-1] == times[-1]   # loops as the dense keys
+    dt, dr = errors(h.played(ob, two)[0], before)     # two periods, every dense key
+    assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+
+
+@pytest.mark.parametrize("last", [100, 120])
+def test_a_cycle_keyed_without_its_closing_key_loops_as_its_keys(scene, last):
+    """Keys 1 .. N, the pose of frame N + 1 left to the cycle: Blender loops them over their
+    range (a period of N - 1 frames). The refined keys end on frame N too, whatever the
+    rounding of the control keys' times makes of the period (they used to end on N + 1 for
+    some N, a loop one frame longer)."""
+    frames = np.arange(1.0, last + 1.0)
+    ob = fast_keys("Loop", frames, period=float(last))
+    h.add_cycles(ob)
+    three = np.arange(1.0, 3 * last + 1.0)
+    before, _ = h.played(ob, three)
+    rep = api.fit([ob]).items[0]
+    assert rep.cyclic and rep.fit_met
+    assert h.key_frames(ob)[-1] == last
+    dt, dr = errors(h.played(ob, three)[0], before)
+    assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+
+
 def test_the_distance_tolerance_is_in_millimetres_at_the_unit_scale(scene):
     ob = controls_motion("Scaled", seed=13)
     bpy.context.scene.unit_settings.scale_length = 0.01     # 1 unit = 1 cm
