@@ -9,7 +9,7 @@
   use), at two key times. A reversed strip (the map decreasing) is refused.
 - **Strips outside tweak mode.** An item with no keys in its active action (or no active
   action) whose NLA strips animate its transform channels is skipped with a message that
-  says how to refine a strip (:func:`nla_skip`).
+  says how to refine a strip, and how to fit its action (:func:`nla_skip`).
 - **Drivers** on transform channels are evaluated after the action and override the
   written keys: :func:`driven_channels` names them for the report.
 - **Rigid bodies.** An object that Blender's rigid-body simulation moves (an active,
@@ -71,7 +71,9 @@ def nla_skip(anim_data, label, table) -> ChannelError | None:
                     label, "has no keys in its active action; its animation is in the NLA "
                     f"strip '{strip.name}' (track '{track.name}'). To refine it, select the "
                     "strip in the NLA editor and press Tab (Edit > Start Tweaking Strip "
-                    "Actions), then refine", "nla_strips")
+                    "Actions), then refine; to fit it (a fit is not made in tweak mode), "
+                    f"make '{strip.action.name}' its active action (the Action Editor's "
+                    "action menu), then fit", "nla_strips")
     return None
 
 

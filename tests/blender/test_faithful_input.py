@@ -232,6 +232,8 @@ def test_nla_strip_outside_tweak_mode_is_skipped_with_how_to(scene):
     msg = run.skipped[0]
     assert msg.startswith("Actor: ") and "NLA strip 'Walk'" in msg and "Tab" in msg
     assert "Start Tweaking Strip Actions" in msg
+    assert f"to fit it (a fit is not made in tweak mode), make '{strip.action.name}' its " \
+        "active action" in msg
     with pytest.raises(ChannelError) as err:
         read_item(obj)
     assert err.value.reason == "nla_strips" and err.value.too_few_keys

@@ -491,6 +491,36 @@ def test_a_cycle_keyed_without_its_closing_key_loops_as_its_keys(scene, last):
     assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
 
 
+def test_dense_keys_in_an_nla_strip_are_fitted_as_the_message_says(scene):
+    """Dense keys pushed down into an NLA strip: the fit skips the item and says how to fit
+    them (a fit is not made in tweak mode); made the active action, they are fitted, and
+    Restore plays them again with the strip untouched."""
+    times = np.arange(1.0, 121.0)
+    ob = fast_keys("Pushed", times)
+    dense = ob.animation_data.action
+    track = ob.animation_data.nla_tracks.new()
+    track.strips.new("Take", 1, dense)
+    ob.animation_data.action = None
+    before, _ = h.played(ob, times)
+    strip_keys = transform_keys(dense)
+    rep = api.fit([ob])
+    assert rep.items[0].status == "skipped"
+    msg = " ".join(rep.items[0].warnings)
+    assert f"make '{dense.name}' its active action" in msg and "then fit" in msg
+    ob.animation_data.action = dense
+    if h.SLOTTED and ob.animation_data.action_slot is None:
+        ob.animation_data.action_slot = dense.slots[0]
+    rep = api.fit([ob]).items[0]
+    assert rep.status == "refined" and rep.fit_met
+    dt, dr = errors(h.played(ob, times)[0], before)
+    assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+    assert [s.action for s in track.strips] == [dense]
+    assert api.control_step("restore", [ob]).changed == ["Pushed"]
+    assert ob.animation_data.action == dense and [s.action for s in track.strips] == [dense]
+    for k, v in strip_keys.items():
+        np.testing.assert_array_equal(transform_keys(dense)[k], v)
+
+
 def test_the_distance_tolerance_is_in_millimetres_at_the_unit_scale(scene):
     ob = controls_motion("Scaled", seed=13)
     bpy.context.scene.unit_settings.scale_length = 0.01     # 1 unit = 1 cm
