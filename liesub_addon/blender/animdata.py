@@ -16,6 +16,10 @@
   dynamic body not marked Animated) plays the simulation, not its keys: without keys it is
   skipped with a message that says how to bake it to keys (:func:`simulation_skip`);
   with keys the report warns that the simulation overrides them (:func:`simulated`).
+- **Constraints and drivers.** An item without keys that its constraints (Follow Path,
+  Transform Cache for an Alembic or USD transform, Child Of, ...) or drivers on its
+  transform channels move is skipped with a message that names them and says how to bake
+  its motion to keys (:func:`derived_skip`).
 
 Cost: a few RNA calls per item; the drivers of one ID are listed once per read.
 """
@@ -28,7 +32,8 @@ from . import compat
 from .curves import find_fcurves
 from .items import ChannelError
 
-__all__ = ["driven_channels", "nla_skip", "simulated", "simulation_skip", "tweak_time_map"]
+__all__ = ["derived_skip", "driven_channels", "nla_skip", "simulated", "simulation_skip",
+           "tweak_time_map"]
 
 
 def tweak_time_map(anim_data, label, t0: float, t1: float) -> tuple[float, float]:
@@ -119,3 +124,32 @@ def simulation_skip(item, label) -> ChannelError | None:
     return ChannelError(label, "has no keys: Blender's rigid-body simulation moves it; "
                         "bake the simulation to keys first (Object > Rigid Body > Bake To "
                         "Keyframes), then refine or fit them", "simulated")
+
+
+def _bake_menu(item) -> str:
+    return "Pose" if isinstance(item, bpy.types.PoseBone) else "Object"
+
+
+def derived_skip(item, label, table) -> ChannelError | None:
+    """The skip message of an item without keys that constraints act on (reason
+    ``"constrained"``) or whose transform channels drivers set (``"driven"``), or None
+    (asked after :func:`nla_skip` and :func:`simulation_skip`)."""
+    menu = _bake_menu(item)
+    bake = (f"to refine or fit the motion they give it, bake it to keys first ({menu} > "
+            "Animation > Bake Action, with Visual Keying{})")
+    ad = item.id_data.animation_data
+    prefix = item.path_from_id() + "." if isinstance(item, bpy.types.PoseBone) else ""
+    transform = {(path, index) for _, _, path, index in table}
+    driven = [] if ad is None else [
+        f"{fc.data_path[len(prefix):]}[{fc.array_index}]" for fc in ad.drivers
+        if not fc.mute and (fc.data_path, fc.array_index) in transform]
+    if driven:
+        return ChannelError(label, "has no keys on its transform channels; drivers set "
+                            f"them ({', '.join(driven)}): " + bake.format(""), "driven")
+    moving = [c for c in item.constraints if c.enabled and c.influence > 0]
+    if moving:
+        names = ", ".join(f"'{c.name}'" for c in moving)
+        return ChannelError(label, "has no keys on its transform channels; constraints act "
+                            f"on it ({names}): " + bake.format(" and Clear Constraints"),
+                            "constrained")
+    return None

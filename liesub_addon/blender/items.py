@@ -36,7 +36,8 @@ __all__ = [
 OBJECT_GROUP = "Object Transforms"
 
 #: Reasons of a ChannelError for which the item is skipped instead of failing the run.
-SKIP_REASONS = frozenset({"too_few_keys", "nla_strips", "simulated"})
+SKIP_REASONS = frozenset({"too_few_keys", "nla_strips", "simulated", "constrained",
+                          "driven"})
 
 
 class ChannelError(ValueError):
@@ -44,8 +45,9 @@ class ChannelError(ValueError):
 
     ``label`` names the item, ``message`` says what is wrong, ``reason`` is a code for it
     (``"linked"``, ``"not_editable"``, ``"not_finite"``, ``"too_few_keys"``,
-    ``"nla_strips"``, ``"simulated"``, ``"bad_scale"``, ``"scale_sign"``, ``"zero_quaternion"``,
-    ``"reversed_strip"``, ``"bad_shape"``, ``"no_keys"``, ``"not_increasing"``).
+    ``"nla_strips"``, ``"simulated"``, ``"constrained"``, ``"driven"``, ``"bad_scale"``,
+    ``"scale_sign"``, ``"zero_quaternion"``, ``"reversed_strip"``, ``"bad_shape"``,
+    ``"no_keys"``, ``"not_increasing"``).
     ``str(err)`` is ``"label: message"``.
     """
 
@@ -59,8 +61,8 @@ class ChannelError(ValueError):
     def too_few_keys(self) -> bool:
         """Fewer than two key times in the active action (``"too_few_keys"``, or
         ``"nla_strips"``: the keys are in NLA strips; ``"simulated"``: a rigid-body
-        simulation moves it, unbaked): the item is skipped rather than
-        failing a run."""
+        simulation moves it, unbaked; ``"constrained"`` / ``"driven"``: constraints or
+        drivers move it, unbaked): the item is skipped rather than failing a run."""
         return self.reason in SKIP_REASONS
 
 

@@ -39,7 +39,13 @@ import numpy as np
 from ..core import conversions as conv
 from ..options import BY_NAME
 from . import compat
-from .animdata import driven_channels, nla_skip, simulation_skip, tweak_time_map
+from .animdata import (
+    derived_skip,
+    driven_channels,
+    nla_skip,
+    simulation_skip,
+    tweak_time_map,
+)
 from .curves import KEY_GAP, find_fcurves, finite, key_values, read_curve
 from .items import (
     ChannelError,
@@ -187,7 +193,8 @@ def _source(item, lookups: dict, given=None) -> _Source | ChannelError:
         if c is not None:
             curves.append(c)
     if not curves:
-        err = nla_skip(ad, label, table) or simulation_skip(item, label)
+        err = (nla_skip(ad, label, table) or simulation_skip(item, label)
+               or derived_skip(item, label, table))
         if err is not None:
             return err
     drivers = driven_channels(id_data, table, [c.col for c in curves], lookups)
@@ -571,7 +578,9 @@ def read_item(item, *, cyclic="AUTO", rotation_path="AUTO", sample_spins=True) -
     (mapped through the strip; ``time_offset``, ``time_scale``); a reversed strip is refused
     (``"reversed_strip"``). Without keys in the active action but with NLA strips that key
     the item, the ChannelError (reason ``"nla_strips"``, ``err.too_few_keys``) says how to
-    tweak the strip. ``drivers`` names keyed channels that drivers override.
+    tweak the strip; without keys but moved by constraints or drivers (``"constrained"``,
+    ``"driven"``), how to bake the motion. ``drivers`` names keyed channels that drivers
+    override.
 
     Cyclic (``cyclic="AUTO"``): a Cycles modifier on any transform F-curve, or an action
     marked cyclic with a manual frame range. ``"ON"`` / ``"OFF"`` force it. When cyclic and

@@ -344,6 +344,16 @@ def key_frames(item):
     return np.array(sorted(frames))
 
 
+def world_matrices(ob, frames, scene=None):
+    """``matrix_world`` (n, 4, 4) that Blender plays at the whole ``frames``."""
+    scene = scene or bpy.context.scene
+    out = []
+    for f in frames:
+        scene.frame_set(int(f))
+        out.append(np.array(ob.matrix_world))
+    return np.array(out)
+
+
 def played(item, times, scene=None):
     """What Blender plays at ``times`` (fractional frames allowed).
 

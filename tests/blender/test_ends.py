@@ -249,12 +249,7 @@ def transform_keys(action):
     return {(fc.data_path, fc.array_index): h.key_coords(fc) for fc in h.action_fcurves(action)}
 
 
-def world(ob, frames):
-    out = []
-    for f in frames:
-        bpy.context.scene.frame_set(int(f))
-        out.append(np.array(ob.matrix_world))
-    return np.array(out)
+world = h.world_matrices
 
 
 def test_extrapolated_fit_of_free_flight_takes_fewer_controls(scene):

@@ -502,3 +502,91 @@ def test_report_names_a_few_items_and_counts_the_rest(scene):
            "more items)" in run.message
     assert len(run.warnings) == 4 and run.warnings[3].endswith("F3: location[2]")
     assert run.message.endswith("; and 1 more warnings")
+
+
+# ------------------------------------------------------------------ constraints, drivers
+def path_camera():
+    """A camera empty moved by a Follow Path constraint along a curve animated over frames
+    1 .. 100 (no keys of its own)."""
+    curve = bpy.data.curves.new("Track", "CURVE")
+    curve.dimensions = "3D"
+    spline = curve.splines.new("BEZIER")
+    spline.bezier_points.add(3)
+    for i, p in enumerate(spline.bezier_points):
+        p.co = (3.0 * i, 2.0 * (i % 2), 0.5 * i)
+        p.handle_left_type = p.handle_right_type = "AUTO"
+    track = bpy.data.objects.new("Track", curve)
+    bpy.context.scene.collection.objects.link(track)
+    curve.use_path = True
+    curve.path_duration = 100
+    curve.resolution_u = 64     # Blender follows the path as a polyline of this resolution
+    curve.eval_time = 0.0
+    curve.keyframe_insert("eval_time", frame=1)
+    curve.eval_time = 100.0
+    curve.keyframe_insert("eval_time", frame=100)
+    cam = h.new_object("PathCam", "XYZ")
+    c = cam.constraints.new("FOLLOW_PATH")
+    c.name = "Along"
+    c.target = track
+    c.use_curve_follow = True
+    return cam
+
+
+def test_an_item_moved_by_constraints_is_skipped_with_how_to_bake_it(scene):
+    """No keys, a Follow Path constraint: the run skips it, naming the constraint and the
+    bake; baked as the message says, it fits and plays the path within the tolerance."""
+    from liesub_addon import api
+
+    cam = path_camera()
+    frames = np.arange(1, 101)
+    path = h.world_matrices(cam, frames)
+    for run in (api.refine([cam]), api.fit([cam])):
+        assert run.items[0].status == "skipped"
+        (msg,) = run.items[0].warnings
+        assert "constraints act on it ('Along')" in msg
+        assert "Object > Animation > Bake Action, with Visual Keying and Clear Constraints" in msg
+    with pytest.raises(ChannelError) as err:
+        read_item(cam)
+    assert err.value.reason == "constrained" and err.value.too_few_keys
+    h.select_objects([cam])
+    assert bpy.ops.nla.bake(frame_start=1, frame_end=100, visual_keying=True,
+                            clear_constraints=True, bake_types={"OBJECT"}) == {"FINISHED"}
+    assert len(cam.constraints) == 0
+    rep = api.fit([cam]).items[0]
+    assert rep.status == "refined" and rep.fit_met and rep.fit_dense_keys == 100
+    assert rep.fit_controls < 60
+    played = h.world_matrices(cam, frames)
+    gap = np.linalg.norm(played[:, :3, 3] - path[:, :3, 3], axis=1).max()
+    assert gap <= rep.fit_error_distance * 1e-3 + 2e-5 <= rep.fit_tolerance_distance * 1e-3 + 2e-5
+
+
+def test_a_bone_moved_by_a_constraint_names_the_pose_bake(scene):
+    arm = h.new_armature("Rig", ["Arm"])
+    target = h.new_object("Target")
+    h.insert_keys(target, [1, 50], location=[(0, 0, 0), (1, 2, 3)])
+    pb = arm.pose.bones["Arm"]
+    c = pb.constraints.new("COPY_LOCATION")
+    c.target = target
+    with pytest.raises(ChannelError) as err:
+        read_item(pb)
+    assert err.value.reason == "constrained"
+    assert "Pose > Animation > Bake Action" in err.value.message
+    assert f"constraints act on it ('{c.name}')" in err.value.message
+
+
+def test_an_item_whose_transform_channels_are_driven_is_skipped_with_how_to_bake_it(scene):
+    ob = h.new_object("Driven")
+    fc = ob.driver_add("location", 2)
+    fc.driver.expression = "frame * 0.1"
+    other = ob.driver_add("hide_render")       # not a transform channel: not named
+    other.driver.expression = "0"
+    with pytest.raises(ChannelError) as err:
+        read_item(ob)
+    assert err.value.reason == "driven" and err.value.too_few_keys
+    assert "drivers set them (location[2])" in err.value.message
+    assert "Bake Action, with Visual Keying)" in err.value.message
+    # an unkeyed item with neither: the plain message
+    plain = h.new_object("Still")
+    with pytest.raises(ChannelError) as err:
+        read_item(plain)
+    assert err.value.reason not in ("driven", "constrained")

@@ -52,14 +52,7 @@ def controls_motion(name, seed=3, mode="XYZ", frames=(1, 21, 41, 61, 81, 101)):
     return ob
 
 
-def world(ob, frames):
-    """``matrix_world`` (n, 4, 4) that Blender plays at whole ``frames``."""
-    sc = bpy.context.scene
-    out = []
-    for f in frames:
-        sc.frame_set(int(f))
-        out.append(np.array(ob.matrix_world))
-    return np.array(out)
+world = h.world_matrices
 
 
 def errors(a, b):
