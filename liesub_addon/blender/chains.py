@@ -9,6 +9,11 @@ every dense frame, from the dense and the fitted motion the fit already holds: a
 pose in the space of its topmost fitted ancestor's parent is the product, down the chain,
 of each bone's rest offset from its parent and its channels (``matrix_basis``).
 
+Parent bones fitted in an earlier run count too (:func:`earlier_fits`): their dense keys
+and the motion they play now (their fit, or its controls edited and refined again) stand in
+for a fit of this run, so that one bone fitted again later is held under its parents as
+they play.
+
 That product is Blender's pose for bones that inherit rotation and scale in full and have
 no constraints; it is checked against Blender's own pose matrices at the current frame, and
 chains where it differs (constraints, other inherit options) get no figure, nor do chains
@@ -19,13 +24,89 @@ fit scale), or a fitted bone above an unfitted one.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import bpy
 import numpy as np
 
 from ..core.groups import SO3, get_group
+from . import controls
+from .items import ChannelError
+from .read import read_items
 
-__all__ = ["attach", "chain_errors", "chain_message", "depth", "in_armature"]
+__all__ = ["Earlier", "attach", "chain_errors", "chain_message", "depth", "earlier_fits",
+           "in_armature"]
+
+
+@dataclass(slots=True)
+class _Played:
+    refined: np.ndarray        # (n, 4, 4): the poses it plays at its dense keys' times
+
+
+@dataclass(slots=True)
+class Earlier:
+    """A bone fitted before this run, as the chain needs it: its dense keys (``keys``,
+    :class:`.read.ItemKeys`), what it plays at their times (``fit.refined``, as a fit plan
+    has it) and the millimetres of one unit of its channels."""
+
+    keys: object
+    fit: _Played
+    mm_per_unit: float
+
+
+def _played_at(item, keys, cyclic, rotation_path) -> np.ndarray | None:
+    """The poses ``item`` plays at the times of ``keys`` (its refined keys, which a fit puts
+    on every dense key), or None when some dense key time has no key there."""
+    played = read_items([item], cyclic=cyclic, rotation_path=rotation_path)[0]
+    if isinstance(played, ChannelError):
+        return None
+    t = np.asarray(played.times)
+    i = np.clip(np.searchsorted(t, keys.times - 1e-4), 0, len(t) - 1)
+    if np.any(np.abs(t[i] - keys.times) > 1e-4):
+        return None
+    return np.asarray(played.poses)[i]
+
+
+def earlier_fits(items, options, mm_per_unit) -> dict:
+    """``{(armature pointer, bone name): Earlier}`` of the parent bones of the pose bones of
+    ``items`` that are not among them and that a fit made before drives (they play its
+    refinement, not their controls under Edit Controls): their dense keys read as the
+    run reads its items (``options.cyclic``, ``options.rotation_path``), and what they play
+    at those times. ``mm_per_unit(bone)``: the millimetres of one unit of its channels."""
+    run = {(pb.id_data.as_pointer(), pb.name) for pb in items
+           if isinstance(pb, bpy.types.PoseBone)}
+    out, seen = {}, set(run)
+    index = controls.generated_index()
+    for pb in items:
+        if not isinstance(pb, bpy.types.PoseBone):
+            continue
+        arm, parent = pb.id_data.as_pointer(), pb.parent
+        while parent is not None:
+            key = (arm, parent.name)
+            if key not in seen:
+                seen.add(key)
+                found = _earlier(parent, index, options, mm_per_unit)
+                if found is not None:
+                    out[key] = found
+            parent = parent.parent
+    return out
+
+
+def _earlier(pb, index, options, mm_per_unit) -> Earlier | None:
+    link = controls.link_of(pb, index)
+    if link is None or not link.playing_generated:
+        return None
+    dense = controls.dense_of(link.control)
+    if dense is None or controls.fit_record(link.control, link.key) is None:
+        return None
+    keys = read_items([pb], cyclic=options.cyclic, rotation_path=options.rotation_path,
+                      actions=[(dense, link.slot)])[0]
+    if isinstance(keys, ChannelError):
+        return None
+    refined = _played_at(pb, keys, options.cyclic, options.rotation_path)
+    if refined is None:
+        return None
+    return Earlier(keys, _Played(refined), float(mm_per_unit(pb)))
 
 
 def _offset(pb) -> np.ndarray:
@@ -85,22 +166,27 @@ def in_armature(keys, group, differences, done: dict):
     far), ``C_j @ pose_j`` with ``C = O^-1 Pf^-1 Pd O`` (``O`` the bone's rest offset,
     ``Pd`` / ``Pf`` the parents' chain under the dense / fitted motion); the location is
     kept where it is not keyed (only the rotation can make up for the parents there). None
-    when the bone has no fitted parent, or the chain is not one the product follows (see
-    the module docstring), or a scale in it is not uniform."""
+    for an object or a root bone; for a bone that cannot be held, why (a string): no
+    fitted parent, a fitted bone above an unfitted one, a chain that the product does not
+    follow (see the module docstring), a scale that is not uniform or other dense frames."""
     pb = keys.item
     if not isinstance(pb, bpy.types.PoseBone) or pb.parent is None:
         return None
     chain = _chain(pb, done)
-    if chain is None or len(chain) < 2:
-        return None
+    if chain is None:
+        return "an unfitted bone lies between it and a fitted parent bone"
+    if len(chain) < 2:
+        return "no parent bone of it is fitted (in this run or before)"
     arm = pb.id_data.as_pointer()
     parents = [done[(arm, b.name)] for b in chain[1:]]
     for s in [keys.scales] + [p.keys.scales for p in parents]:
         if np.ptp(s) > 1e-9 * max(1.0, float(np.abs(s).max())):
-            return None          # animated or not uniform: the product is not rigid
-    if any(not np.array_equal(p.keys.times, keys.times) for p in parents) or \
-            not _followed(chain):
-        return None
+            return "a scale in its chain is animated or not uniform"
+    if any(not np.array_equal(p.keys.times, keys.times) for p in parents):
+        return "its fitted parent bones have other dense frames"
+    if not _followed(chain):
+        return ("its chain has constraints or inherit options that the fit does not "
+                "follow")
     dense, fit = _products(parents, chain[1:])
     offset = _offset(pb)
     C = np.linalg.solve(offset, np.linalg.solve(fit, dense) @ offset)
@@ -130,17 +216,19 @@ def _products(plans, bones):
     return dense, fit
 
 
-def chain_errors(plans) -> dict:
+def chain_errors(plans, earlier=None) -> dict:
     """``{id(plan): (millimetres, degrees, parent labels)}`` for every fitted pose bone of
     ``plans`` with a fitted parent bone among them: the worst distance and angle, over its
     dense frames, between its pose under the fits and under the dense keys in the space of
     its topmost fitted ancestor's parent (millimetres in the scene through that space's
     stretch). Chains that the product does not follow (see the module docstring) are left
-    out."""
-    fitted = {(p.keys.item.id_data.as_pointer(), p.keys.item.name): p for p in plans
-              if isinstance(p.keys.item, bpy.types.PoseBone)}
+    out. ``earlier``: :func:`earlier_fits`, parent bones fitted before (no figure of their
+    own)."""
+    own_plans = {(p.keys.item.id_data.as_pointer(), p.keys.item.name): p for p in plans
+                 if isinstance(p.keys.item, bpy.types.PoseBone)}
+    fitted = {**(earlier or {}), **own_plans}
     out = {}
-    for plan in fitted.values():
+    for plan in own_plans.values():
         chain = _chain(plan.keys.item, fitted)
         if chain is None or len(chain) < 2:
             continue
@@ -162,9 +250,9 @@ def chain_errors(plans) -> dict:
     return out
 
 
-def attach(plans) -> None:
+def attach(plans, earlier=None) -> None:
     """Set ``plan.chain`` of the fit plans whose bones have a figure (:func:`chain_errors`)."""
-    found = chain_errors(plans)
+    found = chain_errors(plans, earlier)
     for plan in plans:
         plan.chain = found.get(id(plan))
 

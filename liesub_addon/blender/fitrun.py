@@ -81,7 +81,6 @@ def _run(items, reports, options, progress, scene) -> None:
             rep.status = "failed" if rep is named[0] else "not_written"
         named[0].errors.append(str(err))
         return
-    chains.attach([o for o in outcomes if isinstance(o, fitting.FitPlan)])
     by_item = {id(item): o for item, o in zip(shared.items, outcomes, strict=True)}
     plans, followers = [], []
     for item, rep in zip(items, reports, strict=True):

@@ -169,7 +169,9 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
     are fitted once) its :class:`FitPlan` or ChannelError (``too_few_keys`` set when it
     has fewer dense keys than the scheme needs: skipped). Raises ChannelError for a shared
     action that is refused. Nothing is changed except the run's single-user copies
-    (``shared.copies``, undone by the caller when nothing is written)."""
+    (``shared.copies``, undone by the caller when nothing is written). The plans of bones
+    with fitted parent bones (in this run or before it) have their chain figures
+    (:func:`.chains.attach`)."""
     shared = resolve_shared(items, options.single_user, refuse=True)
     todo = shared.items
     index = controls.generated_index()
@@ -199,7 +201,11 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
     count = int(options.fit_count) or None
     # parent bones first: with fit_in_armature a bone is fitted under its parents' fits
     order = sorted(range(len(good)), key=lambda k: chains.depth(good[k][1].item))
-    done = {}   # (armature pointer, bone name) -> FitPlan of the bones fitted so far
+    # parent bones fitted before this run, as they play now
+    earlier = chains.earlier_fits([keys.item for _, keys in good], options,
+                                  lambda bone: _mm_per_unit(scene) * space_scale(bone))
+    # (armature pointer, bone name) -> FitPlan of the bones fitted so far, or Earlier
+    done = dict(earlier)
     for n, k in enumerate(order):
         (i, keys), (group, diffs, note) = good[k], groups[k]
         if diffs is not None and options.rotation_path == "AUTO":
@@ -211,6 +217,10 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
         target = keys.poses
         held = chains.in_armature(keys, group, diffs, done) if options.fit_in_armature \
             else None
+        if isinstance(held, str):
+            note = _noted(note, f"{keys.label}: not held in the armature ({held}); fitted "
+                                "on its own channels")
+            held = None
         noise = None
         if held is not None:
             # the noise counted is the dense keys' (the correction's kinks are no noise),
@@ -245,6 +255,7 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
             done[(keys.item.id_data.as_pointer(), keys.item.name)] = out[i]
         if progress is not None:
             progress(n + 1)
+    chains.attach([o for o in out if isinstance(o, FitPlan)], earlier)
     return out, shared
 
 

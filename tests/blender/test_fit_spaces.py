@@ -311,3 +311,50 @@ def test_a_cycle_held_in_the_armature_counts_the_dense_keys_noise(scene):
         assert rep.fit_noise_distance < 1e-3 and rep.fit_tolerance_distance < 1.001
         dt, dr = errors(after[:, i], before[:, i])
         assert dt * 1e3 <= 1.0 + SLACK_MM and dr <= 0.5 + 1e-3, rep.label
+
+
+def test_a_bone_fitted_again_alone_is_held_under_its_parents_as_they_play(scene):
+    """Parents fitted in an earlier run count: the hand fitted again alone, In the Armature,
+    is held under its parents' fits as they play (and its figure in the armature is theirs
+    and its own together); after an edit of a parent's controls, fitting the hand again
+    holds it under the edited motion."""
+    arm = chain_rig()
+    before = armature_poses(arm)
+    assert api.fit([arm.pose.bones["Root"], arm.pose.bones["Arm"]]).ok
+    (hand,) = api.fit([arm.pose.bones["Hand"]], fit_in_armature=True).items
+    assert hand.fit_met and "fitted to its pose in the armature under the fits of Rig: Arm, " \
+        "Rig: Root" in " ".join(hand.notes)
+    dt, dr = errors(armature_poses(arm)[:, 2], before[:, 2])
+    assert dt * 1e3 <= 1.0 + SLACK_MM and dr <= 0.5 + 1e-3
+    assert hand.fit_chain_distance == pytest.approx(dt * 1e3, rel=1e-3, abs=SLACK_MM)
+    # the arm's controls edited (a control turned), refined again: the hand moves with it
+    link = controls.link_of(arm.pose.bones["Arm"])
+    h.select_bones(arm, ["Arm"])
+    assert bpy.ops.anim.liesub_edit_controls() == {"FINISHED"}
+    fc = next(fc for fc in h.action_fcurves(link.control)
+              if fc.data_path.endswith('"Arm"].rotation_euler') and fc.array_index == 0)
+    fc.keyframe_points[len(fc.keyframe_points) // 2].co.y += 0.2
+    fc.update()
+    assert bpy.ops.anim.liesub_apply() == {"FINISHED"}
+    moved = errors(armature_poses(arm)[:, 2], before[:, 2])[0]
+    assert moved > 0.02
+    (hand,) = api.fit([arm.pose.bones["Hand"]], fit_in_armature=True).items
+    dt, dr = errors(armature_poses(arm)[:, 2], before[:, 2])
+    assert hand.fit_met and dt * 1e3 <= 1.0 + SLACK_MM and dr <= 0.5 + 1e-3
+
+
+def test_a_bone_that_cannot_be_held_says_why(scene):
+    arm = chain_rig()
+    (hand,) = api.fit([arm.pose.bones["Hand"]], fit_in_armature=True).items
+    assert hand.fit_met and hand.fit_chain_distance is None
+    assert ("Rig: Hand: not held in the armature (no parent bone of it is fitted (in this "
+            "run or before)); fitted on its own channels") in hand.notes
+    # the root bone and objects have no parents to be held under: no note
+    (root,) = api.fit([arm.pose.bones["Root"]], fit_in_armature=True).items
+    assert not any("armature" in n for n in root.notes)
+    # a fitted bone above an unfitted one
+    api.control_step("restore", [arm.pose.bones["Root"]])
+    assert api.fit([arm.pose.bones["Root"]]).ok
+    (hand,) = api.fit([arm.pose.bones["Hand"]], fit_in_armature=True).items
+    assert any("an unfitted bone lies between it and a fitted parent bone" in n
+               for n in hand.notes)
