@@ -226,7 +226,9 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
             # the noise counted is the dense keys' (the correction's kinks are no noise),
             # measured as open motion (a cycle's closing step left out)
             steps = None if diffs is None else diffs[:len(keys.times) - 1]
-            noise = noise_level(keys.times, keys.poses, group, steps)
+            noise = noise_level(keys.times, keys.poses, group, steps,
+                                tolerance=(tol[0] / stretch, tol[1]),
+                                impact_threshold=float(options.fit_impact_threshold))
             target, diffs = held[0], held[1]
             note = _noted(note, f"{keys.label}: fitted to its pose in the armature under the "
                                 f"fits of {', '.join(held[2])}")

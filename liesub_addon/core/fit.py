@@ -63,6 +63,7 @@ from ._fit_input import _check_input, _check_tolerance
 from ._fit_solver import _Ctx, _Model, _solve
 from .groups import SO3, get_group
 from .impacts import closed_velocity_jumps, velocity_jumps
+from .impacts import visible_jump as _visible
 from .noise import Noise, measure_noise, noise_level
 from .schemes import get_scheme
 from .subdivide import _rules
@@ -156,21 +157,14 @@ def find_impacts(times, poses, threshold=0.5, group="SE3", differences=None, min
     an impact whose jumps exceed half the threshold are impacts too (grown as edges are with
     hysteresis), so that each step of the contact is a piece of its own and the free motion
     on either side stays smooth. With ``tolerance`` (translation, rotation in
-    radians) a jump counts only where the tolerance can see it (see :func:`_visible`): a
+    radians) a jump counts only where the tolerance can see it
+    (:func:`.impacts.visible_jump`): a
     motion that barely moves has a small RMS speed, and its noise would otherwise count.
     """
     G = get_group(group)
     t, P, V, _ = _check_input(times, poses, G, False, None, differences)
     floor = None if tolerance is None else _visible(t, _check_tolerance(tolerance))
     return velocity_jumps(t, P, V, float(threshold), int(min_frames), floor)
-
-
-def _visible(t, tol):
-    """The smallest linear and angular velocity jump the tolerance can see: a jump ``dv`` at
-    a frame puts it ``dv * dt / 2`` off the chord of its two neighbours, so jumps below
-    ``2 * tol / dt`` (the median step ``dt``) are smoothed over within the tolerance."""
-    dt = float(np.median(np.diff(t)))
-    return 2.0 * tol[0] / dt, 2.0 * tol[1] / dt
 
 
 def _rests(t, P, tol, splits):
@@ -509,8 +503,9 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
     t, P, V, period = _check_input(times, poses, G, closed, period, differences)
     tol = _check_tolerance(_DEFAULT_TOLERANCE if tolerance is None else tolerance)
     n = len(t)
-    if noise is None:
-        noise = measure_noise(t, P, V)
+    if noise is None:   # without the frames of the contacts that stand out of it
+        noise = measure_noise(t, P, V, tol, float(impact_threshold),
+                              period if closed else None)
     elif not isinstance(noise, Noise):
         raise TypeError(f"noise must be a Noise (see noise_level), got {type(noise).__name__}")
     seen = tol  # the tolerance an impact must stand out of

@@ -17,6 +17,15 @@ def _excess(dv):
     return np.linalg.norm(dv - np.median(win, axis=-1), axis=1)
 
 
+def visible_jump(t, tol):
+    """The smallest linear and angular velocity jump the tolerance ``tol`` (translation,
+    rotation) can see: a jump ``dv`` at a frame puts it ``dv * dt / 2`` off the chord of its
+    two neighbours, so jumps below ``2 * tol / dt`` (the median step ``dt``) are smoothed
+    over within the tolerance."""
+    dt = float(np.median(np.diff(t)))
+    return 2.0 * tol[0] / dt, 2.0 * tol[1] / dt
+
+
 def velocity_jumps(t, P, V, threshold, min_frames, floor=None):
     """Frames of ``t`` (n,) / poses ``P`` (n, 4, 4) with differences ``V`` where the velocity
     jumps (see :func:`liesub_addon.core.fit.find_impacts` for the rule). ``floor``: the

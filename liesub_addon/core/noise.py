@@ -20,6 +20,16 @@ the noise from the keys alone:
   body sees it).
 - All through the median absolute deviation (``1.4826 MAD`` is the standard deviation of
   a normal law), per axis: the few frames of an impact or a contact do not move it.
+- Then, given a tolerance, again without the contacts: among few frames many contacts do
+  move the median. The velocity jumps that stand out of the tolerance plus the noise's
+  worst (those :func:`.fit.fit_controls` splits at above the noise) are found, and every
+  difference whose frames hold one strictly inside (the differences it changes) is left
+  out. Measured on a simulated die baked with Blender's Bake To Keyframes (which removes
+  the keys of its rests: 62 keys): 0.082 mm with the contacts, 0.013 mm without; baked
+  every third frame (24 keys), 0.30 mm and 0.070 mm. Noise itself stays in: its jumps do
+  not stand out of it. An order with fewer than ``MIN_FRAMES``
+  differences left out of more tells nothing; with no order left the noise is measured
+  with the contacts.
 
 The noise's *worst* is the distance from the motion that the noise exceeds about once in
 the ``n`` frames: ``s`` times the ``1 - 1/n`` quantile of the chi distribution with three
@@ -34,8 +44,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._fit_input import _check_input
+from ._fit_input import _check_input, _check_tolerance
 from .groups import get_group
+from .impacts import closed_velocity_jumps, velocity_jumps, visible_jump
 
 __all__ = ["Noise", "chi3_quantile", "measure_noise", "noise_level"]
 
@@ -99,12 +110,35 @@ def _divided(values, times, order):
     return d * (math.factorial(order) * h ** order)
 
 
-def measure_noise(t, P, V) -> Noise:
+def measure_noise(t, P, V, tolerance=None, threshold=0.5, period=None) -> Noise:
     """The :class:`Noise` of checked dense times ``t (n,)``, poses ``P (n, 4, 4)`` and their
-    step differences ``V`` (at least ``n - 1`` rows, rotation first)."""
+    step differences ``V`` (at least ``n - 1`` rows, rotation first; ``n`` when ``period``
+    closes the motion); with ``tolerance``, without the contacts that stand out of it and
+    the noise (velocity jumps by ``threshold``, see the module)."""
+    first = _measure(t, P, V)
+    if tolerance is None or len(t) < max(4, MIN_FRAMES):
+        return first
+    floor = visible_jump(t, (tolerance[0] + first.worst_translation,
+                             tolerance[1] + first.worst_rotation))
+    jumps = (closed_velocity_jumps(t, P, V, period, threshold, floor) if period is not None
+             else velocity_jumps(t, P, V, threshold, 4, floor))
+    without = _measure(t, P, V, jumps) if len(jumps) else None
+    return first if without is None else without
+
+
+def _measure(t, P, V, jumps=None) -> Noise | None:
+    """:func:`measure_noise` leaving out the differences that the velocity jumps at the
+    frames ``jumps`` change; None when too few are left to tell."""
     n = len(t)
     if n < MIN_FRAMES:
         return Noise(0.0, 0.0, 0.0, 0.0, n)
+    # a velocity jump at frame j changes the k-th differences over frames a .. a + k with
+    # a < j < a + k (and the (k-1)-th of the steps a .. a + k - 1): ``before[x]``, the jump
+    # frames before frame x, counts them
+    at = np.zeros(n, dtype=np.intp)
+    if jumps is not None and len(jumps):
+        at[np.asarray(jumps, dtype=np.intp)] = 1
+    before = np.concatenate(([0], np.cumsum(at)))
     # angular velocity per step at the step's middle, in the body and in the world. A spin
     # about an axis fixed in the body is smooth in the world, one about an axis fixed in the
     # world is smooth in the body (the other frame sees the rest of the motion turned by
@@ -117,23 +151,34 @@ def measure_noise(t, P, V) -> Noise:
     for k in ORDERS:
         if n <= k + 1:
             break
+        # the k-th differences over frames a .. a + k with no jump frame strictly inside
+        clean = (before[k:n] - before[1:n - k + 1]) == 0
+        if not clean.all() and clean.sum() < MIN_FRAMES:
+            continue
         # the standard deviation of a k-th difference of unit white noise: sqrt(C(2k, k))
         norm = math.sqrt(math.comb(2 * k, k))
-        s_t = min(s_t, _robust_sigma(_divided(P[:, :3, 3], t, k)) / norm)
-        s_r = min(s_r, *(_robust_sigma(_divided(w, mid, k - 1) * h) / norm
+        s_t = min(s_t, _robust_sigma(_divided(P[:, :3, 3], t, k)[clean]) / norm)
+        s_r = min(s_r, *(_robust_sigma((_divided(w, mid, k - 1) * h)[clean]) / norm
                          for w in (body, world)))
+    if not math.isfinite(s_t):          # (nearly) every difference spans a jump
+        return None
     q = chi3_quantile(1.0 / n)
     return Noise(s_t, s_r, q * s_t, q * s_r, n)
 
 
-def noise_level(times, poses, group="SE3", differences=None) -> Noise:
+def noise_level(times, poses, group="SE3", differences=None, tolerance=None,
+                impact_threshold=0.5) -> Noise:
     """The noise of dense motion (see the module): how far its poses jitter about a smooth
     motion, per axis and at worst over its frames; zero below 8 frames.
 
     ``times``, ``poses`` and ``differences`` as for :func:`.fit.fit_controls` (open motion).
     Clean motion (a simulation, an animated path) measures near zero; a capture's
-    jitter of standard deviation ``s`` per axis measures about ``s``.
+    jitter of standard deviation ``s`` per axis measures about ``s``. With ``tolerance``
+    (translation, rotation in radians) the contacts that stand out of it and the noise
+    (velocity jumps by ``impact_threshold``, as :func:`.fit.find_impacts` finds them) are
+    left out, as :func:`.fit.fit_controls` measures it.
     """
     G = get_group(group)
     t, P, V, _ = _check_input(times, poses, G, False, None, differences)
-    return measure_noise(t, P, V)
+    tol = None if tolerance is None else _check_tolerance(tolerance)
+    return measure_noise(t, P, V, tol, float(impact_threshold))

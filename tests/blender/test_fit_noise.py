@@ -186,6 +186,62 @@ def test_keys_that_the_simulation_overrides_are_warned_of(scene):
     assert not [w for w in api.refine([passive]).items[0].warnings if "rigid-body" in w]
 
 
+def baked_die(step):
+    """A die thrown onto a floor by Blender's rigid-body world and baked by its own Bake To
+    Keyframes (``step``: a key every so many frames), which keys the frames, removes the
+    keys of the rests from each F-curve and makes every key LINEAR."""
+    scene = bpy.context.scene
+    floor = rigid_body("Floor", "PASSIVE")
+    floor.scale = (10.0, 10.0, 0.1)
+    die = rigid_body("Die")
+    die.scale = (0.25,) * 3
+    # thrown: keyed (Animated) for two frames, then dynamic
+    die.rigid_body.kinematic = True
+    for f, loc, rot in ((1, (-3.0, 0.0, 4.0), (0.4, 0.7, 0.1)),
+                        (3, (-2.7, 0.1, 4.1), (0.6, 0.8, 0.3))):
+        die.location, die.rotation_euler = loc, rot
+        die.keyframe_insert("location", frame=f)
+        die.keyframe_insert("rotation_euler", frame=f)
+    die.rigid_body.keyframe_insert("kinematic", frame=3)
+    die.rigid_body.kinematic = False
+    die.rigid_body.keyframe_insert("kinematic", frame=4)
+    scene.frame_start, scene.frame_end = 1, 150
+    scene.rigidbody_world.point_cache.frame_end = 150
+    for f in range(1, 151):
+        scene.frame_set(f)
+    scene.frame_set(1)
+    window = bpy.context.window_manager.windows[0]
+    area = max(window.screen.areas, key=lambda a: a.width * a.height)
+    area.type = "VIEW_3D"
+    region = next(r for r in area.regions if r.type == "WINDOW")
+    h.select_objects([die])
+    with bpy.context.temp_override(window=window, area=area, region=region, object=die,
+                                   active_object=die, selected_objects=[die]):
+        assert bpy.ops.rigidbody.bake_to_keyframes(frame_start=1, frame_end=150,
+                                                   step=step) == {"FINISHED"}
+    assert die.rigid_body is None
+    return die
+
+
+@pytest.mark.parametrize("step", [1, 3])
+def test_the_contacts_of_a_baked_simulation_are_no_noise(scene, step):
+    """Bake To Keyframes leaves the die's flight and contacts (its rests' keys removed):
+    few keys, many of them at contacts. The noise is measured without the contacts, so the
+    tolerance stays near the one asked for: 0.013 mm of noise and 1.04 mm at a key per
+    frame (62 keys), 0.070 mm and 1.20 mm at every third frame (24 keys); with the
+    contacts they read 0.082 mm and 1.26 mm, 0.30 mm and 1.85 mm."""
+    die = baked_die(step)
+    times = h.key_frames(die)
+    assert len(times) < 150 // step               # the rests' keys are gone
+    before = world(die, times)
+    rep = api.fit([die]).items[0]
+    assert rep.status == "refined" and rep.fit_met and rep.fit_splits
+    assert rep.fit_noise_distance < (0.03 if step == 1 else 0.15)
+    assert rep.fit_tolerance_distance < (1.1 if step == 1 else 1.3)
+    dt, dr = errors(world(die, times), before)
+    assert dt * 1e3 <= rep.fit_tolerance_distance + 0.02 and dr <= rep.fit_tolerance_angle + 2e-3
+
+
 # ----------------------------------------------------------------------------- wraps
 def wrapped(name="Mocap", n=200, rate=3.0, start=1.75):
     """An Euler XYZ item keyed on every frame whose Z angle (from ``start`` radians, 100

@@ -6,7 +6,7 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import chi
 from test_fit import TOL, bounce, camera, pose_errors, rigid  # shared motions and measures
 
-from liesub_addon.core import Noise, fit_controls, noise_level
+from liesub_addon.core import Noise, find_impacts, fit_controls, noise_level
 from liesub_addon.core.groups import get_group
 from liesub_addon.core.noise import MIN_FRAMES, chi3_quantile
 
@@ -89,6 +89,36 @@ def test_impacts_do_not_count_as_noise(rng):
     clean, noisy = noise_level(t, P), noise_level(t, jitter(rng, P, 0.3, 0.1))
     assert clean.worst_translation < 0.02 * TOL[0]
     assert noisy.translation * 1e3 == pytest.approx(0.3, rel=0.2)
+
+
+def test_many_contacts_among_few_frames_are_left_out_with_a_tolerance():
+    """A body bouncing every third frame over 60 frames: most differences span a contact,
+    so the median reads the contacts as noise; given the tolerance, the contacts that stand
+    out of it are left out and the jitter is what is measured, as the fit measures it."""
+    t, P = bounce(n=60, contacts=tuple(range(6, 57, 3)))
+    kw = dict(scheme="four_point", rounds=3, group="SO3xR3", tolerance=TOL,
+              ends="extrapolate", above_noise=True)
+    plain, left_out = [], []
+    for seed in range(6):
+        Q = jitter(np.random.default_rng(seed), P, 0.3, 0.1)
+        plain.append(noise_level(t, Q).translation * 1e3)
+        noise = noise_level(t, Q, tolerance=TOL)
+        left_out.append(noise.translation * 1e3)
+        assert fit_controls(t, Q, **kw).noise == noise
+    assert np.mean(plain) > 1.6 * 0.3
+    assert np.mean(left_out) == pytest.approx(0.3, rel=0.2)
+    # clean, the same motion reads next to no noise either way
+    assert noise_level(t, P, tolerance=TOL).worst_translation < 0.02 * TOL[0]
+
+
+def test_noise_near_the_tolerance_is_not_left_out_as_contacts(rng):
+    """Jitter near the tolerance makes velocity jumps that the tolerance sees on many
+    frames (held to it, the fit splits at them); they do not stand out of the noise, so
+    they stay in the measure."""
+    t, P = camera(400)
+    Q = jitter(rng, P, 0.8, 0.3)
+    assert find_impacts(t, Q, tolerance=TOL).size > 10
+    assert noise_level(t, Q, tolerance=TOL) == noise_level(t, Q)
 
 
 def test_uneven_frame_times(rng):
