@@ -212,22 +212,30 @@ def refine_many(
     return out
 
 
+#: A whole frame this close (frames) to a time of ``also_at`` is left out for it: keys a
+#: rounding apart (a 120 fps capture in a 24 fps scene keys 1.99996) would be doubled.
+_MERGE = 1e-2
+
+
 def _frames(new_t, Q, Sq, W, Ws, group, closed, period, fallback, also=None):
     """The refined motion sampled at whole frames (geodesics between refined poses), and at
     the times ``also`` that fall between whole frames inside its span (closed: taken into
-    the period)."""
+    the period), which replace the whole frames within ``_MERGE`` of them (not the ends)."""
+    extra = _between_frames(also)
     if closed:
         first = math.ceil(new_t[0] - 1e-9)
         frames = np.arange(first, first + period + 1e-9)
-        extra = _between_frames(also)
         if len(extra):
             extra = first + np.mod(extra - first, period)
-            frames = np.union1d(frames, extra[extra < first + period - 1e-6])
+            extra = np.unique(extra[extra < first + period - 1e-6])
+            keep = ~_near(frames, extra)
+            keep[[0, -1]] = True         # the first frame and the closing key stay
+            frames = np.union1d(frames[keep], extra)
         local = new_t[0] + np.mod(frames - new_t[0], period)
     else:
         inner = np.arange(math.ceil(new_t[0] - 1e-9), math.floor(new_t[-1] + 1e-9) + 1.0)
-        extra = _between_frames(also)
-        extra = extra[(extra > new_t[0] + 1e-6) & (extra < new_t[-1] - 1e-6)]
+        extra = np.unique(extra[(extra > new_t[0] + 1e-6) & (extra < new_t[-1] - 1e-6)])
+        inner = inner[~_near(inner, extra)]
         frames = np.unique(np.concatenate(([new_t[0]], inner, extra, [new_t[-1]])))
         local = frames
     # Closed: W has one difference per refined pose, the last one reaching the closing key.
@@ -238,6 +246,16 @@ def _frames(new_t, Q, Sq, W, Ws, group, closed, period, fallback, also=None):
     Vf = resampled_differences(new_t, Q, local, Qf, group, differences=W,
                                period=period if closed else None)
     return RefinedKeys(frames.astype(np.float64), Qf, Sf, fallback, Vf)
+
+
+def _near(frames, times) -> np.ndarray:
+    """Which ``frames`` lie within ``_MERGE`` of one of the sorted ``times``."""
+    if not len(times) or not len(frames):
+        return np.zeros(len(frames), dtype=bool)
+    i = np.clip(np.searchsorted(times, frames), 1, len(times))
+    left = np.abs(frames - times[i - 1])
+    right = np.abs(frames - times[np.minimum(i, len(times) - 1)])
+    return np.minimum(left, right) < _MERGE
 
 
 def _between_frames(times) -> np.ndarray:
@@ -276,7 +294,8 @@ def refine_keys(
     refined poses) and keeps the exact first and last key times of an open animation;
     ``also_at`` (times, with ``placement="frames"`` only) samples it at those times too where
     they fall between whole frames inside its span (the dense keys of a fit at half frames:
-    the motion then plays through them, not along a chord between two whole frames).
+    the motion then plays through them, not along a chord between two whole frames); a
+    whole frame within 0.01 frames of one of them is left out for it.
     ``ends``: how an open animation continues past its first and last key
     (:func:`~.subdivide.subdivide`); the key times always reflect.
     :func:`refine_many` does the same for many sequences at once. Bad keys raise a

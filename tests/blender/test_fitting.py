@@ -452,6 +452,21 @@ def test_dense_keys_between_whole_frames_play_through_every_key(scene, step):
     assert errors(h.played(ob, times)[0], before)[0] > 0.01           # the edit plays
 
 
+def test_a_capture_keyed_a_rounding_off_whole_frames_is_keyed_once(scene):
+    """Blender's BVH import of a 120 fps capture into a 24 fps scene (Scale FPS) keys every
+    0.19999 frames: 1.99996 stands for frame 2. The refinement is keyed at each dense key
+    and not again at the whole frame a rounding from it."""
+    times = 1.0 + 0.19999 * np.arange(240)
+    ob = fast_keys("Bvh", times)
+    before, _ = h.played(ob, times)
+    rep = api.fit([ob]).items[0]
+    assert rep.status == "refined" and rep.fit_met
+    keyed = h.key_frames(ob)
+    assert keyed_at(times, keyed) and np.diff(keyed).min() > 0.1
+    dt, dr = errors(h.played(ob, times)[0], before)
+    assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
+
+
 def test_a_cycle_keyed_between_whole_frames_plays_through_every_key(scene):
     times = 1.0 + 0.5 * np.arange(200)                 # one loop of 100 frames
     ob = fast_keys("Spinner", times, period=100.0)

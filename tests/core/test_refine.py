@@ -310,6 +310,27 @@ def test_frames_placement_also_at_a_closed_motion_takes_them_into_its_period(rng
     np.testing.assert_allclose(out.poses[-1], out.poses[0], atol=0)   # the closing key
 
 
+@pytest.mark.parametrize("closed", [False, True])
+def test_also_at_a_rounding_from_a_whole_frame_takes_its_place(rng, closed):
+    """A capture at 120 keys a second in a 24 fps scene keys 1.99996, not 2: that time is
+    keyed, and the whole frame a rounding from it is left out (no doubled keys), except
+    the first frame and a cycle's closing key."""
+    m = 5
+    times = 4.0 * np.arange(m) + 1.0
+    poses = o.random_curve(rng, m, "SE3", max_angle=0.8)
+    kw = dict(closed=closed, period=20.0 if closed else None, placement="frames")
+    off = [1.004, 5.99996, 9.5, 12.995]
+    out = refine_keys(times, poses, np.ones((m, 3)), "cubic_bspline", 3, also_at=off, **kw)
+    ends = [1.0, 21.0] if closed else [1.0, 17.0]
+    want = np.union1d(np.setdiff1d(np.arange(ends[0], ends[1] + 0.5), [6.0, 13.0]), off)
+    np.testing.assert_array_equal(out.times, want)
+    assert np.diff(out.times).min() > 0.004 - 1e-12
+    ref = refine_keys(times, poses, np.ones((m, 3)), "cubic_bspline", 3, closed=closed,
+                      period=20.0 if closed else None)
+    at = np.isin(out.times, off)
+    np.testing.assert_allclose(out.poses[at], resample(ref.times, ref.poses, off), atol=1e-11)
+
+
 def test_also_at_needs_frames_placement(rng):
     times, poses, scales = keys(rng, 4)
     with pytest.raises(ValueError, match="placement='frames'"):
