@@ -358,3 +358,56 @@ def test_a_bone_that_cannot_be_held_says_why(scene):
     (hand,) = api.fit([arm.pose.bones["Hand"]], fit_in_armature=True).items
     assert any("an unfitted bone lies between it and a fitted parent bone" in n
                for n in hand.notes)
+
+
+def bvh_capture(path, n=240, fps=120):
+    """A BVH file of a two-joint capture (hips with a travel, a spine turning), ``n``
+    frames at ``fps``, in centimetres."""
+    lines = ["HIERARCHY", "ROOT Hips", "{", "  OFFSET 0 0 0",
+             "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation",
+             "  JOINT Spine", "  {", "    OFFSET 0 10 0",
+             "    CHANNELS 3 Zrotation Xrotation Yrotation", "    End Site", "    {",
+             "      OFFSET 0 10 0", "    }", "  }", "}", "MOTION", f"Frames: {n}",
+             f"Frame Time: {1 / fps:.6f}"]
+    for u in np.arange(n) / n:
+        w = 2 * np.pi * u
+        values = [30 * np.sin(w), 90 + 5 * np.sin(2 * w), 20 * u, 10 * np.sin(w),
+                  5 * np.cos(w), 180 * u, 15 * np.sin(2 * w), 10 * np.cos(w), 5 * np.sin(3 * w)]
+        lines.append(" ".join(f"{v:.4f}" for v in values))
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_a_bvh_capture_at_another_frame_rate_plays_through_its_keys(scene, tmp_path):
+    """Blender's own BVH import of a 120 fps capture into a 24 fps scene (Scale FPS, at
+    0.01): five keys a frame, none on a whole frame but the first. Fitted, every bone plays
+    through its dense keys as fitted: the hips within the tolerance, the spine (keyed by
+    rotation) within its own and, in the armature, by the figure the report gives."""
+    import addon_utils
+
+    addon_utils.enable("io_anim_bvh", default_set=False)
+    scene.render.fps = 24
+    assert bpy.ops.import_anim.bvh(filepath=str(bvh_capture(tmp_path / "capture.bvh")),
+                                   use_fps_scale=True, global_scale=0.01) == {"FINISHED"}
+    arm = next(ob for ob in scene.objects if ob.type == "ARMATURE")
+    bones = list(arm.pose.bones)
+    times = h.key_frames(bones[0])
+    assert len(times) == 240 and np.median(np.diff(times)) == pytest.approx(0.2, abs=1e-3)
+
+    def poses():
+        out = []
+        for t in times:
+            f = int(np.floor(t))
+            scene.frame_set(f, subframe=float(t - f))
+            out.append([np.array(arm.matrix_world) @ np.array(pb.matrix) for pb in bones])
+        return np.array(out)
+
+    before = poses()
+    hips, spine = api.fit(bones).items
+    after = poses()
+    assert hips.fit_met and spine.fit_met
+    dt, dr = errors(after[:, 0], before[:, 0])
+    assert dt * 1e3 <= 1.0 + SLACK_MM and dr <= 0.5 + 1e-3
+    dt, dr = errors(after[:, 1], before[:, 1])
+    assert spine.fit_chain_distance == pytest.approx(dt * 1e3, rel=1e-3, abs=SLACK_MM)
+    assert spine.fit_chain_angle == pytest.approx(dr, abs=2e-3)
