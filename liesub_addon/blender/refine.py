@@ -320,9 +320,13 @@ def _fitted_cycle(refined: RefinedKeys, dense_times) -> RefinedKeys:
     """A fitted cycle's refined keys up to its last dense key: Blender's Cycles modifier
     loops a curve over its keys' range, so they loop as the dense keys did (through the
     closing key when those had one, else to their last key; the refinement's closing key,
-    one period after the first, can fall a rounding of the key times past that)."""
-    keep = refined.times <= float(dense_times[-1]) + 1e-4
-    if keep.all():
+    one period after the first, can fall a rounding of the key times past that). A period
+    longer than the dense keys' span by more than one of their steps (an action's manual
+    cyclic frame range) keeps its closing key."""
+    last = float(dense_times[-1])
+    keep = refined.times <= last + 1e-4
+    step = float(np.median(np.diff(dense_times))) if len(dense_times) > 1 else 0.0
+    if keep.all() or refined.times[-1] > last + step + 1e-4:
         return refined
     n = int(keep.sum())
     return RefinedKeys(refined.times[:n], refined.poses[:n], refined.scales[:n],
@@ -544,10 +548,10 @@ def _plan(items, options: Options, progress, scene, stop_at_error, actions=None)
 
 
 def _fit_cuts(items, indices, actions) -> list:
-    """Per item ``items[i]`` (i of ``indices``): ``(cuts, crop, between)``, the key times
+    """Per item ``items[i]`` (i of ``indices``): ``(cuts, crop, dense)``, the key times
     where its fitted controls were split at impacts (:func:`.controls.fit_splits` of the
     action read, or ``()``), the frames its refinement is played over
-    (:func:`.controls.fit_crop`, or None) and its dense key times between whole frames
+    (:func:`.controls.fit_crop`, or None) and the key times of its dense keys
     (:func:`.controls.fit_dense_times`, or None)."""
     out = []
     for i in indices:
@@ -567,9 +571,9 @@ def _fit_cuts(items, indices, actions) -> list:
 def refine_split(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
     """Refine items with holds, a frame range or fit splits piece by piece (one group,
     differences for all or none); ``batch`` entries are ``(keys, group, differences, note,
-    open sequence, span)``, with ``(split times, crop, between)`` last for fitted items
-    (split at impacts, or with controls past the dense keys; ``between``: the dense key
-    times between whole frames, keyed too)."""
+    open sequence, span)``, with ``(split times, crop, dense key times)`` last for fitted
+    items (split at impacts, or with controls past the dense keys; the dense keys between
+    whole frames are keyed too)."""
     group = batch[0][1]
     try:
         refined = refine_pieces([e[4] for e in batch], scheme, options.rounds, group=group,
