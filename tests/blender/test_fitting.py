@@ -529,6 +529,23 @@ def test_dense_keys_in_an_nla_strip_are_fitted_as_the_message_says(scene):
         np.testing.assert_array_equal(transform_keys(dense)[k], v)
 
 
+def test_a_cycle_over_a_manual_frame_range_keeps_its_closing_key(scene):
+    """An action marked cyclic over a manual frame range longer than its keys (1 .. 120,
+    keys 1 .. 100) loops over that range: a fit of five controls, all within the keys,
+    keeps the refinement's closing key at frame 120 (the end of the range), where a cycle
+    without a manual range ends on its last dense key."""
+    frames = np.arange(1.0, 101.0)
+    ob = fast_keys("Ranged", frames, period=119.0)
+    action = ob.animation_data.action
+    action.use_frame_range = True
+    action.frame_start, action.frame_end = 1, 120
+    action.use_cyclic = True
+    h.add_cycles(ob)
+    rep = api.fit([ob], fit_count=5).items[0]
+    assert rep.cyclic and rep.fit_controls == 5
+    assert h.key_frames(ob)[-1] == 120.0
+
+
 def test_the_distance_tolerance_is_in_millimetres_at_the_unit_scale(scene):
     ob = controls_motion("Scaled", seed=13)
     bpy.context.scene.unit_settings.scale_length = 0.01     # 1 unit = 1 cm
