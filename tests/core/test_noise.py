@@ -111,6 +111,16 @@ def test_many_contacts_among_few_frames_are_left_out_with_a_tolerance():
     assert noise_level(t, P, tolerance=TOL).worst_translation < 0.02 * TOL[0]
 
 
+def test_contacts_that_leave_too_few_differences_are_measured_with():
+    """Sixteen frames, a contact every fourth: left out, the contacts would leave fewer
+    differences than tell a noise, so the noise is measured with them (not as zero)."""
+    t, P = bounce(n=16, contacts=(4, 8, 12), g=0.05)
+    Q = jitter(np.random.default_rng(0), P, 0.05, 0.02)
+    assert find_impacts(t, Q, tolerance=TOL).tolist() == [4, 8, 12]
+    noise = noise_level(t, Q, tolerance=TOL)
+    assert noise == noise_level(t, Q) and noise.translation > 0
+
+
 def test_noise_near_the_tolerance_is_not_left_out_as_contacts(rng):
     """Jitter near the tolerance makes velocity jumps that the tolerance sees on many
     frames (held to it, the fit splits at them); they do not stand out of the noise, so
