@@ -54,10 +54,10 @@ class Earlier:
     mm_per_unit: float
 
 
-def _played_at(item, keys, cyclic, rotation_path) -> np.ndarray | None:
-    """The poses ``item`` plays at the times of ``keys`` (its refined keys, which a fit puts
-    on every dense key), or None when some dense key time has no key there."""
-    played = read_items([item], cyclic=cyclic, rotation_path=rotation_path)[0]
+def _played_at(played, keys) -> np.ndarray | None:
+    """The poses of ``played`` (the keys a bone plays: its refined keys, which a fit puts on
+    every dense key) at the times of ``keys``, or None when some dense key time has no key
+    there."""
     if isinstance(played, ChannelError):
         return None
     t = np.asarray(played.times)
@@ -72,10 +72,11 @@ def earlier_fits(items, options, mm_per_unit) -> dict:
     ``items`` that are not among them and that a fit made before drives (they play its
     refinement, not their controls under Edit Controls): their dense keys read as the
     run reads its items (``options.cyclic``, ``options.rotation_path``), and what they play
-    at those times. ``mm_per_unit(bone)``: the millimetres of one unit of its channels."""
+    at those times, all of them in two reads. ``mm_per_unit(bone)``: the millimetres of one
+    unit of its channels."""
     run = {(pb.id_data.as_pointer(), pb.name) for pb in items
            if isinstance(pb, bpy.types.PoseBone)}
-    out, seen = {}, set(run)
+    seen, found = set(run), []      # found: (key, bone, (dense action, slot))
     index = controls.generated_index()
     for pb in items:
         if not isinstance(pb, bpy.types.PoseBone):
@@ -85,28 +86,33 @@ def earlier_fits(items, options, mm_per_unit) -> dict:
             key = (arm, parent.name)
             if key not in seen:
                 seen.add(key)
-                found = _earlier(parent, index, options, mm_per_unit)
-                if found is not None:
-                    out[key] = found
+                source = _fitted_source(parent, index)
+                if source is not None:
+                    found.append((key, parent, source))
             parent = parent.parent
+    if not found:
+        return {}
+    bones = [bone for _, bone, _ in found]
+    kw = dict(cyclic=options.cyclic, rotation_path=options.rotation_path)
+    dense = read_items(bones, actions=[source for _, _, source in found], **kw)
+    played = read_items(bones, **kw)
+    out = {}
+    for (key, bone, _), keys, now in zip(found, dense, played, strict=True):
+        refined = None if isinstance(keys, ChannelError) else _played_at(now, keys)
+        if refined is not None:
+            out[key] = Earlier(keys, _Played(refined), float(mm_per_unit(bone)))
     return out
 
 
-def _earlier(pb, index, options, mm_per_unit) -> Earlier | None:
+def _fitted_source(pb, index):
+    """``(dense action, slot)`` of a bone that plays the refinement of a fit, or None."""
     link = controls.link_of(pb, index)
     if link is None or not link.playing_generated:
         return None
     dense = controls.dense_of(link.control)
     if dense is None or controls.fit_record(link.control, link.key) is None:
         return None
-    keys = read_items([pb], cyclic=options.cyclic, rotation_path=options.rotation_path,
-                      actions=[(dense, link.slot)])[0]
-    if isinstance(keys, ChannelError):
-        return None
-    refined = _played_at(pb, keys, options.cyclic, options.rotation_path)
-    if refined is None:
-        return None
-    return Earlier(keys, _Played(refined), float(mm_per_unit(pb)))
+    return dense, link.slot
 
 
 def _offset(pb) -> np.ndarray:

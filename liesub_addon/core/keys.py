@@ -174,9 +174,7 @@ def refine_many(
     """
     if placement not in ("subdivision", "frames"):
         raise ValueError(f"placement must be 'subdivision' or 'frames', got {placement!r}")
-    if also_at is not None and placement != "frames":
-        raise ValueError("also_at samples the refined motion between whole frames; it "
-                         "needs placement='frames'")
+    _check_also_at(also_at, placement)
     G = get_group(group)
     if G.name not in ("SE3", "SO3xR3"):
         raise ValueError(f"refine_keys refines rigid poses in SE3 or SO3xR3, not {G.name}")
@@ -210,6 +208,13 @@ def refine_many(
         else:
             out.append(RefinedKeys(new_t[b], Q[b], Sq[b], bool(fallback[b]), W[b]))
     return out
+
+
+def _check_also_at(also_at, placement) -> None:
+    """``also_at`` is given with ``placement="frames"`` only."""
+    if also_at is not None and placement != "frames":
+        raise ValueError("also_at samples the refined motion between whole frames; it "
+                         "needs placement='frames'")
 
 
 #: A whole frame this close (frames) to a time of ``also_at`` is left out for it: keys a

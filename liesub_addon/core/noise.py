@@ -27,9 +27,8 @@ the noise from the keys alone:
   out. Measured on a simulated die baked with Blender's Bake To Keyframes (which removes
   the keys of its rests: 62 keys): 0.082 mm with the contacts, 0.013 mm without; baked
   every third frame (24 keys), 0.30 mm and 0.070 mm. Noise itself stays in: its jumps do
-  not stand out of it. An order with fewer than ``MIN_FRAMES``
-  differences left out of more tells nothing; with no order left the noise is measured
-  with the contacts.
+  not stand out of it. An order with fewer than ``MIN_FRAMES`` differences left out of
+  more tells nothing; with no order left the noise is measured with the contacts.
 
 The noise's *worst* is the distance from the motion that the noise exceeds about once in
 the ``n`` frames: ``s`` times the ``1 - 1/n`` quantile of the chi distribution with three
