@@ -20,7 +20,14 @@ PY := $(VENV)/bin/python
 PY42 := $(VENV42)/bin/python
 PY44 := $(VENV44)/bin/python
 
-.PHONY: all test test-core test-blender test-bpy42 test-bpy44 test-older-files test-real real-blender lint demo build bench clean
+# The manual's tools, in their own environment (pinned: a strict build must not change
+# with a release); numpy for the tables computed from the core while the site is built,
+# ruff to format the API pages' signatures.
+VENVDOCS := .venv-docs
+DOCS_DEPS := mkdocs==1.6.1 mkdocs-material==9.8.3 mkdocstrings-python==2.0.11 numpy ruff
+MKDOCS := NO_MKDOCS_2_WARNING=1 $(VENVDOCS)/bin/mkdocs
+
+.PHONY: all test test-core test-blender test-bpy42 test-bpy44 test-older-files test-real real-blender lint demo build bench clean docs test-docs
 
 all: test
 
@@ -46,10 +53,27 @@ $(VENV44)/.done: pyproject.toml setup.py
 	$(PY44) -m pip install -q --no-deps -e .
 	touch $@
 
+$(VENVDOCS)/.done:
+	$(PYTHON) -m venv $(VENVDOCS)
+	$(VENVDOCS)/bin/python -m pip install -q --upgrade pip
+	$(VENVDOCS)/bin/python -m pip install -q $(DOCS_DEPS)
+	touch $@
+
 venv: $(VENV)/.done
 
 lint: $(VENV)/.done
 	$(VENV)/bin/ruff check .
+
+# The manual (mkdocs.yml, docs/) built into site/: its option, flag and scheme tables are
+# generated from the code (docs/hooks/), its API pages from the docstrings.
+docs: $(VENVDOCS)/.done
+	$(MKDOCS) build
+
+# The manual built strictly (a broken link or anchor, or a docstring the API pages cannot
+# render, fails), and every example of it and of README.md run (tests/test_docs.py).
+test-docs: $(VENVDOCS)/.done $(VENV)/.done
+	$(MKDOCS) build --strict --site-dir .cache/site-strict
+	$(PY) -m pytest -q tests/test_docs.py
 
 test-core: $(VENV)/.done
 	$(PY) -m pytest -q tests/core tests/test_import_without_bpy.py
@@ -67,10 +91,10 @@ test-bpy44: $(VENV44)/.done
 test-older-files: $(VENV)/.done $(VENV42)/.done $(VENV44)/.done
 	$(PY) -m pytest -q tests/older_files
 
-# The whole suite: lint, core, Blender layer on bpy 5.0, 4.2 and 4.4 (including the built zip's
+# The whole suite: lint, the manual (strict build, its examples), core, Blender layer on bpy 5.0, 4.2 and 4.4 (including the built zip's
 # install test), files saved by the older two opened in 5.0, and the zip in Debian's real
 # Blender binaries 4.3 and 5.2 (needs root for the chroots).
-test: lint test-core test-blender test-bpy42 test-bpy44 test-older-files test-real
+test: lint test-docs test-core test-blender test-bpy42 test-bpy44 test-older-files test-real
 
 # The demo scenes, rendered headless (Workbench) into demo_scenes/out/, with their .blend
 # files; small copies of the pictures shown in the README are refreshed in docs/.
@@ -104,4 +128,4 @@ test-real: build real-blender $(VENV42)/.done
 		$(PY) -m pytest -q tests/real_blender
 
 clean:
-	rm -rf $(VENV) $(VENV42) $(VENV44) dist build .pytest_cache .ruff_cache demo_scenes/out
+	rm -rf $(VENV) $(VENV42) $(VENV44) $(VENVDOCS) dist build site .pytest_cache .ruff_cache demo_scenes/out

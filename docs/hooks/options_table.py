@@ -1,0 +1,150 @@
+"""MkDocs hook: the option tables of the manual, generated from the code at build time.
+
+A page asks for a table with a marker line of its own:
+
+- ``<!-- liesub:options refine -->`` / ``<!-- liesub:options fit -->``: the options of one
+  operation, from :data:`liesub_addon.options.OPTIONS` (name, label in the panel, values and
+  the default for that operation, the batch flag, and the table's own description of the
+  option and of each of its values);
+- ``<!-- liesub:batch-flags -->``: every flag of the batch command, from its argparse parser
+  (``liesub_addon.batch.build_parser``), grouped as ``--help`` groups them;
+- ``<!-- liesub:schemes -->``: the registry's schemes (``liesub_addon.core``), each with its
+  exact mask and the Theorem 5 verdict computed from it (``liesub_addon.core.analysis``).
+
+So the semantics of an option are written once, in ``options.py``, and the panels, the
+operators, the batch flags and these pages all show that one text. The API pages' reST roles
+(``:func:`name```) are shown as plain code.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import re
+import sys
+from fractions import Fraction
+from pathlib import Path
+
+MARKER = re.compile(r"^<!-- liesub:(options (refine|fit)|batch-flags|schemes) -->$", re.MULTILINE)
+ROLE = re.compile(r":(?:func|data|class|mod|attr|meth|exc|obj):(<code>)")
+
+
+def _import(name: str, config):
+    root = str(Path(config.config_file_path).resolve().parent)
+    if root not in sys.path:
+        sys.path.insert(0, root)
+    return importlib.import_module(name)
+
+
+def _cell(text) -> str:
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def _number(value) -> str:
+    if isinstance(value, Fraction):
+        return f"{value.numerator}/{value.denominator}" if value.denominator != 1 else str(value)
+    if isinstance(value, float) and value.is_integer() and abs(value) < 1e6:
+        return str(int(value))
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _values(option, operation: str, table) -> str:
+    default = option.default_for(operation)
+    if option.kind == "bool":
+        return f"on / off (**{'on' if default else 'off'}**)"
+    if option.kind == "enum":
+        return ", ".join(f"**`{i}`**" if i == default else f"`{i}`" for i in option.identifiers)
+    if option.name == "tension":
+        standard = ", ".join(f"{t.scheme.lower()} {_number(t.standard)}" for t in table.TENSIONS)
+        return f"{_number(option.min)} to {_number(option.max)} (**{standard}**)"
+    span = f"{_number(option.min)} to {_number(option.max)}"
+    return f"{span} (**{_number(default)}**)"
+
+
+def _meaning(option, operation: str, table) -> str:
+    parts = [_cell(option.description or option.label)]
+    if option.kind == "enum":
+        parts += [f"`{i.identifier}` ({_cell(i.label)}): {_cell(i.description)}"
+                  for i in option.items]
+    if option.schemes:
+        parts.append("Scheme " + " or ".join(f"`{s}`" for s in sorted(option.schemes))
+                     + " only.")
+    elif option.shown_when is not None:
+        name, wanted = option.shown_when
+        wanted = wanted if isinstance(wanted, tuple) else (wanted,)
+        shown = " or ".join(f"`{w}`" for w in wanted)
+        parts.append(f"Shown while `{name}` is {shown}.")
+    if operation == table.REFINE and option.fit_default is not None:
+        parts.append(f"The fit's default: `{option.fit_default}`.")
+    if operation == table.FIT and option.fit_default is not None:
+        parts.append(f"Refine Keys' default: `{option.default}`.")
+    return "<br>".join(parts)
+
+
+def options_table(operation: str, config) -> str:
+    table = _import("liesub_addon.options", config)
+    rows = ["| option | panel label | values (**default**) | batch flag | meaning |",
+            "|---|---|---|---|---|"]
+    for option in table.options_of(operation):
+        rows.append(f"| `{option.name}` | {_cell(option.label)} | "
+                    f"{_values(option, operation, table)} | `{option.flag}` | "
+                    f"{_meaning(option, operation, table)} |")
+    return "\n".join(rows)
+
+
+def batch_flags(config) -> str:
+    parser = _import("liesub_addon.batch", config).build_parser()
+    out = []
+    for group in parser._action_groups:  # argparse keeps its groups there, in --help order
+        actions = [a for a in group._group_actions if a.help is not None]
+        if not actions:
+            continue
+        out += [f"**{group.title}**", "", "| flag | argument | meaning |", "|---|---|---|"]
+        for action in actions:
+            flags = ", ".join(f"`{f}`" for f in action.option_strings) or f"`{action.metavar}`"
+            if action.choices:
+                arg = "{" + ",".join(action.choices) + "}"
+            elif action.nargs == 0:
+                arg = ""
+            else:
+                arg = action.metavar or action.dest.upper()
+                if action.nargs in ("+", "*"):
+                    arg += " ..."
+            out.append(f"| {flags} | {_cell(arg) and '`' + _cell(arg) + '`'} | "
+                       f"{_cell(action.help)} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def schemes_table(config) -> str:
+    core = _import("liesub_addon.core", config)
+    analysis = _import("liesub_addon.core.analysis", config)
+    rows = ["| scheme | mask (exact) | first index | kind | Theorem 5 verdict (kmax = 8) |",
+            "|---|---|---|---|---|"]
+    for name in core.scheme_names():
+        scheme = core.get_scheme(name)
+        denominator = math.lcm(*(c.denominator for c in scheme.mask))
+        mask = ", ".join(str(int(c * denominator)) for c in scheme.mask)
+        mask = f"({mask}) / {denominator}" if denominator != 1 else f"({mask})"
+        kind = ("dual" if scheme.is_dual else "primal") + ", " + (
+            "interpolatory" if scheme.is_interpolatory else "approximating")
+        label = f"`{name}`" + (" (degree 3)" if name == "bspline" else "")
+        rows.append(f"| {label} | {mask} | {scheme.start} | {kind} | "
+                    f"{_cell(analysis.verdict(scheme))} |")
+    return "\n".join(rows)
+
+
+def on_page_markdown(markdown, page, config, files):
+    def table(match):
+        kind = match.group(1)
+        if kind == "batch-flags":
+            return batch_flags(config)
+        if kind == "schemes":
+            return schemes_table(config)
+        return options_table(match.group(2), config)
+
+    return MARKER.sub(table, markdown)
+
+
+def on_page_content(html, page, config, files):
+    return ROLE.sub(r"\1", html)
