@@ -12,8 +12,8 @@ A page asks for a table with a marker line of its own:
   exact mask and the Theorem 5 verdict computed from it (``liesub_addon.core.analysis``).
 
 So the semantics of an option are written once, in ``options.py``, and the panels, the
-operators, the batch flags and these pages all show that one text. The API pages' reST roles
-(``:func:`name```) are shown as plain code.
+operators, the batch flags and these pages all show that one text. On the API pages the
+docstrings' reST roles (``:func:`name```) are shown as plain code.
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ from fractions import Fraction
 from pathlib import Path
 
 MARKER = re.compile(r"^<!-- liesub:(options (refine|fit)|batch-flags|schemes) -->$", re.MULTILINE)
-ROLE = re.compile(r":(?:func|data|class|mod|attr|meth|exc|obj):(<code>)")
+ROLE = re.compile(r":(?:func|data|class|mod|attr|meth|exc|obj):<code>(~?)\.?([\w.]+)</code>")
+LITERAL = re.compile(r"<p>::</p>\n?|(<p>[^<]*?):?:</p>")
 
 
 def _import(name: str, config):
@@ -48,21 +49,22 @@ def _number(value) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
 
 
-def _values(option, operation: str, table) -> str:
+def _default(option, operation: str, table) -> str:
+    """The default for ``operation``, and the range of a number."""
     default = option.default_for(operation)
     if option.kind == "bool":
-        return f"on / off (**{'on' if default else 'off'}**)"
+        return "on" if default else "off"
     if option.kind == "enum":
-        return ", ".join(f"**`{i}`**" if i == default else f"`{i}`" for i in option.identifiers)
+        return f"`{default}`"
     if option.name == "tension":
-        standard = ", ".join(f"{t.scheme.lower()} {_number(t.standard)}" for t in table.TENSIONS)
-        return f"{_number(option.min)} to {_number(option.max)} (**{standard}**)"
-    span = f"{_number(option.min)} to {_number(option.max)}"
-    return f"{span} (**{_number(default)}**)"
+        shown = ", ".join(f"{t.scheme.lower()} {_number(t.standard)}" for t in table.TENSIONS)
+    else:
+        shown = _number(default)
+    return f"{shown}<br>({_number(option.min)} to {_number(option.max)})"
 
 
 def _meaning(option, operation: str, table) -> str:
-    parts = [_cell(option.description or option.label)]
+    parts = [_cell(option.description)] if option.description else []
     if option.kind == "enum":
         parts += [f"`{i.identifier}` ({_cell(i.label)}): {_cell(i.description)}"
                   for i in option.items]
@@ -83,11 +85,11 @@ def _meaning(option, operation: str, table) -> str:
 
 def options_table(operation: str, config) -> str:
     table = _import("liesub_addon.options", config)
-    rows = ["| option | panel label | values (**default**) | batch flag | meaning |",
-            "|---|---|---|---|---|"]
+    rows = ["| option (panel label) | default | batch flag | meaning and values |",
+            "|---|---|---|---|"]
     for option in table.options_of(operation):
-        rows.append(f"| `{option.name}` | {_cell(option.label)} | "
-                    f"{_values(option, operation, table)} | `{option.flag}` | "
+        rows.append(f"| `{option.name}`<br>{_cell(option.label)} | "
+                    f"{_default(option, operation, table)} | `{option.flag}` | "
                     f"{_meaning(option, operation, table)} |")
     return "\n".join(rows)
 
@@ -146,5 +148,13 @@ def on_page_markdown(markdown, page, config, files):
     return MARKER.sub(table, markdown)
 
 
+def _role(match) -> str:
+    short, target = match.groups()
+    return f"<code>{target.rsplit('.', 1)[-1] if short else target}</code>"
+
+
 def on_page_content(html, page, config, files):
-    return ROLE.sub(r"\1", html)
+    """The docstrings' reST as plain text: a role as its code (``~`` keeps the last name), and
+    the ``::`` that opens a literal block dropped (the block itself is already code)."""
+    html = ROLE.sub(_role, html)
+    return LITERAL.sub(lambda m: f"{m.group(1)}:</p>" if m.group(1) else "", html)
