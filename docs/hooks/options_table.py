@@ -103,16 +103,19 @@ def batch_flags(config) -> str:
             continue
         out += [f"**{group.title}**", "", "| flag | argument | meaning |", "|---|---|---|"]
         for action in actions:
-            flags = ", ".join(f"`{f}`" for f in action.option_strings) or f"`{action.metavar}`"
-            if action.choices:
-                arg = "{" + ",".join(action.choices) + "}"
-            elif action.nargs == 0:
-                arg = ""
+            if action.option_strings:
+                flags = ", ".join(f"`{f}`" for f in action.option_strings)
             else:
-                arg = action.metavar or action.dest.upper()
-                if action.nargs in ("+", "*"):
-                    arg += " ..."
-            out.append(f"| {flags} | {_cell(arg) and '`' + _cell(arg) + '`'} | "
+                flags = f"`{action.metavar or action.dest}`" + (
+                    " ..." if action.nargs in ("+", "*") else "")
+            if not action.option_strings or action.nargs == 0:
+                arg = ""
+            elif action.choices:
+                arg = "{" + ", ".join(action.choices) + "}"
+            else:
+                arg = (action.metavar or action.dest.upper()) + (
+                    " ..." if action.nargs in ("+", "*") else "")
+            out.append(f"| {flags} | {'`' + _cell(arg) + '`' if arg else ''} | "
                        f"{_cell(action.help)} |")
         out.append("")
     return "\n".join(out)
