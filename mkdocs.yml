@@ -4,8 +4,6 @@ site_name: LieSub
 site_description: Lie group subdivision of keyed rigid-body animation in Blender, and a numpy library
 docs_dir: docs
 site_dir: site
-repo_url: ""
-edit_uri: ""
 
 theme:
   name: material
