@@ -14,7 +14,7 @@ VENV44 := .venv-bpy44
 BPY_VERSION := 5.0.1
 BPY42_VERSION := 4.2.23
 BPY44_VERSION := 4.4.0
-TEST_DEPS := pytest hypothesis scipy ruff
+TEST_DEPS := pytest hypothesis scipy ruff openjd-cli
 
 PY := $(VENV)/bin/python
 PY42 := $(VENV42)/bin/python

@@ -22,134 +22,69 @@ requested item was refined, 3 some were skipped (fewer than two keys; listed on 
 refinement or a save failed, 2 bad arguments, missing files, objects, bones or collections
 (named on stderr).
 
-Layout of this file: the option table and the flags; arguments and paths; the add-on;
-one file (open, select, refine, save); the report; ``main``.
+On a farm: ``--openjd DIR`` writes an Open Job Description job bundle and ``--commands
+FILE`` plain command lines for the same inputs and flags instead of running; the tasks run
+this file with ``--chunk`` and the job ends with ``--merge`` (:mod:`liesub_addon.farm`,
+docs/farm.md).
+
+Layout: this file has the arguments, the paths, the add-on, one file (open, refine, save)
+and ``main``; the option flags are in :mod:`liesub_addon.batch_flags`, the selection in
+:mod:`liesub_addon.batch_select`, the report in :mod:`liesub_addon.batch_report`.
 """
 
 from __future__ import annotations
 
 import argparse
-import fnmatch
 import importlib
 import importlib.util
-import json
 import os
+import shlex
 import sys
 import time
 from pathlib import Path
 
+#: The name this file's package is loaded under when it runs as a script and the package
+#: is not imported yet (:func:`sibling`).
+ALIAS = "_liesub_batch"
 
-def option_table():
-    """The option table (``options.py`` beside this file), without importing Blender.
 
-    Imported as ``liesub_addon.batch`` it is the package's ``options`` module. Run as a
-    script the package may not be importable before Blender is (an installed extension is
-    ``bl_ext.<repo>.liesub``), so ``options.py``, which imports nothing of the package, is
-    loaded from its file.
-    """
-    if __package__:
-        return importlib.import_module(f"{__package__}.options")
-    path = Path(__file__).resolve().with_name("options.py")
+def _loaded(init: Path, skip: str = ""):
+    """The imported module whose file is ``init``, or None."""
     for mod in list(sys.modules.values()):
         mod_file = getattr(mod, "__file__", None)
-        if mod_file and Path(mod_file).resolve() == path:
+        if mod_file and mod.__name__ != skip and Path(mod_file).resolve() == init:
             return mod
-    name = "_liesub_batch_options"
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses look their module up while the file runs
-    spec.loader.exec_module(module)
-    return module
-
-
-class BatchError(Exception):
-    """A problem with the arguments or the scene; ``code`` is the exit code."""
-
-    def __init__(self, message: str, code: int = 2):
-        super().__init__(message)
-        self.code = code
-
-
-def _number(value) -> str:
-    return f"{value:g}"
-
-
-def _flag_help(option, table) -> str:
-    """The help text of an option's flag: its help, range and default (batch spelling)."""
-    if option.kind == "bool":
-        return option.help
-    text = option.help
-    if option.kind == "enum":
-        fit = option.fit_default
-        if fit is None:
-            return f"{text} (default {option.default.lower()})"
-        if option.scheme_values():
-            return (f"{text} (default {option.default.lower()}; with --fit {fit.lower()} "
-                    f"for {' or '.join(s.lower() for s in option.scheme_values())})")
-        return f"{text} (default {option.default.lower()}; with --fit {fit.lower()})"
-    text += f", {_number(option.min)}-{_number(option.max)}"
-    if option.name == "tension":
-        defaults = ", ".join(f"{t.standard} for {t.scheme.lower()}" for t in table.TENSIONS)
-        return f"{text} (default {defaults})"
-    return f"{text} (default {option.default})"
-
-
-def add_option_flags(parser: argparse.ArgumentParser, table=None) -> None:
-    """One flag per option of the table (``--scheme``, ``--rounds``, ...).
-
-    Enum values are spelled in lower case (the schemes by their core registry names). An
-    option that applies to some schemes only, or that has a default of its own for the fit
-    (:func:`fill_defaults`), defaults to None (not given); a bool option whose default is on
-    has a ``--no-...`` flag that switches it off.
-    """
-    table = table or option_table()
-    for option in table.OPTIONS:
-        kw = {"dest": option.name, "help": _flag_help(option, table)}
-        if option.kind == "bool":
-            kw["action"] = "store_false" if option.default else "store_true"
-        elif option.kind == "enum":
-            kw.update(choices=tuple(i.lower() for i in option.identifiers),
-                      default=_flag_default(option))
-        else:
-            kw.update(type=int if option.kind == "int" else float,
-                      default=_flag_default(option))
-        parser.add_argument(option.flag, **kw)
-
-
-# --------------------------------------------------------------------------- control poses
-#: Flags that run another step on the named items instead of refining them, and the
-#: step of each (:func:`liesub_addon.api.control_step`). Refining always starts from an item's
-#: control keys when it has them (a file refined before keeps its link).
-CONTROL_STEPS = {
-    "restore": ("--restore", "restore",
-                "give the named items their original (control) keys back instead of refining "
-                "them; the generated keys are removed"),
-    "freeze": ("--freeze", "freeze",
-               "make the refined keys of the named items plain keys with no link instead of "
-               "refining them (the control keys are kept as an action with a fake user)"),
-}
-
-
-def add_control_flags(parser: argparse.ArgumentParser) -> None:
-    """``--restore`` / ``--freeze`` / ``--fit`` (at most one of them)."""
-    group = parser.add_mutually_exclusive_group()
-    for dest, (flag, _, text) in CONTROL_STEPS.items():
-        group.add_argument(flag, dest=dest, action="store_true", help=text)
-    group.add_argument("--fit", action="store_true",
-                       help="fit control poses to the dense keys of the named items instead "
-                            "of refining them (--fit-distance, --fit-angle, --fit-count, "
-                            "--no-fit-impacts, --fit-impact-threshold, --no-fit-overhang; "
-                            "the scheme, rounds and group flags say how the controls are "
-                            "refined, by default four_point, extrapolated ends and so3_r3); "
-                            "the report has each item's controls, worst errors and splits")
-
-
-def control_step(args) -> str | None:
-    """The control step the arguments ask for (``"restore"``, ``"freeze"``), or None."""
-    for dest, (_, operator, _) in CONTROL_STEPS.items():
-        if getattr(args, dest):
-            return operator
     return None
+
+
+def sibling(name: str):
+    """The module ``name`` of this file's package (those that need no Blender: the option
+    table, the flags, the report, the farm), without importing Blender.
+
+    Imported as ``liesub_addon.batch`` it is the package's own module. Run as a script the
+    package may not be importable before Blender is (an installed extension is
+    ``bl_ext.<repo>.liesub``): the package imported already (the registered extension) is
+    used, else its folder is loaded as the package :data:`ALIAS`.
+    """
+    if __package__:
+        return importlib.import_module(f"{__package__}.{name}")
+    init = Path(__file__).resolve().with_name("__init__.py")
+    package = _loaded(init)
+    if package is None:
+        spec = importlib.util.spec_from_file_location(
+            ALIAS, init, submodule_search_locations=[str(init.parent)])
+        package = importlib.util.module_from_spec(spec)
+        sys.modules[ALIAS] = package
+        spec.loader.exec_module(package)
+    return importlib.import_module(f"{package.__name__}.{name}")
+
+
+_flags, _report, _farm = sibling("batch_flags"), sibling("batch_report"), sibling("farm")
+BatchError, SEVERITY, BATCH_SCHEMA_VERSION = (_report.BatchError, _report.SEVERITY,
+                                              _report.BATCH_SCHEMA_VERSION)
+batch_schema, write_report = _report.batch_schema, _report.write_report
+operator_kwargs, fill_defaults = _flags.operator_kwargs, _flags.fill_defaults
+find_items = sibling("batch_select").find_items
 
 
 # --------------------------------------------------------------------------- parser
@@ -167,8 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
         "inputs",
         nargs="*",
         metavar="IN.blend",
-        help="files to read (optional when Blender already opened one: blender -b IN.blend "
-             "...)",
+        help="files to read, or folders of .blend files (optional when Blender already "
+             "opened one: blender -b IN.blend ...)",
     )
     sel = p.add_argument_group("selection (the selections add up)")
     sel.add_argument("--objects", nargs="+", default=[], metavar="NAME",
@@ -187,7 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="every object and pose bone with keys at two or more frames on "
                           "its transform channels (of the --collection given, else of the "
                           "file)")
-    add_option_flags(p)
+    _flags.add_option_flags(p)
     out = p.add_argument_group("output")
     out.add_argument("--output", "-o", metavar="OUT.blend", help="file to write (one input)")
     out.add_argument("--output-dir", metavar="DIR",
@@ -197,74 +132,61 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--keep-going", action="store_true",
                      help="with several inputs: a failing file is reported and the others "
                           "still run")
-    add_control_flags(p)
+    _flags.add_control_flags(p)
+    farm = p.add_argument_group("farm (docs/farm.md): write the job instead of running it")
+    farm.add_argument("--openjd", metavar="DIR",
+                      help="write an Open Job Description job bundle to DIR (template.yaml, "
+                           "parameter_values.yaml, job_params.json, asset_references.yaml)")
+    farm.add_argument("--commands", metavar="FILE",
+                      help="write one command line per chunk to FILE, and the merge's line to "
+                           "FILE with .merge before its suffix")
+    farm.add_argument("--chunk-size", type=int, default=10, metavar="N",
+                      help="input files per task, one Blender start each (default 10)")
+    farm.add_argument("--blender", default="blender", metavar="EXE",
+                      help="the Blender executable the tasks run (default blender, found on "
+                           "the worker's PATH)")
+    farm.add_argument("--force", action="store_true",
+                      help="write into a --openjd folder that is not empty, replace a "
+                           "--commands file")
+    task = p.add_argument_group("farm tasks (the commands a bundle or a command list runs)")
+    task.add_argument("--chunk", metavar="FIRST-LAST",
+                      help="run as one task of a job: files FIRST to LAST of --files-from (or "
+                           "the inputs given); every file runs, the report goes to "
+                           f"OUTPUT_DIR/{_farm.TASKS_DIR}/files-FIRST-LAST.json and the exit "
+                           "code is 0 once it is written")
+    task.add_argument("--merge", action="store_true",
+                      help="merge the tasks' reports of the inputs into the --report "
+                           "(default OUTPUT_DIR/report.json) instead of running")
+    task.add_argument("--files-from", metavar="FILE.json",
+                      help="the inputs: a JSON list of file names, relative to --input-folder")
+    task.add_argument("--input-folder", metavar="DIR", help="the folder of --files-from")
+    task.add_argument("--flags", metavar="'FLAGS'",
+                      help="more flags in one string (shell words), read as if given here")
     return p
 
 
-def _flag_default(option):
-    """What :func:`add_option_flags` makes an option's value when its flag is not given."""
-    if option.fit_default is not None:
-        return None
-    if option.kind == "enum":
-        return option.default.lower()
-    if option.kind in ("int", "float") and option.schemes:
-        return None
-    return option.default
-
-
-def fill_defaults(args, table=None) -> None:
-    """Give the options with a default of their own for the fit (``--scheme``, ``--group``,
-    ``--ends``) whose flag was not given the default of the run's operation: the fit's with
-    ``--fit``, else Refine Keys' (:func:`liesub_addon.options.operation_defaults`: with a
-    scheme that is not interpolatory a fit reflects its ends)."""
-    table = table or option_table()
-    operation = table.FIT if args.fit else table.REFINE
-    given = {name: getattr(args, name) for name in table.FIT_SETTINGS
-             if getattr(args, name) is not None}
-    for name, value in table.operation_defaults(operation, given).items():
-        setattr(args, name, value.lower())
-
-
-def check_options(parser: argparse.ArgumentParser, args, table=None) -> None:
-    """Refuse option values outside the table's limits, options that do not apply to the
-    chosen scheme, and values other than the default of options shown for other schemes
-    only (``--ends extrapolate`` with an approximating scheme), through ``parser.error``:
-    exit code 2. The operation's defaults are filled in (:func:`fill_defaults`)."""
-    table = table or option_table()
-    scheme = table.SCHEME_IDENTIFIERS[args.scheme]
-    for option in table.OPTIONS:
-        value = getattr(args, option.name)
-        shown_for = option.scheme_values()
-        neutral = option.default.lower() if option.kind == "enum" else _flag_default(option)
-        if shown_for and scheme not in shown_for and value != neutral:
-            names = " or ".join(table.CORE_SCHEMES[s] for s in shown_for)
-            parser.error(f"{option.flag} {value} applies to --scheme {names} only, not "
-                         f"{args.scheme}")
-        if option.kind not in ("int", "float") or value is None:
-            continue
-        if not option.applies_to(scheme):
-            names = " or ".join(table.CORE_SCHEMES[s] for s in table.CORE_SCHEMES
-                                if s in option.schemes)
-            parser.error(f"{option.flag} applies to --scheme {names} only")
-        if not option.min <= value <= option.max:
-            parser.error(f"{option.flag} must be between {_number(option.min)} and "
-                         f"{_number(option.max)}, got {value}")
+def expand_flags(argv: list[str]) -> list[str]:
+    """``argv`` with each ``--flags STRING`` replaced by the words of STRING."""
+    out, words = [], iter(argv)
+    for word in words:
+        if word == "--flags":
+            out += shlex.split(next(words, ""))
+        elif word.startswith("--flags="):
+            out += shlex.split(word[len("--flags="):])
+        else:
+            out.append(word)
+    return out
 
 
 def parse_args(argv):
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(expand_flags(list(argv)))
     if not (args.objects or args.bones or args.collection or args.all_animated):
         parser.error("nothing to refine: give --objects, --bones, --collection and/or "
                      "--all-animated")
+    args.given_flags = _flags.given_flags(args)  # before the operation's defaults
     fill_defaults(args)
-    check_options(parser, args)
-    if not args.fit:
-        table = option_table()
-        given = [o.flag for o in table.OPTIONS if o.operations == {table.FIT}
-                 and getattr(args, o.name) != _flag_default(o)]
-        if given:
-            parser.error(f"{', '.join(given)} applies to --fit only")
+    _flags.check_flags(parser, args)
     for spec in args.bones:
         arm, sep, bone = spec.partition(":")
         if not sep or not arm or not bone:
@@ -273,39 +195,48 @@ def parse_args(argv):
         parser.error("give --output OUT.blend (one input) or --output-dir DIR")
     if args.output is not None and len(args.inputs) > 1:
         parser.error(f"--output takes one input, got {len(args.inputs)}: use --output-dir")
+    if args.files_from is not None:
+        try:
+            args.inputs += _farm.read_files_from(args.files_from, args.input_folder)
+        except BatchError as err:
+            parser.error(str(err))
+    writes = [f for f, v in (("--openjd", args.openjd), ("--commands", args.commands),
+                             ("--chunk", args.chunk), ("--merge", args.merge)) if v]
+    if len(writes) > 1 and set(writes) != {"--openjd", "--commands"}:
+        parser.error(f"{' and '.join(writes)} do not go together")
+    if writes and args.output is not None:
+        parser.error(f"{writes[0]} writes each input to --output-dir, not --output")
+    if writes and args.report == "-":
+        parser.error(f"{writes[0]} writes its report to a file, not to stdout")
+    if args.chunk is not None and args.report is not None:
+        parser.error("--chunk writes its report into the output folder, not to --report")
+    if args.chunk_size < 1:
+        parser.error(f"--chunk-size must be 1 or more, got {args.chunk_size}")
     return args
 
 
-def operator_kwargs(args, table=None) -> dict:
-    """The options of the run by name (:func:`liesub_addon.api.make_options`; those of
-    ``bpy.ops.anim.liesub_subdivide`` and, with ``--fit``, of ``anim.liesub_fit``) for
-    parsed arguments (options of some schemes only, not given on the command line, are
-    left out)."""
-    table = table or option_table()
-    kw = {}
-    for option in table.OPTIONS:
-        value = getattr(args, option.name)
-        if value is None:
-            continue
-        kw[option.name] = value.upper() if option.kind == "enum" else value
-    return kw
-
-
 # --------------------------------------------------------------------------- paths
-def plan_files(args, current: str = "") -> list[tuple[Path, Path]]:
+def plan_files(args, current: str = "", create: bool = True) -> list[tuple[Path, Path]]:
     """``[(input, output)]`` of resolved paths, checked before anything is opened.
 
-    No input given: the file Blender has open (``current``). Refused (exit 2): a missing
-    input, an input given twice, two inputs with one output, an output that is an input,
-    a missing folder of ``--output`` or ``--report``. ``--output-dir`` is created when
-    missing (before the report's folder is checked, so the report may go into it).
+    A folder given as an input stands for its .blend files (sorted by name). No input
+    given: the file Blender has open (``current``). Refused (exit 2): a missing input, a
+    folder with no .blend file, an input given twice, two inputs with one output, an output
+    that is an input, a missing folder of ``--output`` or ``--report``. ``--output-dir`` is
+    created when missing (before the report's folder is checked, so the report may go into
+    it) unless ``create`` is false (a farm job's: then the report may go into it too).
     """
     if args.inputs:
-        inputs = [Path(p) for p in args.inputs]
+        inputs = []
+        for given in map(Path, args.inputs):
+            found = sorted(given.glob("*.blend")) if given.is_dir() else [given]
+            if not found:
+                raise BatchError(f"no .blend file in folder {given}")
+            inputs += [p for p in found if p.is_file() or p == given]
     elif current:
         inputs = [Path(current)]
     else:
-        raise BatchError("no input file: give IN.blend")
+        raise BatchError("no input file: give IN.blend or a folder of .blend files")
     missing = [str(p) for p in inputs if not p.is_file()]
     if missing:
         raise BatchError("input file not found: " + ", ".join(missing))
@@ -314,6 +245,9 @@ def plan_files(args, current: str = "") -> list[tuple[Path, Path]]:
         outputs = [Path(args.output).resolve()]
         if not outputs[0].parent.is_dir():
             raise BatchError(f"output folder does not exist: {outputs[0].parent}")
+        if len(inputs) > 1:
+            raise BatchError(f"--output takes one input, got {len(inputs)} files: use "
+                             "--output-dir")
     else:
         out_dir = Path(args.output_dir).resolve()
         outputs = [out_dir / p.name for p in inputs]
@@ -330,12 +264,15 @@ def plan_files(args, current: str = "") -> list[tuple[Path, Path]]:
         if dst in seen_out:
             raise BatchError(f"inputs {seen_out[dst]} and {src} would both be saved to {dst}")
         seen_out[dst] = src
-    if args.output_dir is not None:
+    if args.output_dir is not None and create:
         try:
             Path(args.output_dir).mkdir(parents=True, exist_ok=True)
         except OSError as err:
             raise BatchError(f"cannot create --output-dir {args.output_dir}: {err}") from err
-    if args.report not in (None, "-") and not Path(args.report).resolve().parent.is_dir():
+    report = None if args.report in (None, "-") else Path(args.report).resolve()
+    later = not create and args.output_dir is not None and (
+        Path(args.output_dir).resolve() in report.parents if report else False)
+    if report is not None and not later and not report.parent.is_dir():
         raise BatchError(f"--report: folder does not exist: {Path(args.report).parent}")
     return list(zip(inputs, outputs, strict=True))
 
@@ -353,11 +290,9 @@ def addon_module():
     if __package__:
         return importlib.import_module(__package__)
     pkg_dir = Path(__file__).resolve().parent
-    init = pkg_dir / "__init__.py"
-    for mod in list(sys.modules.values()):
-        mod_file = getattr(mod, "__file__", None)
-        if mod_file and Path(mod_file).resolve() == init:
-            return mod
+    package = _loaded(pkg_dir / "__init__.py", skip=ALIAS)
+    if package is not None:
+        return package
     try:
         repo = importlib.import_module(f"bl_ext.{pkg_dir.parent.name}")
         repo_paths = [Path(p).resolve() for p in getattr(repo, "__path__", ())]
@@ -382,79 +317,6 @@ def open_input(path: Path):
         bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
     except RuntimeError as err:
         raise BatchError(f"cannot open {path}: {err}") from err
-
-
-def _is_pattern(name: str) -> bool:
-    return any(c in name for c in "*?[")
-
-
-def _match(names, pattern: str) -> list:
-    return [n for n in names if fnmatch.fnmatchcase(n, pattern)]
-
-
-def find_items(args, api) -> list:
-    """The objects and pose bones the selection flags name in the open file, in the order
-    of the flags (duplicates dropped); every missing name reported at once (exit 2).
-
-    Patterns (``*``, ``?``, ``[...]``) match the names of the file's own objects (not those
-    linked from libraries) and of pose bones; a pattern that matches nothing is missing.
-    """
-    import bpy
-
-    problems, items = [], []
-    local = [ob.name for ob in bpy.data.objects if ob.library is None]
-    for name in args.objects:
-        if _is_pattern(name):
-            found = _match(local, name)
-            if not found:
-                problems.append(f"no object matches {name!r}")
-            items.extend(bpy.data.objects[n] for n in found)
-        elif bpy.data.objects.get(name) is None:
-            problems.append(f"object {name!r} not found")
-        else:
-            items.append(bpy.data.objects[name])
-    for spec in args.bones:
-        arm_name, _, bone_name = spec.partition(":")
-        if _is_pattern(arm_name):
-            arms = [bpy.data.objects[n] for n in _match(local, arm_name)
-                    if bpy.data.objects[n].type == "ARMATURE"]
-            if not arms:
-                problems.append(f"no armature matches {arm_name!r} (of --bones {spec!r})")
-        else:
-            arm = bpy.data.objects.get(arm_name)
-            arms = []
-            if arm is None:
-                problems.append(f"armature object {arm_name!r} (of --bones {spec!r}) not found")
-            elif arm.type != "ARMATURE":
-                problems.append(f"object {arm_name!r} (of --bones {spec!r}) is not an armature")
-            else:
-                arms = [arm]
-        found = []
-        for arm in arms:
-            names = [pb.name for pb in arm.pose.bones]
-            found.extend(arm.pose.bones[n] for n in (
-                _match(names, bone_name) if _is_pattern(bone_name) else
-                [bone_name] if bone_name in names else []))
-        if arms and not found:
-            where = ", ".join(repr(a.name) for a in arms)
-            problems.append(f"no bone matches {bone_name!r} in armature {where}"
-                            if _is_pattern(bone_name) else
-                            f"bone {bone_name!r} not found in armature {where}")
-        items.extend(found)
-    scope = []
-    for name in args.collection:
-        coll = bpy.data.collections.get(name)
-        if coll is None:
-            problems.append(f"collection {name!r} not found")
-        else:
-            scope.extend(sorted(coll.all_objects, key=lambda ob: ob.name))
-    if args.all_animated:
-        items.extend(api.animated_items(scope if args.collection else None))
-    else:
-        items.extend(scope)
-    if problems:
-        raise BatchError("; ".join(problems))
-    return api.resolve_items(items)
 
 
 def save_output(path: Path):
@@ -499,7 +361,7 @@ def run_file(api, args, options, src: Path, dst: Path, where: str, console) -> d
         open_input(src)
         items = find_items(args, api)
         console.note(f"{where} {src.name}: {len(items)} item{'s' if len(items) != 1 else ''}")
-        step = control_step(args)
+        step = _flags.control_step(args)
         if step is not None:
             return _control_file(api, step, items, dst, record, start, where, src, console)
         run = api.fit_with if args.fit else api.refine_with
@@ -548,83 +410,6 @@ def _control_file(api, step, items, dst, record, start, where, src, console) -> 
     return record
 
 
-# --------------------------------------------------------------------------- the report
-#: Exit codes from the least to the most severe: the run's exit code is its files' worst.
-SEVERITY = (0, 3, 1, 2)
-
-BATCH_SCHEMA_VERSION = 1
-
-
-def batch_schema(api) -> dict:
-    """The schema of the JSON report (a JSON-schema subset; :data:`liesub_addon.api.
-    REPORT_SCHEMA` for each file's refinement)."""
-    file_schema = {
-        "type": "object",
-        "required": ["input", "output", "status", "exit_code", "written", "error", "seconds",
-                     "report"],
-        "additionalProperties": False,
-        "properties": {
-            "input": {"type": "string"},
-            "output": {"type": "string"},
-            "status": {"enum": ["refined", "skipped", "nothing", "failed", "error",
-                                "not_run"]},
-            "exit_code": {"enum": [0, 1, 2, 3, None]},
-            "written": {"type": "boolean"},
-            "error": {"type": ["string", "null"]},
-            "seconds": {"type": "number", "minimum": 0},
-            "report": {"anyOf": [{"type": "null"}, api.REPORT_SCHEMA]},
-        },
-    }
-    return {
-        "type": "object",
-        "required": ["schema", "version", "exit_code", "error", "options", "files_done",
-                     "files_total", "seconds", "files"],
-        "additionalProperties": False,
-        "properties": {
-            "schema": {"enum": ["liesub.batch"]},
-            "version": {"enum": [BATCH_SCHEMA_VERSION]},
-            "exit_code": {"enum": [0, 1, 2, 3]},
-            "error": {"type": ["string", "null"]},
-            "options": {"anyOf": [{"type": "null"},
-                                  api.REPORT_SCHEMA["properties"]["options"]]},
-            "files_done": {"type": "integer", "minimum": 0},
-            "files_total": {"type": "integer", "minimum": 0},
-            "seconds": {"type": "number", "minimum": 0},
-            "files": {"type": "array", "items": file_schema},
-        },
-    }
-
-
-def stdout_to_stderr() -> int:
-    """Send everything written to stdout (Blender's own messages included, which it writes
-    to file descriptor 1) to stderr; returns a descriptor of the real stdout."""
-    sys.stdout.flush()
-    real = os.dup(1)
-    os.dup2(2, 1)
-    return real
-
-
-def write_report(target: str, report: dict, stdout_fd: int | None = None):
-    """Write the report to a file (replaced whole) or, ``"-"``, to ``stdout_fd``."""
-    text = json.dumps(report, indent=2) + "\n"
-    if target == "-":
-        sys.stdout.flush()
-        with os.fdopen(stdout_fd if stdout_fd is not None else os.dup(1), "w") as out:
-            out.write(text)
-        return
-    path = Path(target).resolve()
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-
-
-def _run_report(code, error, options, done, total, start, files) -> dict:
-    """The JSON report of a run (:func:`batch_schema`)."""
-    return {"schema": "liesub.batch", "version": BATCH_SCHEMA_VERSION, "exit_code": code,
-            "error": error, "options": options, "files_done": done, "files_total": total,
-            "seconds": time.perf_counter() - start, "files": files}
-
-
 # --------------------------------------------------------------------------- main
 def main(argv=None) -> int:
     if argv is None:
@@ -634,12 +419,31 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # argparse: message already on stderr
         return int(exc.code or 0)
     console = Console(args.report == "-")
-    stdout_fd = stdout_to_stderr() if args.report == "-" else None
+    if args.openjd or args.commands or args.merge:  # no Blender needed
+        try:
+            files = plan_files(args, create=False)
+            if args.merge:
+                return _farm.merge_job(args, files, write_report, console)
+            job = _farm.job_from_args(args, files, Path(__file__).resolve())
+            return _farm.write_job(args, job, console.say)
+        except (BatchError, OSError) as err:
+            console.error(str(err))
+            return err.code if isinstance(err, BatchError) else 1
+    stdout_fd = _report.stdout_to_stderr() if args.report == "-" else None
     start = time.perf_counter()
     try:
         import bpy  # the bpy module or Blender's own
 
         files = plan_files(args, bpy.data.filepath)
+        if args.chunk is not None:  # one task of a farm job: its report, every file run
+            chunk = _farm.parse_chunk(args.chunk)
+            if args.files_from is not None:
+                files = files[chunk[0]:chunk[1] + 1]
+            if len(files) != chunk[1] - chunk[0] + 1:
+                raise BatchError(f"--chunk {args.chunk} names {chunk[1] - chunk[0] + 1} "
+                                 f"files, got {len(files)}")
+            args.report, args.keep_going = str(_farm.task_report(files[0][1].parent, chunk)), True
+            Path(args.report).parent.mkdir(exist_ok=True)
         mod = addon_module()
         api = importlib.import_module(f"{mod.__name__}.api")
         options = api.make_options(operation="fit" if args.fit else "refine",
@@ -649,8 +453,8 @@ def main(argv=None) -> int:
         code = err.code if isinstance(err, BatchError) else 2
         if args.report == "-" or (args.report is not None
                                   and Path(args.report).resolve().parent.is_dir()):
-            write_report(args.report, _run_report(code, str(err), None, 0, len(args.inputs),
-                                                  start, []), stdout_fd)
+            write_report(args.report, _report.run_report(
+                code, str(err), None, 0, len(args.inputs), _report.since(start), []), stdout_fd)
         return code
     console.say(f"add-on {mod.__name__}")
     records = []
@@ -661,19 +465,17 @@ def main(argv=None) -> int:
             console.note(f"stopped after {src.name} (--keep-going runs the other files)")
             break
     for src, dst in files[len(records):]:
-        records.append({"input": str(src), "output": str(dst), "status": "not_run",
-                        "exit_code": None, "written": False, "error": None, "seconds": 0.0,
-                        "report": None})
-    code = max((r["exit_code"] for r in records if r["exit_code"] is not None),
-               key=SEVERITY.index)
+        records.append({"input": str(src), "output": str(dst), **_report.NOT_RUN})
+    code = _report.worst_code(records)
     done = sum(r["status"] != "not_run" for r in records)
     if len(files) > 1:
         written = sum(r["written"] for r in records)
         console.say(f"{done}/{len(files)} files done, {written} written, exit code {code}")
     if args.report is not None:
-        write_report(args.report, _run_report(code, None, api.options_dict(options), done,
-                                              len(files), start, records), stdout_fd)
-    return code
+        write_report(args.report, _report.run_report(
+            code, None, api.options_dict(options), done, len(files), _report.since(start),
+            records), stdout_fd)
+    return 0 if args.chunk is not None else code
 
 
 def _exit(code: int):

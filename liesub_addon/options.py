@@ -474,12 +474,15 @@ def tension_setting(scheme: str) -> str:
 # ------------------------------------------------------------------------------ validation
 class OptionError(ValueError):
     """A refine option with an unknown name or a bad value; ``name`` is the option's name
-    and ``message`` what is wrong with it."""
+    and ``message`` what is wrong with it. ``schemes``: for an option that does not apply
+    to the scheme, the scheme identifiers it applies to (else empty), so that a surface
+    with spellings of its own (the batch command's flags) can say it its way."""
 
-    def __init__(self, name: str, message: str):
+    def __init__(self, name: str, message: str, schemes: tuple[str, ...] = ()):
         super().__init__(f"option {name!r}: {message}")
         self.name = name
         self.message = message
+        self.schemes = schemes
 
 
 def _as_fraction(name: str, value) -> Fraction:
@@ -559,9 +562,11 @@ def check_options(values, operation: str = REFINE) -> dict:
         option = BY_NAME[name]
         if value is not None and not option.applies_to(scheme):
             names = " or ".join(sorted(option.schemes))
-            raise OptionError(name, f"applies to scheme {names} only, not {scheme}")
+            raise OptionError(name, f"applies to scheme {names} only, not {scheme}",
+                              tuple(sorted(option.schemes)))
         shown_for = option.scheme_values()
         if shown_for and scheme not in shown_for and value != option.default:
             names = " or ".join(shown_for)
-            raise OptionError(name, f"{value} applies to scheme {names} only, not {scheme}")
+            raise OptionError(name, f"{value} applies to scheme {names} only, not {scheme}",
+                              shown_for)
     return out

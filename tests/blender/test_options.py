@@ -513,7 +513,9 @@ def test_batch_is_a_flag_per_option_and_nothing_else():
     option_flags = {o.flag for o in table.OPTIONS}
     assert option_flags <= flags
     rest = flags - option_flags
-    # the selection, the files and the control steps: not refine options
+    # the selection, the files, the control steps and the farm: not refine options
     assert rest == {"-h", "--help", "--objects", "--bones", "--collection", "--all-animated",
                     "--output", "-o", "--output-dir", "--report", "--keep-going", "--restore",
-                    "--freeze", "--fit"}
+                    "--freeze", "--fit", "--openjd", "--commands", "--chunk-size", "--blender",
+                    "--force", "--chunk", "--merge", "--files-from", "--input-folder",
+                    "--flags"}
