@@ -7,7 +7,8 @@ Sections: 1 kernels (exp/log), 2 subdivision (T and T~ against exp + log, S agai
 slicing, memory, where the time goes), 3 Blender end to end (operator,
 nla.bake, foreach_set floor), 4 batch, 5 playback between the written keys (LINEAR against
 BEZIER; deviations, not times), live refresh of controls, fitting control poses against
-Blender's Decimate. All figures are ratios from this one run on the same
+Blender's Decimate,
+the batch as an Open Job Description bundle run by openjd run (by chunk size). All figures are ratios from this one run on the same
 data; see bench/README.md for how each one is measured.
 """
 
@@ -30,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import batch  # noqa: E402
 import blender_e2e  # noqa: E402
 import controls_live  # noqa: E402
+import farm  # noqa: E402
 import fit  # noqa: E402
 import kernels  # noqa: E402
 import playback  # noqa: E402
@@ -329,7 +331,7 @@ def main():
     print("\n".join(header), flush=True)
     res = {}
     parts = [kernels.run(res), subdivision.run(res), blender_e2e.run(res), batch.run(res),
-             playback.run(res), controls_live.run(res).text(), fit.run(res)]
+             playback.run(res), controls_live.run(res).text(), fit.run(res), farm.run(res)]
     rows = targets(res)
     summary = ["## Targets", "", table(["target", "wanted", "measured", ""], rows), ""]
     summary += where_section(res)
