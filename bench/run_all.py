@@ -7,9 +7,9 @@ Sections: 1 kernels (exp/log), 2 subdivision (T and T~ against exp + log, S agai
 slicing, memory, where the time goes), 3 Blender end to end (operator,
 nla.bake, foreach_set floor), 4 batch, 5 playback between the written keys (LINEAR against
 BEZIER; deviations, not times), live refresh of controls, fitting control poses against
-Blender's Decimate,
-the batch as an Open Job Description bundle run by openjd run (by chunk size). All figures are ratios from this one run on the same
-data; see bench/README.md for how each one is measured.
+Blender's Decimate, the batch as an Open Job Description bundle run by openjd run (by chunk
+size). All figures are ratios from this one run on the same data; see bench/README.md for
+how each one is measured.
 """
 
 from __future__ import annotations
