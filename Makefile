@@ -34,7 +34,7 @@ $(VENV)/.done: pyproject.toml setup.py
 $(VENV42)/.done: pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV42)
 	$(PY42) -m pip install -q --upgrade pip
-	$(PY42) -m pip install -q "bpy==$(BPY42_VERSION)" pytest hypothesis scipy
+	$(PY42) -m pip install -q "bpy==$(BPY42_VERSION)" pytest hypothesis scipy openjd-cli
 	$(PY42) -m pip install -q --no-deps -e .
 	touch $@
 
@@ -42,7 +42,7 @@ $(VENV42)/.done: pyproject.toml setup.py
 $(VENV44)/.done: pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV44)
 	$(PY44) -m pip install -q --upgrade pip
-	$(PY44) -m pip install -q "bpy==$(BPY44_VERSION)" "numpy<2" pytest hypothesis scipy
+	$(PY44) -m pip install -q "bpy==$(BPY44_VERSION)" "numpy<2" pytest hypothesis scipy openjd-cli
 	$(PY44) -m pip install -q --no-deps -e .
 	touch $@
 

@@ -502,6 +502,20 @@ def test_keep_going_and_each_file_atomic(shots, tmp_path):
     assert "[3/3] b.blend: refined" in proc.stderr
 
 
+def test_a_failed_save_exits_1_and_the_other_files_are_saved(shots, tmp_path):
+    a, b, _ = shots
+    out = tmp_path / "out"
+    (out / "a.blend").mkdir(parents=True)  # a folder where a.blend would be saved
+    proc = batch_module(a, b, "--all-animated", "--rounds", "1", "--output-dir", out,
+                        "--keep-going", "--report", tmp_path / "r.json")
+    assert proc.returncode == 1, describe(proc)
+    data = json.loads((tmp_path / "r.json").read_text())
+    assert [f["status"] for f in data["files"]] == ["failed", "refined"]
+    assert "cannot save" in data["files"][0]["error"] and data["exit_code"] == 1
+    assert (out / "a.blend").is_dir() and sorted(p.name for p in out.iterdir()) == [
+        "a.blend", "b.blend"]  # no temporary file left
+
+
 def test_output_equal_to_an_input_is_refused(shots):
     a = shots[0]
     before = a.read_bytes()

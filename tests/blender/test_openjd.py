@@ -339,11 +339,14 @@ def test_yaml_writer_reads_back_with_the_names_kept():
     assert "{" not in back["data"] and json.loads(back["data"]) == names
 
 
+CODES = {"refined": 0, "skipped": 3, "failed": 1, "error": 2}
+
+
 def _task_report(path, first, names, options, status="refined"):
     from liesub_addon import batch_report
 
     records = [{"input": f"/elsewhere/{n}", "output": f"/o/{n}", "status": status,
-                "exit_code": 0 if status == "refined" else 1, "written": status == "refined",
+                "exit_code": CODES[status], "written": status in ("refined", "skipped"),
                 "error": None, "seconds": 0.5, "report": None} for n in names]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(batch_report.run_report(
@@ -357,10 +360,12 @@ def test_merge_orders_by_task_and_refuses_stale_reports(tmp_path):
     inputs = [tmp_path / "in" / f"s{k}.blend" for k in range(5)]
     out = tmp_path / "out"
     tasks = out / farm.TASKS_DIR
-    _task_report(tasks / "files-3-4.json", 3, ["s3.blend", "s4.blend"], {"rounds": 1})
+    _task_report(tasks / "files-3-4.json", 3, ["s3.blend", "s4.blend"], {"rounds": 1},
+                 status="skipped")
     _task_report(tasks / "files-0-2.json", 0, ["s0.blend", "s1.blend", "s2.blend"],
                  {"rounds": 1}, status="failed")
     report = farm.merge(inputs, out)
+    # a failure (1) outranks skipped items (3): the codes' severity, not their size
     assert report["error"] is None and report["exit_code"] == 1
     assert [f["input"] for f in report["files"]] == [str(p) for p in inputs]
     assert report["files"][3]["output"] == str(out / "s3.blend")  # the merge's own paths
@@ -370,7 +375,13 @@ def test_merge_orders_by_task_and_refuses_stale_reports(tmp_path):
     report = farm.merge(inputs, out)
     assert report["exit_code"] == 2
     assert "s2.blend is in task reports files-0-2.json and files-2-3.json" in report["error"]
+    (tasks / "files-0-2.json").unlink()
+    _task_report(tasks / "files-0-1.json", 0, ["s0.blend", "s1.blend"], {"rounds": 1},
+                 status="error")
+    _task_report(tasks / "files-2-2.json", 2, ["s2.blend"], {"rounds": 1})
     (tasks / "files-2-3.json").unlink()
+    report = farm.merge(inputs, out)
+    assert (report["error"], report["exit_code"]) == (None, 2)  # 2 outranks 3 and 0
     _task_report(tasks / "files-3-4.json", 3, ["s3.blend", "s4.blend"], {"rounds": 2})
     assert "disagree on the options" in farm.merge(inputs, out)["error"]
     _task_report(tasks / "files-3-4.json", 3, ["s3.blend", "other.blend"], {"rounds": 1})
