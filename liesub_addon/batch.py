@@ -88,8 +88,6 @@ find_items = sibling("batch_select").find_items
 
 
 # --------------------------------------------------------------------------- parser
-# (Its opening has the shape of core/analysis.py's command line: two programs, nothing
-# shared but argparse's own calls.)
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m liesub_addon.batch",
@@ -195,11 +193,18 @@ def parse_args(argv):
         parser.error("give --output OUT.blend (one input) or --output-dir DIR")
     if args.output is not None and len(args.inputs) > 1:
         parser.error(f"--output takes one input, got {len(args.inputs)}: use --output-dir")
-    if args.files_from is not None:
-        try:
+    try:
+        if args.files_from is not None:
             args.inputs += _farm.read_files_from(args.files_from, args.input_folder)
-        except BatchError as err:
-            parser.error(str(err))
+        if args.chunk is not None:
+            first, last = _farm.parse_chunk(args.chunk)
+            if args.files_from is not None:  # the chunk's files only
+                args.inputs = args.inputs[first:last + 1]
+            if len(args.inputs) != last - first + 1:
+                parser.error(f"--chunk {args.chunk} names {last - first + 1} files, got "
+                             f"{len(args.inputs)}")
+    except BatchError as err:
+        parser.error(str(err))
     writes = [f for f, v in (("--openjd", args.openjd), ("--commands", args.commands),
                              ("--chunk", args.chunk), ("--merge", args.merge)) if v]
     if len(writes) > 1 and set(writes) != {"--openjd", "--commands"}:
@@ -436,14 +441,9 @@ def main(argv=None) -> int:
 
         files = plan_files(args, bpy.data.filepath)
         if args.chunk is not None:  # one task of a farm job: its report, every file run
-            chunk = _farm.parse_chunk(args.chunk)
-            if args.files_from is not None:
-                files = files[chunk[0]:chunk[1] + 1]
-            if len(files) != chunk[1] - chunk[0] + 1:
-                raise BatchError(f"--chunk {args.chunk} names {chunk[1] - chunk[0] + 1} "
-                                 f"files, got {len(files)}")
-            args.report, args.keep_going = str(_farm.task_report(files[0][1].parent, chunk)), True
-            Path(args.report).parent.mkdir(exist_ok=True)
+            report = _farm.task_report(files[0][1].parent, _farm.parse_chunk(args.chunk))
+            report.parent.mkdir(exist_ok=True)
+            args.report, args.keep_going = str(report), True
         mod = addon_module()
         api = importlib.import_module(f"{mod.__name__}.api")
         options = api.make_options(operation="fit" if args.fit else "refine",

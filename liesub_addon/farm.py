@@ -113,10 +113,12 @@ def check_target(path: Path, force: bool, what: str) -> None:
         if path.is_dir() and any(path.iterdir()) and not force:
             raise BatchError(f"--openjd {path} exists and is not empty (--force writes the "
                              "bundle's files into it)")
-    elif path.exists() and not force:
-        raise BatchError(f"--commands {path} exists (--force replaces it)")
-    elif path.is_dir():
-        raise BatchError(f"--commands {path} is a folder")
+    else:
+        for file in (path, merge_file(path)):
+            if file.is_dir():
+                raise BatchError(f"--commands: {file} is a folder")
+            if file.exists() and not force:
+                raise BatchError(f"--commands: {file} exists (--force replaces it)")
 
 
 # --------------------------------------------------------------------------- the bundle
