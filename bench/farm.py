@@ -90,6 +90,7 @@ def run(results=None):
     sec = Section(TITLE)
     sec.say(f"{load()} (start); {FILES} files, {OBJECTS} keyed objects each; flags "
             f"{' '.join(FLAGS)}; one pass, wall time.")
+    sec.say()
     with quiet():
         folder = make_files()
     exe = launcher()
