@@ -395,7 +395,9 @@ def write_job(args, job: FarmJob, say) -> int:
                (("--openjd", args.openjd), ("--commands", args.commands)) if value]
     for flag, path in targets:
         check_target(path, args.force, flag)
-    tasks = f"{len(job.inputs)} files in {len(job.chunks())} tasks of up to {job.chunk_size}"
+    n, k = len(job.inputs), len(job.chunks())
+    tasks = (f"{n} file{'s' * (n != 1)} in {k} task{'s' * (k != 1)} of up to "
+             f"{job.chunk_size}")
     for flag, path in targets:
         written = (write_bundle if flag == "--openjd" else write_commands)(job, path)
         say(f"wrote {', '.join(str(p) for p in written)}: {tasks}")
