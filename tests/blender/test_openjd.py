@@ -168,11 +168,12 @@ def test_bundle_of_a_folder_runs_like_a_local_run(shots, blender, tmp_path):
 
 def test_a_failing_file_fails_the_job_and_the_others_are_written(shots, blender, tmp_path):
     mixed = shots / "mixed"
-    inputs = [mixed / "a.blend", mixed / "c_broken.blend", mixed / "e.blend"]
+    # the failing file first in a chunk of two: the chunk's other file still runs
+    inputs = [mixed / "c_broken.blend", mixed / "a.blend", mixed / "e.blend"]
     bundle, out, report = tmp_path / "bundle", tmp_path / "out", tmp_path / "r" / "job.json"
     report.parent.mkdir()
     proc = batch(*inputs, *FLAGS, "--output-dir", out, "--report", report, "--openjd",
-                 bundle, "--chunk-size", 1, "--blender", blender)
+                 bundle, "--chunk-size", 2, "--blender", blender)
     assert proc.returncode == 0, describe(proc)
     refs = (bundle / "asset_references.yaml").read_text()
     import yaml
@@ -187,15 +188,16 @@ def test_a_failing_file_fails_the_job_and_the_others_are_written(shots, blender,
     run = openjd("run", bundle / "template.yaml", "--job-param",
                  f"file://{bundle / 'job_params.json'}")
     assert run.returncode != 0, describe(run)
-    # every task ran (three of one file); the merge step failed the job
-    assert len(list((out / "liesub-tasks").glob("files-*.json"))) == 3
+    # every task ran (files 0-1 and 2); the merge step failed the job
+    assert sorted(p.name for p in (out / "liesub-tasks").iterdir()) == [
+        "files-0-1.json", "files-2-2.json"]
     assert "Running step 'Merge'" in run.stdout, describe(run)
     assert "exited with code: 1" in run.stdout, describe(run)
     merged = json.loads(report.read_text())
     assert merged["exit_code"] == 1
-    assert [f["status"] for f in merged["files"]] == ["refined", "failed", "refined"]
-    assert "c_broken.blend" in merged["files"][1]["error"]
-    assert "Broken" in merged["files"][1]["error"]
+    assert [f["status"] for f in merged["files"]] == ["failed", "refined", "refined"]
+    assert "c_broken.blend" in merged["files"][0]["error"]
+    assert "Broken" in merged["files"][0]["error"]
 
     proc, local = local_run(inputs, tmp_path / "local")
     assert proc.returncode == 1, describe(proc)
