@@ -14,7 +14,7 @@ VENV44 := .venv-bpy44
 BPY_VERSION := 5.0.1
 BPY42_VERSION := 4.2.23
 BPY44_VERSION := 4.4.0
-TEST_DEPS := pytest hypothesis scipy ruff
+TEST_DEPS := pytest hypothesis scipy ruff openjd-cli
 
 PY := $(VENV)/bin/python
 PY42 := $(VENV42)/bin/python
@@ -41,7 +41,7 @@ $(VENV)/.done: pyproject.toml setup.py
 $(VENV42)/.done: pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV42)
 	$(PY42) -m pip install -q --upgrade pip
-	$(PY42) -m pip install -q "bpy==$(BPY42_VERSION)" pytest hypothesis scipy
+	$(PY42) -m pip install -q "bpy==$(BPY42_VERSION)" pytest hypothesis scipy openjd-cli
 	$(PY42) -m pip install -q --no-deps -e .
 	touch $@
 
@@ -49,7 +49,7 @@ $(VENV42)/.done: pyproject.toml setup.py
 $(VENV44)/.done: pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV44)
 	$(PY44) -m pip install -q --upgrade pip
-	$(PY44) -m pip install -q "bpy==$(BPY44_VERSION)" "numpy<2" pytest hypothesis scipy
+	$(PY44) -m pip install -q "bpy==$(BPY44_VERSION)" "numpy<2" pytest hypothesis scipy openjd-cli
 	$(PY44) -m pip install -q --no-deps -e .
 	touch $@
 
