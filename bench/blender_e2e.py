@@ -322,7 +322,9 @@ def alternatives(keys: Keys, bake_type: str, dense=DENSE, options=None, read_flo
     operator again with its steps timed from inside."""
     import bpy
 
-    from liesub_addon.blender import derive, refine, write
+    from liesub_addon.blender.controls import derive
+    from liesub_addon.blender.refine import plan as refine
+    from liesub_addon.blender.write import keys as write
 
     options = dict(keep_original=False) if options is None else options
     linear = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value

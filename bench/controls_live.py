@@ -7,7 +7,7 @@ Timed, min of k interleaved repeats, after a control key was moved (untimed):
 
 - ``handler``: what ``depsgraph_update_post`` does per update (the fingerprint of the
   edited item's control keys compared with the last one seen);
-- ``refresh``: what the debounced timer runs (:func:`liesub_addon.blender.live.refresh`):
+- ``refresh``: what the debounced timer runs (:func:`liesub_addon.blender.ui.live.refresh`):
   read the control keys, refine them with the recorded options, build the preview geometry
   (the parent samples are cached: no frame is evaluated);
 - ``refine``: the read + refine part of it alone (``refine.plan_items``).
@@ -65,7 +65,10 @@ def build():
 def run(results=None):
     import bpy
 
-    from liesub_addon.blender import compat, derive, live, refine
+    from liesub_addon.blender import compat
+    from liesub_addon.blender.controls import derive
+    from liesub_addon.blender.refine import plan as refine
+    from liesub_addon.blender.ui import live
 
     sec = Section("Edit Controls: one live refresh after a control key edit")
     ob = build()

@@ -102,7 +102,7 @@ def played(ob, times):
 def deviation(mode, scheme, rounds, frames, motion, cycles, interpolation):
     """(translation, degrees): largest deviation between the written keys."""
     from liesub_addon import api
-    from liesub_addon.blender import refine as steps
+    from liesub_addon.blender.refine import plan as steps
 
     ob = build(mode, frames, motion, cycles)
     plans, _ = steps.plan_items([ob], api.make_options(scheme=scheme, rounds=rounds + 2))

@@ -65,7 +65,9 @@ def operator():
     import blender_e2e as e2e
     import bpy
 
-    from liesub_addon.blender import items, read, refine
+    from liesub_addon.blender import items
+    from liesub_addon.blender.read import keys as read
+    from liesub_addon.blender.refine import plan as refine
 
     options = refine.Options(scheme="CUBIC_BSPLINE", rounds=3, keep_original=False)
     for label, build in (("100 objects", lambda: e2e.build_objects(100)),
@@ -95,7 +97,8 @@ def keyed():
     import blender_e2e as e2e
     import bpy
 
-    from liesub_addon.blender import items, read
+    from liesub_addon.blender import items
+    from liesub_addon.blender.read import keys as read
 
     for kind, kw in (("euler spins", {"turns": e2e.SPIN_TURNS}), ("quaternion flips", {})):
         e2e.reset_scene()

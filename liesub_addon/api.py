@@ -39,7 +39,7 @@ operator ``anim.liesub_fit`` and ``batch --fit`` call :func:`fit_with`.
 
 from __future__ import annotations
 
-from .blender.fitrun import fit, fit_with
+from .blender.fit.run import fit, fit_with
 from .blender.run import (
     FALLBACK_NOTE,
     FIT_FIELDS,

@@ -190,12 +190,12 @@ def test_no_import_cycles_in_the_package():
     graph = import_graph(os.path.join(ROOT, "liesub_addon"))
     assert find_cycle(graph) is None, " -> ".join(find_cycle(graph))
     # the graph sees relative and function-level imports
-    assert "liesub_addon.blender.refine" in graph["liesub_addon.blender.operators"]
-    assert "liesub_addon.options" in graph["liesub_addon.blender.refine"]
+    assert "liesub_addon.blender.refine.plan" in graph["liesub_addon.blender.ui.operators"]
+    assert "liesub_addon.options" in graph["liesub_addon.blender.refine.plan"]
     assert "liesub_addon.blender" in graph["liesub_addon"]  # inside register()
     # the preview gets its settings passed in: it imports neither of these
-    assert not graph["liesub_addon.blender.preview"] & {
-        "liesub_addon.blender.operators", "liesub_addon.blender.preferences"}
+    assert not graph["liesub_addon.blender.ui.preview"] & {
+        "liesub_addon.blender.ui.operators", "liesub_addon.blender.ui.preferences"}
 
 
 def test_import_graph_finds_a_cycle_through_a_function_level_import(tmp_path):

@@ -1,30 +1,31 @@
-"""The Blender layer of LieSub: operators, panel, menus, preferences and the preview.
+"""The Blender layer of LieSub: everything that touches bpy, in subpackages by what they hold.
 
-Modules, in the direction the data flows (F-curves -> read -> core -> write -> F-curves):
-:mod:`.compat` (every Blender-version difference), :mod:`.items` (selection, labels, errors,
-editability), :mod:`.scope` (shared actions, frame ranges), :mod:`.curves` (F-curves as
-read, with :mod:`.segments` for Blender's key segment evaluation in numpy), :mod:`.read`
-(keys -> arrays, with :mod:`.spins` for the played motion), :mod:`.write` (arrays -> keys,
-with :mod:`.keyframes` for one F-curve's keys), :mod:`.controls` (the link between control
-keys and refined motion), :mod:`.refine` (read -> core -> write), :mod:`.derive` (refining
-through the control keys), :mod:`.run` (one run and its report, behind the Python API),
-:mod:`.fitting` and :mod:`.fitrun` (control poses fitted to dense keys, and one fit run;
-:mod:`.chains`, fitted bones' errors in their armature);
-then the thin layers :mod:`.preview`, :mod:`.live` (the preview while controls are edited),
-:mod:`.preferences`, :mod:`.operators`, :mod:`.control_ops`, :mod:`.ui`.
+In the direction the data flows (F-curves -> read -> core -> write -> F-curves), and the
+direction imports run (never the other way):
+
+- :mod:`.ui`: the panel and menus, the operators, the preferences, the viewport preview and
+  its live refresh while control keys are edited (thin; imported only when registering);
+- :mod:`.run` (one run and its report, behind :mod:`liesub_addon.api`) and
+  :mod:`.fit.run` (one fit run);
+- :mod:`.refine` (read -> core -> write, planned before anything is written),
+  :mod:`.controls` (control poses: links, edit, restore, freeze), :mod:`.fit` (the Blender
+  side of fitting);
+- :mod:`.read` (F-curves -> arrays) and :mod:`.write` (arrays -> F-curves);
+- :mod:`.items` (selection, labels, errors, editability) and :mod:`.compat` (every
+  difference between Blender versions).
 """
 
 import bpy
 
 
 def _classes() -> tuple:
-    from . import control_ops, operators, preferences, ui
+    from .ui import control_ops, operators, panels, preferences
 
     return (
         *preferences.classes,
         *operators.classes,
         *control_ops.classes,
-        *ui.classes,
+        *panels.classes,
     )
 
 
@@ -42,25 +43,27 @@ def __getattr__(name):
 
 
 def register():
-    from . import controls, live, preferences, preview, ui
+    from .controls import links
+    from .ui import live, panels, preferences, preview
 
     for cls in _classes():
         bpy.utils.register_class(cls)
     preferences.register_properties()
-    for menu, func in ui.MENUS:
+    for menu, func in panels.MENUS:
         getattr(bpy.types, menu).append(func)
     preview.register()
     live.register()
-    controls.register()
+    links.register()
 
 
 def unregister():
-    from . import controls, live, preferences, preview, ui
+    from .controls import links
+    from .ui import live, panels, preferences, preview
 
-    controls.unregister()
+    links.unregister()
     live.unregister()
     preview.unregister()
-    for menu, func in reversed(ui.MENUS):
+    for menu, func in reversed(panels.MENUS):
         getattr(bpy.types, menu).remove(func)
     preferences.unregister_properties()
     for cls in reversed(_classes()):

@@ -13,19 +13,12 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..options import (
-    BY_NAME,
-    FIT,
-    OPTIONS,
-    REFINE,
-    OptionError,
-    check_options,
-    operation_defaults,
-)
-from . import controls, derive
-from . import refine as steps
+from ..options import BY_NAME, FIT, OPTIONS, REFINE, OptionError, check_options, operation_defaults
 from .compat import item_fcurves
+from .controls import derive
+from .controls import links as controls
 from .items import ChannelError, item_label
+from .refine import plan as steps
 
 #: Version of the report's dictionary form (:meth:`Report.to_dict`); it changes when a
 #: field is renamed, removed or changes meaning (new fields keep it).

@@ -471,7 +471,7 @@ def draw_panels(context=None):
     panel, then its sub-panels (Fit Dense Keys)."""
     import types
 
-    ui = sys.modules["liesub_addon.blender.ui"]
+    ui = sys.modules["liesub_addon.blender.ui.panels"]
     layout = FakeLayout()
     for panel in ui.classes:  # the panels, parent first
         panel.draw(types.SimpleNamespace(layout=layout), context or bpy.context)

@@ -33,10 +33,10 @@ ALLOWED = {
     # Context members that a restricted or overridden context may lack, in every version.
     ("liesub_addon/blender/items.py", "selected_pose_bones"),
     ("liesub_addon/blender/items.py", "objects_in_mode"),
-    ("liesub_addon/blender/preview.py", "screen"),
-    ("liesub_addon/blender/preview.py", "window_manager"),
+    ("liesub_addon/blender/ui/preview.py", "screen"),
+    ("liesub_addon/blender/ui/preview.py", "window_manager"),
     # An add-on entry has preferences only once its preferences class is registered.
-    ("liesub_addon/blender/preferences.py", "preferences"),
+    ("liesub_addon/blender/ui/preferences.py", "preferences"),
     # Duck typing of numbers (Fraction, numpy scalars), not Blender.
     ("liesub_addon/core/schemes.py", "__float__"),
 }

@@ -15,7 +15,8 @@ import helpers as h
 import numpy as np
 import pytest
 
-from liesub_addon.blender import controls, live, preview
+from liesub_addon.blender.controls import links as controls
+from liesub_addon.blender.ui import live, preview
 
 pytestmark = pytest.mark.bpy
 
@@ -188,7 +189,7 @@ def test_edit_a_control_key_and_apply(scene):
     assert ob.animation_data.action == control and slot_id(ob) == slot
     assert len(h.key_frames(ob)) == len(FRAMES)    # the animator sees the control keys
     move_key(ob, "location", 0, 2, 4.0)
-    from liesub_addon.blender import ui
+    from liesub_addon.blender.ui import panels as ui
     assert ui.control_status(ob)["changed"] and ui.control_status(ob)["editing"]
     assert bpy.ops.anim.liesub_apply() == {"FINISHED"}
     gen = ob.animation_data.action
@@ -443,7 +444,7 @@ def test_other_slots_of_a_shared_action_are_untouched(scene):
 
 # ------------------------------------------------------------------------------ preview
 def _options(**kw):
-    from liesub_addon.blender import refine as r
+    from liesub_addon.blender.refine import plan as r
     return r.Options(**kw)
 
 
@@ -573,7 +574,7 @@ def test_every_step_is_one_undo_step_and_runs_in_background(scene):
 
 
 def test_status_of_an_item_that_is_not_refined_is_none(scene):
-    from liesub_addon.blender import ui
+    from liesub_addon.blender.ui import panels as ui
     ob = keyed("Cube")
     assert ui.control_status(ob) is None
     h.select_objects([ob])

@@ -8,7 +8,7 @@ import helpers as h
 import numpy as np
 import pytest
 
-from liesub_addon.blender import curves as cv
+from liesub_addon.blender.read import curves as cv
 
 pytestmark = pytest.mark.bpy
 

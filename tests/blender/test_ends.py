@@ -18,8 +18,9 @@ import pytest
 
 from liesub_addon import api
 from liesub_addon import options as table
-from liesub_addon.blender import controls, live, preview
-from liesub_addon.blender import refine as steps
+from liesub_addon.blender.controls import links as controls
+from liesub_addon.blender.refine import plan as steps
+from liesub_addon.blender.ui import live, preview
 from liesub_addon.core import get_scheme
 from liesub_addon.core.keys import refine_keys
 

@@ -17,9 +17,9 @@ import pytest
 from channel_checks import rotation_angle
 from mathutils import Quaternion
 
-from liesub_addon.blender import read as read_module
 from liesub_addon.blender.items import ChannelError
-from liesub_addon.blender.read import read_item
+from liesub_addon.blender.read import keys as read_module
+from liesub_addon.blender.read.keys import read_item
 
 pytestmark = pytest.mark.bpy
 
@@ -440,7 +440,7 @@ def test_spin_differences_are_the_cores_path_differences(scene):
     """item_groups computes the differences of all spin items together (rotation sub-steps
     once): the same as core.path_differences of each item in its group, SE(3) for a spin in
     place, SO(3) x R3 (with a note) for a spin with sideways travel."""
-    from liesub_addon.blender import refine as refine_module
+    from liesub_addon.blender.refine import plan as refine_module
     from liesub_addon.core import path_differences
 
     frames = [1.0, 11.0, 21.0, 31.0]
@@ -468,8 +468,8 @@ def test_spin_differences_are_the_cores_path_differences(scene):
 
 
 def test_preview_draws_a_mirrored_prop_where_blender_puts_it(scene):
-    from liesub_addon.blender import preview
-    from liesub_addon.blender import refine as refine_module
+    from liesub_addon.blender.refine import plan as refine_module
+    from liesub_addon.blender.ui import preview
 
     ob = h.new_object("Mirror", "XYZ")
     frames = [1.0, 9.0, 17.0]

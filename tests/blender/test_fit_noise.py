@@ -115,7 +115,7 @@ def test_clean_dense_keys_say_nothing_of_noise(scene):
     assert report.ok and not noise_lines(report)
     assert rep.fit_noise_distance < 0.01 and rep.fit_noise_angle < 0.01
     assert rep.fit_tolerance_distance < 1.1 and rep.fit_tolerance_angle < 0.55
-    ui = sys.modules["liesub_addon.blender.ui"]
+    ui = sys.modules["liesub_addon.blender.ui.panels"]
     assert ui.noise_raised(ui.control_status(ob)["fit"]) is None
     # a fit record saved before the noise was measured has no noise to show
     assert ui.noise_raised({"fit_distance": 1.0, "fit_angle": 0.5}) is None

@@ -79,7 +79,7 @@ def test_controls_reach_past_the_ends_and_the_motion_plays_over_the_dense_frames
 
 
 def test_the_status_box_says_where_the_motion_plays(scene):
-    ui = sys.modules["liesub_addon.blender.ui"]
+    ui = sys.modules["liesub_addon.blender.ui.panels"]
     texts = {}
     for flag in (True, False):
         ob = smooth_path(f"Box{int(flag)}")

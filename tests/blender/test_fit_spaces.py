@@ -19,7 +19,7 @@ from test_fit_noise import FRAMES, smooth
 from test_fitting import errors, world
 
 from liesub_addon import api
-from liesub_addon.blender import controls
+from liesub_addon.blender.controls import links as controls
 
 pytestmark = pytest.mark.bpy
 

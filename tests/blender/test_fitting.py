@@ -753,7 +753,7 @@ def test_a_script_fit_with_no_options_takes_the_fit_defaults(scene):
     assert {n: report.options[n] for n in FIT_DEFAULTS} == FIT_DEFAULTS
     assert rep.group == "SO3xR3"
     # the controls are refined with the fit's options: the link's record says so
-    from liesub_addon.blender import controls
+    from liesub_addon.blender.controls import links as controls
     record = controls.link_of(ob).record
     assert (record["scheme"], record["group"], record["ends"]) == tuple(FIT_DEFAULTS.values())
     dt, dr = errors(world(ob, DENSE), before)

@@ -12,8 +12,9 @@ import bpy
 import numpy as np
 import pytest
 
-from liesub_addon.blender import compat, keyframes
-from liesub_addon.blender.keyframes import _KEPT, write_keys, write_many
+from liesub_addon.blender import compat
+from liesub_addon.blender.write import keyframes
+from liesub_addon.blender.write.keyframes import _KEPT, write_keys, write_many
 
 pytestmark = pytest.mark.bpy
 
@@ -201,7 +202,7 @@ def _fingerprint(item, fcurves):
 
 
 def test_control_fingerprint_is_the_documented_crc(clean_scene):
-    from liesub_addon.blender import controls
+    from liesub_addon.blender.controls import links as controls
     from liesub_addon.blender.items import channel_table
 
     rng = np.random.default_rng(13)

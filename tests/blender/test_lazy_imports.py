@@ -11,7 +11,8 @@ import pytest
 pytestmark = pytest.mark.bpy
 
 ROOT = Path(__file__).resolve().parents[2]
-UI = ("control_ops", "live", "operators", "preferences", "preview", "ui")
+UI = ("ui", "ui.control_ops", "ui.live", "ui.operators", "ui.panels", "ui.preferences",
+      "ui.preview")
 
 
 def test_api_import_leaves_the_user_interface_out():
@@ -27,4 +28,4 @@ def test_api_import_leaves_the_user_interface_out():
     assert before == "[]"
     count, loaded = after.split(" ", 1)
     assert int(count) >= 9
-    assert "ui" in loaded and "operators" in loaded and "preferences" in loaded
+    assert "ui.panels" in loaded and "ui.operators" in loaded and "ui.preferences" in loaded

@@ -573,7 +573,7 @@ def test_report_names_the_scheme_and_its_theorem5_verdict(scene, scheme, kw, lab
     msg = h.last_run().message
     assert msg.startswith("Refined 1 item, ")
     assert f"; {label} " in msg
-    steps = sys.modules[h.operators_module().__package__ + ".refine"]
+    steps = sys.modules[h.operators_module().__package__.rpartition(".")[0] + ".refine.plan"]
     w = kw.get("tension")
     s = steps.make_scheme(scheme, kw.get("degree", 3),
                           None if w is None else Fraction(str(w)))
@@ -630,7 +630,7 @@ def test_a_bad_item_in_a_batch_is_named_with_the_core_message(scene):
     # refine_batch turns the core's KeysError into the item's label and the bare message.
     from types import SimpleNamespace
 
-    ops = sys.modules[h.operators_module().__package__ + ".refine"]
+    ops = sys.modules[h.operators_module().__package__.rpartition(".")[0] + ".refine.plan"]
     options = ops.Options(scheme="CUBIC_BSPLINE", rounds=1)
     poses = np.tile(np.eye(4), (4, 1, 1))
 

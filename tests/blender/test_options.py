@@ -56,7 +56,7 @@ def settings_rna():
 
 
 def preferences_rna():
-    return blender_module("preferences").LIESUB_AP_preferences.bl_rna.properties
+    return blender_module("ui.preferences").LIESUB_AP_preferences.bl_rna.properties
 
 
 def own_names(properties, base) -> set[str]:
@@ -195,7 +195,7 @@ def changed_value(settings, name):
 def test_settings_that_change_the_preview_refresh_it(monkeypatch):
     settings = bpy.context.window_manager.liesub
     calls = []
-    monkeypatch.setattr(blender_module("preview"), "refresh",
+    monkeypatch.setattr(blender_module("ui.preview"), "refresh",
                         lambda context, block: calls.append(block))
     affects = {o.name: o.affects_preview for o in (*table.OPTIONS, *table.PREVIEW_OPTIONS)}
     tension = affects.pop("tension")
@@ -214,7 +214,7 @@ def test_settings_that_change_the_preview_refresh_it(monkeypatch):
 
 # ------------------------------------------------------------------------------ refine steps
 def test_options_dataclass_fields_are_the_table():
-    refine = blender_module("refine")
+    refine = blender_module("refine.plan")
     fields = {f.name: f.default for f in dataclasses.fields(refine.Options)}
     assert list(fields) == [o.name for o in table.OPTIONS]
     for option in table.OPTIONS:
@@ -428,7 +428,7 @@ def test_sidebar_panel_draws_the_options_of_the_scheme(scheme, fit_scheme):
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_preferences_draw_the_options_of_the_scheme(scheme, fit_scheme):
     layout = h.FakeLayout()
-    prefs_cls = blender_module("preferences").LIESUB_AP_preferences
+    prefs_cls = blender_module("ui.preferences").LIESUB_AP_preferences
     values = {"scheme": scheme, "frame_range": "ALL", "fit_impacts": True,
               "fit_scheme": fit_scheme, "ends": "REFLECT", "fit_ends": "EXTRAPOLATE"}
     prefs_cls.draw(types.SimpleNamespace(layout=layout, **values), bpy.context)

@@ -33,7 +33,7 @@ from mathutils import Matrix
 from scipy.spatial.transform import Rotation
 
 from liesub_addon import api
-from liesub_addon.blender import refine as steps
+from liesub_addon.blender.refine import plan as steps
 
 pytestmark = pytest.mark.bpy
 

@@ -24,7 +24,7 @@ from channel_checks import (
 from mathutils import Quaternion
 
 from liesub_addon.blender.items import ChannelError, item_label
-from liesub_addon.blender.read import ItemKeys, read_item, read_items
+from liesub_addon.blender.read.keys import ItemKeys, read_item, read_items
 
 pytestmark = pytest.mark.bpy
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from liesub_addon import core
-from liesub_addon.blender import scope
+from liesub_addon.blender.read import scope
 
 pytestmark = pytest.mark.bpy
 
@@ -86,8 +86,8 @@ def test_shared_action_is_refused_naming_the_other_user(scene):
     assert "also played by 'B'" in refused()
     assert states(a) == before
     # the reason and the message, from the refine step itself
-    from liesub_addon.blender import refine as refine_step
     from liesub_addon.blender.items import ChannelError
+    from liesub_addon.blender.refine import plan as refine_step
 
     with pytest.raises(ChannelError) as info:
         refine_step.plan_items([a], refine_step.Options(), prepare=True)
@@ -159,8 +159,8 @@ def test_bones_of_one_armature_are_not_shared_but_two_armatures_are(scene):
     bpy.ops.object.mode_set(mode="OBJECT")
     other = h.new_armature("RigB", ["Root", "Arm"])
     share(arm, other)
-    from liesub_addon.blender import refine as refine_step
     from liesub_addon.blender.items import ChannelError
+    from liesub_addon.blender.refine import plan as refine_step
 
     with pytest.raises(ChannelError) as info:
         refine_step.plan_items([arm.pose.bones["Arm"]], refine_step.Options(), prepare=True)
@@ -312,7 +312,7 @@ def test_preview_range(scene):
 
 
 def test_no_preview_range_message(scene):
-    from liesub_addon.blender import refine as refine_step
+    from liesub_addon.blender.refine import plan as refine_step
 
     obj = moving("Previewed")
     scene.use_preview_range = False

@@ -9,8 +9,8 @@ import helpers as h
 import numpy as np
 import pytest
 
-from liesub_addon.blender import curves as cv
-from liesub_addon.blender import segments
+from liesub_addon.blender.read import curves as cv
+from liesub_addon.blender.read import segments
 
 pytestmark = pytest.mark.bpy
 

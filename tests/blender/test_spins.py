@@ -15,7 +15,7 @@ from channel_checks import (
 from mathutils import Quaternion
 from scipy.spatial.transform import Rotation
 
-from liesub_addon.blender.read import read_item
+from liesub_addon.blender.read.keys import read_item
 from liesub_addon.core import conversions as conv
 
 pytestmark = pytest.mark.bpy

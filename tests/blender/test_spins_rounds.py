@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 from mathutils import Euler
 
-from liesub_addon.blender import curves as cv
-from liesub_addon.blender import read as read_module
-from liesub_addon.blender import refine
 from liesub_addon.blender.items import ChannelError
+from liesub_addon.blender.read import curves as cv
+from liesub_addon.blender.read import keys as read_module
+from liesub_addon.blender.refine import plan as refine
 from liesub_addon.core import conversions as conv
 
 pytestmark = pytest.mark.bpy

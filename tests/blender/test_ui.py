@@ -45,8 +45,8 @@ def scene():
 # --------------------------------------------------------------------------- registration
 def test_register_unregister_round_trip():
     h.ensure_registered()
-    ui = blender_module("ui")
-    preview = blender_module("preview")
+    ui = blender_module("ui.panels")
+    preview = blender_module("ui.preview")
     classes = sys.modules["liesub_addon.blender"].classes
     assert all(cls.is_registered for cls in classes)
     for menu in MENUS:
@@ -120,7 +120,7 @@ def test_pose_animation_menu_is_the_object_animation_menu():
 def test_menu_entry_draws_the_operator():
     h.ensure_registered()
     layout = h.FakeLayout()
-    blender_module("ui").menu_func(types.SimpleNamespace(layout=layout), bpy.context)
+    blender_module("ui.panels").menu_func(types.SimpleNamespace(layout=layout), bpy.context)
     assert ("operator", "anim.liesub_subdivide", "Refine Keys (LieSub)") in layout.log
     assert ("operator", "anim.liesub_fit", "Fit Control Poses (LieSub)") in layout.log
 
@@ -138,7 +138,7 @@ def test_panel_shows_the_theorem5_verdict_of_the_chosen_scheme(scene, scheme):
     settings.degree = 4
     settings.four_point_tension = 0.05
     settings.dfh_tension = 0.01
-    refine = blender_module("refine")
+    refine = blender_module("refine.plan")
     w = {"FOUR_POINT": "1/20", "DFH": "1/100"}.get(scheme)
     expected = verdict(refine.make_scheme(scheme, 4, w))
     layout = h.draw_panels()
@@ -157,7 +157,7 @@ def test_panel_shows_the_theorem5_verdict_of_the_chosen_scheme(scene, scheme):
 
 def test_verdicts_differ_between_schemes(scene):
     settings = bpy.context.window_manager.liesub
-    ui = blender_module("ui")
+    ui = blender_module("ui.panels")
     settings.scheme = "CUBIC_BSPLINE"
     assert ui.settings_verdict(settings) == "C2 for dense keys (Theorem 5, k = 1)"
     settings.scheme = "FOUR_POINT"
@@ -167,7 +167,7 @@ def test_verdicts_differ_between_schemes(scene):
 
 def test_the_fit_box_shows_the_verdict_of_its_own_scheme(scene):
     settings = bpy.context.window_manager.liesub
-    ui = blender_module("ui")
+    ui = blender_module("ui.panels")
     settings.scheme, settings.fit_scheme = "CUBIC_BSPLINE", "FOUR_POINT"
     settings.four_point_tension = 0.0625
     refine_verdict = ui.settings_verdict(settings)
@@ -243,7 +243,7 @@ def test_redo_panel_shows_degree_and_tension_only_when_relevant(scheme, shown, h
         assert name in props
     for name in hidden:
         assert name not in props
-    refine = blender_module("refine")
+    refine = blender_module("refine.plan")
     assert ("label", verdict(refine.make_scheme(scheme)), "INFO") in fake.layout.log
 
 
@@ -284,7 +284,7 @@ def test_tension_follows_a_scheme_change_in_the_redo_panel(scene):
 
 
 def test_addon_preferences_are_the_settings_when_enabled(scene):
-    prefs_mod = blender_module("preferences")
+    prefs_mod = blender_module("ui.preferences")
     assert prefs_mod.settings(bpy.context) == bpy.context.window_manager.liesub
     liesub_addon.unregister()
     try:
@@ -321,7 +321,7 @@ def test_addon_preferences_are_the_settings_when_enabled(scene):
 
 # --------------------------------------------------------------------------- preview
 def test_preview_cannot_start_in_background_mode(scene):
-    preview = blender_module("preview")
+    preview = blender_module("ui.preview")
     assert bpy.app.background
     assert not bpy.ops.anim.liesub_preview.poll()
     with pytest.raises(ValueError, match="background"):
@@ -330,7 +330,7 @@ def test_preview_cannot_start_in_background_mode(scene):
 
 
 def test_tripod_lines_geometry():
-    preview = blender_module("preview")
+    preview = blender_module("ui.preview")
     M = np.array(Matrix.Translation((1.0, 2.0, 3.0)) @ Matrix.Rotation(math.pi / 2, 4, "Z")
                  @ Matrix.Diagonal((2.0, 2.0, 2.0, 1.0)))
     coords, colors = preview.tripod_lines(M[None], 0.5, alpha=0.25)
@@ -351,8 +351,8 @@ def test_tripod_lines_geometry():
 
 
 def test_preview_poses_are_the_refined_poses_in_world_space(scene):
-    preview = blender_module("preview")
-    refine = blender_module("refine")
+    preview = blender_module("ui.preview")
+    refine = blender_module("refine.plan")
     parent = h.new_object("Parent", "XYZ", location=(5.0, 0.0, 0.0))
     parent.rotation_euler = (0.0, 0.0, 0.7)
     parent.scale = (2.0, 2.0, 2.0)
@@ -400,7 +400,7 @@ class _Recorder:
 def test_draw_callback_draws_lines_with_a_builtin_shader(monkeypatch):
     # The gpu module cannot draw in background mode; a recording stand-in checks what the
     # draw callback asks of it.
-    preview = blender_module("preview")
+    preview = blender_module("ui.preview")
     log = []
     fake_gpu = types.ModuleType("gpu")
     fake_gpu.shader = _Recorder(log, "gpu.shader")
@@ -438,7 +438,7 @@ def test_draw_callback_draws_lines_with_a_builtin_shader(monkeypatch):
 
 
 def test_preview_handler_is_removed_on_unregister_and_file_load(scene):
-    preview = blender_module("preview")
+    preview = blender_module("ui.preview")
     preview._add_handler()
     assert preview.is_active()
     preview._on_load_pre()

@@ -22,8 +22,8 @@ from mathutils import Euler, Quaternion
 from scipy.spatial.transform import Rotation
 
 from liesub_addon.blender.items import ChannelError
-from liesub_addon.blender.read import ItemKeys, read_item
-from liesub_addon.blender.write import ChannelWrites, plan_writes, write_item, write_items
+from liesub_addon.blender.read.keys import ItemKeys, read_item
+from liesub_addon.blender.write.keys import ChannelWrites, plan_writes, write_item, write_items
 from liesub_addon.core import conversions as conv
 
 pytestmark = pytest.mark.bpy

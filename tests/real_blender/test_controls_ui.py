@@ -132,8 +132,8 @@ def steps(s):
         report["editing"] = key_count()
         return 0.8
     if s == 6:
-        live = sys.modules[MODULE + ".blender.live"]
-        preview = sys.modules[MODULE + ".blender.preview"]
+        live = sys.modules[MODULE + ".blender.ui.live"]
+        preview = sys.modules[MODULE + ".blender.ui.preview"]
         report["refreshes_before_edit"] = live.refreshes()
         report["drawn"] = preview._state["batch"] is not None
         panel_crop(capture("before"), "editing")
@@ -146,14 +146,14 @@ def steps(s):
         bpy.context.scene.frame_set(1)
         return 1.0
     if s == 7:
-        live = sys.modules[MODULE + ".blender.live"]
-        preview = sys.modules[MODULE + ".blender.preview"]
+        live = sys.modules[MODULE + ".blender.ui.live"]
+        preview = sys.modules[MODULE + ".blender.ui.preview"]
         report["refreshes_after_edit"] = live.refreshes()
-        derive = sys.modules[MODULE + ".blender.derive"]
+        derive = sys.modules[MODULE + ".blender.controls.derive"]
         (item, link) = live.edited_items()[0]
         options = derive.record_options(link.record)
         (shown,) = preview.compute(bpy.context, options)
-        settings = sys.modules[MODULE + ".blender.preferences"].settings(bpy.context)
+        settings = sys.modules[MODULE + ".blender.ui.preferences"].settings(bpy.context)
         report["refined_probes"] = [project(p) for p in
                                     axis_probes(shown.refined, settings.preview_size)]
         report["refined_origins"] = [list(m[:3, 3]) for m in shown.refined]

@@ -86,15 +86,15 @@ def steps(s):
             report["preview_op"] = sorted(bpy.ops.anim.liesub_preview())
         return 0.5
     if s == 3:
-        preview = sys.modules[MODULE + ".blender.preview"]
-        settings = sys.modules[MODULE + ".blender.preferences"].settings(bpy.context)
+        preview = sys.modules[MODULE + ".blender.ui.preview"]
+        settings = sys.modules[MODULE + ".blender.ui.preferences"].settings(bpy.context)
         batch = preview._state["batch"]
         report["drawn"] = batch is not None
         report["segments"] = len(preview._state["geometry"][0]) // 2
         report["shader"] = None if batch is None else batch[0]
         size = settings.preview_size
         report["preview_size"] = size
-        refine = sys.modules[MODULE + ".blender.refine"]
+        refine = sys.modules[MODULE + ".blender.refine.plan"]
         (item,) = preview.compute(bpy.context, refine.Options.from_settings(settings))
         report["n_refined"] = len(item.refined)
         # The key tripods: the object's own world matrix at each key frame.
@@ -153,7 +153,7 @@ def test_sidebar_animation_tab_draws_the_panel(gui_run):
 
 def test_menus_hold_the_refine_entry(gui_run):
     _proc, report, _before, _after = gui_run
-    entry = EXTENSION_MODULE + ".blender.ui.menu_func"
+    entry = EXTENSION_MODULE + ".blender.ui.panels.menu_func"
     for menu, funcs in report["menus"].items():
         assert entry in funcs, menu
 

@@ -31,8 +31,10 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from . import compat, derive, refine
-from .items import ChannelError, parent_matrix, parent_static, selected_items
+from .. import compat
+from ..controls import derive
+from ..items import ChannelError, parent_matrix, parent_static, selected_items
+from ..refine import plan as refine
 
 #: The preview's state; the draw handler is the one resource to release. ``options``: the
 #: last run's options while they are shown; ``look``: (tripod size, show keys);

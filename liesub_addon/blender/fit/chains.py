@@ -29,10 +29,10 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..core.groups import SO3, get_group
-from . import controls
-from .items import ChannelError
-from .read import read_items
+from ...core.groups import SO3, get_group
+from ..controls import links as controls
+from ..items import ChannelError
+from ..read.keys import read_items
 
 __all__ = ["Earlier", "attach", "chain_errors", "chain_message", "depth", "earlier_fits",
            "in_armature"]

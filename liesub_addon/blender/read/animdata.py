@@ -28,9 +28,9 @@ from __future__ import annotations
 
 import bpy
 
-from . import compat
+from .. import compat
+from ..items import ChannelError
 from .curves import find_fcurves
-from .items import ChannelError
 
 __all__ = ["derived_skip", "driven_channels", "nla_skip", "simulated", "simulation_skip",
            "tweak_time_map"]

@@ -23,7 +23,7 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
-from ..options import (
+from ...options import (
     FIT,
     FIT_SETTINGS,
     OPTIONS,
@@ -36,8 +36,8 @@ from ..options import (
 from . import preview
 
 #: The add-on's module name: ``liesub_addon`` from a checkout, ``bl_ext.<repo>.liesub``
-#: when installed as an extension (this file lives in its ``blender`` sub-package).
-ADDON_ID = __package__.rpartition(".")[0]
+#: when installed as an extension (this file lives in its ``blender.ui`` sub-package).
+ADDON_ID = __package__.rsplit(".", 2)[0]
 
 
 def bpy_property(option, **kw):

@@ -31,14 +31,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core import conversions as conv
-from ..core import tangents
-from ..core.groups import SO3
-from . import compat
-from .curves import KEY_GAP
-from .items import ChannelError, check_editable, first_problem, paths, rotation_path
+from ...core import conversions as conv
+from ...core import tangents
+from ...core.groups import SO3
+from .. import compat
+from ..items import ChannelError, check_editable, first_problem, paths, rotation_path
+from ..read.curves import KEY_GAP
+from ..read.keys import ItemKeys
 from .keyframes import KEYFRAME, write_many
-from .read import ItemKeys
 
 __all__ = ["ChannelWrites", "plan_writes", "write_item", "write_items"]
 

@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from . import compat
+from .. import compat
+from ..items import ChannelError, channel_table, item_label, paths, selected_items
 from .curves import find_fcurves
-from .items import ChannelError, channel_table, item_label, paths, selected_items
 
 __all__ = ["Copies", "RangeError", "SharedPlan", "frame_spans", "has_selected_keys",
            "menu_frame_range", "resolve_shared"]

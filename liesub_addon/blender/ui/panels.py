@@ -9,9 +9,13 @@ from __future__ import annotations
 
 import bpy
 
-from ..options import DEGREE_SCHEMES, FIT, PREVIEW_OPTIONS, REFINE, TENSION_SCHEMES
-from . import control_ops, controls, derive, fitting, live, operators, preferences, preview, refine
-from .items import item_label, selected_items
+from ...options import DEGREE_SCHEMES, FIT, PREVIEW_OPTIONS, REFINE, TENSION_SCHEMES
+from ..controls import derive
+from ..controls import links as controls
+from ..fit import plan as fitting
+from ..items import item_label, selected_items
+from ..refine import plan as refine
+from . import control_ops, live, operators, preferences, preview
 
 
 def settings_verdict(settings, operation: str = REFINE) -> str:

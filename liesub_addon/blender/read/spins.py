@@ -36,9 +36,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..core import conversions as conv
+from ...core import conversions as conv
+from ..items import ChannelError
 from .curves import Curve, Sampler, finite
-from .items import ChannelError
 from .segments import BEZIER, CONSTANT, LINEAR
 
 __all__ = ["closing_samples", "interval_bounds", "keyed_paths", "keyed_samples",

@@ -18,8 +18,12 @@ from __future__ import annotations
 
 import bpy
 
-from . import compat, controls, derive, preview, refine
-from .items import ChannelError, item_label, selected_items
+from .. import compat
+from ..controls import derive
+from ..controls import links as controls
+from ..items import ChannelError, item_label, selected_items
+from ..refine import plan as refine
+from . import preview
 
 #: Seconds between a control key edit and the refresh of the preview.
 DEBOUNCE = 0.2

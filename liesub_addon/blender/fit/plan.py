@@ -30,13 +30,16 @@ from dataclasses import dataclass, field, replace
 import bpy
 import numpy as np
 
-from ..core.fit import default_overhang, fit_controls, noise_level
-from ..core.groups import get_group
-from . import chains, compat, controls, refine
-from .items import ChannelError, item_label, parent_matrix, parent_static
-from .read import read_items
-from .scope import resolve_shared
-from .write import write_items
+from ...core.fit import default_overhang, fit_controls, noise_level
+from ...core.groups import get_group
+from .. import compat
+from ..controls import links as controls
+from ..items import ChannelError, item_label, parent_matrix, parent_static
+from ..read.keys import read_items
+from ..read.scope import resolve_shared
+from ..refine import plan as refine
+from ..write.keys import write_items
+from . import chains
 
 #: Noise whose worst is below this share of a tolerance goes unmentioned (report, panel).
 NOISE_SHARE = 0.1

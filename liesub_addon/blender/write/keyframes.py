@@ -28,7 +28,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from .segments import BEZIER, LINEAR
+from ..read.segments import BEZIER, LINEAR
 
 __all__ = ["ENUM", "GENERATED", "KEYFRAME", "STATIC_TOL", "TIME_TOL", "is_static", "key_types",
            "write_keys", "write_many"]

@@ -15,12 +15,12 @@ from fractions import Fraction
 
 import numpy as np
 
-from ..core.analysis import verdict as _theorem5_verdict
-from ..core.groups import SE3, SO3, get_group
-from ..core.holds import hold_intervals, refine_pieces, span_indices
-from ..core.keys import KeysError, RefinedKeys, refine_many
-from ..core.schemes import Scheme, as_fraction, get_scheme
-from ..options import (
+from ...core.analysis import verdict as _theorem5_verdict
+from ...core.groups import SE3, SO3, get_group
+from ...core.holds import hold_intervals, refine_pieces, span_indices
+from ...core.keys import KeysError, RefinedKeys, refine_many
+from ...core.schemes import Scheme, as_fraction, get_scheme
+from ...options import (
     BY_NAME,
     CORE_SCHEMES,
     DEGREE_SCHEMES,
@@ -32,12 +32,13 @@ from ..options import (
     setting_name,
     tension_setting,
 )
-from . import compat, controls
-from .animdata import simulated
-from .items import ChannelError, item_label
-from .read import read_items
-from .scope import RangeError, frame_spans, resolve_shared
-from .write import write_items
+from .. import compat
+from ..controls import links as controls
+from ..items import ChannelError, item_label
+from ..read.animdata import simulated
+from ..read.keys import read_items
+from ..read.scope import RangeError, frame_spans, resolve_shared
+from ..write.keys import write_items
 
 
 # ---------------------------------------------------------------------------------- options

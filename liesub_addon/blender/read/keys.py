@@ -36,25 +36,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core import conversions as conv
-from ..options import BY_NAME
-from . import compat
-from .animdata import (
-    derived_skip,
-    driven_channels,
-    nla_skip,
-    simulation_skip,
-    tweak_time_map,
-)
+from ...core import conversions as conv
+from ...options import BY_NAME
+from .. import compat
+from ..items import ChannelError, channel_table, editability_error, first_problem, item_label
+from ..items import rotation_path as rotation_property
+from .animdata import derived_skip, driven_channels, nla_skip, simulation_skip, tweak_time_map
 from .curves import KEY_GAP, find_fcurves, finite, key_values, read_curve
-from .items import (
-    ChannelError,
-    channel_table,
-    editability_error,
-    first_problem,
-    item_label,
-)
-from .items import rotation_path as rotation_property
 from .spins import (
     closing_samples,
     interval_bounds,

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import bpy
 
-from . import controls, derive, live, preferences
-from .items import ChannelError, selected_items
+from ..controls import derive
+from ..controls import links as controls
+from ..items import ChannelError, selected_items
+from . import live, preferences
 
 
 def _poll(cls, context) -> bool:

@@ -25,9 +25,11 @@ from fractions import Fraction
 
 import bpy
 
-from ..options import OPERATION_SETTINGS, REFINE
-from . import compat, controls, refine
-from .items import ChannelError, item_label
+from ...options import OPERATION_SETTINGS, REFINE
+from .. import compat
+from ..items import ChannelError, item_label
+from ..refine import plan as refine
+from . import links as controls
 
 #: The options a record keeps: the refine options (keep_original is about this run only;
 #: a fit's own options are kept with the fitted controls, :mod:`.fitting`).

@@ -15,10 +15,10 @@ import time
 
 import bpy
 
-from . import chains, controls, fitting
-from . import refine as steps
-from .items import ChannelError
-from .run import (
+from ..controls import links as controls
+from ..items import ChannelError
+from ..refine import plan as steps
+from ..run import (
     Report,
     _item_report,
     make_options,
@@ -28,6 +28,8 @@ from .run import (
     resolve_items,
     settle,
 )
+from . import chains
+from . import plan as fitting
 
 
 def fit(items, **options) -> Report:

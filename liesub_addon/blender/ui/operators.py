@@ -16,7 +16,7 @@ from __future__ import annotations
 import bpy
 from bpy.props import StringProperty
 
-from ..options import (
+from ...options import (
     FIT,
     OPERATION_SETTINGS,
     REFINE,
@@ -26,8 +26,13 @@ from ..options import (
     setting_name,
     shown_options,
 )
-from . import fitrun, fitting, preferences, preview, refine, run, scope
-from .items import ChannelError, selected_items
+from .. import run
+from ..fit import plan as fitting
+from ..fit import run as fitrun
+from ..items import ChannelError, selected_items
+from ..read import scope
+from ..refine import plan as refine
+from . import preferences, preview
 
 #: What the last run of ``anim.liesub_subdivide`` did (for scripts, the batch entry and
 #: tests): a :class:`~.refine.RunSummary`, or None before the first run.

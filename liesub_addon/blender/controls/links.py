@@ -34,9 +34,9 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from . import compat
-from .curves import find_fcurves, get_floats
-from .items import ChannelError, channel_table, editability_error, item_label
+from .. import compat
+from ..items import ChannelError, channel_table, editability_error, item_label
+from ..read.curves import find_fcurves, get_floats
 
 __all__ = [
     "RECORDS",
