@@ -15,10 +15,12 @@ import time
 
 import bpy
 
-from . import chains, controls, fitting
-from . import refine as steps
-from .items import ChannelError
-from .run import (
+from ...options import CORE_SCHEMES
+from ...run_options import Options
+from ..controls import links as controls
+from ..items import ChannelError
+from ..refine import plan as steps
+from ..run import (
     Report,
     _item_report,
     make_options,
@@ -28,6 +30,8 @@ from .run import (
     resolve_items,
     settle,
 )
+from . import chains
+from . import plan as fitting
 
 
 def fit(items, **options) -> Report:
@@ -48,7 +52,7 @@ def fit(items, **options) -> Report:
     return fit_with(resolve_items(items), opts)
 
 
-def fit_with(items, options: steps.Options, *, progress=None, scene=None) -> Report:
+def fit_with(items, options: Options, *, progress=None, scene=None) -> Report:
     """Fit control poses to the dense keys of objects and pose bones with
     :class:`~liesub_addon.blender.refine.Options` (not checked against the table again);
     ``progress(i)`` is called after item i is fitted; ``scene`` gives the unit scale of
@@ -60,7 +64,7 @@ def fit_with(items, options: steps.Options, *, progress=None, scene=None) -> Rep
     scheme = options.core_scheme()
     reports = [_item_report(item) for item in items]
     report = Report(
-        status="nothing", message="", scheme=steps.CORE_SCHEMES[options.scheme],
+        status="nothing", message="", scheme=CORE_SCHEMES[options.scheme],
         scheme_label=steps.scheme_label(options), options=options_dict(options),
         rounds=options.rounds, group=options.group, verdict=steps.scheme_verdict(scheme),
         items=reports, operation="fit",
