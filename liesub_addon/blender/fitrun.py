@@ -48,11 +48,14 @@ def fit(items, **options) -> Report:
     return fit_with(resolve_items(items), opts)
 
 
-def fit_with(items, options: steps.Options, *, progress=None, scene=None) -> Report:
+def fit_with(items, options: steps.Options, *, progress=None, scene=None,
+             cancel=None) -> Report:
     """Fit control poses to the dense keys of objects and pose bones with
     :class:`~liesub_addon.blender.refine.Options` (not checked against the table again);
     ``progress(i)`` is called after item i is fitted; ``scene`` gives the unit scale of
-    the distance tolerance (default: the context's scene). See :func:`liesub_addon.api.fit`.
+    the distance tolerance (default: the context's scene); ``cancel()`` returning True
+    stops the fit with :class:`~liesub_addon.core.fit.FitCancelled`, nothing written. See
+    :func:`liesub_addon.api.fit`.
     """
     start = time.perf_counter()
     controls.adopt_slotless_records()
@@ -66,15 +69,15 @@ def fit_with(items, options: steps.Options, *, progress=None, scene=None) -> Rep
         items=reports, operation="fit",
     )
     if items:
-        _run(items, reports, options, progress, scene)
+        _run(items, reports, options, progress, scene, cancel)
     _finish(report, options, scheme)
     report.seconds = time.perf_counter() - start
     return report
 
 
-def _run(items, reports, options, progress, scene) -> None:
+def _run(items, reports, options, progress, scene, cancel=None) -> None:
     try:
-        outcomes, shared = fitting.plan_fits(items, options, progress, scene)
+        outcomes, shared = fitting.plan_fits(items, options, progress, scene, cancel)
     except ChannelError as err:     # a shared action refused: the run is refused
         named = [rep for rep in reports if rep.label == err.label] or reports[:1]
         for rep in reports:

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, replace
 import bpy
 import numpy as np
 
-from ..core.fit import default_overhang, fit_controls, noise_level
+from ..core.fit import FitCancelled, default_overhang, fit_controls, noise_level
 from ..core.groups import get_group
 from . import chains, compat, controls, refine
 from .items import ChannelError, item_label, parent_matrix, parent_static
@@ -163,7 +163,7 @@ def dense_source(item, index=None):
     return None if dense is None else (dense, link.slot)
 
 
-def plan_fits(items, options: refine.Options, progress=None, scene=None):
+def plan_fits(items, options: refine.Options, progress=None, scene=None, cancel=None):
     """Read and fit every item; returns ``(outcomes, shared)``: per item of
     ``shared.items`` (:func:`.scope.resolve_shared`: items whose users are all selected
     are fitted once) its :class:`FitPlan` or ChannelError (``too_few_keys`` set when it
@@ -171,7 +171,8 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
     action that is refused. Nothing is changed except the run's single-user copies
     (``shared.copies``, undone by the caller when nothing is written). The plans of bones
     with fitted parent bones (in this run or before it) have their chain figures
-    (:func:`.chains.attach`)."""
+    (:func:`.chains.attach`). ``cancel()`` returning True stops the fits
+    (:class:`~liesub_addon.core.fit.FitCancelled` raised, the copies undone)."""
     shared = resolve_shared(items, options.single_user, refuse=True)
     todo = shared.items
     index = controls.generated_index()
@@ -241,7 +242,10 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
                 impact_threshold=float(options.fit_impact_threshold),
                 ends=options.core_ends(), max_turn=max_turn(keys, options),
                 overhang=overhang,  # the core ignores it on closed motion
-                above_noise=bool(options.fit_above_noise), noise=noise)
+                above_noise=bool(options.fit_above_noise), noise=noise, cancel=cancel)
+        except FitCancelled:
+            shared.copies.undo()
+            raise
         except (ValueError, FloatingPointError) as err:
             out[i] = ChannelError(keys.label, f"cannot fit control poses: {err}", "bad_fit")
             continue

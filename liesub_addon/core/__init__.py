@@ -6,22 +6,34 @@ Nothing here imports Blender. Public names::
     from liesub_addon.core import analysis
     from liesub_addon.core import refine_keys, refine_many, resample, path_differences
     from liesub_addon.core import resampled_differences
-    from liesub_addon.core import fit_controls, find_impacts, FitResult, FitPiece
+    from liesub_addon.core import fit_controls, fit_many, FitCancelled, find_impacts
+    from liesub_addon.core import FitResult, FitPiece
     from liesub_addon.core import noise_level, Noise
 """
 
 from . import groups
-from .fit import FitPiece, FitResult, Noise, find_impacts, fit_controls, noise_level
+from .fit import (
+    FitCancelled,
+    FitPiece,
+    FitResult,
+    Noise,
+    find_impacts,
+    fit_controls,
+    fit_many,
+    noise_level,
+)
 from .keys import KeysError, RefinedKeys, refine_keys, refine_many
 from .paths import path_differences, resample, resampled_differences
 from .schemes import Scheme, get_scheme, scheme_names
 from .subdivide import subdivide, subdivide_params
 
 __all__ = [
+    "FitCancelled",
     "FitPiece",
     "FitResult",
     "find_impacts",
     "fit_controls",
+    "fit_many",
     "KeysError",
     "Noise",
     "RefinedKeys",

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._banded import banded_diagonal, banded_normal_equations, impulse_band, solve_banded
 from .groups import SO3, SO3xR3
 from .keys import refine_many
 from .paths import path_differences, resample
@@ -78,14 +79,70 @@ class _Model:
         local = nt[0] + np.mod(t - nt[0], ctx.period) if closed else t
         self.idx = np.clip(np.searchsorted(nt, local, side="right") - 1, 0, len(nt) - 2)
         self.s = np.clip((local - nt[self.idx]) / (nt[self.idx + 1] - nt[self.idx]), 0, 1)
+        self.split = G is SO3xR3  # rotations refined alone, translations by ``weights``
+        band = None if closed else impulse_band(subdivide, m, ctx.scheme, ctx.rounds,
+                                                ctx.ends, self.idx, self.s)
+        if band is not None:  # open: the basis kept as a band (linear in m)
+            self.lo, self.band, dep = band
+            self.weights = None
+            self.colour, self.owner = self._band_colouring(dep, len(t))
+            return
         basis = subdivide(np.eye(m), ctx.scheme, ctx.rounds, "Rn", closed, ends=ctx.ends)
         if closed:
             basis = np.concatenate((basis, basis[:1]))
         # the refinement at the dense frames of a linear scheme: (n_dense, m)
         self.weights = (basis[self.idx] * (1.0 - self.s)[:, None]
                         + basis[self.idx + 1] * self.s[:, None])
-        self.split = G is SO3xR3  # rotations refined alone, translations by ``weights``
         self.colour, self.owner = self._colouring(basis, len(t))
+
+    def weight_at(self, frames, controls):
+        """The linear refinement's weight of ``controls`` at dense ``frames`` (same
+        shapes)."""
+        if self.weights is not None:
+            return self.weights[frames, controls]
+        k = controls - self.lo[frames]
+        ok = (k >= 0) & (k < self.band.shape[1])
+        return np.where(ok, self.band[frames, np.clip(k, 0, self.band.shape[1] - 1)], 0.0)
+
+    def linear(self, X):
+        """The linear refinement at the dense frames of control values ``X (B, m, d)``."""
+        if self.weights is not None:
+            return np.matmul(self.weights, X)
+        cols = self.lo[:, None] + np.arange(self.band.shape[1])
+        got = X[:, np.clip(cols, 0, self.m - 1)]  # (B, n, W, d); out of range: weight 0
+        return np.einsum("jk,bjkd->bjd", self.band, got)
+
+    def _band_colouring(self, dep, n_dense):
+        """:meth:`_colouring` from the banded dependencies ``dep (n_dense, W)`` (frame
+        ``j`` on control ``lo[j] + k``), without the ``(free, n_dense)`` matrix."""
+        free = self.free
+        f = len(free)
+        jj, kk = np.nonzero(dep)
+        ci = self.lo[jj] + kk - (free[0] if f else 0)
+        on = (ci >= 0) & (ci < f)
+        jj, ci = jj[on], ci[on]
+        if f == 0 or not len(ci):
+            self.span = 1
+            return np.zeros(f, np.intp), np.full((1 if f else 0, n_dense), -1, np.intp)
+        first = np.full(n_dense, f, dtype=np.intp)
+        last = np.full(n_dense, -1, dtype=np.intp)
+        np.minimum.at(first, jj, ci)
+        np.maximum.at(last, jj, ci)
+        s = int((last - first).max()) + 1
+        self.span = s  # free controls sharing a frame lie fewer than ``span`` apart
+        blocks = f // s
+        if blocks < 2:
+            colour = np.arange(f)
+        else:
+            starts = (np.arange(blocks) * f) // blocks
+            colour = np.arange(f) - starts[np.searchsorted(starts, np.arange(f), "right") - 1]
+        nc = int(colour.max()) + 1
+        hits = np.bincount(colour[ci] * n_dense + jj, minlength=nc * n_dense)
+        if hits.max() > 1:  # cannot happen with the block colouring; stay exact
+            colour, nc = np.arange(f), f
+        owner = np.full((nc, n_dense), -1, dtype=np.intp)
+        owner[colour[ci], jj] = ci
+        return colour, owner
 
     def _diffs(self, C, G=None):
         """The control differences of ``C (B, m, ...)`` in ``G`` (default the fit's group;
@@ -106,12 +163,14 @@ class _Model:
         overlap = (S @ S.T) > 0
         f = len(free)
         if f == 0:
+            self.span = 1
             return np.zeros(0, np.intp), np.zeros((0, n_dense), np.intp)
         a, b = np.nonzero(overlap)
         d = np.abs(a - b)
         if ctx.closed:
             d = np.minimum(d, f - d)
         s = int(d.max()) + 1
+        self.span = s  # free controls sharing a frame lie fewer than ``span`` apart
         blocks = f // s
         if blocks < 2:
             colour = np.arange(f)
@@ -156,7 +215,7 @@ class _Model:
         if self.split:
             R = np.zeros(C.shape[:1] + (len(self.idx), 4, 4))
             R[..., :3, :3] = self.rotations(C[..., :3, :3])
-            R[..., :3, 3] = np.matmul(self.weights, C[..., :3, 3])
+            R[..., :3, 3] = self.linear(C[..., :3, 3])
             R[..., 3, 3] = 1.0
             return R
         Q, W = self.refine(C)
@@ -167,7 +226,7 @@ class _Ctx:
     """The settings of one fit."""
 
     __slots__ = ("G", "scheme", "rounds", "closed", "period", "tol", "api",
-                 "max_iterations", "converge", "spacing", "ends", "max_turn")
+                 "max_iterations", "converge", "spacing", "ends", "max_turn", "cancel")
 
     def __init__(self, G, scheme, rounds, closed, period, tol, exact_count, max_iterations):
         self.G, self.scheme, self.rounds, self.closed = G, scheme, rounds, closed
@@ -179,6 +238,16 @@ class _Ctx:
         self.spacing = "uniform"
         self.ends = "reflect"
         self.max_turn = None
+        self.cancel = None  # a callable: True stops the fit (FitCancelled)
+
+    def check(self):
+        """Raise :class:`FitCancelled` when the fit's ``cancel`` callable says so."""
+        if self.cancel is not None and self.cancel():
+            raise FitCancelled("the fit was cancelled")
+
+
+class FitCancelled(Exception):
+    """A fit stopped by its ``cancel`` callable; nothing is returned."""
 
 
 def _residual(ctx, R, D):
@@ -236,10 +305,18 @@ def _jacobian(ctx, model, D, C, r, h):
     dR = np.zeros((nc, 6, n, 6))
     dR[:, :3, :, :3] = (rot - r[:, :3]).reshape(nc, 3, n, 3) / h[None, :3, None, None]
     own = model.owner
-    w = np.where(own >= 0, model.weights[np.arange(n)[None], free[np.maximum(own, 0)]], 0.0)
+    frames = np.broadcast_to(np.arange(n)[None], own.shape)
+    w = np.where(own >= 0, model.weight_at(frames, free[np.maximum(own, 0)]), 0.0)
     for d in range(3):
         dR[:, 3 + d, :, 3 + d] = w / ctx.tol[0]
     return dR
+
+
+def _damped(A, add):
+    """``A + diag(add)`` (a copy)."""
+    out = A.copy()
+    out[np.diag_indices_from(out)] += add
+    return out
 
 
 def _solve(ctx, model, D, C, stop_when_met, most=None):
@@ -254,18 +331,29 @@ def _solve(ctx, model, D, C, stop_when_met, most=None):
     ext = max(float(np.ptp(D[:, :3, 3], axis=0).max()), ctx.tol[0])
     h = np.array([1e-6] * 3 + [1e-6 * ext] * 3)
     nf, n = len(free), len(D)
+    # open motion: the block-banded normal equations (see ._banded); a closed one's band
+    # wraps around the period, solved dense
+    banded = not ctx.closed and nf > 0
     most = ctx.max_iterations if most is None else min(most, ctx.max_iterations)
     while it < most and nf:
+        ctx.check()
         met = et.max() <= ctx.tol[0] and er.max() <= ctx.tol[1]
         if met and stop_when_met:
             break
         dR = _jacobian(ctx, model, D, C, r, h)
-        A, g = _normal_equations(dR, model.owner, r, nf)
-        diag = np.diag(A).copy() + 1e-12 * (np.trace(A) / len(A) + 1e-300)
+        if banded:
+            Jl = np.transpose(dR, (2, 0, 1, 3))
+            B, g = banded_normal_equations(Jl, model.owner.T, r, nf, model.span)
+            diag = banded_diagonal(B)
+        else:
+            A, g = _normal_equations(dR, model.owner, r, nf)
+            diag = np.diag(A).copy()
+        diag = diag + 1e-12 * (diag.mean() + 1e-300)
         accepted = False
         for _ in range(12):
             try:
-                delta = -np.linalg.solve(A + lam * np.diag(diag), g)
+                delta = -(solve_banded(B, lam * diag, g) if banded else
+                          np.linalg.solve(_damped(A, lam * diag), g))
             except np.linalg.LinAlgError:
                 lam *= 10.0
                 continue

@@ -60,7 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._fit_input import _check_input, _check_tolerance
-from ._fit_solver import _Ctx, _Model, _solve
+from ._fit_solver import FitCancelled, _Ctx, _Model, _solve
 from .groups import SO3, get_group
 from .impacts import closed_velocity_jumps, velocity_jumps
 from .impacts import visible_jump as _visible
@@ -68,8 +68,8 @@ from .noise import Noise, measure_noise, noise_level
 from .schemes import get_scheme
 from .subdivide import _rules
 
-__all__ = ["FitPiece", "FitResult", "Noise", "default_overhang", "fit_controls", "find_impacts",
-           "noise_level"]
+__all__ = ["FitCancelled", "FitPiece", "FitResult", "Noise", "default_overhang", "fit_controls",
+           "fit_many", "find_impacts", "noise_level"]
 
 _DEFAULT_TOLERANCE = (1e-3, math.radians(0.5))
 #: The fewest frames of a rest that is fitted as a piece of its own (see :func:`_rests`).
@@ -241,6 +241,7 @@ def _fit_piece(ctx, piece, count, spacing=None, most=None):
 
     def attempt(m, most=None):
         if m not in tried:
+            ctx.check()
             model = _Model(ctx, piece, m)
             C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), count is None, most)
             worst = max(et.max() / ctx.tol[0], er.max() / ctx.tol[1], _turned(ctx, model))
@@ -437,7 +438,8 @@ def _turned(ctx, model) -> float:
 def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", closed=False,
                  tolerance=None, count=None, period=None, differences=None, impacts=True,
                  impact_threshold=0.5, spacing="uniform", max_iterations=30, ends="reflect",
-                 max_turn=None, overhang=0, above_noise=False, noise=None):
+                 max_turn=None, overhang=0, above_noise=False, noise=None, progress=None,
+                 cancel=None):
     """Control poses whose refinement reproduces dense motion (see the module docstring).
 
     Parameters
@@ -492,6 +494,12 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         The noise to count instead of the one measured on ``poses``: :func:`noise_level` of
         other poses (the dense keys, when ``poses`` are made from them with a smooth
         correction whose kinks would read as noise).
+    progress : callable, optional
+        ``progress(fraction)``, called with the share of the pieces fitted so far
+        (0 to 1).
+    cancel : callable, optional
+        ``cancel()`` is asked before every control count tried and every solver step;
+        when it returns True the fit stops with :class:`FitCancelled` and returns nothing.
     """
     G = get_group(group)
     if G.name not in ("SE3", "SO3xR3"):
@@ -534,6 +542,12 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         if not (math.isfinite(max_turn) and max_turn > 0):
             raise ValueError(f"max_turn must be a positive angle, got {max_turn!r}")
     ctx.max_turn = max_turn
+    if cancel is not None and not callable(cancel):
+        raise TypeError(f"cancel must be callable, got {type(cancel).__name__}")
+    if progress is not None and not callable(progress):
+        raise TypeError(f"progress must be callable, got {type(progress).__name__}")
+    ctx.cancel = cancel
+    ctx.check()
     splits = np.zeros(0, dtype=np.intp)
     if impacts:
         floor = _visible(t, seen)
@@ -569,7 +583,11 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
               [c + e for c, e in zip(_share(count - sum(extras),
                                             [p["last"] - p["first"] + 1 for p in pieces]),
                                      extras, strict=True)])
-    fitted = [_fit_end(ctx, p, c) for p, c in zip(pieces, counts, strict=True)]
+    fitted = []
+    for k, (p, c) in enumerate(zip(pieces, counts, strict=True)):
+        fitted.append(_fit_end(ctx, p, c))
+        if progress is not None:
+            progress((k + 1) / len(pieces))
     if count is None and len(splits) and not closed:  # a motion with impacts: its two ends
         pieces, fitted, cut = _released(ctx, pieces, fitted)
         splits = np.union1d(splits, cut).astype(np.intp)
@@ -591,6 +609,36 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         fr, float(t0[ft]), float(t0[fr]), et, er, sum(p.iterations for p in done),
         np.asarray(splits, dtype=np.intp), done, all(p.met for p in done),
         closed and len(splits) == 0, period, rests, tol, noise)
+
+
+def fit_many(items, progress=None, cancel=None, **options):
+    """:func:`fit_controls` of many items: ``items`` a sequence of dicts of its arguments
+    (each with ``times`` and ``poses``; any other argument of its own), ``options`` the
+    arguments shared by all (an item's own win). Returns the :class:`FitResult` of each
+    item, in order, each equal to ``fit_controls(**{**options, **item})``.
+
+    ``progress(fraction)`` reports the share done over all items (by their dense frames);
+    ``cancel()`` is asked as in :func:`fit_controls`: True stops every fit with
+    :class:`FitCancelled` and nothing is returned. A ``ValueError`` names the item (its
+    ``label``, when given, else its index).
+    """
+    items = list(items)
+    if cancel is not None and not callable(cancel):
+        raise TypeError(f"cancel must be callable, got {type(cancel).__name__}")
+    sizes = np.array([len(np.asarray(it.get("times", ()))) for it in items], dtype=float)
+    total = max(float(sizes.sum()), 1.0)
+    done = np.concatenate(([0.0], np.cumsum(sizes))) / total
+    out = []
+    for i, item in enumerate(items):
+        args = {**options, **{k: v for k, v in item.items() if k != "label"}}
+        if progress is not None:
+            args["progress"] = (lambda f, i=i: progress(float(done[i] + f * (done[i + 1]
+                                                                         - done[i]))))
+        try:
+            out.append(fit_controls(cancel=cancel, **args))
+        except ValueError as err:
+            raise ValueError(f"{item.get('label', f'item {i}')}: {err}") from err
+    return out
 
 
 def _released(ctx, pieces, fitted):
