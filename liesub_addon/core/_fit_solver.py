@@ -312,6 +312,48 @@ def _jacobian(ctx, model, D, C, r, h):
     return dR
 
 
+#: Open motion's normal equations block-banded (False: the dense ones, as closed motion).
+_BANDED = True
+
+
+def _banded_system(model, dR, r, nf):
+    """The block-banded normal equations (:mod:`._banded`) of ``dR (colours, 6, n, 6)``:
+    ``(B, g, diag)``. In SO(3) x R3 the rotation and translation axes do not mix (the
+    rotation columns move the rotation residuals only, a translation axis its own residual
+    by the linear weight): ``B`` is then the pair (rotation blocks ``3 x 3``, one scalar
+    band shared by the three translation axes) and ``g`` the pair of their right-hand
+    sides; ``diag`` is ``J^T J``'s diagonal in the order of the unknowns (control, axis)."""
+    cols = model.owner.T
+    if not model.split:
+        B, g = banded_normal_equations(np.transpose(dR, (2, 0, 1, 3)), cols, r, nf,
+                                       model.span)
+        return B, g, banded_diagonal(B)
+    Br, gr = banded_normal_equations(np.transpose(dR[:, :3, :, :3], (2, 0, 1, 3)), cols,
+                                     r[:, :3], nf, model.span)
+    w = np.transpose(dR[:, 3, :, 3])[:, :, None, None]  # (n, colours, 1, 1)
+    Bt, gx = banded_normal_equations(w, cols, r[:, 3:4], nf, model.span)
+    gy = banded_normal_equations(w, cols, r[:, 4:5], nf, model.span)[1]
+    gz = banded_normal_equations(w, cols, r[:, 5:6], nf, model.span)[1]
+    gt = np.stack((gx, gy, gz))  # (3, nf)
+    g = np.concatenate((gr.reshape(nf, 3), gt.T), axis=1).ravel()
+    dt = banded_diagonal(Bt)
+    diag = np.concatenate((banded_diagonal(Br).reshape(nf, 3),
+                           np.repeat(dt[:, None], 3, axis=1)), axis=1).ravel()
+    return (Br, Bt), (gr, gt), diag
+
+
+def _banded_delta(B, add, g):
+    """The solve of :func:`_banded_system`'s equations damped by ``add`` (its order)."""
+    if not isinstance(B, tuple):
+        return solve_banded(B, add, g)
+    (Br, Bt), (gr, gt) = B, g
+    nf = Br.shape[0]
+    add = add.reshape(nf, 6)
+    xr = solve_banded(Br, add[:, :3].ravel(), gr).reshape(nf, 3)
+    xt = solve_banded(np.broadcast_to(Bt, (3,) + Bt.shape), add[:, 3:].T, gt)  # (3, nf)
+    return np.concatenate((xr, xt.T), axis=1).ravel()
+
+
 def _damped(A, add):
     """``A + diag(add)`` (a copy)."""
     out = A.copy()
@@ -333,7 +375,7 @@ def _solve(ctx, model, D, C, stop_when_met, most=None):
     nf, n = len(free), len(D)
     # open motion: the block-banded normal equations (see ._banded); a closed one's band
     # wraps around the period, solved dense
-    banded = not ctx.closed and nf > 0
+    banded = _BANDED and not ctx.closed and nf > 0
     most = ctx.max_iterations if most is None else min(most, ctx.max_iterations)
     while it < most and nf:
         ctx.check()
@@ -342,9 +384,7 @@ def _solve(ctx, model, D, C, stop_when_met, most=None):
             break
         dR = _jacobian(ctx, model, D, C, r, h)
         if banded:
-            Jl = np.transpose(dR, (2, 0, 1, 3))
-            B, g = banded_normal_equations(Jl, model.owner.T, r, nf, model.span)
-            diag = banded_diagonal(B)
+            B, g, diag = _banded_system(model, dR, r, nf)
         else:
             A, g = _normal_equations(dR, model.owner, r, nf)
             diag = np.diag(A).copy()
@@ -352,7 +392,7 @@ def _solve(ctx, model, D, C, stop_when_met, most=None):
         accepted = False
         for _ in range(12):
             try:
-                delta = -(solve_banded(B, lam * diag, g) if banded else
+                delta = -(_banded_delta(B, lam * diag, g) if banded else
                           np.linalg.solve(_damped(A, lam * diag), g))
             except np.linalg.LinAlgError:
                 lam *= 10.0

@@ -103,14 +103,23 @@ def test_fits_with_the_banded_model_equal_the_dense_fits(monkeypatch, kw):
     monkeypatch.setattr(_fit_solver, "impulse_band", lambda *a, **k: None)
 
     # dense normal equations as well: the open model's banded solve replaced by the dense one
-    monkeypatch.setattr(_fit_solver, "solve_banded", lambda B, add, g: np.linalg.solve(
-        _dense_of(B) + np.diag(add), g))
+    monkeypatch.setattr(_fit_solver, "solve_banded", _dense_solve)
     slow = fit_controls(t, P, **kw)
+    monkeypatch.setattr(_fit_solver, "_BANDED", False)  # the dense normal equations
+    dense = fit_controls(t, P, **kw)
+    assert dense.count == fast.count
+    np.testing.assert_allclose(fast.poses, dense.poses, atol=1e-6)
     assert fast.met and slow.met
     assert fast.count == slow.count
     # the same solve up to rounding (which the solver's steps carry on)
     np.testing.assert_allclose(fast.poses, slow.poses, atol=1e-6)
     np.testing.assert_allclose(fast.errors_translation, slow.errors_translation, atol=1e-7)
+
+
+def _dense_solve(B, add, g):
+    if B.ndim > 4:  # a batch: each on its own
+        return np.stack([_dense_solve(b, a, x) for b, a, x in zip(B, add, g, strict=True)])
+    return np.linalg.solve(_dense_of(B) + np.diag(add), g)
 
 
 def _dense_of(B):
