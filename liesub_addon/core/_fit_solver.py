@@ -18,8 +18,12 @@ from .keys import refine_many
 from .paths import path_differences, resample
 from .subdivide import _rules, _run, subdivide, subdivide_params
 
-
 # ----------------------------------------------------------------------------- model
+#: Layouts of recent models (:meth:`_Model._layout`) by times and settings; bounded.
+_LAYOUTS: dict = {}
+_LAYOUTS_MAX = 64
+
+
 class _Model:
     """Control times, reference differences, refined-time sampling and the Jacobian's
     colouring for one piece and one control count."""
@@ -71,29 +75,51 @@ class _Model:
         # open: a control on an end frame is fixed (pieces share it) unless it overhangs
         self.free = np.arange(m) if closed else np.arange(0 if before else 1,
                                                             m if after else m - 1)
+        self.split = G is SO3xR3  # rotations refined alone, translations by ``weights``
+        # where the dense frames fall and the linear basis there: the same for every item
+        # with these times and settings (the bones of one capture), so computed once
+        key = (t.tobytes(), T.tobytes(), m, before, after, closed, ctx.period, ctx.scheme,
+               ctx.rounds, ctx.ends, G.name)
+        hit = _LAYOUTS.get(key)
+        if hit is None:
+            hit = self._layout(ctx, t, T, m, closed)
+            if len(_LAYOUTS) >= _LAYOUTS_MAX:
+                _LAYOUTS.pop(next(iter(_LAYOUTS)))
+            _LAYOUTS[key] = hit
+        for name, value in hit.items():
+            setattr(self, name, value)
+
+    def _layout(self, ctx, t, T, m, closed):
+        """The refined times' placement of the dense frames (``idx``, ``s``), the linear
+        basis at the dense frames (``weights``, or its band ``lo``, ``band``) and the
+        Jacobian's colouring (``colour``, ``owner``, ``span``), as a dict (read only)."""
+        refine_many, _, _, subdivide, _ = ctx.api
+        G = ctx.G
         # refined times (shared by every batch member) and where each dense frame falls
         out = refine_many(T[None], self.C0[None], np.ones((1, m, 3)), ctx.scheme, ctx.rounds,
                           G.name, closed, None if not closed else [ctx.period],
                           None, "subdivision")[0]  # the times only
         nt = out.times
         local = nt[0] + np.mod(t - nt[0], ctx.period) if closed else t
-        self.idx = np.clip(np.searchsorted(nt, local, side="right") - 1, 0, len(nt) - 2)
-        self.s = np.clip((local - nt[self.idx]) / (nt[self.idx + 1] - nt[self.idx]), 0, 1)
-        self.split = G is SO3xR3  # rotations refined alone, translations by ``weights``
+        idx = np.clip(np.searchsorted(nt, local, side="right") - 1, 0, len(nt) - 2)
+        s = np.clip((local - nt[idx]) / (nt[idx + 1] - nt[idx]), 0, 1)
+        self.idx, self.s = idx, s
         band = None if closed else impulse_band(subdivide, m, ctx.scheme, ctx.rounds,
-                                                ctx.ends, self.idx, self.s)
+                                                ctx.ends, idx, s)
         if band is not None:  # open: the basis kept as a band (linear in m)
-            self.lo, self.band, dep = band
-            self.weights = None
-            self.colour, self.owner = self._band_colouring(dep, len(t))
-            return
+            lo, values, dep = band
+            self.lo = lo
+            colour, owner = self._band_colouring(dep, len(t))
+            return dict(idx=idx, s=s, lo=lo, band=values, weights=None, colour=colour,
+                        owner=owner, span=self.span)
         basis = subdivide(np.eye(m), ctx.scheme, ctx.rounds, "Rn", closed, ends=ctx.ends)
         if closed:
             basis = np.concatenate((basis, basis[:1]))
         # the refinement at the dense frames of a linear scheme: (n_dense, m)
-        self.weights = (basis[self.idx] * (1.0 - self.s)[:, None]
-                        + basis[self.idx + 1] * self.s[:, None])
-        self.colour, self.owner = self._colouring(basis, len(t))
+        weights = basis[idx] * (1.0 - s)[:, None] + basis[idx + 1] * s[:, None]
+        colour, owner = self._colouring(basis, len(t))
+        return dict(idx=idx, s=s, lo=None, band=None, weights=weights, colour=colour,
+                    owner=owner, span=self.span)
 
     def weight_at(self, frames, controls):
         """The linear refinement's weight of ``controls`` at dense ``frames`` (same

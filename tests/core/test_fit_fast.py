@@ -98,9 +98,11 @@ def test_fits_with_the_banded_model_equal_the_dense_fits(monkeypatch, kw):
         return used[-1]
 
     monkeypatch.setattr(_fit_solver, "impulse_band", spy)
+    monkeypatch.setattr(_fit_solver, "_LAYOUTS", {})  # no layout of an earlier fit
     fast = fit_controls(t, P, **kw)
     assert any(u is not None for u in used)  # the band was taken
     monkeypatch.setattr(_fit_solver, "impulse_band", lambda *a, **k: None)
+    monkeypatch.setattr(_fit_solver, "_LAYOUTS", {})
 
     # dense normal equations as well: the open model's banded solve replaced by the dense one
     monkeypatch.setattr(_fit_solver, "solve_banded", _dense_solve)
@@ -131,6 +133,31 @@ def _dense_of(B):
                 A[i * dof:(i + 1) * dof, (i + o) * dof:(i + o + 1) * dof] = B[i, o]
                 A[(i + o) * dof:(i + o + 1) * dof, i * dof:(i + 1) * dof] = B[i, o].T
     return A
+
+
+def test_models_of_equal_times_share_one_layout(monkeypatch):
+    """Items with the same dense times (the bones of one capture) reuse the layout of the
+    refined times and the basis; the fits equal fits without the shared layout."""
+    t, P = _wavy(200)
+    Q = P.copy()
+    Q[:, :3, 3] *= 1.5
+    monkeypatch.setattr(_fit_solver, "_LAYOUTS", {})
+    calls = []
+    layout = _fit_solver._Model._layout
+
+    def spy(self, *a):
+        calls.append(1)
+        return layout(self, *a)
+
+    monkeypatch.setattr(_fit_solver._Model, "_layout", spy)
+    first = fit_controls(t, P)
+    built = len(calls)
+    again = fit_controls(t, Q)
+    assert len(calls) - built < built  # the second item reuses layouts of the first
+    monkeypatch.setattr(_fit_solver, "_LAYOUTS", {})
+    alone = fit_controls(t, Q)
+    assert again.count == alone.count and first.met
+    np.testing.assert_array_equal(again.poses, alone.poses)
 
 
 def test_fit_many_equals_one_at_a_time_fits():
