@@ -54,7 +54,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 # The die simulation is shared with the demo scene (appended: bench/common.py comes first).
 sys.path.append(str(Path(__file__).resolve().parents[1] / "demo_scenes"))
 
-from common import QUICK, Section, interleaved, load, sig, table  # noqa: E402
+from common import QUICK, Section, fit_exponent, interleaved, load, sig, table  # noqa: E402
 
 from liesub_addon.core import fit_controls, get_scheme  # noqa: E402
 from liesub_addon.core.conversions import (  # noqa: E402
@@ -438,12 +438,232 @@ def targets(res) -> list[list[str]]:
     return rows
 
 
+# ----------------------------------------------------------------------------- capture
+#: A real capture of a person walking: CMU Graphics Lab Motion Capture Database, subject
+#: 131, trial 01 ("Start Walk Stop"), 994 frames at 120 fps, 31 joints, gzipped as it is
+#: (bench/data/README.md: source and licence).
+CAPTURE = Path(__file__).resolve().parent / "data" / "cmu_131_01_walk.bvh.gz"
+#: CMU's units to metres: (1 / 0.45) inches (mocap.cs.cmu.edu, FAQ).
+CMU_SCALE = (1.0 / 0.45) * 2.54 / 100.0
+#: Frames of the capture used (None: all); a QUICK run fits a shorter take.
+CAPTURE_FRAMES = 240 if QUICK else None
+#: Frames of the synthetic clips of the scaling table.
+SCALING_FRAMES = (120, 500, 2000, 5000) if QUICK else (120, 500, 1000, 2000, 5000, 10000,
+                                                       20000)
+
+
+def _bvh_file(frames=None):
+    """The capture as a plain BVH file (a temporary copy), its first ``frames`` frames only
+    when given (trimmed here, the stored file is the original)."""
+    import gzip
+    import tempfile
+
+    text = gzip.decompress(CAPTURE.read_bytes()).decode("ascii")
+    if frames is not None:
+        head, motion = text.split("MOTION", 1)
+        lines = motion.strip().splitlines()
+        body = [ln for ln in lines[2:] if ln.strip()][:frames]
+        text = "\n".join([head + "MOTION", f"Frames: {len(body)}", lines[1]] + body) + "\n"
+    out = tempfile.NamedTemporaryFile("w", suffix=".bvh", delete=False)
+    out.write(text)
+    out.close()
+    return out.name
+
+
+def import_capture(path):
+    """A fresh scene with the capture imported by Blender's own BVH importer (its defaults,
+    the scene's frame rate and range taken from the file), scaled to metres; returns the
+    armature object."""
+    import bpy  # first: it puts Blender's modules (addon_utils) on the path
+
+    addon_utils = __import__("addon_utils")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    addon_utils.enable("io_anim_bvh", default_set=True)
+    bpy.ops.import_anim.bvh(filepath=path, global_scale=CMU_SCALE, update_scene_fps=True,
+                            update_scene_duration=True)
+    return bpy.context.object
+
+
+def _graph_override(bpy):
+    wm = bpy.context.window_manager
+    if not wm.windows:
+        return None, "no window in this Blender session"
+    win = wm.windows[0]
+    area = max(win.screen.areas, key=lambda a: a.width * a.height)
+    area.type = "GRAPH_EDITOR"
+    area.spaces.active.dopesheet.show_only_selected = False
+    region = next((r for r in area.regions if r.type == "WINDOW"), None)
+    if region is None:
+        return None, "the Graph Editor area has no main region"
+    return dict(window=win, screen=win.screen, area=area, region=region), ""
+
+
+def decimate_armature(arm, margin_t, margin_r):
+    """Blender's Decimate (by error) on every F-curve of the armature's action: location
+    F-curves with ``margin_t``, rotation F-curves with ``margin_r`` (two operator calls);
+    returns (seconds, F-curves, keys before, keys after) or a reason it did not run."""
+    import bpy
+
+    from liesub_addon.blender import compat
+
+    override, reason = _graph_override(bpy)
+    if override is None:
+        return reason
+    fcurves = list(compat.item_fcurves(arm))
+    before = sum(len(fc.keyframe_points) for fc in fcurves)
+    groups = ([fc for fc in fcurves if fc.data_path.endswith("location")],
+              [fc for fc in fcurves if not fc.data_path.endswith("location")])
+    secs = 0.0
+    with bpy.context.temp_override(**override):
+        for chosen, margin in zip(groups, (margin_t, margin_r), strict=True):
+            for fc in fcurves:
+                on = fc in chosen
+                fc.select = on
+                n = len(fc.keyframe_points)
+                for prop in ("select_control_point", "select_left_handle",
+                             "select_right_handle"):
+                    fc.keyframe_points.foreach_set(prop, [on] * n)
+            t0 = time.perf_counter()
+            result = bpy.ops.graph.decimate(mode="ERROR", remove_error_margin=margin)
+            secs += time.perf_counter() - t0
+            if result != {"FINISHED"}:
+                return f"graph.decimate returned {result}"
+    after = sum(len(fc.keyframe_points) for fc in fcurves)
+    return secs, len(fcurves), before, after
+
+
+def fit_armature(arm, bones=None):
+    """``api.fit`` of the armature's pose bones (all, or those named) at the Blender fit's
+    defaults; returns (wall seconds, report)."""
+    from liesub_addon import api
+
+    chosen = [pb for pb in arm.pose.bones if bones is None or pb.name in bones]
+    t0 = time.perf_counter()
+    report = api.fit(chosen)
+    return time.perf_counter() - t0, report
+
+
+def walk_clip(n, fps=120.0):
+    """A synthetic hips-like walk of ``n`` frames at ``fps``: forward travel with a bob,
+    sway and yaw over a 1.1 s stride (as much motion per second at every length)."""
+    s = np.arange(n, dtype=np.float64) / fps
+    w = 2 * np.pi / 1.1
+    p = np.stack([1.3 * s + 0.02 * np.sin(w * s), 0.03 * np.sin(0.5 * w * s + 0.3),
+                  0.95 + 0.02 * np.cos(2 * w * s)], axis=1)
+    ang = np.stack([0.05 * np.sin(w * s), 0.04 * np.cos(0.5 * w * s),
+                    0.1 * np.sin(0.5 * w * s + 1.0)], axis=1)
+    return np.arange(n, dtype=np.float64), _rigid(Rotation.from_euler("xyz", ang).as_matrix(), p)
+
+
+def _blender_defaults_fit(t, D):
+    """``fit_controls`` with the Blender fit's defaults (four-point, extrapolated ends, one
+    control past each end, SO(3) x R3, above the noise)."""
+    return fit_controls(t, D, "four_point", ROUNDS, "SO3xR3", tolerance=TOL,
+                        ends="extrapolate", overhang=1, above_noise=True)
+
+
+def run_fast(results=None):
+    """The fast fit: a real capture, every bone, against Decimate in the same run; and the
+    fit's time from 120 to 20 000 frames."""
+    import bpy
+
+    sec = Section("Fast fit: a captured walk, every bone, against Decimate; time against "
+                  "frames")
+    sec.say(f"{load()} (start); Blender {bpy.app.version_string} (the bpy module); wall time "
+            "(time.perf_counter), one run each.")
+    path = _bvh_file(CAPTURE_FRAMES)
+    arm = import_capture(path)
+    frames = bpy.context.scene.frame_end - bpy.context.scene.frame_start + 1
+    hips = arm.pose.bones[0].name
+    secs_hips, rep_hips = fit_armature(arm, {hips})
+    arm = import_capture(path)
+    secs_all, rep_all = fit_armature(arm)
+    arm = import_capture(path)
+    dec = decimate_armature(arm, TOL[0], TOL[1])
+    fitted = [r for r in rep_all.items if r.fit_controls is not None]
+    controls = sum(r.fit_controls for r in fitted)
+    dense = sum(r.fit_dense_keys for r in fitted)
+    rows = [["LieSub fit, the hips alone", 1, rep_hips.items[0].fit_controls,
+             rep_hips.items[0].fit_dense_keys, sig(secs_hips), "-"],
+            ["LieSub fit, every bone", len(fitted), controls, dense, sig(secs_all), "-"]]
+    entry = dict(frames=frames, bones=len(arm.pose.bones), fitted=len(fitted),
+                 hips_seconds=secs_hips, all_seconds=secs_all, controls=controls,
+                 dense=dense, status=rep_all.status)
+    if isinstance(dec, str):
+        rows.append(["Decimate", "-", "not run", "-", "-", "-"])
+        sec.say(f"Decimate not available here: {dec}")
+    else:
+        dsecs, ncurves, before, after = dec
+        rows.append([f"Decimate (by error) of the same action's {ncurves} F-curves", "-",
+                     f"{after} keys", f"{before} keys", sig(dsecs), "-"])
+        rows[1][5] = f"{secs_all / dsecs:.2f}"
+        entry.update(decimate_seconds=dsecs, fcurves=ncurves, decimate_keys=after,
+                     ratio=secs_all / dsecs)
+    sec.say(f"The capture: CMU subject 131, trial 01 (a walk), {frames} frames at "
+            f"{bpy.context.scene.render.fps} fps, {len(arm.pose.bones)} bones, imported by "
+            "Blender's BVH importer at its defaults, scaled to metres.")
+    sec.say(table(["what", "bones", "control poses / keys left", "dense keys", "seconds",
+                   "fit / Decimate"], rows, ["l", "r", "r", "r", "r", "r"]))
+    sec.say()
+    sec.say("LieSub: `api.fit` at the Blender fit's defaults (four-point, extrapolated ends, "
+            "one control past each end, SO(3) x R3, 1 mm and 0.5 degrees, above the noise), "
+            "its whole run timed: reading the dense keys, fitting, writing the control and "
+            "the refined keys. Decimate: `graph.decimate(mode='ERROR')` in a fresh import of "
+            "the same file, location F-curves with a margin of 1 mm (0.001) and rotation "
+            "F-curves with 0.5 degrees (in radians), its two calls timed.")
+    # scaling: synthetic clips, the core fit alone (no Blender)
+    srows, sizes, times = [], [], []
+    for n in SCALING_FRAMES:
+        t, D = walk_clip(n)
+        t0 = time.perf_counter()
+        r = _blender_defaults_fit(t, D)
+        dt = time.perf_counter() - t0
+        sizes.append(n)
+        times.append(dt)
+        srows.append([n, r.count, "yes" if r.met else "no", sig(dt), sig(dt / n * 1e3)])
+    expo = fit_exponent(sizes[1:], times[1:])
+    sec.say()
+    sec.say(f"Time against frames: `fit_controls` (the core) with the Blender fit's "
+            f"defaults on a synthetic hips-like walk at 120 fps (the same motion per second "
+            f"at every length); fitted exponent of time against frames from "
+            f"{sizes[1]} frames: {expo:.2f} (1 is linear).")
+    sec.say(table(["frames", "control poses", "within tol.", "seconds", "ms per frame"],
+                  srows, ["r", "r", "l", "r", "r"]))
+    entry["scaling"] = dict(frames=sizes, seconds=times, exponent=expo)
+    sec.say()
+    sec.say(f"{load()} (end)")
+    if results is not None:
+        results["fast_fit"] = entry
+    return sec.text()
+
+
+def fast_targets(res) -> list[list[str]]:
+    """Wanted / measured / met rows of the fast fit (printed by run_all.py)."""
+    f = res.get("fast_fit")
+    if not f:
+        return []
+    rows = []
+    if "ratio" in f:
+        rows.append([f"fit every bone of a captured walk ({f['fitted']} bones, {f['frames']} "
+                     "frames) / Decimate of its F-curves", "<= 1", f"{f['ratio']:.2f}",
+                     "met" if f["ratio"] <= 1 else "missed"])
+    e = f["scaling"]["exponent"]
+    rows.append(["fit time against frames (120 to "
+                 f"{f['scaling']['frames'][-1]} frames): exponent", "~ 1 (linear)",
+                 f"{e:.2f}", "met" if e <= 1.15 else "missed"])
+    return rows
+
+
 if __name__ == "__main__":
     t0 = time.perf_counter()
     out = {}
-    run(out)
+    if "--fast" in sys.argv:
+        print(run_fast(out))
+    else:
+        run(out)
+        print(run_fast(out))
     print()
-    print(table(["target", "wanted", "measured", ""], targets(out)))
+    print(table(["target", "wanted", "measured", ""], targets(out) + fast_targets(out)))
     print(f"{time.perf_counter() - t0:.0f} s in all")
     sys.stdout.flush()
     import os

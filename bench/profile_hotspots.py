@@ -1,13 +1,16 @@
 """Profiles behind the benchmark misses (not part of ``make bench``).
 
-    .venv/bin/python bench/profile_hotspots.py [kernels] [operator] [keyed]
+    .venv/bin/python bench/profile_hotspots.py [kernels] [operator] [keyed] [fit]
 
 kernels: line profile (line_profiler, if installed) or cProfile of ``SE3.log`` and
 ``SE3.exp`` on the section 1 data. operator: cProfile of the operator's read, compute and
 write steps on 100 keyed objects and on a 200-bone armature (the section 3 scenes), the
 functions with the largest own time first. keyed: cProfile of the read with
 ``rotation_path='KEYED'`` (the played motion sampled) on the input-class scenes of 100
-objects with Euler spins (3 whole turns between keys) and with quaternion sign flips.
+objects with Euler spins (3 whole turns between keys) and with quaternion sign flips. fit:
+cProfile of ``api.fit`` of the hips of the captured walk (``bench/fit.py``'s capture,
+imported by Blender's BVH importer) and of ``fit_controls`` on the 2000-frame synthetic
+walk of the fit's scaling table.
 """
 
 from __future__ import annotations
@@ -112,6 +115,27 @@ def keyed():
         print(_top(pr))
 
 
+def fit():
+    import fit as bench_fit
+
+    arm = bench_fit.import_capture(bench_fit._bvh_file(bench_fit.CAPTURE_FRAMES))
+    hips = arm.pose.bones[0].name
+    pr = cProfile.Profile()
+    pr.enable()
+    secs, report = bench_fit.fit_armature(arm, {hips})
+    pr.disable()
+    print(f"\n### api.fit of the hips ({report.items[0].fit_controls} control poses for "
+          f"{report.items[0].fit_dense_keys} keys, {secs:.2f} s)\n")
+    print(_top(pr, 25))
+    t, D = bench_fit.walk_clip(2000)
+    pr = cProfile.Profile()
+    pr.enable()
+    r = bench_fit._blender_defaults_fit(t, D)
+    pr.disable()
+    print(f"\n### fit_controls, synthetic walk, 2000 frames ({r.count} control poses)\n")
+    print(_top(pr, 25))
+
+
 if __name__ == "__main__":
     which = sys.argv[1:] or ["kernels", "operator", "keyed"]
     if "kernels" in which:
@@ -120,3 +144,5 @@ if __name__ == "__main__":
         operator()
     if "keyed" in which:
         keyed()
+    if "fit" in which:
+        fit()

@@ -95,6 +95,7 @@ def targets(res) -> list[list[str]]:
                      "met" if ms <= controls_live.TARGET_MS else "missed"])
     # Fitting control poses (bench/fit.py): against Blender's Decimate, and the fit time.
     rows += fit.targets(res)
+    rows += fit.fast_targets(res)
     p = res.get("playback")
     if p:
         r = p["worst_ratio"]
@@ -329,7 +330,8 @@ def main():
     print("\n".join(header), flush=True)
     res = {}
     parts = [kernels.run(res), subdivision.run(res), blender_e2e.run(res), batch.run(res),
-             playback.run(res), controls_live.run(res).text(), fit.run(res)]
+             playback.run(res), controls_live.run(res).text(), fit.run(res),
+             fit.run_fast(res)]
     rows = targets(res)
     summary = ["## Targets", "", table(["target", "wanted", "measured", ""], rows), ""]
     summary += where_section(res)
