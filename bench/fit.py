@@ -573,9 +573,9 @@ def run_fast(results=None):
             "(time.perf_counter), one run each.")
     path = _bvh_file(CAPTURE_FRAMES)
     arm = import_capture(path)
-    frames = bpy.context.scene.frame_end - bpy.context.scene.frame_start + 1
     hips = arm.pose.bones[0].name
     secs_hips, rep_hips = fit_armature(arm, {hips})
+    frames = rep_hips.items[0].fit_dense_keys  # one key per frame of the file
     arm = import_capture(path)
     secs_all, rep_all = fit_armature(arm)
     arm = import_capture(path)

@@ -445,7 +445,22 @@ def test_count_is_shared_among_pieces():
     t, D = bounce()
     r = fit_controls(t, D, "cubic_bspline", 3, "SO3xR3", count=21)
     assert r.count == 21 and len(r.pieces) == 5
-    assert all(len(p.times) >= 2 for p in r.pieces)
+    sizes = np.array([p.last - p.first + 1 for p in r.pieces])
+    counts = np.array([len(p.times) for p in r.pieces])
+    assert counts.sum() - 4 == 21 and np.all(counts >= 2)
+    # in proportion to the pieces' frames (shared ends counted in both): within one control
+    share = (21 + 4) * sizes / sizes.sum()
+    assert np.abs(counts - share).max() < 1.5
+    # what the result says it plays is the refinement of its pieces, and its errors are
+    # the distances of that motion from the dense poses, measured here
+    for p in r.pieces:
+        out = refine_keys(p.times, p.poses, np.ones((len(p.times), 3)), "cubic_bspline", 3,
+                          "SO3xR3", differences=p.differences, placement="frames")
+        np.testing.assert_allclose(out.poses, r.refined[p.first:p.last + 1], atol=1e-9)
+    dt, da = pose_errors(r.refined, D)
+    np.testing.assert_allclose(r.errors_translation, dt, atol=1e-12)
+    np.testing.assert_allclose(r.errors_rotation, da, atol=1e-9)
+    assert r.met == bool(dt.max() <= 1e-3 and da.max() <= np.radians(0.5))
 
 
 # --------------------------------------------------------------------------- bad input
