@@ -138,7 +138,14 @@ def solve_banded(B, add, g):
     return x.reshape(lead + (pad * dof,))[..., : nf * dof]
 
 
-def impulse_band(subdivide, m, scheme, rounds, ends, idx, s):
+#: Per (scheme, rounds, ends): how far an impulse reaches; per (m, ...): the refined
+#: parameters and the impulses' refinement (they do not depend on the dense frames).
+_REACH: dict = {}
+_IMPULSES: dict = {}
+_IMPULSES_MAX = 32
+
+
+def impulse_band(subdivide, m, scheme, rounds, ends, idx, s, key=None):
     """The linear refinement of ``m`` open controls at the dense frames, banded:
     ``(lo (n,), weights (n, W), dep (n, W))``, frame ``j``'s weight on control
     ``lo[j] + k`` (zero outside ``0 .. m-1``) and whether it depends on it (a nonzero
@@ -146,20 +153,31 @@ def impulse_band(subdivide, m, scheme, rounds, ends, idx, s):
     ``idx + 1`` mixed by ``s``. Unit impulses ``q`` controls apart share one refinement
     (their responses do not overlap), so ``q`` refinements of ``m`` points give every
     basis function: linear in ``m``, where the dense basis takes ``m`` refinements.
-    ``None`` when ``m`` is too small to gain (the caller takes the dense basis)."""
-    probe = min(m, 24)
-    u_probe = subdivide(np.arange(probe, dtype=np.float64)[:, None], scheme, rounds, "Rn",
-                        False, ends=ends)[:, 0]
-    basis = subdivide(np.eye(probe), scheme, rounds, "Rn", False, ends=ends)
-    p, i = np.nonzero(np.abs(basis) > 0)
-    w = int(np.ceil(np.abs(u_probe[p] - i).max())) + 1  # an impulse reaches w controls
+    ``None`` when ``m`` is too small to gain (the caller takes the dense basis). ``key``:
+    a cheap stand-in for ``scheme`` in the caches (default ``repr(scheme)``)."""
+    key = (repr(scheme) if key is None else key, rounds, ends)
+    w = _REACH.get(key)
+    if w is None:
+        probe = 24
+        u_probe = subdivide(np.arange(probe, dtype=np.float64)[:, None], scheme, rounds,
+                            "Rn", False, ends=ends)[:, 0]
+        basis = subdivide(np.eye(probe), scheme, rounds, "Rn", False, ends=ends)
+        p, i = np.nonzero(np.abs(basis) > 0)
+        w = int(np.ceil(np.abs(u_probe[p] - i).max())) + 1  # an impulse reaches w controls
+        _REACH[key] = w = w if probe >= 4 * w + 4 else -1
     q = 2 * w + 2
-    if m < max(3 * q, 32) or probe < 4 * w + 4:
+    if w < 0 or m < max(3 * q, 32):
         return None
-    u = subdivide(np.arange(m, dtype=np.float64)[:, None], scheme, rounds, "Rn", False,
-                  ends=ends)[:, 0]
-    E = (np.arange(m)[:, None] % q == np.arange(q)[None]).astype(np.float64)
-    R = subdivide(E, scheme, rounds, "Rn", False, ends=ends)  # (M, q)
+    hit = _IMPULSES.get((m,) + key)
+    if hit is None:
+        u = subdivide(np.arange(m, dtype=np.float64)[:, None], scheme, rounds, "Rn", False,
+                      ends=ends)[:, 0]
+        E = (np.arange(m)[:, None] % q == np.arange(q)[None]).astype(np.float64)
+        R = subdivide(E, scheme, rounds, "Rn", False, ends=ends)  # (M, q)
+        if len(_IMPULSES) >= _IMPULSES_MAX:
+            _IMPULSES.pop(next(iter(_IMPULSES)))
+        _IMPULSES[(m,) + key] = hit = (u, R)
+    u, R = hit
     c = np.arange(q)
     W = 2 * w + 4
     n = len(idx)

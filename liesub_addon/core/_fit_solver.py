@@ -14,14 +14,14 @@ import numpy as np
 
 from ._banded import banded_diagonal, banded_normal_equations, impulse_band, solve_banded
 from .groups import SO3, SO3xR3
-from .keys import refine_many
+from .keys import _refine_times, refine_many
 from .paths import path_differences, resample
 from .subdivide import _rules, _run, subdivide, subdivide_params
 
 # ----------------------------------------------------------------------------- model
 #: Layouts of recent models (:meth:`_Model._layout`) by times and settings; bounded.
 _LAYOUTS: dict = {}
-_LAYOUTS_MAX = 64
+_LAYOUTS_MAX = 32
 
 
 class _Model:
@@ -78,7 +78,7 @@ class _Model:
         self.split = G is SO3xR3  # rotations refined alone, translations by ``weights``
         # where the dense frames fall and the linear basis there: the same for every item
         # with these times and settings (the bones of one capture), so computed once
-        key = (t.tobytes(), T.tobytes(), m, before, after, closed, ctx.period, ctx.scheme,
+        key = (t.tobytes(), T.tobytes(), m, before, after, closed, ctx.period, ctx.scheme_key,
                ctx.rounds, ctx.ends, G.name)
         hit = _LAYOUTS.get(key)
         if hit is None:
@@ -93,19 +93,19 @@ class _Model:
         """The refined times' placement of the dense frames (``idx``, ``s``), the linear
         basis at the dense frames (``weights``, or its band ``lo``, ``band``) and the
         Jacobian's colouring (``colour``, ``owner``, ``span``), as a dict (read only)."""
-        refine_many, _, _, subdivide, _ = ctx.api
-        G = ctx.G
+        subdivide = ctx.api[3]
         # refined times (shared by every batch member) and where each dense frame falls
-        out = refine_many(T[None], self.C0[None], np.ones((1, m, 3)), ctx.scheme, ctx.rounds,
-                          G.name, closed, None if not closed else [ctx.period],
-                          None, "subdivision")[0]  # the times only
-        nt = out.times
+        # (refine_many's times: the scheme's linear rule on the control times)
+        nt = _refine_times(T[None], _rules(ctx.scheme), ctx.rounds, closed,
+                           np.array([ctx.period if closed else np.nan]))[0][0]
+        if closed:
+            nt = np.append(nt, nt[0] + ctx.period)
         local = nt[0] + np.mod(t - nt[0], ctx.period) if closed else t
         idx = np.clip(np.searchsorted(nt, local, side="right") - 1, 0, len(nt) - 2)
         s = np.clip((local - nt[idx]) / (nt[idx + 1] - nt[idx]), 0, 1)
         self.idx, self.s = idx, s
         band = None if closed else impulse_band(subdivide, m, ctx.scheme, ctx.rounds,
-                                                ctx.ends, idx, s)
+                                                ctx.ends, idx, s, key=ctx.scheme_key)
         if band is not None:  # open: the basis kept as a band (linear in m)
             lo, values, dep = band
             self.lo = lo
@@ -252,10 +252,12 @@ class _Ctx:
     """The settings of one fit."""
 
     __slots__ = ("G", "scheme", "rounds", "closed", "period", "tol", "api",
-                 "max_iterations", "converge", "spacing", "ends", "max_turn", "cancel")
+                 "max_iterations", "converge", "spacing", "ends", "max_turn", "cancel",
+                 "scheme_key")
 
     def __init__(self, G, scheme, rounds, closed, period, tol, exact_count, max_iterations):
         self.G, self.scheme, self.rounds, self.closed = G, scheme, rounds, closed
+        self.scheme_key = repr(scheme)  # hashed cheaply (a Scheme hashes its Fractions)
         self.period, self.tol = period, tol
         self.api = (refine_many, resample, path_differences, subdivide, subdivide_params)
         self.max_iterations = int(max_iterations)
