@@ -11,6 +11,10 @@ poses as ``placement="frames"`` does) passes within a tolerance of every dense p
   under its basis function (the linear rule on unit impulses, widened by one control on each
   side because ``v_i`` involves ``C_i`` and ``C_{i+1}``); controls whose frames do not
   overlap share one sequence of the batch ("colours"): ``6 * colours`` evaluations.
+- Normal equations: block-banded (a frame sees a few consecutive controls), accumulated
+  and solved by block elimination (:mod:`._banded`), in SO(3) x R3 apart for rotations
+  and translations; linear in the controls. Closed motion keeps the dense ones.
+- Many items: :func:`fit_many`; ``progress=`` and ``cancel=`` (:class:`FitCancelled`).
 - Initial guess: the dense motion at the control times. Interpolatory schemes start (nearly)
   at the answer; B-spline controls lie off the motion and the solver moves them there.
 - Control times: uniform over each piece (open) or one period (closed, phased so that the
