@@ -114,6 +114,11 @@ def add_option_flags(parser: argparse.ArgumentParser, table=None) -> None:
             kw.update(type=int if option.kind == "int" else float,
                       default=_flag_default(option))
         parser.add_argument(option.flag, **kw)
+    if "fit_channels_alone" in table.BY_NAME:
+        # deprecated: holding bones in the armature is the default (--fit-channels-alone
+        # turns it off)
+        parser.add_argument("--fit-in-armature", dest="fit_in_armature_deprecated",
+                            action="store_true", help=argparse.SUPPRESS)
 
 
 # --------------------------------------------------------------------------- control poses

@@ -328,13 +328,15 @@ OPTIONS = (
            help="hold every dense key within the tolerances themselves, noise or not (a "
                 "noisy capture then takes about a control pose per key)",
            affects_preview=False, operations=_FIT_ONLY),
-    Option("fit_in_armature", "bool", False, "In the Armature",
-           "Fit each bone fitted with its parent bones to its dense pose under their fitted "
-           "motion, so that it keeps its pose in the armature within the tolerances (not "
-           "only its own channels); its fit then takes more control poses",
-           flag="--fit-in-armature",
-           help="hold each bone fitted with its parent bones within the tolerances in the "
-                "armature (its fit absorbs theirs: more control poses)",
+    Option("fit_channels_alone", "bool", False, "Channels Alone",
+           "Hold the tolerances on each item's own channels only. Off (the default), a bone "
+           "or an object fitted with its parents is fitted, parents first, to its dense "
+           "pose under their fitted motion, and its head, its tail and its orientation are "
+           "held within the tolerances in the armature (the parent's space for objects); "
+           "on, its parents' errors add to its own there",
+           flag="--fit-channels-alone",
+           help="hold the tolerances on each item's own channels only (a bone then moves "
+                "by its parents' errors too in the armature)",
            affects_preview=False, operations=_FIT_ONLY),
     Option("fit_count", "int", 0, "Control Poses",
            "Number of control poses, those past the ends included (0: the fewest that meet "
@@ -375,6 +377,27 @@ PREVIEW_OPTIONS = (
 )
 
 BY_NAME = {option.name: option for option in OPTIONS}
+
+#: Option names kept working after a rename: ``{old name: (new name, old value -> new
+#: value)}``. ``fit_in_armature`` (on: hold bones in the armature) is the opposite of
+#: ``fit_channels_alone``, and holding in the armature is the default now.
+DEPRECATED = {"fit_in_armature": ("fit_channels_alone", operator.not_)}
+
+
+def undeprecate(values) -> dict:
+    """``values`` (options by name) with deprecated names (:data:`DEPRECATED`) given as
+    their new option. Raises :class:`OptionError` when both names are given with values
+    that disagree."""
+    out = dict(values)
+    for old, (new, convert) in DEPRECATED.items():
+        if old not in out:
+            continue
+        value = convert(bool(out.pop(old)))
+        if new in out and bool(out[new]) != value:
+            raise OptionError(old, f"deprecated alias of {new}; given both, and they "
+                              "disagree")
+        out[new] = value
+    return out
 
 #: Names of the options every settings block holds under the option's own name (the
 #: tension is held per scheme, see :data:`TENSIONS`).
@@ -548,7 +571,7 @@ def check_options(values, operation: str = REFINE) -> dict:
     scheme's standard tension and is kept as None.
     """
     out = {}
-    for name, value in values.items():
+    for name, value in undeprecate(values).items():
         option = BY_NAME.get(name)
         if option is None:
             known = ", ".join(o.name for o in OPTIONS)

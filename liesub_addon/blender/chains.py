@@ -14,6 +14,19 @@ and the motion they play now (their fit, or its controls edited and refined agai
 for a fit of this run, so that one bone fitted again later is held under its parents as
 they play.
 
+The error in the armature (:func:`measure`) is ACL's object-space error with a shell
+distance: the worst distance, over the dense frames, of a few virtual points carried by the
+bone, between its pose under the fits and under the dense keys, and the worst angle between
+its orientations. The points are the bone's head, its tail (the shell distance is the bone's
+length, along its Y axis) and the heads of its child bones at rest (the joints it carries:
+a child keyed by rotation alone has its head where its parent puts it). An object carries
+its origin only. Its space is the one its topmost fitted ancestor's channels are applied in
+(the armature's for a root bone; the parent's world for an object), in millimetres in the
+scene through that space's stretch.
+
+Objects parented to objects (parent type Object) chain the same way, their parent inverse
+matrix standing in for the rest offset.
+
 That product is Blender's pose for bones that inherit rotation and scale in full and have
 no constraints; it is checked against Blender's own pose matrices at the current frame, and
 chains where it differs (constraints, other inherit options) get no figure, nor do chains
@@ -34,8 +47,9 @@ from . import controls
 from .items import ChannelError
 from .read import read_items
 
-__all__ = ["Earlier", "attach", "chain_errors", "chain_message", "depth", "earlier_fits",
-           "in_armature"]
+__all__ = ["Earlier", "Measure", "armature_message", "attach", "chain_errors",
+           "chain_message", "dense_points", "depth", "earlier_fits", "fitted_parent",
+           "in_armature", "item_key", "measure"]
 
 
 @dataclass(slots=True)
@@ -115,12 +129,50 @@ def _fitted_source(pb, index):
     return dense, link.slot
 
 
+def item_key(item) -> tuple:
+    """``(id pointer, bone name)`` of a pose bone, ``(object pointer, None)`` of an object."""
+    if isinstance(item, bpy.types.PoseBone):
+        return item.id_data.as_pointer(), item.name
+    return item.as_pointer(), None
+
+
+def _parent(item):
+    """The item whose motion moves ``item``'s channels' space: a pose bone's parent bone,
+    an object's parent object (parent type Object), else None."""
+    if isinstance(item, bpy.types.PoseBone):
+        return item.parent
+    return item.parent if item.parent is not None and item.parent_type == "OBJECT" else None
+
+
 def _offset(pb) -> np.ndarray:
-    """The bone's rest pose in its parent's rest frame (the armature's for a root)."""
+    """The bone's rest pose in its parent's rest frame (the armature's for a root); an
+    object's parent inverse matrix (identity without a parent)."""
+    if not isinstance(pb, bpy.types.PoseBone):
+        if pb.parent is None:
+            return np.eye(4)
+        return np.array(pb.matrix_parent_inverse, dtype=np.float64)
     rest = np.array(pb.bone.matrix_local, dtype=np.float64)
     if pb.parent is None:
         return rest
     return np.linalg.solve(np.array(pb.parent.bone.matrix_local, dtype=np.float64), rest)
+
+
+def _points(item) -> np.ndarray:
+    """``(k, 4)`` homogeneous virtual points of an item in its own pose frame: a bone's head,
+    its tail (its length along Y) and its child bones' heads at rest; an object's origin."""
+    pts = [(0.0, 0.0, 0.0, 1.0)]
+    if isinstance(item, bpy.types.PoseBone):
+        pts.append((0.0, float(item.bone.length), 0.0, 1.0))
+        pts.extend((*_offset(child)[:3, 3], 1.0) for child in item.children)
+    return np.array(pts, dtype=np.float64)
+
+
+def _matrix(item) -> np.ndarray:
+    """Blender's pose of the item at the current frame: a bone's pose matrix (armature
+    space), an object's world matrix."""
+    if isinstance(item, bpy.types.PoseBone):
+        return np.array(item.matrix, dtype=np.float64)
+    return np.array(item.matrix_world, dtype=np.float64)
 
 
 def _basis(poses, scales) -> np.ndarray:
@@ -132,64 +184,75 @@ def _basis(poses, scales) -> np.ndarray:
 
 def _followed(chain) -> bool:
     """The product of rest offsets and channels gives Blender's pose matrix of the chain's
-    first bone at the current frame."""
+    first item at the current frame."""
     product = np.eye(4)
     for pb in reversed(chain):
         product = product @ _offset(pb) @ np.array(pb.matrix_basis, dtype=np.float64)
-    top = chain[-1].parent
-    outer = np.eye(4) if top is None else np.array(top.matrix, dtype=np.float64)
-    want = np.array(chain[0].matrix, dtype=np.float64)
+    top = _parent(chain[-1])
+    if top is None and not isinstance(chain[-1], bpy.types.PoseBone) and (
+            chain[-1].parent is not None or len(chain[-1].constraints)):
+        return False        # parented other than to an object, or constrained
+    outer = np.eye(4) if top is None else _matrix(top)
+    want = _matrix(chain[0])
+    if not isinstance(chain[0], bpy.types.PoseBone) and any(
+            len(ob.constraints) for ob in chain):
+        return False
     return bool(np.abs(outer @ product - want).max() <= 1e-4 * max(1.0, np.abs(want).max()))
 
 
 def _chain(pb, fitted: dict) -> list | None:
-    """The bone and its fitted ancestors up to the first that is not fitted, or None when a
-    fitted bone lies above that one (its motion would be needed too)."""
-    arm = pb.id_data.as_pointer()
-    chain, parent = [pb], pb.parent
-    while parent is not None and (arm, parent.name) in fitted:
+    """The item and its fitted ancestors up to the first that is not fitted, or None when a
+    fitted item lies above that one (its motion would be needed too)."""
+    chain, parent = [pb], _parent(pb)
+    while parent is not None and item_key(parent) in fitted:
         chain.append(parent)
-        parent = parent.parent
+        parent = _parent(parent)
     while parent is not None:
-        if (arm, parent.name) in fitted:
+        if item_key(parent) in fitted:
             return None
-        parent = parent.parent
+        parent = _parent(parent)
     return chain
 
 
+def fitted_parent(item, fitted: dict):
+    """The fit (FitPlan or Earlier) of the item's parent, or None when it is not fitted."""
+    parent = _parent(item)
+    return None if parent is None else fitted.get(item_key(parent))
+
+
 def depth(item) -> int:
-    """How many parent bones a pose bone has (0 for an object): fit parents first."""
-    n, parent = 0, item.parent if isinstance(item, bpy.types.PoseBone) else None
+    """How many parents (bones, or objects) an item has: fit parents first."""
+    n, parent = 0, _parent(item)
     while parent is not None:
-        n, parent = n + 1, parent.parent
+        n, parent = n + 1, _parent(parent)
     return n
 
 
 def in_armature(keys, group, differences, done: dict):
-    """``(poses, differences, parent labels)``: the channel poses that keep the bone of
-    ``keys`` at its dense pose in the armature under the fitted motion of its fitted parent
-    bones (``done``: ``{(armature pointer, bone name): FitPlan}`` of the bones fitted so
-    far), ``C_j @ pose_j`` with ``C = O^-1 Pf^-1 Pd O`` (``O`` the bone's rest offset,
-    ``Pd`` / ``Pf`` the parents' chain under the dense / fitted motion); the location is
-    kept where it is not keyed (only the rotation can make up for the parents there). None
-    for an object or a root bone; for a bone that cannot be held, why (a string): no
-    fitted parent, a fitted bone above an unfitted one, a chain that the product does not
-    follow (see the module docstring), a scale that is not uniform or other dense frames."""
+    """``(poses, differences, parent labels)``: the channel poses that keep the item of
+    ``keys`` at its dense pose in the armature (or its parent object's world) under the
+    fitted motion of its fitted parents (``done``: ``{item_key: FitPlan or Earlier}`` of
+    the items fitted so far), ``C_j @ pose_j`` with ``C = O^-1 Pf^-1 Pd O`` (``O`` the
+    item's rest offset or parent inverse, ``Pd`` / ``Pf`` the parents' chain under the
+    dense / fitted motion); the location is kept where it is not keyed (only the rotation
+    can make up for the parents there). None for an item without a fitted parent; for one
+    that cannot be held, why (a string): a fitted item above an unfitted one, a chain that
+    the product does not follow (see the module docstring), a scale that is not uniform or
+    other dense frames."""
     pb = keys.item
-    if not isinstance(pb, bpy.types.PoseBone) or pb.parent is None:
+    if _parent(pb) is None:
         return None
     chain = _chain(pb, done)
     if chain is None:
-        return "an unfitted bone lies between it and a fitted parent bone"
+        return "an unfitted item lies between it and a fitted parent"
     if len(chain) < 2:
-        return "no parent bone of it is fitted (in this run or before)"
-    arm = pb.id_data.as_pointer()
-    parents = [done[(arm, b.name)] for b in chain[1:]]
+        return None                   # no parent of it is fitted (in this run or before)
+    parents = [done[item_key(b)] for b in chain[1:]]
     for s in [keys.scales] + [p.keys.scales for p in parents]:
         if np.ptp(s) > 1e-9 * max(1.0, float(np.abs(s).max())):
             return "a scale in its chain is animated or not uniform"
     if any(not np.array_equal(p.keys.times, keys.times) for p in parents):
-        return "its fitted parent bones have other dense frames"
+        return "its fitted parents have other dense frames"
     if not _followed(chain):
         return ("its chain has constraints or inherit options that the fit does not "
                 "follow")
@@ -222,24 +285,91 @@ def _products(plans, bones):
     return dense, fit
 
 
+def dense_points(keys, done: dict, mm_per_unit: float):
+    """The dense motion of the virtual points of the item of ``keys`` in the armature
+    (see the module docstring), under the dense keys of its fitted parents (``done``):
+    ``(poses, millimetres per unit)``, ``poses`` (k, n, 4, 4) the item's dense poses with
+    each point as origin, in the space of its topmost fitted ancestor's parent; None where
+    that is not Blender's pose (as :func:`measure`). ``mm_per_unit``: the item's own (used
+    when it has no fitted parent)."""
+    chain = _chain(keys.item, done)
+    if chain is None:
+        return None
+    own = [fitted.keys for fitted in (done[item_key(b)] for b in chain[1:])]
+    if any(not np.array_equal(k.times, keys.times) for k in own) or any(
+            np.ptp(k.scales, axis=0).max() > 1e-9 for k in [keys, *own]):
+        return None
+    if not _followed(chain):
+        return None
+    dense = np.eye(4)
+    for k, b in zip(reversed([keys, *own]), reversed(chain), strict=True):
+        dense = dense @ _offset(b) @ _basis(k.poses, k.scales)
+    out = np.repeat(dense[None], len(_points(keys.item)), axis=0)
+    out[:, :, :3, 3] = np.einsum("nij,kj->kni", dense, _points(keys.item))[..., :3]
+    return out, (done[item_key(chain[-1])].mm_per_unit if len(chain) > 1 else mm_per_unit)
+
+
+@dataclass(slots=True)
+class Measure:
+    """An item's worst error in the armature (see the module docstring): millimetres (at
+    its virtual points) and degrees, the dense frames where they are, and the labels of
+    its fitted parents (empty for a root or an object without fitted parent)."""
+
+    distance: float
+    angle: float
+    head: float             # millimetres at its head alone
+    joints: float           # millimetres at its child bones' heads (0 without children)
+    frame_distance: float
+    frame_angle: float
+    parents: list
+
+
+def measure(plan, fitted: dict) -> Measure | None:
+    """The worst error in the armature of the item of ``plan`` (a FitPlan) under its own fit
+    and the fits of its fitted parents (``fitted``: ``{item_key: FitPlan or Earlier}``), or
+    None where the product of the chain is not Blender's pose (see the module docstring),
+    its items have other dense frames or a scale that changes."""
+    chain = _chain(plan.keys.item, {**fitted, item_key(plan.keys.item): plan})
+    if chain is None:
+        return None
+    own = [plan] + [fitted[item_key(b)] for b in chain[1:]]
+    times = plan.keys.times
+    if any(not np.array_equal(p.keys.times, times) for p in own) or any(
+            np.ptp(p.keys.scales, axis=0).max() > 1e-9 for p in own):
+        return None
+    if not _followed(chain):
+        return None
+    dense, fit = _products(own, chain)
+    pts = _points(plan.keys.item)                                   # (k, 4)
+    gap = np.einsum("nij,kj->nki", fit - dense, pts)[..., :3]       # (n, k, 3)
+    far = np.linalg.norm(gap, axis=2).max(axis=1)                   # (n,)
+    rel = np.linalg.solve(dense[:, :3, :3], fit[:, :3, :3])
+    u, _, vt = np.linalg.svd(rel)
+    turn = np.linalg.norm(SO3.log(u @ vt), axis=1)
+    a, b = int(np.argmax(far)), int(np.argmax(turn))
+    mm = own[-1].mm_per_unit
+    head = float(np.linalg.norm(gap[:, 0], axis=1).max())
+    joints = float(np.linalg.norm(gap[:, 2:], axis=2).max()) if len(pts) > 2 else 0.0
+    return Measure(float(far[a]) * mm, math.degrees(float(turn[b])), head * mm, joints * mm,
+                   float(times[a]), float(times[b]), [p.keys.label for p in own[1:]])
+
+
 def chain_errors(plans, earlier=None) -> dict:
     """``{id(plan): (millimetres, degrees, parent labels)}`` for every fitted pose bone of
-    ``plans`` with a fitted parent bone among them: the worst distance and angle, over its
-    dense frames, between its pose under the fits and under the dense keys in the space of
-    its topmost fitted ancestor's parent (millimetres in the scene through that space's
-    stretch). Chains that the product does not follow (see the module docstring) are left
-    out. ``earlier``: :func:`earlier_fits`, parent bones fitted before (no figure of their
-    own)."""
-    own_plans = {(p.keys.item.id_data.as_pointer(), p.keys.item.name): p for p in plans
-                 if isinstance(p.keys.item, bpy.types.PoseBone)}
+    ``plans`` with a fitted parent bone among them: the worst distance of its head and
+    angle, over its dense frames, between its pose under the fits and under the dense keys
+    in the space of its topmost fitted ancestor's parent (millimetres in the scene through
+    that space's stretch). Chains that the product does not follow (see the module
+    docstring) are left out. ``earlier``: :func:`earlier_fits`, parent bones fitted before
+    (no figure of their own)."""
+    own_plans = {item_key(p.keys.item): p for p in plans}
     fitted = {**(earlier or {}), **own_plans}
     out = {}
     for plan in own_plans.values():
         chain = _chain(plan.keys.item, fitted)
         if chain is None or len(chain) < 2:
             continue
-        arm = chain[0].id_data.as_pointer()
-        own = [fitted[(arm, b.name)] for b in chain]
+        own = [fitted[item_key(b)] for b in chain]
         times = own[0].keys.times
         if any(not np.array_equal(p.keys.times, times) for p in own) or any(
                 np.ptp(p.keys.scales, axis=0).max() > 1e-9 for p in own):
@@ -257,26 +387,57 @@ def chain_errors(plans, earlier=None) -> dict:
 
 
 def attach(plans, earlier=None) -> None:
-    """Set ``plan.chain`` of the fit plans whose bones have a figure (:func:`chain_errors`)."""
+    """Set ``plan.chain`` (:func:`chain_errors`) and ``plan.armature`` (:func:`measure`) of
+    the fit plans."""
     found = chain_errors(plans, earlier)
+    fitted = {**(earlier or {}), **{item_key(p.keys.item): p for p in plans}}
     for plan in plans:
         plan.chain = found.get(id(plan))
+        plan.armature = measure(plan, fitted)
 
 
 def chain_message(rep, chain, held: bool) -> str | None:
-    """The warning of a bone whose armature pose (``chain``: millimetres, degrees, the
-    labels of its fitted parents) is off by more than the tolerance it was fitted to;
-    ``held``: it was fitted in the armature (``fit_in_armature``)."""
+    """The warning of an item fitted on its channels alone whose pose in the armature
+    (``chain``: millimetres, degrees, the labels of its fitted parents) is off by more than
+    the tolerance it was fitted to (``held``: it was fitted in the armature; its own
+    message is :func:`armature_message`)."""
+    if held:
+        return None
     mm, deg, parents = chain
     used = (rep.fit_tolerance_distance, rep.fit_tolerance_angle)
     if mm <= used[0] * (1 + 1e-3) and deg <= used[1] * (1 + 1e-3):
         return None
-    if held:   # only its rotation could make up for its parents (no location keys)
-        return (f"{rep.label}: {mm:.3g} mm and {deg:.3g} degrees from its dense motion in "
-                f"the armature: it has no location keys, so only its rotation makes up for "
-                f"the fits of its parent bones ({', '.join(parents)}); a smaller angle "
-                "tolerance holds them closer")
     return (f"{rep.label}: {mm:.3g} mm and {deg:.3g} degrees from its dense motion in the "
-            f"armature, where the fits of its parent bones ({', '.join(parents)}) add to "
+            f"armature, where the fits of its parents ({', '.join(parents)}) add to "
             f"its own (the tolerance, {used[0]:.3g} mm and {used[1]:.3g} degrees, holds on "
-            "each bone's own channels; turn on In the Armature to hold it there)")
+            "its own channels (Channels Alone); turn Channels Alone off to hold it there)")
+
+
+def armature_message(rep, plan) -> str | None:
+    """The note or warning of an item held in the armature (``plan.armature``, a
+    :class:`Measure`): ``(True, note)`` when it was fitted again with a tightened tolerance
+    and holds, ``(False, warning)`` when it does not hold (what was held instead), else
+    None."""
+    m, goal = plan.armature, plan.goal
+    if m is None or goal is None:
+        return None
+    held = m.distance <= goal[0] * (1 + 1e-3) and m.angle <= goal[1] * (1 + 1e-3)
+    used = plan.fit.tolerance
+    own = (f"its own tolerance tightened to {float(used[0]) * plan.mm_per_unit:.3g} mm and "
+           f"{math.degrees(float(used[1])):.3g} degrees")
+    if held:
+        if not plan.tightened:
+            return None
+        return True, (f"{rep.label}: held within {goal[0]:.3g} mm and {goal[1]:.3g} degrees "
+                      f"in the armature ({m.distance:.3g} mm, {m.angle:.3g} degrees at its "
+                      f"head, tail and joints), {own}")
+    why = ""
+    if m.head > goal[0] * (1 + 1e-3) and not any(plan.keys.keyed["location"]):
+        why = (f"; its head, {m.head:.3g} mm off, is where the fits of its parents "
+               f"({', '.join(m.parents)}) put it (it has no location keys)")
+    elif plan.tightened:
+        why = f" after {plan.tightened} refits with {own}"
+    return False, (f"{rep.label}: not held in the armature: {m.distance:.3g} mm at frame "
+                   f"{m.frame_distance:g} and {m.angle:.3g} degrees at frame "
+                   f"{m.frame_angle:g} (head, tail and joints) against {goal[0]:.3g} mm and "
+                   f"{goal[1]:.3g} degrees{why}")

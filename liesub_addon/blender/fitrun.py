@@ -52,8 +52,26 @@ def fit_with(items, options: steps.Options, *, progress=None, scene=None) -> Rep
     """Fit control poses to the dense keys of objects and pose bones with
     :class:`~liesub_addon.blender.refine.Options` (not checked against the table again);
     ``progress(i)`` is called after item i is fitted; ``scene`` gives the unit scale of
-    the distance tolerance (default: the context's scene). See :func:`liesub_addon.api.fit`.
+    the distance tolerance (default: the context's scene). See :func:`liesub_addon.api.fit`
+    and :func:`fit_steps` (the same, one item at a time).
     """
+    run = fit_steps(items, options, scene=scene)
+    while True:
+        try:
+            done, _total, _label = next(run)
+        except StopIteration as stop:
+            return stop.value
+        if progress is not None and done:
+            progress(done)
+
+
+def fit_steps(items, options: steps.Options, *, scene=None):
+    """:func:`fit_with` as a generator, for a run that shows its progress and can be
+    cancelled: yields ``(items fitted, items in all, label of the item being fitted or
+    None)`` between the fits of single items, and returns the :class:`Report`. Everything
+    is computed before anything is written: closed before it returns
+    (``generator.close()``, Esc in the operator), it has written nothing (the run's
+    single-user copies are undone)."""
     start = time.perf_counter()
     controls.adopt_slotless_records()
     scene = scene if scene is not None else bpy.context.scene
@@ -66,15 +84,15 @@ def fit_with(items, options: steps.Options, *, progress=None, scene=None) -> Rep
         items=reports, operation="fit",
     )
     if items:
-        _run(items, reports, options, progress, scene)
+        yield from _run(items, reports, options, scene)
     _finish(report, options, scheme)
     report.seconds = time.perf_counter() - start
     return report
 
 
-def _run(items, reports, options, progress, scene) -> None:
+def _run(items, reports, options, scene):
     try:
-        outcomes, shared = fitting.plan_fits(items, options, progress, scene)
+        outcomes, shared = yield from fitting.plan_steps(items, options, scene)
     except ChannelError as err:     # a shared action refused: the run is refused
         named = [rep for rep in reports if rep.label == err.label] or reports[:1]
         for rep in reports:
@@ -160,6 +178,9 @@ def _fill(rep, plan) -> None:
     chain = None if plan.chain is None else chains.chain_message(rep, plan.chain, plan.held)
     if chain is not None:
         rep.warnings.append(chain)
+    held = chains.armature_message(rep, plan)
+    if held is not None:
+        (rep.notes if held[0] else rep.warnings).append(held[1])
     if not rep.fit_met:
         rep.warnings.append(
             f"{rep.label}: the tolerance is not met: {rep.fit_error_distance:.3g} mm at frame "

@@ -69,7 +69,10 @@ class FitPlan:
     count_given: bool = False
     mm_per_unit: float = 1e3   # millimetres in the scene of one unit of the item's channels
     chain: tuple | None = None  # a bone with fitted parents: (mm, degrees, their labels)
-    held: bool = False         # fitted to its pose in the armature (fit_in_armature)
+    held: bool = False         # fitted to its pose in the armature under its parents' fits
+    armature: object = None    # chains.Measure: its error in the armature, or None
+    goal: tuple | None = None  # (mm, degrees) to hold in the armature: the tolerance used
+    tightened: int = 0         # refits with a reduced tolerance to hold it there
 
 
 @dataclass(slots=True)
@@ -169,10 +172,52 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
     are fitted once) its :class:`FitPlan` or ChannelError (``too_few_keys`` set when it
     has fewer dense keys than the scheme needs: skipped). Raises ChannelError for a shared
     action that is refused. Nothing is changed except the run's single-user copies
-    (``shared.copies``, undone by the caller when nothing is written). The plans of bones
-    with fitted parent bones (in this run or before it) have their chain figures
-    (:func:`.chains.attach`)."""
+    (``shared.copies``, undone by the caller when nothing is written). ``progress(i)`` is
+    called after item i is fitted. See :func:`plan_steps`."""
+    steps = plan_steps(items, options, scene)
+    while True:
+        try:
+            done, _total, _label = next(steps)
+        except StopIteration as stop:
+            return stop.value
+        if progress is not None and done:
+            progress(done)
+
+
+#: Refits of one item with a tightened tolerance, at most, to hold it in the armature.
+MAX_TIGHTEN = 4
+#: A refit aims this far inside the tolerance (of the error measured in the armature).
+_AIM = 0.9
+#: The share of the distance tolerance a bone leaves its child bones at their heads (the
+#: joints it carries): the rest is theirs, for their own fits.
+JOINT_SHARE = 0.75
+
+
+def plan_steps(items, options: refine.Options, scene=None):
+    """:func:`plan_fits` as a generator: yields ``(items fitted, items in all, label of the
+    item being fitted)`` before each fit (a modal operator fits one item per step and can
+    stop between them) and returns ``(outcomes, shared)``. Closed early
+    (``generator.close()``), it undoes the run's single-user copies: nothing is changed.
+
+    Items are fitted parents first. Unless ``options.fit_channels_alone``, an item with
+    fitted parents (bones, or objects parented to objects) is fitted to its dense pose
+    under their fitted motion (:func:`.chains.in_armature`), and its error in the armature
+    (:func:`.chains.measure`: its head, tail and the joints it carries) is measured; where
+    it exceeds the tolerance, the item is fitted again with its own tolerance reduced by
+    the measured ratio (up to :data:`MAX_TIGHTEN` times), and the report says what was
+    held. The plans carry their figures (:func:`.chains.attach`)."""
     shared = resolve_shared(items, options.single_user, refuse=True)
+    finished = False
+    try:
+        out = yield from _plan(shared, options, scene)
+        finished = True
+        return out, shared
+    finally:
+        if not finished and shared.copies is not None:
+            shared.copies.undo()
+
+
+def _plan(shared, options, scene):
     todo = shared.items
     index = controls.generated_index()
     sources = [dense_source(item, index) for item in todo]
@@ -183,6 +228,7 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
                          actions=[sources[i] for i in live])
     scheme = options.core_scheme()
     need = min_keys(scheme)
+    hold = not options.fit_channels_alone
     good = []
     for i, keys in zip(live, results, strict=True):
         if isinstance(keys, ChannelError):
@@ -194,20 +240,25 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
                                   "too_few_keys")
         else:
             good.append((i, keys))
+    if hold:
+        _refuse_bad_bones(todo, out, good)
     groups = refine.item_groups([keys for _, keys in good], options)
     tol = tolerance(options, scene)
     _evaluate(good, scene)
     overhang = default_overhang(scheme) if options.fit_overhang else 0
     count = int(options.fit_count) or None
-    # parent bones first: with fit_in_armature a bone is fitted under its parents' fits
+    # parents first: an item is fitted under its parents' fits
     order = sorted(range(len(good)), key=lambda k: chains.depth(good[k][1].item))
     # parent bones fitted before this run, as they play now
     earlier = chains.earlier_fits([keys.item for _, keys in good], options,
                                   lambda bone: _mm_per_unit(scene) * space_scale(bone))
-    # (armature pointer, bone name) -> FitPlan of the bones fitted so far, or Earlier
+    # item_key -> FitPlan of the items fitted so far, or Earlier
     done = dict(earlier)
     for n, k in enumerate(order):
         (i, keys), (group, diffs, note) = good[k], groups[k]
+        yield n, len(order), keys.label
+        if out[i] is not None:      # refused above (a bone of a capture without keys)
+            continue
         if diffs is not None and options.rotation_path == "AUTO":
             diffs, wraps = unwrap_steps(keys, diffs, group)
             note = _noted(note, wraps)
@@ -215,9 +266,11 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
         if stretch != 1.0:
             note = _noted(note, _space_note(keys, stretch, options))
         target = keys.poses
-        held = chains.in_armature(keys, group, diffs, done) if options.fit_in_armature \
-            else None
+        held = chains.in_armature(keys, group, diffs, done) if hold else None
         if isinstance(held, str):
+            if "other dense frames" in held:
+                out[i] = _partial_keys(keys, done)
+                continue
             note = _noted(note, f"{keys.label}: not held in the armature ({held}); fitted "
                                 "on its own channels")
             held = None
@@ -232,33 +285,155 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
             target, diffs = held[0], held[1]
             note = _noted(note, f"{keys.label}: fitted to its pose in the armature under the "
                                 f"fits of {', '.join(held[2])}")
-        try:
-            fit = fit_controls(
-                keys.times, target, scheme, options.rounds, group, bool(keys.cyclic),
-                tolerance=(tol[0] / stretch, tol[1]),
-                count=count, period=keys.period, differences=diffs,
-                impacts=bool(options.fit_impacts) and not keys.cyclic,
-                impact_threshold=float(options.fit_impact_threshold),
-                ends=options.core_ends(), max_turn=max_turn(keys, options),
-                overhang=overhang,  # the core ignores it on closed motion
-                above_noise=bool(options.fit_above_noise), noise=noise)
-        except (ValueError, FloatingPointError) as err:
-            out[i] = ChannelError(keys.label, f"cannot fit control poses: {err}", "bad_fit")
-            continue
         source = sources[i]
         dense = source[0] if source is not None else keys.item.id_data.animation_data.action
         slot = source[1] if source is not None else compat.assigned_slot(keys.item.id_data)
-        out[i] = FitPlan(keys, group, note, fit, _scales_at(keys, fit.times), dense, slot,
-                         shared.copies, (float(options.fit_distance),
-                                         float(options.fit_angle)),
-                         count is not None, _mm_per_unit(scene) * stretch,
-                         held=held is not None)
-        if isinstance(keys.item, bpy.types.PoseBone):
-            done[(keys.item.id_data.as_pointer(), keys.item.name)] = out[i]
-        if progress is not None:
-            progress(n + 1)
+        mm_unit = _mm_per_unit(scene) * stretch
+        kw = dict(count=count, period=keys.period, differences=diffs,
+                  impacts=bool(options.fit_impacts) and not keys.cyclic,
+                  impact_threshold=float(options.fit_impact_threshold),
+                  ends=options.core_ends(), max_turn=max_turn(keys, options),
+                  overhang=overhang)  # the core ignores it on closed motion
+        own_tol, above = (tol[0] / stretch, tol[1]), bool(options.fit_above_noise)
+        goal, plan, tightened = None, None, 0
+        while True:
+            try:
+                fit = fit_controls(keys.times, target, scheme, options.rounds, group,
+                                   bool(keys.cyclic), tolerance=own_tol,
+                                   above_noise=above, noise=noise, **kw)
+            except (ValueError, FloatingPointError) as err:
+                plan = ChannelError(keys.label, f"cannot fit control poses: {err}",
+                                    "bad_fit")
+                break
+            if noise is None:
+                noise = fit.noise
+            plan = FitPlan(keys, group, note, fit, _scales_at(keys, fit.times), dense, slot,
+                           shared.copies, (float(options.fit_distance),
+                                           float(options.fit_angle)),
+                           count is not None, mm_unit, held=held is not None)
+            if goal is None:     # the tolerance used (asked, plus the noise counted)
+                goal = (float(fit.tolerance[0]) * mm_unit,
+                        math.degrees(float(fit.tolerance[1])))
+                if hold:
+                    goal = _armature_goal(keys, done, options, tol, mm_unit, goal)
+            plan.goal = goal if hold else None
+            plan.tightened = tightened
+            if not hold or count is not None:
+                break
+            m = chains.measure(plan, done)
+            if m is None or tightened == MAX_TIGHTEN or (
+                    m.distance <= goal[0] * (1 + 1e-6) and m.angle <= goal[1] * (1 + 1e-6)
+                    and m.joints <= JOINT_SHARE * goal[0]):
+                break
+            if m.head > goal[0] * (1.0 + 1e-6) and not any(keys.keyed["location"]):
+                break           # its head is its parents' doing: it cannot make up for it
+            # again, its own tolerance reduced by the measured ratio (of the part of the
+            # distance its own fit adds to where its parents put its head); Above the
+            # Noise, the noise counted is added again (impacts stand out of it as before)
+            shrink = _AIM / (m.angle / goal[1]) if m.angle > goal[1] else 1.0
+            if m.distance > goal[0]:
+                shrink = min(shrink, _AIM * max(goal[0] - m.head, 0.1 * goal[0])
+                             / max(m.distance - m.head, 1e-12))
+            if m.joints > JOINT_SHARE * goal[0]:
+                shrink = min(shrink, _AIM * JOINT_SHARE * goal[0] / m.joints)
+            own_tol = (own_tol[0] * shrink, own_tol[1] * shrink)
+            tightened += 1
+            yield n, len(order), keys.label
+        if isinstance(plan, ChannelError):
+            out[i] = plan
+            continue
+        if not bool(options.fit_above_noise) and not plan.fit.met:
+            bad = _below_noise(plan)
+            if bad is not None:
+                out[i] = bad
+                continue
+        out[i] = plan
+        done[chains.item_key(keys.item)] = plan
+    yield len(order), len(order), None
     chains.attach([o for o in out if isinstance(o, FitPlan)], earlier)
-    return out, shared
+    return out
+
+
+def _armature_goal(keys, done, options, tol, mm_unit, own) -> tuple[float, float]:
+    """The tolerance an item is held to in the armature, ``(mm, degrees)``: the one asked
+    for; Above the Noise, plus the worst noise of its dense motion there (of each of its
+    virtual points, :func:`.chains.dense_points`: a parent's jitter moves its children),
+    and no less than its fitted parent's (whose fit moves it) nor its own channels'
+    (``own``)."""
+    asked = (float(options.fit_distance), float(options.fit_angle))
+    if not options.fit_above_noise:
+        return asked
+    goal = own
+    found = chains.dense_points(keys, done, mm_unit)
+    if found is not None:
+        poses, mm_top = found
+        worst = [noise_level(keys.times, P, "SO3xR3",
+                             tolerance=(asked[0] / mm_top, tol[1]),
+                             impact_threshold=float(options.fit_impact_threshold)).worst
+                 for P in poses]
+        goal = (max(goal[0], asked[0] + max(w[0] for w in worst) * mm_top),
+                max(goal[1], asked[1] + math.degrees(worst[0][1])))
+    parent = chains.fitted_parent(keys.item, done)
+    if isinstance(parent, FitPlan) and parent.goal is not None:
+        goal = (max(goal[0], parent.goal[0]), max(goal[1], parent.goal[1]))
+    return goal
+
+
+def _refuse_bad_bones(todo, out, good) -> None:
+    """A capture's bones that cannot be held in their armature: a bone without dense keys
+    (none, or too few) whose armature has other bones in the fit is refused, naming it
+    (its children would be held under a motion it does not have)."""
+    fitted = {}
+    for _, keys in good:
+        if isinstance(keys.item, bpy.types.PoseBone):
+            fitted.setdefault(keys.item.id_data.as_pointer(), []).append(keys.label)
+    for i, item in enumerate(todo):
+        bad = out[i]
+        if not (isinstance(item, bpy.types.PoseBone) and isinstance(bad, ChannelError)
+                and bad.too_few_keys):
+            continue
+        others = fitted.get(item.id_data.as_pointer())
+        if others:
+            out[i] = ChannelError(
+                bad.label, f"{str(bad).split(': ', 1)[-1]}: the other bones of its "
+                f"armature ({', '.join(others[:_NAMED])}{' ...' if len(others) > _NAMED else ''}"
+                ") are fitted in the armature; key it on the capture's frames, leave it out, "
+                "or turn on Channels Alone", "no_keys")
+
+
+def _partial_keys(keys, done) -> ChannelError:
+    """The error of an item keyed on other frames than its fitted parents (keys on some
+    frames only)."""
+    from .chains import _chain, item_key
+    chain = _chain(keys.item, done) or [keys.item]
+    parent = done[item_key(chain[1])] if len(chain) > 1 else None
+    t, mine = (parent.keys.times if parent is not None else keys.times), keys.times
+    missing = np.setdiff1d(np.round(t, 6), np.round(mine, 6))
+    where = (f"; none at frame{'s' if len(missing) > 1 else ''} "
+             + ", ".join(f"{f:g}" for f in missing[:_NAMED])
+             + (" ..." if len(missing) > _NAMED else "")) if len(missing) else ""
+    name = parent.keys.label if parent is not None else "its parents"
+    return ChannelError(keys.label, f"has keys on {len(mine)} frames ({mine[0]:g} to "
+                        f"{mine[-1]:g}), its parent {name} on {len(t)} ({t[0]:g} to "
+                        f"{t[-1]:g}){where}: keys on some frames only cannot be held in the "
+                        "armature; key every frame of the capture, or turn on Channels "
+                        "Alone", "partial_keys")
+
+
+def _below_noise(plan) -> ChannelError | None:
+    """The error of a fit that missed a tolerance below its dense keys' own noise with
+    Above the Noise off, or None."""
+    noise, mm_unit = plan.fit.noise, plan.mm_per_unit
+    worst = (noise.worst_translation * mm_unit, math.degrees(noise.worst_rotation))
+    mm, deg = plan.tolerance
+    if worst[0] <= mm and worst[1] <= deg:
+        return None
+    return ChannelError(plan.keys.label, f"the tolerance ({mm:g} mm, {deg:g} degrees) is "
+                        f"below the noise of its dense keys (they jitter by up to "
+                        f"{worst[0]:.2g} mm and {worst[1]:.2g} degrees), and the fit cannot "
+                        f"hold it; turn on Above the Noise, or raise the tolerance to about "
+                        f"{mm + worst[0]:.2g} mm and {deg + worst[1]:.2g} degrees",
+                        "below_noise")
 
 
 def _noted(note: str | None, more: str | None) -> str | None:
@@ -332,6 +507,9 @@ def fit_summary(plan: FitPlan) -> dict:
     at the scene's unit scale and degrees, frames of the dense keys; the noise (per axis)
     and the tolerance used (the one asked for, plus the noise's worst above the noise)."""
     fit, times = plan.fit, plan.keys.times
+    goal = plan.goal or (float(fit.tolerance[0]) * plan.mm_per_unit,
+                         math.degrees(float(fit.tolerance[1])))
+    arm = plan.armature
     return {
         "fit_controls": int(fit.count),
         "fit_dense_keys": len(times),
@@ -343,10 +521,17 @@ def fit_summary(plan: FitPlan) -> dict:
         "fit_met": bool(fit.met),
         "fit_noise_distance": float(fit.noise.translation) * plan.mm_per_unit,
         "fit_noise_angle": math.degrees(float(fit.noise.rotation)),
-        "fit_tolerance_distance": float(fit.tolerance[0]) * plan.mm_per_unit,
-        "fit_tolerance_angle": math.degrees(float(fit.tolerance[1])),
+        "fit_tolerance_distance": goal[0],
+        "fit_tolerance_angle": goal[1],
         "fit_chain_distance": None if plan.chain is None else float(plan.chain[0]),
         "fit_chain_angle": None if plan.chain is None else float(plan.chain[1]),
+        "fit_armature_distance": None if arm is None else arm.distance,
+        "fit_armature_angle": None if arm is None else arm.angle,
+        "fit_armature_frame_distance": None if arm is None else arm.frame_distance,
+        "fit_armature_frame_angle": None if arm is None else arm.frame_angle,
+        "fit_armature_met": None if arm is None else bool(
+            arm.distance <= goal[0] * (1 + 1e-3) and arm.angle <= goal[1] * (1 + 1e-3)),
+        "fit_tightened": int(plan.tightened),
     }
 
 
@@ -374,7 +559,8 @@ def _fit_record(plan: FitPlan, options: refine.Options) -> dict:
         "fit_distance": float(options.fit_distance),
         "fit_angle": float(options.fit_angle),
         "fit_above_noise": int(bool(options.fit_above_noise)),
-        "fit_in_armature": int(bool(options.fit_in_armature)),
+        "fit_in_armature": int(not options.fit_channels_alone),
+        "fit_channels_alone": int(bool(options.fit_channels_alone)),
         "fit_count": int(options.fit_count),
         "fit_impacts": int(bool(options.fit_impacts)),
         "fit_impact_threshold": float(options.fit_impact_threshold),
@@ -384,6 +570,10 @@ def _fit_record(plan: FitPlan, options: refine.Options) -> dict:
         # a bone fitted with its parent bones: its error in the armature (.chains)
         **({} if plan.chain is None else {"chain_distance": float(plan.chain[0]),
                                           "chain_angle": float(plan.chain[1])}),
+        **({} if plan.armature is None else {
+            "armature_distance": summary["fit_armature_distance"],
+            "armature_angle": summary["fit_armature_angle"],
+            "armature_met": int(summary["fit_armature_met"])}),
     }
 
 

@@ -13,8 +13,10 @@ in :mod:`.control_ops`.
 
 from __future__ import annotations
 
+import dataclasses
+
 import bpy
-from bpy.props import StringProperty
+from bpy.props import BoolProperty, StringProperty
 
 from ..options import (
     FIT,
@@ -51,6 +53,13 @@ def _option_props(operation: str):
                 # the old scheme's value.
                 annotations["tension_scheme"] = StringProperty(
                     options={"HIDDEN", "SKIP_SAVE"})
+        if operation == FIT:
+            # deprecated alias of fit_channels_alone (its opposite): scripts that set it
+            # still work (see ANIM_OT_liesub_fit._prepare)
+            annotations["fit_in_armature"] = BoolProperty(
+                name="In the Armature (deprecated)", default=True,
+                description="Deprecated: the opposite of Channels Alone",
+                options={"HIDDEN", "SKIP_SAVE"})
         cls.__annotations__ = annotations
         cls.operation = operation
         return cls
@@ -212,13 +221,30 @@ class ANIM_OT_liesub_fit(OptionsOperator, bpy.types.Operator):
         return _poll_mode(cls, context)
 
     def invoke(self, context, event):
+        """From the UI, a fit runs modally (:meth:`modal`): one item per timer step, the
+        progress in the status bar, Esc cancels with nothing written. Scripts and the redo
+        panel run :meth:`execute`, which blocks."""
         OptionsOperator.invoke_defaults(self, context, FIT)
-        return self.execute(context)
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        start = self._prepare(context)
+        if start is not None:
+            return start
+        self.begin(context, *self._start)
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.001, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
 
-    def execute(self, context):
+    def _prepare(self, context):
+        """Options and items of a run (``self._start``), or the operator's result when
+        there is nothing to run."""
         global LAST_FIT
         LAST_FIT = None
         options = self.gather_options()
+        if self.properties.is_property_set("fit_in_armature"):
+            options = dataclasses.replace(options,
+                                          fit_channels_alone=not self.fit_in_armature)
         try:
             options.core_scheme()
         except (ValueError, TypeError) as err:
@@ -229,6 +255,54 @@ class ANIM_OT_liesub_fit(OptionsOperator, bpy.types.Operator):
             where = "pose bones (Pose Mode)" if context.mode == "POSE" else "objects"
             self.report({"ERROR"}, f"Nothing selected: select the {where} with dense keys")
             return {"CANCELLED"}
+        self._start = (options, items)
+        return None
+
+    def begin(self, context, options, items):
+        """Start a stepped run (:func:`.fitrun.fit_steps`) with its progress shown."""
+        self._options = options
+        self._run = fitrun.fit_steps(items, options, scene=context.scene)
+        self._timer = None
+        context.window_manager.progress_begin(0, max(1, len(items)))
+        _status(context, f"Fitting {len(items)} item{'s' if len(items) != 1 else ''} "
+                "(Esc to cancel)")
+
+    def modal(self, context, event):
+        """One step of the run per timer event; Esc cancels it (nothing is written: the fit
+        writes only after every item is fitted)."""
+        if event.type == "ESC":
+            self._run.close()
+            self._end(context)
+            self.report({"WARNING"}, "Fit cancelled: nothing changed")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"RUNNING_MODAL"}     # the run holds the scene until it ends
+        try:
+            done, total, label = next(self._run)
+        except StopIteration as stop:
+            self._end(context)
+            return self._result(context, stop.value, self._options)
+        except Exception:
+            self._end(context)
+            raise
+        context.window_manager.progress_update(done)
+        if label is not None:
+            _status(context, f"Fitting {label} ({done + 1} of {total}; Esc to cancel)")
+        return {"RUNNING_MODAL"}
+
+    def _end(self, context):
+        wm = context.window_manager
+        if getattr(self, "_timer", None) is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        _status(context, None)
+
+    def execute(self, context):
+        start = self._prepare(context)
+        if start is not None:
+            return start
+        options, items = self._start
         wm = context.window_manager
         wm.progress_begin(0, len(items))
         try:
@@ -236,6 +310,10 @@ class ANIM_OT_liesub_fit(OptionsOperator, bpy.types.Operator):
                                      scene=context.scene)
         finally:
             wm.progress_end()
+        return self._result(context, report, options)
+
+    def _result(self, context, report, options):
+        global LAST_FIT
         LAST_FIT = report
         if report.status == "failed":
             self.report({"ERROR"}, report.message)
@@ -250,6 +328,13 @@ class ANIM_OT_liesub_fit(OptionsOperator, bpy.types.Operator):
         self.report({"WARNING"} if report.warnings and report.refined else {"INFO"},
                     report.message)
         return {"FINISHED"}
+
+
+def _status(context, text) -> None:
+    """The status bar's text during a modal fit (None: Blender's own again)."""
+    workspace = getattr(context, "workspace", None)
+    if workspace is not None:
+        workspace.status_text_set(text)
 
 
 class ANIM_OT_liesub_preview(bpy.types.Operator):

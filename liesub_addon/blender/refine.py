@@ -70,7 +70,7 @@ class Options:
     fit_distance: float = BY_NAME["fit_distance"].default
     fit_angle: float = BY_NAME["fit_angle"].default
     fit_above_noise: bool = BY_NAME["fit_above_noise"].default
-    fit_in_armature: bool = BY_NAME["fit_in_armature"].default
+    fit_channels_alone: bool = BY_NAME["fit_channels_alone"].default
     fit_count: int = BY_NAME["fit_count"].default
     fit_impacts: bool = BY_NAME["fit_impacts"].default
     fit_impact_threshold: float = BY_NAME["fit_impact_threshold"].default

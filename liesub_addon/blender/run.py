@@ -49,7 +49,9 @@ _NUMBER = {"type": ["number", "null"]}
 FIT_FIELDS = ("fit_controls", "fit_dense_keys", "fit_error_distance", "fit_frame_distance",
               "fit_error_angle", "fit_frame_angle", "fit_splits", "fit_met",
               "fit_noise_distance", "fit_noise_angle", "fit_tolerance_distance",
-              "fit_tolerance_angle", "fit_chain_distance", "fit_chain_angle")
+              "fit_tolerance_angle", "fit_chain_distance", "fit_chain_angle",
+              "fit_armature_distance", "fit_armature_angle", "fit_armature_frame_distance",
+              "fit_armature_frame_angle", "fit_armature_met", "fit_tightened")
 
 #: The schema of :meth:`ItemReport.to_dict` (a JSON-schema subset: type, properties,
 #: required, additionalProperties, items, enum, minimum).
@@ -88,6 +90,12 @@ ITEM_SCHEMA = {
         "fit_tolerance_angle": _NUMBER,
         "fit_chain_distance": _NUMBER,
         "fit_chain_angle": _NUMBER,
+        "fit_armature_distance": _NUMBER,
+        "fit_armature_angle": _NUMBER,
+        "fit_armature_frame_distance": _NUMBER,
+        "fit_armature_frame_angle": _NUMBER,
+        "fit_armature_met": {"type": ["boolean", "null"]},
+        "fit_tightened": _COUNT,
     },
 }
 
@@ -166,6 +174,16 @@ class ItemReport:
     fit_tolerance_angle: float | None = None
     fit_chain_distance: float | None = None   # a bone with fitted parents, in the armature
     fit_chain_angle: float | None = None
+    # its worst error in the armature (the parent's world for an object): at its head, its
+    # tail and the heads of its child bones, under its own and its fitted parents' fits
+    # (millimetres, degrees, the frames), whether the tolerance holds there, and how many
+    # times it was fitted again with a tightened tolerance to hold it
+    fit_armature_distance: float | None = None
+    fit_armature_angle: float | None = None
+    fit_armature_frame_distance: float | None = None
+    fit_armature_frame_angle: float | None = None
+    fit_armature_met: bool | None = None
+    fit_tightened: int | None = None
 
     def to_dict(self) -> dict:
         out = {name: getattr(self, name) for name in ITEM_SCHEMA["required"]}

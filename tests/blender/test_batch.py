@@ -348,7 +348,7 @@ SCOPE_DEFAULTS = {"keep_holds": True, "single_user": False, "frame_range": "ALL"
                   "frame_start": 1, "frame_end": 250}
 #: The fit's own options by default (used by --fit only).
 FIT_DEFAULTS = {"fit_distance": 1.0, "fit_angle": 0.5, "fit_above_noise": True,
-                "fit_in_armature": False, "fit_count": 0, "fit_impacts": True,
+                "fit_channels_alone": False, "fit_count": 0, "fit_impacts": True,
                 "fit_impact_threshold": 0.5, "fit_overhang": True}
 
 

@@ -171,7 +171,7 @@ def chain_warnings(rep):
 def test_a_bone_fitted_with_its_parents_reports_its_error_in_the_armature(scene, scale):
     arm = chain_rig(scale=scale)
     before = armature_poses(arm)
-    report = api.fit(list(arm.pose.bones))
+    report = api.fit(list(arm.pose.bones), fit_channels_alone=True)
     assert report.ok
     after = armature_poses(arm)
     root, mid, hand = report.items
@@ -223,7 +223,7 @@ def test_a_chain_with_a_constraint_is_not_followed(scene):
 
 def test_bones_in_the_armature_hold_each_bone_there(scene):
     arm = chain_rig()
-    own = api.fit(list(arm.pose.bones)).items
+    own = api.fit(list(arm.pose.bones), fit_channels_alone=True).items
     api.control_step("restore", list(arm.pose.bones))
     before = armature_poses(arm)
     report = api.fit(list(arm.pose.bones), fit_in_armature=True)
@@ -260,14 +260,16 @@ def test_without_location_keys_only_the_rotation_makes_up_for_the_parents(scene)
     _, dr = errors(after[:, 2], before[:, 2])
     assert dr <= 0.5 + 1e-3 and hand.fit_chain_angle <= 0.5 + 1e-3
     assert hand.fit_chain_distance > 1.0
-    (warning,) = chain_warnings(hand)
-    assert "it has no location keys, so only its rotation makes up for" in warning
+    # its head is where its parents' fits put it: held there, or the warning says so
+    assert hand.fit_armature_met or any("not held in the armature" in w
+                                        for w in hand.warnings)
 
 
 def test_the_chain_warning_names_the_option_that_holds_it(scene):
     arm = chain_rig()
-    (warning,) = chain_warnings(api.fit(list(arm.pose.bones)).items[2])
-    assert "turn on In the Armature to hold it there" in warning
+    (warning,) = chain_warnings(api.fit(list(arm.pose.bones),
+                                        fit_channels_alone=True).items[2])
+    assert "turn Channels Alone off to hold it there" in warning
 
 
 def test_a_control_step_on_an_armature_object_says_its_bones_are_the_items(scene):
@@ -320,7 +322,8 @@ def test_a_bone_fitted_again_alone_is_held_under_its_parents_as_they_play(scene)
     holds it under the edited motion."""
     arm = chain_rig()
     before = armature_poses(arm)
-    assert api.fit([arm.pose.bones["Root"], arm.pose.bones["Arm"]]).ok
+    assert api.fit([arm.pose.bones["Root"], arm.pose.bones["Arm"]],
+                   fit_channels_alone=True).ok
     (hand,) = api.fit([arm.pose.bones["Hand"]], fit_in_armature=True).items
     assert hand.fit_met and "fitted to its pose in the armature under the fits of Rig: Arm, " \
         "Rig: Root" in " ".join(hand.notes)
@@ -347,8 +350,8 @@ def test_a_bone_that_cannot_be_held_says_why(scene):
     arm = chain_rig()
     (hand,) = api.fit([arm.pose.bones["Hand"]], fit_in_armature=True).items
     assert hand.fit_met and hand.fit_chain_distance is None
-    assert ("Rig: Hand: not held in the armature (no parent bone of it is fitted (in this "
-            "run or before)); fitted on its own channels") in hand.notes
+    # no parent of it fitted: nothing to be held under (its own error in the armature)
+    assert not any("not held in the armature" in n for n in hand.notes)
     # the root bone and objects have no parents to be held under: no note
     (root,) = api.fit([arm.pose.bones["Root"]], fit_in_armature=True).items
     assert not any("armature" in n for n in root.notes)
@@ -356,7 +359,7 @@ def test_a_bone_that_cannot_be_held_says_why(scene):
     api.control_step("restore", [arm.pose.bones["Root"]])
     assert api.fit([arm.pose.bones["Root"]]).ok
     (hand,) = api.fit([arm.pose.bones["Hand"]], fit_in_armature=True).items
-    assert any("an unfitted bone lies between it and a fitted parent bone" in n
+    assert any("an unfitted item lies between it and a fitted parent" in n
                for n in hand.notes)
 
 

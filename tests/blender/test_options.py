@@ -104,7 +104,8 @@ def test_operator_properties_are_the_table(name):
     operation = OPERATORS[name]
     props = operator_rna(name)
     mine = [o for o in table.OPTIONS if operation in o.operations]
-    assert own_names(props, bpy.types.Operator) == {*(o.name for o in mine), "tension_scheme"}
+    hidden = {"tension_scheme"} | ({"fit_in_armature"} if operation == table.FIT else set())
+    assert own_names(props, bpy.types.Operator) == {*(o.name for o in mine), *hidden}
     for option in mine:
         prop = props[option.name]
         assert_property(prop, option, default=option.default_for(operation))
@@ -116,7 +117,7 @@ def test_each_option_belongs_to_an_operation_and_the_fit_options_to_the_fit_only
     assert all(o.operations and o.operations <= {table.REFINE, table.FIT}
                for o in table.OPTIONS)
     fit_only = {o.name for o in table.OPTIONS if o.operations == {table.FIT}}
-    assert fit_only == {"fit_distance", "fit_angle", "fit_above_noise", "fit_in_armature",
+    assert fit_only == {"fit_distance", "fit_angle", "fit_above_noise", "fit_channels_alone",
                         "fit_count", "fit_impacts", "fit_impact_threshold", "fit_overhang"}
     refine_props = set(operator_rna().keys())
     fit_props = set(operator_rna("liesub_fit").keys())
