@@ -390,12 +390,12 @@ def _refuse_bad_bones(todo, out, good) -> None:
     for i, item in enumerate(todo):
         bad = out[i]
         if not (isinstance(item, bpy.types.PoseBone) and isinstance(bad, ChannelError)
-                and bad.too_few_keys):
+                and bad.reason == "too_few_keys"):
             continue
         others = fitted.get(item.id_data.as_pointer())
         if others:
             out[i] = ChannelError(
-                bad.label, f"{str(bad).split(': ', 1)[-1]}: the other bones of its "
+                bad.label, f"{bad.message}: the other bones of its "
                 f"armature ({', '.join(others[:_NAMED])}{' ...' if len(others) > _NAMED else ''}"
                 ") are fitted in the armature; key it on the capture's frames, leave it out, "
                 "or turn on Channels Alone", "no_keys")

@@ -209,3 +209,48 @@ def test_a_long_fit_run_modally_is_cancelled_with_esc_and_nothing_is_written(sce
     assert result == {"FINISHED"}
     assert operators.LAST_FIT.ok and len(operators.LAST_FIT.items) == 6
     assert any(a.name.endswith(".fit") for a in bpy.data.actions)
+
+
+# ------------------------------------------------------------------------ child objects
+def test_an_object_fitted_with_its_parent_object_is_held_in_the_world(scene):
+    """Object parenting: a child one metre from a turning parent, both fitted, plays
+    within the tolerance in the world; on its channels alone it is off by more."""
+    u = np.linspace(0.0, 1.0, 240)
+    frames = list(range(1, 241))
+    parent = h.new_object("Parent")
+    child = h.new_object("Child")
+    child.parent = parent
+    h.insert_keys(parent, frames, location=np.stack([0.3 * u, 0.1 * np.sin(6 * u), 0 * u], 1),
+                  rotation=np.stack([0.4 * np.sin(5 * u), 0.3 * np.cos(4 * u),
+                                     1.5 * np.sin(3 * u)], 1))
+    h.insert_keys(child, frames, location=np.stack([1.0 + 0 * u, 0.05 * np.sin(7 * u),
+                                                    0 * u], 1),
+                  rotation=np.stack([0.5 * np.sin(4 * u), 0.2 * u, 0.3 * np.cos(5 * u)], 1))
+    bpy.context.view_layer.update()
+
+    def world():
+        out = []
+        for f in frames:
+            bpy.context.scene.frame_set(f)
+            out.append(np.array(child.matrix_world, dtype=np.float64))
+        return np.array(out)
+
+    def off(a, b):
+        R = np.einsum("nki,nkj->nij", a[:, :3, :3], b[:, :3, :3])
+        cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1)
+        return (np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1).max() * 1e3,
+                np.degrees(np.arccos(cos)).max())
+
+    before = world()
+    report = api.fit([parent, child], fit_channels_alone=True)
+    alone = off(world(), before)
+    assert report.ok and report.items[1].fit_armature_distance == pytest.approx(
+        alone[0], abs=SLACK_MM)
+    api.control_step("restore", [parent, child])
+    report = api.fit([parent, child])
+    assert report.ok, report.message
+    held = off(world(), before)
+    rep = report.items[1]
+    assert held[0] <= rep.fit_tolerance_distance + SLACK_MM
+    assert held[1] <= rep.fit_tolerance_angle + 0.01
+    assert rep.fit_armature_met and alone[0] > 1.5 * held[0]

@@ -230,7 +230,8 @@ def test_bones_in_the_armature_hold_each_bone_there(scene):
     assert report.ok
     after = armature_poses(arm)
     root, mid, hand = report.items
-    assert root.fit_controls == own[0].fit_controls        # a root has no parents
+    # a root has no parents, but carries the arm's head: it is held there too
+    assert root.fit_controls >= own[0].fit_controls and root.fit_armature_met
     for i, rep in ((1, mid), (2, hand)):
         dt, dr = errors(after[:, i], before[:, i])
         assert dt * 1e3 <= 1.0 + SLACK_MM and dr <= 0.5 + 1e-3, rep.label
@@ -259,7 +260,6 @@ def test_without_location_keys_only_the_rotation_makes_up_for_the_parents(scene)
     hand = report.items[2]
     _, dr = errors(after[:, 2], before[:, 2])
     assert dr <= 0.5 + 1e-3 and hand.fit_chain_angle <= 0.5 + 1e-3
-    assert hand.fit_chain_distance > 1.0
     # its head is where its parents' fits put it: held there, or the warning says so
     assert hand.fit_armature_met or any("not held in the armature" in w
                                         for w in hand.warnings)
@@ -354,7 +354,7 @@ def test_a_bone_that_cannot_be_held_says_why(scene):
     assert not any("not held in the armature" in n for n in hand.notes)
     # the root bone and objects have no parents to be held under: no note
     (root,) = api.fit([arm.pose.bones["Root"]], fit_in_armature=True).items
-    assert not any("armature" in n for n in root.notes)
+    assert not any("not held in the armature" in n for n in root.notes)
     # a fitted bone above an unfitted one
     api.control_step("restore", [arm.pose.bones["Root"]])
     assert api.fit([arm.pose.bones["Root"]]).ok

@@ -517,4 +517,4 @@ def test_batch_is_a_flag_per_option_and_nothing_else():
     # the selection, the files and the control steps: not refine options
     assert rest == {"-h", "--help", "--objects", "--bones", "--collection", "--all-animated",
                     "--output", "-o", "--output-dir", "--report", "--keep-going", "--restore",
-                    "--freeze", "--fit"}
+                    "--freeze", "--fit", "--fit-in-armature"}   # the last: deprecated
