@@ -518,7 +518,10 @@ def fit_summary(plan: FitPlan) -> dict:
         "fit_error_angle": math.degrees(float(fit.error_rotation)),
         "fit_frame_angle": float(fit.time_rotation),
         "fit_splits": [float(times[j]) for j in fit.splits.tolist()],
-        "fit_met": bool(fit.met),
+        # refitted tighter to hold it in the armature: met where the tolerance used holds
+        "fit_met": bool(fit.met) if not plan.tightened else bool(
+            float(fit.error_translation) * plan.mm_per_unit <= goal[0] * (1 + 1e-6)
+            and math.degrees(float(fit.error_rotation)) <= goal[1] * (1 + 1e-6)),
         "fit_noise_distance": float(fit.noise.translation) * plan.mm_per_unit,
         "fit_noise_angle": math.degrees(float(fit.noise.rotation)),
         "fit_tolerance_distance": goal[0],
