@@ -304,7 +304,10 @@ def dense_points(keys, done: dict, mm_per_unit: float):
     dense = np.eye(4)
     for k, b in zip(reversed([keys, *own]), reversed(chain), strict=True):
         dense = dense @ _offset(b) @ _basis(k.poses, k.scales)
-    out = np.repeat(dense[None], len(_points(keys.item)), axis=0)
+    rigid = dense.copy()        # the orientation, without the scales down the chain
+    u, _, vt = np.linalg.svd(dense[:, :3, :3])
+    rigid[:, :3, :3] = u @ vt
+    out = np.repeat(rigid[None], len(_points(keys.item)), axis=0)
     out[:, :, :3, 3] = np.einsum("nij,kj->kni", dense, _points(keys.item))[..., :3]
     return out, (done[item_key(chain[-1])].mm_per_unit if len(chain) > 1 else mm_per_unit)
 
