@@ -35,7 +35,9 @@ def fit(items, **options) -> Report:
     ``(armature, bone name)`` pairs) with the options given by name (the option table's
     refine options that a fit uses, and ``fit_distance`` in millimetres at the scene's unit
     scale, ``fit_angle`` in degrees, ``fit_above_noise``, ``fit_count``, ``fit_impacts``,
-    ``fit_impact_threshold``, ``fit_overhang``); the others take the table's defaults for
+    ``fit_impact_threshold``, ``fit_overhang``, ``fit_channels_alone``: off, bones and
+    child objects are held in the armature, :func:`.fitting.plan_steps`; its deprecated
+    opposite ``fit_in_armature`` still works); the others take the table's defaults for
     the fit (scheme FOUR_POINT, group SO3_R3, ends EXTRAPOLATE; REFLECT with a scheme that
     is not interpolatory, when no ends are given). The fitted controls
     become the items' control keys (a fit action ``"<dense>.fit"``) and their refinement
