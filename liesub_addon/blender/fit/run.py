@@ -15,6 +15,7 @@ import time
 
 import bpy
 
+from ...core.fit import FitCancelled
 from ...options import CORE_SCHEMES
 from ...run_options import Options
 from ..controls import links as controls
@@ -39,7 +40,9 @@ def fit(items, **options) -> Report:
     ``(armature, bone name)`` pairs) with the options given by name (the option table's
     refine options that a fit uses, and ``fit_distance`` in millimetres at the scene's unit
     scale, ``fit_angle`` in degrees, ``fit_above_noise``, ``fit_count``, ``fit_impacts``,
-    ``fit_impact_threshold``, ``fit_overhang``); the others take the table's defaults for
+    ``fit_impact_threshold``, ``fit_overhang``, ``fit_channels_alone``: off, bones and
+    child objects are held in the armature, :func:`.fitting.plan_steps`; its deprecated
+    opposite ``fit_in_armature`` still works); the others take the table's defaults for
     the fit (scheme FOUR_POINT, group SO3_R3, ends EXTRAPOLATE; REFLECT with a scheme that
     is not interpolatory, when no ends are given). The fitted controls
     become the items' control keys (a fit action ``"<dense>.fit"``) and their refinement
@@ -59,8 +62,28 @@ def fit_with(items, options: Options, *, progress=None, scene=None,
     ``progress(i)`` is called after item i is fitted; ``scene`` gives the unit scale of
     the distance tolerance (default: the context's scene); ``cancel()`` returning True
     stops the fit with :class:`~liesub_addon.core.fit.FitCancelled`, nothing written. See
-    :func:`liesub_addon.api.fit`.
+    :func:`liesub_addon.api.fit` and :func:`fit_steps` (the same, one item at a time).
     """
+    run = fit_steps(items, options, scene=scene, cancel=cancel)
+    while True:
+        if cancel is not None and cancel():
+            run.close()
+            raise FitCancelled("the fit was cancelled; nothing was written")
+        try:
+            done, _total, _label = next(run)
+        except StopIteration as stop:
+            return stop.value
+        if progress is not None and done:
+            progress(done)
+
+
+def fit_steps(items, options: Options, *, scene=None, cancel=None):
+    """:func:`fit_with` as a generator, for a run that shows its progress and can be
+    cancelled: yields ``(items fitted, items in all, label of the item being fitted or
+    None)`` between the fits of single items, and returns the :class:`Report`. Everything
+    is computed before anything is written: closed before it returns
+    (``generator.close()``, Esc in the operator), it has written nothing (the run's
+    single-user copies are undone)."""
     start = time.perf_counter()
     controls.adopt_slotless_records()
     scene = scene if scene is not None else bpy.context.scene
@@ -73,15 +96,15 @@ def fit_with(items, options: Options, *, progress=None, scene=None,
         items=reports, operation="fit",
     )
     if items:
-        _run(items, reports, options, progress, scene, cancel)
+        yield from _run(items, reports, options, scene, cancel)
     _finish(report, options, scheme)
     report.seconds = time.perf_counter() - start
     return report
 
 
-def _run(items, reports, options, progress, scene, cancel=None) -> None:
+def _run(items, reports, options, scene, cancel=None):
     try:
-        outcomes, shared = fitting.plan_fits(items, options, progress, scene, cancel)
+        outcomes, shared = yield from fitting.plan_steps(items, options, scene, cancel)
     except ChannelError as err:     # a shared action refused: the run is refused
         named = [rep for rep in reports if rep.label == err.label] or reports[:1]
         for rep in reports:
@@ -167,6 +190,9 @@ def _fill(rep, plan) -> None:
     chain = None if plan.chain is None else chains.chain_message(rep, plan.chain, plan.held)
     if chain is not None:
         rep.warnings.append(chain)
+    held = chains.armature_message(rep, plan)
+    if held is not None:
+        (rep.notes if held[0] else rep.warnings).append(held[1])
     if not rep.fit_met:
         rep.warnings.append(
             f"{rep.label}: the tolerance is not met: {rep.fit_error_distance:.3g} mm at frame "
