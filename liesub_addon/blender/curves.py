@@ -54,7 +54,7 @@ from . import segments
 from .segments import BEZIER, EXACT_GAP, SEGMENT_BEZIER, SEGMENT_BLENDER
 
 __all__ = ["Curve", "Sampler", "curve_values", "evaluate", "find_fcurves", "finite",
-           "get_floats", "key_values", "numpy_values", "read_curve", "sample_values",
+           "finite_rows", "get_floats", "key_values", "numpy_values", "read_curve", "sample_values",
            "without_modifiers"]
 
 # Blender clamps an infinite value set through RNA to the largest float32: treat as infinite.
@@ -82,8 +82,18 @@ def get_floats(collection, name: str, size: int, out=None) -> np.ndarray:
 
 
 def finite(x) -> np.ndarray:
-    """Elementwise: finite and below float32's largest value (NaN fails too)."""
-    return np.isfinite(x) & (np.abs(x) < FLT_MAX)
+    """Elementwise: finite and below float32's largest value (NaN fails too: it compares
+    false; one pass)."""
+    return np.abs(x) < FLT_MAX
+
+
+def finite_rows(x) -> np.ndarray:
+    """Per row of ``x`` (n, w): every value :func:`finite`; column by column (a reduction
+    over a short last axis is many times slower than w elementwise passes)."""
+    out = finite(x[:, 0])
+    for c in range(1, x.shape[1]):
+        out &= finite(x[:, c])
+    return out
 
 
 @dataclass(slots=True, eq=False)

@@ -46,7 +46,7 @@ from .animdata import (
     simulation_skip,
     tweak_time_map,
 )
-from .curves import KEY_GAP, find_fcurves, finite, key_values, read_curve
+from .curves import KEY_GAP, find_fcurves, finite, finite_rows, key_values, read_curve
 from .items import (
     ChannelError,
     channel_table,
@@ -71,6 +71,7 @@ _TIME_EPS = 1e-6         # key times closer than this (frames) are the same key
 _CLOSE_ANGLE = 1e-4      # tolerance of "the last key repeats the first pose"
 _CLOSE_REL = 1e-4
 _SEARCHES = 16           # items of one large action read by FCurves.find before a lookup dict
+_SLICES = 64             # keys per curve from which a curve's values are set as one slice
 ROTATION_PATHS = BY_NAME["rotation_path"].identifiers    # "AUTO", "KEYED", "SHORTEST"
 
 
@@ -220,6 +221,66 @@ def _static_errors(sources) -> list:
 # --------------------------------------------------------------- step 2: masks over keys
 
 
+def _union_times(co, lens, per_source, owner, good, n_items):
+    """(times per item, count per item, simple per item, smallest key step per curve): the
+    union of each good item's key times, sorted, times within 1e-6 one time (the first of
+    them).
+
+    An item is *simple* when its curves all hold the same key times, increasing by more
+    than 1e-6 (every channel keyed on the same frames: a capture, a bake): those are its
+    union, taken without sorting, and each of its curves is keyed at exactly them. The
+    others' keys are sorted by item, then time."""
+    n_curves = len(lens)
+    start = (np.cumsum(lens) - lens).astype(np.intp)
+    first_curve = (np.cumsum(per_source) - per_source).astype(np.intp)
+    curve_owner = np.repeat(np.arange(n_items), per_source)
+    t_all = co[:, 0]
+    simple = np.zeros(n_items, dtype=bool)
+    smallest = np.full(n_curves, np.inf)
+    if n_curves:
+        # Per curve: its smallest key step; increasing by more than 1e-6, the same count as
+        # its item's first curve and, key by key, the same times.
+        step = np.full(len(t_all), np.inf)
+        step[:-1] = np.diff(t_all)
+        step[start + lens - 1] = np.inf          # a curve's last key: no step
+        smallest = np.minimum.reduceat(step, start)
+        lead = first_curve[curve_owner]
+        same = (lens == lens[lead]) & (smallest > _TIME_EPS)
+        other = same & (lead != np.arange(n_curves))
+        if len(t_all) >= _SLICES * n_curves:
+            # Long curves: each compared with its item's first one as views.
+            for c in np.flatnonzero(other).tolist():
+                a, b, n = int(start[c]), int(start[lead[c]]), int(lens[c])
+                same[c] = np.array_equal(t_all[a:a + n], t_all[b:b + n])
+        else:
+            rows = np.repeat(other, lens)
+            equal = np.ones(len(t_all), dtype=bool)
+            equal[rows] = t_all[rows] == t_all[(np.repeat(start[lead] - start, lens)
+                                                + np.arange(len(t_all)))[rows]]
+            same &= np.logical_and.reduceat(equal, start)
+        simple = np.bincount(curve_owner[same], minlength=n_items) == per_source
+        simple &= (per_source > 0) & good
+    times = [None] * n_items
+    counts = np.zeros(n_items, dtype=np.intp)
+    for b in np.flatnonzero(simple).tolist():
+        f = int(start[first_curve[b]])
+        times[b] = t_all[f:f + int(lens[first_curve[b]])]
+        counts[b] = len(times[b])
+    rest = ~simple
+    kept = (rest & good)[owner]
+    t, who = t_all[kept], owner[kept]
+    order = np.lexsort((t, who))
+    t, who = t[order], who[order]
+    new = np.ones(len(t), dtype=bool)
+    new[1:] = (who[1:] != who[:-1]) | (np.diff(t) > _TIME_EPS)
+    sorted_counts = np.bincount(who[new], minlength=n_items)
+    split = np.split(t[new], np.cumsum(sorted_counts)[:-1])
+    for b in np.flatnonzero(rest).tolist():
+        times[b] = split[b]
+        counts[b] = sorted_counts[b]
+    return times, counts, simple, smallest
+
+
 def _key_times(sources) -> list:
     """Key times of every item (set on it) and, per item, the ChannelError of keys that
     are not finite or of fewer than two key times (else None)."""
@@ -229,7 +290,7 @@ def _key_times(sources) -> list:
     lens = np.array([len(c.co) for c in curves], dtype=np.intp)
     co = np.concatenate([c.co for c in curves]) if curves else np.zeros((0, 2))
     owner = np.repeat(np.repeat(np.arange(len(sources)), per_source), lens)  # item of a key
-    bad_key = first_problem(~(finite(co).all(axis=1)), lens)
+    bad_key = first_problem(~finite_rows(co), lens)
     bad_curve = first_problem(bad_key >= 0, per_source)
     first_curve = np.concatenate([[0], np.cumsum(per_source)[:-1]]).astype(np.intp)
     for b in np.flatnonzero(bad_curve >= 0).tolist():
@@ -241,14 +302,8 @@ def _key_times(sources) -> list:
                               f"finite (frame {frame}, value {value})", "not_finite")
     # The union of each item's key times: sorted by item, then time; equal within 1e-6.
     good = bad_curve < 0
-    kept = good[owner]
-    t, who = co[kept, 0], owner[kept]
-    order = np.lexsort((t, who))
-    t, who = t[order], who[order]
-    new = np.ones(len(t), dtype=bool)
-    new[1:] = (who[1:] != who[:-1]) | (np.diff(t) > _TIME_EPS)
-    counts = np.bincount(who[new], minlength=len(sources))
-    times = np.split(t[new], np.cumsum(counts)[:-1])
+    times, counts, simple, smallest = _union_times(co, lens, per_source, owner, good,
+                                                   len(sources))
     for b in np.flatnonzero(good).tolist():
         n = int(counts[b])
         if n < 2:
@@ -257,25 +312,24 @@ def _key_times(sources) -> list:
                                   "at least two are needed", "too_few_keys")
         else:
             sources[b].times = times[b]
-    # Per curve: keyed at exactly its item's times; its keys are its values (no modifier
-    # but Cycles, keys more than KEY_GAP apart).
+    # Per curve: keyed at exactly its item's times (every curve of a simple item); its keys
+    # are its values (no modifier but Cycles, keys more than KEY_GAP apart).
     if curves:
         start = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
         n_of = np.array([0 if s.times is None else len(s.times) for s in sources])
         t_start = np.concatenate([[0], np.cumsum(n_of)[:-1]])
-        t_all = np.concatenate([s.times for s in sources if s.times is not None] or [[]])
         curve_owner = np.repeat(np.arange(len(sources)), per_source)
-        same_len = lens == n_of[curve_owner]
-        within = np.arange(len(co)) - np.repeat(start, lens)
-        key_same = np.zeros(len(co), dtype=bool)
-        rows = np.repeat(same_len, lens)
-        key_same[rows] = co[rows, 0] == t_all[np.repeat(t_start[curve_owner], lens)[rows]
-                                             + within[rows]]
-        aligned = same_len & np.logical_and.reduceat(key_same, start)
-        step = np.full(len(co), np.inf)
-        step[:-1] = np.diff(co[:, 0])
-        step[start + lens - 1] = np.inf          # a curve's last key: no step
-        spaced = np.minimum.reduceat(step, start) > KEY_GAP
+        aligned = simple[curve_owner] & (n_of[curve_owner] > 0)
+        check = ~simple[curve_owner] & (lens == n_of[curve_owner])
+        if check.any():
+            t_all = np.concatenate([s.times for s in sources if s.times is not None] or [[]])
+            within = np.arange(len(co)) - np.repeat(start, lens)
+            key_same = np.zeros(len(co), dtype=bool)
+            rows = np.repeat(check, lens)
+            key_same[rows] = co[rows, 0] == t_all[np.repeat(t_start[curve_owner], lens)[rows]
+                                                 + within[rows]]
+            aligned |= check & np.logical_and.reduceat(key_same, start)
+        spaced = smallest > KEY_GAP
         for c, a, sp in zip(curves, aligned.tolist(), spaced.tolist(), strict=True):
             c.aligned = a
             c.keys_exact = sp
@@ -300,7 +354,11 @@ def _values(sources, starts, total) -> np.ndarray:
                 vals.append(c.co[:, 1])
             else:
                 key_values(c, s.times, values[f:f + n, c.col])
-    if vals:
+    if vals and sum(len(v) for v in vals) >= _SLICES * len(vals):
+        # Long curves (dense keys): one slice per curve beats one scattered assignment.
+        for f, c, v in zip(rows, cols, vals, strict=True):
+            values[f:f + len(v), c] = v
+    elif vals:
         k = np.array([len(v) for v in vals])
         within = np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k)
         values[np.repeat(rows, k) + within, np.repeat(cols, k)] = np.concatenate(vals)
@@ -338,7 +396,10 @@ def _value_errors(sources, values, lens, mode) -> list:
                     f"(from {values[f0[b], w - 3 + comp]:g} to {value:g}); a mirrored axis "
                     "(negative scale) must keep its sign on every key", "scale_sign")
     if mode == "QUATERNION":
-        zero = first_problem(np.linalg.norm(values[:, 3:7], axis=1) == 0, lens)
+        q = values[:, 3:7]
+        with np.errstate(over="ignore", under="ignore"):   # the norm's square, as a sum
+            norm2 = q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1] + q[:, 2] * q[:, 2] + q[:, 3] * q[:, 3]
+        zero = first_problem(norm2 == 0, lens)
         for b in np.flatnonzero(zero >= 0).tolist():
             if out[b] is None:
                 out[b] = ChannelError(sources[b].label, "the rotation quaternion is zero at "

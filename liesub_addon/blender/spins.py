@@ -37,7 +37,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..core import conversions as conv
-from .curves import Curve, Sampler, finite
+from .curves import Curve, Sampler, finite_rows
 from .items import ChannelError
 from .segments import BEZIER, CONSTANT, LINEAR
 
@@ -376,7 +376,7 @@ class _SamplingPlan:
             values = self.sampler.values(np.repeat(self.e_curve[sel], count), t_new[src],
                                          seg, lead)
             new[src, np.repeat(self.e_col[sel], count)] = values
-        good = np.logical_and.reduceat(finite(new).all(axis=1), off_new)
+        good = np.logical_and.reduceat(finite_rows(new), off_new)
         rigid_new, _, _ = values_to_rigid(new, mode)
         # All members' poses in place: rows of (k, m) per member.
         rows = k * m

@@ -110,10 +110,48 @@ def euler_to_matrix(angles, order: str = "XYZ") -> np.ndarray:
     if a.shape[-1:] != (3,):
         raise ValueError(f"Euler angles must have shape (..., 3), got {a.shape}")
     i, j, k = _order_axes(order)
-    ri = _axis_rotation(i, a[..., i])
-    rj = _axis_rotation(j, a[..., j])
-    rk = _axis_rotation(k, a[..., k])
-    return rk @ rj @ ri
+    # rk @ rj @ ri entry by entry over the axis rotations' nonzero entries (each entry of
+    # the product a sum of at most two products): a few elementwise operations instead of
+    # two stacked 3 x 3 matrix products.
+    m = _sparse_product(_sparse_axis(k, a[..., k]), _sparse_axis(j, a[..., j]))
+    m = _sparse_product(m, _sparse_axis(i, a[..., i]))
+    out = np.empty((*a.shape[:-1], 3, 3))
+    for r in range(3):
+        for c in range(3):
+            e = m[r][c]
+            out[..., r, c] = 0.0 if e is None else 1.0 if e is _ONE else e
+    return out
+
+
+_ONE = object()          # the entry 1 of an axis rotation (:func:`_sparse_axis`)
+
+
+def _sparse_axis(axis: int, angle: np.ndarray) -> list:
+    """:func:`_axis_rotation` as a 3 x 3 list of entries: None (zero), _ONE or arrays."""
+    c, s = np.cos(angle), np.sin(angle)
+    p, q = (axis + 1) % 3, (axis + 2) % 3
+    m = [[None] * 3 for _ in range(3)]
+    m[axis][axis] = _ONE
+    m[p][p] = m[q][q] = c
+    m[q][p] = s
+    m[p][q] = -s
+    return m
+
+
+def _sparse_product(a: list, b: list) -> list:
+    """The product of two 3 x 3 lists of entries (:func:`_sparse_axis`), zeros skipped."""
+    out = [[None] * 3 for _ in range(3)]
+    for r in range(3):
+        for c in range(3):
+            terms = [x if y is _ONE else y if x is _ONE else x * y
+                     for x, y in ((a[r][t], b[t][c]) for t in range(3))
+                     if x is not None and y is not None]
+            if terms:
+                total = terms[0]
+                for t in terms[1:]:
+                    total = total + t
+                out[r][c] = total
+    return out
 
 
 def _euler_candidates(r: np.ndarray, order: str, last_angle=None):
@@ -261,9 +299,16 @@ def quaternion_to_matrix(q) -> np.ndarray:
     q = _asfloat(q)
     if q.shape[-1:] != (4,):
         raise ValueError(f"quaternions must have shape (..., 4), got {q.shape}")
-    norm = np.linalg.norm(q, axis=-1, keepdims=True)
-    unit = np.where(norm > 0, q / np.where(norm > 0, norm, 1.0), np.array([1.0, 0, 0, 0]))
-    w, x, y, z = np.moveaxis(unit, -1, 0)
+    # The norm component by component (the sum np.linalg.norm takes, in its order): a
+    # reduction over a last axis of 4 is several times slower.
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    norm = np.sqrt(w * w + x * x + y * y + z * z)
+    some = norm > 0
+    if not np.all(some):
+        norm = np.where(some, norm, 1.0)
+        w = np.where(some, w, 1.0)
+        x, y, z = (np.where(some, c, 0.0) for c in (x, y, z))
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
     out = np.empty((*q.shape[:-1], 3, 3))
     out[..., 0, 0] = 1 - 2 * (y * y + z * z)
     out[..., 0, 1] = 2 * (x * y - w * z)
