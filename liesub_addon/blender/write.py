@@ -160,10 +160,15 @@ def _channel_writes(entries, t, p, s, rot, mode, bezier=False) -> list:
     offset = np.repeat([e[0].time_offset for e in entries], lens)
     tscale = np.repeat([e[0].time_scale for e in entries], lens)
     sign = np.repeat(np.stack([e[0].scale_sign for e in entries]), lens, axis=0)
-    values = np.concatenate([p[:, :3, 3], rot, s * sign], axis=1)
     co = np.empty((6 + nr, total, 2), dtype=np.float32)
     co[:, :, 0] = (t - offset) / tscale
-    co[:, :, 1] = values.T
+    # The channel values straight into the keys (no joined copy of them first).
+    co[0:3, :, 1] = p[:, :3, 3].T
+    co[3:3 + nr, :, 1] = rot.T
+    co[3 + nr:, :, 1] = (s * sign).T
+    values = None
+    if bezier:
+        values = np.concatenate([p[:, :3, 3], rot, s * sign], axis=1)
     first = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
     hl = hr = None
     if bezier:
@@ -270,10 +275,11 @@ def plan_writes(entries, interpolation: str = "LINEAR") -> list:
     step[1:] = np.diff(t)
     step[first] = 1.0                             # an item's first key: no step
     checks = (
-        (~(np.isfinite(t) & np.isfinite(p).all(axis=(1, 2)) & np.isfinite(s).all(axis=1)),
+        (~(np.isfinite(t) & _rows_finite(p.reshape(len(p), 16)) & _rows_finite(s)),
          "refined keys contain values that are not finite", "not_finite"),
         (step <= 0, "refined key times are not strictly increasing", "not_increasing"),
-        ((s <= 0).any(axis=1), "refined scale is not positive", "bad_scale"),
+        ((s[:, 0] <= 0) | (s[:, 1] <= 0) | (s[:, 2] <= 0), "refined scale is not positive",
+         "bad_scale"),
     )
     ok = np.ones(len(arrays), dtype=bool)
     for mask, message, reason in checks:
@@ -285,7 +291,10 @@ def plan_writes(entries, interpolation: str = "LINEAR") -> list:
     for b in np.flatnonzero(ok).tolist():
         by_mode.setdefault(arrays[b][1].rotation_mode, []).append(b)
     for mode, members in by_mode.items():
-        rows = np.concatenate([np.arange(first[b], first[b] + lens[b]) for b in members])
+        if len(members) == len(arrays):     # every row, in order: views, not copies
+            rows = slice(None)
+        else:
+            rows = np.concatenate([np.arange(first[b], first[b] + lens[b]) for b in members])
         m_lens = lens[members]
         refs = [_rotation_reference(arrays[b][1], arrays[b][5]) for b in members]
         rot = _continuous_rotations(mode, p[rows, :3, :3], m_lens, refs)
@@ -301,18 +310,19 @@ def plan_writes(entries, interpolation: str = "LINEAR") -> list:
                 spins.append((j, steps))
         if spins:
             spans = [(int(m_first[j]), int(m_lens[j])) for j, _ in spins]
+            pm = p[rows]
             values = _spin_rotations(
-                mode, [(p[rows[f:f + m], :3, :3], st) for (f, m), (_, st) in
+                mode, [(pm[f:f + m, :3, :3], st) for (f, m), (_, st) in
                        zip(spans, spins, strict=True)], [refs[j] for j, _ in spins])
             for (f, m), v in zip(spans, values, strict=True):
                 rot[f:f + m] = v
-        bad = first_problem(~np.isfinite(rot).all(axis=1), m_lens) >= 0
+        bad = first_problem(~_rows_finite(rot), m_lens) >= 0
         # A non-finite item may carry into the next ones through the joined conversion:
         # the items it flags are converted again alone.
         keep = np.ones(len(members), dtype=bool)
         for j in np.flatnonzero(bad).tolist():
             f, m = int(m_first[j]), int(m_lens[j])
-            rot[f:f + m] = _continuous_rotations(mode, p[rows[f:f + m], :3, :3], [m],
+            rot[f:f + m] = _continuous_rotations(mode, p[rows][f:f + m, :3, :3], [m],
                                                  [refs[j]])
             if not np.isfinite(rot[f:f + m]).all():
                 b = members[j]
@@ -320,6 +330,8 @@ def plan_writes(entries, interpolation: str = "LINEAR") -> list:
                                                  "refined rotation is not finite", "not_finite")
                 keep[j] = False
         if not keep.all():
+            if isinstance(rows, slice):
+                rows = np.arange(len(t))
             rows_kept = np.repeat(keep, m_lens)
             rows, rot = rows[rows_kept], rot[rows_kept]
             members = [b for b, k in zip(members, keep.tolist(), strict=True) if k]
@@ -327,6 +339,25 @@ def plan_writes(entries, interpolation: str = "LINEAR") -> list:
                                  rot, mode, bezier)
         for b, w in zip(members, writes, strict=True):
             out[arrays[b][0]] = w
+    return out
+
+
+_ALL_TRUE = np.frombuffer(np.ones(8, dtype=bool).tobytes(), dtype=np.uint64)[0]
+
+
+def _rows_finite(x) -> np.ndarray:
+    """Per row of ``x`` (n, w): every value finite. A reduction over a short last axis is
+    many times slower than elementwise passes: rows of a multiple of 8 values are read as
+    8 flags at a time (one uint64 each), other widths column by column."""
+    if x.shape[1] % 8 == 0:
+        flags = np.ascontiguousarray(np.isfinite(x)).view(np.uint64)
+        out = flags[:, 0] == _ALL_TRUE
+        for c in range(1, flags.shape[1]):
+            out &= flags[:, c] == _ALL_TRUE
+        return out
+    out = np.isfinite(x[:, 0])
+    for c in range(1, x.shape[1]):
+        out &= np.isfinite(x[:, c])
     return out
 
 

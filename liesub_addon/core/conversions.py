@@ -339,24 +339,37 @@ def matrix_to_quaternion(matrix, reference=None) -> np.ndarray:
     tr = r00 + r11 + r22
     # 4 * (w^2, x^2, y^2, z^2) for a unit quaternion.
     d0, d1, d2, d3 = 1 + tr, 1 + 2 * r00 - tr, 1 + 2 * r11 - tr, 1 + 2 * r22 - tr
-    best = np.argmax(np.stack([d0, d1, d2, d3], axis=-1), axis=-1)
+    # The branch: the first largest of d0..d3 (np.argmax's choice), by comparisons (a
+    # reduction over a last axis of 4 is several times slower; so are the norm and the
+    # dot product below, taken component by component in the order a reduction adds).
+    b0 = (d0 >= d1) & (d0 >= d2) & (d0 >= d3)
+    b1 = ~b0 & (d1 >= d2) & (d1 >= d3)
+    b2 = ~b0 & ~b1 & (d2 >= d3)
     # Row b of the (symmetric) table below is 4 * q_b * q for branch b, a scaled copy of q;
     # component k of each quaternion is taken from its chosen row.
     wx, wy, wz = r21 - r12, r02 - r20, r10 - r01
     xy, xz, yz = r01 + r10, r02 + r20, r12 + r21
-    b0, b1, b2 = best == 0, best == 1, best == 2
     q = np.empty((len(flat), 4))
     for k, row in enumerate(((d0, wx, wy, wz), (wx, d1, xy, xz), (wy, xy, d2, yz),
                              (wz, xz, yz, d3))):
         q[:, k] = np.where(b0, row[0], np.where(b1, row[1], np.where(b2, row[2], row[3])))
+    norm = np.sqrt(q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1] + q[:, 2] * q[:, 2]
+                   + q[:, 3] * q[:, 3])
+    q /= norm[:, None]
     q = q.reshape(*shape, 4)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     if reference is None:
         sign = np.where(q[..., 0] < 0, -1.0, 1.0)
     else:
         ref = _asfloat(reference)
-        sign = np.where(np.sum(q * ref, axis=-1) < 0, -1.0, 1.0)
+        sign = np.where(_dot4(q, ref) < 0, -1.0, 1.0)
     return q * sign[..., None]
+
+
+def _dot4(a, b) -> np.ndarray:
+    """``np.sum(a * b, axis=-1)`` of (..., 4) arrays, component by component (the same
+    sum, in the same order)."""
+    return (a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+            + a[..., 3] * b[..., 3])
 
 
 def quaternion_continuous(q, start=None) -> np.ndarray:
@@ -372,7 +385,7 @@ def quaternion_continuous(q, start=None) -> np.ndarray:
         raise ValueError(f"expected a sequence of quaternions (n, 4), got {q.shape}")
     if q.shape[0] == 0:
         return q.copy()
-    pair = np.where(np.sum(q[1:] * q[:-1], axis=-1) < 0, -1.0, 1.0)
+    pair = np.where(_dot4(q[1:], q[:-1]) < 0, -1.0, 1.0)
     sign = np.concatenate([[1.0], np.cumprod(pair)])
     if start is not None and np.dot(q[0], _asfloat(start)) < 0:
         sign = -sign
