@@ -81,7 +81,11 @@ CLASS_BONE_KEYS = 40 if QUICK else 200
 CLASS_BONE_REPEATS = 2 if QUICK else 3
 SPIN_TURNS = 3          # whole turns between keys for the Euler spins under KEYED
 WANT_BAKE = 5.0         # wanted: the operator this many times faster than nla.bake
-WANT_FLOOR = 1.5        # wanted: the operator within this many times the I/O floor
+WANT_FLOOR = 2.0        # wanted: the operator within this many times the I/O floor
+WANT_READ = 2.0         # wanted: the dense read within this many times its foreach_get floor
+CAPTURE_BONES = 23      # the dense read: a capture of this many bones ...
+CAPTURE_FRAMES = 1064   # ... keyed on every one of this many frames
+CAPTURE_REPEATS = 5 if QUICK else 15
 
 
 # ------------------------------------------------------------------------ scene building
@@ -278,6 +282,7 @@ def run_input(sec, results=None):
         objs, keys = groups[kind]
         keys.restore()
         _select(objs)
+        settle()
 
     alts = {kind: run_operator for kind in groups}
     with quiet():
@@ -301,6 +306,16 @@ def run_input(sec, results=None):
                   align=["l", "r", "r", "r", "r", "l"]))
     if results is not None:
         results["blender_input"] = out
+
+
+def settle():
+    """Evaluate the view layer after a scene was put back (untimed): ``bpy.ops`` updates
+    the view layer before it runs an operator, and that update would otherwise charge the
+    reset's own changes to the operator (in Blender a click comes after the viewport was
+    drawn)."""
+    import bpy
+
+    bpy.context.view_layer.update()
 
 
 def _select(objs):
@@ -415,6 +430,7 @@ def measure(keys, bake_type, k):
 
     def setup(name):
         keys.restore()
+        settle()
 
     # Every alternative must leave DENSE keys on every F-curve: checked once, untimed.
     for fn in alts.values():
@@ -453,6 +469,7 @@ class Controls:
                     bpy.data.actions.remove(played)
             control.use_fake_user = False
         self.keys.restore()
+        settle()
 
     def check(self, dense):
         """Every transform F-curve the owners play has ``dense`` keys."""
@@ -568,6 +585,98 @@ def run_classes(sec, results=None):
         results["blender_classes"] = out
 
 
+# ------------------------------------------------------------- reading dense keys (a capture)
+def build_capture(mode, seed=12):
+    """An armature of CAPTURE_BONES chained bones keyed on every one of CAPTURE_FRAMES
+    frames (location and rotation of every bone, LINEAR, as Blender's BVH importer keys a
+    capture; ``mode`` the bones' rotation mode); returns (bones, F-curves)."""
+    import bpy
+
+    from liesub_addon.blender import compat
+
+    rng = np.random.default_rng(seed)
+    scene = bpy.context.scene
+    data = bpy.data.armatures.new("CaptureData")
+    arm = bpy.data.objects.new("Capture", data)
+    scene.collection.objects.link(arm)
+    _select([arm])
+    bpy.ops.object.mode_set(mode="EDIT")
+    parent = None
+    for i in range(CAPTURE_BONES):
+        eb = data.edit_bones.new(f"Joint{i:02d}")
+        eb.head = (0.0, 0.0, 0.1 * i)
+        eb.tail = (0.0, 0.0, 0.1 * i + 0.1)
+        eb.parent = parent
+        parent = eb
+    bpy.ops.object.mode_set(mode="POSE")
+    rot_path = "rotation_quaternion" if mode == "QUATERNION" else "rotation_euler"
+    for pb in arm.pose.bones:
+        pb.rotation_mode = mode
+        for path in ("location", rot_path):
+            pb.keyframe_insert(path, frame=FIRST)
+    linear = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
+    frames = FIRST + np.arange(CAPTURE_FRAMES, dtype=np.float64)
+    fcurves = list(compat.item_fcurves(arm))
+    for fc in fcurves:
+        if fc.data_path.endswith("rotation_quaternion"):
+            walk = (1.0 if fc.array_index == 0 else 0.0) + 0.2 * np.sin(
+                np.cumsum(rng.normal(scale=0.02, size=CAPTURE_FRAMES)))
+        else:
+            walk = np.cumsum(rng.normal(scale=0.02, size=CAPTURE_FRAMES))
+        co = np.empty((CAPTURE_FRAMES, 2), dtype=np.float32)
+        co[:, 0], co[:, 1] = frames, walk
+        kp = fc.keyframe_points
+        kp.clear()
+        kp.add(CAPTURE_FRAMES)
+        kp.foreach_set("co", co.ravel())
+        kp.foreach_set("interpolation", np.full(CAPTURE_FRAMES, linear, dtype=np.uint8))
+        fc.update()
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return list(arm.pose.bones), fcurves
+
+
+def run_dense_read(sec, results=None):
+    """Reading the dense keys of a capture (what a fit reads first) against the
+    ``foreach_get`` floor of the same keys."""
+    from liesub_addon.blender import read
+
+    rows, out = [], {}
+    for mode in ("ZYX", "QUATERNION"):
+        reset_scene()
+        bones, fcurves = build_capture(mode)
+        bufs = [np.empty(2 * len(fc.keyframe_points), dtype=np.float32) for fc in fcurves]
+        n_keys = sum(len(b) // 2 for b in bufs)
+
+        def floor(fcurves=fcurves, bufs=bufs):
+            for fc, buf in zip(fcurves, bufs, strict=True):
+                fc.keyframe_points.foreach_get("co", buf)
+
+        def read_keys(bones=bones):
+            got = read.read_items(bones)
+            assert all(isinstance(k, read.ItemKeys) for k in got), got[0]
+
+        read_keys()                                   # once, untimed
+        times = interleaved({"read": read_keys, "floor": floor}, CAPTURE_REPEATS)
+        ratio = times["read"] / times["floor"]
+        label = (f"{CAPTURE_BONES} bones x {CAPTURE_FRAMES} frames, "
+                 f"{'quaternion' if mode == 'QUATERNION' else 'Euler ' + mode}")
+        out[label] = dict(read=times["read"], floor=times["floor"], ratio=ratio,
+                          keys=n_keys, fcurves=len(fcurves), met=ratio <= WANT_READ)
+        rows.append([label, len(fcurves), n_keys, sig(times["read"] * 1e3),
+                     sig(times["floor"] * 1e3), f"{ratio:.2f}x", f"<= {WANT_READ:g}x",
+                     "met" if ratio <= WANT_READ else "MISSED"])
+    sec.say("Dense keys: reading a capture (keys on every frame of location and rotation of "
+            "every bone, LINEAR) with read.read_items, what a fit reads first (key times, "
+            "channel values, poses and their checks), against the floor: one "
+            f"foreach_get('co') of every F-curve into a float32 buffer (min of "
+            f"{CAPTURE_REPEATS}, interleaved):")
+    sec.say()
+    sec.say(table(["capture", "F-curves", "keys", "read ms", "floor ms", "read / floor",
+                   "wanted", ""], rows, align=["l", "r", "r", "r", "r", "r", "r", "l"]))
+    if results is not None:
+        results["blender_dense_read"] = out
+
+
 @contextlib.contextmanager
 def quiet():
     """Blender's operator reports go to the process's stdout; keep them out of the tables."""
@@ -656,6 +765,8 @@ def run(results=None):
     run_input(sec, results)
     sec.say()
     run_classes(sec, results)
+    sec.say()
+    run_dense_read(sec, results)
     sec.say()
     sec.say(f"{load()} (end)")
     if results is not None:

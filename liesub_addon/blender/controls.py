@@ -437,15 +437,19 @@ def control_state(item, action, slot: str) -> tuple[str, int]:
             continue
         kp = fc.keyframe_points
         n = len(kp)
+        # The keys and both handles read as float32 (Blender's own type: a bulk copy) into
+        # one buffer, hashed as float64 with the mute flag last.
+        raw = np.empty(6 * n, dtype=np.float32)
+        kp.foreach_get("co", raw[:2 * n])
+        kp.foreach_get("handle_left", raw[2 * n:4 * n])
+        kp.foreach_get("handle_right", raw[4 * n:])
         buf = np.empty(6 * n + 1)
-        for j, attr in enumerate(("co", "handle_left", "handle_right")):
-            get_floats(kp, attr, 2 * n, buf[2 * n * j:2 * n * (j + 1)])
+        buf[:-1] = raw
         ipo = np.empty(n, dtype=np.uint8)              # Blender's byte, hashed as int32
         kp.foreach_get("interpolation", ipo)
-        ipo = ipo.astype(np.int32)
         mute = fc.mute
         buf[-1] = float(mute)
-        crc = zlib.crc32(ipo, zlib.crc32(buf, crc))
+        crc = zlib.crc32(ipo.astype(np.int32), zlib.crc32(buf, crc))
         if not mute:
             times.append(buf[0:2 * n:2])
     count = len(np.unique(np.concatenate(times))) if times else 0

@@ -155,8 +155,10 @@ def interval_bounds(mode, lo, hi, start):
     interval starts. Returns (k,) radians (inf when unknown or not provably below pi).
     """
     if mode not in ("QUATERNION", "AXIS_ANGLE"):
-        # Euler: the rotation angle is at most the sum of the axis angle changes.
-        return (hi - lo).sum(axis=1)
+        # Euler: the rotation angle is at most the sum of the axis angle changes (added
+        # column by column: the same sum, without a reduction over a short axis).
+        d = hi - lo
+        return d[:, 0] + d[:, 1] + d[:, 2]
     with np.errstate(invalid="ignore"):
         if mode == "QUATERNION":
             # The played quaternion stays in the box; its angle to start's quaternion is
