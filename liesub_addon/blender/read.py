@@ -221,7 +221,7 @@ def _static_errors(sources) -> list:
 # --------------------------------------------------------------- step 2: masks over keys
 
 
-def _union_times(co, lens, per_source, owner, good, n_items):
+def _union_times(co, lens, per_source, owner, good, n_items, shared=True):
     """(times per item, count per item, simple per item, smallest key step per curve): the
     union of each good item's key times, sorted, times within 1e-6 one time (the first of
     them).
@@ -229,7 +229,7 @@ def _union_times(co, lens, per_source, owner, good, n_items):
     An item is *simple* when its curves all hold the same key times, increasing by more
     than 1e-6 (every channel keyed on the same frames: a capture, a bake): those are its
     union, taken without sorting, and each of its curves is keyed at exactly them. The
-    others' keys are sorted by item, then time."""
+    others' keys are sorted by item, then time (every item's with ``shared`` off)."""
     n_curves = len(lens)
     start = (np.cumsum(lens) - lens).astype(np.intp)
     first_curve = (np.cumsum(per_source) - per_source).astype(np.intp)
@@ -259,7 +259,7 @@ def _union_times(co, lens, per_source, owner, good, n_items):
                                                 + np.arange(len(t_all)))[rows]]
             same &= np.logical_and.reduceat(equal, start)
         simple = np.bincount(curve_owner[same], minlength=n_items) == per_source
-        simple &= (per_source > 0) & good
+        simple &= (per_source > 0) & good & shared
     times = [None] * n_items
     counts = np.zeros(n_items, dtype=np.intp)
     for b in np.flatnonzero(simple).tolist():

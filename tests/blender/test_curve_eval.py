@@ -223,3 +223,78 @@ def test_many_curves_at_once_with_segment_hints(curve_kit):
                                                               strict=True)])
     err = np.abs(got - want) / np.maximum(1.0, np.abs(want))
     assert err.max() <= REL
+
+
+#: Every interpolation a key can have: numpy evaluates the first three, Blender the easings.
+NUMPY_IPO = ("CONSTANT", "LINEAR", "BEZIER")
+EASINGS = ("SINE", "QUAD", "CUBIC", "QUART", "QUINT", "EXPO", "CIRC", "BACK", "BOUNCE",
+           "ELASTIC")
+
+
+def test_every_interpolation_and_handle_type_at_random(curve_kit):
+    """Seeded random curves whose keys take every interpolation and every handle type (and
+    every easing mode), frames all over their key range: numpy evaluates every frame of a
+    CONSTANT, LINEAR or BEZIER segment, within float32 rounding of FCurve.evaluate; every
+    frame strictly inside an easing segment is left to Blender (reported not done) and
+    then is exactly Blender's value."""
+    rng = np.random.default_rng(21)
+    kinds = NUMPY_IPO * 4 + EASINGS           # numpy's three more often
+    seen = set()
+    for _ in range(40):
+        k = int(rng.integers(3, 12))
+        frames = 1.0 + np.concatenate([[0.0], np.cumsum(rng.choice([0.05, 1.0, 6.0, 30.0],
+                                                                   size=k - 1))])
+        values = rng.normal(size=k) * rng.choice([0.1, 10.0, 1e3])
+        ipo = rng.choice(kinds, size=k).tolist()
+        handles = rng.choice(HANDLES, size=k).tolist()
+        easing = str(rng.choice(["AUTO", "EASE_IN", "EASE_OUT", "EASE_IN_OUT"]))
+        c = curve_kit(frames, values, ipo, handles, easing=easing)
+        seen.update((i, hnd) for i, hnd in zip(ipo[:-1], handles[:-1], strict=True))
+        times = inner_times(rng, c)
+        values_np, done = cv.numpy_values([c], np.zeros(len(times), dtype=np.intp), times)
+        seg = np.searchsorted(frames, times.astype(np.float32), side="right") - 1
+        eased = np.isin(np.array(ipo)[np.clip(seg, 0, k - 1)], EASINGS)
+        near = np.min(np.abs(times[:, None] - frames[None, :]), axis=1) <= 1e-4
+        assert done[~eased].all()                  # numpy's segments: every frame
+        assert not done[eased & ~near].any()       # easing segments: Blender's
+        want = blender_values(c, times)
+        err = np.abs(values_np - want)[done] / np.maximum(1.0, np.abs(want[done]))
+        assert err.max() <= REL, (err.max(), times[done][err.argmax()])
+        got = cv.sample_values([c], np.zeros(len(times), dtype=np.intp), times)
+        np.testing.assert_array_equal(got[~done], want[~done])
+    # Every numpy interpolation met every handle type.
+    assert {(i, hnd) for i in NUMPY_IPO for hnd in HANDLES} <= seen
+
+
+@pytest.mark.parametrize("extrapolation", ["CONSTANT", "LINEAR"])
+@pytest.mark.parametrize("cycles", [None, "REPEAT", "REPEAT_OFFSET", "MIRROR"])
+def test_extrapolation_and_cycles_at_and_beyond_the_end_keys(curve_kit, extrapolation,
+                                                            cycles):
+    """Frames before, at and after the end keys, with constant or linear extrapolation and
+    a Cycles modifier of each mode: numpy evaluates inside the key range (a Cycles modifier
+    changes no frame there) and holds the end keys' values beyond them only with constant
+    extrapolation and no Cycles; everything else is FCurve.evaluate's, and the values are
+    Blender's everywhere."""
+    rng = np.random.default_rng(22)
+    frames = [1.0, 7.0, 12.0, 20.0]
+    c = curve_kit(frames, rng.normal(size=4) * 5, ["BEZIER", "LINEAR", "BEZIER", "BEZIER"],
+                  ["AUTO_CLAMPED", "VECTOR", "ALIGNED", "AUTO"])
+    c.fcurve.extrapolation = extrapolation
+    if cycles is not None:
+        mod = c.fcurve.modifiers.new("CYCLES")
+        mod.mode_before = mod.mode_after = cycles
+    c = cv.read_curve(c.fcurve, 0)
+    times = np.concatenate([np.linspace(-40.0, 60.0, 401), frames])
+    values, done = cv.numpy_values([c], np.zeros(len(times), dtype=np.intp), times)
+    inside = (times > frames[0]) & (times < frames[-1])
+    assert done[inside].all()
+    held = extrapolation == "CONSTANT" and cycles is None
+    assert done[~inside].all() == held and done[~inside].any() == held
+    want = blender_values(c, times)
+    got = cv.sample_values([c], np.zeros(len(times), dtype=np.intp), times)
+    np.testing.assert_array_equal(got[~done], want[~done])
+    err = np.abs(got - want) / np.maximum(1.0, np.abs(want))
+    assert err.max() <= REL
+    if held:                                       # the end keys' values, as stored
+        np.testing.assert_array_equal(got[times <= frames[0]], c.co[0, 1])
+        np.testing.assert_array_equal(got[times >= frames[-1]], c.co[-1, 1])
