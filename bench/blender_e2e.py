@@ -376,6 +376,10 @@ def alternatives(keys: Keys, bake_type: str, dense=DENSE, options=None, read_flo
             kp.foreach_set("interpolation", ipo)
             fc.update()
 
+    def run_floor_updated():
+        run_floor()
+        bpy.context.view_layer.update()
+
     stages = {}
 
     def run_stages():
@@ -416,8 +420,13 @@ def alternatives(keys: Keys, bake_type: str, dense=DENSE, options=None, read_flo
         for name, dt in parts.items():
             stages[name] = min(stages.get(name, np.inf), dt)
 
-    return {"operator": run_operator, "nla.bake": run_bake, "floor": run_floor,
-            "stages": run_stages}, stages
+    alts = {"operator": run_operator, "nla.bake": run_bake, "floor": run_floor,
+            "stages": run_stages}
+    if read_floor:
+        # The floor and the view-layer update of the change (bpy.ops runs one after every
+        # operator that finishes, nla.bake's too).
+        alts["floor + update"] = run_floor_updated
+    return alts, stages
 
 
 def check_dense(keys: Keys):
@@ -549,13 +558,15 @@ def run_classes(sec, results=None):
         if objs is None:
             bpy.ops.object.mode_set(mode="OBJECT")
         op, bake, floor = times["operator"], times["nla.bake"], times["floor"]
+        updated = times["floor + update"]
         met_bake, met_floor = bake / op >= WANT_BAKE, op / floor <= WANT_FLOOR
         met = met_bake and met_floor
-        out[label] = dict(operator=op, bake=bake, floor=floor, stages=dict(stages),
-                          keys=len(keys.fcurves) * dense, met=met, met_bake=met_bake,
-                          met_floor=met_floor, options=options)
+        out[label] = dict(operator=op, bake=bake, floor=floor, floor_updated=updated,
+                          stages=dict(stages), keys=len(keys.fcurves) * dense, met=met,
+                          met_bake=met_bake, met_floor=met_floor, options=options)
         rows.append([label, len(keys.fcurves) * dense, sig(op * 1e3), sig(bake * 1e3),
                      sig(floor * 1e3), f"{bake / op:.2f}x", f"{op / floor:.2f}x",
+                     f"{op / updated:.2f}x",
                      *(sig(stages[s] * 1e3) for s in ("read", "compute", "write", "links",
                                                       "other")),
                      verdict(met_bake, met_floor).replace("missed", "MISSED", 1)])
@@ -573,14 +584,25 @@ def run_classes(sec, results=None):
             "every call.")
     sec.say()
     sec.say(table(["case", "keys written", "operator ms", "nla.bake ms", "floor ms",
-                   "bake / operator", "operator / floor", "read ms", "compute ms",
-                   "write ms", "links ms", "other ms", ""], rows,
-                  align=["l"] + ["r"] * 11 + ["l"]))
+                   "bake / operator", "operator / floor", "operator / (floor + update)",
+                   "read ms", "compute ms", "write ms", "links ms", "other ms", ""], rows,
+                  align=["l"] + ["r"] * 12 + ["l"]))
+    clean = next((r for c, r in out.items() if "clean quaternion" in c), None)
+    spins = next((r for c, r in out.items() if "Euler spins" in c), None)
+    if clean and spins:
+        ratio = spins["operator"] / clean["operator"]
+        if results is not None:
+            results["blender_spins_vs_clean"] = ratio
+        sec.say()
+        sec.say(f"Euler spins under rotation_path=KEYED / clean quaternion keys (the operator, "
+                f"the same run): {ratio:.2f}x (wanted <= 1x: "
+                f"{'met' if ratio <= 1.0 else 'MISSED'}).")
     sec.say()
     sec.say("read / compute / write: as above; links: the control-pose model (the "
             "generated action copied from the control action, assigned, one record with a "
             "fingerprint of the control keys per item); other: options, selection, report "
-            "and Blender's own view-layer update after the operator (nla.bake pays it too).")
+            "and Blender's own view-layer update after the operator (nla.bake pays it too; "
+            "floor + update: the floor followed by the same view-layer update).")
     if results is not None:
         results["blender_classes"] = out
 

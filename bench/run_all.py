@@ -77,6 +77,15 @@ def targets(res) -> list[list[str]]:
                      f"<= {blender_e2e.WANT_FLOOR:g}x floor",
                      f"{_ms(op)}: {r['bake'] / op:.2f}x, {op / r['floor']:.2f}x floor",
                      blender_e2e.verdict(r["met_bake"], r["met_floor"])])
+    ratio = res.get("blender_spins_vs_clean")
+    if ratio is not None:
+        rows.append(["operator, Euler spins (rotation_path=KEYED) / clean quaternion keys",
+                     "<= 1x", f"{ratio:.2f}x", "met" if ratio <= 1.0 else "missed"])
+    for case, r in res.get("blender_dense_read", {}).items():
+        rows.append([f"reading dense keys, {case}",
+                     f"<= {blender_e2e.WANT_READ:g}x its foreach_get floor",
+                     f"{_ms(r['read'])}: {r['ratio']:.2f}x",
+                     "met" if r["met"] else "missed"])
     bt = res.get("batch")
     if bt and bt.get("many"):
         rate = bt["files"] / bt["many"]
@@ -188,8 +197,8 @@ def operator_where(res) -> list[str]:
         f"{blender_e2e.WANT_BAKE:g}x faster would need the operator within "
         f"{worst_bake / blender_e2e.WANT_BAKE:.2f}x to "
         f"{best_bake / blender_e2e.WANT_BAKE:.2f}x the floor. Euler spins under "
-        "rotation_path=KEYED spend their read step sampling the played motion with one "
-        "FCurve.evaluate call per sample and channel (Blender has no batched evaluation).",
+        "rotation_path=KEYED spend their read step sampling the played motion (numpy "
+        "evaluation of the F-curves, blender/segments.py, in rounds of doubling samples).",
         "",
     ]
     return out

@@ -421,13 +421,15 @@ def _item_curves(item, action, slot):
     return [found.get((path, index)) for _, _, path, index in table]
 
 
-def control_state(item, action, slot: str) -> tuple[str, int]:
+def control_state(item, action, slot: str, known=None) -> tuple[str, int]:
     """``(fingerprint, key count)`` of the item's transform keys in ``action``.
 
     The fingerprint is a CRC-32 of the rotation mode and, per transform F-curve, its keys
     (frame, value, both handles, interpolation) and mute flag: any edit of a control key
     changes it. A few ``foreach_get`` calls per F-curve; the key count is the number of
-    distinct key times.
+    distinct key times. ``known`` (optional): ``{F-curve pointer: keys (k, 2)}`` of
+    F-curves whose keys were just read (:class:`.curves.Curve`), taken instead of read
+    again.
     """
     crc = zlib.crc32(item.rotation_mode.encode())
     times = []
@@ -440,7 +442,11 @@ def control_state(item, action, slot: str) -> tuple[str, int]:
         # The keys and both handles read as float32 (Blender's own type: a bulk copy) into
         # one buffer, hashed as float64 with the mute flag last.
         raw = np.empty(6 * n, dtype=np.float32)
-        kp.foreach_get("co", raw[:2 * n])
+        co = None if known is None else known.get(fc.as_pointer())
+        if co is not None and len(co) == n:
+            raw[:2 * n] = co.reshape(-1)               # float32 values, exactly
+        else:
+            kp.foreach_get("co", raw[:2 * n])
         kp.foreach_get("handle_left", raw[2 * n:4 * n])
         kp.foreach_get("handle_right", raw[4 * n:])
         buf = np.empty(6 * n + 1)

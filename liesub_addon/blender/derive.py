@@ -70,7 +70,9 @@ def record_options(record: dict) -> refine.Options:
 
 
 def _record(plan, options, control, slot) -> dict:
-    fingerprint, count = controls.control_state(plan.keys.item, control, slot)
+    # The control keys as the read took them (not read again).
+    known = {c.fcurve.as_pointer(): c.co for c in plan.keys.curves}
+    fingerprint, count = controls.control_state(plan.keys.item, control, slot, known)
     return {**options_record(options), "control_keys": count,
             "refined_keys": len(plan.refined.times), "group_used": plan.group,
             "fingerprint": fingerprint, "label": plan.keys.label}

@@ -107,6 +107,8 @@ class ItemKeys:
     time_scale: float = 1.0    # tweak mode; 0 and 1 otherwise)
     closing_key: bool = False  # cyclic: the last key repeated the first pose (dropped from
     #                            times; period is its distance from the first key)
+    curves: tuple = ()      # the curves.Curve of the keyed F-curves as read (their keys
+    #                         are not read again, e.g. for the control keys' fingerprint)
 
 
 @dataclass(slots=True, eq=False)
@@ -565,6 +567,7 @@ def _item_keys(s: _Source, poses, scales, rot_values, cycle, *, played, keyed, f
         time_offset=offset,
         time_scale=scale,
         closing_key=closing_dropped,
+        curves=tuple(s.curves),
     )
 
 
