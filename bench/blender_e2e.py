@@ -41,7 +41,8 @@ signs). Each against ``nla.bake`` of the same dense frames and the I/O floor (pe
 operator's time is split into read / compute / write / links (the control-pose model) /
 other. Before every call the scene is put back to its control keys (untimed).
 
-Run alone: ``.venv/bin/python bench/blender_e2e.py``.
+Run alone: ``.venv/bin/python bench/blender_e2e.py`` (wall time; ``LIESUB_BENCH_BLENDER_CLOCK=cpu``
+for the process's CPU time, steadier on a loaded machine).
 """
 
 from __future__ import annotations
@@ -80,6 +81,11 @@ CLASS_BONES = 20 if QUICK else 100
 CLASS_BONE_KEYS = 40 if QUICK else 200
 CLASS_BONE_REPEATS = 2 if QUICK else 3
 SPIN_TURNS = 3          # whole turns between keys for the Euler spins under KEYED
+#: Wall time by default (what a user waits); ``LIESUB_BENCH_BLENDER_CLOCK=cpu``: the
+#: process's CPU time (``time.process_time``), steadier on a loaded machine (Blender's key
+#: I/O and LieSub's numpy run on one thread).
+CLOCK = (time.process_time if os.environ.get("LIESUB_BENCH_BLENDER_CLOCK", "") == "cpu"
+         else time.perf_counter)
 WANT_BAKE = 5.0         # wanted: the operator this many times faster than nla.bake
 WANT_FLOOR = 2.0        # wanted: the operator within this many times the I/O floor
 WANT_READ = 2.0         # wanted: the dense read within this many times its foreach_get floor
@@ -290,7 +296,7 @@ def run_input(sec, results=None):
             setup(kind)
             run_operator()
             check_dense(groups[kind][1])
-        times = interleaved(alts, INPUT_REPEATS, setup=setup)
+        times = interleaved(alts, INPUT_REPEATS, setup=setup, clock=CLOCK)
     rows, out = [], {}
     for case, clean in (("quaternion flips", "quaternion"), ("euler spins", "euler")):
         ratio = times[case] / times[clean]
@@ -396,19 +402,19 @@ def alternatives(keys: Keys, bake_type: str, dense=DENSE, options=None, read_flo
 
         def timed(fn, key):
             def wrapper(*args, **kwargs):
-                t = time.perf_counter()
+                t = CLOCK()
                 try:
                     return fn(*args, **kwargs)
                 finally:
-                    acc[key] += time.perf_counter() - t
+                    acc[key] += CLOCK() - t
             return wrapper
 
         for (mod, name, key), fn in zip(wrapped, saved, strict=True):
             setattr(mod, name, timed(fn, key))
         try:
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             run_operator()
-            total = time.perf_counter() - t0
+            total = CLOCK() - t0
         finally:
             for (mod, name, _), fn in zip(wrapped, saved, strict=True):
                 setattr(mod, name, fn)
@@ -447,7 +453,7 @@ def measure(keys, bake_type, k):
         fn()
         check_dense(keys)
     stages.clear()
-    times = interleaved(alts, k, setup=setup)
+    times = interleaved(alts, k, setup=setup, clock=CLOCK)
     keys.restore()
     return times, dict(stages)
 
@@ -553,7 +559,7 @@ def run_classes(sec, results=None):
                 fn()
                 scene.check(dense)
             stages.clear()
-            times = interleaved(alts, k, setup=scene.reset)
+            times = interleaved(alts, k, setup=scene.reset, clock=CLOCK)
             scene.reset()
         if objs is None:
             bpy.ops.object.mode_set(mode="OBJECT")
@@ -678,7 +684,8 @@ def run_dense_read(sec, results=None):
             assert all(isinstance(k, read.ItemKeys) for k in got), got[0]
 
         read_keys()                                   # once, untimed
-        times = interleaved({"read": read_keys, "floor": floor}, CAPTURE_REPEATS)
+        times = interleaved({"read": read_keys, "floor": floor}, CAPTURE_REPEATS,
+                            clock=CLOCK)
         ratio = times["read"] / times["floor"]
         label = (f"{CAPTURE_BONES} bones x {CAPTURE_FRAMES} frames, "
                  f"{'quaternion' if mode == 'QUATERNION' else 'Euler ' + mode}")
