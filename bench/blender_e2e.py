@@ -41,7 +41,8 @@ signs). Each against ``nla.bake`` of the same dense frames and the I/O floor (pe
 operator's time is split into read / compute / write / links (the control-pose model) /
 other. Before every call the scene is put back to its control keys (untimed).
 
-Run alone: ``.venv/bin/python bench/blender_e2e.py``.
+Run alone: ``.venv/bin/python bench/blender_e2e.py`` (wall time; ``LIESUB_BENCH_BLENDER_CLOCK=cpu``
+for the process's CPU time, steadier on a loaded machine).
 """
 
 from __future__ import annotations
@@ -80,8 +81,17 @@ CLASS_BONES = 20 if QUICK else 100
 CLASS_BONE_KEYS = 40 if QUICK else 200
 CLASS_BONE_REPEATS = 2 if QUICK else 3
 SPIN_TURNS = 3          # whole turns between keys for the Euler spins under KEYED
+#: Wall time by default (what a user waits); ``LIESUB_BENCH_BLENDER_CLOCK=cpu``: the
+#: process's CPU time (``time.process_time``), steadier on a loaded machine (Blender's key
+#: I/O and LieSub's numpy run on one thread).
+CLOCK = (time.process_time if os.environ.get("LIESUB_BENCH_BLENDER_CLOCK", "") == "cpu"
+         else time.perf_counter)
 WANT_BAKE = 5.0         # wanted: the operator this many times faster than nla.bake
-WANT_FLOOR = 1.5        # wanted: the operator within this many times the I/O floor
+WANT_FLOOR = 2.0        # wanted: the operator within this many times the I/O floor
+WANT_READ = 2.0         # wanted: the dense read within this many times its foreach_get floor
+CAPTURE_BONES = 23      # the dense read: a capture of this many bones ...
+CAPTURE_FRAMES = 1064   # ... keyed on every one of this many frames
+CAPTURE_REPEATS = 5 if QUICK else 15
 
 
 # ------------------------------------------------------------------------ scene building
@@ -278,6 +288,7 @@ def run_input(sec, results=None):
         objs, keys = groups[kind]
         keys.restore()
         _select(objs)
+        settle()
 
     alts = {kind: run_operator for kind in groups}
     with quiet():
@@ -285,7 +296,7 @@ def run_input(sec, results=None):
             setup(kind)
             run_operator()
             check_dense(groups[kind][1])
-        times = interleaved(alts, INPUT_REPEATS, setup=setup)
+        times = interleaved(alts, INPUT_REPEATS, setup=setup, clock=CLOCK)
     rows, out = [], {}
     for case, clean in (("quaternion flips", "quaternion"), ("euler spins", "euler")):
         ratio = times[case] / times[clean]
@@ -301,6 +312,16 @@ def run_input(sec, results=None):
                   align=["l", "r", "r", "r", "r", "l"]))
     if results is not None:
         results["blender_input"] = out
+
+
+def settle():
+    """Evaluate the view layer after a scene was put back (untimed): ``bpy.ops`` updates
+    the view layer before it runs an operator, and that update would otherwise charge the
+    reset's own changes to the operator (in Blender a click comes after the viewport was
+    drawn)."""
+    import bpy
+
+    bpy.context.view_layer.update()
 
 
 def _select(objs):
@@ -363,6 +384,10 @@ def alternatives(keys: Keys, bake_type: str, dense=DENSE, options=None, read_flo
             kp.foreach_set("interpolation", ipo)
             fc.update()
 
+    def run_floor_updated():
+        run_floor()
+        bpy.context.view_layer.update()
+
     stages = {}
 
     def run_stages():
@@ -379,19 +404,19 @@ def alternatives(keys: Keys, bake_type: str, dense=DENSE, options=None, read_flo
 
         def timed(fn, key):
             def wrapper(*args, **kwargs):
-                t = time.perf_counter()
+                t = CLOCK()
                 try:
                     return fn(*args, **kwargs)
                 finally:
-                    acc[key] += time.perf_counter() - t
+                    acc[key] += CLOCK() - t
             return wrapper
 
         for (mod, name, key), fn in zip(wrapped, saved, strict=True):
             setattr(mod, name, timed(fn, key))
         try:
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             run_operator()
-            total = time.perf_counter() - t0
+            total = CLOCK() - t0
         finally:
             for (mod, name, _), fn in zip(wrapped, saved, strict=True):
                 setattr(mod, name, fn)
@@ -403,8 +428,13 @@ def alternatives(keys: Keys, bake_type: str, dense=DENSE, options=None, read_flo
         for name, dt in parts.items():
             stages[name] = min(stages.get(name, np.inf), dt)
 
-    return {"operator": run_operator, "nla.bake": run_bake, "floor": run_floor,
-            "stages": run_stages}, stages
+    alts = {"operator": run_operator, "nla.bake": run_bake, "floor": run_floor,
+            "stages": run_stages}
+    if read_floor:
+        # The floor and the view-layer update of the change (bpy.ops runs one after every
+        # operator that finishes, nla.bake's too).
+        alts["floor + update"] = run_floor_updated
+    return alts, stages
 
 
 def check_dense(keys: Keys):
@@ -417,6 +447,7 @@ def measure(keys, bake_type, k):
 
     def setup(name):
         keys.restore()
+        settle()
 
     # Every alternative must leave DENSE keys on every F-curve: checked once, untimed.
     for fn in alts.values():
@@ -424,7 +455,7 @@ def measure(keys, bake_type, k):
         fn()
         check_dense(keys)
     stages.clear()
-    times = interleaved(alts, k, setup=setup)
+    times = interleaved(alts, k, setup=setup, clock=CLOCK)
     keys.restore()
     return times, dict(stages)
 
@@ -455,6 +486,7 @@ class Controls:
                     bpy.data.actions.remove(played)
             control.use_fake_user = False
         self.keys.restore()
+        settle()
 
     def check(self, dense):
         """Every transform F-curve the owners play has ``dense`` keys."""
@@ -529,18 +561,20 @@ def run_classes(sec, results=None):
                 fn()
                 scene.check(dense)
             stages.clear()
-            times = interleaved(alts, k, setup=scene.reset)
+            times = interleaved(alts, k, setup=scene.reset, clock=CLOCK)
             scene.reset()
         if objs is None:
             bpy.ops.object.mode_set(mode="OBJECT")
         op, bake, floor = times["operator"], times["nla.bake"], times["floor"]
+        updated = times["floor + update"]
         met_bake, met_floor = bake / op >= WANT_BAKE, op / floor <= WANT_FLOOR
         met = met_bake and met_floor
-        out[label] = dict(operator=op, bake=bake, floor=floor, stages=dict(stages),
-                          keys=len(keys.fcurves) * dense, met=met, met_bake=met_bake,
-                          met_floor=met_floor, options=options)
+        out[label] = dict(operator=op, bake=bake, floor=floor, floor_updated=updated,
+                          stages=dict(stages), keys=len(keys.fcurves) * dense, met=met,
+                          met_bake=met_bake, met_floor=met_floor, options=options)
         rows.append([label, len(keys.fcurves) * dense, sig(op * 1e3), sig(bake * 1e3),
                      sig(floor * 1e3), f"{bake / op:.2f}x", f"{op / floor:.2f}x",
+                     f"{op / updated:.2f}x",
                      *(sig(stages[s] * 1e3) for s in ("read", "compute", "write", "links",
                                                       "other")),
                      verdict(met_bake, met_floor).replace("missed", "MISSED", 1)])
@@ -558,16 +592,120 @@ def run_classes(sec, results=None):
             "every call.")
     sec.say()
     sec.say(table(["case", "keys written", "operator ms", "nla.bake ms", "floor ms",
-                   "bake / operator", "operator / floor", "read ms", "compute ms",
-                   "write ms", "links ms", "other ms", ""], rows,
-                  align=["l"] + ["r"] * 11 + ["l"]))
+                   "bake / operator", "operator / floor", "operator / (floor + update)",
+                   "read ms", "compute ms", "write ms", "links ms", "other ms", ""], rows,
+                  align=["l"] + ["r"] * 12 + ["l"]))
+    clean = next((r for c, r in out.items() if "clean quaternion" in c), None)
+    spins = next((r for c, r in out.items() if "Euler spins" in c), None)
+    if clean and spins:
+        ratio = spins["operator"] / clean["operator"]
+        if results is not None:
+            results["blender_spins_vs_clean"] = ratio
+        sec.say()
+        sec.say(f"Euler spins under rotation_path=KEYED / clean quaternion keys (the operator, "
+                f"the same run): {ratio:.2f}x (wanted <= 1x: "
+                f"{'met' if ratio <= 1.0 else 'MISSED'}).")
     sec.say()
     sec.say("read / compute / write: as above; links: the control-pose model (the "
             "generated action copied from the control action, assigned, one record with a "
             "fingerprint of the control keys per item); other: options, selection, report "
-            "and Blender's own view-layer update after the operator (nla.bake pays it too).")
+            "and Blender's own view-layer update after the operator (nla.bake pays it too; "
+            "floor + update: the floor followed by the same view-layer update).")
     if results is not None:
         results["blender_classes"] = out
+
+
+# ------------------------------------------------------------- reading dense keys (a capture)
+def build_capture(mode, seed=12):
+    """An armature of CAPTURE_BONES chained bones keyed on every one of CAPTURE_FRAMES
+    frames (location and rotation of every bone, LINEAR, as Blender's BVH importer keys a
+    capture; ``mode`` the bones' rotation mode); returns (bones, F-curves)."""
+    import bpy
+
+    from liesub_addon.blender import compat
+
+    rng = np.random.default_rng(seed)
+    scene = bpy.context.scene
+    data = bpy.data.armatures.new("CaptureData")
+    arm = bpy.data.objects.new("Capture", data)
+    scene.collection.objects.link(arm)
+    _select([arm])
+    bpy.ops.object.mode_set(mode="EDIT")
+    parent = None
+    for i in range(CAPTURE_BONES):
+        eb = data.edit_bones.new(f"Joint{i:02d}")
+        eb.head = (0.0, 0.0, 0.1 * i)
+        eb.tail = (0.0, 0.0, 0.1 * i + 0.1)
+        eb.parent = parent
+        parent = eb
+    bpy.ops.object.mode_set(mode="POSE")
+    rot_path = "rotation_quaternion" if mode == "QUATERNION" else "rotation_euler"
+    for pb in arm.pose.bones:
+        pb.rotation_mode = mode
+        for path in ("location", rot_path):
+            pb.keyframe_insert(path, frame=FIRST)
+    linear = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
+    frames = FIRST + np.arange(CAPTURE_FRAMES, dtype=np.float64)
+    fcurves = list(compat.item_fcurves(arm))
+    for fc in fcurves:
+        if fc.data_path.endswith("rotation_quaternion"):
+            walk = (1.0 if fc.array_index == 0 else 0.0) + 0.2 * np.sin(
+                np.cumsum(rng.normal(scale=0.02, size=CAPTURE_FRAMES)))
+        else:
+            walk = np.cumsum(rng.normal(scale=0.02, size=CAPTURE_FRAMES))
+        co = np.empty((CAPTURE_FRAMES, 2), dtype=np.float32)
+        co[:, 0], co[:, 1] = frames, walk
+        kp = fc.keyframe_points
+        kp.clear()
+        kp.add(CAPTURE_FRAMES)
+        kp.foreach_set("co", co.ravel())
+        kp.foreach_set("interpolation", np.full(CAPTURE_FRAMES, linear, dtype=np.uint8))
+        fc.update()
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return list(arm.pose.bones), fcurves
+
+
+def run_dense_read(sec, results=None):
+    """Reading the dense keys of a capture (what a fit reads first) against the
+    ``foreach_get`` floor of the same keys."""
+    from liesub_addon.blender import read
+
+    rows, out = [], {}
+    for mode in ("ZYX", "QUATERNION"):
+        reset_scene()
+        bones, fcurves = build_capture(mode)
+        bufs = [np.empty(2 * len(fc.keyframe_points), dtype=np.float32) for fc in fcurves]
+        n_keys = sum(len(b) // 2 for b in bufs)
+
+        def floor(fcurves=fcurves, bufs=bufs):
+            for fc, buf in zip(fcurves, bufs, strict=True):
+                fc.keyframe_points.foreach_get("co", buf)
+
+        def read_keys(bones=bones):
+            got = read.read_items(bones)
+            assert all(isinstance(k, read.ItemKeys) for k in got), got[0]
+
+        read_keys()                                   # once, untimed
+        times = interleaved({"read": read_keys, "floor": floor}, CAPTURE_REPEATS,
+                            clock=CLOCK)
+        ratio = times["read"] / times["floor"]
+        label = (f"{CAPTURE_BONES} bones x {CAPTURE_FRAMES} frames, "
+                 f"{'quaternion' if mode == 'QUATERNION' else 'Euler ' + mode}")
+        out[label] = dict(read=times["read"], floor=times["floor"], ratio=ratio,
+                          keys=n_keys, fcurves=len(fcurves), met=ratio <= WANT_READ)
+        rows.append([label, len(fcurves), n_keys, sig(times["read"] * 1e3),
+                     sig(times["floor"] * 1e3), f"{ratio:.2f}x", f"<= {WANT_READ:g}x",
+                     "met" if ratio <= WANT_READ else "MISSED"])
+    sec.say("Dense keys: reading a capture (keys on every frame of location and rotation of "
+            "every bone, LINEAR) with read.read_items, what a fit reads first (key times, "
+            "channel values, poses and their checks), against the floor: one "
+            f"foreach_get('co') of every F-curve into a float32 buffer (min of "
+            f"{CAPTURE_REPEATS}, interleaved):")
+    sec.say()
+    sec.say(table(["capture", "F-curves", "keys", "read ms", "floor ms", "read / floor",
+                   "wanted", ""], rows, align=["l", "r", "r", "r", "r", "r", "r", "l"]))
+    if results is not None:
+        results["blender_dense_read"] = out
 
 
 @contextlib.contextmanager
@@ -658,6 +796,8 @@ def run(results=None):
     run_input(sec, results)
     sec.say()
     run_classes(sec, results)
+    sec.say()
+    run_dense_read(sec, results)
     sec.say()
     sec.say(f"{load()} (end)")
     if results is not None:

@@ -110,10 +110,48 @@ def euler_to_matrix(angles, order: str = "XYZ") -> np.ndarray:
     if a.shape[-1:] != (3,):
         raise ValueError(f"Euler angles must have shape (..., 3), got {a.shape}")
     i, j, k = _order_axes(order)
-    ri = _axis_rotation(i, a[..., i])
-    rj = _axis_rotation(j, a[..., j])
-    rk = _axis_rotation(k, a[..., k])
-    return rk @ rj @ ri
+    # rk @ rj @ ri entry by entry over the axis rotations' nonzero entries (each entry of
+    # the product a sum of at most two products): a few elementwise operations instead of
+    # two stacked 3 x 3 matrix products.
+    m = _sparse_product(_sparse_axis(k, a[..., k]), _sparse_axis(j, a[..., j]))
+    m = _sparse_product(m, _sparse_axis(i, a[..., i]))
+    out = np.empty((*a.shape[:-1], 3, 3))
+    for r in range(3):
+        for c in range(3):
+            e = m[r][c]
+            out[..., r, c] = 0.0 if e is None else 1.0 if e is _ONE else e
+    return out
+
+
+_ONE = object()          # the entry 1 of an axis rotation (:func:`_sparse_axis`)
+
+
+def _sparse_axis(axis: int, angle: np.ndarray) -> list:
+    """:func:`_axis_rotation` as a 3 x 3 list of entries: None (zero), _ONE or arrays."""
+    c, s = np.cos(angle), np.sin(angle)
+    p, q = (axis + 1) % 3, (axis + 2) % 3
+    m = [[None] * 3 for _ in range(3)]
+    m[axis][axis] = _ONE
+    m[p][p] = m[q][q] = c
+    m[q][p] = s
+    m[p][q] = -s
+    return m
+
+
+def _sparse_product(a: list, b: list) -> list:
+    """The product of two 3 x 3 lists of entries (:func:`_sparse_axis`), zeros skipped."""
+    out = [[None] * 3 for _ in range(3)]
+    for r in range(3):
+        for c in range(3):
+            terms = [x if y is _ONE else y if x is _ONE else x * y
+                     for x, y in ((a[r][t], b[t][c]) for t in range(3))
+                     if x is not None and y is not None]
+            if terms:
+                total = terms[0]
+                for t in terms[1:]:
+                    total = total + t
+                out[r][c] = total
+    return out
 
 
 def _euler_candidates(r: np.ndarray, order: str, last_angle=None):
@@ -261,9 +299,16 @@ def quaternion_to_matrix(q) -> np.ndarray:
     q = _asfloat(q)
     if q.shape[-1:] != (4,):
         raise ValueError(f"quaternions must have shape (..., 4), got {q.shape}")
-    norm = np.linalg.norm(q, axis=-1, keepdims=True)
-    unit = np.where(norm > 0, q / np.where(norm > 0, norm, 1.0), np.array([1.0, 0, 0, 0]))
-    w, x, y, z = np.moveaxis(unit, -1, 0)
+    # The norm component by component (the sum np.linalg.norm takes, in its order): a
+    # reduction over a last axis of 4 is several times slower.
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    norm = np.sqrt(w * w + x * x + y * y + z * z)
+    some = norm > 0
+    if not np.all(some):
+        norm = np.where(some, norm, 1.0)
+        w = np.where(some, w, 1.0)
+        x, y, z = (np.where(some, c, 0.0) for c in (x, y, z))
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
     out = np.empty((*q.shape[:-1], 3, 3))
     out[..., 0, 0] = 1 - 2 * (y * y + z * z)
     out[..., 0, 1] = 2 * (x * y - w * z)
@@ -294,24 +339,37 @@ def matrix_to_quaternion(matrix, reference=None) -> np.ndarray:
     tr = r00 + r11 + r22
     # 4 * (w^2, x^2, y^2, z^2) for a unit quaternion.
     d0, d1, d2, d3 = 1 + tr, 1 + 2 * r00 - tr, 1 + 2 * r11 - tr, 1 + 2 * r22 - tr
-    best = np.argmax(np.stack([d0, d1, d2, d3], axis=-1), axis=-1)
+    # The branch: the first largest of d0..d3 (np.argmax's choice), by comparisons (a
+    # reduction over a last axis of 4 is several times slower; so are the norm and the
+    # dot product below, taken component by component in the order a reduction adds).
+    b0 = (d0 >= d1) & (d0 >= d2) & (d0 >= d3)
+    b1 = ~b0 & (d1 >= d2) & (d1 >= d3)
+    b2 = ~b0 & ~b1 & (d2 >= d3)
     # Row b of the (symmetric) table below is 4 * q_b * q for branch b, a scaled copy of q;
     # component k of each quaternion is taken from its chosen row.
     wx, wy, wz = r21 - r12, r02 - r20, r10 - r01
     xy, xz, yz = r01 + r10, r02 + r20, r12 + r21
-    b0, b1, b2 = best == 0, best == 1, best == 2
     q = np.empty((len(flat), 4))
     for k, row in enumerate(((d0, wx, wy, wz), (wx, d1, xy, xz), (wy, xy, d2, yz),
                              (wz, xz, yz, d3))):
         q[:, k] = np.where(b0, row[0], np.where(b1, row[1], np.where(b2, row[2], row[3])))
+    norm = np.sqrt(q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1] + q[:, 2] * q[:, 2]
+                   + q[:, 3] * q[:, 3])
+    q /= norm[:, None]
     q = q.reshape(*shape, 4)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     if reference is None:
         sign = np.where(q[..., 0] < 0, -1.0, 1.0)
     else:
         ref = _asfloat(reference)
-        sign = np.where(np.sum(q * ref, axis=-1) < 0, -1.0, 1.0)
+        sign = np.where(_dot4(q, ref) < 0, -1.0, 1.0)
     return q * sign[..., None]
+
+
+def _dot4(a, b) -> np.ndarray:
+    """``np.sum(a * b, axis=-1)`` of (..., 4) arrays, component by component (the same
+    sum, in the same order)."""
+    return (a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+            + a[..., 3] * b[..., 3])
 
 
 def quaternion_continuous(q, start=None) -> np.ndarray:
@@ -327,7 +385,7 @@ def quaternion_continuous(q, start=None) -> np.ndarray:
         raise ValueError(f"expected a sequence of quaternions (n, 4), got {q.shape}")
     if q.shape[0] == 0:
         return q.copy()
-    pair = np.where(np.sum(q[1:] * q[:-1], axis=-1) < 0, -1.0, 1.0)
+    pair = np.where(_dot4(q[1:], q[:-1]) < 0, -1.0, 1.0)
     sign = np.concatenate([[1.0], np.cumprod(pair)])
     if start is not None and np.dot(q[0], _asfloat(start)) < 0:
         sign = -sign

@@ -38,7 +38,7 @@ import numpy as np
 
 from ...core import conversions as conv
 from ..items import ChannelError
-from .curves import Curve, Sampler, finite
+from .curves import Curve, Sampler, finite_rows
 from .segments import BEZIER, CONSTANT, LINEAR
 
 __all__ = ["closing_samples", "interval_bounds", "keyed_paths", "keyed_samples",
@@ -155,8 +155,10 @@ def interval_bounds(mode, lo, hi, start):
     interval starts. Returns (k,) radians (inf when unknown or not provably below pi).
     """
     if mode not in ("QUATERNION", "AXIS_ANGLE"):
-        # Euler: the rotation angle is at most the sum of the axis angle changes.
-        return (hi - lo).sum(axis=1)
+        # Euler: the rotation angle is at most the sum of the axis angle changes (added
+        # column by column: the same sum, without a reduction over a short axis).
+        d = hi - lo
+        return d[:, 0] + d[:, 1] + d[:, 2]
     with np.errstate(invalid="ignore"):
         if mode == "QUATERNION":
             # The played quaternion stays in the box; its angle to start's quaternion is
@@ -376,7 +378,7 @@ class _SamplingPlan:
             values = self.sampler.values(np.repeat(self.e_curve[sel], count), t_new[src],
                                          seg, lead)
             new[src, np.repeat(self.e_col[sel], count)] = values
-        good = np.logical_and.reduceat(finite(new).all(axis=1), off_new)
+        good = np.logical_and.reduceat(finite_rows(new), off_new)
         rigid_new, _, _ = values_to_rigid(new, mode)
         # All members' poses in place: rows of (k, m) per member.
         rows = k * m
