@@ -110,8 +110,8 @@ class FitResult:
     ``period``; a periodic motion split at impacts gives open pieces instead, from the first
     split around to it again (times past the period continue by ``period``).
     ``tolerance`` (translation, rotation in radians) is the tolerance the fit met or missed:
-    the one asked for, plus the noise's worst with ``above_noise``; ``noise`` the
-    :class:`~.noise.Noise` of the dense poses.
+    the one asked for, plus the noise's worst with ``above_noise``; ``asked`` the one asked
+    for; ``noise`` the :class:`~.noise.Noise` of the dense poses.
     """
 
     times: np.ndarray
@@ -135,6 +135,7 @@ class FitResult:
     rests: np.ndarray
     tolerance: tuple
     noise: Noise
+    asked: tuple = ()
 
     @property
     def count(self) -> int:
@@ -590,7 +591,8 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         np.concatenate([p.differences for p in done]), R, float(et[ft]), float(er[fr]), ft,
         fr, float(t0[ft]), float(t0[fr]), et, er, sum(p.iterations for p in done),
         np.asarray(splits, dtype=np.intp), done, all(p.met for p in done),
-        closed and len(splits) == 0, period, rests, tol, noise)
+        closed and len(splits) == 0, period, rests, tol, noise,
+        _check_tolerance(_DEFAULT_TOLERANCE if tolerance is None else tolerance))
 
 
 def _released(ctx, pieces, fitted):

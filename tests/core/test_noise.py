@@ -4,11 +4,21 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi
-from test_fit import TOL, bounce, camera, pose_errors, rigid  # shared motions and measures
+from test_fit import (  # shared motions and measures
+    TOL,
+    H,
+    bounce,
+    camera,
+    controls,
+    dense_of,
+    pose_errors,
+    rigid,
+)
 
-from liesub_addon.core import Noise, find_impacts, fit_controls, noise_level
+from liesub_addon.core import Noise, find_impacts, fit_controls, noise_level, refine_keys
 from liesub_addon.core.groups import get_group
 from liesub_addon.core.noise import MIN_FRAMES, chi3_quantile
+from liesub_addon.core.schemes import get_scheme, scheme_names
 
 
 def jitter(rng, P, mm, deg):
@@ -54,15 +64,107 @@ def test_chi3_quantile_refuses_probabilities_outside_0_1(p):
 
 
 # ----------------------------------------------------------------------------- measure
-@pytest.mark.parametrize("mm,deg", [(0.1, 0.05), (0.5, 0.2), (2.0, 1.0)])
-def test_noise_level_recovers_white_noise(rng, mm, deg):
-    t, P = camera(1000)
-    noise = noise_level(t, jitter(rng, P, mm, deg))
-    assert noise.translation * 1e3 == pytest.approx(mm, rel=0.12)
-    assert np.degrees(noise.rotation) == pytest.approx(deg, rel=0.12)
-    q = chi(3).isf(1.0 / 1000)
-    assert noise.worst == pytest.approx((q * noise.translation, q * noise.rotation))
-    assert noise.frames == 1000
+# "The value" of a jitter: the standard deviation per axis of the normal law it is drawn
+# from (``jitter``'s ``mm`` and ``deg``), which the noise's ``translation`` and
+# ``rotation`` estimate (the root mean square over the axes of the per-axis estimates).
+SEEDS = 16
+LEVELS = [(0.1, 0.05), (0.5, 0.2), (2.0, 0.5), (5.0, 1.0)]
+
+
+def refined(group, scheme="four_point", m=40, seed=0):
+    """The exact refinement (3 rounds, a frame per refined pose) of ``m`` random controls,
+    coarse steps of about 1.7 m and 25 degrees: sharp at every coarse pose."""
+    C, V = controls(np.random.default_rng(1000 + seed), m, group, False, False)
+    return dense_of(H * np.arange(m), C, V, scheme, group, False)
+
+
+def turn(sharp, n=240):
+    """Driving at 0.1 a frame, a turn of 90 degrees over 2 frames (``sharp``) or 60."""
+    t = np.arange(n, dtype=np.float64)
+    yaw = np.clip((t - 100) * (np.pi / 2) / (2.0 if sharp else 60.0), 0, np.pi / 2)
+    d = 0.1 * np.stack([np.cos(yaw), np.sin(yaw), 0 * t], axis=1)
+    p = np.concatenate([[np.zeros(3)], np.cumsum(d[:-1], axis=0)])
+    return t, rigid(Rotation.from_euler("z", yaw[:, None]).as_matrix(), p)
+
+
+JITTERED = {  # motion of a seed, group measured in
+    "smooth camera": (lambda s: camera(400), "SE3"),
+    "smooth turn": (lambda s: turn(False), "SE3"),
+    "sharp turn": (lambda s: turn(True), "SE3"),
+    "bounces": (lambda s: bounce(), "SE3"),
+    "four-point SE3": (lambda s: refined("SE3", seed=s), "SE3"),
+    "four-point SO3xR3": (lambda s: refined("SO3xR3", seed=s), "SO3xR3"),
+    "six-point SE3": (lambda s: refined("SE3", "six_point", seed=s), "SE3"),
+}
+
+
+@pytest.mark.parametrize("mm,deg", LEVELS)
+@pytest.mark.parametrize("motion", list(JITTERED))
+def test_noise_level_recovers_white_noise(motion, mm, deg):
+    """Each seed within 30 % of the value; the mean over the seeds within 4 % (the
+    measure's own bias: a few residuals' finite-sample bias, the SE(3) rule's rotation
+    errors) plus three standard errors of the mean (the seeds' spread over sqrt(SEEDS),
+    1 to 2 %) of it: a bias of 10 % fails."""
+    make, group = JITTERED[motion]
+    read_t, read_r = [], []
+    for seed in range(SEEDS):
+        t, P = make(seed)
+        noise = noise_level(t, jitter(np.random.default_rng(seed), P, mm, deg), group,
+                            tolerance=TOL)
+        read_t.append(noise.translation * 1e3 / mm)
+        read_r.append(np.degrees(noise.rotation) / deg)
+        assert noise.worst == pytest.approx((chi(3).isf(1.0 / len(t)) * noise.translation,
+                                             chi(3).isf(1.0 / len(t)) * noise.rotation))
+    for read in (read_t, read_r):
+        assert all(0.7 < x < 1.3 for x in read), read
+        band = max(3 * np.std(read) / np.sqrt(SEEDS), 0.01)
+        assert abs(np.mean(read) - 1.0) < band + 0.04, (np.mean(read), band)
+        assert band < 0.06  # (so that a bias of 10 % cannot pass)
+
+
+@pytest.mark.parametrize("scheme", [*(n for n in scheme_names() if n != "bspline"),
+                                    get_scheme("bspline", degree=5)])
+@pytest.mark.parametrize("group", ["SE3", "SO3xR3"])
+@pytest.mark.parametrize("closed", [False, True])
+def test_exact_refinements_of_random_poses_read_no_noise(scheme, group, closed):
+    """Sharp but exact: 8 random poses refined by every shipped scheme (3 rounds, a frame
+    per refined pose), read in either group. The differences alone read them as 0.3 to
+    1.5 mm and 0.017 degrees of noise (four-point)."""
+    for seed in range(3):
+        C, V = controls(np.random.default_rng(seed), 8, group, closed, False)
+        t, D = dense_of(H * np.arange(8), C, V, scheme, group, closed)
+        for read_in in ("SE3", "SO3xR3"):
+            noise = noise_level(t, D, read_in)
+            assert noise.translation <= 0.05e-3 and noise.rotation <= np.radians(0.01), (
+                seed, read_in, noise)
+            assert noise_level(t, D, read_in, tolerance=TOL).worst_translation <= 0.2e-3
+
+
+@pytest.mark.parametrize("group", ["SE3", "SO3xR3"])
+def test_the_fit_above_the_noise_holds_the_asked_tolerance_on_an_exact_refinement(group):
+    """The four-point refinement (3 rounds) of 8 random poses, fitted at the defaults above
+    the noise: the tolerance is not raised, and the controls' refinement (made again here,
+    not the fit's own) plays within it of every key."""
+    C, V = controls(np.random.default_rng(0), 8, group, False, False)
+    t, D = dense_of(H * np.arange(8), C, V, "four_point", group, False)
+    fit = fit_controls(t, D, group=group, above_noise=True)
+    assert fit.asked == pytest.approx(TOL) and fit.tolerance == pytest.approx(TOL, rel=0.05)
+    played = np.concatenate([
+        refine_keys(p.times, p.poses, np.ones((len(p.times), 3)), "cubic_bspline", 3, group,
+                    differences=p.differences, placement="frames").poses[: (
+                        None if k == len(fit.pieces) - 1 else -1)]
+        for k, p in enumerate(fit.pieces)])
+    assert len(played) == len(t)
+    dist, ang = pose_errors(played, D)
+    assert dist.max() <= TOL[0] * (1 + 1e-6) and ang.max() <= TOL[1] * (1 + 1e-6)
+
+
+def test_a_raised_tolerance_keeps_the_one_asked_for(rng):
+    t, P = camera(300)
+    fit = fit_controls(t, jitter(rng, P, 0.5, 0.2), "four_point", group="SO3xR3",
+                       tolerance=TOL, ends="extrapolate", above_noise=True)
+    assert fit.asked == TOL
+    assert fit.tolerance[0] > 2.5 * TOL[0] and fit.tolerance[1] > 1.5 * TOL[1]
 
 
 def test_clean_motion_measures_next_to_no_noise():
@@ -105,8 +207,11 @@ def test_many_contacts_among_few_frames_are_left_out_with_a_tolerance():
         noise = noise_level(t, Q, tolerance=TOL)
         left_out.append(noise.translation * 1e3)
         assert fit_controls(t, Q, **kw).noise == noise
-    assert np.mean(plain) > 1.6 * 0.3
-    assert np.mean(left_out) == pytest.approx(0.3, rel=0.2)
+    # (the median alone would read the contacts as about 0.5 mm of noise: the measure
+    # leaves out the residuals far from the rest, and then the contacts' own)
+    for read in (plain, left_out):
+        assert all(0.7 * 0.3 < x < 1.3 * 0.3 for x in read)
+    assert np.mean(left_out) == pytest.approx(0.3, abs=3 * np.std(left_out) / np.sqrt(6))
     # clean, the same motion reads next to no noise either way
     assert noise_level(t, P, tolerance=TOL).worst_translation < 0.02 * TOL[0]
 
