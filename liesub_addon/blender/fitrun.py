@@ -177,15 +177,19 @@ def _noise_message(rep, plan) -> tuple[bool, str] | None:
     jitter = (f"{rep.label}: its dense keys jitter by about {rep.fit_noise_distance:.2g} mm "
               f"and {rep.fit_noise_angle:.2g} degrees (noise)")
     if fitting.noise_counted(_used(rep), plan.tolerance):
-        return True, (f"{jitter}; the tolerance counts from it: "
-                      f"{rep.fit_tolerance_distance:.3g} mm, {rep.fit_tolerance_angle:.3g} "
-                      "degrees")
+        return True, (f"{jitter}; the tolerance counts from it: {_raised(rep, plan.tolerance)}")
     if worst[0] <= mm and worst[1] <= deg:  # (counted or not, too small to mention)
         return None
     return False, (f"{jitter}, more than the tolerance leaves room for: the fit follows the "
                    f"noise ({rep.fit_controls} control poses); turn on Above the Noise, or "
                    f"raise the tolerance to about {mm + worst[0]:.2g} mm and "
                    f"{deg + worst[1]:.2g} degrees")
+
+
+def _raised(rep, asked) -> str:
+    """The tolerance asked for and the one used, ``asked`` in millimetres and degrees."""
+    return (f"raised from the {asked[0]:.3g} mm and {asked[1]:.3g} degrees asked to "
+            f"{rep.fit_tolerance_distance:.3g} mm and {rep.fit_tolerance_angle:.3g} degrees")
 
 
 def _used(rep) -> tuple[float, float]:
@@ -198,8 +202,8 @@ def _describe(rep, options) -> str:
             f"worst {rep.fit_error_distance:.3g} mm at frame {rep.fit_frame_distance:g}, "
             f"{rep.fit_error_angle:.3g} degrees at frame {rep.fit_frame_angle:g}")
     if fitting.noise_counted(_used(rep), (options.fit_distance, options.fit_angle)):
-        text += (f" (within {rep.fit_tolerance_distance:.3g} mm and "
-                 f"{rep.fit_tolerance_angle:.3g} degrees, above its noise)")
+        text += (f" (tolerance {_raised(rep, (options.fit_distance, options.fit_angle))}, "
+                 "above its noise)")
     if rep.fit_splits:
         text += ", split at frame" + ("s " if len(rep.fit_splits) > 1 else " ") + ", ".join(
             f"{f:g}" for f in rep.fit_splits)
