@@ -125,7 +125,7 @@ KEEP = 1.0
 AGREE = 2.5
 #: Rows beyond this many standard deviations from the median are left out of a measure.
 CLIP = 2.5
-_CLIP_ROUNDS = 4
+_CLIP_ROUNDS = 3
 #: The root mean square of a standard normal law cut at ``CLIP``.
 _CLIPPED = math.sqrt(1.0 - 2.0 * CLIP * math.exp(-0.5 * CLIP * CLIP) / math.sqrt(2 * math.pi)
                      / math.erf(CLIP / math.sqrt(2.0)))
@@ -239,6 +239,7 @@ def _candidates(t, P, V):
     # refinement's are
     even = np.ptp(np.diff(t)) <= 1e-9 * h
     turned = np.concatenate((np.zeros((1, 3)), np.cumsum(V[: n - 1, :3], axis=0)))
+    predicted = {}   # the group's predictions of a filter (its weights), made once
     for k in ORDERS:
         if n <= k + 1:
             break
@@ -250,7 +251,7 @@ def _candidates(t, P, V):
             out.append(_Candidate(trans, _divided(w, mid, k - 1) * h / norm, lo, lo + k,
                                   _spread(g, 1)))
         if even and k % 2 == 0:  # (centred)
-            pt, pr = _predicted(P, turned, g)
+            pt, pr = predicted[tuple(g)] = _predicted(P, turned, g)
             out.append(_Candidate(pt / norm, pr / norm, lo, lo + k, _spread(g, 1)))
     if n < 2 * MIN_FRAMES or not even:
         return out
@@ -296,7 +297,7 @@ def _candidates(t, P, V):
         norm = float(np.linalg.norm(g))
         lo = np.arange(n - len(g) + 1)
         on_steps = np.polydiv(g[::-1], [-1.0, 1.0])[0][::-1]  # g = (1 - z) on_steps
-        pt, pr = _predicted(P, turned, g)
+        pt, pr = predicted.get(tuple(g)) or _predicted(P, turned, g)
         trans = [_apply(g, pos) / norm, pt / norm]
         rots = [_apply(on_steps, w * h) / norm for w in (body, world)] + [pr / norm]
         for parity in (0, 1):
