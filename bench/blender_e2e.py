@@ -668,7 +668,7 @@ def build_capture(mode, seed=12):
 def run_dense_read(sec, results=None):
     """Reading the dense keys of a capture (what a fit reads first) against the
     ``foreach_get`` floor of the same keys."""
-    from liesub_addon.blender import read
+    from liesub_addon.blender.read import keys as read
 
     rows, out = [], {}
     for mode in ("ZYX", "QUATERNION"):

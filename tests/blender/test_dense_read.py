@@ -9,7 +9,7 @@ import helpers as h
 import numpy as np
 import pytest
 
-from liesub_addon.blender import read as read_module
+from liesub_addon.blender.read import keys as read_module
 
 pytestmark = pytest.mark.bpy
 

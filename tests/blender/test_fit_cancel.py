@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from liesub_addon import api
-from liesub_addon.blender import fitrun
+from liesub_addon.blender.fit import run as fitrun
 from liesub_addon.core import FitCancelled
 
 pytestmark = pytest.mark.bpy

@@ -147,7 +147,7 @@ def test_a_tolerance_below_the_noise_without_above_the_noise_ends_and_says_so(sc
     """A capture jittering by far more than the tolerance, Above the Noise off: the fit
     follows the noise (a control pose per key), ends (no endless tightening in the
     armature) and names each bone and what would hold it."""
-    from liesub_addon.blender import fitting
+    from liesub_addon.blender.fit import plan as fitting
 
     arm = rig.import_bvh(rig.write_bvh(tmp_path / "noisy.bvh", n=120, jitter=1.0,
                                        bones=rig.CHAIN[:3]))
