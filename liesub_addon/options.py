@@ -1,12 +1,11 @@
 """The one table of refine options; every surface that shows an option is generated from it.
 
-The operators ``anim.liesub_subdivide`` and ``anim.liesub_fit`` (their properties and their
-redo panels: each has the options of its operation, :attr:`Option.operations`), the add-on
+The operators ``anim.liesub_subdivide`` and ``anim.liesub_fit`` (their properties and redo
+panels: each has the options of its operation, :attr:`Option.operations`), the add-on
 preferences and ``WindowManager.liesub`` (every option; the sidebar panel draws each
-operation's), and the batch command's flags all read :data:`OPTIONS`;
-``tests/blender/test_options.py`` walks each surface and compares it with this table. No
-bpy here: the batch entry reads the table before Blender is imported, and the table reads
-the same everywhere.
+operation's), the batch command's flags and the :class:`~liesub_addon.run_options.Options`
+type of a run all read :data:`OPTIONS`. No bpy and no import of the package here: the batch
+entry reads this file before Blender is imported.
 
 Defaults per operation. An option may have a default of its own for the fit
 (:attr:`Option.fit_default`: the scheme, the group and the end rule; fitting needs far fewer
@@ -16,15 +15,13 @@ apart (:data:`FIT_SETTINGS`: ``fit_scheme``, ...), so the two operations' choice
 independent.
 
 Tension limit. Both tension schemes share one tension property on the operator, so they share
-one range, 0 to :data:`TENSION_MAX` = 1/4, on every surface (the operator, the preferences
-and ``--tension`` of the batch command). 1/4 is the classical convergence bound of the
-four-point scheme (Dyn, Levin and Gregory: the differences contract for ``|w| < 1/4``; C1
-for ``0 < w < (sqrt(5) - 1)/8 ~ 0.1545``), so every value a four-point user may want is in
-range, and the operator has always accepted it. The dual four-point scheme (C2 at its
-standard 1/128) loses its smoothness guarantee well below 1/4 (Theorem 5 shows continuity up
-to about 0.1); a tighter bound for it alone cannot be expressed by the one operator
-property, and the Theorem 5 verdict shown beside the value (redo panel, sidebar,
-report) already says what the chosen tension guarantees.
+one range, 0 to :data:`TENSION_MAX` = 1/4, on every surface. 1/4 is the classical
+convergence bound of the four-point scheme (Dyn, Levin and Gregory: the differences contract
+for ``|w| < 1/4``; C1 for ``0 < w < (sqrt(5) - 1)/8 ~ 0.1545``), so every value a four-point
+user may want is in range. The dual four-point scheme (C2 at its standard 1/128) loses its
+smoothness guarantee well below 1/4 (Theorem 5 shows continuity up to about 0.1); a tighter
+bound for it alone cannot be expressed by the one operator property, and the Theorem 5
+verdict shown beside the value (redo panel, sidebar, report) says what it guarantees.
 """
 
 from __future__ import annotations
@@ -53,8 +50,8 @@ class EnumItem:
 class Option:
     """One refine option.
 
-    ``name`` is the operator keyword, the settings property and the :class:`Options` field
-    (``liesub_addon.blender.refine``); ``schemes`` the scheme identifiers it applies to
+    ``name`` is the operator keyword, the settings property and the field of
+    :class:`liesub_addon.run_options.Options`; ``schemes`` the scheme identifiers it applies to
     (empty: every scheme). ``flag`` is the batch command's flag; ``help`` its help text
     (enum values are spelled in lower case there). ``affects_preview``: a change of the
     setting recomputes the preview. ``shown_when`` ``(option name, value)``: the panels draw
@@ -376,41 +373,10 @@ PREVIEW_OPTIONS = (
 
 BY_NAME = {option.name: option for option in OPTIONS}
 
-#: Names of the options every settings block holds under the option's own name (the
-#: tension is held per scheme, see :data:`TENSIONS`).
-SETTING_NAMES = tuple(option.name for option in OPTIONS if option.name != "tension")
-
-#: The setting names of each operation's options.
-OPERATION_SETTINGS = {operation: tuple(name for name in SETTING_NAMES
-                                       if BY_NAME[name].belongs_to(operation))
-                      for operation in (REFINE, FIT)}
-
-
 #: The options with a default of their own for the fit, and the settings property holding
 #: the fit's value of each (the option's own name holds the Refine Keys value).
 FIT_SETTINGS = {option.name: f"fit_{option.name}" for option in OPTIONS
                 if option.fit_default is not None}
-
-
-def setting_name(name: str, operation: str = REFINE) -> str:
-    """The settings property holding option ``name`` for ``operation`` (``fit_scheme`` for
-    the fit's scheme; the option's name otherwise)."""
-    return FIT_SETTINGS.get(name, name) if operation == FIT else name
-
-
-class OperationValues:
-    """The option values a settings block holds for one operation, by option name
-    (``values.scheme`` is the block's ``fit_scheme`` for the fit), for
-    :meth:`Option.shown_with` and :func:`shown_options`."""
-
-    __slots__ = ("settings", "operation")
-
-    def __init__(self, settings, operation: str):
-        self.settings = settings
-        self.operation = operation
-
-    def __getattr__(self, name):
-        return getattr(self.settings, setting_name(name, self.operation))
 
 
 def operation_defaults(operation: str, given) -> dict:
@@ -429,46 +395,6 @@ def operation_defaults(operation: str, given) -> dict:
                      else option.default_for(operation))
     return out
 
-
-def options_of(operation: str) -> tuple[Option, ...]:
-    """The options of one operation (:data:`REFINE` or :data:`FIT`), in table order."""
-    return tuple(option for option in OPTIONS if option.belongs_to(operation))
-
-
-def shown_options(scheme: str, values=None, operation: str = REFINE,
-                  only: bool = False) -> tuple[Option, ...]:
-    """The options of ``operation`` that apply to ``scheme``, in the order the panels draw
-    them; with ``values`` (an object with the current option values as attributes: a
-    settings block, the operator; :class:`OperationValues`) only those whose ``shown_when``
-    holds for them. ``only``: the options a box of ``operation`` draws beside the shared ones
-    (:func:`own_option`)."""
-    return tuple(option for option in OPTIONS if option.belongs_to(operation)
-                 and (not only or own_option(option, operation))
-                 and option.applies_to(scheme)
-                 and (values is None or option.shown_with(values)))
-
-
-def own_option(option: Option, operation: str) -> bool:
-    """The option is drawn in ``operation``'s own box of the panel: it is ``operation``'s
-    alone, or the fit's value is held apart (:data:`FIT_SETTINGS`), or it follows a scheme
-    held apart (the degree, the tension: shown for the box's own scheme)."""
-    if option.operations == {operation}:
-        return True
-    if operation != FIT:
-        return False
-    return option.name in FIT_SETTINGS or bool(option.schemes or option.scheme_values())
-
-
-def tension_setting(scheme: str) -> str:
-    """The settings property holding the tension of ``scheme``.
-
-    A scheme without a tension gets the first one's (four-point), the value the operator's
-    unused tension property is given.
-    """
-    for tension in TENSIONS:
-        if tension.scheme == scheme:
-            return tension.setting
-    return TENSIONS[0].setting
 
 
 # ------------------------------------------------------------------------------ validation

@@ -191,7 +191,7 @@ def test_no_import_cycles_in_the_package():
     assert find_cycle(graph) is None, " -> ".join(find_cycle(graph))
     # the graph sees relative and function-level imports
     assert "liesub_addon.blender.refine.plan" in graph["liesub_addon.blender.ui.operators"]
-    assert "liesub_addon.options" in graph["liesub_addon.blender.refine.plan"]
+    assert "liesub_addon.run_options" in graph["liesub_addon.blender.refine.plan"]
     assert "liesub_addon.blender" in graph["liesub_addon"]  # inside register()
     # the preview gets its settings passed in: it imports neither of these
     assert not graph["liesub_addon.blender.ui.preview"] & {

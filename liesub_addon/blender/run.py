@@ -13,7 +13,18 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..options import BY_NAME, FIT, OPTIONS, REFINE, OptionError, check_options, operation_defaults
+from ..options import (
+    BY_NAME,
+    CORE_SCHEMES,
+    FIT,
+    OPTIONS,
+    REFINE,
+    TENSION_SCHEMES,
+    OptionError,
+    check_options,
+    operation_defaults,
+)
+from ..run_options import Options
 from .compat import item_fcurves
 from .controls import derive
 from .controls import links as controls
@@ -246,7 +257,7 @@ class Report:
 
 
 # ------------------------------------------------------------------------------ options
-def make_options(operation: str = REFINE, **options) -> steps.Options:
+def make_options(operation: str = REFINE, **options) -> Options:
     """:class:`liesub_addon.blender.refine.Options` from options given by name, checked
     against the table (:func:`liesub_addon.options.check_options`); the others take the
     table's defaults for ``operation`` (``"refine"``, or ``"fit"``: its own scheme, group
@@ -260,16 +271,16 @@ def make_options(operation: str = REFINE, **options) -> steps.Options:
     for name, value in values.items():   # float options but the tension (exact) as floats
         if BY_NAME[name].kind == "float" and name != "tension":
             values[name] = float(value)
-    options_ = steps.Options(**values)
+    options_ = Options(**values)
     try:
         options_.core_scheme()
     except (ValueError, TypeError) as err:
-        name = "tension" if options_.scheme in ("FOUR_POINT", "DFH") else "scheme"
+        name = "tension" if options_.scheme in TENSION_SCHEMES else "scheme"
         raise OptionError(name, str(err)) from err
     return options_
 
 
-def options_dict(options: steps.Options) -> dict:
+def options_dict(options: Options) -> dict:
     """The options as JSON-ready data: the tension as a fraction string (the standard one
     when none was given; None for a scheme without a tension), the end rule the one used
     (REFLECT for a scheme that is not interpolatory)."""
@@ -277,10 +288,8 @@ def options_dict(options: steps.Options) -> dict:
     for option in OPTIONS:
         value = getattr(options, option.name)
         if option.name == "tension":
-            if options.scheme in steps.STANDARD_TENSION:
-                value = str(steps.STANDARD_TENSION[options.scheme] if value is None else value)
-            else:
-                value = None
+            value = options.used_tension()
+            value = None if value is None else str(value)
         elif option.name == "ends":
             value = options.core_ends().upper()
         out[option.name] = value
@@ -380,7 +389,7 @@ def refine(items, **options) -> Report:
     return refine_with(resolve_items(items), opts)
 
 
-def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> Report:
+def refine_with(items, options: Options, *, progress=None, scene=None) -> Report:
     """Refine objects and pose bones with :class:`~liesub_addon.blender.refine.Options`
     (not checked against the table again); ``progress(i)`` is called after item i is read;
     ``scene`` for the ``PREVIEW`` frame range (default: the context's scene). See
@@ -390,7 +399,7 @@ def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> 
     scheme = options.core_scheme()
     reports = [_item_report(item) for item in items]
     report = Report(
-        status="nothing", message="", scheme=steps.CORE_SCHEMES[options.scheme],
+        status="nothing", message="", scheme=CORE_SCHEMES[options.scheme],
         scheme_label=steps.scheme_label(options), options=options_dict(options),
         rounds=options.rounds, group=options.group, verdict=steps.scheme_verdict(scheme),
         items=reports,

@@ -9,7 +9,6 @@ or what argparse built, not from the code that generates them.
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import types
 
@@ -210,16 +209,6 @@ def test_settings_that_change_the_preview_refresh_it(monkeypatch):
             assert bool(calls) == expected, name
     finally:
         h.reset_scene()
-
-
-# ------------------------------------------------------------------------------ refine steps
-def test_options_dataclass_fields_are_the_table():
-    refine = blender_module("refine.plan")
-    fields = {f.name: f.default for f in dataclasses.fields(refine.Options)}
-    assert list(fields) == [o.name for o in table.OPTIONS]
-    for option in table.OPTIONS:
-        expected = None if option.name == "tension" else option.default  # None: standard
-        assert fields[option.name] == expected, option.name
 
 
 # ------------------------------------------------------------------------------ batch

@@ -9,6 +9,7 @@ from fractions import Fraction
 import pytest
 
 from liesub_addon import options as table
+from liesub_addon import run_options as views
 from liesub_addon.core import get_scheme
 from liesub_addon.core.analysis import theorem5
 from liesub_addon.core.schemes import Scheme, scheme_names
@@ -18,7 +19,7 @@ SCHEMES = [item.identifier for item in table.SCHEME_ITEMS]
 
 def test_names_and_flags_are_unique():
     names = [o.name for o in (*table.OPTIONS, *table.PREVIEW_OPTIONS)]
-    settings = [*table.SETTING_NAMES, *(t.setting for t in table.TENSIONS),
+    settings = [*views.SETTING_NAMES, *(t.setting for t in table.TENSIONS),
                 *table.FIT_SETTINGS.values()]
     assert len(set(names)) == len(names)
     assert len(set(settings)) == len(settings)
@@ -61,8 +62,8 @@ def test_standard_tensions_are_the_core_defaults_and_within_the_limit():
         assert tension.min <= t.standard <= tension.max
         assert get_scheme(table.CORE_SCHEMES[t.scheme]) == get_scheme(
             table.CORE_SCHEMES[t.scheme], w=t.standard)
-    assert table.tension_setting("DFH") == "dfh_tension"
-    assert table.tension_setting("CUBIC_BSPLINE") == table.TENSIONS[0].setting
+    assert views.tension_setting("DFH") == "dfh_tension"
+    assert views.tension_setting("CUBIC_BSPLINE") == table.TENSIONS[0].setting
 
 
 def test_tension_limit_keeps_the_four_point_scheme_convergent():
@@ -76,12 +77,12 @@ def test_tension_limit_keeps_the_four_point_scheme_convergent():
 
 def test_shown_options_follow_the_schemes_field():
     for scheme in SCHEMES:
-        shown = [o.name for o in table.shown_options(scheme)]
+        shown = [o.name for o in views.shown_options(scheme)]
         assert ("degree" in shown) == (scheme in table.DEGREE_SCHEMES)
         assert ("tension" in shown) == (scheme in table.TENSION_SCHEMES)
         assert [n for n in shown if n not in ("degree", "tension")] == [
             o.name for o in table.OPTIONS if not o.schemes and table.REFINE in o.operations]
-        fit = [o.name for o in table.shown_options(scheme, operation=table.FIT)]
+        fit = [o.name for o in views.shown_options(scheme, operation=table.FIT)]
         assert [n for n in fit if n not in ("degree", "tension")] == [
             o.name for o in table.OPTIONS if not o.schemes and table.FIT in o.operations]
         assert "key_placement" in shown and "key_placement" not in fit
@@ -90,8 +91,8 @@ def test_shown_options_follow_the_schemes_field():
 
 def test_operation_settings_are_the_options_of_each_operation():
     for operation in (table.REFINE, table.FIT):
-        assert table.OPERATION_SETTINGS[operation] == tuple(
-            o.name for o in table.options_of(operation) if o.name != "tension")
+        assert views.OPERATION_SETTINGS[operation] == tuple(
+            o.name for o in views.options_of(operation) if o.name != "tension")
 
 
 def test_the_fit_has_its_own_scheme_group_and_ends():
@@ -104,9 +105,9 @@ def test_the_fit_has_its_own_scheme_group_and_ends():
         assert fit in option.identifiers
     # the fit's default end rule is one its default scheme shows
     assert table.BY_NAME["scheme"].default_for(table.FIT) in table.INTERPOLATORY_SCHEMES
-    assert table.setting_name("scheme", table.FIT) == "fit_scheme"
-    assert table.setting_name("scheme") == "scheme"
-    assert table.setting_name("rounds", table.FIT) == "rounds"
+    assert views.setting_name("scheme", table.FIT) == "fit_scheme"
+    assert views.setting_name("scheme") == "scheme"
+    assert views.setting_name("rounds", table.FIT) == "rounds"
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)
@@ -133,3 +134,37 @@ def test_check_options_reads_the_scheme_of_the_operation():
     assert table.check_options({"tension": "1/20"}, table.FIT) == {"tension": Fraction(1, 20)}
     with pytest.raises(table.OptionError):
         table.check_options({"tension": "1/20"})
+
+
+def test_the_options_type_is_generated_from_the_table():
+    import dataclasses
+
+    fields = {f.name: f for f in dataclasses.fields(views.Options)}
+    assert list(fields) == [o.name for o in table.OPTIONS]
+    for option in table.OPTIONS:
+        expected = None if option.name == "tension" else option.default  # None: standard
+        assert fields[option.name].default == expected, option.name
+    options = views.Options(scheme="DFH")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        options.rounds = 2
+    assert options.used_tension() == Fraction(1, 128) and options.label() == "dfh (w = 1/128)"
+    assert views.Options(scheme="BSPLINE", degree=5).label() == "bspline (degree 5)"
+    assert views.Options().used_tension() is None
+
+
+def test_the_tension_is_resolved_in_one_place():
+    from types import SimpleNamespace
+
+    settings = SimpleNamespace(four_point_tension=0.05000000074505806, dfh_tension=0.01)
+    assert views.resolve_tension("CUBIC_BSPLINE", 0.1, settings) is None
+    assert views.resolve_tension("FOUR_POINT") == Fraction(1, 16)
+    assert views.resolve_tension("FOUR_POINT", settings=settings) == Fraction(1, 20)
+    assert views.resolve_tension("DFH", 0.02, settings) == Fraction(1, 50)   # given wins
+    fields = {name: table.BY_NAME[name].default for name in views.SETTING_NAMES}
+    block = SimpleNamespace(**fields, **{f"fit_{n}": table.BY_NAME[n].fit_default
+                                         for n in table.FIT_SETTINGS}, dfh_tension=0.25,
+                            four_point_tension=0.0625)
+    block.fit_scheme = "DFH"
+    fit = views.Options.from_settings(block, table.FIT)
+    assert fit.scheme == "DFH" and fit.tension == Fraction(1, 4)
+    assert views.Options.from_settings(block).tension is None     # cubic B-spline: none

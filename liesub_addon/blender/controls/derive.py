@@ -25,7 +25,8 @@ from fractions import Fraction
 
 import bpy
 
-from ...options import OPERATION_SETTINGS, REFINE
+from ...options import REFINE
+from ...run_options import OPERATION_SETTINGS
 from .. import compat
 from ..items import ChannelError, item_label
 from ..refine import plan as refine

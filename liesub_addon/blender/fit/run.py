@@ -15,6 +15,8 @@ import time
 
 import bpy
 
+from ...options import CORE_SCHEMES
+from ...run_options import Options
 from ..controls import links as controls
 from ..items import ChannelError
 from ..refine import plan as steps
@@ -50,7 +52,7 @@ def fit(items, **options) -> Report:
     return fit_with(resolve_items(items), opts)
 
 
-def fit_with(items, options: steps.Options, *, progress=None, scene=None) -> Report:
+def fit_with(items, options: Options, *, progress=None, scene=None) -> Report:
     """Fit control poses to the dense keys of objects and pose bones with
     :class:`~liesub_addon.blender.refine.Options` (not checked against the table again);
     ``progress(i)`` is called after item i is fitted; ``scene`` gives the unit scale of
@@ -62,7 +64,7 @@ def fit_with(items, options: steps.Options, *, progress=None, scene=None) -> Rep
     scheme = options.core_scheme()
     reports = [_item_report(item) for item in items]
     report = Report(
-        status="nothing", message="", scheme=steps.CORE_SCHEMES[options.scheme],
+        status="nothing", message="", scheme=CORE_SCHEMES[options.scheme],
         scheme_label=steps.scheme_label(options), options=options_dict(options),
         rounds=options.rounds, group=options.group, verdict=steps.scheme_verdict(scheme),
         items=reports, operation="fit",

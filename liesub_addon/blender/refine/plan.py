@@ -11,7 +11,6 @@ Lie group of each item and refines items of one kind together with
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from fractions import Fraction
 
 import numpy as np
 
@@ -19,19 +18,8 @@ from ...core.analysis import verdict as _theorem5_verdict
 from ...core.groups import SE3, SO3, get_group
 from ...core.holds import hold_intervals, refine_pieces, span_indices
 from ...core.keys import KeysError, RefinedKeys, refine_many
-from ...core.schemes import Scheme, as_fraction, get_scheme
-from ...options import (
-    BY_NAME,
-    CORE_SCHEMES,
-    DEGREE_SCHEMES,
-    INTERPOLATORY_SCHEMES,
-    REFINE,
-    SETTING_NAMES,
-    STANDARD_TENSION,
-    TENSION_SCHEMES,
-    setting_name,
-    tension_setting,
-)
+from ...core.schemes import Scheme
+from ...run_options import Options
 from .. import compat
 from ..controls import links as controls
 from ..items import ChannelError, item_label
@@ -42,100 +30,14 @@ from ..write.keys import write_items
 
 
 # ---------------------------------------------------------------------------------- options
-@dataclass(frozen=True, slots=True)
-class Options:
-    """Refine options, independent of where they come from (operator, preferences, batch).
-
-    The fields are the options of :data:`liesub_addon.options.OPTIONS`, with their defaults;
-    ``tension`` None means the scheme's standard tension.
-    """
-
-    # One field per option of the table, its default from the table (test_options checks).
-    scheme: str = BY_NAME["scheme"].default
-    degree: int = BY_NAME["degree"].default
-    tension: Fraction | None = None
-    ends: str = BY_NAME["ends"].default
-    rounds: int = BY_NAME["rounds"].default
-    group: str = BY_NAME["group"].default
-    cyclic: str = BY_NAME["cyclic"].default
-    key_placement: str = BY_NAME["key_placement"].default
-    keep_original: bool = BY_NAME["keep_original"].default
-    rotation_path: str = BY_NAME["rotation_path"].default
-    keep_holds: bool = BY_NAME["keep_holds"].default
-    single_user: bool = BY_NAME["single_user"].default
-    frame_range: str = BY_NAME["frame_range"].default
-    frame_start: int = BY_NAME["frame_start"].default
-    frame_end: int = BY_NAME["frame_end"].default
-    interpolation: str = BY_NAME["interpolation"].default
-    # fitting control poses to dense keys (:mod:`.fitting`)
-    fit_distance: float = BY_NAME["fit_distance"].default
-    fit_angle: float = BY_NAME["fit_angle"].default
-    fit_above_noise: bool = BY_NAME["fit_above_noise"].default
-    fit_in_armature: bool = BY_NAME["fit_in_armature"].default
-    fit_count: int = BY_NAME["fit_count"].default
-    fit_impacts: bool = BY_NAME["fit_impacts"].default
-    fit_impact_threshold: float = BY_NAME["fit_impact_threshold"].default
-    fit_overhang: bool = BY_NAME["fit_overhang"].default
-
-    @classmethod
-    def from_settings(cls, settings, operation: str = REFINE) -> Options:
-        """From a settings block (add-on preferences or ``WindowManager.liesub``): the
-        values it holds for ``operation`` (the fit's scheme, group and ends are its
-        ``fit_...`` settings)."""
-        values = {name: getattr(settings, setting_name(name, operation))
-                  for name in SETTING_NAMES}
-        if values["scheme"] in TENSION_SCHEMES:
-            values["tension"] = tension_fraction(
-                getattr(settings, tension_setting(values["scheme"]))
-            )
-        return cls(**values)
-
-    def core_scheme(self) -> Scheme:
-        """The :class:`~liesub_addon.core.schemes.Scheme` these options name."""
-        return make_scheme(self.scheme, self.degree, self.tension)
-
-    def core_ends(self) -> str:
-        """The core's end rule of open curves (``ends`` of :func:`liesub_addon.core.
-        subdivide`): ``"extrapolate"`` for EXTRAPOLATE with an interpolatory scheme, else
-        ``"reflect"`` (a setting left at EXTRAPOLATE while another scheme is chosen, where
-        it is not shown, does not apply)."""
-        if self.ends == "EXTRAPOLATE" and self.scheme in INTERPOLATORY_SCHEMES:
-            return "extrapolate"
-        return "reflect"
-
-
-def tension_fraction(value) -> Fraction:
-    """A tension from a float property, read at the precision a float property has.
-
-    Blender stores float properties in single precision; ``0.05`` comes back as
-    ``0.0500000007...``. Seven significant digits recover what was typed (``1/20``), so the
-    exact analysis sees the intended rational number.
-    """
-    return as_fraction(f"{float(value):.7g}", "tension")
-
-
 def make_scheme(scheme: str, degree: int = 3, tension=None) -> Scheme:
     """The core scheme for an operator ``scheme`` identifier (``'CUBIC_BSPLINE'``, ...)."""
-    if scheme not in CORE_SCHEMES:
-        raise ValueError(f"unknown scheme {scheme!r}")
-    name = CORE_SCHEMES[scheme]
-    if scheme in TENSION_SCHEMES:
-        w = STANDARD_TENSION[scheme] if tension is None else as_fraction(tension, "tension")
-        return get_scheme(name, w=w)
-    if scheme in DEGREE_SCHEMES:
-        return get_scheme(name, degree=int(degree))
-    return get_scheme(name)
+    return Options(scheme=scheme, degree=degree, tension=tension).core_scheme()
 
 
 def scheme_label(options: Options) -> str:
     """A short human name: ``cubic_bspline``, ``four_point (w = 1/16)``, ``bspline (degree 5)``."""
-    base = CORE_SCHEMES[options.scheme]
-    if options.scheme in TENSION_SCHEMES:
-        w = STANDARD_TENSION[options.scheme] if options.tension is None else options.tension
-        return f"{base} (w = {w})"
-    if options.scheme in DEGREE_SCHEMES:
-        return f"{base} (degree {options.degree})"
-    return base
+    return options.label()
 
 
 def scheme_verdict(scheme: Scheme) -> str:

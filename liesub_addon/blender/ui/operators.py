@@ -16,14 +16,14 @@ from __future__ import annotations
 import bpy
 from bpy.props import StringProperty
 
-from ...options import (
-    FIT,
+from ...options import FIT, REFINE, TENSION_SCHEMES
+from ...run_options import (
     OPERATION_SETTINGS,
-    REFINE,
-    STANDARD_TENSION,
-    TENSION_SCHEMES,
+    Options,
     options_of,
+    resolve_tension,
     setting_name,
+    settings_tension,
     shown_options,
 )
 from .. import run
@@ -85,11 +85,12 @@ class OptionsOperator:
             if not props.is_property_set(name):
                 setattr(self, name, getattr(prefs, setting_name(name, operation)))
         if not props.is_property_set("tension"):
-            self.tension = preferences.tension_for(prefs, self.scheme)
+            self.tension = settings_tension(prefs, self.scheme)
             self.tension_scheme = self.scheme
 
-    def gather_options(self, update: bool = True) -> refine.Options:
-        """The options of this run; resolves the tension for the chosen scheme.
+    def gather_options(self, update: bool = True) -> Options:
+        """The options of this run; the tension for the chosen scheme
+        (:func:`liesub_addon.run_options.resolve_tension`).
 
         Tension not set: the scheme's standard tension (scripts get the same result
         whatever the preferences say). A tension set for another scheme (the scheme was
@@ -98,21 +99,17 @@ class OptionsOperator:
         """
         tension = None
         if self.scheme in TENSION_SCHEMES:
-            props = self.properties
-            chosen_for = self.tension_scheme
-            if props.is_property_set("tension") and chosen_for in ("", self.scheme):
-                tension = refine.tension_fraction(self.tension)
+            given = self.properties.is_property_set("tension")
+            if given and self.tension_scheme in ("", self.scheme):
+                tension = resolve_tension(self.scheme, self.tension)
             else:
-                if props.is_property_set("tension"):
-                    value = preferences.tension_for(preferences.settings(), self.scheme)
-                    tension = refine.tension_fraction(value)
-                else:
-                    tension = STANDARD_TENSION[self.scheme]
+                tension = resolve_tension(
+                    self.scheme, settings=preferences.settings() if given else None)
                 if update:
                     self.tension = float(tension)
             if update:
                 self.tension_scheme = self.scheme
-        return refine.Options(tension=tension, **{
+        return Options(tension=tension, **{
             name: getattr(self, name) for name in OPERATION_SETTINGS[self.operation]})
 
     def draw(self, context):

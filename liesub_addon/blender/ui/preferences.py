@@ -23,16 +23,8 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
-from ...options import (
-    FIT,
-    FIT_SETTINGS,
-    OPTIONS,
-    PREVIEW_OPTIONS,
-    TENSIONS,
-    OperationValues,
-    shown_options,
-    tension_setting,
-)
+from ...options import FIT, FIT_SETTINGS, OPTIONS, PREVIEW_OPTIONS, TENSIONS
+from ...run_options import OperationValues, shown_options, tension_setting
 from . import preview
 
 #: The add-on's module name: ``liesub_addon`` from a checkout, ``bl_ext.<repo>.liesub``
@@ -94,11 +86,6 @@ def _settings_annotations(update=None) -> dict:
                 default=float(tension.standard), **kw,
             )
     return annotations
-
-
-def tension_for(settings, scheme: str) -> float:
-    """The tension a settings block holds for ``scheme`` (four-point or dual four-point)."""
-    return getattr(settings, tension_setting(scheme))
 
 
 def draw_settings(layout, settings):
