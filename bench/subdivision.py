@@ -124,18 +124,18 @@ def where_time_goes(scheme="cubic_bspline", closed=True, size=100_000, repeats=3
         return g
 
     saved_sd = sd._prepare
-    saved_mod = {k: getattr(lie, k) for k in ("_principal", "_extend", "_tangents",
+    saved_mod = {k: getattr(lie, k) for k in ("_principal", "extend_tangents", "_tangents",
                                                 "_tangent_pair")}
-    saved_lie = lie._LIE["SE3"]
+    saved_lie = lie.LIE_KERNELS["SE3"]
     L = saved_lie
     try:
         sd._prepare = timed("checks and setup", saved_sd)
         lie._principal = timed("initial differences (invmul + log)", saved_mod["_principal"])
-        lie._extend = timed("extended differences", saved_mod["_extend"])
+        lie.extend_tangents = timed("extended differences", saved_mod["extend_tangents"])
         lie._tangents = timed("tangent vectors x (combinations of v)", saved_mod["_tangents"])
         lie._tangent_pair = timed("tangent vectors x (combinations of v)",
                                   saved_mod["_tangent_pair"])
-        lie._LIE["SE3"] = type(L)(
+        lie.LIE_KERNELS["SE3"] = type(L)(
             L.rows, L.dof, timed("exp of x", L.exp), timed("compose p exp(x)", L.mul),
             timed("q_a^-1 q_b for the new differences", L.invmul),
             timed("log nearest the prediction", L.log_near), L.log, L.order, L.width)
@@ -151,7 +151,7 @@ def where_time_goes(scheme="cubic_bspline", closed=True, size=100_000, repeats=3
         sd._prepare = saved_sd
         for k, v in saved_mod.items():
             setattr(lie, k, v)
-        lie._LIE["SE3"] = saved_lie
+        lie.LIE_KERNELS["SE3"] = saved_lie
     return m, total, best
 
 

@@ -1,9 +1,10 @@
 """Blocks and the layout of a round, shared by the rounds of every group.
 
 A block is a (D, B, N) array: one row per component, B sequences of N points (or difference
-vectors). :func:`_extend` extends the differences of a round past the ends (periodic, or
-mirrored for open curves), :func:`_alt_combine` forms the tangent vectors of T~ (section 6),
-:func:`_layout` and :func:`_kept` say which new points of a round are kept and where they go.
+vectors). :func:`extend_tangents` extends the differences of a round past the ends (periodic, or
+mirrored for open curves), :func:`alt_combine` forms the tangent vectors of T~ (section 6),
+:func:`round_layout` and :func:`kept_mask` say which new points of a round are kept and where
+they go.
 """
 
 from __future__ import annotations
@@ -63,12 +64,10 @@ class _Blocks:
         return _folded(self.G._log_near, self.G.dof, g, pred)
 
 
-def _blocks(G, sample):
+def block_ops(G, sample):
     """The block operations of group ``G`` for batches shaped like ``sample`` (B, N, ...)."""
-    if G.name == "Rn":
-        return _Blocks(G, sample.shape[2:], lambda x: x, np.add, np.negative)
     if G.abelian:
-        return _Blocks(G, sample.shape[2:], np.exp, np.multiply, np.reciprocal)
+        return _Blocks(G, sample.shape[2:], G.block_exp, G.block_mul, G.block_inv)
     rows = G.point_rows
     return _Blocks(G, G.point_shape, lambda x: _folded(G._exp, rows, x),
                    lambda a, b: _folded(G._mul, rows, a, b),
@@ -83,15 +82,15 @@ def _folded(kernel, rows, *blocks):
 
 
 # ----------------------------------------------------------------------------- rounds
-def _extend(V, lo, hi, n, closed, ends="reflect"):
+def extend_tangents(V, lo, hi, n, closed, ends="reflect"):
     """Differences for indices ``lo .. n - 1 + hi`` (last axis): periodic, mirrored, or
     (``ends="extrapolate"``, open) continued by the quadratic through the three nearest
-    (:func:`_continued`)."""
+    (:func:`continued_points`)."""
     left = max(0, -lo)
     right = max(0, hi) + (0 if closed else 1)  # entries after the last difference
     k = n if closed else n - 1
     if not closed and ends == "extrapolate":  # differences: quadratic; points: cubic
-        return _continued(V, left, right, 2), left
+        return continued_points(V, left, right, 2), left
     if left <= k and right <= k:  # slices: periodic, or mirrored about both ends
         if closed:
             parts = (V[..., k - left:], V, V[..., :right])
@@ -107,7 +106,7 @@ def _extend(V, lo, hi, n, closed, ends="reflect"):
     return V[..., np.where(idx < k, idx, 2 * k - 1 - idx)], left
 
 
-def _continued(X, left, right, degree):
+def continued_points(X, left, right, degree):
     """``X`` (last axis) with ``left`` entries before and ``right`` after, each continuing the
     polynomial of ``degree`` through the ``degree + 1`` nearest entries (at most as many as
     there are): ``x_{-1} = sum_j (-1)^j C(d+1, j+1) x_j``."""
@@ -129,7 +128,7 @@ def _continued(X, left, right, degree):
     return np.concatenate([p for p in (parts[0], X, parts[1]) if p is not None], axis=-1)
 
 
-def _alt_combine(ops, Vx, left, n, js, coeffs):
+def alt_combine(ops, Vx, left, n, js, coeffs):
     """Section 6: ``sum_j a_j v_{ij}``, with ``exp(v_{ij})`` the chain from ``p_i`` to ``p_{i+j}``.
 
     Each ``v_{ij}`` is the logarithm of the chain on the branch nearest the sum of its links.
@@ -159,11 +158,11 @@ def _alt_combine(ops, Vx, left, n, js, coeffs):
                 out += want[step] * ops.log_near(chain, pred)
     return out
 
-def _cat(*parts):
+def concat(*parts):
     return np.concatenate(parts, axis=-1)
 
 
-def _layout(rules, n, closed):
+def round_layout(rules, n, closed):
     """Where the new points of a round go: ``(a, b, off, M)``. The interleaved new points
     ``j = 2 i + eps`` in ``[a, b)`` are kept, at output index ``j - a + off``; ``M`` output
     points (open curves: the old end points at ``0`` and ``M - 1``)."""
@@ -178,7 +177,7 @@ def _layout(rules, n, closed):
     return a, b, off, (b - a) + off + (0 if at_end else 1), at_start, at_end
 
 
-def _kept(a, b, eps, i0, i1):
+def kept_mask(a, b, eps, i0, i1):
     """The ``i`` in ``[i0, i1)`` whose new point ``2 i + eps`` lies in ``[a, b)``."""
     lo = max(i0, -((eps - a) // 2))  # ceil((a - eps) / 2)
     hi = min(i1, -((eps - b) // 2))

@@ -15,7 +15,9 @@ import numpy as np
 from .groups import SO3, SO3xR3
 from .keys import refine_many
 from .paths import path_differences, resample
-from .subdivide import _rules, _run, subdivide, subdivide_params
+from .subdivide import round_rules as _rules
+from .subdivide import run_rounds as _run
+from .subdivide import subdivide, subdivide_params
 
 
 # ----------------------------------------------------------------------------- model

@@ -15,24 +15,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._blocks import _alt_combine, _blocks, _cat, _extend, _kept, _layout
+from ._blocks import alt_combine, block_ops, concat, extend_tangents, kept_mask, round_layout
 from ._kernels import (
     _RIGID_ORDER,
-    _dp_invmul_into,
-    _dp_log_near_into,
     _dp_log_rows,
-    _dp_mul_into,
     _dp_rows,
     _log_rows,
     _rot_rows,
-    _se3_invmul_into,
-    _se3_log_near_into,
     _se3_log_rows,
-    _se3_mul_into,
     _se3_rows,
-    _so3_invmul_into,
-    _so3_log_near_into,
-    _so3_mul_into,
+)
+from ._row_kernels import (
+    dp_invmul_into,
+    dp_log_near_into,
+    dp_mul_into,
+    se3_invmul_into,
+    se3_log_near_into,
+    se3_mul_into,
+    so3_invmul_into,
+    so3_log_near_into,
+    so3_mul_into,
 )
 
 _FUSED_CHUNK = 8192  # columns per chunk: fewer, longer numpy calls; a chunk stays in L2
@@ -54,12 +56,12 @@ class _Lie:
     width: int
 
 
-_LIE = {
-    "SE3": _Lie(12, 6, _se3_rows, _se3_mul_into, _se3_invmul_into, _se3_log_near_into,
+LIE_KERNELS = {
+    "SE3": _Lie(12, 6, _se3_rows, se3_mul_into, se3_invmul_into, se3_log_near_into,
                 _se3_log_rows, _RIGID_ORDER, 16),
-    "SO3xR3": _Lie(12, 6, _dp_rows, _dp_mul_into, _dp_invmul_into, _dp_log_near_into,
+    "SO3xR3": _Lie(12, 6, _dp_rows, dp_mul_into, dp_invmul_into, dp_log_near_into,
                    _dp_log_rows, _RIGID_ORDER, 16),
-    "SO3": _Lie(9, 3, _rot_rows, _so3_mul_into, _so3_invmul_into, _so3_log_near_into,
+    "SO3": _Lie(9, 3, _rot_rows, so3_mul_into, so3_invmul_into, so3_log_near_into,
                 _log_rows, tuple(range(9)), 9),
 }
 
@@ -82,7 +84,7 @@ def _tangents(ops, rules, variant, Vx, left, eps, b0, b1, i0, ncols):
     if js.size == 0:
         return None
     lo, hi = rules.reach
-    return _alt_combine(ops, Vx[:, b0:b1, i0: i0 + ncols + left + hi + 1], left, ncols,
+    return alt_combine(ops, Vx[:, b0:b1, i0: i0 + ncols + left + hi + 1], left, ncols,
                         js, coeffs)
 
 
@@ -103,7 +105,7 @@ def _tangent_pair(ops, rules, Vx, left, b0, b1, i0, ncols):
     V = Vx[:, b0:b1]
     chains = {1: V[..., base: base + width]}
     if longest > 1:
-        L = _LIE[ops.G.name]
+        L = LIE_KERNELS[ops.G.name]
         nb = b1 - b0
         we = width + longest - 1
         xs = np.ascontiguousarray(V[..., base: base + we])
@@ -157,7 +159,7 @@ def _store_block(L, Q, dest):
 
 def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final, ext=None):
     """One round of T (or T~) on the blocks ``P`` (rows, B, n), ``V`` (dof, B, n or n-1)
-    (or only their extension ``ext`` from :func:`_extend`, in a last round without
+    (or only their extension ``ext`` from :func:`extend_tangents`, in a last round without
     differences).
 
     Returns the new points, a block (rows, B, M) or, when ``final``, the (B, M, width)
@@ -167,8 +169,8 @@ def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final, ext=None):
     dof = L.dof
     lo, hi = rules.reach
     # ``ext``: the extended differences, given when ``V`` itself is no longer needed
-    Vx, left = _extend(V, lo, hi + 1, n, closed, rules.ends) if ext is None else ext
-    a, b, off, M, at_start, at_end = _layout(rules, n, closed)
+    Vx, left = extend_tangents(V, lo, hi + 1, n, closed, rules.ends) if ext is None else ext
+    a, b, off, M, at_start, at_end = round_layout(rules, n, closed)
     if final:  # every store below writes whole elements, bottom rows included
         out = np.empty((B, M, L.width))
     else:
@@ -217,7 +219,7 @@ def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final, ext=None):
                 E.append(Ex)
                 Q.append(Qx)
             for eps in (0, 1):
-                k0, k1 = _kept(a, b, eps, i0, i1)
+                k0, k1 = kept_mask(a, b, eps, i0, i1)
                 if k1 > k0:
                     p0 = 2 * k0 + eps - a + off
                     p1 = 2 * k1 + eps - a + off
@@ -268,7 +270,7 @@ def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final, ext=None):
             for par, wv, cnt in ((0, w_in, nc), (1, w_ac if na > 0 else None, na)):
                 if wv is None:
                     continue
-                k0, k1 = _kept(a, b if closed else b - 1, par, i0, i0 + cnt)
+                k0, k1 = kept_mask(a, b if closed else b - 1, par, i0, i0 + cnt)
                 if k1 > k0:
                     p0 = 2 * k0 + par - a + off
                     p1 = 2 * k1 + par - a + off
@@ -301,7 +303,7 @@ def _lie_round(L, ops, rules, P, V, closed, variant, want_w, final, ext=None):
         stale.append((M - 2, V[..., -1:] - x_at(M - 2)))
     if stale:
         idx = np.array([i for i, _ in stale])
-        pred = _cat(*(p for _, p in stale))
+        pred = concat(*(p for _, p in stale))
         # the difference from each point to the next, nearest its prediction
         qa, qb = _points_at(L, out, idx, final), _points_at(L, out, idx + 1, final)
         W[..., idx] = ops.log_near(ops.mul(ops.inv(qa), qb), pred)
@@ -325,7 +327,7 @@ def _final_round(L, ops, rules, P, Vx, left, variant, out, a, b, off, bB, bL):
         nb = b1 - b0
         for i0 in range(0, n, bL):
             i1 = min(n, i0 + bL)
-            kept = [_kept(a, b, eps, i0, i1) for eps in (0, 1)]
+            kept = [kept_mask(a, b, eps, i0, i1) for eps in (0, 1)]
             u0 = min(k0 for k0, k1 in kept if k1 > k0) if any(k1 > k0 for k0, k1 in kept) else 0
             u1 = max(k1 for k0, k1 in kept)
             pair = (None if variant == "difference" or u1 <= u0 else
@@ -387,10 +389,10 @@ def _points_at(L, out, idx, final):
     return np.moveaxis(out[:, idx][..., list(L.order)], 2, 0)
 
 
-def _run_lie(G, rules, P, V, rounds, closed, variant, need_w):
-    """:func:`_run` for the matrix groups: the fused rounds."""
-    L = _LIE[G.name]
-    ops = _blocks(G, P)
+def run_lie(G, rules, P, V, rounds, closed, variant, need_w):
+    """:func:`run_rounds` for the matrix groups: the fused rounds."""
+    L = LIE_KERNELS[G.name]
+    ops = block_ops(G, P)
     Pb = ops.pack(P)
     Vb = _principal(L, Pb, closed) if V is None else ops.pack_tangent(V)
     B = P.shape[0]
@@ -398,7 +400,7 @@ def _run_lie(G, rules, P, V, rounds, closed, variant, need_w):
         final = r == rounds - 1
         if final and not need_w:  # the last round reads only the extended differences
             lo, hi = rules.reach
-            ext = _extend(Vb, lo, hi + 1, Pb.shape[-1], closed, rules.ends)
+            ext = extend_tangents(Vb, lo, hi + 1, Pb.shape[-1], closed, rules.ends)
             Vb = None
             Pb, _ = _lie_round(L, ops, rules, Pb, None, closed, variant, False, True, ext)
             break

@@ -1,7 +1,7 @@
 """The rounds of the abelian groups, where every round is exactly the linear rule.
 
 ``Rn`` runs the point form (3.1) on the points themselves; ``scale`` runs the difference form
-on blocks of log-ratios (:func:`_round`).
+on blocks of log-ratios (:func:`block_round`).
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import functools
 
 import numpy as np
 
-from ._blocks import _alt_combine, _cat, _continued, _extend, _kept, _layout
+from ._blocks import alt_combine, concat, continued_points, extend_tangents, kept_mask, round_layout
 
 
 # ----------------------------------------------------------------------------- block rounds
@@ -34,7 +34,7 @@ def _split(A, n):
     return A[..., :n], A[..., n:]
 
 
-def _round(ops, rules, P, V, closed, variant):
+def block_round(ops, rules, P, V, closed, variant):
     """One round in ``scale`` on blocks: points ``P`` (D, B, n), differences ``V``
     (D, B, n or n-1).
 
@@ -46,18 +46,18 @@ def _round(ops, rules, P, V, closed, variant):
     """
     n = P.shape[-1]
     lo, hi = rules.reach
-    Vx, left = _extend(V, lo, hi, n, closed, rules.ends)
+    Vx, left = extend_tangents(V, lo, hi, n, closed, rules.ends)
     if variant == "difference":
         X0 = _combine(Vx, left, n, *rules.rows[0])
         X1 = _combine(Vx, left, n, *rules.rows[1])
     else:
-        X0 = _alt_combine(ops, Vx, left, n, *rules.alt[0])
-        X1 = _alt_combine(ops, Vx, left, n, *rules.alt[1])
+        X0 = alt_combine(ops, Vx, left, n, *rules.alt[0])
+        X1 = alt_combine(ops, Vx, left, n, *rules.alt[1])
     # Even and odd points go through each kernel in one call: fewer, larger array operations.
-    E0, E1 = _split(ops.exp(_cat(X0, X1)), n)
-    Q0, Q1 = _split(ops.mul(_cat(P, P), _cat(E0, E1)), n)
+    E0, E1 = _split(ops.exp(concat(X0, X1)), n)
+    Q0, Q1 = _split(ops.mul(concat(P, P), concat(E0, E1)), n)
     k = n if closed else n - 1  # differences across bases: o_i -> e_{i+1}
-    X0n = _cat(X0[..., 1:], X0[..., :1]) if closed else X0[..., 1:]
+    X0n = concat(X0[..., 1:], X0[..., :1]) if closed else X0[..., 1:]
     W_in, W_across = X1 - X0, X0n - X1[..., :k] + V[..., :k]
     Q = _interleave(Q0, Q1)
     W = _interleave(W_in, W_across)
@@ -75,11 +75,11 @@ def _round(ops, rules, P, V, closed, variant):
     # place), otherwise they are added before the first and after the last new point.
     at_start, at_end = param[0] == 0, param[-1] == n - 1
     if not at_start:
-        Q, X = _cat(first, Q), _cat(np.zeros_like(X[..., :1]), X)
-        W = _cat(np.zeros_like(W[..., :1]), W)
+        Q, X = concat(first, Q), concat(np.zeros_like(X[..., :1]), X)
+        W = concat(np.zeros_like(W[..., :1]), W)
     if not at_end:
-        Q, X = _cat(Q, last), _cat(X, np.zeros_like(X[..., :1]))
-        W = _cat(W, np.zeros_like(W[..., :1]))
+        Q, X = concat(Q, last), concat(X, np.zeros_like(X[..., :1]))
+        W = concat(W, np.zeros_like(W[..., :1]))
     stale = []  # differences to recompute
     if not (at_start and not np.any(X[..., 0])):
         stale.append(0)
@@ -126,7 +126,7 @@ def _window(P, lo, hi, closed, lift, ends="reflect"):
     k = n - 1
     if ends == "extrapolate":  # the cubic through the four end points
         left = max(0, -lo)
-        X = _continued(np.moveaxis(P, 1, -1), left, max(0, hi - n), 3)
+        X = continued_points(np.moveaxis(P, 1, -1), left, max(0, hi - n), 3)
         return np.moveaxis(X, -1, 1)[:, idx + left]
     W = P[:, np.clip(idx, 0, k)]
     for j in np.flatnonzero((idx < 0) | (idx > k)):  # the ghost points: a few at either end
@@ -146,7 +146,7 @@ def _reflect(P, x, k):
 def _linear_round(rules, P, closed, lift):
     """One round of the linear rule on points ``P`` (B, n, D); returns (B, M, D)."""
     B, n, D = P.shape
-    a, b, off, M, _, _ = _layout(rules, n, closed)
+    a, b, off, M, _, _ = round_layout(rules, n, closed)
     out = np.empty((B, M, D))
     prow = _point_rows(rules.scheme)
     bL = max(1, min(n, _LINEAR_CHUNK // max(1, B * D)))
@@ -154,7 +154,7 @@ def _linear_round(rules, P, closed, lift):
     for i0 in range(0, n, bL):
         i1 = min(n, i0 + bL)
         for eps in (0, 1):
-            k0, k1 = _kept(a, b, eps, i0, i1)
+            k0, k1 = kept_mask(a, b, eps, i0, i1)
             if k1 <= k0:
                 continue
             cnt = k1 - k0
@@ -179,8 +179,8 @@ def _linear_round(rules, P, closed, lift):
     return out
 
 
-def _run_linear(rules, P, V, rounds, closed, need_w):
-    """:func:`_run` for ``Rn``: the point form. ``V`` (B, k, ...) sets the lift of closed
+def run_linear(rules, P, V, rounds, closed, need_w):
+    """:func:`run_rounds` for ``Rn``: the point form. ``V`` (B, k, ...) sets the lift of closed
     data (``p_{n-1} + v_{n-1} - p_0``); None: none."""
     B, n = P.shape[:2]
     shape = P.shape[2:]

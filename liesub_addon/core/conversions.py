@@ -26,6 +26,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._euler import (
+    EULER_ORDERS,
+    euler_continuous,
+    euler_to_matrix,
+    matrix_to_euler,
+)
+from ._euler import as_float as _asfloat
+from ._euler import nearest_wrap as _nearest_wrap
+from ._euler import order_axes as _order_axes
+from ._euler import rotation_sequence as _rotation_sequence
+from ._euler import wrap as _wrap
+
 __all__ = [
     "EULER_ORDERS",
     "ROTATION_MODES",
@@ -48,206 +60,13 @@ __all__ = [
     "rotation_to_matrix",
 ]
 
-EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 ROTATION_MODES = (*EULER_ORDERS, "QUATERNION", "AXIS_ANGLE")
 
 _TWO_PI = 2.0 * np.pi
-# Below this value of cos(middle angle) an Euler triple is in gimbal lock: only the sum
-# (or difference) of the first and the last angle is determined.
-_GIMBAL_EPS = 1e-10
 # Below this value of sin(angle / 2) the axis of a rotation is undetermined.
 _AXIS_EPS = 1e-12
 
 
-def _asfloat(x) -> np.ndarray:
-    return np.asarray(x, dtype=np.float64)
-
-
-def _wrap(x: np.ndarray) -> np.ndarray:
-    """Wrap angles to [-pi, pi)."""
-    return (x + np.pi) % _TWO_PI - np.pi
-
-
-def _order_axes(order: str) -> tuple[int, int, int]:
-    try:
-        idx = EULER_ORDERS.index(order.upper())
-    except (ValueError, AttributeError):
-        raise ValueError(f"unknown Euler order {order!r}; expected one of {EULER_ORDERS}") from None
-    o = EULER_ORDERS[idx]
-    return "XYZ".index(o[0]), "XYZ".index(o[1]), "XYZ".index(o[2])
-
-
-def _axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) about a coordinate axis."""
-    c = np.cos(angle)
-    s = np.sin(angle)
-    out = np.zeros((*np.shape(angle), 3, 3))
-    p, q = (axis + 1) % 3, (axis + 2) % 3
-    out[..., axis, axis] = 1.0
-    out[..., p, p] = c
-    out[..., q, q] = c
-    out[..., q, p] = s
-    out[..., p, q] = -s
-    return out
-
-
-def _axis_angle_of(axis: int, m: np.ndarray) -> np.ndarray:
-    """Angle of a rotation matrix (..., 3, 3) that is (close to) a rotation about ``axis``."""
-    p, q = (axis + 1) % 3, (axis + 2) % 3
-    return np.arctan2(m[..., q, p] - m[..., p, q], m[..., p, p] + m[..., q, q])
-
-
-# ----------------------------------------------------------------------------- Euler
-
-
-def euler_to_matrix(angles, order: str = "XYZ") -> np.ndarray:
-    """Euler angles (..., 3) = (x, y, z) -> rotation matrices (..., 3, 3).
-
-    ``order`` "XYZ" gives ``Rz @ Ry @ Rx`` (the first letter is applied first), exactly
-    as ``mathutils.Euler(angles, order).to_matrix()``.
-    """
-    a = _asfloat(angles)
-    if a.shape[-1:] != (3,):
-        raise ValueError(f"Euler angles must have shape (..., 3), got {a.shape}")
-    i, j, k = _order_axes(order)
-    ri = _axis_rotation(i, a[..., i])
-    rj = _axis_rotation(j, a[..., j])
-    rk = _axis_rotation(k, a[..., k])
-    return rk @ rj @ ri
-
-
-def _euler_candidates(r: np.ndarray, order: str, last_angle=None):
-    """Both Euler solutions of rotation matrices ``r`` (..., 3, 3).
-
-    Returns ``(e1, e2, degenerate)``: ``e1`` with the middle angle in [-pi/2, pi/2],
-    ``e2 = (a + pi, pi - b, c + pi)`` in the same axis slots (first applied, middle, last),
-    each stored as (x, y, z). In gimbal lock (``degenerate``) the last angle is taken from
-    ``last_angle`` when given (else 0) and the first absorbs the rest. The first angle is
-    always recomputed from the residual rotation ``Rj(b)^T Rk(c)^T R``, so the triple
-    reproduces ``r`` to rounding accuracy even close to gimbal lock.
-    """
-    i, j, k = _order_axes(order)
-    parity = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
-    cy = np.hypot(r[..., i, i], r[..., j, i])
-    b = np.arctan2(-parity * r[..., k, i], cy)
-    c = np.arctan2(parity * r[..., j, i], r[..., i, i])
-    degenerate = cy < _GIMBAL_EPS
-    if np.any(degenerate):
-        fill = 0.0 if last_angle is None else np.broadcast_to(_asfloat(last_angle), c.shape)
-        c = np.where(degenerate, fill, c)
-    residual = (
-        np.swapaxes(_axis_rotation(j, b), -1, -2) @ np.swapaxes(_axis_rotation(k, c), -1, -2) @ r
-    )
-    a = _axis_angle_of(i, residual)
-    e1 = np.empty((*r.shape[:-2], 3))
-    e1[..., i] = a
-    e1[..., j] = b
-    e1[..., k] = c
-    e2 = np.empty_like(e1)
-    e2[..., i] = a + np.pi
-    e2[..., j] = np.pi - b
-    e2[..., k] = c + np.pi
-    return e1, e2, degenerate
-
-
-def _nearest_wrap(e: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """Each angle shifted by a multiple of 2 pi to lie nearest to ``ref``."""
-    return ref + _wrap(e - ref)
-
-
-def matrix_to_euler(matrix, order: str = "XYZ", reference=None) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) -> Euler angles (..., 3) = (x, y, z).
-
-    Without ``reference``: the angles in [-pi, pi] of the two solutions with the smaller sum
-    of absolute values (as ``Matrix.to_euler(order)``). With ``reference`` (..., 3): the
-    equivalent triple nearest to it (L1 distance) among all 2 pi shifts of both solutions,
-    as ``Matrix.to_euler(order, compat)``; in gimbal lock the last-applied angle is kept at
-    the reference's value.
-    """
-    r = _asfloat(matrix)
-    if r.shape[-2:] != (3, 3):
-        raise ValueError(f"rotation matrices must have shape (..., 3, 3), got {r.shape}")
-    i, j, k = _order_axes(order)
-    if reference is None:
-        e1, e2, _ = _euler_candidates(r, order)
-        e1 = _wrap(e1)
-        e2 = _wrap(e2)
-        # Keep +pi rather than -pi for values that wrap exactly (as atan2 returns).
-        e1 = np.where(np.isclose(e1, -np.pi, atol=0, rtol=1e-15), np.pi, e1)
-        e2 = np.where(np.isclose(e2, -np.pi, atol=0, rtol=1e-15), np.pi, e2)
-        d1 = np.abs(e1).sum(axis=-1)
-        d2 = np.abs(e2).sum(axis=-1)
-    else:
-        ref = np.broadcast_to(_asfloat(reference), (*r.shape[:-2], 3))
-        e1, e2, _ = _euler_candidates(r, order, last_angle=ref[..., k])
-        e1 = _nearest_wrap(e1, ref)
-        e2 = _nearest_wrap(e2, ref)
-        d1 = np.abs(e1 - ref).sum(axis=-1)
-        d2 = np.abs(e2 - ref).sum(axis=-1)
-    return np.where((d2 < d1)[..., None], e2, e1)
-
-
-def _rotation_sequence(matrices) -> np.ndarray:
-    """``matrices`` as a float64 (n, 3, 3) array, or a ValueError."""
-    r = _asfloat(matrices)
-    if r.ndim != 3 or r.shape[1:] != (3, 3):
-        raise ValueError(f"expected a sequence of rotation matrices (n, 3, 3), got {r.shape}")
-    return r
-
-
-def euler_continuous(matrices, order: str = "XYZ", start=None) -> np.ndarray:
-    """A sequence of rotation matrices (n, 3, 3) -> continuous Euler angles (n, 3).
-
-    Element 0 is ``matrix_to_euler(R_0, order, start)``; every later element is the
-    equivalent triple nearest to its predecessor, so there are no 360 degree jumps and a
-    spin keeps growing past 2 pi. Vectorized: the choice between the two solutions is a
-    pairwise decision (it does not depend on which solution the predecessor took), summed
-    with ``cumsum``; the 2 pi shifts are an unwrap. Frames in gimbal lock keep the last
-    angle of the preceding frame.
-    """
-    r = _rotation_sequence(matrices)
-    n = r.shape[0]
-    if n == 0:
-        return np.zeros((0, 3))
-    i, j, k = _order_axes(order)
-    # Last-applied angle for frames in gimbal lock: carried over from the preceding frame
-    # that is not in gimbal lock (forward fill), or from ``start``, or the next such frame.
-    parity = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
-    cy = np.hypot(r[:, i, i], r[:, j, i])
-    degenerate = cy < _GIMBAL_EPS
-    last = np.arctan2(parity * r[:, j, i], r[:, i, i])
-    if np.any(degenerate):
-        good = ~degenerate
-        if np.any(good):
-            idx = np.where(good, np.arange(n), -1)
-            idx = np.maximum.accumulate(idx)
-            first_good = int(np.argmax(good))
-            lead = _asfloat(start)[k] if start is not None else last[first_good]
-            last = np.where(idx >= 0, last[np.maximum(idx, 0)], lead)
-        else:
-            last = np.full(n, 0.0 if start is None else float(_asfloat(start)[k]))
-    e1, e2, _ = _euler_candidates(r, order, last_angle=last)
-    if n > 1:
-        d_same = np.abs(_wrap(e1[1:] - e1[:-1])).sum(axis=-1)
-        d_switch = np.abs(_wrap(e2[1:] - e1[:-1])).sum(axis=-1)
-        switch = (d_switch < d_same).astype(np.int64)
-        family = np.concatenate([[0], np.cumsum(switch) % 2])
-    else:
-        family = np.zeros(1, dtype=np.int64)
-    # Choice of the family of element 0.
-    if start is None:
-        f0_alt = np.abs(_wrap(e2[0])).sum() < np.abs(_wrap(e1[0])).sum()
-    else:
-        s = _asfloat(start)
-        f0_alt = (
-            np.abs(_nearest_wrap(e2[0], s) - s).sum() < np.abs(_nearest_wrap(e1[0], s) - s).sum()
-        )
-    if f0_alt:
-        family = 1 - family
-    chosen = np.where((family == 1)[:, None], e2, e1)
-    first = _wrap(chosen[0]) if start is None else _nearest_wrap(chosen[0], _asfloat(start))
-    steps = _wrap(np.diff(chosen, axis=0))
-    return np.concatenate([first[None], first[None] + np.cumsum(steps, axis=0)])
 
 
 # ------------------------------------------------------------------------ quaternions

@@ -66,7 +66,7 @@ from .impacts import closed_velocity_jumps, velocity_jumps
 from .impacts import visible_jump as _visible
 from .noise import Noise, measure_noise, noise_level
 from .schemes import get_scheme
-from .subdivide import _rules
+from .subdivide import round_rules as _rules
 
 __all__ = ["FitPiece", "FitResult", "Noise", "default_overhang", "fit_controls", "find_impacts",
            "noise_level"]

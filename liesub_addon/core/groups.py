@@ -152,6 +152,7 @@ class _MatrixGroup:
     point_shape: tuple = ()
     tangent_shape: tuple = ()
     abelian = False
+    linear = False
     point_rows = 0
 
     @classmethod
@@ -351,6 +352,13 @@ class _VectorGroup:
     point_shape = None
     tangent_shape = None
     abelian = True
+    # The group is a vector space (Rn): the rule applies to the points themselves (3.1).
+    linear = False
+    # The block operations of the subdivision engine (:mod:`._blocks`), on (D, ...) arrays:
+    # exp, the product and the inverse (for Rn: identity, sum and negation).
+    block_exp = staticmethod(np.exp)
+    block_mul = staticmethod(np.multiply)
+    block_inv = staticmethod(np.reciprocal)
 
     @classmethod
     def validate(cls, points, what="points", tol=None):
@@ -402,6 +410,10 @@ class Rn(_VectorGroup):
     """A vector space under addition: log-exp subdivision here is the linear rule S (3.1)."""
 
     name = "Rn"
+    linear = True
+    block_exp = staticmethod(lambda x: x)
+    block_mul = staticmethod(np.add)
+    block_inv = staticmethod(np.negative)
 
     @staticmethod
     def exp(x):

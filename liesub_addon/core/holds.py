@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .groups import get_group
-from .keys import KeysError, RefinedKeys, _check_also_at, refine_many
+from .keys import KeysError, RefinedKeys, check_also_at, refine_many
 from .paths import resample
 
 __all__ = ["HOLD_TOL", "NEIGHBOURS", "Piece", "hold_intervals", "pieces", "refine_pieces",
@@ -167,7 +167,7 @@ def refine_pieces(sequences, scheme, rounds, group="SE3", placement="subdivision
     motion, :func:`~.fit.fit_controls` ``overhang``). ``also_at``: None, or per sequence
     None or times sampled too with ``placement="frames"`` (:func:`~.keys.refine_keys`).
     """
-    _check_also_at(also_at, placement)
+    check_also_at(also_at, placement)
     G = get_group(group)
     work = []           # (sequence, piece, times, poses, scales, differences)
     plans = []          # per sequence: (first, last, [pieces])

@@ -20,7 +20,7 @@ import numpy as np
 from .groups import Rn, Scale, get_group
 from .paths import resample, resampled_differences
 from .schemes import Scheme, get_scheme
-from .subdivide import _bad_differences, _check_rounds, _relative, _rules, _run
+from .subdivide import bad_differences, check_rounds, relative_steps, round_rules, run_rounds
 
 __all__ = ["refine_keys", "refine_many", "RefinedKeys", "KeysError"]
 
@@ -75,15 +75,15 @@ def _refine_times(times, rules, rounds, closed, period):
     increasing, by the monotone B-spline rule of the same kind. Returns (times, fallback)."""
     ends = times[:, :1] + period[:, None] if closed else times[:, :0]
     steps = np.diff(np.concatenate((times, ends), axis=1), axis=1)
-    t = _run(Rn, rules, times[:, :, None], steps[:, :, None], rounds, closed, "difference")[0]
+    t = run_rounds(Rn, rules, times[:, :, None], steps[:, :, None], rounds, closed, "difference")[0]
     t = t[:, :, 0]
     ok = np.all(np.diff(t, axis=1) > 0, axis=1)
     if closed:
         ok &= t[:, 0] + period > t[:, -1]
     if np.all(ok):
         return t, ~ok
-    fallback = _rules(Scheme.bspline(1) if rules.scheme.is_primal else Scheme.bspline(2))
-    tf = _run(Rn, fallback, times[:, :, None], steps[:, :, None], rounds, closed,
+    fallback = round_rules(Scheme.bspline(1) if rules.scheme.is_primal else Scheme.bspline(2))
+    tf = run_rounds(Rn, fallback, times[:, :, None], steps[:, :, None], rounds, closed,
               "difference")[0][:, :, 0]
     return np.where(ok[:, None], t, tf), ~ok
 
@@ -136,7 +136,7 @@ def _check_values(G, P, S):
 
 def _batch_differences(G, P, closed, differences):
     """Initial differences (B, k, dof): principal logs, or the given ones checked."""
-    rel = _relative(G, P, closed)
+    rel = relative_steps(G, P, closed)
     if differences is None:
         return G.log(rel)
     B, k = rel.shape[:2]
@@ -144,7 +144,7 @@ def _batch_differences(G, P, closed, differences):
     want = (B, k) + tuple(G.tangent_shape)
     if V.shape != want:
         raise KeysError(None, "shape", f"differences must have shape {want}, got {V.shape}")
-    bad = _bad_differences(G, V, rel, P.shape[1], "pose")
+    bad = bad_differences(G, V, rel, P.shape[1], "pose")
     if bad is not None:
         raise KeysError(bad[0], "differences", bad[1])
     return V
@@ -174,13 +174,13 @@ def refine_many(
     """
     if placement not in ("subdivision", "frames"):
         raise ValueError(f"placement must be 'subdivision' or 'frames', got {placement!r}")
-    _check_also_at(also_at, placement)
+    check_also_at(also_at, placement)
     G = get_group(group)
     if G.name not in ("SE3", "SO3xR3"):
         raise ValueError(f"refine_keys refines rigid poses in SE3 or SO3xR3, not {G.name}")
     sch = get_scheme(scheme)
-    rules = _rules(sch, ends)
-    rounds = _check_rounds(rounds)
+    rules = round_rules(sch, ends)
+    rounds = check_rounds(rounds)
     closed = bool(closed)
     t = Rn.validate(times, "key times")
     if t.ndim != 2:
@@ -192,10 +192,10 @@ def refine_many(
     _check_keys(t, P, S, closed, period)
     _check_values(G, P, S)
     V = _batch_differences(G, P, closed, differences)
-    Q, W = _run(G, rules, P, V, rounds, closed, "difference")
+    Q, W = run_rounds(G, rules, P, V, rounds, closed, "difference")
     Vs = _batch_differences(Scale, S, closed, None)
-    Sq, Ws = _run(Scale, rules, S, Vs, rounds, closed, "difference")
-    new_t, fallback = _refine_times(t, _rules(sch), rounds, closed, period)
+    Sq, Ws = run_rounds(Scale, rules, S, Vs, rounds, closed, "difference")
+    new_t, fallback = _refine_times(t, round_rules(sch), rounds, closed, period)
     if closed:
         new_t = np.concatenate((new_t, new_t[:, :1] + period[:, None]), axis=1)
         Q = np.concatenate((Q, Q[:, :1]), axis=1)
@@ -210,7 +210,7 @@ def refine_many(
     return out
 
 
-def _check_also_at(also_at, placement) -> None:
+def check_also_at(also_at, placement) -> None:
     """``also_at`` is given with ``placement="frames"`` only."""
     if also_at is not None and placement != "frames":
         raise ValueError("also_at samples the refined motion between whole frames; it "

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .groups import Rn, get_group
-from .subdivide import _check_points
+from .subdivide import check_points
 
 __all__ = ["resample", "resampled_differences", "path_differences"]
 
@@ -38,7 +38,7 @@ def resample(times, points, new_times, group="SE3", differences=None):
     """
     G = get_group(group)
     t = Rn.validate(times, "times")
-    P = _check_points(G, points, "points")
+    P = check_points(G, points, "points")
     q = Rn.validate(new_times, "new times")
     n = len(t)
     if t.ndim != 1 or len(P) != n or n < 2:

@@ -54,9 +54,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._blocks import _blocks
-from ._lie_rounds import _LIE, _run_lie
-from ._linear_rounds import _round, _run_linear
+from ._blocks import block_ops
+from ._lie_rounds import LIE_KERNELS, run_lie
+from ._linear_rounds import block_round, run_linear
 from .groups import Rn, get_group
 from .schemes import Scheme, get_scheme
 
@@ -96,7 +96,7 @@ def _check_ends(ends, scheme: Scheme) -> str:
 
 
 @functools.lru_cache(maxsize=64)
-def _rules(scheme: Scheme, ends: str = "reflect") -> _Rules:
+def round_rules(scheme: Scheme, ends: str = "reflect") -> _Rules:
     best = None
     span = len(scheme.mask) + 4
     for shift in range(-2 * span, 2 * span + 1):
@@ -133,7 +133,7 @@ def _rules(scheme: Scheme, ends: str = "reflect") -> _Rules:
                   _check_ends(ends, scheme))
 
 # ----------------------------------------------------------------------------- validation
-def _check_rounds(rounds):
+def check_rounds(rounds):
     if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)):
         raise TypeError(f"rounds must be an int, got {type(rounds).__name__}")
     if rounds < 0:
@@ -141,7 +141,7 @@ def _check_rounds(rounds):
     return int(rounds)
 
 
-def _check_points(G, points, what):
+def check_points(G, points, what):
     P = G.validate(points, what)
     shape = G.point_shape
     if shape is not None and P.ndim != 1 + len(shape):
@@ -154,7 +154,7 @@ def _check_points(G, points, what):
     return P
 
 
-def _relative(G, P, closed):
+def relative_steps(G, P, closed):
     """``p_i^-1 p_{i+1}`` for batches ``P (B, n, *shape)``; closed: also ``p_{n-1}^-1 p_0``."""
     rel = G.compose(G.inverse(P[:, :-1]), P[:, 1:])
     if closed:
@@ -162,9 +162,9 @@ def _relative(G, P, closed):
     return rel
 
 
-def _bad_differences(G, V, rel, n, what):
+def bad_differences(G, V, rel, n, what):
     """The first sequence whose given differences ``V (B, k, *tangent)`` do not carry each of
-    its ``n`` points to the next (``rel`` from :func:`_relative`): ``(sequence, message)``, or
+    its ``n`` points to the next (``rel`` from :func:`relative_steps`): ``(sequence, message)``, or
     None when all do."""
     B, k = V.shape[:2]
     finite = np.isfinite(V).reshape(B, -1).all(axis=1)
@@ -186,7 +186,7 @@ def _initial_differences(G, P, closed, differences, what):
     once checked."""
     n = len(P)
     k = n if closed else n - 1
-    rel = _relative(G, P[None], closed)
+    rel = relative_steps(G, P[None], closed)
     if differences is None:
         return G.log(rel)[0]
     if isinstance(differences, str):
@@ -198,34 +198,34 @@ def _initial_differences(G, P, closed, differences, what):
             f"differences must have shape {(k,) + tuple(tshape)} for {n} "
             f"{'closed' if closed else 'open'} points, got {V.shape}"
         )
-    bad = _bad_differences(G, V[None], rel, n, what)
+    bad = bad_differences(G, V[None], rel, n, what)
     if bad is not None:
         raise ValueError(bad[1])
     return V
 
 
 # ----------------------------------------------------------------------------- rounds
-def _run(G, rules, P, V, rounds, closed, variant, need_w=True):
+def run_rounds(G, rules, P, V, rounds, closed, variant, need_w=True):
     """``rounds`` rounds on batches ``P`` (B, n, *shape), ``V`` (B, k, *tangent).
 
     Returns the refined points and their differences (None unless ``need_w``). The matrix
     groups run the fused rounds of :mod:`._lie_rounds`, ``Rn`` the point form and ``scale``
     the block rounds of :mod:`._linear_rounds`.
     """
-    if rounds and G.name in _LIE:
-        return _run_lie(G, rules, P, V, rounds, closed, variant, need_w)
-    if rounds and G is Rn:
-        return _run_linear(rules, P, V, rounds, closed, need_w)
-    ops = _blocks(G, P)
+    if rounds and G.name in LIE_KERNELS:
+        return run_lie(G, rules, P, V, rounds, closed, variant, need_w)
+    if rounds and G.linear:
+        return run_linear(rules, P, V, rounds, closed, need_w)
+    ops = block_ops(G, P)
     Pb, Vb = ops.pack(P), ops.pack_tangent(V)
     for _ in range(rounds):
-        Pb, Vb = _round(ops, rules, Pb, Vb, closed, variant)
+        Pb, Vb = block_round(ops, rules, Pb, Vb, closed, variant)
     return ops.unpack(Pb), ops.unpack_tangent(Vb)
 
 
 def _run1(G, rules, P, V, rounds, closed, variant, need_w=True):
-    """:func:`_run` for one sequence."""
-    Q, W = _run(G, rules, P[None], None if V is None else V[None], rounds, closed, variant,
+    """:func:`run_rounds` for one sequence."""
+    Q, W = run_rounds(G, rules, P[None], None if V is None else V[None], rounds, closed, variant,
                 need_w)
     return Q[0], (W[0] if W is not None else None)
 
@@ -234,22 +234,22 @@ def _prepare(points, scheme, rounds, group, closed, variant, differences, what="
              ends="reflect"):
     G = get_group(group)
     sch = get_scheme(scheme)
-    rounds = _check_rounds(rounds)
+    rounds = check_rounds(rounds)
     if variant not in _VARIANTS:
         raise ValueError(f"variant must be one of {_VARIANTS}, got {variant!r}")
     if not isinstance(closed, (bool, np.bool_)):
         raise TypeError(f"closed must be a bool, got {type(closed).__name__}")
-    P = _check_points(G, points, what)
+    P = check_points(G, points, what)
     if len(P) < 2:
         raise ValueError(f"subdivision needs at least 2 {what}, got {len(P)}")
     if closed and len(P) < 3:
         raise ValueError(f"closed subdivision needs at least 3 {what}, got {len(P)}")
-    if differences is None and rounds and (G.name in _LIE or G is Rn):
+    if differences is None and rounds and (G.name in LIE_KERNELS or G.linear):
         V = None  # principal logarithms on the engine's blocks; in Rn the points suffice
     else:
         V = _initial_differences(G, P, bool(closed), differences,
                                  what[:-1] if what.endswith("s") else what)
-    return G, _rules(sch, ends), P, V, rounds
+    return G, round_rules(sch, ends), P, V, rounds
 
 
 # ----------------------------------------------------------------------------- public API
