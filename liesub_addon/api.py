@@ -40,7 +40,7 @@ operator ``anim.liesub_fit`` and ``batch --fit`` call :func:`fit_with`.
 from __future__ import annotations
 
 from .blender.fit.run import fit, fit_with
-from .blender.run import (
+from .blender.report import (
     FALLBACK_NOTE,
     FIT_FIELDS,
     ITEM_SCHEMA,
@@ -48,10 +48,12 @@ from .blender.run import (
     SCHEMA_VERSION,
     ItemReport,
     Report,
+    options_dict,
+)
+from .blender.run import (
     animated_items,
     control_step,
     make_options,
-    options_dict,
     refine,
     refine_with,
     resolve_items,

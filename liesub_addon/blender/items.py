@@ -40,7 +40,18 @@ SKIP_REASONS = frozenset({"too_few_keys", "nla_strips", "simulated", "constraine
                           "driven"})
 
 
-class ChannelError(ValueError):
+class ItemError(ValueError):
+    """An error that belongs to one item: ``item`` is its label (None: the whole run) and
+    ``message`` what is wrong; ``str(err)`` is ``"item: message"`` (or the message alone).
+    A run finds the item an error is about from ``item``, never from the text."""
+
+    def __init__(self, item: str | None, message: str):
+        super().__init__(message if item is None else f"{item}: {message}")
+        self.item = item
+        self.message = message
+
+
+class ChannelError(ItemError):
     """A problem with the keyed channels of one item.
 
     ``label`` names the item, ``message`` says what is wrong, ``reason`` is a code for it
@@ -52,9 +63,8 @@ class ChannelError(ValueError):
     """
 
     def __init__(self, label: str, message: str, reason: str):
-        super().__init__(f"{label}: {message}")
+        super().__init__(label, message)
         self.label = label
-        self.message = message
         self.reason = reason
 
     @property
@@ -71,6 +81,15 @@ def item_label(item) -> str:
     if isinstance(item, bpy.types.PoseBone):
         return f"{item.id_data.name}: {item.name}"
     return item.name
+
+
+def mode_poll(cls, context) -> bool:
+    """The operators' poll: the items are objects (Object Mode) or pose bones (Pose Mode);
+    in another mode the operator says so."""
+    if context.mode not in {"OBJECT", "POSE"}:
+        cls.poll_message_set("Works in Object Mode (objects) or Pose Mode (pose bones)")
+        return False
+    return True
 
 
 def selected_items(context) -> list:

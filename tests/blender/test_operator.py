@@ -637,7 +637,7 @@ def test_a_bad_item_in_a_batch_is_named_with_the_core_message(scene):
     def item(label, times):
         keys = SimpleNamespace(label=label, times=np.array(times, dtype=np.float64),
                                poses=poses, scales=np.ones((4, 3)), cyclic=False, period=None)
-        return (keys, "SE3", None, None)
+        return ops.Entry(keys, "SE3", None, None)
 
     batch = [item("Good", [1, 2, 3, 4]), item("Bad", [1, 3, 3, 4]), item("Also", [1, 2, 5, 6])]
     with pytest.raises(ops.PlanError) as info:

@@ -15,21 +15,13 @@ import time
 
 import bpy
 
-from ...options import CORE_SCHEMES
+from ...options import FIT
 from ...run_options import Options
 from ..controls import links as controls
 from ..items import ChannelError
-from ..refine import plan as steps
-from ..run import (
-    Report,
-    _item_report,
-    make_options,
-    not_planned,
-    options_dict,
-    refine_with,
-    resolve_items,
-    settle,
-)
+from ..refine.messages import first_few, scheme_verdict
+from ..report import Report, new_report, not_planned, settle
+from ..run import make_options, refine_with, resolve_items
 from . import chains
 from . import plan as fitting
 
@@ -61,14 +53,8 @@ def fit_with(items, options: Options, *, progress=None, scene=None) -> Report:
     start = time.perf_counter()
     controls.adopt_slotless_records()
     scene = scene if scene is not None else bpy.context.scene
-    scheme = options.core_scheme()
-    reports = [_item_report(item) for item in items]
-    report = Report(
-        status="nothing", message="", scheme=CORE_SCHEMES[options.scheme],
-        scheme_label=steps.scheme_label(options), options=options_dict(options),
-        rounds=options.rounds, group=options.group, verdict=steps.scheme_verdict(scheme),
-        items=reports, operation="fit",
-    )
+    report, scheme = new_report(items, options, FIT)
+    reports = report.items
     if items:
         _run(items, reports, options, progress, scene)
     _finish(report, options, scheme)
@@ -210,10 +196,6 @@ def _describe(rep, options) -> str:
     return text
 
 
-#: Items described one by one in the message (the report has them all).
-_NAMED = 3
-
-
 def _finish(report: Report, options, scheme) -> None:
     fitted = settle(report, "fitted", "no selected item has dense keys enough")
     if not fitted:
@@ -222,13 +204,9 @@ def _finish(report: Report, options, scheme) -> None:
     report.notes.extend(n for r in fitted for n in r.notes)
     n = len(fitted)
     described = [_describe(r, options) for r in fitted if r.fit_controls is not None]
-    text = f"Fitted {n} item{'s' if n != 1 else ''}: " + "; ".join(described[:_NAMED])
-    if len(described) > _NAMED:
-        text += f"; and {len(described) - _NAMED} more items"
-    text += f"; {steps.scheme_label(options)} {steps.scheme_verdict(scheme)}"
+    text = f"Fitted {n} item{'s' if n != 1 else ''}: " + first_few(described, "items")
+    text += f"; {options.label()} {scheme_verdict(scheme)}"
     warnings = [w for r in fitted for w in r.warnings]
     if warnings:
-        text += "; " + "; ".join(warnings[:_NAMED])
-        if len(warnings) > _NAMED:
-            text += f"; and {len(warnings) - _NAMED} more warnings"
+        text += "; " + first_few(warnings, "warnings")
     report.message = text

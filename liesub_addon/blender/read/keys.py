@@ -38,11 +38,10 @@ import numpy as np
 
 from ...core import conversions as conv
 from ...options import BY_NAME
-from .. import compat
-from ..items import ChannelError, channel_table, editability_error, first_problem, item_label
-from ..items import rotation_path as rotation_property
-from .animdata import derived_skip, driven_channels, nla_skip, simulation_skip, tweak_time_map
-from .curves import KEY_GAP, find_fcurves, finite, key_values, read_curve
+from ..items import ChannelError, first_problem
+from .animdata import tweak_time_map
+from .curves import KEY_GAP, finite, key_values
+from .sources import Source, source_of, static_errors
 from .spins import (
     closing_samples,
     interval_bounds,
@@ -58,7 +57,6 @@ __all__ = ["ItemKeys", "read_item", "read_items"]
 _TIME_EPS = 1e-6         # key times closer than this (frames) are the same key
 _CLOSE_ANGLE = 1e-4      # tolerance of "the last key repeats the first pose"
 _CLOSE_REL = 1e-4
-_SEARCHES = 16           # items of one large action read by FCurves.find before a lookup dict
 ROTATION_PATHS = BY_NAME["rotation_path"].identifiers    # "AUTO", "KEYED", "SHORTEST"
 
 
@@ -94,118 +92,6 @@ class ItemKeys:
     time_scale: float = 1.0    # tweak mode; 0 and 1 otherwise)
     closing_key: bool = False  # cyclic: the last key repeated the first pose (dropped from
     #                            times; period is its distance from the first key)
-
-
-@dataclass(slots=True, eq=False)
-class _Source:
-    """One item's transform channels as read from Blender (step 1)."""
-
-    item: object
-    label: str
-    action: object            # the assigned action or None
-    mode: str
-    table: list               # items.channel_table: the value columns
-    static_values: tuple      # property value of every column
-    curves: list              # curves.Curve of the keyed columns, in column order
-    anim_data: object = None  # the owner's AnimData (NLA tweak mode) or None
-    tweak: bool = False       # the owner's animation data is in NLA tweak mode
-    drivers: tuple = ()       # animdata.driven_channels of the keyed columns
-    times: np.ndarray | None = None    # key times (step 2)
-
-    def curve_of_col(self) -> list:
-        out = [None] * len(self.table)
-        for c in self.curves:
-            out[c.col] = c
-        return out
-
-    def keyed(self) -> dict:
-        cols = {c.col for c in self.curves}
-        nr = len(self.table) - 6
-        return {"location": tuple(i in cols for i in range(3)),
-                "rotation": tuple(3 + i in cols for i in range(nr)),
-                "scale": tuple(3 + nr + i in cols for i in range(3))}
-
-    def static(self) -> dict:
-        return {(kind, comp): v for (kind, comp, _, _), v in zip(self.table, self.static_values,
-                                                                strict=True)}
-
-
-# ------------------------------------------------------------------ step 1: per item (RNA)
-
-
-def _source(item, lookups: dict, given=None) -> _Source | ChannelError:
-    """The channels of one item, or the ChannelError when its data cannot be changed.
-
-    ``lookups``: shared by the items of one read; the F-curves of a large action (an
-    armature's) are looked up by path once for all its items. ``given``: ``(action, slot
-    identifier)`` to read instead of the assigned action (see :func:`read_items`).
-    """
-    label = item_label(item)
-    id_data = item.id_data
-    ad = id_data.animation_data
-    if given is None:
-        action = ad.action if ad is not None else None
-    else:
-        action = given[0]
-    err = editability_error(item, label, action)
-    if err is not None:
-        return err
-    mode = item.rotation_mode
-    table = channel_table(item, mode)
-    static_values = (item.location[:] + getattr(item, rotation_property(mode))[:]
-                     + item.scale[:])
-    if action is None:
-        fcurves = None
-    elif given is None:
-        fcurves = compat.item_fcurves(id_data)
-    else:
-        fcurves = compat.action_fcurves(action, given[1])[0]
-    found = None
-    if fcurves is not None and len(fcurves) > 2 * len(table):
-        # After a few items of one action, one pass over all its F-curves is cheaper than
-        # Blender's search (linear in the F-curves) for every channel of every item.
-        key = (id_data.as_pointer(), action.as_pointer())
-        seen = lookups.get(key, 0)
-        if isinstance(seen, dict):
-            found = seen
-        elif seen >= _SEARCHES:
-            found = lookups[key] = {(fc.data_path, fc.array_index): fc for fc in fcurves}
-        else:
-            lookups[key] = seen + 1
-    if found is None:
-        found = find_fcurves(fcurves, table)
-    curves = []
-    for col, (_, _, path, index) in enumerate(table):
-        fc = found.get((path, index))
-        c = None if fc is None else read_curve(fc, col)
-        if c is not None:
-            curves.append(c)
-    if not curves:
-        err = (nla_skip(ad, label, table) or simulation_skip(item, label)
-               or derived_skip(item, label, table))
-        if err is not None:
-            return err
-    drivers = driven_channels(id_data, table, [c.col for c in curves], lookups)
-    # (a given action is read in its own time: controls refuse NLA tweak mode)
-    tweak = given is None and ad is not None and ad.use_tweak_mode
-    return _Source(item, label, action, mode, table, static_values, curves, ad, tweak,
-                   drivers)
-
-
-def _static_errors(sources) -> list:
-    """A property value that is not finite (Blender keeps it where a channel is unkeyed)."""
-    widths = [len(s.table) for s in sources]
-    values = np.array([v for s in sources for v in s.static_values], dtype=np.float64)
-    bad = first_problem(~finite(values), widths)
-    out = [None] * len(sources)
-    for b in np.flatnonzero(bad >= 0).tolist():
-        kind, comp, _, _ = sources[b].table[bad[b]]
-        out[b] = ChannelError(sources[b].label, f"{kind}[{comp}] is not a finite number",
-                              "not_finite")
-    return out
-
-
-# --------------------------------------------------------------- step 2: masks over keys
 
 
 def _key_times(sources) -> list:
@@ -412,7 +298,7 @@ def _read_mode(sources, mode, cyclic, path) -> list:
 # ------------------------------------------------------------------ step 4: per item
 
 
-def _cycle(s: _Source, same, cyclic):
+def _cycle(s: Source, same, cyclic):
     """(cyclic, period, closing key dropped) of one item: cyclic detection, the closing
     key."""
     times, action = s.times, s.action
@@ -448,7 +334,7 @@ def _cycle(s: _Source, same, cyclic):
     return is_cyclic, period, closing_dropped
 
 
-def _item_keys(s: _Source, poses, scales, rot_values, cycle, *, played, keyed, flips,
+def _item_keys(s: Source, poses, scales, rot_values, cycle, *, played, keyed, flips,
                sign) -> ItemKeys:
     """The spin samples and the NLA time map of one item. ``cycle``: its :func:`_cycle`;
     ``played``: the samples of the played motion (KEYED: an array, None or the item's
@@ -524,12 +410,12 @@ def read_items(items, *, cyclic="AUTO", rotation_path="AUTO", sample_spins=True,
     if len(given) != len(items):
         raise ValueError("actions must have one entry per item")
     for i, item in enumerate(items):
-        res = _source(item, lookups, given[i])
+        res = source_of(item, lookups, given[i])
         if isinstance(res, ChannelError):
             out[i] = res
         else:
             live.append((i, res))
-    for step in (_static_errors, _key_times):
+    for step in (static_errors, _key_times):
         if not live:
             break
         errors = step([s for _, s in live])

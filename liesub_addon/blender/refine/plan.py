@@ -1,240 +1,44 @@
-"""The refine steps: read items -> core -> refined items -> write; used by the operator,
-the preview and the batch entry.
+"""The refine steps: read items -> core -> refined items -> write; used by the run
+(:mod:`..run`, behind the operator and the API), the preview and the controls.
 
-:func:`plan_items` reads the keyed transforms of items through :mod:`.read`, chooses the
-Lie group of each item and refines items of one kind together with
-:func:`liesub_addon.core.refine_many` (the log-exponential scheme T of the paper,
-(3.6)-(3.7), on SE(3) or SO(3) x R3, scale in the positive-scale group).
-:func:`write_plans` writes the refined keys back once every item was computed.
+:func:`plan_each` reads the keyed transforms of items through :mod:`..read`, chooses the
+Lie group of each item (:mod:`.groups`) and refines items of one kind together
+(:mod:`.compute`). :func:`write_plans` writes the refined keys back once every item was
+computed. What the run says is in :mod:`.messages`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ...core.analysis import verdict as _theorem5_verdict
-from ...core.groups import SE3, SO3, get_group
-from ...core.holds import hold_intervals, refine_pieces, span_indices
-from ...core.keys import KeysError, RefinedKeys, refine_many
-from ...core.schemes import Scheme
+from ...core.holds import hold_intervals, span_indices
 from ...run_options import Options
 from .. import compat
 from ..controls import links as controls
 from ..items import ChannelError, item_label
-from ..read.animdata import simulated
 from ..read.keys import read_items
 from ..read.scope import RangeError, frame_spans, resolve_shared
 from ..write.keys import write_items
+from .compute import Entry, FitCut, PlanError, RefinedItem, refine_batch, refine_split
+from .groups import item_group, item_groups
+from .messages import (
+    RunSummary,
+    drivers_warning,
+    make_scheme,
+    scheme_label,
+    scheme_verdict,
+    sign_flips_note,
+    simulation_warning,
+    summary_message,
+)
 
-
-# ---------------------------------------------------------------------------------- options
-def make_scheme(scheme: str, degree: int = 3, tension=None) -> Scheme:
-    """The core scheme for an operator ``scheme`` identifier (``'CUBIC_BSPLINE'``, ...)."""
-    return Options(scheme=scheme, degree=degree, tension=tension).core_scheme()
-
-
-def scheme_label(options: Options) -> str:
-    """A short human name: ``cubic_bspline``, ``four_point (w = 1/16)``, ``bspline (degree 5)``."""
-    return options.label()
-
-
-def scheme_verdict(scheme: Scheme) -> str:
-    """The smoothness verdict of the scheme's log-exponential analogue (Theorem 5)."""
-    return _theorem5_verdict(scheme)
-
-
-# ------------------------------------------------------------------------------- refining
-class PlanError(ValueError):
-    """A selected item cannot be refined; the message names it."""
-
-
-@dataclass(slots=True)
-class RefinedItem:
-    """One item, read and refined, waiting to be written."""
-
-    keys: object  # read.ItemKeys
-    group: str  # core group used: "SE3" or "SO3xR3"
-    refined: object  # core.RefinedKeys
-    note: str | None = None  # why the group differs from the chosen one
-    span: tuple | None = None  # (first, last) key frames replaced; None: every key
-    shared_with: list = field(default_factory=list)  # labels of items sharing the result
-    copies: object = None  # scope.Copies of the run (undone when the write fails)
-
-
-@dataclass(slots=True)
-class RunSummary:
-    """What one run of the operator did."""
-
-    items: list[str] = field(default_factory=list)  # labels of the refined items
-    keys_written: int = 0
-    skipped: list[str] = field(default_factory=list)  # messages of items left alone
-    notes: list[str] = field(default_factory=list)
-    warnings: list[str] = field(default_factory=list)  # what may not play as refined
-    sign_flips: int = 0  # quaternion sign flips read as poses (the short way)
-    message: str = ""
-    report: object = None  # the run's liesub_addon.api.Report
-
-
-def choose_group(keys, group: str) -> tuple[str, str | None]:
-    """The core group for an item, from the chosen group and which channels are keyed.
-
-    SE(3) couples rotation and translation; it is used only when every location component
-    is keyed. Location partly keyed: SO(3) x R3, where each location component follows the
-    linear rule on its own, so an unkeyed component stays exactly constant. Location not
-    keyed at all: SO(3) x R3 too (the translation is constant and is not written).
-    """
-    if group == "SO3_R3":
-        return "SO3xR3", None
-    loc = tuple(keys.keyed.get("location", ()))
-    if loc and all(loc):
-        return "SE3", None
-    if any(loc):
-        return "SO3xR3", f"SO(3) x R3 used for {keys.label} because location is partly keyed"
-    return "SO3xR3", None
-
-
-#: Above this ratio of a twist's translational part to the translation it produces (see
-#: :meth:`SE3.stretch`; at most pi/2 for turns up to 180 degrees) an item is refined in
-#: SO(3) x R3 instead of SE(3).
-SCREW_STRETCH_LIMIT = 8.0
-
-
-def item_group(keys, options: Options):
-    """The core group and the spin-aware differences of one item, and a note if any."""
-    return item_groups([keys], options)[0]
-
-
-def item_groups(keys_list, options: Options) -> list[tuple]:
-    """``(group, differences or None, note)`` of each item (:func:`item_group`).
-
-    Items with spin samples get differences that follow the samples (what
-    :func:`liesub_addon.core.path_differences` gives), computed for all items with the same
-    sample count at once (:class:`_SampledPaths`). An SE(3) item whose keyed whole turn
-    also travels sideways (no reasonable screw motion) is refined in SO(3) x R3, with a
-    note.
-    """
-    out, pending = [], {}          # pending: sample count -> items with samples
-    for i, keys in enumerate(keys_list):
-        group, note = choose_group(keys, options.group)
-        out.append([group, None, note])
-        if options.rotation_path != "SHORTEST" and keys.segment_samples is not None:
-            pending.setdefault(keys.segment_samples.shape[1], []).append(i)
-    for members in pending.values():
-        paths = _SampledPaths([keys_list[i].segment_samples for i in members])
-        groups = [out[i][0] for i in members]
-        diffs = paths.differences(groups)
-        se3 = [j for j, g in enumerate(groups) if g == "SE3"]
-        if se3:
-            counts = [len(diffs[j]) for j in se3]
-            stretch = SE3.stretch(np.concatenate([diffs[j] for j in se3]))
-            hit = np.logical_or.reduceat(stretch > SCREW_STRETCH_LIMIT,
-                                         np.cumsum(counts) - counts)
-            wide = [se3[j] for j in np.flatnonzero(hit).tolist()]
-            if wide:
-                # A keyed whole turn that also travels sideways has no reasonable screw
-                # motion.
-                for j in wide:
-                    groups[j] = "SO3xR3"
-                    out[members[j]][0] = "SO3xR3"
-                    out[members[j]][2] = (f"SO(3) x R3 used for {keys_list[members[j]].label}"
-                                          ": a keyed full turn with sideways travel has no "
-                                          "screw motion")
-                diffs = paths.differences(groups, only=wide, previous=diffs)
-        for j, i in enumerate(members):
-            out[i][1] = diffs[j]
-    return [tuple(entry) for entry in out]
-
-
-class _SampledPaths:
-    """The spin samples of several items (one sample count), for their differences.
-
-    ``differences(groups)`` gives ``core.path_differences(samples[j], groups[j])`` for every
-    item j: the logarithm of each interval nearest the sum of its sub-step logarithms. The
-    branches of a rigid logarithm (SE(3) or SO(3) x R3) differ only in the rotation part, so
-    the sum is taken once, over the rotation parts (the SO(3) logarithms of all sub-steps
-    of all items in one call), and each group's ``log_near`` runs once per interval. The
-    samples are the read's own (rigid by construction), so they are not checked again.
-    """
-
-    def __init__(self, samples):
-        self.counts = np.array([len(x) for x in samples])
-        self.S = np.concatenate(samples)
-        R = self.S[..., :3, :3]
-        self.pred = np.zeros((len(self.S), 6))
-        self.pred[:, :3] = SO3.log(np.swapaxes(R[:, :-1], -1, -2) @ R[:, 1:]).sum(axis=1)
-        self.owner = np.repeat(np.arange(len(samples)), self.counts)
-
-    def differences(self, groups, only=None, previous=None) -> list:
-        """Per item, its differences in its group; with ``only`` (item indices), those
-        items' are computed again and the others taken from ``previous``."""
-        out = (np.empty((len(self.S), 6)) if previous is None
-               else np.concatenate(previous))
-        todo = range(len(groups)) if only is None else only
-        for name in {groups[j] for j in todo}:
-            G = get_group(name)
-            rows = np.isin(self.owner, [j for j in todo if groups[j] == name])
-            S = self.S[rows]
-            out[rows] = G.log_near(G.compose(G.inverse(S[:, 0]), S[:, -1]), self.pred[rows])
-        return np.split(out, np.cumsum(self.counts)[:-1])
-
-
-def refine_batch(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
-    """Refine items of one kind (same key count, cycle flag and group) in one core call.
-
-    ``batch`` is a list of ``(keys, group, differences, note)``, or with the item's dense
-    key times last (a fitted item, :func:`.controls.fit_dense_times`): with Whole Frames
-    it is keyed at those of them between whole frames too, and a cycle's refined keys end
-    on its last dense key (:func:`_fitted_cycle`). Every item in the batch has
-    differences, or none has.
-    """
-    keys0, group = batch[0][0], batch[0][1]
-    dense = [b[4] if len(b) > 4 else None for b in batch]
-    diffs = None if batch[0][2] is None else np.stack([b[2] for b in batch])
-    period = [b[0].period for b in batch] if keys0.cyclic else None
-    try:
-        refined = refine_many(
-            np.stack([b[0].times for b in batch]),
-            np.stack([b[0].poses for b in batch]),
-            np.stack([b[0].scales for b in batch]),
-            scheme,
-            options.rounds,
-            group=group,
-            closed=keys0.cyclic,
-            period=period,
-            differences=diffs,
-            placement=options.key_placement.lower(),
-            ends=options.core_ends(),
-            also_at=dense if options.key_placement == "FRAMES" and any(
-                d is not None for d in dense) else None,
-        )
-    except KeysError as err:
-        label = batch[err.index][0].label if err.index is not None else keys0.label
-        raise PlanError(f"{label}: {err.message}") from err
-    except (ValueError, FloatingPointError) as err:
-        raise PlanError(f"{keys0.label}: {err}") from err
-    return [RefinedItem(keys=b[0], group=b[1], note=b[3],
-                        refined=r if d is None or not b[0].cyclic else _fitted_cycle(r, d))
-            for b, d, r in zip(batch, dense, refined, strict=True)]
-
-
-def _fitted_cycle(refined: RefinedKeys, dense_times) -> RefinedKeys:
-    """A fitted cycle's refined keys up to its last dense key: Blender's Cycles modifier
-    loops a curve over its keys' range, so they loop as the dense keys did (through the
-    closing key when those had one, else to their last key; the refinement's closing key,
-    one period after the first, can fall a rounding of the key times past that). A period
-    longer than the dense keys' span by more than one of their steps (an action's manual
-    cyclic frame range) keeps its closing key."""
-    last = float(dense_times[-1])
-    keep = refined.times <= last + 1e-4
-    step = float(np.median(np.diff(dense_times))) if len(dense_times) > 1 else 0.0
-    if keep.all() or refined.times[-1] > last + step + 1e-4:
-        return refined
-    n = int(keep.sum())
-    return RefinedKeys(refined.times[:n], refined.poses[:n], refined.scales[:n],
-                       refined.monotone_fallback,
-                       None if refined.differences is None else refined.differences[:n - 1])
+#: The refine step's interface (the names other modules and scripts use from here).
+__all__ = ["Entry", "Options", "PlanError", "RefinedItem", "RunSummary", "SharedResult",
+           "drivers_warning", "item_group", "item_groups", "make_scheme", "plan_each",
+           "plan_items", "refine_batch", "refine_split", "scheme_label", "scheme_verdict",
+           "sign_flips_note", "simulation_warning", "summary_message", "write_plans"]
 
 
 @dataclass(slots=True)
@@ -331,7 +135,7 @@ def plan_items(items, options: Options, progress=None, *, prepare=False, scene=N
     return plans, skipped
 
 
-def _opened(keys, differences):
+def _opened(keys, differences) -> tuple:
     """(times, poses, scales, differences) of an item as an open sequence: a cyclic one
     gets its closing key (the first pose one period later)."""
     if not keys.cyclic:
@@ -341,14 +145,14 @@ def _opened(keys, differences):
             np.concatenate((keys.scales, keys.scales[:1])), differences)
 
 
-def _holds(entries) -> np.ndarray:
-    """Per entry, whether its keys have a hold (batched by key count)."""
+def _holds(entries: list[Entry]) -> np.ndarray:
+    """Per entry, whether its keys (its open sequence) have a hold (batched by key count)."""
     out = np.zeros(len(entries), dtype=bool)
     by_len: dict = {}
     for i, e in enumerate(entries):
-        by_len.setdefault((len(e[4][0]), e[4][3] is None), []).append(i)
+        by_len.setdefault((len(e.sequence[0]), e.differences is None), []).append(i)
     for members in by_len.values():
-        seqs = [entries[i][4] for i in members]
+        seqs = [entries[i].sequence for i in members]
         V = None if seqs[0][3] is None else np.stack([q[3] for q in seqs])
         still = hold_intervals(np.stack([q[1] for q in seqs]), np.stack([q[2] for q in seqs]),
                                V)
@@ -381,7 +185,7 @@ def _plan(items, options: Options, progress, scene, stop_at_error, actions=None)
     try:
         spans = frame_spans(items, options, scene)
     except RangeError as err:
-        raise PlanError(f"Frame range: {err}") from err
+        raise PlanError(None, f"Frame range: {err}") from err
     outcomes: list = [None] * len(items)
     live = []
     for i, span in enumerate(spans):
@@ -404,16 +208,17 @@ def _plan(items, options: Options, progress, scene, stop_at_error, actions=None)
             progress(n + 1)
     groups = item_groups([keys for _, keys, _ in good], options)
     cuts = _fit_cuts(items, [i for i, _, _ in good], actions)
-    whole, split = [], []   # (index, entry); split entries: (*entry, open sequence, span)
+    whole, split = [], []   # (index, Entry): refined whole / piece by piece
     for (i, keys, span), grouped, cut in zip(good, groups, cuts, strict=True):
-        entry = (keys, *grouped)
-        if cut[0] or cut[1] is not None:
+        entry = Entry(keys, *grouped)
+        if cut.pieces:
             # fitted controls split at impacts or reaching past the dense keys: refined
             # piece by piece and played over the dense frames, as they were fitted
-            split.append((i, (*entry, _opened(keys, entry[2]), span, cut)))
+            split.append((i, replace(entry, sequence=_opened(keys, entry.differences),
+                                     span=span, cut=cut)))
             continue
         if span is not None:
-            seq = _opened(keys, entry[2])
+            seq = _opened(keys, entry.differences)
             first, last = span_indices(seq[0], *span)
             if last - first < 1:
                 outcomes[i] = ChannelError(
@@ -422,40 +227,39 @@ def _plan(items, options: Options, progress, scene, stop_at_error, actions=None)
                 continue
             # Every key inside (a cyclic item's closing key need not be): refined whole.
             if first > 0 or last < len(keys.times) - 1:
-                split.append((i, (*entry, seq, (float(seq[0][first]), float(seq[0][last])))))
+                split.append((i, replace(entry, sequence=seq, span=(float(seq[0][first]),
+                                                                    float(seq[0][last])))))
                 continue
         if options.keep_holds:
-            split.append((i, (*entry, _opened(keys, entry[2]), None)))
+            split.append((i, replace(entry, sequence=_opened(keys, entry.differences))))
         else:
             # a fitted item: keyed at its dense keys too, a cycle up to its last one
-            whole.append((i, entry if cut[2] is None else (*entry, cut[2])))
-    if split:
+            whole.append((i, replace(entry, dense=cut.dense)))
+    if split:     # items without a hold, a span or a cut are refined whole after all
         holds = _holds([e for _, e in split]).tolist()
-        whole += [(i, e[:4]) for (i, e), h in zip(split, holds, strict=True)
-                  if not h and e[5] is None and len(e) < 7]
-        split = [(i, e) for (i, e), h in zip(split, holds, strict=True)
-                 if h or e[5] is not None or len(e) == 7]
-    batches: dict[tuple, list] = {}
-    for i, entry in whole:
-        keys, group, differences = entry[:3]
-        kind = (len(keys.times), bool(keys.cyclic), group, differences is None)
-        batches.setdefault(kind, []).append((i, entry))
-    for entry in split:
-        batches.setdefault(("split", entry[1][1], entry[1][4][3] is None), []).append(entry)
-    for kind, batch in batches.items():
-        refine = refine_split if kind[0] == "split" else refine_batch
+        alone = [h or e.span is not None or e.cut is not None
+                 for (_, e), h in zip(split, holds, strict=True)]
+        whole += [(i, replace(e, sequence=None)) for (i, e), a in zip(split, alone, strict=True)
+                  if not a]
+        split = [entry for entry, a in zip(split, alone, strict=True) if a]
+    batches: dict[tuple, list] = {}       # one core call per kind of item
+    for i, e in whole:
+        kind = (refine_batch, len(e.keys.times), bool(e.keys.cyclic), e.group,
+                e.differences is None)
+        batches.setdefault(kind, []).append((i, e))
+    for i, e in split:
+        batches.setdefault((refine_split, e.group, e.differences is None), []).append((i, e))
+    for (refine, *_), batch in batches.items():
         done = _refined([e for _, e in batch], refine, options, scheme, stop_at_error)
         for (i, _), outcome in zip(batch, done, strict=True):
             outcomes[i] = outcome
     return outcomes
 
 
-def _fit_cuts(items, indices, actions) -> list:
-    """Per item ``items[i]`` (i of ``indices``): ``(cuts, crop, dense)``, the key times
-    where its fitted controls were split at impacts (:func:`.controls.fit_splits` of the
-    action read, or ``()``), the frames its refinement is played over
-    (:func:`.controls.fit_crop`, or None) and the key times of its dense keys
-    (:func:`.controls.fit_dense_times`, or None)."""
+def _fit_cuts(items, indices, actions) -> list[FitCut]:
+    """Per item ``items[i]`` (i of ``indices``): the :class:`.compute.FitCut` of the
+    action read (:func:`..controls.links.fit_splits`, ``fit_crop`` and
+    ``fit_dense_times``; an empty one for an item that was not fitted)."""
     out = []
     for i in indices:
         item = items[i]
@@ -465,35 +269,11 @@ def _fit_cuts(items, indices, actions) -> list:
             ad = item.id_data.animation_data
             action = ad.action if ad is not None else None
             slot = compat.assigned_slot(item.id_data)
-        out.append((controls.fit_splits(item, action, slot), controls.fit_crop(
-            item, action, slot), controls.fit_dense_times(item, action, slot))
-                   if action is not None else ((), None, None))
+        out.append(FitCut(controls.fit_splits(item, action, slot),
+                          controls.fit_crop(item, action, slot),
+                          controls.fit_dense_times(item, action, slot))
+                   if action is not None else FitCut())
     return out
-
-
-def refine_split(batch, options: Options, scheme: Scheme) -> list[RefinedItem]:
-    """Refine items with holds, a frame range or fit splits piece by piece (one group,
-    differences for all or none); ``batch`` entries are ``(keys, group, differences, note,
-    open sequence, span)``, with ``(split times, crop, dense key times)`` last for fitted
-    items (split at impacts, or with controls past the dense keys; the dense keys between
-    whole frames are keyed too)."""
-    group = batch[0][1]
-    try:
-        refined = refine_pieces([e[4] for e in batch], scheme, options.rounds, group=group,
-                                placement=options.key_placement.lower(),
-                                holds=options.keep_holds, spans=[e[5] for e in batch],
-                                breaks=[e[6][0] if len(e) == 7 else None for e in batch],
-                                crops=[e[6][1] if len(e) == 7 else None for e in batch],
-                                also_at=None if options.key_placement != "FRAMES" else
-                                [e[6][2] if len(e) == 7 else None for e in batch],
-                                ends=options.core_ends())
-    except KeysError as err:
-        label = batch[err.index][0].label if err.index is not None else batch[0][0].label
-        raise PlanError(f"{label}: {err.message}") from err
-    except (ValueError, FloatingPointError) as err:
-        raise PlanError(f"{batch[0][0].label}: {err}") from err
-    return [RefinedItem(keys=e[0], group=e[1], refined=r, note=e[3], span=e[5])
-            for e, r in zip(batch, refined, strict=True)]
 
 
 def write_plans(plans, keep_original: bool, counts=None, destination=None,
@@ -518,52 +298,3 @@ def write_plans(plans, keep_original: bool, counts=None, destination=None,
         if plans and plans[0].copies is not None:
             plans[0].copies.undo()
         raise
-
-
-#: Items named in one note of the report (the rest are counted).
-_NAMED = 3
-
-
-def sign_flips_note(flipped) -> str | None:
-    """The note on the quaternion sign flips read as poses: ``flipped`` [(label, count)]
-    of the items that had any (a count and up to three items named), or None."""
-    if not flipped:
-        return None
-    n = sum(k for _, k in flipped)
-    named = ", ".join(f"{label} {k}" for label, k in flipped[:_NAMED])
-    if len(flipped) > _NAMED:
-        named += f" and {len(flipped) - _NAMED} more items"
-    return (f"{n} quaternion sign flip{'s' if n != 1 else ''} read as poses, the short way "
-            f"({named})")
-
-
-def drivers_warning(keys) -> str | None:
-    """The warning for the keyed channels of an item that drivers override, or None."""
-    if not keys.drivers:
-        return None
-    return f"drivers override the refined keys of {keys.label}: " + ", ".join(keys.drivers)
-
-
-def simulation_warning(keys) -> str | None:
-    """The warning for an item whose keys the rigid-body simulation overrides, or None."""
-    if not simulated(keys.item):
-        return None
-    return (f"the rigid-body simulation moves {keys.label} and overrides its refined keys "
-            "(its rigid body is Dynamic and not Animated)")
-
-
-def summary_message(summary: RunSummary, options: Options, scheme: Scheme) -> str:
-    n = len(summary.items)
-    text = (
-        f"Refined {n} item{'s' if n != 1 else ''}, {summary.keys_written} keys written; "
-        f"{scheme_label(options)} {scheme_verdict(scheme)}"
-    )
-    if summary.notes:            # the report keeps them all; the status bar the first few
-        text += "; " + "; ".join(summary.notes[:_NAMED])
-        if len(summary.notes) > _NAMED:
-            text += f"; and {len(summary.notes) - _NAMED} more notes"
-    if summary.warnings:
-        text += "; " + "; ".join(summary.warnings[:_NAMED])
-        if len(summary.warnings) > _NAMED:
-            text += f"; and {len(summary.warnings) - _NAMED} more warnings"
-    return text

@@ -13,15 +13,8 @@ import bpy
 
 from ..controls import derive
 from ..controls import links as controls
-from ..items import ChannelError, selected_items
+from ..items import ChannelError, mode_poll, selected_items
 from . import live, preferences
-
-
-def _poll(cls, context) -> bool:
-    if context.mode not in {"OBJECT", "POSE"}:
-        cls.poll_message_set("Works in Object Mode (objects) or Pose Mode (pose bones)")
-        return False
-    return True
 
 
 def _items(op, context):
@@ -56,7 +49,7 @@ class _ControlsOperator(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _poll(cls, context)
+        return mode_poll(cls, context)
 
     def execute(self, context):
         items = _items(self, context)

@@ -29,7 +29,7 @@ from ...run_options import (
 from .. import run
 from ..fit import plan as fitting
 from ..fit import run as fitrun
-from ..items import ChannelError, selected_items
+from ..items import ChannelError, mode_poll, selected_items
 from ..read import scope
 from ..refine import plan as refine
 from . import preferences, preview
@@ -61,13 +61,6 @@ def _option_props(operation: str):
         return cls
 
     return attach
-
-
-def _poll_mode(cls, context) -> bool:
-    if context.mode not in {"OBJECT", "POSE"}:
-        cls.poll_message_set("Works in Object Mode (objects) or Pose Mode (pose bones)")
-        return False
-    return True
 
 
 class OptionsOperator:
@@ -112,6 +105,43 @@ class OptionsOperator:
         return Options(tension=tension, **{
             name: getattr(self, name) for name in OPERATION_SETTINGS[self.operation]})
 
+    def run_selected(self, context, run_with, selection: str):
+        """``(options, report)`` of ``run_with(items, options, progress=, scene=)`` on the
+        selected items, with a progress bar; ``report`` None when the options are bad or
+        nothing is selected (``selection``: what to select, ``{}`` the kind of item)."""
+        options = self.gather_options()
+        try:
+            options.core_scheme()
+        except (ValueError, TypeError) as err:
+            self.report({"ERROR"}, f"Bad scheme options: {err}")
+            return options, None
+        items = selected_items(context)
+        if not items:
+            where = "pose bones (Pose Mode)" if context.mode == "POSE" else "objects"
+            self.report({"ERROR"}, f"Nothing selected: select the {selection.format(where)}")
+            return options, None
+        wm = context.window_manager
+        wm.progress_begin(0, len(items))
+        try:
+            report = run_with(items, options, progress=wm.progress_update, scene=context.scene)
+        finally:
+            wm.progress_end()
+        return options, report
+
+    def report_run(self, report) -> set | None:
+        """Report a failed run (an error), skipped items and a run that changed nothing
+        (warnings); ``{"CANCELLED"}`` for a run that failed or changed nothing."""
+        if report.status == "failed":
+            self.report({"ERROR"}, report.message)
+            return {"CANCELLED"}
+        for item in report.skipped:
+            for message in item.warnings:
+                self.report({"WARNING"}, f"Skipped {message}")
+        if report.status == "nothing":
+            self.report({"WARNING"}, report.message)
+            return {"CANCELLED"}
+        return None
+
     def draw(self, context):
         layout = self.layout
         layout.use_property_split = True
@@ -137,7 +167,7 @@ class ANIM_OT_liesub_subdivide(OptionsOperator, bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         # No UI area needed: runs from scripts and in background mode.
-        return _poll_mode(cls, context)
+        return mode_poll(cls, context)
 
     def invoke(self, context, event):
         OptionsOperator.invoke_defaults(self, context, REFINE)
@@ -148,50 +178,16 @@ class ANIM_OT_liesub_subdivide(OptionsOperator, bpy.types.Operator):
     def execute(self, context):
         global LAST_RUN
         LAST_RUN = None
-        options = self.gather_options()
-        try:
-            options.core_scheme()
-        except (ValueError, TypeError) as err:
-            self.report({"ERROR"}, f"Bad scheme options: {err}")
+        options, report = self.run_selected(context, run.refine_with, "keyed {} to refine")
+        if report is None:
             return {"CANCELLED"}
-
-        items = selected_items(context)
-        if not items:
-            where = "pose bones (Pose Mode)" if context.mode == "POSE" else "objects"
-            self.report(
-                {"ERROR"}, f"Nothing selected: select the keyed {where} to refine"
-            )
-            return {"CANCELLED"}
-
-        wm = context.window_manager
-        wm.progress_begin(0, len(items))
-        try:
-            report = run.refine_with(items, options, progress=wm.progress_update,
-                                     scene=context.scene)
-        finally:
-            wm.progress_end()
-        if report.status == "failed":
-            self.report({"ERROR"}, report.message)
-            return {"CANCELLED"}
-
-        summary = refine.RunSummary(
-            items=[item.label for item in report.refined],
-            keys_written=report.keys_written,
-            skipped=[w for item in report.skipped for w in item.warnings],
-            notes=list(report.notes),
-            message=report.message,
-            report=report,
-            warnings=[w for item in report.refined for w in item.warnings],
-            sign_flips=sum(item.sign_flips for item in report.refined),
-        )
-        for message in summary.skipped:
-            self.report({"WARNING"}, f"Skipped {message}")
-        LAST_RUN = summary
-        if report.status == "nothing":
-            self.report({"WARNING"}, summary.message)
-            return {"CANCELLED"}
+        if report.status != "failed":
+            LAST_RUN = refine.RunSummary.of(report)
+        cancelled = self.report_run(report)
+        if cancelled:
+            return cancelled
         preview.after_run(context, options)
-        self.report({"WARNING"} if summary.warnings else {"INFO"}, summary.message)
+        self.report({"WARNING"} if LAST_RUN.warnings else {"INFO"}, report.message)
         return {"FINISHED"}
 
 
@@ -211,7 +207,7 @@ class ANIM_OT_liesub_fit(OptionsOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _poll_mode(cls, context)
+        return mode_poll(cls, context)
 
     def invoke(self, context, event):
         OptionsOperator.invoke_defaults(self, context, FIT)
@@ -220,34 +216,13 @@ class ANIM_OT_liesub_fit(OptionsOperator, bpy.types.Operator):
     def execute(self, context):
         global LAST_FIT
         LAST_FIT = None
-        options = self.gather_options()
-        try:
-            options.core_scheme()
-        except (ValueError, TypeError) as err:
-            self.report({"ERROR"}, f"Bad scheme options: {err}")
+        options, report = self.run_selected(context, fitrun.fit_with, "{} with dense keys")
+        if report is None:
             return {"CANCELLED"}
-        items = selected_items(context)
-        if not items:
-            where = "pose bones (Pose Mode)" if context.mode == "POSE" else "objects"
-            self.report({"ERROR"}, f"Nothing selected: select the {where} with dense keys")
-            return {"CANCELLED"}
-        wm = context.window_manager
-        wm.progress_begin(0, len(items))
-        try:
-            report = fitrun.fit_with(items, options, progress=wm.progress_update,
-                                     scene=context.scene)
-        finally:
-            wm.progress_end()
         LAST_FIT = report
-        if report.status == "failed":
-            self.report({"ERROR"}, report.message)
-            return {"CANCELLED"}
-        for item in report.skipped:
-            for message in item.warnings:
-                self.report({"WARNING"}, f"Skipped {message}")
-        if report.status == "nothing":
-            self.report({"WARNING"}, report.message)
-            return {"CANCELLED"}
+        cancelled = self.report_run(report)
+        if cancelled:
+            return cancelled
         preview.after_run(context, fitting.refine_options(options))
         self.report({"WARNING"} if report.warnings and report.refined else {"INFO"},
                     report.message)
@@ -266,7 +241,7 @@ class ANIM_OT_liesub_preview(bpy.types.Operator):
         if bpy.app.background:
             cls.poll_message_set("The preview draws in the viewport; not in background mode")
             return False
-        return _poll_mode(cls, context)
+        return mode_poll(cls, context)
 
     def execute(self, context):
         if preview.is_active():
