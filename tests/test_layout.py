@@ -36,6 +36,18 @@ LAYERS = (
 #: What the core may import: the standard library, numpy, and itself.
 CORE_ALLOWED = {"numpy"}
 
+#: The core's internal interface: the one module other core modules import private
+#: (underscore) names from, and only the names of its ``__all__``.
+KERNELS = "liesub_addon.core._kernels"
+
+#: Private imports still made between the fit's own modules, each being named as the fit's
+#: solver and input checks are split out; nothing else may join them.
+PRIVATE_PENDING = {
+    ("liesub_addon.core.fit", "liesub_addon.core._fit_input"),
+    ("liesub_addon.core.fit", "liesub_addon.core._fit_solver"),
+    ("liesub_addon.core.noise", "liesub_addon.core._fit_input"),
+}
+
 
 def module_name(path: Path, base: Path = ROOT) -> str:
     parts = list(path.relative_to(base).with_suffix("").parts)
@@ -71,14 +83,19 @@ def imports_of(name: str, path: Path, modules) -> set[str]:
 
 
 def import_graph(root: Path = PACKAGE) -> dict[str, set[str]]:
-    """Module -> the package's modules it imports (parent packages of its own left out)."""
-    modules = sources(root)
+    """Module -> the package's modules it imports: each target and the packages above it
+    (importing ``a.b.c`` runs ``a/__init__`` and ``a/b/__init__``), the module's own
+    packages left out."""
+    modules = sources(Path(root))
     graph = {}
     for name, path in modules.items():
         edges = set()
         for target in imports_of(name, path, modules):
-            if target in modules and target != name and not name.startswith(target + "."):
-                edges.add(target)
+            parts = target.split(".")
+            for k in range(1, len(parts) + 1):
+                mod = ".".join(parts[:k])
+                if mod in modules and mod != name and not name.startswith(mod + "."):
+                    edges.add(mod)
         graph[name] = edges
     return graph
 
@@ -156,7 +173,28 @@ def test_no_import_cycles():
     assert cycle is None, " -> ".join(cycle)
     # the graph sees relative and function-level imports
     assert "liesub_addon.blender.refine.plan" in graph["liesub_addon.blender.ui.operators"]
+    assert "liesub_addon.run_options" in graph["liesub_addon.blender.refine.plan"]
     assert "liesub_addon.blender" in graph["liesub_addon"]      # inside register()
+    # the preview gets its settings passed in: it imports neither of these
+    assert not graph["liesub_addon.blender.ui.preview"] & {
+        "liesub_addon.blender.ui.operators", "liesub_addon.blender.ui.preferences"}
+
+
+def test_import_graph_finds_a_cycle_through_a_function_level_import(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "sub" / "a.py").write_text("from . import b\n")
+    (pkg / "sub" / "b.py").write_text("from ..c import thing\n")
+    (pkg / "c.py").write_text("def thing():\n    from .sub.a import x\n")
+    graph = import_graph(pkg)
+    assert graph["pkg.sub.a"] == {"pkg.sub.b"}
+    assert graph["pkg.sub.b"] == {"pkg.c"}
+    assert graph["pkg.c"] == {"pkg.sub", "pkg.sub.a"}
+    assert find_cycle(graph) == ["pkg.c", "pkg.sub.a", "pkg.sub.b", "pkg.c"]
+    (pkg / "c.py").write_text("def thing():\n    pass\n")
+    assert find_cycle(import_graph(pkg)) is None
 
 
 def test_the_core_imports_no_blender():
@@ -170,6 +208,38 @@ def test_the_core_imports_no_blender():
                    if not t.startswith("liesub_addon")}
         foreign -= set(sys.stdlib_module_names) | CORE_ALLOWED | {"__future__"}
         assert not outside and not foreign, f"{name} imports {sorted(outside | foreign)}"
+
+
+def private_imports(root: Path = PACKAGE) -> list[str]:
+    """Underscore names a core module imports from another, but the kernel interface's."""
+    modules = sources(root)
+    kernels = modules.get(KERNELS)
+    exported = set()
+    if kernels is not None:
+        for node in ast.parse(kernels.read_text(encoding="utf-8")).body:
+            if isinstance(node, ast.Assign) and any(
+                    getattr(t, "id", None) == "__all__" for t in node.targets):
+                exported = set(ast.literal_eval(node.value))
+    out = []
+    for name, path in modules.items():
+        if not name.startswith("liesub_addon.core"):
+            continue
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(node, ast.ImportFrom) or not node.level:
+                continue
+            base = package.split(".")
+            source = ".".join(base[: len(base) - node.level + 1] + [node.module or ""])
+            for alias in node.names:
+                if not alias.name.startswith("_") or (name, source) in PRIVATE_PENDING:
+                    continue
+                if source != KERNELS or alias.name not in exported:
+                    out.append(f"{name} imports {alias.name} from {source}")
+    return out
+
+
+def test_the_core_shares_private_names_only_through_its_kernel_interface():
+    assert private_imports() == []
 
 
 def test_every_blender_module_has_a_layer():

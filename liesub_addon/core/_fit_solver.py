@@ -16,7 +16,9 @@ from ._banded import banded_diagonal, banded_normal_equations, impulse_band, sol
 from .groups import SO3, SO3xR3
 from .keys import _refine_times, refine_many
 from .paths import path_differences, resample
-from .subdivide import _rules, _run, subdivide, subdivide_params
+from .subdivide import round_rules as _rules
+from .subdivide import run_rounds as _run
+from .subdivide import subdivide, subdivide_params
 
 # ----------------------------------------------------------------------------- model
 #: Layouts of recent models (:meth:`_Model._layout`) by times and settings; bounded.

@@ -1,4 +1,4 @@
-"""Dense keys read without sorting (blender/read.py, ``_union_times``): an item whose
+"""Dense keys read without sorting (blender/read/key_times.py, ``union_times``): an item whose
 curves all hold the same key times takes them as its key times; every other item's keys
 are sorted. Both must give what the plain union gives (sorted, times within 1e-6 one
 time), and a capture read either way must read the same, bit for bit."""
@@ -50,12 +50,12 @@ def _capture(rng, mode="ZYX"):
 
 def _sorted_only(monkeypatch):
     """Make every item take the sorted path (no item is simple)."""
-    plain = read_module._union_times
+    plain = read_module.union_times
 
     def union(*args):
         return plain(*args, shared=False)
 
-    monkeypatch.setattr(read_module, "_union_times", union)
+    monkeypatch.setattr(read_module, "union_times", union)
 
 
 @pytest.mark.parametrize("mode", ["ZYX", "QUATERNION"])
@@ -64,17 +64,17 @@ def test_capture_reads_the_same_without_sorting(clean_scene, monkeypatch, mode):
     arm = _capture(rng, mode)
     bones = list(arm.pose.bones)
     spy = []
-    plain = read_module._union_times
+    plain = read_module.union_times
 
     def watch(*args):
         out = plain(*args)
         spy.append(out[2].copy())
         return out
 
-    monkeypatch.setattr(read_module, "_union_times", watch)
+    monkeypatch.setattr(read_module, "union_times", watch)
     fast = read_module.read_items(bones)
     assert spy and spy[-1].all()                   # every bone took its curves' times
-    monkeypatch.setattr(read_module, "_union_times", plain)
+    monkeypatch.setattr(read_module, "union_times", plain)
     _sorted_only(monkeypatch)
     slow = read_module.read_items(bones)
     for a, b in zip(fast, slow, strict=True):
@@ -110,7 +110,7 @@ def test_union_of_curves_with_shared_and_other_times(clean_scene):
     per_source = np.array([len(ts) for ts in curve_times], dtype=np.intp)
     owner = np.repeat(np.repeat(np.arange(len(curve_times)), per_source), lens)
     good = np.ones(len(curve_times), dtype=bool)
-    times, counts, simple, smallest = read_module._union_times(co, lens, per_source, owner,
+    times, counts, simple, smallest = read_module.union_times(co, lens, per_source, owner,
                                                                good, len(curve_times))
     np.testing.assert_array_equal(simple, [True, False, False, False, False])
     for b, ts in enumerate(curve_times):
