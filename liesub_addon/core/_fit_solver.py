@@ -14,7 +14,7 @@ import numpy as np
 
 from ._banded import banded_diagonal, banded_normal_equations, impulse_band, solve_banded
 from .groups import SO3, SO3xR3
-from .keys import _refine_times, refine_many
+from .keys import refine_times, refine_many
 from .paths import path_differences, resample
 from .subdivide import round_rules as _rules
 from .subdivide import run_rounds as _run
@@ -98,7 +98,7 @@ class _Model:
         subdivide = ctx.api[3]
         # refined times (shared by every batch member) and where each dense frame falls
         # (refine_many's times: the scheme's linear rule on the control times)
-        nt = _refine_times(T[None], _rules(ctx.scheme), ctx.rounds, closed,
+        nt = refine_times(T[None], _rules(ctx.scheme), ctx.rounds, closed,
                            np.array([ctx.period if closed else np.nan]))[0][0]
         if closed:
             nt = np.append(nt, nt[0] + ctx.period)

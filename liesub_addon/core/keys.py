@@ -70,7 +70,7 @@ class KeysError(ValueError):
         self.message = message
 
 
-def _refine_times(times, rules, rounds, closed, period):
+def refine_times(times, rules, rounds, closed, period):
     """Key times (B, n) refined by the scheme's linear rule; per sequence, where that is not
     increasing, by the monotone B-spline rule of the same kind. Returns (times, fallback)."""
     ends = times[:, :1] + period[:, None] if closed else times[:, :0]
@@ -195,7 +195,7 @@ def refine_many(
     Q, W = run_rounds(G, rules, P, V, rounds, closed, "difference")
     Vs = _batch_differences(Scale, S, closed, None)
     Sq, Ws = run_rounds(Scale, rules, S, Vs, rounds, closed, "difference")
-    new_t, fallback = _refine_times(t, round_rules(sch), rounds, closed, period)
+    new_t, fallback = refine_times(t, round_rules(sch), rounds, closed, period)
     if closed:
         new_t = np.concatenate((new_t, new_t[:, :1] + period[:, None]), axis=1)
         Q = np.concatenate((Q, Q[:, :1]), axis=1)
