@@ -14,7 +14,7 @@ import numpy as np
 
 from ._banded import banded_diagonal, banded_normal_equations, impulse_band, solve_banded
 from .groups import SO3, SO3xR3
-from .keys import refine_times, refine_many
+from .keys import refine_many, refine_times
 from .paths import path_differences, resample
 from .subdivide import round_rules as _rules
 from .subdivide import run_rounds as _run
