@@ -22,11 +22,20 @@ nav:
   - Getting started: index.md
   - Refining keys: refining.md
   - Control poses: controls.md
-  - Fitting dense motion: fitting.md
-  - Batch and farms: batch.md
+  - Fitting dense motion:
+      - Fitting dense motion: fitting.md
+      - Captures and rigs: captures.md
+      - Noise and the tolerance: noise.md
+  - Batch and farms:
+      - The batch command: batch.md
+      - Farms (Open Job Description, command lists): farm.md
   - Python API: api.md
   - The schemes and the paper: paper.md
-  - Speed: speed.md
+  - Speed:
+      - Speed: speed.md
+      - Speed of the fit: speed-fit.md
+      - Speed at Blender's I/O floor: speed-io.md
+  - Developing LieSub: developing.md
 
 exclude_docs: |
   hooks/

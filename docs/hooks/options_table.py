@@ -85,9 +85,10 @@ def _meaning(option, operation: str, table) -> str:
 
 def options_table(operation: str, config) -> str:
     table = _import("liesub_addon.options", config)
+    views = _import("liesub_addon.run_options", config)  # the surfaces' views of the table
     rows = ["| option (panel label) | default | batch flag | meaning and values |",
             "|---|---|---|---|"]
-    for option in table.options_of(operation):
+    for option in views.options_of(operation):
         rows.append(f"| `{option.name}`<br>{_cell(option.label)} | "
                     f"{_default(option, operation, table)} | `{option.flag}` | "
                     f"{_meaning(option, operation, table)} |")
