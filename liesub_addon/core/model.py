@@ -7,7 +7,8 @@ pruned:
 
 1. **Exact refinements.** When the dense times are uniform and their count is that of a
    refinement, ``(m - 1) 2^r + 1`` open or ``m 2^r`` closed, each model is fitted at exactly
-   ``m`` controls with ``r`` rounds (the fewest ``m`` first; no split at impacts: a fit that
+   ``m`` controls with ``r`` rounds (and ``k`` more on each side for a model with ``k``
+   controls past the ends; the fewest controls first; no split at impacts: a fit that
    holds the tolerance on every frame with one piece needs none). A model that reproduces
    the dense poses to within :data:`EXACT` of the tolerance is taken at once: the dense keys
    are its refinement, and its controls are the ones refined.
@@ -231,6 +232,8 @@ class _Search:
         (``fit`` None when the model cannot fit this motion)."""
         t = self.t if t is None else t
         P, diffs = (self.P, self.differences) if P is None else (P, differences)
+        if isinstance(diffs, dict):
+            diffs = diffs[model.group]
         start = time.perf_counter()
         args = dict(self.kwargs, **more)
         args.setdefault("count", self.count)
@@ -262,12 +265,14 @@ def _key(trial, order, count=None):
 def choose_model(times, poses, closed=False, period=None, tolerance=None, count=None,
                  differences=None, impacts=True, impact_threshold=0.5, max_turn=None,
                  above_noise=False, noise=None, rotation_mode="QUATERNION", scale=False,
-                 max_iterations=30, models=None) -> ModelChoice:
+                 max_iterations=30, models=None, group="SE3") -> ModelChoice:
     """Fit dense motion with the model that stores the fewest numbers within the tolerance.
 
     The arguments are those of :func:`.fit.fit_controls` (the motion, the tolerance, the
     impacts, the noise), without the model: the scheme, rounds, group, end rule and
-    controls past the ends are chosen (see the module). ``rotation_mode`` and ``scale``:
+    controls past the ends are chosen (see the module); ``differences``, when given, are
+    in ``group`` (their rotation part, the spins' branch, carries over to the other group).
+    ``rotation_mode`` and ``scale``:
     how the controls are written, for the numbers stored (:func:`numbers_per_control`).
     ``count``: exactly this many controls; the model with the smallest error at that count
     wins. ``models``: the candidates at 3 rounds (default :func:`candidates`); other rounds
@@ -275,9 +280,14 @@ def choose_model(times, poses, closed=False, period=None, tolerance=None, count=
     input as :func:`.fit.fit_controls` does.
     """
     start = time.perf_counter()
-    G = get_group("SE3")
+    G = get_group(group)
+    if G.name not in ("SE3", "SO3xR3"):
+        raise ValueError(f"differences are in SE3 or SO3xR3, not {G.name}")
     t, P, V, period = _check_input(times, poses, G, bool(closed), period, differences)
     closed = bool(closed)
+    diffs = None if differences is None else {
+        name: V if name == G.name else _carried(P, V, name, closed)
+        for name in ("SE3", "SO3xR3")}
     tol = _check_tolerance(_DEFAULT_TOLERANCE if tolerance is None else tolerance)
     if noise is None:  # measured once, for every candidate (each fit would measure it again)
         noise = measure_noise(t, P, V, tol, float(impact_threshold),
@@ -288,7 +298,7 @@ def choose_model(times, poses, closed=False, period=None, tolerance=None, count=
                   max_turn=max_turn, above_noise=above_noise, noise=noise,
                   max_iterations=max_iterations)
     per = numbers_per_control(rotation_mode, scale)
-    search = _Search(t, P, differences, closed, period, tol, kwargs, per, count)
+    search = _Search(t, P, diffs, closed, period, tol, kwargs, per, count)
     base = tuple(candidates(closed) if models is None else models)
     if not base:
         raise ValueError("choose_model needs at least one candidate model")
@@ -318,6 +328,16 @@ def choose_model(times, poses, closed=False, period=None, tolerance=None, count=
                        time.perf_counter() - start, exact is not None, every)
 
 
+def _carried(P, V, group, closed):
+    """Difference vectors ``V`` (rotation first) of poses ``P`` in ``group``: the same
+    rotation part (the branch of each spin), the translation part of ``group``."""
+    G = get_group(group)
+    rel = G.compose(G.inverse(P), np.roll(P, -1, axis=0))[: None if closed else -1]
+    near = G.log(rel)
+    near[:, :3] = V[:, :3]
+    return G.log_near(rel, near)
+
+
 def _exact(search, base, keep):
     """The trial of a model whose refinement the dense poses are (see the module), or
     None. Probes the counts of uniform dense times that are a refinement's, the fewest
@@ -332,9 +352,10 @@ def _exact(search, base, keep):
         if span % 2 ** r:
             continue
         m = span // 2 ** r + (0 if closed else 1)
-        if m < (3 if closed else 2) or m > n // 4:
+        if m < (3 if closed else 2):
             continue
-        probes += [(m, model.with_rounds(r)) for model in base if model.overhang == 0]
+        # controls past the ends: the dense frames are the refinement's middle, cropped
+        probes += [(m + 2 * model.overhang, model.with_rounds(r)) for model in base]
     probes.sort(key=lambda p: p[0])  # stable: the candidates' order within a count
     for m, model in probes:
         trial, fit = search.fit(model, "exact", count=m, impacts=False,
