@@ -190,9 +190,27 @@ FIT = "fit"
 _REFINE_ONLY = frozenset({REFINE})
 _FIT_ONLY = frozenset({FIT})
 
+#: The options that make the fit's model (``fit_model`` ``"MANUAL"``: as given; ``"AUTO"``:
+#: chosen per item by :func:`liesub_addon.core.model.choose_model`, these values ignored).
+MODEL_OPTIONS = ("scheme", "degree", "tension", "ends", "rounds", "group", "fit_overhang")
+
 # ------------------------------------------------------------------------------ options
 # The entries are data of one shape (neighbouring options look alike to a duplicate finder).
 OPTIONS = (
+    Option("fit_model", "enum", "AUTO", "Model", items=(
+        EnumItem("AUTO", "Auto",
+                 "Try the schemes (four-point, cubic and degree-5 B-spline), groups, end "
+                 "rules and rounds per item, and keep the one that stores the fewest numbers "
+                 "within the tolerances"),
+        EnumItem("MANUAL", "Manual",
+                 "Fit with the scheme, group, ends, rounds and Past the Ends given here (a "
+                 "script or batch command giving any of them and no model fits with them)"),
+    ), flag="--fit-model",
+           help="auto: choose the scheme, group, ends and rounds per item (the fewest numbers "
+                "stored within the tolerances); manual: as given (the default when --scheme, "
+                "--group, --ends, --rounds, --degree, --tension or --no-fit-overhang is "
+                "given)",
+           affects_preview=False, operations=_FIT_ONLY),
     Option("scheme", "enum", "CUBIC_BSPLINE", "Scheme", items=SCHEME_ITEMS, flag="--scheme",
            help="subdivision scheme", fit_default="FOUR_POINT"),
     Option("degree", "int", 3, "Degree",

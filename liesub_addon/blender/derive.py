@@ -192,8 +192,8 @@ def write_refined(plans, links, index, options: refine.Options, counts=None) -> 
     for plan, link, generated in linked:
         compat.assign_action(link.id_data, generated, link.slot)
         link.control.use_fake_user = True
-        controls.set_record(generated, link.key, _record(plan, options, link.control,
-                                                          link.slot))
+        controls.set_record(generated, link.key, _record(plan, plan.options or options,
+                                                          link.control, link.slot))
     out.changed = [plan.keys.label for plan in plans]
     return out
 

@@ -116,7 +116,10 @@ def _run(items, reports, options, progress, scene) -> None:
         failed.errors.append(str(err))
         return
     fitted = [p.keys.item for _, p in plans] + [item for _, item in followers]
-    refined = refine_with(fitted, fitting.refine_options(options), scene=scene)
+    per_item = [fitting.plan_options(p, options) for _, p in plans] + [
+        fitting.plan_options(leader, options) for leader, _ in followers]
+    refined = refine_with(fitted, fitting.refine_options(options), scene=scene,
+                          per_item=per_item)
     by_label = {r.label: r for r in refined.items}
     if refined.status in ("failed", "nothing"):
         fitting.undo(written)

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..core.fit import default_overhang, fit_controls, noise_level
 from ..core.groups import get_group
+from ..core.model import candidates, choose_model
 from . import chains, compat, controls, refine
 from .items import ChannelError, item_label, parent_matrix, parent_static
 from .read import read_items
@@ -42,8 +43,9 @@ from .write import write_items
 NOISE_SHARE = 0.1
 _NAMED = 5  # frames named in a note
 
-__all__ = ["NOISE_SHARE", "FitPlan", "Written", "dense_source", "max_turn", "noise_counted",
-           "plan_fits", "refine_options", "tolerance", "undo", "write_fits"]
+__all__ = ["NOISE_SHARE", "FitPlan", "Written", "dense_source", "max_turn", "model_options",
+           "noise_counted", "plan_fits", "plan_options", "refine_options", "tolerance", "undo",
+           "write_fits"]
 
 
 def noise_counted(used, asked) -> bool:
@@ -70,6 +72,8 @@ class FitPlan:
     mm_per_unit: float = 1e3   # millimetres in the scene of one unit of the item's channels
     chain: tuple | None = None  # a bone with fitted parents: (mm, degrees, their labels)
     held: bool = False         # fitted to its pose in the armature (fit_in_armature)
+    choice: object = None      # fit_model AUTO: the core ModelChoice
+    model: object = None       # fit_model AUTO: the Options of the model chosen
 
 
 @dataclass(slots=True)
@@ -116,6 +120,26 @@ def refine_options(options: refine.Options) -> refine.Options:
     no holds, every key, LINEAR."""
     return replace(options, key_placement="FRAMES", keep_holds=False, frame_range="ALL",
                    keep_original=True, interpolation="LINEAR")
+
+
+#: Core model scheme -> the option table's scheme identifier.
+_MODEL_SCHEMES = {"four_point": "FOUR_POINT", "cubic_bspline": "CUBIC_BSPLINE",
+                  "bspline": "BSPLINE"}
+
+
+def model_options(options: refine.Options, model) -> refine.Options:
+    """``options`` with the model Auto chose (a :class:`liesub_addon.core.model.Model`):
+    its scheme (the standard tension), degree, group, end rule, rounds and Past the Ends."""
+    return replace(options, scheme=_MODEL_SCHEMES[model.scheme], degree=int(model.degree),
+                   tension=None, group="SE3" if model.group == "SE3" else "SO3_R3",
+                   ends=model.ends.upper(), rounds=int(model.rounds),
+                   fit_overhang=bool(model.overhang), fit_model="MANUAL")
+
+
+def plan_options(plan: FitPlan, options: refine.Options) -> refine.Options:
+    """The options a plan's controls are refined with (:func:`refine_options`): the run's,
+    or those of the model Auto chose for it."""
+    return refine_options(options if plan.model is None else plan.model)
 
 
 #: The most a fitted control step may turn where the control keys are read the short way.
@@ -232,16 +256,24 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
             target, diffs = held[0], held[1]
             note = _noted(note, f"{keys.label}: fitted to its pose in the armature under the "
                                 f"fits of {', '.join(held[2])}")
+        common = dict(tolerance=(tol[0] / stretch, tol[1]), count=count, period=keys.period,
+                      differences=diffs,
+                      impacts=bool(options.fit_impacts) and not keys.cyclic,
+                      impact_threshold=float(options.fit_impact_threshold),
+                      max_turn=max_turn(keys, options),
+                      above_noise=bool(options.fit_above_noise), noise=noise)
+        choice = chosen = None
         try:
-            fit = fit_controls(
-                keys.times, target, scheme, options.rounds, group, bool(keys.cyclic),
-                tolerance=(tol[0] / stretch, tol[1]),
-                count=count, period=keys.period, differences=diffs,
-                impacts=bool(options.fit_impacts) and not keys.cyclic,
-                impact_threshold=float(options.fit_impact_threshold),
-                ends=options.core_ends(), max_turn=max_turn(keys, options),
-                overhang=overhang,  # the core ignores it on closed motion
-                above_noise=bool(options.fit_above_noise), noise=noise)
+            if options.fit_model == "AUTO":
+                choice, chosen, group = _choose(keys, target, group, common, options)
+                fit = choice.fit
+                note = _noted(note, f"{keys.label}: Auto chose {choice.reason}")
+            else:
+                fit = fit_controls(
+                    keys.times, target, scheme, options.rounds, group, bool(keys.cyclic),
+                    ends=options.core_ends(),
+                    overhang=overhang,  # the core ignores it on closed motion
+                    **common)
         except (ValueError, FloatingPointError) as err:
             out[i] = ChannelError(keys.label, f"cannot fit control poses: {err}", "bad_fit")
             continue
@@ -252,13 +284,27 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
                          shared.copies, (float(options.fit_distance),
                                          float(options.fit_angle)),
                          count is not None, _mm_per_unit(scene) * stretch,
-                         held=held is not None)
+                         held=held is not None, choice=choice, model=chosen)
         if isinstance(keys.item, bpy.types.PoseBone):
             done[(keys.item.id_data.as_pointer(), keys.item.name)] = out[i]
         if progress is not None:
             progress(n + 1)
     chains.attach([o for o in out if isinstance(o, FitPlan)], earlier)
     return out, shared
+
+
+def _choose(keys, target, group, common, options):
+    """Auto's fit of one item (:func:`liesub_addon.core.model.choose_model`): ``(choice,
+    Options of the model chosen, core group)``. SE(3) is a candidate only where every
+    location channel is keyed (:func:`.refine.choose_group`); the differences are in
+    ``group``."""
+    groups = ("SO3xR3", "SE3") if refine.choose_group(keys, "SE3")[0] == "SE3" \
+        else ("SO3xR3",)
+    rotation = keys.rotation_mode if keys.rotation_mode else "QUATERNION"
+    choice = choose_model(keys.times, target, bool(keys.cyclic), group=group,
+                          models=candidates(bool(keys.cyclic), groups=groups),
+                          rotation_mode=rotation, **common)
+    return choice, model_options(options, choice.model), choice.model.group
 
 
 def _noted(note: str | None, more: str | None) -> str | None:
@@ -347,6 +393,8 @@ def fit_summary(plan: FitPlan) -> dict:
         "fit_tolerance_angle": math.degrees(float(fit.tolerance[1])),
         "fit_chain_distance": None if plan.chain is None else float(plan.chain[0]),
         "fit_chain_angle": None if plan.chain is None else float(plan.chain[1]),
+        "fit_model_choice": None if plan.choice is None else {
+            **plan.choice.record(), "seconds": float(plan.choice.seconds)},
     }
 
 
@@ -379,12 +427,23 @@ def _fit_record(plan: FitPlan, options: refine.Options) -> dict:
         "fit_impacts": int(bool(options.fit_impacts)),
         "fit_impact_threshold": float(options.fit_impact_threshold),
         "fit_overhang": int(bool(options.fit_overhang)),
+        "fit_model": options.fit_model,
+        **({} if plan.choice is None else _model_record(plan.choice)),
         "group_fitted": plan.group,
         "label": plan.keys.label,
         # a bone fitted with its parent bones: its error in the armature (.chains)
         **({} if plan.chain is None else {"chain_distance": float(plan.chain[0]),
                                           "chain_angle": float(plan.chain[1])}),
     }
+
+
+def _model_record(choice) -> dict:
+    """The fit record's fields of the model Auto chose (plain values: ID properties)."""
+    m = choice.model
+    return {"model_scheme": m.scheme, "model_degree": int(m.degree), "model_group": m.group,
+            "model_ends": m.ends, "model_overhang": int(m.overhang),
+            "model_rounds": int(m.rounds), "model_numbers": int(choice.numbers),
+            "model_reason": choice.reason}
 
 
 def _mm_per_unit(scene) -> float:

@@ -18,6 +18,7 @@ from bpy.props import StringProperty
 
 from ..options import (
     FIT,
+    MODEL_OPTIONS,
     OPERATION_SETTINGS,
     REFINE,
     STANDARD_TENSION,
@@ -91,6 +92,8 @@ class OptionsOperator:
         changed in the redo panel) is replaced by the preferences' tension of the new
         scheme. ``update`` writes the value used back into the property.
         """
+        # before the tension is written back below
+        manual = self.operation == FIT and manual_by_model(self.properties)
         tension = None
         if self.scheme in TENSION_SCHEMES:
             props = self.properties
@@ -107,20 +110,85 @@ class OptionsOperator:
                     self.tension = float(tension)
             if update:
                 self.tension_scheme = self.scheme
-        return refine.Options(tension=tension, **{
-            name: getattr(self, name) for name in OPERATION_SETTINGS[self.operation]})
+        values = {name: getattr(self, name) for name in OPERATION_SETTINGS[self.operation]}
+        if manual:
+            values["fit_model"] = "MANUAL"
+            if update:
+                self.fit_model = "MANUAL"
+        return refine.Options(tension=tension, **values)
 
     def draw(self, context):
         layout = self.layout
         layout.use_property_split = True
         layout.use_property_decorate = False
-        for option in shown_options(self.scheme, self, self.operation):
+        shown = shown_options(self.scheme, self, self.operation)
+        if self.operation == FIT and draw_fit_model(self, layout, shown):
+            return
+        for option in shown:
             layout.prop(self, option.name)
         try:
             text = refine.scheme_verdict(self.gather_options(update=False).core_scheme())
         except (ValueError, TypeError) as err:
             text = str(err)
         layout.label(text=text, icon="INFO")
+
+
+def manual_by_model(props) -> bool:
+    """A fit called with a model option (scheme, group, ends, rounds, ...) and no Model: the
+    model given is the one to fit with (Manual), as for :func:`.run.make_options`. From the
+    UI every property is set by invoke (the Model too), so this is a script's call."""
+    return not props.is_property_set("fit_model") and any(
+        props.is_property_set(name) for name in MODEL_OPTIONS)
+
+
+def draw_fit_model(op, layout, shown) -> bool:
+    """The fit's redo panel: Model (Auto or Manual); with Auto, the model it chose for each
+    item of the last run (:data:`LAST_FIT`) and the model options in a collapsed Override
+    sub-panel (inactive: Auto ignores them), then the other options. Returns True when the
+    model is Auto (the scheme's verdict is then not the one used)."""
+    auto = op.fit_model == "AUTO"
+    layout.prop(op, "fit_model")
+    if auto:
+        for line in chosen_lines(LAST_FIT):
+            layout.label(text=line, icon="CHECKMARK")
+    header, body = layout.panel("LIESUB_fit_model_override", default_closed=auto)
+    header.label(text="Override" if auto else "Model")
+    if body is not None:
+        body.active = not auto
+        for option in shown:
+            if option.name in MODEL_OPTIONS:
+                body.prop(op, option.name)
+    for option in shown:
+        if option.name not in MODEL_OPTIONS and option.name != "fit_model":
+            layout.prop(op, option.name)
+    return auto
+
+
+#: Items whose chosen model the fit's redo panel names (the report has them all).
+CHOSEN_NAMED = 3
+
+
+def chosen_lines(report) -> list[str]:
+    """One line per fitted item of a fit report (up to :data:`CHOSEN_NAMED`): the model
+    Auto chose and its control poses (``fit_model_choice``)."""
+    if report is None:
+        return []
+    chosen = [(r.label, r.fit_model_choice) for r in report.refined if r.fit_model_choice]
+    lines = [f"{label}: {_model_text(c)}, {c['count']} controls" for label, c in
+             chosen[:CHOSEN_NAMED]]
+    if len(chosen) > CHOSEN_NAMED:
+        lines.append(f"and {len(chosen) - CHOSEN_NAMED} more items (see the report)")
+    return lines
+
+
+def _model_text(choice: dict) -> str:
+    """``"B-spline 5, SO(3) x R3, past the ends, 4 rounds"`` of a ``fit_model_choice``."""
+    scheme = {"four_point": "Four-point", "cubic_bspline": "Cubic B-spline"}.get(
+        choice["scheme"], f"B-spline {choice['degree']}")
+    group = "SE(3)" if choice["group"] == "SE3" else "SO(3) x R3"
+    ends = "past the ends" if choice["overhang"] else {
+        "reflect": "reflected", "extrapolate": "extrapolated"}[choice["ends"]]
+    return f"{scheme}, {group}, {ends}, {choice['rounds']} rounds"
 
 
 @_option_props(REFINE)

@@ -50,6 +50,7 @@ class Options:
     """
 
     # One field per option of the table, its default from the table (test_options checks).
+    fit_model: str = BY_NAME["fit_model"].default  # the fit's model: AUTO or MANUAL
     scheme: str = BY_NAME["scheme"].default
     degree: int = BY_NAME["degree"].default
     tension: Fraction | None = None
@@ -158,6 +159,7 @@ class RefinedItem:
     span: tuple | None = None  # (first, last) key frames replaced; None: every key
     shared_with: list = field(default_factory=list)  # labels of items sharing the result
     copies: object = None  # scope.Copies of the run (undone when the write fails)
+    options: object = None  # Options it was refined with, when not the run's (a fit's model)
 
 
 @dataclass(slots=True)

@@ -16,6 +16,7 @@ import numpy as np
 from ..options import (
     BY_NAME,
     FIT,
+    MODEL_OPTIONS,
     OPTIONS,
     REFINE,
     OptionError,
@@ -49,7 +50,41 @@ _NUMBER = {"type": ["number", "null"]}
 FIT_FIELDS = ("fit_controls", "fit_dense_keys", "fit_error_distance", "fit_frame_distance",
               "fit_error_angle", "fit_frame_angle", "fit_splits", "fit_met",
               "fit_noise_distance", "fit_noise_angle", "fit_tolerance_distance",
-              "fit_tolerance_angle", "fit_chain_distance", "fit_chain_angle")
+              "fit_tolerance_angle", "fit_chain_distance", "fit_chain_angle",
+              "fit_model_choice")
+
+_MODEL = {"scheme": {"enum": ["four_point", "cubic_bspline", "bspline"]},
+          "degree": {"type": "integer", "minimum": 1},
+          "group": {"enum": ["SE3", "SO3xR3"]},
+          "ends": {"enum": ["reflect", "extrapolate"]},
+          "overhang": {"type": "integer", "minimum": 0},
+          "rounds": {"type": "integer", "minimum": 0}}
+_CANDIDATE = {"type": "object", "additionalProperties": False,
+              "required": [*_MODEL, "stage", "frames", "count", "numbers", "met", "error",
+                           "error_translation", "error_rotation", "seconds"],
+              "properties": {**_MODEL, "stage": {"enum": ["exact", "screen", "probe",
+                                                          "pruned", "final", "polish"]},
+                             "frames": {"type": "integer", "minimum": 0},
+                             "count": {"type": "integer", "minimum": 0},
+                             "numbers": {"type": "integer", "minimum": 0},
+                             "met": {"type": "boolean"}, "error": {"type": "number"},
+                             "error_translation": {"type": "number"},
+                             "error_rotation": {"type": "number"},
+                             "seconds": {"type": "number", "minimum": 0}}}
+#: An item's ``fit_model_choice`` (fit_model AUTO; None otherwise): the model chosen
+#: (:meth:`liesub_addon.core.model.ModelChoice.record`), why, and every candidate tried.
+MODEL_CHOICE_SCHEMA = {
+    "type": ["object", "null"], "additionalProperties": False,
+    "required": [*_MODEL, "count", "numbers", "per_control", "exact", "reason", "seconds",
+                 "screened_every", "candidates"],
+    "properties": {**_MODEL, "count": {"type": "integer", "minimum": 0},
+                   "numbers": {"type": "integer", "minimum": 0},
+                   "per_control": {"type": "integer", "minimum": 1},
+                   "exact": {"type": "boolean"}, "reason": {"type": "string"},
+                   "seconds": {"type": "number", "minimum": 0},
+                   "screened_every": {"type": "integer", "minimum": 1},
+                   "candidates": {"type": "array", "items": _CANDIDATE}},
+}
 
 #: The schema of :meth:`ItemReport.to_dict` (a JSON-schema subset: type, properties,
 #: required, additionalProperties, items, enum, minimum).
@@ -88,6 +123,7 @@ ITEM_SCHEMA = {
         "fit_tolerance_angle": _NUMBER,
         "fit_chain_distance": _NUMBER,
         "fit_chain_angle": _NUMBER,
+        "fit_model_choice": MODEL_CHOICE_SCHEMA,
     },
 }
 
@@ -166,6 +202,7 @@ class ItemReport:
     fit_tolerance_angle: float | None = None
     fit_chain_distance: float | None = None   # a bone with fitted parents, in the armature
     fit_chain_angle: float | None = None
+    fit_model_choice: dict | None = None      # fit_model AUTO: the model chosen, and why
 
     def to_dict(self) -> dict:
         out = {name: getattr(self, name) for name in ITEM_SCHEMA["required"]}
@@ -263,6 +300,8 @@ def make_options(operation: str = REFINE, **options) -> steps.Options:
     if operation not in (REFINE, FIT):
         raise ValueError(f"operation must be {REFINE!r} or {FIT!r}, got {operation!r}")
     values = check_options(options, operation)
+    if operation == FIT and "fit_model" not in values and set(values) & set(MODEL_OPTIONS):
+        values["fit_model"] = "MANUAL"   # a model given is the model to fit with
     values = operation_defaults(operation, values) | values
     for name, value in values.items():   # float options but the tension (exact) as floats
         if BY_NAME[name].kind == "float" and name != "tension":
@@ -387,11 +426,13 @@ def refine(items, **options) -> Report:
     return refine_with(resolve_items(items), opts)
 
 
-def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> Report:
+def refine_with(items, options: steps.Options, *, progress=None, scene=None,
+                per_item=None) -> Report:
     """Refine objects and pose bones with :class:`~liesub_addon.blender.refine.Options`
     (not checked against the table again); ``progress(i)`` is called after item i is read;
-    ``scene`` for the ``PREVIEW`` frame range (default: the context's scene). See
-    :func:`refine`."""
+    ``scene`` for the ``PREVIEW`` frame range (default: the context's scene). ``per_item``:
+    None, or per item the Options it is refined (and recorded) with instead (a fit's model
+    chosen per item; items playing one action get one Options). See :func:`refine`."""
     start = time.perf_counter()
     controls.adopt_slotless_records()
     scheme = options.core_scheme()
@@ -407,8 +448,7 @@ def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> 
         try:
             # Linked items are read from their control keys (derive.py, controls.py).
             links, actions, index = derive.prepare(items)
-            outcomes = steps.plan_each(items, options, progress, prepare=True, scene=scene,
-                                       actions=actions)
+            outcomes = _plan_each(items, options, progress, scene, actions, per_item)
         except (ChannelError, steps.PlanError) as err:
             # A refusal of the whole run (a shared action, an unusable frame range): the
             # item it names fails (else the first), the others are not written.
@@ -478,6 +518,26 @@ def refine_with(items, options: steps.Options, *, progress=None, scene=None) -> 
     _finish(report, options, scheme)
     report.seconds = time.perf_counter() - start
     return report
+
+
+def _plan_each(items, options, progress, scene, actions, per_item) -> list:
+    """:func:`.refine.plan_each` of ``items``; with ``per_item``, once per distinct Options,
+    each refined item remembering its own (``RefinedItem.options``)."""
+    if per_item is None:
+        return steps.plan_each(items, options, progress, prepare=True, scene=scene,
+                               actions=actions)
+    kinds: dict = {}
+    for i, opts in enumerate(per_item):
+        kinds.setdefault(opts, []).append(i)
+    outcomes: list = [None] * len(items)
+    for opts, members in kinds.items():
+        done = steps.plan_each([items[i] for i in members], opts, None, prepare=True,
+                               scene=scene, actions=[actions[i] for i in members])
+        for i, outcome in zip(members, done, strict=True):
+            if isinstance(outcome, steps.RefinedItem):
+                outcome.options = opts
+            outcomes[i] = outcome
+    return outcomes
 
 
 def not_planned(rep, outcome) -> None:

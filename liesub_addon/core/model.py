@@ -10,11 +10,16 @@ pruned:
    ``m`` controls with ``r`` rounds (and ``k`` more on each side for a model with ``k``
    controls past the ends; the fewest controls first; no split at impacts: a fit that
    holds the tolerance on every frame with one piece needs none). A model that reproduces
-   the dense poses to within :data:`EXACT` of the tolerance is taken at once: the dense keys
-   are its refinement, and its controls are the ones refined.
+   the dense poses (to :data:`EXACT` of the tolerance, or to :data:`PRECISION`: keys in
+   single precision) is the count to beat: the dense keys are its refinement, and its
+   controls are the ones refined; it wins ties. (A motion that many models reproduce, a
+   parabola under the four-point scheme, may take fewer controls than the aligned count.)
+   A probe that holds the tolerance without reproducing them is a candidate like the
+   others.
 2. **Screen.** Every model at the table's 3 rounds in SO(3) x R3 (the cheaper group: its
-   translation is linear), then in SE(3) the :data:`SE3_SCREENED` best of those, then
-   other rounds for the :data:`ROUNDS_SCREENED` best (up while the count falls). On long
+   translation is linear), then in SE(3), the twins of the :data:`SE3_SCREENED` best of
+   those first, then other rounds for the :data:`ROUNDS_SCREENED` best (up while the count
+   falls). A model is searched only when it may beat the best so far (:data:`PRUNE`). On long
    motion (more than :data:`SCREEN_FRAMES` frames) the screen fits every ``k``-th frame only:
    the count a smooth model needs depends on the motion, not on its frames.
 3. **Final.** The best screened models are fitted on every frame, in order of their screened
@@ -57,7 +62,7 @@ ROTATION_NUMBERS = {"QUATERNION": 4, "AXIS_ANGLE": 4}
 SCREEN_FRAMES = 400
 #: Frames the screen keeps at least (every k-th frame: k = frames // SCREEN_KEEP).
 SCREEN_KEEP = 200
-#: Models of the SO(3) x R3 screen that are screened in SE(3) too.
+#: Models of the SO(3) x R3 screen whose SE(3) twins are screened first.
 SE3_SCREENED = 2
 #: A model is not searched when, fitted at one control fewer than the best screened count
 #: (:data:`PRUNE_ITERATIONS` steps), its worst error is above this many tolerances: its
@@ -73,12 +78,18 @@ ROUNDS = (2, 3, 4, 5, 6)
 MARGIN = 0.15
 #: Most models fitted on every frame after a screen.
 FINALS = 3
-#: A model whose worst error is at most this share of the tolerance reproduces the dense
-#: poses: they are its refinement.
+#: A model whose worst error is at most this share of the tolerance, or within
+#: :data:`PRECISION` of the dense poses, reproduces them: they are its refinement.
 EXACT = 1e-6
-#: Levenberg-Marquardt steps of an exact-refinement probe (an exact refinement converges in
-#: a few).
-PROBE_ITERATIONS = 10
+#: The precision of dense poses read from keys: single precision (about 6e-8 relative) with
+#: room for a few roundings; translation relative to the largest location (plus one), and
+#: rotation in radians.
+PRECISION = 1e-6
+#: Levenberg-Marquardt steps of an exact-refinement probe: an exact refinement converges
+#: quadratically, to within :data:`NEAR` of the tolerance in 3 steps (to 1e-3 of it in the
+#: sharp random motions of the tests); a probe that gets there is converged to the end.
+PROBE_ITERATIONS = 3
+NEAR = 0.05
 
 
 def numbers_per_control(rotation_mode: str = "QUATERNION", scale: bool = False) -> int:
@@ -311,12 +322,14 @@ def choose_model(times, poses, closed=False, period=None, tolerance=None, count=
         return trial
 
     exact = None if count is not None else _exact(search, base, keep)
-    every = 1
-    if exact is None:
-        every = _screen_step(t, V, closed)
-        screened = _screen(search, base, every, keep, order)
-        _finals(search, screened, every, keep)
+    every = _screen_step(t, V, closed)
+    screened = _screen(search, base, every, keep, order, exact)
+    _finals(search, screened, every, keep, exact)
     best = min(results, key=lambda tr: _key(tr, order.get(tr.model.with_rounds(3), 0), count))
+    if exact is not None and exact.numbers <= best.numbers:
+        best = exact   # ties go to the model whose refinement the dense keys are
+    else:
+        exact = None
     fit = results[best]
     polished = False
     if not exact and best.met and count is None and len(fit.pieces) == 1:
@@ -357,16 +370,37 @@ def _exact(search, base, keep):
         # controls past the ends: the dense frames are the refinement's middle, cropped
         probes += [(m + 2 * model.overhang, model.with_rounds(r)) for model in base]
     probes.sort(key=lambda p: p[0])  # stable: the candidates' order within a count
-    for m, model in probes:
+    # SO(3) x R3 first: its rotations are refined as SE(3)'s are (the rotation part of the
+    # log-exp rule in SE(3) is the rule in SO(3)), and fitted apart from its translations:
+    # an SE(3) model is probed only where its SO(3) x R3 twin got the rotations exactly
+    rotations = {}
+    for m, model in sorted(probes, key=lambda p: (p[0], p[1].group != "SO3xR3")):
+        twin = (m, model.with_group("SO3xR3"))
+        if model.group == "SE3" and twin in rotations and rotations[twin] > NEAR:
+            continue
         trial, fit = search.fit(model, "exact", count=m, impacts=False,
                                 max_iterations=PROBE_ITERATIONS)
-        if trial is not None and trial.error <= EXACT:
-            # converged fully (the probe stops after a few steps)
+        if trial is None:
+            continue
+        if model.group == "SO3xR3":
+            rotations[(m, model)] = trial.error_rotation / fit.tolerance[1]
+        if trial.error <= NEAR:  # converging on it: to the end
             again, fit2 = search.fit(model, "polish", count=m, impacts=False)
             if again is not None and again.error <= trial.error:
                 trial, fit = again, fit2
-            return keep(trial, fit)
+            if _reproduces(search, trial):
+                return keep(trial, fit)
+        if trial.met:  # a candidate like the others
+            keep(trial, fit)
     return None
+
+
+def _reproduces(search, trial) -> bool:
+    """The trial's refinement reproduces the dense poses (:data:`EXACT`, :data:`PRECISION`)."""
+    tol = search.kwargs["tolerance"]
+    extent = 1.0 + float(np.abs(search.P[:, :3, 3]).max())
+    return (trial.error_translation <= max(EXACT * tol[0], PRECISION * extent)
+            and trial.error_rotation <= max(EXACT * tol[1], PRECISION))
 
 
 def _screen_step(t, V, closed) -> int:
@@ -396,8 +430,9 @@ def _subsample(n, k, closed):
     return idx
 
 
-def _screen(search, base, every, keep, order):
-    """The screened trials, best first (see the module: stage 2)."""
+def _screen(search, base, every, keep, order, exact=None):
+    """The screened trials, best first (see the module: stage 2); ``exact``: the trial of
+    an exact refinement, the count to beat."""
     if every > 1:
         idx = _subsample(len(search.t), every, search.closed)
         sub = dict(t=search.t[idx], P=search.P[idx], differences=None)
@@ -410,7 +445,8 @@ def _screen(search, base, every, keep, order):
                       key=lambda tr: _key(tr, order.get(tr.model.with_rounds(3), 0), count))
 
     def run(model):
-        lead = rank(tr for tr in search.trials if tr.stage == "screen")
+        lead = rank([tr for tr in search.trials if tr.stage == "screen"]
+                    + ([exact] if exact is not None and every == 1 else []))
         if count is None and lead and lead[0].met and not _can_win(search, model, lead[0],
                                                                    sub):
             return None
@@ -421,10 +457,10 @@ def _screen(search, base, every, keep, order):
 
     cheap = [m for m in base if m.group == "SO3xR3"]
     rest = [m for m in base if m.group != "SO3xR3"]
-    done = [run(m) for m in (cheap or rest)]
-    if cheap and rest:
-        lead = [tr.model.with_group("SE3") for tr in rank(done)[:SE3_SCREENED]]
-        done += [run(m) for m in lead if m in rest]
+    done = [run(m) for m in cheap]
+    # SE(3): the twins of the best SO(3) x R3 models first, then the others (pruned)
+    lead = [tr.model.with_group("SE3") for tr in rank(done)[:SE3_SCREENED]]
+    done += [run(m) for m in sorted(rest, key=lambda m: m not in lead)]
     for tr in rank(done)[:ROUNDS_SCREENED]:
         first = tr
         for rounds in (4, 5, 6):  # up while the count falls
@@ -453,11 +489,11 @@ def _can_win(search, model, lead, sub) -> bool:
     return False
 
 
-def _finals(search, screened, every, keep):
+def _finals(search, screened, every, keep, exact=None):
     """Fit the best screened models on every frame (see the module: stage 3)."""
     if every == 1:
         return
-    best, seen = None, set()
+    best, seen = exact, set()
     for tr in screened:
         if len(seen) >= FINALS or tr.model in seen:
             continue
@@ -468,7 +504,7 @@ def _finals(search, screened, every, keep):
         keep(trial, fit)
         if trial is not None and trial.met and (best is None or trial.numbers < best.numbers):
             best = trial
-    if not any(tr.stage == "final" for tr in search.trials):
+    if exact is None and not any(tr.stage == "final" for tr in search.trials):
         keep(*search.fit(screened[0].model, "final"))
 
 

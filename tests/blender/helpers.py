@@ -490,6 +490,11 @@ class FakeLayout:
 
     column = row = box = split = _sub
 
+    def panel(self, idname, default_closed=False):
+        """A layout panel: its header and its body (drawn open)."""
+        self.log.append(("panel", idname, default_closed))
+        return FakeLayout(self.log), FakeLayout(self.log)
+
     def prop(self, data, name, **kw):
         self.log.append(("prop", name, kw.get("text")))
 

@@ -117,7 +117,8 @@ def test_each_option_belongs_to_an_operation_and_the_fit_options_to_the_fit_only
                for o in table.OPTIONS)
     fit_only = {o.name for o in table.OPTIONS if o.operations == {table.FIT}}
     assert fit_only == {"fit_distance", "fit_angle", "fit_above_noise", "fit_in_armature",
-                        "fit_count", "fit_impacts", "fit_impact_threshold", "fit_overhang"}
+                        "fit_count", "fit_impacts", "fit_impact_threshold", "fit_overhang",
+                        "fit_model"}
     refine_props = set(operator_rna().keys())
     fit_props = set(operator_rna("liesub_fit").keys())
     assert not fit_only & refine_props
@@ -451,7 +452,14 @@ def test_redo_panel_draws_the_options_of_the_scheme(scheme, operator):
     fake.properties = types.SimpleNamespace(is_property_set=lambda name: False)
     fake.gather_options = lambda update=True: op_cls.gather_options(fake, update)
     op_cls.draw(fake, bpy.context)
-    assert fake.layout.props() == shown(scheme, operation=OPERATORS[operator])
+    expected = shown(scheme, operation=OPERATORS[operator])
+    if OPERATORS[operator] == table.FIT:  # Model first, its options in the Override panel
+        model = [n for n in expected if n in table.MODEL_OPTIONS]
+        expected = ["fit_model", *model, *(n for n in expected
+                                           if n not in model and n != "fit_model")]
+        panels = [e for e in fake.layout.log if e[0] == "panel"]
+        assert panels == [("panel", "LIESUB_fit_model_override", True)]  # closed: Auto
+    assert fake.layout.props() == expected
 
 
 def test_the_impact_threshold_is_shown_while_splitting_at_impacts():
