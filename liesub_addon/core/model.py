@@ -86,10 +86,11 @@ EXACT = 1e-6
 #: rotation in radians.
 PRECISION = 1e-6
 #: Levenberg-Marquardt steps of an exact-refinement probe: an exact refinement converges
-#: quadratically, to within :data:`NEAR` of the tolerance in 3 steps (to 1e-3 of it in the
-#: sharp random motions of the tests); a probe that gets there is converged to the end.
-PROBE_ITERATIONS = 3
-NEAR = 0.05
+#: quadratically, to within :data:`NEAR` of the tolerance in 4 steps (to 1e-3 of it in 3
+#: on most of the sharp random motions of the tests); a probe that gets there is converged
+#: to the end (it holds the tolerance, and is a candidate, whether exact or not).
+PROBE_ITERATIONS = 4
+NEAR = 0.5
 
 
 def numbers_per_control(rotation_mode: str = "QUATERNION", scale: bool = False) -> int:
