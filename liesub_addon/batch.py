@@ -203,8 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _flag_default(option):
     """What :func:`add_option_flags` makes an option's value when its flag is not given."""
-    if option.fit_default is not None:
-        return None
+    if option.fit_default is not None or option.name == "fit_model":
+        return None    # fit_model: Manual when a model is given (fill_defaults)
     if option.kind == "enum":
         return option.default.lower()
     if option.kind in ("int", "float") and option.schemes:
@@ -221,6 +221,12 @@ def fill_defaults(args, table=None) -> None:
     operation = table.FIT if args.fit else table.REFINE
     given = {name: getattr(args, name) for name in table.FIT_SETTINGS
              if getattr(args, name) is not None}
+    if args.fit and getattr(args, "fit_model", None) is None:
+        # a model given (scheme, group, ends, degree, tension, rounds other than the
+        # default, no controls past the ends) and no --fit-model: Manual
+        model = given or args.degree is not None or args.tension is not None or (
+            args.rounds != table.BY_NAME["rounds"].default) or not args.fit_overhang
+        args.fit_model = "manual" if model else "auto"
     for name, value in table.operation_defaults(operation, given).items():
         setattr(args, name, value.lower())
 

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import schema_check
 
-from liesub_addon import api
+from liesub_addon import api, batch
 from liesub_addon import options as table
 
 pytestmark = pytest.mark.bpy
@@ -185,3 +185,17 @@ def test_auto_stores_fewer_numbers_than_the_old_defaults_on_smooth_motion(scene)
         counts[model] = rep.fit_controls
         api.control_step("restore", [ob])
     assert counts["AUTO"] < counts["MANUAL"]
+
+
+@pytest.mark.parametrize("flags,model", [
+    ([], "AUTO"), (["--scheme", "cubic_bspline"], "MANUAL"), (["--rounds", "4"], "MANUAL"),
+    (["--no-fit-overhang"], "MANUAL"), (["--group", "se3"], "MANUAL"),
+    (["--scheme", "cubic_bspline", "--fit-model", "auto"], "AUTO"),
+    (["--fit-model", "manual"], "MANUAL")])
+def test_batch_fit_model_is_manual_when_a_model_is_given(flags, model):
+    args = batch.parse_args(["--objects", "A", "--output", "o.blend", "--fit", *flags])
+    assert batch.operator_kwargs(args)["fit_model"] == model
+    # and the API does the same from the options given
+    given = {"scheme": "CUBIC_BSPLINE"} if "--scheme" in flags else {}
+    opts = api.make_options(operation="fit", **given)
+    assert opts.fit_model == ("MANUAL" if given else "AUTO")

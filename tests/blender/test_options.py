@@ -241,7 +241,9 @@ def test_batch_flags_are_the_table():
             assert list(action.choices) == [i.lower() for i in option.identifiers]
             # an option with a default per operation: not given unless on the command line
             # (parse_args gives it the operation's default)
-            expected = None if option.name in FIT_DEFAULTS else option.default.lower()
+            # fit_model too: Manual when a model is given (batch.fill_defaults)
+            expected = None if option.name in (*FIT_DEFAULTS, "fit_model") \
+                else option.default.lower()
             assert action.default == expected, option.name
         else:
             assert action.type is {"int": int, "float": float}[option.kind], option.name
@@ -307,6 +309,8 @@ def test_batch_defaults_reach_the_operator_as_the_table_defaults():
         kwargs = batch.operator_kwargs(parse(*(["--fit"] if operation == table.FIT else [])))
         expected = {o.name: o.default for o in table.OPTIONS if not o.schemes}
         expected |= FIT_DEFAULTS if operation == table.FIT else REFINE_DEFAULTS
+        if operation != table.FIT:   # the fit's model is not given to Refine Keys
+            del expected["fit_model"]
         assert kwargs == expected, operator
         props = operator_rna(operator)
         for name, value in kwargs.items():
