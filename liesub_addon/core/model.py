@@ -484,7 +484,9 @@ def _can_win(search, model, lead, sub) -> bool:
     if m < lo or m > frames + 2 * model.overhang:
         return m >= lo
     trial, _ = search.fit(model, "probe", count=m, max_iterations=PRUNE_ITERATIONS, **sub)
-    if trial is None or trial.error <= PRUNE:
+    if trial is None:  # fewer controls than the pieces it splits into need: cannot win
+        return False
+    if trial.error <= PRUNE:
         return True
     search.trials[-1] = replace(trial, stage="pruned")
     return False
