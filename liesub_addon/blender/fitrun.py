@@ -155,6 +155,8 @@ def _fill(rep, plan) -> None:
     rep.sign_flips = int(keys.sign_flips)
     if plan.note:
         rep.notes.append(plan.note)
+    if plan.choice is not None:   # fit_model AUTO: the model chosen, and why
+        rep.notes.append(f"{rep.label}: Auto chose {plan.choice.reason}")
     for name, value in record.items():
         setattr(rep, name, value)
     noise = _noise_message(rep, plan)

@@ -267,7 +267,6 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None):
             if options.fit_model == "AUTO":
                 choice, chosen, group = _choose(keys, target, group, common, options)
                 fit = choice.fit
-                note = _noted(note, f"{keys.label}: Auto chose {choice.reason}")
             else:
                 fit = fit_controls(
                     keys.times, target, scheme, options.rounds, group, bool(keys.cyclic),
@@ -301,9 +300,13 @@ def _choose(keys, target, group, common, options):
     groups = ("SO3xR3", "SE3") if refine.choose_group(keys, "SE3")[0] == "SE3" \
         else ("SO3xR3",)
     rotation = keys.rotation_mode if keys.rotation_mode else "QUATERNION"
+    models = candidates(bool(keys.cyclic), groups=groups)
+    if keys.cyclic:
+        # a cycle plays the B-splines' controls (phased before the first dense key) off
+        # their fit here: the interpolatory scheme only, whose controls lie on the keys
+        models = tuple(m for m in models if m.scheme == "four_point")
     choice = choose_model(keys.times, target, bool(keys.cyclic), group=group,
-                          models=candidates(bool(keys.cyclic), groups=groups),
-                          rotation_mode=rotation, **common)
+                          models=models, rotation_mode=rotation, **common)
     return choice, model_options(options, choice.model), choice.model.group
 
 
