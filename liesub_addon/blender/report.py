@@ -45,7 +45,41 @@ FIT_FIELDS = ("fit_controls", "fit_dense_keys", "fit_error_distance", "fit_frame
               "fit_noise_distance", "fit_noise_angle", "fit_tolerance_distance",
               "fit_tolerance_angle", "fit_chain_distance", "fit_chain_angle",
               "fit_armature_distance", "fit_armature_angle", "fit_armature_frame_distance",
-              "fit_armature_frame_angle", "fit_armature_met", "fit_tightened")
+              "fit_armature_frame_angle", "fit_armature_met", "fit_tightened",
+              "fit_model_choice")
+
+_MODEL = {"scheme": {"enum": ["four_point", "cubic_bspline", "bspline"]},
+          "degree": {"type": "integer", "minimum": 1},
+          "group": {"enum": ["SE3", "SO3xR3"]},
+          "ends": {"enum": ["reflect", "extrapolate"]},
+          "overhang": {"type": "integer", "minimum": 0},
+          "rounds": {"type": "integer", "minimum": 0}}
+_CANDIDATE = {"type": "object", "additionalProperties": False,
+              "required": [*_MODEL, "stage", "frames", "count", "numbers", "met", "error",
+                           "error_translation", "error_rotation", "seconds"],
+              "properties": {**_MODEL, "stage": {"enum": ["exact", "screen", "probe",
+                                                          "pruned", "final", "polish"]},
+                             "frames": {"type": "integer", "minimum": 0},
+                             "count": {"type": "integer", "minimum": 0},
+                             "numbers": {"type": "integer", "minimum": 0},
+                             "met": {"type": "boolean"}, "error": {"type": "number"},
+                             "error_translation": {"type": "number"},
+                             "error_rotation": {"type": "number"},
+                             "seconds": {"type": "number", "minimum": 0}}}
+#: An item's ``fit_model_choice`` (fit_model AUTO; None otherwise): the model chosen
+#: (:meth:`liesub_addon.core.model.ModelChoice.record`), why, and every candidate tried.
+MODEL_CHOICE_SCHEMA = {
+    "type": ["object", "null"], "additionalProperties": False,
+    "required": [*_MODEL, "count", "numbers", "per_control", "exact", "reason", "seconds",
+                 "screened_every", "candidates"],
+    "properties": {**_MODEL, "count": {"type": "integer", "minimum": 0},
+                   "numbers": {"type": "integer", "minimum": 0},
+                   "per_control": {"type": "integer", "minimum": 1},
+                   "exact": {"type": "boolean"}, "reason": {"type": "string"},
+                   "seconds": {"type": "number", "minimum": 0},
+                   "screened_every": {"type": "integer", "minimum": 1},
+                   "candidates": {"type": "array", "items": _CANDIDATE}},
+}
 
 #: The schema of :meth:`ItemReport.to_dict` (a JSON-schema subset: type, properties,
 #: required, additionalProperties, items, enum, minimum).
@@ -90,6 +124,7 @@ ITEM_SCHEMA = {
         "fit_armature_frame_angle": _NUMBER,
         "fit_armature_met": {"type": ["boolean", "null"]},
         "fit_tightened": _COUNT,
+        "fit_model_choice": MODEL_CHOICE_SCHEMA,
     },
 }
 
@@ -178,6 +213,7 @@ class ItemReport:
     fit_armature_frame_angle: float | None = None
     fit_armature_met: bool | None = None
     fit_tightened: int | None = None
+    fit_model_choice: dict | None = None      # fit_model AUTO: the model chosen, and why
 
     def to_dict(self) -> dict:
         out = {name: getattr(self, name) for name in ITEM_SCHEMA["required"]}

@@ -15,6 +15,7 @@ import numpy as np
 from ..options import (
     BY_NAME,
     FIT,
+    MODEL_OPTIONS,
     REFINE,
     TENSION_SCHEMES,
     OptionError,
@@ -41,6 +42,8 @@ def make_options(operation: str = REFINE, **options) -> Options:
     if operation not in (REFINE, FIT):
         raise ValueError(f"operation must be {REFINE!r} or {FIT!r}, got {operation!r}")
     values = check_options(options, operation)
+    if operation == FIT and "fit_model" not in values and set(values) & set(MODEL_OPTIONS):
+        values["fit_model"] = "MANUAL"   # a model given is the model to fit with
     values = operation_defaults(operation, values) | values
     for name, value in values.items():   # float options but the tension (exact) as floats
         if BY_NAME[name].kind == "float" and name != "tension":
@@ -138,11 +141,13 @@ def refine(items, **options) -> Report:
     return refine_with(resolve_items(items), opts)
 
 
-def refine_with(items, options: Options, *, progress=None, scene=None) -> Report:
+def refine_with(items, options: Options, *, progress=None, scene=None,
+                per_item=None) -> Report:
     """Refine objects and pose bones with :class:`~liesub_addon.blender.refine.Options`
     (not checked against the table again); ``progress(i)`` is called after item i is read;
-    ``scene`` for the ``PREVIEW`` frame range (default: the context's scene). See
-    :func:`refine`."""
+    ``scene`` for the ``PREVIEW`` frame range (default: the context's scene). ``per_item``:
+    None, or per item the Options it is refined (and recorded) with instead (a fit's model
+    chosen per item; items playing one action get one Options). See :func:`refine`."""
     start = time.perf_counter()
     controls.adopt_slotless_records()
     report, scheme = new_report(items, options)
@@ -152,8 +157,7 @@ def refine_with(items, options: Options, *, progress=None, scene=None) -> Report
         try:
             # Linked items are read from their control keys (derive.py, controls.py).
             links, actions, index = derive.prepare(items)
-            outcomes = plan.plan_each(items, options, progress, prepare=True, scene=scene,
-                                       actions=actions)
+            outcomes = _plan_each(items, options, progress, scene, actions, per_item)
         except (ChannelError, plan.PlanError) as err:
             # A refusal of the whole run (a shared action, an unusable frame range): the
             # item it names fails (else the first), the others are not written.
@@ -224,6 +228,26 @@ def refine_with(items, options: Options, *, progress=None, scene=None) -> Report
     report.seconds = time.perf_counter() - start
     return report
 
+
+
+def _plan_each(items, options, progress, scene, actions, per_item) -> list:
+    """:func:`.refine.plan.plan_each` of ``items``; with ``per_item``, once per distinct
+    Options, each refined item remembering its own (``RefinedItem.options``)."""
+    if per_item is None:
+        return plan.plan_each(items, options, progress, prepare=True, scene=scene,
+                              actions=actions)
+    kinds: dict = {}
+    for i, opts in enumerate(per_item):
+        kinds.setdefault(opts, []).append(i)
+    outcomes: list = [None] * len(items)
+    for opts, members in kinds.items():
+        done = plan.plan_each([items[i] for i in members], opts, None, prepare=True,
+                              scene=scene, actions=[actions[i] for i in members])
+        for i, outcome in zip(members, done, strict=True):
+            if isinstance(outcome, plan.RefinedItem):
+                outcome.options = opts
+            outcomes[i] = outcome
+    return outcomes
 
 def _finish(report: Report, options, scheme) -> None:
     refined = settle(report, "refined", "no selected item has two or more keys")

@@ -117,7 +117,8 @@ def test_each_option_belongs_to_an_operation_and_the_fit_options_to_the_fit_only
                for o in table.OPTIONS)
     fit_only = {o.name for o in table.OPTIONS if o.operations == {table.FIT}}
     assert fit_only == {"fit_distance", "fit_angle", "fit_above_noise", "fit_channels_alone",
-                        "fit_count", "fit_impacts", "fit_impact_threshold", "fit_overhang"}
+                        "fit_count", "fit_impacts", "fit_impact_threshold", "fit_overhang",
+                        "fit_model"}
     refine_props = set(operator_rna().keys())
     fit_props = set(operator_rna("liesub_fit").keys())
     assert not fit_only & refine_props
@@ -230,7 +231,9 @@ def test_batch_flags_are_the_table():
             assert list(action.choices) == [i.lower() for i in option.identifiers]
             # an option with a default per operation: not given unless on the command line
             # (parse_args gives it the operation's default)
-            expected = None if option.name in FIT_DEFAULTS else option.default.lower()
+            # fit_model too: Manual when a model is given (batch.fill_defaults)
+            expected = None if option.name in (*FIT_DEFAULTS, "fit_model") \
+                else option.default.lower()
             assert action.default == expected, option.name
         else:
             assert action.type is {"int": int, "float": float}[option.kind], option.name
@@ -296,6 +299,8 @@ def test_batch_defaults_reach_the_operator_as_the_table_defaults():
         kwargs = batch.operator_kwargs(parse(*(["--fit"] if operation == table.FIT else [])))
         expected = {o.name: o.default for o in table.OPTIONS if not o.schemes}
         expected |= FIT_DEFAULTS if operation == table.FIT else REFINE_DEFAULTS
+        if operation != table.FIT:   # the fit's model is not given to Refine Keys
+            del expected["fit_model"]
         assert kwargs == expected, operator
         props = operator_rna(operator)
         for name, value in kwargs.items():
@@ -441,7 +446,14 @@ def test_redo_panel_draws_the_options_of_the_scheme(scheme, operator):
     fake.properties = types.SimpleNamespace(is_property_set=lambda name: False)
     fake.gather_options = lambda update=True: op_cls.gather_options(fake, update)
     op_cls.draw(fake, bpy.context)
-    assert fake.layout.props() == shown(scheme, operation=OPERATORS[operator])
+    expected = shown(scheme, operation=OPERATORS[operator])
+    if OPERATORS[operator] == table.FIT:  # Model first, its options in the Override panel
+        model = [n for n in expected if n in table.MODEL_OPTIONS]
+        expected = ["fit_model", *model, *(n for n in expected
+                                           if n not in model and n != "fit_model")]
+        panels = [e for e in fake.layout.log if e[0] == "panel"]
+        assert panels == [("panel", "LIESUB_fit_model_override", True)]  # closed: Auto
+    assert fake.layout.props() == expected
 
 
 def test_the_impact_threshold_is_shown_while_splitting_at_impacts():

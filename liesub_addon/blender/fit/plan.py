@@ -32,6 +32,7 @@ import numpy as np
 
 from ...core.fit import FitCancelled, default_overhang, fit_controls, noise_level
 from ...core.groups import get_group
+from ...core.model import candidates, carried_differences, choose_model
 from .. import compat
 from ..controls import links as controls
 from ..items import ChannelError, item_label, parent_matrix, parent_static
@@ -45,8 +46,9 @@ from . import chains
 NOISE_SHARE = 0.1
 _NAMED = 5  # frames named in a note
 
-__all__ = ["NOISE_SHARE", "FitPlan", "Written", "dense_source", "max_turn", "noise_counted",
-           "plan_fits", "refine_options", "tolerance", "undo", "write_fits"]
+__all__ = ["NOISE_SHARE", "FitPlan", "Written", "dense_source", "max_turn", "model_options",
+           "noise_counted", "plan_fits", "plan_options", "refine_options", "tolerance", "undo",
+           "write_fits"]
 
 
 def noise_counted(used, asked) -> bool:
@@ -76,6 +78,8 @@ class FitPlan:
     armature: object = None    # chains.Measure: its error in the armature, or None
     goal: tuple | None = None  # (mm, degrees) to hold in the armature: the tolerance used
     tightened: int = 0         # refits with a reduced tolerance to hold it there
+    choice: object = None      # fit_model AUTO: the core ModelChoice
+    model: object = None       # fit_model AUTO: the Options of the model chosen
 
 
 @dataclass(slots=True)
@@ -122,6 +126,26 @@ def refine_options(options: refine.Options) -> refine.Options:
     no holds, every key, LINEAR."""
     return replace(options, key_placement="FRAMES", keep_holds=False, frame_range="ALL",
                    keep_original=True, interpolation="LINEAR")
+
+
+#: Core model scheme -> the option table's scheme identifier.
+_MODEL_SCHEMES = {"four_point": "FOUR_POINT", "cubic_bspline": "CUBIC_BSPLINE",
+                  "bspline": "BSPLINE"}
+
+
+def model_options(options: refine.Options, model) -> refine.Options:
+    """``options`` with the model Auto chose (a :class:`liesub_addon.core.model.Model`):
+    its scheme (the standard tension), degree, group, end rule, rounds and Past the Ends."""
+    return replace(options, scheme=_MODEL_SCHEMES[model.scheme], degree=int(model.degree),
+                   tension=None, group="SE3" if model.group == "SE3" else "SO3_R3",
+                   ends=model.ends.upper(), rounds=int(model.rounds),
+                   fit_overhang=bool(model.overhang), fit_model="MANUAL")
+
+
+def plan_options(plan: FitPlan, options: refine.Options) -> refine.Options:
+    """The options a plan's controls are refined with (:func:`refine_options`): the run's,
+    or those of the model Auto chose for it."""
+    return refine_options(options if plan.model is None else plan.model)
 
 
 #: The most a fitted control step may turn where the control keys are read the short way.
@@ -298,19 +322,34 @@ def _plan(shared, options, scene, cancel=None):
         dense = source[0] if source is not None else keys.item.id_data.animation_data.action
         slot = source[1] if source is not None else compat.assigned_slot(keys.item.id_data)
         mm_unit = _mm_per_unit(scene) * stretch
-        kw = dict(count=count, period=keys.period, differences=diffs,
-                  impacts=bool(options.fit_impacts) and not keys.cyclic,
-                  impact_threshold=float(options.fit_impact_threshold),
-                  ends=options.core_ends(), max_turn=max_turn(keys, options),
-                  overhang=overhang,  # the core ignores it on closed motion
-                  cancel=cancel)
+        diffs_group = group
+        common = dict(count=count, period=keys.period, differences=diffs,
+                      impacts=bool(options.fit_impacts) and not keys.cyclic,
+                      impact_threshold=float(options.fit_impact_threshold),
+                      max_turn=max_turn(keys, options))
+        # the model: the options' (Manual), or the one Auto chooses on the first fit (a
+        # refit to hold the item in the armature keeps it)
+        model = (scheme, options.rounds, options.core_ends(), overhang)
         own_tol, above = (tol[0] / stretch, tol[1]), bool(options.fit_above_noise)
-        goal, plan, tightened = None, None, 0
+        goal, plan, tightened, choice, chosen = None, None, 0, None, None
         while True:
             try:
-                fit = fit_controls(keys.times, target, scheme, options.rounds, group,
-                                   bool(keys.cyclic), tolerance=own_tol,
-                                   above_noise=above, noise=noise, **kw)
+                if options.fit_model == "AUTO" and choice is None:
+                    choice, chosen, group = _choose(
+                        keys, target, group, dict(common, tolerance=own_tol,
+                                                  above_noise=above, noise=noise), options)
+                    fit, picked = choice.fit, choice.model
+                    model = (picked.core_scheme(), picked.rounds, picked.ends,
+                             picked.overhang)
+                    if diffs is not None and picked.group != diffs_group:
+                        common["differences"] = carried_differences(
+                            target, diffs, picked.group, bool(keys.cyclic))
+                else:
+                    fit = fit_controls(keys.times, target, model[0], model[1], group,
+                                       bool(keys.cyclic), tolerance=own_tol,
+                                       above_noise=above, noise=noise, ends=model[2],
+                                       overhang=model[3],  # ignored on closed motion
+                                       cancel=cancel, **common)
             except (ValueError, FloatingPointError) as err:
                 plan = ChannelError(keys.label, f"cannot fit control poses: {err}",
                                     "bad_fit")
@@ -320,7 +359,8 @@ def _plan(shared, options, scene, cancel=None):
             plan = FitPlan(keys, group, note, fit, _scales_at(keys, fit.times), dense, slot,
                            shared.copies, (float(options.fit_distance),
                                            float(options.fit_angle)),
-                           count is not None, mm_unit, held=held is not None)
+                           count is not None, mm_unit, held=held is not None,
+                           choice=choice, model=chosen)
             if goal is None:     # the tolerance used (asked, plus the noise counted)
                 goal = (float(fit.tolerance[0]) * mm_unit,
                         math.degrees(float(fit.tolerance[1])))
@@ -446,6 +486,24 @@ def _below_noise(plan) -> ChannelError | None:
                         "below_noise")
 
 
+def _choose(keys, target, group, common, options):
+    """Auto's fit of one item (:func:`liesub_addon.core.model.choose_model`): ``(choice,
+    Options of the model chosen, core group)``. SE(3) is a candidate only where every
+    location channel is keyed (:func:`.refine.choose_group`); the differences are in
+    ``group``."""
+    groups = ("SO3xR3", "SE3") if refine.choose_group(keys, "SE3")[0] == "SE3" \
+        else ("SO3xR3",)
+    rotation = keys.rotation_mode if keys.rotation_mode else "QUATERNION"
+    models = candidates(bool(keys.cyclic), groups=groups)
+    if keys.cyclic:
+        # a cycle plays the B-splines' controls (phased before the first dense key) off
+        # their fit here: the interpolatory scheme only, whose controls lie on the keys
+        models = tuple(m for m in models if m.scheme == "four_point")
+    choice = choose_model(keys.times, target, bool(keys.cyclic), group=group,
+                          models=models, rotation_mode=rotation, **common)
+    return choice, model_options(options, choice.model), choice.model.group
+
+
 def _noted(note: str | None, more: str | None) -> str | None:
     """``note`` and ``more`` joined by "; " (either may be None)."""
     return "; ".join(filter(None, (note, more))) or None
@@ -545,6 +603,8 @@ def fit_summary(plan: FitPlan) -> dict:
         "fit_armature_met": None if arm is None else bool(
             arm.distance <= goal[0] * (1 + 1e-3) and arm.angle <= goal[1] * (1 + 1e-3)),
         "fit_tightened": int(plan.tightened),
+        "fit_model_choice": None if plan.choice is None else {
+            **plan.choice.record(), "seconds": float(plan.choice.seconds)},
     }
 
 
@@ -578,6 +638,8 @@ def _fit_record(plan: FitPlan, options: refine.Options) -> dict:
         "fit_impacts": int(bool(options.fit_impacts)),
         "fit_impact_threshold": float(options.fit_impact_threshold),
         "fit_overhang": int(bool(options.fit_overhang)),
+        "fit_model": options.fit_model,
+        **({} if plan.choice is None else _model_record(plan.choice)),
         "group_fitted": plan.group,
         "label": plan.keys.label,
         # a bone fitted with its parent bones: its error in the armature (.chains)
@@ -588,6 +650,15 @@ def _fit_record(plan: FitPlan, options: refine.Options) -> dict:
             "armature_angle": summary["fit_armature_angle"],
             "armature_met": int(summary["fit_armature_met"])}),
     }
+
+
+def _model_record(choice) -> dict:
+    """The fit record's fields of the model Auto chose (plain values: ID properties)."""
+    m = choice.model
+    return {"model_scheme": m.scheme, "model_degree": int(m.degree), "model_group": m.group,
+            "model_ends": m.ends, "model_overhang": int(m.overhang),
+            "model_rounds": int(m.rounds), "model_numbers": int(choice.numbers),
+            "model_reason": choice.reason}
 
 
 def _mm_per_unit(scene) -> float:

@@ -132,7 +132,10 @@ def _run(items, reports, options, scene, cancel=None):
         failed.errors.append(str(err))
         return
     fitted = [p.keys.item for _, p in plans] + [item for _, item in followers]
-    refined = refine_with(fitted, fitting.refine_options(options), scene=scene)
+    per_item = [fitting.plan_options(p, options) for _, p in plans] + [
+        fitting.plan_options(leader, options) for leader, _ in followers]
+    refined = refine_with(fitted, fitting.refine_options(options), scene=scene,
+                          per_item=per_item)
     by_label = {r.label: r for r in refined.items}
     if refined.status in ("failed", "nothing"):
         fitting.undo(written)
@@ -168,6 +171,8 @@ def _fill(rep, plan) -> None:
     rep.sign_flips = int(keys.sign_flips)
     if plan.note:
         rep.notes.append(plan.note)
+    if plan.choice is not None:   # fit_model AUTO: the model chosen, and why
+        rep.notes.append(f"{rep.label}: Auto chose {plan.choice.reason}")
     for name, value in record.items():
         setattr(rep, name, value)
     noise = _noise_message(rep, plan)

@@ -75,6 +75,7 @@ class RefinedItem:
     span: tuple | None = None  # (first, last) key frames replaced; None: every key
     shared_with: list = field(default_factory=list)  # labels of items sharing the result
     copies: object = None  # scope.Copies of the run (undone when the write fails)
+    options: object = None  # Options it was refined with, when not the run's (a fit's model)
 
 
 def refine_batch(batch: list[Entry], options: Options, scheme: Scheme) -> list[RefinedItem]:
