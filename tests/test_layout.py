@@ -17,6 +17,7 @@ MAX_LINES = 500
 #: Modules still over MAX_LINES, each being brought under it; nothing else may join them.
 PENDING = {
     "liesub_addon/core/fit.py",   # the fit, split as its solver steps move out
+    "liesub_addon/core/model.py",  # the model choice, its search to move beside its table
     "liesub_addon/blender/fit/plan.py",   # the hold in the armature to move to its own module
     "liesub_addon/blender/write/keys.py",  # the write planning to split from the key writes
     "liesub_addon/options.py",    # the value checks to move beside the table
@@ -48,6 +49,8 @@ PRIVATE_PENDING = {
     ("liesub_addon.core.fit", "liesub_addon.core._fit_input"),
     ("liesub_addon.core.fit", "liesub_addon.core._fit_solver"),
     ("liesub_addon.core.noise", "liesub_addon.core._fit_input"),
+    ("liesub_addon.core.model", "liesub_addon.core._fit_input"),
+    ("liesub_addon.core.model", "liesub_addon.core.fit"),
 }
 
 

@@ -39,6 +39,7 @@ from ..items import ChannelError, item_label, parent_matrix, parent_static
 from ..read.keys import read_items
 from ..read.scope import resolve_shared
 from ..refine import plan as refine
+from ..refine.groups import choose_group
 from ..write.keys import write_items
 from . import chains
 
@@ -489,9 +490,9 @@ def _below_noise(plan) -> ChannelError | None:
 def _choose(keys, target, group, common, options):
     """Auto's fit of one item (:func:`liesub_addon.core.model.choose_model`): ``(choice,
     Options of the model chosen, core group)``. SE(3) is a candidate only where every
-    location channel is keyed (:func:`.refine.choose_group`); the differences are in
+    location channel is keyed (:func:`..refine.groups.choose_group`); the differences are in
     ``group``."""
-    groups = ("SO3xR3", "SE3") if refine.choose_group(keys, "SE3")[0] == "SE3" \
+    groups = ("SO3xR3", "SE3") if choose_group(keys, "SE3")[0] == "SE3" \
         else ("SO3xR3",)
     rotation = keys.rotation_mode if keys.rotation_mode else "QUATERNION"
     models = candidates(bool(keys.cyclic), groups=groups)
