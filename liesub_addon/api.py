@@ -58,7 +58,8 @@ from .blender.run import (
     refine_with,
     resolve_items,
 )
-from .options import OptionError, check_options
+from .option_checks import check_options
+from .options import OptionError
 
 __all__ = [
     "FALLBACK_NOTE",

@@ -2,8 +2,8 @@
 
 One flag per option (``--scheme``, ``--rounds``, ...), the control-step flags
 (``--restore``, ``--freeze``, ``--fit``), the defaults of the run's operation, the check of
-the values (:func:`liesub_addon.options.check_options`, its errors said in the flags'
-spelling), the options by name for :func:`liesub_addon.api.make_options`, and the flags
+the values (:func:`liesub_addon.option_checks.check_options`, its errors said in the
+flags' spelling), the options by name for :func:`liesub_addon.api.make_options`, and the flags
 given written back as command-line words (:func:`given_flags`, for farm tasks). No bpy.
 """
 
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 
+from . import option_checks
 from . import options as table
 
 
@@ -139,15 +140,15 @@ def operator_kwargs(args) -> dict:
 
 
 def check_flags(parser: argparse.ArgumentParser, args) -> None:
-    """Refuse what :func:`liesub_addon.options.check_options` refuses (values outside the
-    table's limits, options that do not apply to the chosen scheme, values other than the
+    """Refuse what :func:`liesub_addon.option_checks.check_options` refuses (values outside
+    the table's limits, options that do not apply to the chosen scheme, values other than the
     default of options shown for other schemes only: ``--ends extrapolate`` with an
     approximating scheme) through ``parser.error`` (exit code 2), said with the flags and
     the lower-case scheme names; then fit-only flags given without ``--fit``. Call after
     :func:`fill_defaults`."""
     operation = table.FIT if args.fit else table.REFINE
     try:
-        table.check_options(operator_kwargs(args), operation)
+        option_checks.check_options(operator_kwargs(args), operation)
     except table.OptionError as err:
         option = table.BY_NAME[err.name]
         if not err.schemes:

@@ -12,13 +12,13 @@ import time
 import bpy
 import numpy as np
 
+from ..option_checks import check_options
 from ..options import (
     BY_NAME,
     FIT,
     REFINE,
     TENSION_SCHEMES,
     OptionError,
-    check_options,
     operation_defaults,
 )
 from ..run_options import Options
@@ -33,7 +33,7 @@ from .report import FALLBACK_NOTE, Report, new_report, not_planned, settle
 # ------------------------------------------------------------------------------ options
 def make_options(operation: str = REFINE, **options) -> Options:
     """:class:`liesub_addon.blender.refine.Options` from options given by name, checked
-    against the table (:func:`liesub_addon.options.check_options`); the others take the
+    against the table (:func:`liesub_addon.option_checks.check_options`); the others take the
     table's defaults for ``operation`` (``"refine"``, or ``"fit"``: its own scheme, group
     and ends, :func:`liesub_addon.options.operation_defaults`). Raises
     :class:`~liesub_addon.options.OptionError` (a ValueError) naming a bad or unknown

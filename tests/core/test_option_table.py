@@ -8,6 +8,7 @@ from fractions import Fraction
 
 import pytest
 
+from liesub_addon import option_checks as checks
 from liesub_addon import options as table
 from liesub_addon import run_options as views
 from liesub_addon.core import get_scheme
@@ -125,15 +126,16 @@ def test_operation_defaults_fill_what_is_not_given(scheme):
 
 def test_check_options_reads_the_scheme_of_the_operation():
     # no scheme given: the operation's; extrapolation is the interpolatory schemes'
-    assert table.check_options({"ends": "extrapolate"}, table.FIT) == {"ends": "EXTRAPOLATE"}
+    assert checks.check_options({"ends": "extrapolate"}, table.FIT) == {"ends": "EXTRAPOLATE"}
     with pytest.raises(table.OptionError):
-        table.check_options({"ends": "extrapolate"})
+        checks.check_options({"ends": "extrapolate"})
     with pytest.raises(table.OptionError):
-        table.check_options({"ends": "extrapolate", "scheme": "chaikin"}, table.FIT)
+        checks.check_options({"ends": "extrapolate", "scheme": "chaikin"}, table.FIT)
     # a tension: the fit's four-point scheme has one, Refine Keys' cubic B-spline not
-    assert table.check_options({"tension": "1/20"}, table.FIT) == {"tension": Fraction(1, 20)}
+    assert checks.check_options({"tension": "1/20"}, table.FIT) == {
+        "tension": Fraction(1, 20)}
     with pytest.raises(table.OptionError):
-        table.check_options({"tension": "1/20"})
+        checks.check_options({"tension": "1/20"})
 
 
 def test_the_options_type_is_generated_from_the_table():
