@@ -18,7 +18,6 @@ MAX_LINES = 500
 PENDING = {
     "liesub_addon/core/fit.py",   # the fit, split as its solver steps move out
     "liesub_addon/blender/fit/plan.py",   # the hold in the armature to move to its own module
-    "liesub_addon/blender/write/keys.py",  # the write planning to split from the key writes
 }
 
 #: The layers of the Blender layer, top first, by module prefix (under
