@@ -16,7 +16,8 @@ import pytest
 import schema_check
 
 from liesub_addon import api
-from liesub_addon.blender import compat, operators
+from liesub_addon.blender import compat
+from liesub_addon.blender.ui import operators
 
 pytestmark = pytest.mark.bpy
 
