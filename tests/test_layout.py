@@ -17,7 +17,6 @@ MAX_LINES = 500
 #: Modules still over MAX_LINES, each being brought under it; nothing else may join them.
 PENDING = {
     "liesub_addon/core/fit.py",   # the fit, split as its solver steps move out
-    "liesub_addon/blender/fit/plan.py",   # the hold in the armature to move to its own module
 }
 
 #: The layers of the Blender layer, top first, by module prefix (under

@@ -148,14 +148,14 @@ def test_a_tolerance_below_the_noise_without_above_the_noise_ends_and_says_so(sc
     """A capture jittering by far more than the tolerance, Above the Noise off: the fit
     follows the noise (a control pose per key), ends (no endless tightening in the
     armature) and names each bone and what would hold it."""
-    from liesub_addon.blender.fit import plan as fitting
+    from liesub_addon.blender.fit import hold
 
     arm = rig.import_bvh(rig.write_bvh(tmp_path / "noisy.bvh", n=120, jitter=1.0,
                                        bones=rig.CHAIN[:3]))
     report = api.fit(list(arm.pose.bones), fit_above_noise=False, fit_distance=0.01,
                      fit_angle=0.001, scheme="CUBIC_BSPLINE")
     for rep in report.items:
-        assert rep.fit_tightened <= fitting.MAX_TIGHTEN
+        assert rep.fit_tightened <= hold.MAX_TIGHTEN
         assert any(w.startswith(f"{rep.label}: ") and "turn on Above the Noise" in w
                    for w in rep.warnings), rep.warnings
 

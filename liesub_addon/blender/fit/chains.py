@@ -48,8 +48,8 @@ from ..items import ChannelError
 from ..read.keys import read_items
 
 __all__ = ["Earlier", "Measure", "armature_message", "attach", "chain_errors",
-           "chain_message", "dense_points", "depth", "earlier_fits", "fitted_parent",
-           "in_armature", "item_key", "measure"]
+           "chain_message", "dense_points", "depth", "earlier_fits", "fitted_chain",
+           "fitted_parent", "in_armature", "item_key", "measure"]
 
 
 @dataclass(slots=True)
@@ -200,7 +200,7 @@ def _followed(chain) -> bool:
     return bool(np.abs(outer @ product - want).max() <= 1e-4 * max(1.0, np.abs(want).max()))
 
 
-def _chain(pb, fitted: dict) -> list | None:
+def fitted_chain(pb, fitted: dict) -> list | None:
     """The item and its fitted ancestors up to the first that is not fitted, or None when a
     fitted item lies above that one (its motion would be needed too)."""
     chain, parent = [pb], _parent(pb)
@@ -242,7 +242,7 @@ def in_armature(keys, group, differences, done: dict):
     pb = keys.item
     if _parent(pb) is None:
         return None
-    chain = _chain(pb, done)
+    chain = fitted_chain(pb, done)
     if chain is None:
         return "an unfitted item lies between it and a fitted parent"
     if len(chain) < 2:
@@ -275,7 +275,7 @@ def in_armature(keys, group, differences, done: dict):
 
 def _products(plans, bones):
     """``(dense, fit)`` (n, 4, 4): down the chain ``bones`` (the bone first, as
-    :func:`_chain` lists them) with their fit ``plans``, the product of each bone's rest
+    :func:`fitted_chain` lists them) with their fit ``plans``, the product of each bone's rest
     offset and its channels under the dense and under the fitted motion."""
     dense = fit = np.eye(4)
     for p, b in zip(reversed(plans), reversed(bones), strict=True):
@@ -292,7 +292,7 @@ def dense_points(keys, done: dict, mm_per_unit: float):
     each point as origin, in the space of its topmost fitted ancestor's parent; None where
     that is not Blender's pose (as :func:`measure`). ``mm_per_unit``: the item's own (used
     when it has no fitted parent)."""
-    chain = _chain(keys.item, done)
+    chain = fitted_chain(keys.item, done)
     if chain is None:
         return None
     own = [fitted.keys for fitted in (done[item_key(b)] for b in chain[1:])]
@@ -332,7 +332,7 @@ def measure(plan, fitted: dict) -> Measure | None:
     and the fits of its fitted parents (``fitted``: ``{item_key: FitPlan or Earlier}``), or
     None where the product of the chain is not Blender's pose (see the module docstring),
     its items have other dense frames or a scale that changes."""
-    chain = _chain(plan.keys.item, {**fitted, item_key(plan.keys.item): plan})
+    chain = fitted_chain(plan.keys.item, {**fitted, item_key(plan.keys.item): plan})
     if chain is None:
         return None
     own = [plan] + [fitted[item_key(b)] for b in chain[1:]]
@@ -369,7 +369,7 @@ def chain_errors(plans, earlier=None) -> dict:
     fitted = {**(earlier or {}), **own_plans}
     out = {}
     for plan in own_plans.values():
-        chain = _chain(plan.keys.item, fitted)
+        chain = fitted_chain(plan.keys.item, fitted)
         if chain is None or len(chain) < 2:
             continue
         own = [fitted[item_key(b)] for b in chain]

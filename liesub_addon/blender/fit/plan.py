@@ -9,8 +9,9 @@ The steps of ``anim.liesub_fit``, :func:`liesub_addon.api.fit` and ``batch --fit
    rounds, group and end rule of the options; tolerance in millimetres at the scene's
    unit scale and degrees, held in the scene: divided by the scale of the space the
    item's channels are in, :func:`space_scale`; split at impacts). Nothing is changed
-   yet; an item with a problem gets the :class:`.items.ChannelError` naming it.
-2. :func:`write_fits` writes the fitted control poses into each owner's *fit action*
+   yet; an item with a problem gets the :class:`.items.ChannelError` naming it. Items
+   with fitted parents are held in the armature (:mod:`.hold`, :mod:`.chains`).
+2. :func:`.write.write_fits` writes the fitted control poses into each owner's *fit action*
    ``"<dense>.fit"`` (a copy of the dense action, made once; :mod:`.controls`), records the
    fit there and makes the owner play it. The dense action is not changed (it gets a fake
    user).
@@ -19,13 +20,14 @@ The steps of ``anim.liesub_fit``, :func:`liesub_addon.api.fit` and ``batch --fit
    splits), so Edit Controls, Apply, Restore and Freeze work as for any refined item;
    Restore of a fitted item plays the dense action again (:func:`.derive.restore`).
 
-:func:`undo` puts back what :func:`write_fits` changed when a later step fails.
+:func:`.write.undo` puts back what :func:`.write.write_fits` changed when a later step
+fails.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import bpy
 import numpy as np
@@ -38,15 +40,14 @@ from ..items import ChannelError, item_label, parent_matrix, parent_static
 from ..read.keys import read_items
 from ..read.scope import resolve_shared
 from ..refine import plan as refine
-from ..write.keys import write_items
 from . import chains
+from .hold import NAMED, armature_goal, partial_keys, refuse_bad_bones, tightened_tolerance
 
 #: Noise whose worst is below this share of a tolerance goes unmentioned (report, panel).
 NOISE_SHARE = 0.1
-_NAMED = 5  # frames named in a note
 
-__all__ = ["NOISE_SHARE", "FitPlan", "Written", "dense_source", "max_turn", "noise_counted",
-           "plan_fits", "refine_options", "tolerance", "undo", "write_fits"]
+__all__ = ["NOISE_SHARE", "FitPlan", "dense_source", "max_turn", "noise_counted", "plan_fits",
+           "plan_steps", "refine_options", "tolerance", "unwrap_steps"]
 
 
 def noise_counted(used, asked) -> bool:
@@ -76,16 +77,6 @@ class FitPlan:
     armature: object = None    # chains.Measure: its error in the armature, or None
     goal: tuple | None = None  # (mm, degrees) to hold in the armature: the tolerance used
     tightened: int = 0         # refits with a reduced tolerance to hold it there
-
-
-@dataclass(slots=True)
-class Written:
-    """What :func:`write_fits` changed (for :func:`undo`)."""
-
-    created: list = field(default_factory=list)     # fit actions made
-    assigned: list = field(default_factory=list)    # (id_data, action before, slot)
-    fake_users: list = field(default_factory=list)  # (dense action, flag before)
-    copies: object = None
 
 
 def tolerance(options: refine.Options, scene) -> tuple[float, float]:
@@ -192,15 +183,6 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None, cancel=
             progress(done)
 
 
-#: Refits of one item with a tightened tolerance, at most, to hold it in the armature.
-MAX_TIGHTEN = 4
-#: A refit aims this far inside the tolerance (of the error measured in the armature).
-_AIM = 0.9
-#: The share of the distance tolerance a bone leaves its child bones at their heads (the
-#: joints it carries): the rest is theirs, for their own fits.
-JOINT_SHARE = 0.75
-
-
 def plan_steps(items, options: refine.Options, scene=None, cancel=None):
     """:func:`plan_fits` as a generator: yields ``(items fitted, items in all, label of the
     item being fitted)`` before each fit (a modal operator fits one item per step and can
@@ -212,9 +194,10 @@ def plan_steps(items, options: refine.Options, scene=None, cancel=None):
     under their fitted motion (:func:`.chains.in_armature`), and its error in the armature
     (:func:`.chains.measure`: its head, tail and the joints it carries) is measured; where
     it exceeds the tolerance, the item is fitted again with its own tolerance reduced by
-    the measured ratio (up to :data:`MAX_TIGHTEN` times), and the report says what was
-    held. The plans carry their figures (:func:`.chains.attach`). ``cancel`` is passed to
-    the core fits (:class:`~liesub_addon.core.fit.FitCancelled` from within an item's fit)."""
+    the measured ratio (:func:`.hold.tightened_tolerance`, up to :data:`.hold.MAX_TIGHTEN`
+    times), and the report says what was held. The plans carry their figures
+    (:func:`.chains.attach`). ``cancel`` is passed to the core fits
+    (:class:`~liesub_addon.core.fit.FitCancelled` from within an item's fit)."""
     shared = resolve_shared(items, options.single_user, refuse=True)
     finished = False
     try:
@@ -250,7 +233,7 @@ def _plan(shared, options, scene, cancel=None):
         else:
             good.append((i, keys))
     if hold:
-        _refuse_bad_bones(todo, out, good)
+        refuse_bad_bones(todo, out, good)
     groups = refine.item_groups([keys for _, keys in good], options)
     tol = tolerance(options, scene)
     _evaluate(good, scene)
@@ -278,7 +261,7 @@ def _plan(shared, options, scene, cancel=None):
         held = chains.in_armature(keys, group, diffs, done) if hold else None
         if isinstance(held, str):
             if "other dense frames" in held:
-                out[i] = _partial_keys(keys, done)
+                out[i] = partial_keys(keys, done)
                 continue
             note = _noted(note, f"{keys.label}: not held in the armature ({held}); fitted "
                                 "on its own channels")
@@ -325,28 +308,17 @@ def _plan(shared, options, scene, cancel=None):
                 goal = (float(fit.tolerance[0]) * mm_unit,
                         math.degrees(float(fit.tolerance[1])))
                 if hold:
-                    goal = _armature_goal(keys, done, options, tol, mm_unit, goal)
+                    goal = armature_goal(keys, done, options, tol, mm_unit, goal)
             plan.goal = goal if hold else None
             plan.tightened = tightened
             if not hold or count is not None:
                 break
-            m = chains.measure(plan, done)
-            if m is None or tightened == MAX_TIGHTEN or (
-                    m.distance <= goal[0] * (1 + 1e-6) and m.angle <= goal[1] * (1 + 1e-6)
-                    and m.joints <= JOINT_SHARE * goal[0]):
+            # again, tighter, until it holds in the armature (Above the Noise, the noise
+            # counted is added again: impacts stand out of it as before)
+            own_tol = tightened_tolerance(chains.measure(plan, done), goal, own_tol,
+                                          tightened, keys)
+            if own_tol is None:
                 break
-            if m.head > goal[0] * (1.0 + 1e-6) and not any(keys.keyed["location"]):
-                break           # its head is its parents' doing: it cannot make up for it
-            # again, its own tolerance reduced by the measured ratio (of the part of the
-            # distance its own fit adds to where its parents put its head); Above the
-            # Noise, the noise counted is added again (impacts stand out of it as before)
-            shrink = _AIM / (m.angle / goal[1]) if m.angle > goal[1] else 1.0
-            if m.distance > goal[0]:
-                shrink = min(shrink, _AIM * max(goal[0] - m.head, 0.1 * goal[0])
-                             / max(m.distance - m.head, 1e-12))
-            if m.joints > JOINT_SHARE * goal[0]:
-                shrink = min(shrink, _AIM * JOINT_SHARE * goal[0] / m.joints)
-            own_tol = (own_tol[0] * shrink, own_tol[1] * shrink)
             tightened += 1
             yield n, len(order), keys.label
         if isinstance(plan, ChannelError):
@@ -362,72 +334,6 @@ def _plan(shared, options, scene, cancel=None):
     yield len(order), len(order), None
     chains.attach([o for o in out if isinstance(o, FitPlan)], earlier)
     return out
-
-
-def _armature_goal(keys, done, options, tol, mm_unit, own) -> tuple[float, float]:
-    """The tolerance an item is held to in the armature, ``(mm, degrees)``: the one asked
-    for; Above the Noise, plus the worst noise of its dense motion there (of each of its
-    virtual points, :func:`.chains.dense_points`: a parent's jitter moves its children),
-    and no less than its fitted parent's (whose fit moves it) nor its own channels'
-    (``own``)."""
-    asked = (float(options.fit_distance), float(options.fit_angle))
-    if not options.fit_above_noise:
-        return asked
-    goal = own
-    found = chains.dense_points(keys, done, mm_unit)
-    if found is not None:
-        poses, mm_top = found
-        worst = [noise_level(keys.times, P, "SO3xR3",
-                             tolerance=(asked[0] / mm_top, tol[1]),
-                             impact_threshold=float(options.fit_impact_threshold)).worst
-                 for P in poses]
-        goal = (max(goal[0], asked[0] + max(w[0] for w in worst) * mm_top),
-                max(goal[1], asked[1] + math.degrees(worst[0][1])))
-    parent = chains.fitted_parent(keys.item, done)
-    if isinstance(parent, FitPlan) and parent.goal is not None:
-        goal = (max(goal[0], parent.goal[0]), max(goal[1], parent.goal[1]))
-    return goal
-
-
-def _refuse_bad_bones(todo, out, good) -> None:
-    """A capture's bones that cannot be held in their armature: a bone without dense keys
-    (none, or too few) whose armature has other bones in the fit is refused, naming it
-    (its children would be held under a motion it does not have)."""
-    fitted = {}
-    for _, keys in good:
-        if isinstance(keys.item, bpy.types.PoseBone):
-            fitted.setdefault(keys.item.id_data.as_pointer(), []).append(keys.label)
-    for i, item in enumerate(todo):
-        bad = out[i]
-        if not (isinstance(item, bpy.types.PoseBone) and isinstance(bad, ChannelError)
-                and bad.reason == "too_few_keys"):
-            continue
-        others = fitted.get(item.id_data.as_pointer())
-        if others:
-            out[i] = ChannelError(
-                bad.label, f"{bad.message}: the other bones of its "
-                f"armature ({', '.join(others[:_NAMED])}{' ...' if len(others) > _NAMED else ''}"
-                ") are fitted in the armature; key it on the capture's frames, leave it out, "
-                "or turn on Channels Alone", "no_keys")
-
-
-def _partial_keys(keys, done) -> ChannelError:
-    """The error of an item keyed on other frames than its fitted parents (keys on some
-    frames only)."""
-    from .chains import _chain, item_key
-    chain = _chain(keys.item, done) or [keys.item]
-    parent = done[item_key(chain[1])] if len(chain) > 1 else None
-    t, mine = (parent.keys.times if parent is not None else keys.times), keys.times
-    missing = np.setdiff1d(np.round(t, 6), np.round(mine, 6))
-    where = (f"; none at frame{'s' if len(missing) > 1 else ''} "
-             + ", ".join(f"{f:g}" for f in missing[:_NAMED])
-             + (" ..." if len(missing) > _NAMED else "")) if len(missing) else ""
-    name = parent.keys.label if parent is not None else "its parents"
-    return ChannelError(keys.label, f"has keys on {len(mine)} frames ({mine[0]:g} to "
-                        f"{mine[-1]:g}), its parent {name} on {len(t)} ({t[0]:g} to "
-                        f"{t[-1]:g}){where}: keys on some frames only cannot be held in the "
-                        "armature; key every frame of the capture, or turn on Channels "
-                        "Alone", "partial_keys")
 
 
 def _below_noise(plan) -> ChannelError | None:
@@ -498,7 +404,7 @@ def unwrap_steps(keys, diffs, group) -> tuple[np.ndarray, str | None]:
     out[wrap] = short[wrap]
     frames = keys.times[1:][wrap[: len(keys.times) - 1]]
     k = int(wrap.sum())
-    named = ", ".join(f"{f:g}" for f in frames[:_NAMED]) + (" ..." if k > _NAMED else "")
+    named = ", ".join(f"{f:g}" for f in frames[:NAMED]) + (" ..." if k > NAMED else "")
     return out, (f"{keys.label}: {k} key{'s' if k > 1 else ''} turning about a whole turn "
                  f"from the key before (frame{'s' if k > 1 else ''} {named}: an angle "
                  "written within +-180 degrees) read the short way")
@@ -512,188 +418,8 @@ def _scales_at(keys, times) -> np.ndarray:
                             for k in range(3)], axis=1))
 
 
-def fit_summary(plan: FitPlan) -> dict:
-    """The report's fit fields of a plan (:data:`.run.FIT_FIELDS`): errors in millimetres
-    at the scene's unit scale and degrees, frames of the dense keys; the noise (per axis)
-    and the tolerance used (the one asked for, plus the noise's worst above the noise)."""
-    fit, times = plan.fit, plan.keys.times
-    goal = plan.goal or (float(fit.tolerance[0]) * plan.mm_per_unit,
-                         math.degrees(float(fit.tolerance[1])))
-    arm = plan.armature
-    return {
-        "fit_controls": int(fit.count),
-        "fit_dense_keys": len(times),
-        "fit_error_distance": float(fit.error_translation) * plan.mm_per_unit,
-        "fit_frame_distance": float(fit.time_translation),
-        "fit_error_angle": math.degrees(float(fit.error_rotation)),
-        "fit_frame_angle": float(fit.time_rotation),
-        "fit_splits": [float(times[j]) for j in fit.splits.tolist()],
-        # refitted tighter to hold it in the armature: met where the tolerance used holds
-        "fit_met": bool(fit.met) if not plan.tightened else bool(
-            float(fit.error_translation) * plan.mm_per_unit <= goal[0] * (1 + 1e-6)
-            and math.degrees(float(fit.error_rotation)) <= goal[1] * (1 + 1e-6)),
-        "fit_noise_distance": float(fit.noise.translation) * plan.mm_per_unit,
-        "fit_noise_angle": math.degrees(float(fit.noise.rotation)),
-        "fit_tolerance_distance": goal[0],
-        "fit_tolerance_angle": goal[1],
-        "fit_chain_distance": None if plan.chain is None else float(plan.chain[0]),
-        "fit_chain_angle": None if plan.chain is None else float(plan.chain[1]),
-        "fit_armature_distance": None if arm is None else arm.distance,
-        "fit_armature_angle": None if arm is None else arm.angle,
-        "fit_armature_frame_distance": None if arm is None else arm.frame_distance,
-        "fit_armature_frame_angle": None if arm is None else arm.frame_angle,
-        "fit_armature_met": None if arm is None else bool(
-            arm.distance <= goal[0] * (1 + 1e-3) and arm.angle <= goal[1] * (1 + 1e-3)),
-        "fit_tightened": int(plan.tightened),
-    }
-
-
-def _fit_record(plan: FitPlan, options: refine.Options) -> dict:
-    summary = fit_summary(plan)
-    return {
-        "dense_keys": summary["fit_dense_keys"],
-        "controls": summary["fit_controls"],
-        "splits": summary["fit_splits"],
-        # where the refinement is cut: every piece boundary (impacts and the ends of rests)
-        "cuts": [float(plan.keys.times[p.first]) for p in plan.fit.pieces[1:]],
-        # the refinement is played over the dense keys' frames only (controls past them)
-        "crop": ([float(plan.keys.times[0]), float(plan.keys.times[-1])]
-                 if plan.fit.times[0] < plan.keys.times[0] or
-                 plan.fit.times[-1] > plan.keys.times[-1] else []),
-        "error_distance": summary["fit_error_distance"],
-        "frame_distance": summary["fit_frame_distance"],
-        "error_angle": summary["fit_error_angle"],
-        "frame_angle": summary["fit_frame_angle"],
-        "met": int(summary["fit_met"]),
-        "noise_distance": summary["fit_noise_distance"],
-        "noise_angle": summary["fit_noise_angle"],
-        "tolerance_distance": summary["fit_tolerance_distance"],
-        "tolerance_angle": summary["fit_tolerance_angle"],
-        "fit_distance": float(options.fit_distance),
-        "fit_angle": float(options.fit_angle),
-        "fit_above_noise": int(bool(options.fit_above_noise)),
-        "fit_in_armature": int(not options.fit_channels_alone),
-        "fit_channels_alone": int(bool(options.fit_channels_alone)),
-        "fit_count": int(options.fit_count),
-        "fit_impacts": int(bool(options.fit_impacts)),
-        "fit_impact_threshold": float(options.fit_impact_threshold),
-        "fit_overhang": int(bool(options.fit_overhang)),
-        "group_fitted": plan.group,
-        "label": plan.keys.label,
-        # a bone fitted with its parent bones: its error in the armature (.chains)
-        **({} if plan.chain is None else {"chain_distance": float(plan.chain[0]),
-                                          "chain_angle": float(plan.chain[1])}),
-        **({} if plan.armature is None else {
-            "armature_distance": summary["fit_armature_distance"],
-            "armature_angle": summary["fit_armature_angle"],
-            "armature_met": int(summary["fit_armature_met"])}),
-    }
-
-
 def _mm_per_unit(scene) -> float:
     """Millimetres of one Blender unit at the scene's unit scale."""
     return 1e3 * unit_scale(scene)
 
 
-def write_fits(plans, options: refine.Options, followers=()) -> Written:
-    """Write the fitted control poses of ``plans`` into their owners' fit actions, record
-    the fits and make the owners play them (see the module docstring). ``followers``:
-    ``(leader plan, item)`` pairs of items playing a leader's F-curves (every user of one
-    action selected), which play its fit action too. Raises ChannelError (nothing left
-    changed) when a write is refused."""
-    done = Written(copies=plans[0].copies if plans else None)
-    index = controls.generated_index()
-    actions: dict = {}      # owner pointer -> (fit action, slot)
-    for plan in plans:
-        owner = plan.keys.item.id_data
-        if owner.as_pointer() in actions:
-            continue
-        link = controls.link_of(plan.keys.item, index)
-        fit_action = link.control if link is not None and controls.dense_of(
-            link.control) is not None else None
-        if fit_action is None:
-            fit_action = _new_fit_action(plan.dense, done)
-        actions[owner.as_pointer()] = (fit_action, plan.slot)
-
-    def destination(id_data):
-        action, slot = actions[id_data.as_pointer()]
-        fcurves, bag = compat.action_fcurves(action, slot, ensure=True)
-        if fcurves is None:
-            raise ChannelError(id_data.name, f"the action '{action.name}' has no slot "
-                               f"'{slot}'", "no_slot")
-        return fcurves, bag
-
-    try:
-        write_items([(p.keys, *_written_controls(p)) for p in plans], keep_original=False,
-                    destination=destination, controls=True)
-    except ChannelError:
-        undo(done)
-        raise
-    for plan in plans:
-        fit_action, slot = actions[plan.keys.item.id_data.as_pointer()]
-        controls.set_fit_record(fit_action, controls.record_key(plan.keys.item, slot),
-                                _fit_record(plan, options))
-    owners = {}
-    for plan in plans:
-        owners[plan.keys.item.id_data.as_pointer()] = (plan.keys.item.id_data,
-                                                       actions[plan.keys.item.id_data
-                                                               .as_pointer()])
-    for leader, item in followers:
-        owners.setdefault(item.id_data.as_pointer(), (
-            item.id_data, (actions[leader.keys.item.id_data.as_pointer()][0],
-                           compat.assigned_slot(item.id_data))))
-    for id_data, (fit_action, slot) in owners.values():
-        ad = id_data.animation_data
-        playing = ad.action if ad is not None else None
-        if playing is None or (playing != fit_action
-                               and controls.source_of(playing) != fit_action):
-            done.assigned.append((id_data, playing, slot))
-            compat.assign_action(id_data, fit_action, slot)
-    return done
-
-
-def _written_controls(plan: FitPlan) -> tuple:
-    """``(times, poses, scales, None, differences)`` of the control keys written. A closed
-    fit of dense keys that closed their cycle with a key repeating the first pose gets
-    that closing key too (the first pose one period later), so that the control keys, and
-    the refined keys after them, span the period as the dense keys did: Blender's Cycles
-    modifier loops a curve over its keys' range."""
-    fit = plan.fit
-    if not (fit.closed and plan.keys.closing_key):
-        return fit.times, fit.poses, plan.scales, None, fit.differences
-    return (np.append(fit.times, fit.times[0] + fit.period),
-            np.concatenate((fit.poses, fit.poses[:1])),
-            np.concatenate((plan.scales, plan.scales[:1])), None, fit.differences)
-
-
-def _new_fit_action(dense, done: Written):
-    """A fit action for ``dense``: its copy, linked back to it (the dense action gets a fake
-    user)."""
-    if dense.library is not None or not dense.is_editable:
-        raise ChannelError(dense.name, "the action is linked or not editable", "linked")
-    action = dense.copy()
-    controls.unlink(action)
-    action.name = dense.name + controls.FIT_SUFFIX
-    action.use_fake_user = False
-    action[controls.DENSE] = dense
-    action[controls.DENSE_FAKE_USER] = int(dense.use_fake_user)
-    action[controls.FITS] = {}
-    done.created.append(action)
-    done.fake_users.append((dense, dense.use_fake_user))
-    dense.use_fake_user = True
-    return action
-
-
-def undo(done: Written) -> None:
-    """Put back what :func:`write_fits` changed (the owners' actions, the fit actions made,
-    the dense actions' fake users) and the run's single-user copies."""
-    for id_data, action, slot in reversed(done.assigned):
-        compat.assign_action(id_data, action, slot)
-    for action in reversed(done.created):
-        bpy.data.actions.remove(action)
-    for dense, flag in done.fake_users:
-        dense.use_fake_user = flag
-    done.assigned.clear()
-    done.created.clear()
-    if done.copies is not None:
-        done.copies.undo()

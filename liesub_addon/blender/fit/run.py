@@ -2,10 +2,11 @@
 a :class:`.run.Report` with the fit fields (:data:`.run.FIT_FIELDS`).
 
 The implementation of :func:`liesub_addon.api.fit`; the operator ``anim.liesub_fit`` and
-``batch --fit`` call :func:`fit_with`. The steps are :mod:`.fitting`'s (read and fit,
-write the controls into fit actions) followed by :func:`.run.refine_with` on the fitted
-items (their controls refined into generated actions). Atomic: when an item fails nothing
-is written; when the refinement is refused the fit's writes are undone.
+``batch --fit`` call :func:`fit_with`. The steps are :mod:`.fit.plan`'s (read and fit)
+and :mod:`.fit.write`'s (write the controls into fit actions), followed by
+:func:`.run.refine_with` on the fitted items (their controls refined into generated
+actions). Atomic: when an item fails nothing is written; when the refinement is refused the
+fit's writes are undone.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from ..report import Report, new_report, not_planned, settle
 from ..run import make_options, refine_with, resolve_items
 from . import chains
 from . import plan as fitting
+from . import write as fit_write
 
 
 def fit(items, **options) -> Report:
@@ -33,7 +35,7 @@ def fit(items, **options) -> Report:
     refine options that a fit uses, and ``fit_distance`` in millimetres at the scene's unit
     scale, ``fit_angle`` in degrees, ``fit_above_noise``, ``fit_count``, ``fit_impacts``,
     ``fit_impact_threshold``, ``fit_overhang``, ``fit_channels_alone``: off, bones and
-    child objects are held in the armature, :func:`.fitting.plan_steps`; its deprecated
+    child objects are held in the armature, :func:`.fit.plan.plan_steps`; its deprecated
     opposite ``fit_in_armature`` still works); the others take the table's defaults for
     the fit (scheme FOUR_POINT, group SO3_R3, ends EXTRAPOLATE; REFLECT with a scheme that
     is not interpolatory, when no ends are given). The fitted controls
@@ -123,7 +125,7 @@ def _run(items, reports, options, scene, cancel=None):
             reports[items.index(item)].status = "not_written"
         return
     try:
-        written = fitting.write_fits([p for _, p in plans], options, followers)
+        written = fit_write.write_fits([p for _, p in plans], options, followers)
     except ChannelError as err:
         for rep, _ in plans:
             rep.status = "not_written"
@@ -135,7 +137,7 @@ def _run(items, reports, options, scene, cancel=None):
     refined = refine_with(fitted, fitting.refine_options(options), scene=scene)
     by_label = {r.label: r for r in refined.items}
     if refined.status in ("failed", "nothing"):
-        fitting.undo(written)
+        fit_write.undo(written)
         for item in fitted:
             rep = reports[items.index(item)]
             done = by_label.get(rep.label)
@@ -159,7 +161,7 @@ def _run(items, reports, options, scene, cancel=None):
 
 def _fill(rep, plan) -> None:
     """The fit fields of an item's report."""
-    record = fitting.fit_summary(plan)
+    record = fit_write.fit_summary(plan)
     keys = plan.keys
     rep.keys_read = len(keys.times)
     rep.rotation_mode = keys.rotation_mode
