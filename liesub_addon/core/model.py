@@ -277,13 +277,15 @@ def _key(trial, order, count=None):
 def choose_model(times, poses, closed=False, period=None, tolerance=None, count=None,
                  differences=None, impacts=True, impact_threshold=0.5, max_turn=None,
                  above_noise=False, noise=None, rotation_mode="QUATERNION", scale=False,
-                 max_iterations=30, models=None, group="SE3") -> ModelChoice:
+                 max_iterations=30, models=None, group="SE3", cancel=None) -> ModelChoice:
     """Fit dense motion with the model that stores the fewest numbers within the tolerance.
 
     The arguments are those of :func:`.fit.fit_controls` (the motion, the tolerance, the
     impacts, the noise), without the model: the scheme, rounds, group, end rule and
     controls past the ends are chosen (see the module); ``differences``, when given, are
     in ``group`` (their rotation part, the spins' branch, carries over to the other group).
+    ``cancel``: as :func:`.fit.fit_controls`'s (:class:`.fit.FitCancelled` from any
+    candidate's fit).
     ``rotation_mode`` and ``scale``:
     how the controls are written, for the numbers stored (:func:`numbers_per_control`).
     ``count``: exactly this many controls; the model with the smallest error at that count
@@ -308,7 +310,7 @@ def choose_model(times, poses, closed=False, period=None, tolerance=None, count=
         raise TypeError(f"noise must be a Noise (see noise_level), got {type(noise).__name__}")
     kwargs = dict(tolerance=tol, impacts=impacts, impact_threshold=impact_threshold,
                   max_turn=max_turn, above_noise=above_noise, noise=noise,
-                  max_iterations=max_iterations)
+                  max_iterations=max_iterations, cancel=cancel)
     per = numbers_per_control(rotation_mode, scale)
     search = _Search(t, P, diffs, closed, period, tol, kwargs, per, count)
     base = tuple(candidates(closed) if models is None else models)

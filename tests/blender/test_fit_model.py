@@ -121,7 +121,7 @@ def test_auto_recovers_known_controls_and_says_so(scene, scheme, group, core):
     dt, dr = errors(h.world_matrices(ob, DENSE), dense)
     assert dt <= SLACK_T and dr <= SLACK_R
     # the refinement is recorded with the chosen model (Apply and Edit derive it again)
-    link = blender_module("controls").link_of(ob)
+    link = blender_module("controls.links").link_of(ob)
     assert link.record["scheme"] == scheme and link.record["rounds"] == 3
     assert link.record["group"] == ("SE3" if group == "SE3" else "SO3_R3")
 
@@ -152,7 +152,7 @@ def test_manual_fits_the_given_model(scene):
     rep = report.items[0]
     assert report.ok and rep.fit_model_choice is None
     assert not any("Auto chose" in n for n in rep.notes)
-    link = blender_module("controls").link_of(ob)
+    link = blender_module("controls.links").link_of(ob)
     assert link.record["scheme"] == "CUBIC_BSPLINE" and link.record["group"] == "SO3_R3"
     # another model than the keys' own: it takes more controls than the known 8
     assert rep.fit_controls > len(KEYS)

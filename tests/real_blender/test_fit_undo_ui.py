@@ -104,6 +104,9 @@ def steps(s):
         press(win, "RET", x, y)
         return 1.0
     if s == 4:
+        if sys.modules[MODULE + ".blender.ui.operators"].LAST_FIT is None:
+            state["step"] -= 1      # the fit runs modally (a timer step per item): wait
+            return 0.5
         report["fitted"] = state_of()
         with override():
             report["undo"] = sorted(bpy.ops.ed.undo())

@@ -320,7 +320,7 @@ def _plan(shared, options, scene, cancel=None):
             try:
                 if options.fit_model == "AUTO" and choice is None:
                     choice, chosen, group = _choose(
-                        keys, target, group, dict(common, tolerance=own_tol,
+                        keys, target, group, dict(common, tolerance=own_tol, cancel=cancel,
                                                   above_noise=above, noise=noise), options)
                     fit, picked = choice.fit, choice.model
                     model = (picked.core_scheme(), picked.rounds, picked.ends,

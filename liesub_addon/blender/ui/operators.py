@@ -345,6 +345,11 @@ class ANIM_OT_liesub_fit(OptionsOperator, bpy.types.Operator):
         except StopIteration as stop:
             self._end(context)
             return self._result(context, stop.value, self._options)
+        except ReferenceError:       # a script removed an item while it was being fitted
+            self._end(context)
+            self.report({"ERROR"}, "Fit stopped: an item was removed while the fit ran; "
+                        "nothing was written")
+            return {"CANCELLED"}
         except Exception:
             self._end(context)
             raise
