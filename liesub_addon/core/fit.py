@@ -78,6 +78,10 @@ __all__ = ["FitCancelled", "FitPiece", "FitResult", "Noise", "default_overhang",
 _DEFAULT_TOLERANCE = (1e-3, math.radians(0.5))
 #: The fewest frames of a rest that is fitted as a piece of its own (see :func:`_rests`).
 _REST_FRAMES = 8
+#: A count search under a cap (the fit without the overhang, below the overhanging fit's
+#: count) solves the cap first and, where it fails, skips the uniform counts below it
+#: (False: search up from the fewest, as without a cap).
+_CAP_FIRST = True
 
 
 @dataclass(slots=True)
@@ -235,7 +239,11 @@ def _fit_piece(ctx, piece, count, spacing=None, most=None):
     The error is not monotone in the count where the dense motion is itself a refinement:
     ``m`` controls refined reproduce it exactly, ``m + 1`` do not. So the smaller counts whose
     control times fall on dense frames (:func:`_aligned_counts`) are tried last, each with a
-    few iterations (:func:`_screen`), and the fewest that meets wins.
+    few iterations (:func:`_screen`), and the fewest that meets wins. Under a cap
+    (``most``) the cap is solved first: where even it fails, the uniform counts below it
+    are not solved, only the aligned ones are screened (the known case of an error not
+    monotone in the count; elsewhere a count below a failing cap may still meet the
+    tolerance, and the capped search then misses it, keeping the uncapped fit).
     """
     t, D = piece["t"], piece["D"]
     extra = _extra(ctx, piece)
@@ -272,6 +280,8 @@ def _fit_piece(ctx, piece, count, spacing=None, most=None):
         if m > cap:
             return None
         prev = None
+        if _CAP_FIRST and most is not None and m < cap and not attempt(cap)[6]:
+            m = cap  # screened: the cap itself fails, so the search below it is skipped
         while not attempt(m)[6] and m < cap:
             if prev is None:
                 k = (m - gap) * tried[m][7] ** 0.25
@@ -651,8 +661,9 @@ def _released(ctx, pieces, fitted):
     """The motion's first and last piece with up to three steps at the motion's end split
     off, where that saves controls: a simulated body is often released from a few keyed
     frames (Blender's Animated rigid body, for an initial velocity), and its acceleration
-    jumps there, which no smooth piece follows. Returns the pieces, their fits and the new
-    split frames."""
+    jumps there, which no smooth piece follows. The split-off steps are fitted first: where
+    they miss the tolerance, the rest of the piece is not fitted. Returns the pieces, their
+    fits and the new split frames."""
     pieces, fitted, cut = list(pieces), list(fitted), []
     for side in (0, -1):
         piece, fit = pieces[side], fitted[side]
@@ -662,7 +673,12 @@ def _released(ctx, pieces, fitted):
         for k in (1, 2, 3):
             at = piece["first"] + k if side == 0 else piece["last"] - k
             parts = [_part(piece, piece["first"], at), _part(piece, at, piece["last"])]
-            fits = [_fit_end(ctx, q, None) for q in parts]
+            small = 0 if side == 0 else 1  # the split-off steps: fitted first, cheaply
+            fits = [None, None]
+            fits[small] = _fit_end(ctx, parts[small], None)
+            if not fits[small][0].met:
+                continue
+            fits[1 - small] = _fit_end(ctx, parts[1 - small], None)
             total = sum(len(f[0].times) for f in fits) - 1
             if all(f[0].met for f in fits) and total < len(fit[0].times) - 1 and (
                     best is None or total < best[0]):

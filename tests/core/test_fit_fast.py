@@ -212,3 +212,47 @@ def test_a_cancel_that_never_fires_changes_nothing():
                            progress=asked.append)
     assert watched.count == plain.count and len(asked) > 2
     np.testing.assert_array_equal(watched.poses, plain.poses)
+
+
+def _walk(n=128, phase=0.3):
+    """A hips-like walk (sway, bob and travel) over frames 0 .. n - 1."""
+    t = np.arange(float(n))
+    a = 0.4 * np.sin(t / 12 + phase)
+    P = np.tile(np.eye(4), (n, 1, 1))
+    P[:, 0, 0] = P[:, 1, 1] = np.cos(a)
+    P[:, 0, 1], P[:, 1, 0] = -np.sin(a), np.sin(a)
+    P[:, 0, 3], P[:, 2, 3] = t / 60, 0.05 * np.sin(t / 6 + phase)
+    return t, P
+
+
+@pytest.mark.parametrize("scheme,ends", [("four_point", "extrapolate"),
+                                         ("cubic_bspline", "reflect")])
+def test_a_capped_search_tries_its_cap_first(monkeypatch, scheme, ends):
+    """The search without the overhang, capped below the overhanging fit's count, solves
+    the cap first: where the cap fails no uniform count below it is solved (only the
+    counts whose control times fall on frames are screened), and the fit is the same."""
+    from liesub_addon.core import fit as fit_module
+
+    t, P = _walk()  # 127 intervals, prime: no count but 2 has its control times on frames
+    built = []
+    init = _fit_solver._Model.__init__
+
+    def spy(self, ctx, piece, m, T=None):
+        built.append((m, "lead" in piece or "trail" in piece))
+        init(self, ctx, piece, m, T)
+
+    monkeypatch.setattr(_fit_solver._Model, "__init__", spy)
+    runs = {}
+    for first in (False, True):
+        monkeypatch.setattr(fit_module, "_CAP_FIRST", first)
+        built.clear()
+        runs[first] = (fit_controls(t, P, scheme, 3, "SO3xR3", ends=ends, overhang=1),
+                       [m for m, over in built if not over])
+    (off, plain_off), (on, plain_on) = runs[False], runs[True]
+    assert on.met and on.count == off.count == on.pieces[0].times.size
+    np.testing.assert_array_equal(on.poses, off.poses)
+    cap = on.count - 1
+    assert plain_on[0] == cap and plain_off[0] < cap
+    aligned = set(fit_module._aligned_counts(t, False, 2, cap))
+    assert set(plain_on[1:]) <= aligned and len(plain_on) < len(plain_off)
+    assert set(plain_off) - aligned - {cap}  # without the screen: counts below the cap
