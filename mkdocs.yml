@@ -26,6 +26,7 @@ nav:
       - Fitting dense motion: fitting.md
       - Captures and rigs: captures.md
       - Noise and the tolerance: noise.md
+      - The model chosen (Auto): model.md
   - Batch and farms:
       - The batch command: batch.md
       - Farms (Open Job Description, command lists): farm.md
