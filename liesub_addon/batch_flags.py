@@ -126,7 +126,7 @@ def fill_defaults(args) -> None:
         # default, no controls past the ends) and no --fit-model: Manual
         model = given or args.degree is not None or args.tension is not None or (
             args.rounds != table.BY_NAME["rounds"].default) or not args.fit_overhang
-        args.fit_model = "manual" if model else "auto"
+        args.fit_model = "manual" if model else table.BY_NAME["fit_model"].default.lower()
     for name, value in table.operation_defaults(operation, given).items():
         setattr(args, name, value.lower())
 

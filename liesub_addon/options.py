@@ -194,7 +194,7 @@ MODEL_OPTIONS = ("scheme", "degree", "tension", "ends", "rounds", "group", "fit_
 # ------------------------------------------------------------------------------ options
 # The entries are data of one shape (neighbouring options look alike to a duplicate finder).
 OPTIONS = (
-    Option("fit_model", "enum", "AUTO", "Model", items=(
+    Option("fit_model", "enum", "MANUAL", "Model", items=(
         EnumItem("AUTO", "Auto",
                  "Try the schemes (four-point, cubic and degree-5 B-spline), groups, end "
                  "rules and rounds per item, and keep the one that stores the fewest numbers "

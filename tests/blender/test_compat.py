@@ -39,6 +39,13 @@ ALLOWED = {
     ("liesub_addon/blender/ui/preferences.py", "preferences"),
     # Duck typing of numbers (Fraction, numpy scalars), not Blender.
     ("liesub_addon/core/schemes.py", "__float__"),
+    # Parsed arguments built without the farm's or the fit's flags (the merge step, tests).
+    ("liesub_addon/batch_flags.py", "fit_model"),
+    # A parent fitted in this run carries the tolerance it is held to; an earlier fit not.
+    ("liesub_addon/blender/fit/hold.py", "goal"),
+    # The modal fit's timer exists once invoke started it; a context may have no workspace.
+    ("liesub_addon/blender/ui/operators.py", "_timer"),
+    ("liesub_addon/blender/ui/operators.py", "workspace"),
 }
 
 

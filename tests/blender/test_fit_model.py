@@ -76,6 +76,7 @@ def redo_panel(report):
     op_cls = bpy.types.ANIM_OT_liesub_fit
     fake = types.SimpleNamespace(**{o.name: o.default_for(table.FIT) for o in table.OPTIONS})
     fake.tension = float(fake.tension)
+    fake.fit_model = "AUTO"
     fake.tension_scheme, fake.layout, fake.operation = "", h.FakeLayout(), table.FIT
     fake.properties = types.SimpleNamespace(is_property_set=lambda name: False)
     fake.gather_options = lambda update=True: op_cls.gather_options(fake, update)
@@ -93,7 +94,8 @@ def test_auto_recovers_known_controls_and_says_so(scene, scheme, group, core):
     dense = h.world_matrices(ob, DENSE)
     h.select_objects([ob])
     # Above the Noise off: the noise estimate may read the sharp exact motion as jitter
-    assert bpy.ops.anim.liesub_fit("EXEC_DEFAULT", fit_above_noise=False) == {"FINISHED"}
+    assert bpy.ops.anim.liesub_fit("EXEC_DEFAULT", fit_model="AUTO",
+                                   fit_above_noise=False) == {"FINISHED"}
     report = h.operators_module().LAST_FIT
     rep = report.items[0]
     assert report.options["fit_model"] == "AUTO" and rep.status == "refined"
@@ -116,7 +118,7 @@ def test_auto_recovers_known_controls_and_says_so(scene, scheme, group, core):
     assert dt <= 1e-5 and dr <= 1e-3
     api.control_step("restore", [ob])   # plays the dense keys again
     h.select_objects([ob])
-    assert api.fit([ob], fit_above_noise=False).ok
+    assert api.fit([ob], fit_model="AUTO", fit_above_noise=False).ok
     # what plays is the chosen model's refinement of them: the dense keys again
     dt, dr = errors(h.world_matrices(ob, DENSE), dense)
     assert dt <= SLACK_T and dr <= SLACK_R
@@ -129,10 +131,10 @@ def test_auto_recovers_known_controls_and_says_so(scene, scheme, group, core):
 def test_the_redo_panel_shows_autos_choice(scene):
     ob, _ = known_refinement("Panel", "FOUR_POINT", "SE3")
     h.select_objects([ob])
-    assert bpy.ops.anim.liesub_fit("EXEC_DEFAULT", fit_above_noise=False) == {"FINISHED"}
+    assert bpy.ops.anim.liesub_fit("EXEC_DEFAULT", fit_model="AUTO",
+                                   fit_above_noise=False) == {"FINISHED"}
     report = h.operators_module().LAST_FIT
-    last = bpy.context.window_manager.operator_properties_last("anim.liesub_fit")
-    assert last.fit_model == "AUTO"
+    assert report.options["fit_model"] == "AUTO"
     log = redo_panel(report)
     labels = [e[1] for e in log if e[0] == "label"]
     assert "Panel: Four-point, SE(3), reflected, 3 rounds, 8 controls" in labels
@@ -188,7 +190,8 @@ def test_auto_stores_fewer_numbers_than_the_old_defaults_on_smooth_motion(scene)
 
 
 @pytest.mark.parametrize("flags,model", [
-    ([], "AUTO"), (["--scheme", "cubic_bspline"], "MANUAL"), (["--rounds", "4"], "MANUAL"),
+    ([], "MANUAL"), (["--fit-model", "auto"], "AUTO"), (["--scheme", "cubic_bspline"], "MANUAL"),
+    (["--rounds", "4"], "MANUAL"),
     (["--no-fit-overhang"], "MANUAL"), (["--group", "se3"], "MANUAL"),
     (["--scheme", "cubic_bspline", "--fit-model", "auto"], "AUTO"),
     (["--fit-model", "manual"], "MANUAL")])
@@ -198,4 +201,6 @@ def test_batch_fit_model_is_manual_when_a_model_is_given(flags, model):
     # and the API does the same from the options given
     given = {"scheme": "CUBIC_BSPLINE"} if "--scheme" in flags else {}
     opts = api.make_options(operation="fit", **given)
-    assert opts.fit_model == ("MANUAL" if given else "AUTO")
+    assert opts.fit_model == "MANUAL"   # the default, and a model given is Manual
+    opts = api.make_options(operation="fit", fit_model="AUTO")
+    assert opts.fit_model == "AUTO"

@@ -751,16 +751,13 @@ def test_a_script_fit_with_no_options_takes_the_fit_defaults(scene):
     rep = report.items[0]
     assert rep.status == "refined" and rep.fit_met
     assert {n: report.options[n] for n in FIT_DEFAULTS} == FIT_DEFAULTS
-    # the model is Auto's: the controls are refined with the one it chose (the record)
-    assert report.options["fit_model"] == "AUTO"
-    choice = rep.fit_model_choice
-    assert rep.group == choice["group"] and rep.fit_controls == choice["count"]
+    assert rep.group == "SO3xR3"
+    # the model is the one given (Manual, the default): Auto chose nothing
+    assert report.options["fit_model"] == "MANUAL" and rep.fit_model_choice is None
+    # the controls are refined with the fit's options: the link's record says so
     from liesub_addon.blender.controls import links as controls
     record = controls.link_of(ob).record
-    assert record["scheme"] == {"four_point": "FOUR_POINT", "cubic_bspline": "CUBIC_BSPLINE",
-                                "bspline": "BSPLINE"}[choice["scheme"]]
-    assert record["group"] == ("SE3" if choice["group"] == "SE3" else "SO3_R3")
-    assert record["rounds"] == choice["rounds"]
+    assert (record["scheme"], record["group"], record["ends"]) == tuple(FIT_DEFAULTS.values())
     dt, dr = errors(world(ob, DENSE), before)
     assert dt <= TOL_MM * 1e-3 + SLACK_T and dr <= TOL_DEG + SLACK_R
     # the Refine Keys defaults need more control poses for the same tolerance
@@ -769,10 +766,8 @@ def test_a_script_fit_with_no_options_takes_the_fit_defaults(scene):
     old = h.operators_module().LAST_FIT
     assert old.items[0].fit_met and old.options["scheme"] == "CUBIC_BSPLINE"
     assert old.options["ends"] == "REFLECT"
-    assert old.options["fit_model"] == "MANUAL"   # a model given is fitted as given
-    assert old.items[0].fit_model_choice is None
-    assert rep.fit_controls <= old.items[0].fit_controls, (rep.fit_controls,
-                                                           old.items[0].fit_controls)
+    assert rep.fit_controls < old.items[0].fit_controls, (rep.fit_controls,
+                                                          old.items[0].fit_controls)
 
 
 def test_the_fit_box_settings_are_apart_from_the_refine_ones(scene):

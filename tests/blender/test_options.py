@@ -452,7 +452,8 @@ def test_redo_panel_draws_the_options_of_the_scheme(scheme, operator):
         expected = ["fit_model", *model, *(n for n in expected
                                            if n not in model and n != "fit_model")]
         panels = [e for e in fake.layout.log if e[0] == "panel"]
-        assert panels == [("panel", "LIESUB_fit_model_override", True)]  # closed: Auto
+        # closed with Auto (the options do not apply), open with Manual (the default)
+        assert panels == [("panel", "LIESUB_fit_model_override", fake.fit_model == "AUTO")]
     assert fake.layout.props() == expected
 
 

@@ -171,10 +171,11 @@ class OptionsOperator:
         layout.use_property_split = True
         layout.use_property_decorate = False
         shown = shown_options(self.scheme, self, self.operation)
-        if self.operation == FIT and draw_fit_model(self, layout, shown):
+        if self.operation != FIT:
+            for option in shown:
+                layout.prop(self, option.name)
+        elif draw_fit_model(self, layout, shown):
             return
-        for option in shown:
-            layout.prop(self, option.name)
         try:
             text = refine.scheme_verdict(self.gather_options(update=False).core_scheme())
         except (ValueError, TypeError) as err:
