@@ -216,10 +216,10 @@ def refine_with(items, options: Options, *, progress=None, scene=None,
         else:
             for (rep, _), count in zip(plans, counts, strict=True):
                 rep.keys_written = count
-            for warning in done.warnings:      # each names its item first
+            for warning in done.warnings:      # each an ItemWarning naming its item
                 for rep, _ in plans:
-                    if warning.startswith(rep.label + ": "):
-                        rep.warnings.append(warning)
+                    if warning.label == rep.label:
+                        rep.warnings.append(str(warning))
     if report.failed:  # items sharing a refined item's result were not written either
         for rep in reports:
             if rep.status == "refined":

@@ -145,8 +145,11 @@ class _MatrixGroup:
     kernels' temporaries stay in cache.
     """
 
-    # Each group fills in this table: its shapes, and the layout functions and kernels of
-    # ._kernels it runs on (the subclasses below look alike on purpose).
+    # Each group fills in this table: its shapes, and (``kernels=`` of the class statement)
+    # the layout functions and kernels of ._kernels it runs on, set as ``_pack``, ``_views``,
+    # ``_unpack``, ``_exp_rows``, ``_log_rows``, ``_exp``, ``_log_near``, ``_mul``, ``_inv``.
+    _KERNELS = ("pack", "views", "unpack", "exp_rows", "log_rows", "exp", "log_near", "mul",
+                "inv")
     name = ""
     dof = 0
     point_shape: tuple = ()
@@ -154,6 +157,13 @@ class _MatrixGroup:
     abelian = False
     linear = False
     point_rows = 0
+
+    def __init_subclass__(cls, kernels=None, **kwargs):
+        super().__init_subclass__(**kwargs)
+        for key, kernel in (kernels or {}).items():
+            if key not in _MatrixGroup._KERNELS:
+                raise TypeError(f"{cls.__name__}: unknown kernel {key!r}")
+            setattr(cls, "_" + key, staticmethod(kernel))
 
     @classmethod
     def _map(cls, kernel, inputs, shapes, out_shape, views=False):
@@ -269,47 +279,28 @@ def _map_rows(write, x, in_shape, out_shape, pack, block):
     return out.reshape(lead + out_shape)
 
 
-class SO3(_MatrixGroup):
+class SO3(_MatrixGroup, kernels=dict(
+        pack=_rot_pack, views=_rot_views, unpack=_rot_unpack, exp_rows=_rot_rows,
+        log_rows=_log_rows, exp=_rodrigues, log_near=_so3_log_near, mul=_rot_mul,
+        inv=_rot_transpose)):
     """The rotation group SO(3): 3x3 rotation matrices, rotation vectors as tangents."""
 
-    name = "SO3"
-    dof = 3
-    point_shape = (3, 3)
-    tangent_shape = (3,)
-    point_rows = 9
-    _pack = staticmethod(_rot_pack)
-    _views = staticmethod(_rot_views)
-    _unpack = staticmethod(_rot_unpack)
-    _exp_rows = staticmethod(_rot_rows)
-    _log_rows = staticmethod(_log_rows)
-    _exp = staticmethod(_rodrigues)
-    _log_near = staticmethod(_so3_log_near)
-    _mul = staticmethod(_rot_mul)
-    _inv = staticmethod(_rot_transpose)
+    name, dof, point_shape, tangent_shape, point_rows = "SO3", 3, (3, 3), (3,), 9
 
 
-class _Rigid(_MatrixGroup):
+class _Rigid(_MatrixGroup, kernels=dict(
+        pack=_rigid_pack, views=_rigid_views, unpack=_rigid_unpack)):
     """Groups on 4x4 rigid transforms with 6-vectors (rotation first) as tangents."""
 
-    dof = 6
-    point_shape = (4, 4)
-    tangent_shape = (6,)
-    point_rows = 12
-    _pack = staticmethod(_rigid_pack)
-    _views = staticmethod(_rigid_views)
-    _unpack = staticmethod(_rigid_unpack)
+    dof, point_shape, tangent_shape, point_rows = 6, (4, 4), (6,), 12
 
 
-class SE3(_Rigid):
+class SE3(_Rigid, kernels=dict(
+        exp_rows=_se3_rows, log_rows=_se3_log_rows, exp=_se3_exp, log_near=_se3_log_near,
+        mul=_se3_mul, inv=_se3_inv)):
     """Rigid motions SE(3) as 4x4 matrices; twists ``(omega, v)``, rotation first."""
 
     name = "SE3"
-    _exp_rows = staticmethod(_se3_rows)
-    _log_rows = staticmethod(_se3_log_rows)
-    _exp = staticmethod(_se3_exp)
-    _log_near = staticmethod(_se3_log_near)
-    _mul = staticmethod(_se3_mul)
-    _inv = staticmethod(_se3_inv)
 
     @staticmethod
     def stretch(xi):
@@ -328,7 +319,9 @@ class SE3(_Rigid):
             return np.where(u > 0, u / np.maximum(t, 1e-300), 1.0)
 
 
-class SO3xR3(_Rigid):
+class SO3xR3(_Rigid, kernels=dict(
+        exp_rows=_dp_rows, log_rows=_dp_log_rows, exp=_dp_exp, log_near=_dp_log_near,
+        mul=_dp_mul, inv=_dp_inv)):
     """The direct product SO(3) x R3 on 4x4 matrices: rotation and translation apart.
 
     Tangent vectors are ``(omega, dt)``; ``exp`` gives ``[[exp(omega), dt], [0, 1]]`` and the
@@ -336,12 +329,6 @@ class SO3xR3(_Rigid):
     """
 
     name = "SO3xR3"
-    _exp_rows = staticmethod(_dp_rows)
-    _log_rows = staticmethod(_dp_log_rows)
-    _exp = staticmethod(_dp_exp)
-    _log_near = staticmethod(_dp_log_near)
-    _mul = staticmethod(_dp_mul)
-    _inv = staticmethod(_dp_inv)
 
 
 class _VectorGroup:

@@ -150,20 +150,8 @@ def _batch_differences(G, P, closed, differences):
     return V
 
 
-def refine_many(
-    times,
-    poses,
-    scales,
-    scheme,
-    rounds,
-    group="SE3",
-    closed=False,
-    period=None,
-    differences=None,
-    placement="subdivision",
-    ends="reflect",
-    also_at=None,
-):
+def refine_many(times, poses, scales, scheme, rounds, group="SE3", closed=False, period=None,
+               differences=None, placement="subdivision", ends="reflect", also_at=None):
     """:func:`refine_keys` for a batch of B sequences with the same number of keys at once.
 
     ``times (B, n)``, ``poses (B, n, 4, 4)``, ``scales (B, n, 3)``, ``period (B,)`` when
@@ -273,20 +261,8 @@ def _between_frames(times) -> np.ndarray:
 
 
 # The parameters of refine_many, for one sequence: refine_keys is its batch of one.
-def refine_keys(
-    times,
-    poses,
-    scales,
-    scheme,
-    rounds,
-    group="SE3",
-    closed=False,
-    period=None,
-    differences=None,
-    placement="subdivision",
-    ends="reflect",
-    also_at=None,
-):
+def refine_keys(times, poses, scales, scheme, rounds, group="SE3", closed=False, period=None,
+              differences=None, placement="subdivision", ends="reflect", also_at=None):
     """Refine keyed rigid-body motion: key times, poses and scales together.
 
     ``times (n,)`` increasing key times; ``poses (n, 4, 4)`` rigid transforms; ``scales (n, 3)``

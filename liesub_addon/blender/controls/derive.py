@@ -37,13 +37,24 @@ from . import links as controls
 RECORD_OPTIONS = tuple(name for name in OPERATION_SETTINGS[REFINE] if name != "keep_original")
 
 
+@dataclass(frozen=True, slots=True)
+class ItemWarning:
+    """A warning about one item of a run: its label and what may not play as written."""
+
+    label: str
+    text: str
+
+    def __str__(self) -> str:
+        return f"{self.label}: {self.text}"
+
+
 @dataclass(slots=True)
 class Outcome:
     """What a step did."""
 
     plans: list = field(default_factory=list)     # refine.RefinedItem of the refined items
     skipped: list = field(default_factory=list)   # messages of items left alone
-    warnings: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)  # str, or ItemWarning naming its item
     keys_written: int = 0
     changed: list = field(default_factory=list)   # labels of the items (or IDs) changed
 
@@ -168,10 +179,11 @@ def write_refined(plans, links, index, options: refine.Options, counts=None) -> 
                 link is None or controls.dense_of(link.control) is None):  # fitted: controls
             reason = controls.looks_refined(plan.keys.item, plan.keys.times)
             if reason:
-                out.warnings.append(
-                    f"{plan.keys.label}: {reason}, like refined keys with no link to control "
-                    "keys; refining them again multiplies the keys (refine the original keys, "
-                    "or Restore Original where the link still exists)")
+                out.warnings.append(ItemWarning(
+                    plan.keys.label,
+                    f"{reason}, like refined keys with no link to control keys; refining them "
+                    "again multiplies the keys (refine the original keys, or Restore Original "
+                    "where the link still exists)"))
         if link is None or (link.generated is None and (
                 not options.keep_original or _tweaking(link.id_data))):
             # No link made: keys replaced in place (keep_original off; NLA tweak mode,

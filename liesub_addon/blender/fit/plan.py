@@ -48,7 +48,7 @@ from .hold import NAMED, armature_goal, partial_keys, refuse_bad_bones, tightene
 #: Noise whose worst is below this share of a tolerance goes unmentioned (report, panel).
 NOISE_SHARE = 0.1
 
-__all__ = ["NOISE_SHARE", "FitPlan", "dense_source", "max_turn", "model_options",
+__all__ = ["NOISE_SHARE", "FitPlan", "dense_source", "drive", "max_turn", "model_options",
            "noise_counted", "plan_fits", "plan_options", "plan_steps", "refine_options",
            "tolerance", "unwrap_steps"]
 
@@ -195,7 +195,14 @@ def plan_fits(items, options: refine.Options, progress=None, scene=None, cancel=
     called after item i is fitted; ``cancel()`` returning True stops the fits
     (:class:`~liesub_addon.core.fit.FitCancelled` raised, the copies undone). See
     :func:`plan_steps`."""
-    steps = plan_steps(items, options, scene, cancel)
+    return drive(plan_steps(items, options, scene, cancel), progress, cancel)
+
+
+def drive(steps, progress=None, cancel=None):
+    """Run a generator of ``(items done, items in all, label)`` steps to its end and
+    return its value; ``progress(done)`` after each step that finished items,
+    :class:`~liesub_addon.core.fit.FitCancelled` (the generator closed) as soon as
+    ``cancel()`` returns True."""
     while True:
         if cancel is not None and cancel():
             steps.close()

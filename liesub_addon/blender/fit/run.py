@@ -16,7 +16,6 @@ import time
 
 import bpy
 
-from ...core.fit import FitCancelled
 from ...options import FIT
 from ...run_options import Options
 from ..controls import links as controls
@@ -58,17 +57,8 @@ def fit_with(items, options: Options, *, progress=None, scene=None,
     stops the fit with :class:`~liesub_addon.core.fit.FitCancelled`, nothing written. See
     :func:`liesub_addon.api.fit` and :func:`fit_steps` (the same, one item at a time).
     """
-    run = fit_steps(items, options, scene=scene, cancel=cancel)
-    while True:
-        if cancel is not None and cancel():
-            run.close()
-            raise FitCancelled("the fit was cancelled; nothing was written")
-        try:
-            done, _total, _label = next(run)
-        except StopIteration as stop:
-            return stop.value
-        if progress is not None and done:
-            progress(done)
+    return fitting.drive(fit_steps(items, options, scene=scene, cancel=cancel), progress,
+                         cancel)
 
 
 def fit_steps(items, options: Options, *, scene=None, cancel=None):

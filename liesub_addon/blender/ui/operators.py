@@ -76,6 +76,11 @@ class OptionsOperator:
     """What the operators with options share: defaults from the preferences (invoke), the
     options of a run (:meth:`gather_options`) and the redo panel (:meth:`draw`)."""
 
+    @classmethod
+    def poll(cls, context):
+        # No UI area needed: runs from scripts and in background mode.
+        return mode_poll(cls, context)
+
     operation = REFINE
 
     def invoke_defaults(self, context, operation: str):
@@ -250,11 +255,6 @@ class ANIM_OT_liesub_subdivide(OptionsOperator, bpy.types.Operator):
     bl_label = "Refine Keys (LieSub)"
     bl_options = {"REGISTER", "UNDO"}
 
-    @classmethod
-    def poll(cls, context):
-        # No UI area needed: runs from scripts and in background mode.
-        return mode_poll(cls, context)
-
     def invoke(self, context, event):
         OptionsOperator.invoke_defaults(self, context, REFINE)
         if not self.properties.is_property_set("frame_range"):
@@ -290,10 +290,6 @@ class ANIM_OT_liesub_fit(OptionsOperator, bpy.types.Operator):
     bl_idname = "anim.liesub_fit"
     bl_label = "Fit Control Poses (LieSub)"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return mode_poll(cls, context)
 
     def invoke(self, context, event):
         """From the UI, a fit runs modally (:meth:`modal`): one item per timer step, the
