@@ -26,6 +26,17 @@ _LAYOUTS: dict = {}
 _LAYOUTS_MAX = 32
 
 
+def _block_colours(f, s):
+    """Colours of ``f`` free controls of which those sharing a frame lie fewer than ``s``
+    apart: consecutive blocks of at least ``s`` controls, a control's colour its place in
+    its block (each its own colour when fewer than two blocks fit)."""
+    blocks = f // s
+    if blocks < 2:
+        return np.arange(f)
+    starts = (np.arange(blocks) * f) // blocks
+    return np.arange(f) - starts[np.searchsorted(starts, np.arange(f), "right") - 1]
+
+
 class _Model:
     """Control times, reference differences, refined-time sampling and the Jacobian's
     colouring for one piece and one control count."""
@@ -158,12 +169,7 @@ class _Model:
         np.maximum.at(last, jj, ci)
         s = int((last - first).max()) + 1
         self.span = s  # free controls sharing a frame lie fewer than ``span`` apart
-        blocks = f // s
-        if blocks < 2:
-            colour = np.arange(f)
-        else:
-            starts = (np.arange(blocks) * f) // blocks
-            colour = np.arange(f) - starts[np.searchsorted(starts, np.arange(f), "right") - 1]
+        colour = _block_colours(f, s)
         nc = int(colour.max()) + 1
         hits = np.bincount(colour[ci] * n_dense + jj, minlength=nc * n_dense)
         if hits.max() > 1:  # cannot happen with the block colouring; stay exact
@@ -199,12 +205,7 @@ class _Model:
             d = np.minimum(d, f - d)
         s = int(d.max()) + 1
         self.span = s  # free controls sharing a frame lie fewer than ``span`` apart
-        blocks = f // s
-        if blocks < 2:
-            colour = np.arange(f)
-        else:
-            starts = (np.arange(blocks) * f) // blocks
-            colour = np.arange(f) - starts[np.searchsorted(starts, np.arange(f), "right") - 1]
+        colour = _block_colours(f, s)
         same = (colour[:, None] == colour[None, :]) & ~np.eye(f, dtype=bool)
         if np.any(same & overlap):  # cannot happen with the block colouring; stay exact
             colour = np.arange(f)
