@@ -41,13 +41,9 @@ CORE_ALLOWED = {"numpy"}
 KERNELS = "liesub_addon.core._kernels"
 
 #: Private imports still made between the fit's own modules, each being named as the fit's
-#: solver and input checks are split out; nothing else may join them.
+#: solver is split out; nothing else may join them.
 PRIVATE_PENDING = {
-    ("liesub_addon.core.fit", "liesub_addon.core._fit_input"),
     ("liesub_addon.core.fit", "liesub_addon.core._fit_solver"),
-    ("liesub_addon.core.noise", "liesub_addon.core._fit_input"),
-    ("liesub_addon.core.model", "liesub_addon.core._fit_input"),
-    ("liesub_addon.core.model", "liesub_addon.core.fit"),
 }
 
 

@@ -1,5 +1,8 @@
 """The checks of dense motion given to :mod:`.fit` and :mod:`.noise`: times, poses, spin-aware
-differences, period and tolerance, each a ``ValueError`` naming the problem."""
+differences, period and tolerance, each a ``ValueError`` naming the problem.
+
+The module's internal interface, imported by :mod:`.fit`, :mod:`.model` and :mod:`.noise`:
+:func:`check_input`, :func:`check_tolerance` and :data:`DEFAULT_TOLERANCE`."""
 
 from __future__ import annotations
 
@@ -7,8 +10,12 @@ import math
 
 import numpy as np
 
+#: The tolerance (translation, rotation in radians) of a fit given none: 1e-3 (1 mm in
+#: metres) and 0.5 degrees.
+DEFAULT_TOLERANCE = (1e-3, math.radians(0.5))
 
-def _check_input(times, poses, G, closed, period, differences):
+
+def check_input(times, poses, G, closed, period, differences):
     """Validated ``t, P, V`` (dense step differences) and ``period``; ValueError otherwise."""
     try:
         t, P = np.asarray(times, dtype=np.float64), np.asarray(poses, dtype=np.float64)
@@ -55,7 +62,8 @@ def _check_input(times, poses, G, closed, period, differences):
     return t, P, V, period
 
 
-def _check_tolerance(tolerance):
+def check_tolerance(tolerance):
+    """The tolerance as a pair of positive finite floats; ValueError otherwise."""
     try:
         tol_t, tol_r = (float(x) for x in tolerance)
     except (TypeError, ValueError) as exc:

@@ -63,7 +63,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._fit_input import _check_input, _check_tolerance
+from ._fit_input import DEFAULT_TOLERANCE, check_input, check_tolerance
 from ._fit_solver import FitCancelled, _Ctx, _Model, _solve
 from .groups import SO3, get_group
 from .impacts import closed_velocity_jumps, velocity_jumps
@@ -75,7 +75,6 @@ from .subdivide import round_rules as _rules
 __all__ = ["FitCancelled", "FitPiece", "FitResult", "Noise", "default_overhang", "fit_controls",
            "fit_many", "find_impacts", "noise_level"]
 
-_DEFAULT_TOLERANCE = (1e-3, math.radians(0.5))
 #: The fewest frames of a rest that is fitted as a piece of its own (see :func:`_rests`).
 _REST_FRAMES = 8
 #: A count search under a cap (the fit without the overhang, below the overhanging fit's
@@ -171,8 +170,8 @@ def find_impacts(times, poses, threshold=0.5, group="SE3", differences=None, min
     motion that barely moves has a small RMS speed, and its noise would otherwise count.
     """
     G = get_group(group)
-    t, P, V, _ = _check_input(times, poses, G, False, None, differences)
-    floor = None if tolerance is None else _visible(t, _check_tolerance(tolerance))
+    t, P, V, _ = check_input(times, poses, G, False, None, differences)
+    floor = None if tolerance is None else _visible(t, check_tolerance(tolerance))
     return velocity_jumps(t, P, V, float(threshold), int(min_frames), floor)
 
 
@@ -523,8 +522,8 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
     if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 0:
         raise ValueError(f"rounds must be an int >= 0, got {rounds!r}")
     closed = bool(closed)
-    t, P, V, period = _check_input(times, poses, G, closed, period, differences)
-    tol = _check_tolerance(_DEFAULT_TOLERANCE if tolerance is None else tolerance)
+    t, P, V, period = check_input(times, poses, G, closed, period, differences)
+    tol = check_tolerance(DEFAULT_TOLERANCE if tolerance is None else tolerance)
     n = len(t)
     if noise is None:   # without the frames of the contacts that stand out of it
         noise = measure_noise(t, P, V, tol, float(impact_threshold),
@@ -624,7 +623,7 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         fr, float(t0[ft]), float(t0[fr]), et, er, sum(p.iterations for p in done),
         np.asarray(splits, dtype=np.intp), done, all(p.met for p in done),
         closed and len(splits) == 0, period, rests, tol, noise,
-        _check_tolerance(_DEFAULT_TOLERANCE if tolerance is None else tolerance))
+        check_tolerance(DEFAULT_TOLERANCE if tolerance is None else tolerance))
 
 
 def fit_many(items, progress=None, cancel=None, **options):

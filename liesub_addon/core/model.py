@@ -47,8 +47,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ._fit_input import _check_input, _check_tolerance
-from .fit import _DEFAULT_TOLERANCE, default_overhang, fit_controls
+from ._fit_input import DEFAULT_TOLERANCE, check_input, check_tolerance
+from .fit import default_overhang, fit_controls
 from .groups import get_group
 from .noise import Noise, measure_noise
 from .schemes import get_scheme
@@ -297,12 +297,12 @@ def choose_model(times, poses, closed=False, period=None, tolerance=None, count=
     G = get_group(group)
     if G.name not in ("SE3", "SO3xR3"):
         raise ValueError(f"differences are in SE3 or SO3xR3, not {G.name}")
-    t, P, V, period = _check_input(times, poses, G, bool(closed), period, differences)
+    t, P, V, period = check_input(times, poses, G, bool(closed), period, differences)
     closed = bool(closed)
     diffs = None if differences is None else {
         name: V if name == G.name else carried_differences(P, V, name, closed)
         for name in ("SE3", "SO3xR3")}
-    tol = _check_tolerance(_DEFAULT_TOLERANCE if tolerance is None else tolerance)
+    tol = check_tolerance(DEFAULT_TOLERANCE if tolerance is None else tolerance)
     if noise is None:  # measured once, for every candidate (each fit would measure it again)
         noise = measure_noise(t, P, V, tol, float(impact_threshold),
                               period if closed else None)

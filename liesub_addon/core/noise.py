@@ -93,7 +93,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._fit_input import _check_input, _check_tolerance
+from ._fit_input import check_input, check_tolerance
 from .groups import SE3, SO3, get_group
 from .impacts import closed_velocity_jumps, velocity_jumps, visible_jump
 
@@ -426,6 +426,6 @@ def noise_level(times, poses, group="SE3", differences=None, tolerance=None,
     finds them) are left out, as :func:`.fit.fit_controls` measures it.
     """
     G = get_group(group)
-    t, P, V, _ = _check_input(times, poses, G, False, None, differences)
-    tol = None if tolerance is None else _check_tolerance(tolerance)
+    t, P, V, _ = check_input(times, poses, G, False, None, differences)
+    tol = None if tolerance is None else check_tolerance(tolerance)
     return measure_noise(t, P, V, tol, float(impact_threshold))
