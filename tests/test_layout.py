@@ -16,7 +16,6 @@ MAX_LINES = 500
 
 #: Modules still over MAX_LINES, each being brought under it; nothing else may join them.
 PENDING = {
-    "liesub_addon/core/fit.py",   # the fit, split as its solver steps move out
     "liesub_addon/core/model.py",  # the model choice, its search to move beside its table
 }
 
@@ -37,14 +36,10 @@ LAYERS = (
 CORE_ALLOWED = {"numpy"}
 
 #: The core's internal interface: the one module other core modules import private
-#: (underscore) names from, and only the names of its ``__all__``.
+#: (underscore) names from, and only the names of its ``__all__``. Any other sharing goes
+#: through public names: a module whose name starts with ``_`` is private to the package,
+#: and the public names in it (its docstring lists them) are what its siblings import.
 KERNELS = "liesub_addon.core._kernels"
-
-#: Private imports still made between the fit's own modules, each being named as the fit's
-#: solver is split out; nothing else may join them.
-PRIVATE_PENDING = {
-    ("liesub_addon.core.fit", "liesub_addon.core._fit_solver"),
-}
 
 
 def module_name(path: Path, base: Path = ROOT) -> str:
@@ -229,7 +224,7 @@ def private_imports(root: Path = PACKAGE) -> list[str]:
             base = package.split(".")
             source = ".".join(base[: len(base) - node.level + 1] + [node.module or ""])
             for alias in node.names:
-                if not alias.name.startswith("_") or (name, source) in PRIVATE_PENDING:
+                if not alias.name.startswith("_"):
                     continue
                 if source != KERNELS or alias.name not in exported:
                     out.append(f"{name} imports {alias.name} from {source}")
@@ -238,6 +233,22 @@ def private_imports(root: Path = PACKAGE) -> list[str]:
 
 def test_the_core_shares_private_names_only_through_its_kernel_interface():
     assert private_imports() == []
+
+
+def test_the_check_sees_a_private_name_imported(tmp_path):
+    """An underscore name from a sibling fails, a public name from a private module does
+    not, and neither does a name the kernel interface exports."""
+    core = tmp_path / "liesub_addon" / "core"
+    core.mkdir(parents=True)
+    (tmp_path / "liesub_addon" / "__init__.py").write_text("")
+    (core / "__init__.py").write_text("")
+    (core / "_kernels.py").write_text('__all__ = ["_fast"]\ndef _fast():\n    pass\n')
+    (core / "_input.py").write_text("def check():\n    pass\ndef _check():\n    pass\n")
+    (core / "fit.py").write_text("from ._input import check\nfrom ._kernels import _fast\n")
+    assert private_imports(tmp_path / "liesub_addon") == []
+    (core / "noise.py").write_text("def f():\n    from ._input import _check\n")
+    assert private_imports(tmp_path / "liesub_addon") == [
+        "liesub_addon.core.noise imports _check from liesub_addon.core._input"]
 
 
 def test_every_blender_module_has_a_layer():

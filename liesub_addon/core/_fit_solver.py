@@ -6,6 +6,11 @@ In SO(3) x R3 the refinement is the scheme on the rotations (in SO(3)) and the l
 scheme on the translations, apart: the model refines the rotations alone and takes the
 translations at the dense frames as one fixed linear map of the control translations, so
 the Jacobian's translation columns are exact and only its rotation columns are differenced.
+
+The module's internal interface, imported by :mod:`.fit` and :mod:`._fit_piece`:
+:class:`FitContext` (the settings of one fit), :class:`PieceModel` (one piece at one control
+count), :func:`solve` (Levenberg-Marquardt on a model's free controls) and
+:class:`FitCancelled` (public, exported by :mod:`.fit`).
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from .subdivide import run_rounds as _run
 from .subdivide import subdivide, subdivide_params
 
 # ----------------------------------------------------------------------------- model
-#: Layouts of recent models (:meth:`_Model._layout`) by times and settings; bounded.
+#: Layouts of recent models (:meth:`PieceModel._layout`) by times and settings; bounded.
 _LAYOUTS: dict = {}
 _LAYOUTS_MAX = 32
 
@@ -37,7 +42,7 @@ def _block_colours(f, s):
     return np.arange(f) - starts[np.searchsorted(starts, np.arange(f), "right") - 1]
 
 
-class _Model:
+class PieceModel:
     """Control times, reference differences, refined-time sampling and the Jacobian's
     colouring for one piece and one control count."""
 
@@ -251,7 +256,7 @@ class _Model:
         return self._at_frames(self.ctx.G, Q, W)
 
 
-class _Ctx:
+class FitContext:
     """The settings of one fit."""
 
     __slots__ = ("G", "scheme", "rounds", "closed", "period", "tol", "api",
@@ -392,7 +397,7 @@ def _damped(A, add):
     return out
 
 
-def _solve(ctx, model, D, C, stop_when_met, most=None):
+def solve(ctx, model, D, C, stop_when_met, most=None):
     """Levenberg-Marquardt on the free controls (at most ``most`` steps, default
     ``ctx.max_iterations``); returns (C, R, e_t, e_r, iterations)."""
     G, free, dof = ctx.G, model.free, 6

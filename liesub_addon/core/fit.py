@@ -54,6 +54,9 @@ poses as ``placement="frames"`` does) passes within a tolerance of every dense p
 - Rests (open motion): a run of at least 8 frames within half the tolerance of one pose
   (a body lying still) is a piece of its own, so that it takes two controls (the geodesic
   between its end poses) and the moving piece before it keeps its controls where it moves.
+
+The motion is checked in :mod:`._fit_input`, each piece's count searched and its ends fitted
+in :mod:`._fit_piece`, and each count solved in :mod:`._fit_solver`.
 """
 
 from __future__ import annotations
@@ -64,7 +67,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._fit_input import DEFAULT_TOLERANCE, check_input, check_tolerance
-from ._fit_solver import FitCancelled, _Ctx, _Model, _solve
+from ._fit_piece import FitPiece, fit_end, released
+from ._fit_solver import FitCancelled, FitContext
 from .groups import SO3, get_group
 from .impacts import closed_velocity_jumps, velocity_jumps
 from .impacts import visible_jump as _visible
@@ -77,23 +81,6 @@ __all__ = ["FitCancelled", "FitPiece", "FitResult", "Noise", "default_overhang",
 
 #: The fewest frames of a rest that is fitted as a piece of its own (see :func:`_rests`).
 _REST_FRAMES = 8
-#: A count search under a cap (the fit without the overhang, below the overhanging fit's
-#: count) solves the cap first and, where it fails, skips the uniform counts below it
-#: (False: search up from the fewest, as without a cap).
-_CAP_FIRST = True
-
-
-@dataclass(slots=True)
-class FitPiece:
-    """The controls of one piece between splits (dense frames ``first .. last``, inclusive)."""
-
-    first: int
-    last: int
-    times: np.ndarray
-    poses: np.ndarray
-    differences: np.ndarray
-    iterations: int
-    met: bool
 
 
 @dataclass(slots=True)
@@ -108,7 +95,7 @@ class FitResult:
     ``frame_translation`` / ``frame_rotation`` (times ``time_translation`` /
     ``time_rotation``); ``errors_translation`` / ``errors_rotation`` hold every frame's.
     ``splits`` are the dense frame indices where the motion was split at impacts (and where
-    a body is released near the motion's ends, see :func:`_released`); ``rests``
+    a body is released near the motion's ends, see :func:`._fit_piece.released`); ``rests``
     ``(k, 2)`` the first and last dense frame of each rest (open motion: a run of frames that
     stays within half the tolerance of one pose), each fitted as a piece of its own (two
     controls, when its end poses' geodesic holds it within the tolerance). ``met``:
@@ -149,7 +136,6 @@ class FitResult:
         return len(self.times)
 
 
-# ----------------------------------------------------------------------------- input
 # ----------------------------------------------------------------------------- impacts
 def find_impacts(times, poses, threshold=0.5, group="SE3", differences=None, min_frames=4,
                  tolerance=None):
@@ -209,212 +195,6 @@ def _rests(t, P, tol, splits):
     return np.array(out, dtype=np.intp).reshape(-1, 2)
 
 
-def _fit_end(ctx, piece, count):
-    """Fit a piece, and a piece that overhangs (``fit_controls``' overhang) also without it,
-    searched below the overhanging fit's count: the fewer controls that meet the tolerance
-    win (a motion rough on the scale of its frames gains nothing from the free ends, and
-    the count search is not exact). A given count, or adaptive spacing, fits once."""
-    fit = _fit_piece(ctx, piece, count)
-    if count is not None or not _extra(ctx, piece) or ctx.spacing == "adaptive":
-        return fit
-    plain = {k: v for k, v in piece.items() if k not in ("lead", "trail")}
-    cap = len(fit[0].times) - 1 if fit[0].met else None
-    other = _fit_piece(ctx, plain, None, most=cap)
-    if other is None or not other[0].met:
-        return fit
-    other[0].iterations += fit[0].iterations
-    return other
-
-
-def _fit_piece(ctx, piece, count, spacing=None, most=None):
-    """Fit one piece; ``count`` None searches the fewest controls meeting the tolerance
-    (``spacing``: ``ctx.spacing`` unless given), up to ``most`` controls when given (None
-    when none up to it meets the tolerance).
-
-    The search predicts the count from the worst error with a power law in the number of
-    intervals (``error ~ intervals^-p``, ``p`` from the last two failures, 4 at first), grows
-    until the tolerance holds, then closes the bracket between the largest failing and the
-    smallest passing count by the prediction (the midpoint when one end moved twice running).
-    The error is not monotone in the count where the dense motion is itself a refinement:
-    ``m`` controls refined reproduce it exactly, ``m + 1`` do not. So the smaller counts whose
-    control times fall on dense frames (:func:`_aligned_counts`) are tried last, each with a
-    few iterations (:func:`_screen`), and the fewest that meets wins. Under a cap
-    (``most``) the cap is solved first: where even it fails, the uniform counts below it
-    are not solved, only the aligned ones are screened (the known case of an error not
-    monotone in the count; elsewhere a count below a failing cap may still meet the
-    tolerance, and the capped search then misses it, keeping the uncapped fit).
-    """
-    t, D = piece["t"], piece["D"]
-    extra = _extra(ctx, piece)
-    n = len(t) + extra
-    lo = 3 if ctx.closed else 2 + extra
-    gap = 0 if ctx.closed else 1 + extra  # intervals over the dense frames = m - gap
-    tried = {}
-
-    def attempt(m, most=None):
-        if m not in tried:
-            ctx.check()
-            model = _Model(ctx, piece, m)
-            C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), count is None, most)
-            worst = max(et.max() / ctx.tol[0], er.max() / ctx.tol[1], _turned(ctx, model))
-            tried[m] = (model, C, R, et, er, it, bool(worst <= 1.0), worst)
-        return tried[m]
-
-    def predict(a, b):
-        """The count where the power law through (a, e_a) and (b, e_b) reaches 1."""
-        ea, eb = tried[a][7], tried[b][7]
-        ka, kb = a - gap, b - gap
-        p = math.log(ea / eb) / math.log(kb / ka) if ea > 0 and eb > 0 and ea != eb else 4.0
-        p = min(max(p, 1.0), 8.0)
-        return gap + kb * max(eb, 1e-300) ** (1.0 / p)
-
-    if count is None and not ctx.closed and (spacing or ctx.spacing) == "adaptive":
-        return _fit_adaptive(ctx, piece)
-    if count is not None:
-        best = count
-        attempt(best)
-    else:
-        cap = n if most is None else min(n, most)
-        m = max(lo, _spin_minimum(ctx, piece) + extra)
-        if m > cap:
-            return None
-        prev = None
-        if _CAP_FIRST and most is not None and m < cap and not attempt(cap)[6]:
-            m = cap  # screened: the cap itself fails, so the search below it is skipped
-        while not attempt(m)[6] and m < cap:
-            if prev is None:
-                k = (m - gap) * tried[m][7] ** 0.25
-            else:
-                k = predict(prev, m) - gap
-            prev, m = m, min(cap, max(m + 1, min(4 * m, math.ceil(1.1 * k + gap))))
-        if most is not None and not tried[m][6]:  # none up to the cap: its refinements?
-            for k in _aligned_counts(t, ctx.closed, lo - extra, cap - extra + 1):
-                if attempt(k + extra, _screen(ctx))[6]:
-                    m = k + extra
-                    break
-            else:
-                return None
-        fails = [k for k, v in tried.items() if not v[6]]
-        fail, ok = max(fails, default=lo - 1), m
-        sides = []  # which end of the bracket moved: twice the same end, bisect
-        while tried[ok][6] and ok - fail > 1:
-            if fail >= lo and sides[-2:] not in ([True, True], [False, False]):
-                mid = min(max(math.ceil(predict(fail, ok)), fail + 1), ok - 1)
-            else:
-                mid = (ok + fail) // 2
-            sides.append(attempt(mid)[6])
-            if sides[-1]:
-                ok = mid
-            else:
-                fail = mid
-        best = ok
-        for m in _aligned_counts(t, ctx.closed, lo - extra, best - extra):
-            if attempt(m + extra, _screen(ctx))[6]:
-                best = m + extra
-                break
-    model, C, R, et, er = tried[best][:5]
-    iterations = sum(v[5] for v in tried.values())
-    V = model._diffs(C[None])[0]
-    return FitPiece(int(piece["first"]), int(piece["last"]), model.T.copy(), C, V,
-                    iterations, tried[best][6]), R, et, er
-
-
-#: Levenberg-Marquardt steps for a count tried because its control times fall on frames
-#: (B-splines; an exact count converges in a handful, within the tolerance in two).
-_SCREEN_ITERATIONS = 2
-
-
-def _screen(ctx) -> int:
-    """Steps for an aligned count: none for an interpolatory scheme, whose initial guess
-    (the dense poses at the control times) is the answer when the count is exact."""
-    return 0 if ctx.scheme.is_interpolatory else _SCREEN_ITERATIONS
-
-
-def _aligned_counts(t, closed, lo, below):
-    """The uniform control counts from ``lo`` to ``below - 1`` whose control times all fall
-    on dense frames, fewest first (evenly spaced frames only: the control intervals
-    divide the frame intervals, ``n - 1`` open or ``n`` closed)."""
-    h = np.diff(t)
-    if not len(h) or np.ptp(h) > 1e-9 * max(1.0, float(np.abs(h).max())):
-        return []
-    k = len(t) if closed else len(t) - 1
-    gap = 0 if closed else 1
-    return [d + gap for d in range(1, k + 1) if k % d == 0 and lo <= d + gap < below]
-
-
-def _fit_adaptive(ctx, piece):
-    """Open piece, control times placed where needed: from uniform controls (the fewest that
-    follow a spin), every control interval holding a frame out of tolerance is halved
-    until every frame is within it. The count stays within the piece's frames (when fewer
-    halvings fit, those of the worst intervals come first); when the halvings run out of
-    room before the tolerance holds, the uniform search takes over and the better fit stays:
-    the one that meets the tolerance with fewer controls, else the smaller worst error."""
-    t, D = piece["t"], piece["D"]
-    n = len(t)
-    extra = _extra(ctx, piece)
-    T = np.linspace(t[0], t[-1], min(n, max(2, _spin_minimum(ctx, piece))))
-    iterations = 0
-    while True:
-        model = _Model(ctx, piece, 0, T)  # T: the control times over the dense frames
-        C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), True)
-        iterations += it
-        worst = np.maximum(et / ctx.tol[0], er / ctx.tol[1])
-        inner = model.Vref[model.before:len(model.Vref) - model.after]
-        turn = (np.linalg.norm(inner[:, :3], axis=1) / ctx.max_turn
-                if ctx.max_turn is not None else np.zeros(len(T) - 1))
-        if (worst.max() <= 1.0 and turn.max() <= 1.0) or len(T) >= n:
-            break
-        gap = np.clip(np.searchsorted(T, t, side="right") - 1, 0, len(T) - 2)
-        over = turn.copy()
-        np.maximum.at(over, gap, worst)
-        gaps = np.flatnonzero(over > 1.0)
-        gaps = gaps[np.argsort(-over[gaps], kind="stable")][: n - len(T)]  # worst first
-        T = _graded(np.union1d(T, 0.5 * (T[gaps] + T[gaps + 1])), n)
-    met = bool(worst.max() <= 1.0 and turn.max() <= 1.0)
-    adaptive = (FitPiece(int(piece["first"]), int(piece["last"]), model.T.copy(), C,
-                         model._diffs(C[None])[0], iterations, met), R, et, er)
-    if met:
-        for m in _aligned_counts(t, False, 2, len(T)):  # a refinement: its own count
-            model = _Model(ctx, piece, m + extra)
-            C, R, et, er, it = _solve(ctx, model, D, model.C0.copy(), True, _screen(ctx))
-            adaptive[0].iterations += it
-            if et.max() <= ctx.tol[0] and er.max() <= ctx.tol[1] and _turned(ctx, model) <= 1:
-                return (FitPiece(int(piece["first"]), int(piece["last"]), model.T.copy(), C,
-                                 model._diffs(C[None])[0], adaptive[0].iterations, True),
-                        R, et, er)
-        return adaptive
-    uniform = _fit_piece(ctx, piece, None, "uniform")
-    uniform[0].iterations += iterations
-    if uniform[0].met:
-        return uniform
-    err = [max(f[2].max() / ctx.tol[0], f[3].max() / ctx.tol[1]) for f in (adaptive, uniform)]
-    return adaptive if err[0] <= err[1] else uniform
-
-
-def _graded(T, most):
-    """Halve every interval more than twice as long as a neighbour, until none is."""
-    while len(T) < most:
-        h = np.diff(T)
-        long = np.zeros(len(h), dtype=bool)
-        long[1:] |= h[1:] > 2.0 * h[:-1] * (1 + 1e-9)
-        long[:-1] |= h[:-1] > 2.0 * h[1:] * (1 + 1e-9)
-        if not long.any():
-            break
-        T = np.union1d(T, (0.5 * (T[:-1] + T[1:]))[long][: most - len(T)])
-    return T
-
-
-def _spin_minimum(ctx, piece):
-    """The fewest uniform controls whose intervals each turn by less than the most a control
-    step may turn (:func:`_most_turn`) on the path, were the turning even."""
-    most = _most_turn(ctx)
-    if most is None:
-        return 0
-    angle = np.linalg.norm(piece["V"][:, :3], axis=1)
-    total = float(angle.sum())
-    return int(math.ceil(total / most)) + (0 if ctx.closed else 1)
-
-
 def default_overhang(scheme) -> int:
     """The controls past each end that free a scheme's refinement from its end rule over the
     dense frames: an interpolatory scheme, 1 (the end interval's own pair of ghosts is then
@@ -426,27 +206,6 @@ def default_overhang(scheme) -> int:
     if sch.is_interpolatory:
         return 1
     return max(1, math.ceil((len(sch.mask) - 3) / 2))
-
-
-def _extra(ctx, piece) -> int:
-    """The controls of an open piece past its dense frames (``fit_controls``' overhang)."""
-    return 0 if ctx.closed else piece.get("lead", 0) + piece.get("trail", 0)
-
-
-def _most_turn(ctx):
-    """The most one control step may turn: 0.9 pi in SE3 (a screw with sideways travel
-    degenerates at whole turns), ``max_turn`` when given (the smaller of the two)."""
-    most = 0.9 * math.pi if ctx.G.name == "SE3" else None
-    if ctx.max_turn is not None:
-        most = ctx.max_turn if most is None else min(most, ctx.max_turn)
-    return most
-
-
-def _turned(ctx, model) -> float:
-    """The largest turn of a control step of ``model`` over ``max_turn`` (0 without)."""
-    if ctx.max_turn is None:
-        return 0.0
-    return float(np.linalg.norm(model.Vref[:, :3], axis=1).max()) / ctx.max_turn
 
 
 def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", closed=False,
@@ -548,7 +307,7 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
                              f", got {count}")
     if spacing not in ("adaptive", "uniform"):
         raise ValueError(f"spacing must be 'adaptive' or 'uniform', got {spacing!r}")
-    ctx = _Ctx(G, sch, int(rounds), closed, period, tol, count is not None, max_iterations)
+    ctx = FitContext(G, sch, int(rounds), closed, period, tol, count is not None, max_iterations)
     ctx.spacing = spacing
     ctx.ends = _rules(sch, ends).ends  # checked against the scheme
     if max_turn is not None:
@@ -599,11 +358,11 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
                                      extras, strict=True)])
     fitted = []
     for k, (p, c) in enumerate(zip(pieces, counts, strict=True)):
-        fitted.append(_fit_end(ctx, p, c))
+        fitted.append(fit_end(ctx, p, c))
         if progress is not None:
             progress((k + 1) / len(pieces))
     if count is None and len(splits) and not closed:  # a motion with impacts: its two ends
-        pieces, fitted, cut = _released(ctx, pieces, fitted)
+        pieces, fitted, cut = released(ctx, pieces, fitted)
         splits = np.union1d(splits, cut).astype(np.intp)
     done = tuple(f[0] for f in fitted)
     R, et, er = (np.concatenate([f[k][:-1] for f in fitted[:-1]] + [fitted[-1][k]])
@@ -653,53 +412,6 @@ def fit_many(items, progress=None, cancel=None, **options):
             out.append(fit_controls(cancel=cancel, **args))
         except ValueError as err:
             raise ValueError(f"{item.get('label', f'item {i}')}: {err}") from err
-    return out
-
-
-def _released(ctx, pieces, fitted):
-    """The motion's first and last piece with up to three steps at the motion's end split
-    off, where that saves controls: a simulated body is often released from a few keyed
-    frames (Blender's Animated rigid body, for an initial velocity), and its acceleration
-    jumps there, which no smooth piece follows. The split-off steps are fitted first: where
-    they miss the tolerance, the rest of the piece is not fitted. Returns the pieces, their
-    fits and the new split frames."""
-    pieces, fitted, cut = list(pieces), list(fitted), []
-    for side in (0, -1):
-        piece, fit = pieces[side], fitted[side]
-        if len(fit[0].times) <= 4 or piece["last"] - piece["first"] < 8:
-            continue
-        best = None
-        for k in (1, 2, 3):
-            at = piece["first"] + k if side == 0 else piece["last"] - k
-            parts = [_part(piece, piece["first"], at), _part(piece, at, piece["last"])]
-            small = 0 if side == 0 else 1  # the split-off steps: fitted first, cheaply
-            fits = [None, None]
-            fits[small] = _fit_end(ctx, parts[small], None)
-            if not fits[small][0].met:
-                continue
-            fits[1 - small] = _fit_end(ctx, parts[1 - small], None)
-            total = sum(len(f[0].times) for f in fits) - 1
-            if all(f[0].met for f in fits) and total < len(fit[0].times) - 1 and (
-                    best is None or total < best[0]):
-                best = (total, at, parts, fits)
-        if best is None:
-            continue
-        _, at, parts, fits = best
-        cut.append(at)
-        i = 0 if side == 0 else len(pieces) - 1
-        pieces[i:i + 1], fitted[i:i + 1] = parts, fits
-    return pieces, fitted, np.array(cut, dtype=np.intp)
-
-
-def _part(piece, a, b):
-    """The frames ``a .. b`` (dense indices) of ``piece`` as a piece of their own."""
-    i, j = a - piece["first"], b - piece["first"]
-    out = dict(t=piece["t"][i:j + 1], D=piece["D"][i:j + 1], V=piece["V"][i:j], first=a,
-               last=b)
-    if a == piece["first"] and piece.get("lead"):
-        out["lead"] = piece["lead"]
-    if b == piece["last"] and piece.get("trail"):
-        out["trail"] = piece["trail"]
     return out
 
 

@@ -6,8 +6,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from liesub_addon.core import FitResult, find_impacts, fit_controls, refine_keys
-from liesub_addon.core import fit as fitmod
+from liesub_addon.core import (
+    FitResult,
+    _fit_piece,
+    _fit_solver,
+    find_impacts,
+    fit_controls,
+    get_scheme,
+    refine_keys,
+)
 from liesub_addon.core.groups import get_group
 
 H = 8.0  # frames between generating controls: 3 rounds put the refined poses on frames
@@ -135,11 +142,11 @@ def test_the_count_search_finds_the_count_a_refinement_came_from(rng, scheme, cl
 
 def test_aligned_counts_are_the_divisors_of_the_frame_intervals():
     t = np.arange(25.0)                       # 24 intervals
-    assert fitmod._aligned_counts(t, False, 2, 13) == [2, 3, 4, 5, 7, 9]
-    assert fitmod._aligned_counts(t, True, 3, 13) == [5]        # 25 frames in a period
-    assert fitmod._aligned_counts(t, True, 3, 30) == [5, 25]
+    assert _fit_piece._aligned_counts(t, False, 2, 13) == [2, 3, 4, 5, 7, 9]
+    assert _fit_piece._aligned_counts(t, True, 3, 13) == [5]        # 25 frames in a period
+    assert _fit_piece._aligned_counts(t, True, 3, 30) == [5, 25]
     uneven = np.concatenate((t[:10], t[10:] + 0.5))
-    assert fitmod._aligned_counts(uneven, False, 2, 20) == []
+    assert _fit_piece._aligned_counts(uneven, False, 2, 20) == []
 
 
 @settings(max_examples=8)
@@ -271,12 +278,12 @@ def test_shared_perturbations_never_meet_on_a_frame(rng, scheme, closed):
     C, V = controls(rng, m, group, closed, False)
     t, D = dense_of(T, C, V, scheme, group, closed)
     G = get_group(group)
-    ctx = fitmod._Ctx(G, fitmod.get_scheme(scheme), 3, closed, m * H if closed else None,
-                      TOL, True, 5)
+    ctx = _fit_solver.FitContext(G, get_scheme(scheme), 3, closed,
+                                 m * H if closed else None, TOL, True, 5)
     piece = dict(t=t, D=D, V=G.log(G.compose(G.inverse(D[:-1]), D[1:])) if not closed else
                  G.log(G.compose(G.inverse(D), np.roll(D, -1, axis=0))), first=0,
                  last=len(t) - 1)
-    model = fitmod._Model(ctx, piece, m)
+    model = _fit_solver.PieceModel(ctx, piece, m)
     base = model.evaluate(model.C0[None])[0]
     assert model.owner.shape[0] < len(model.free)  # some sharing happens
     for k, i in enumerate(model.free):

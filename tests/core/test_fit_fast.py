@@ -8,7 +8,15 @@ import numpy as np
 import pytest
 from test_fit import camera  # the smooth camera path over frames 0 .. n - 1
 
-from liesub_addon.core import FitCancelled, _banded, _fit_solver, fit_controls, fit_many, get_scheme
+from liesub_addon.core import (
+    FitCancelled,
+    _banded,
+    _fit_piece,
+    _fit_solver,
+    fit_controls,
+    fit_many,
+    get_scheme,
+)
 from liesub_addon.core.subdivide import subdivide
 
 SCHEMES = [(get_scheme("four_point"), "extrapolate", 3), (get_scheme("cubic_bspline"),
@@ -143,13 +151,13 @@ def test_models_of_equal_times_share_one_layout(monkeypatch):
     Q[:, :3, 3] *= 1.5
     monkeypatch.setattr(_fit_solver, "_LAYOUTS", {})
     calls = []
-    layout = _fit_solver._Model._layout
+    layout = _fit_solver.PieceModel._layout
 
     def spy(self, *a):
         calls.append(1)
         return layout(self, *a)
 
-    monkeypatch.setattr(_fit_solver._Model, "_layout", spy)
+    monkeypatch.setattr(_fit_solver.PieceModel, "_layout", spy)
     first = fit_controls(t, P)
     built = len(calls)
     again = fit_controls(t, Q)
@@ -231,20 +239,18 @@ def test_a_capped_search_tries_its_cap_first(monkeypatch, scheme, ends):
     """The search without the overhang, capped below the overhanging fit's count, solves
     the cap first: where the cap fails no uniform count below it is solved (only the
     counts whose control times fall on frames are screened), and the fit is the same."""
-    from liesub_addon.core import fit as fit_module
-
     t, P = _walk()  # 127 intervals, prime: no count but 2 has its control times on frames
     built = []
-    init = _fit_solver._Model.__init__
+    init = _fit_solver.PieceModel.__init__
 
     def spy(self, ctx, piece, m, T=None):
         built.append((m, "lead" in piece or "trail" in piece))
         init(self, ctx, piece, m, T)
 
-    monkeypatch.setattr(_fit_solver._Model, "__init__", spy)
+    monkeypatch.setattr(_fit_solver.PieceModel, "__init__", spy)
     runs = {}
     for first in (False, True):
-        monkeypatch.setattr(fit_module, "_CAP_FIRST", first)
+        monkeypatch.setattr(_fit_piece, "_CAP_FIRST", first)
         built.clear()
         runs[first] = (fit_controls(t, P, scheme, 3, "SO3xR3", ends=ends, overhang=1),
                        [m for m, over in built if not over])
@@ -253,6 +259,6 @@ def test_a_capped_search_tries_its_cap_first(monkeypatch, scheme, ends):
     np.testing.assert_array_equal(on.poses, off.poses)
     cap = on.count - 1
     assert plain_on[0] == cap and plain_off[0] < cap
-    aligned = set(fit_module._aligned_counts(t, False, 2, cap))
+    aligned = set(_fit_piece._aligned_counts(t, False, 2, cap))
     assert set(plain_on[1:]) <= aligned and len(plain_on) < len(plain_off)
     assert set(plain_off) - aligned - {cap}  # without the screen: counts below the cap

@@ -9,8 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 from test_fit import camera, rigid  # the smooth camera path over frames 0 .. n - 1
 
-from liesub_addon.core import _fit_solver, fit_controls, get_scheme
-from liesub_addon.core import fit as fit_module
+from liesub_addon.core import _fit_piece, _fit_solver, fit_controls, get_scheme
 from liesub_addon.core.groups import SE3, SO3xR3
 
 TOL = (1e-3, np.radians(0.5))
@@ -26,15 +25,15 @@ def _name(scheme):
 def models_of(monkeypatch, *args, **kwargs):
     """The solver models one ``fit_controls(*args, **kwargs)`` call builds."""
     made = []
-    build = fit_module._Model
+    build = _fit_piece.PieceModel
 
     def record(*a, **k):
         made.append(build(*a, **k))
         return made[-1]
 
-    monkeypatch.setattr(fit_module, "_Model", record)
+    monkeypatch.setattr(_fit_piece, "PieceModel", record)
     fit_controls(*args, **kwargs)
-    monkeypatch.setattr(fit_module, "_Model", build)
+    monkeypatch.setattr(_fit_piece, "PieceModel", build)
     return made
 
 
