@@ -6,6 +6,11 @@ In SO(3) x R3 the refinement is the scheme on the rotations (in SO(3)) and the l
 scheme on the translations, apart: the model refines the rotations alone and takes the
 translations at the dense frames as one fixed linear map of the control translations, so
 the Jacobian's translation columns are exact and only its rotation columns are differenced.
+
+The module's internal interface, imported by :mod:`.fit` and :mod:`._fit_piece`:
+:class:`FitContext` (the settings of one fit), :class:`PieceModel` (one piece at one control
+count), :func:`solve` (Levenberg-Marquardt on a model's free controls) and
+:class:`FitCancelled` (public, exported by :mod:`.fit`).
 """
 
 from __future__ import annotations
@@ -21,12 +26,23 @@ from .subdivide import run_rounds as _run
 from .subdivide import subdivide, subdivide_params
 
 # ----------------------------------------------------------------------------- model
-#: Layouts of recent models (:meth:`_Model._layout`) by times and settings; bounded.
+#: Layouts of recent models (:meth:`PieceModel._layout`) by times and settings; bounded.
 _LAYOUTS: dict = {}
 _LAYOUTS_MAX = 32
 
 
-class _Model:
+def _block_colours(f, s):
+    """Colours of ``f`` free controls of which those sharing a frame lie fewer than ``s``
+    apart: consecutive blocks of at least ``s`` controls, a control's colour its place in
+    its block (each its own colour when fewer than two blocks fit)."""
+    blocks = f // s
+    if blocks < 2:
+        return np.arange(f)
+    starts = (np.arange(blocks) * f) // blocks
+    return np.arange(f) - starts[np.searchsorted(starts, np.arange(f), "right") - 1]
+
+
+class PieceModel:
     """Control times, reference differences, refined-time sampling and the Jacobian's
     colouring for one piece and one control count."""
 
@@ -158,12 +174,7 @@ class _Model:
         np.maximum.at(last, jj, ci)
         s = int((last - first).max()) + 1
         self.span = s  # free controls sharing a frame lie fewer than ``span`` apart
-        blocks = f // s
-        if blocks < 2:
-            colour = np.arange(f)
-        else:
-            starts = (np.arange(blocks) * f) // blocks
-            colour = np.arange(f) - starts[np.searchsorted(starts, np.arange(f), "right") - 1]
+        colour = _block_colours(f, s)
         nc = int(colour.max()) + 1
         hits = np.bincount(colour[ci] * n_dense + jj, minlength=nc * n_dense)
         if hits.max() > 1:  # cannot happen with the block colouring; stay exact
@@ -199,12 +210,7 @@ class _Model:
             d = np.minimum(d, f - d)
         s = int(d.max()) + 1
         self.span = s  # free controls sharing a frame lie fewer than ``span`` apart
-        blocks = f // s
-        if blocks < 2:
-            colour = np.arange(f)
-        else:
-            starts = (np.arange(blocks) * f) // blocks
-            colour = np.arange(f) - starts[np.searchsorted(starts, np.arange(f), "right") - 1]
+        colour = _block_colours(f, s)
         same = (colour[:, None] == colour[None, :]) & ~np.eye(f, dtype=bool)
         if np.any(same & overlap):  # cannot happen with the block colouring; stay exact
             colour = np.arange(f)
@@ -250,7 +256,7 @@ class _Model:
         return self._at_frames(self.ctx.G, Q, W)
 
 
-class _Ctx:
+class FitContext:
     """The settings of one fit."""
 
     __slots__ = ("G", "scheme", "rounds", "closed", "period", "tol", "api",
@@ -391,7 +397,7 @@ def _damped(A, add):
     return out
 
 
-def _solve(ctx, model, D, C, stop_when_met, most=None):
+def solve(ctx, model, D, C, stop_when_met, most=None):
     """Levenberg-Marquardt on the free controls (at most ``most`` steps, default
     ``ctx.max_iterations``); returns (C, R, e_t, e_r, iterations)."""
     G, free, dof = ctx.G, model.free, 6
