@@ -8,16 +8,13 @@ import ast
 import sys
 from pathlib import Path
 
+from liesub_addon.core.groups import GROUPS
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "liesub_addon"
 
 #: The longest a module may be.
 MAX_LINES = 500
-
-#: Modules still over MAX_LINES, each being brought under it; nothing else may join them.
-PENDING = {
-    "liesub_addon/core/model.py",  # the model choice, its search to move beside its table
-}
 
 #: The layers of the Blender layer, top first, by module prefix (under
 #: ``liesub_addon.blender``; the longest prefix names a module's layer). A module imports
@@ -144,20 +141,24 @@ def upward_imports(graph) -> list[str]:
     return out
 
 
-def long_modules(root: Path = PACKAGE) -> dict[str, int]:
+def long_modules(root: Path = PACKAGE, base: Path = ROOT) -> dict[str, int]:
     out = {}
     for path in sorted(root.rglob("*.py")):
         n = len(path.read_text(encoding="utf-8").splitlines())
         if n > MAX_LINES:
-            out[path.relative_to(ROOT).as_posix()] = n
+            out[path.relative_to(base).as_posix()] = n
     return out
 
 
 # --------------------------------------------------------------------------------- tests
 def test_no_module_is_long():
-    long = long_modules()
-    assert set(long) <= PENDING, f"modules over {MAX_LINES} lines: " + ", ".join(
-        f"{path} ({n})" for path, n in long.items() if path not in PENDING)
+    assert long_modules() == {}, f"modules over {MAX_LINES} lines"
+
+
+def test_the_length_check_sees_a_long_module(tmp_path):
+    (tmp_path / "short.py").write_text("x = 1\n" * MAX_LINES)
+    (tmp_path / "long.py").write_text("x = 1\n" * (MAX_LINES + 1))
+    assert long_modules(tmp_path, tmp_path) == {"long.py": MAX_LINES + 1}
 
 
 def test_no_import_cycles():
@@ -251,6 +252,36 @@ def test_the_check_sees_a_private_name_imported(tmp_path):
         "liesub_addon.core.noise imports _check from liesub_addon.core._input"]
 
 
+def group_name_branches(root: Path = PACKAGE / "core") -> list[str]:
+    """Comparisons of a ``.name`` with a group's name in the core (``G.name == "Rn"``,
+    ``G.name not in ("SE3", "SO3xR3")``): a group says what it is by its attributes."""
+    names = set(GROUPS) | {G.name for G in GROUPS.values()}
+    out = []
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(node, ast.Compare):
+                continue
+            sides = [node.left, *node.comparators]
+            if not any(isinstance(n, ast.Attribute) and n.attr == "name" for n in sides):
+                continue
+            consts = {c.value for n in sides for c in ast.walk(n)
+                      if isinstance(c, ast.Constant) and isinstance(c.value, str)}
+            if consts & names:
+                out.append(f"{path.name}:{node.lineno}")
+    return out
+
+
+def test_the_core_never_branches_on_a_group_name():
+    assert group_name_branches() == []
+
+
+def test_the_check_sees_a_group_name_branch(tmp_path):
+    (tmp_path / "a.py").write_text('if G.name not in ("SE3", "SO3xR3"):\n    pass\n'
+                                   'ok = option.name == "tension" or G.rigid\n')
+    (tmp_path / "b.py").write_text('x = G.name == "Rn"\n')
+    assert group_name_branches(tmp_path) == ["a.py:1", "b.py:1"]
+
+
 def test_every_blender_module_has_a_layer():
     unplaced = [name for name, path in sources().items()
                 if name.startswith("liesub_addon.blender.") and path.name != "__init__.py"
@@ -276,3 +307,40 @@ def test_the_check_sees_an_upward_import(tmp_path):
         "liesub_addon.blender.read.keys (read / write) imports "
         "liesub_addon.blender.ui.operators (operators)"]
     assert find_cycle(graph) is not None
+
+
+def documented_tree(path: Path = ROOT / "docs" / "developing.md") -> dict[str, int]:
+    """The modules of ``liesub_addon`` that the tree in ``docs/developing.md`` lists, with
+    the line counts it gives them."""
+    text = path.read_text(encoding="utf-8")
+    block = text.split("## The tree", 1)[1].split("```", 2)[1]
+    out, stack = {}, []
+    for line in block.splitlines():
+        parts = line.split()
+        if not parts:
+            continue
+        depth = (len(line) - len(line.lstrip(" "))) // 2
+        name = parts[0]
+        if depth == 0:
+            stack = [name.rstrip("/")] if name == "liesub_addon/" else []
+            continue
+        if not stack or depth > len(stack):  # a description carried on, or outside the package
+            continue
+        stack = stack[:depth]
+        if name.endswith("/"):
+            stack.append(name.rstrip("/"))
+        elif name.endswith(".py") and len(parts) > 1 and parts[1].isdigit():
+            out["/".join(stack + [name])] = int(parts[1])
+    return out
+
+
+def test_the_developers_tree_lists_every_module_with_its_length():
+    listed = documented_tree()
+    actual = {path.relative_to(ROOT).as_posix(): len(path.read_text(
+        encoding="utf-8").splitlines()) for path in PACKAGE.rglob("*.py")}
+    assert sorted(set(actual) - set(listed)) == [], "modules missing in docs/developing.md"
+    assert sorted(set(listed) - set(actual)) == [], "docs/developing.md lists modules gone"
+    # the counts are a guide: each within a tenth (or ten lines) of the module's length
+    off = {p: (listed[p], n) for p, n in actual.items() if abs(listed[p] - n) > max(10, n / 10)}
+    assert off == {}, ("line counts in docs/developing.md (listed, actual), brought up to "
+                       "date by python tools/developing_tree.py: " + repr(off))

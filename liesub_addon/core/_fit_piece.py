@@ -254,9 +254,10 @@ def _extra(ctx, piece) -> int:
 
 
 def _most_turn(ctx):
-    """The most one control step may turn: 0.9 pi in SE3 (a screw with sideways travel
-    degenerates at whole turns), ``max_turn`` when given (the smaller of the two)."""
-    most = 0.9 * math.pi if ctx.G.name == "SE3" else None
+    """The most one control step may turn: the group's ``step_turn`` (0.9 pi in SE3, a
+    screw with sideways travel degenerates at whole turns), ``max_turn`` when given (the
+    smaller of the two)."""
+    most = ctx.G.step_turn
     if ctx.max_turn is not None:
         most = ctx.max_turn if most is None else min(most, ctx.max_turn)
     return most

@@ -275,7 +275,7 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         when it returns True the fit stops with :class:`FitCancelled` and returns nothing.
     """
     G = get_group(group)
-    if G.name not in ("SE3", "SO3xR3"):
+    if not G.rigid:
         raise ValueError(f"fitting refines rigid poses in SE3 or SO3xR3, not {G.name}")
     sch = get_scheme(scheme)
     if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 0:

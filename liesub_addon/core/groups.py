@@ -157,6 +157,11 @@ class _MatrixGroup:
     abelian = False
     linear = False
     point_rows = 0
+    # Rigid poses (4x4 transforms with rotation-first 6-vector tangents): what the fit and
+    # refine_keys take.
+    rigid = False
+    # The most one control step of a fit may turn (radians; None: no limit of the group).
+    step_turn = None
 
     def __init_subclass__(cls, kernels=None, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -293,6 +298,7 @@ class _Rigid(_MatrixGroup, kernels=dict(
     """Groups on 4x4 rigid transforms with 6-vectors (rotation first) as tangents."""
 
     dof, point_shape, tangent_shape, point_rows = 6, (4, 4), (6,), 12
+    rigid = True
 
 
 class SE3(_Rigid, kernels=dict(
@@ -301,6 +307,8 @@ class SE3(_Rigid, kernels=dict(
     """Rigid motions SE(3) as 4x4 matrices; twists ``(omega, v)``, rotation first."""
 
     name = "SE3"
+    # A screw with sideways travel degenerates at whole turns (:meth:`stretch`).
+    step_turn = 0.9 * np.pi
 
     @staticmethod
     def stretch(xi):
@@ -339,6 +347,8 @@ class _VectorGroup:
     point_shape = None
     tangent_shape = None
     abelian = True
+    rigid = False
+    step_turn = None
     # The group is a vector space (Rn): the rule applies to the points themselves (3.1).
     linear = False
     # The block operations of the subdivision engine (:mod:`._blocks`), on (D, ...) arrays:

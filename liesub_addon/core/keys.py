@@ -164,7 +164,7 @@ def refine_many(times, poses, scales, scheme, rounds, group="SE3", closed=False,
         raise ValueError(f"placement must be 'subdivision' or 'frames', got {placement!r}")
     check_also_at(also_at, placement)
     G = get_group(group)
-    if G.name not in ("SE3", "SO3xR3"):
+    if not G.rigid:
         raise ValueError(f"refine_keys refines rigid poses in SE3 or SO3xR3, not {G.name}")
     sch = get_scheme(scheme)
     rules = round_rules(sch, ends)
