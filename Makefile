@@ -62,7 +62,7 @@ $(VENVDOCS)/.done:
 venv: $(VENV)/.done
 
 lint: $(VENV)/.done
-	$(VENV)/bin/ruff check .
+	tools/timed.sh $@ $(VENV)/bin/ruff check .
 
 # The manual (mkdocs.yml, docs/) built into site/: its option, flag and scheme tables are
 # generated from the code (docs/hooks/), its API pages from the docstrings.
@@ -72,29 +72,36 @@ docs: $(VENVDOCS)/.done
 # The manual built strictly (a broken link or anchor, or a docstring the API pages cannot
 # render, fails), and every example of it and of README.md run (tests/test_docs.py).
 test-docs: $(VENVDOCS)/.done $(VENV)/.done
-	$(MKDOCS) build --strict --site-dir .cache/site-strict
-	$(PY) -m pytest -q tests/test_docs.py
+	tools/timed.sh "$@ (strict build)" $(MKDOCS) build --strict --site-dir .cache/site-strict
+	tools/timed.sh $@ $(PY) -m pytest -q tests/test_docs.py
 
 test-core: $(VENV)/.done
-	$(PY) -m pytest -q tests/core tests/test_import_without_bpy.py
+	tools/timed.sh $@ $(PY) -m pytest -q tests/core tests/test_import_without_bpy.py tests/test_layout.py
 
 test-blender: $(VENV)/.done
-	$(PY) -m pytest -q tests/blender -m "not real_blender"
+	tools/timed.sh $@ $(PY) -m pytest -q tests/blender -m "not real_blender"
 
 test-bpy42: $(VENV42)/.done
-	$(PY42) -m pytest -q tests/blender -m "not real_blender"
+	tools/timed.sh $@ $(PY42) -m pytest -q tests/blender -m "not real_blender"
 
 test-bpy44: $(VENV44)/.done
-	$(PY44) -m pytest -q tests/blender -m "not real_blender"
+	tools/timed.sh $@ $(PY44) -m pytest -q tests/blender -m "not real_blender"
 
 # Files saved by bpy 4.2 (legacy actions) and 4.4 (slotted), fitted and refined in bpy 5.0.
 test-older-files: $(VENV)/.done $(VENV42)/.done $(VENV44)/.done
-	$(PY) -m pytest -q tests/older_files
+	tools/timed.sh $@ $(PY) -m pytest -q tests/older_files
 
 # The whole suite: lint, the manual (strict build, its examples), core, Blender layer on bpy 5.0, 4.2 and 4.4 (including the built zip's
 # install test), files saved by the older two opened in 5.0, and the zip in Debian's real
-# Blender binaries 4.3 and 5.2 (needs root for the chroots).
-test: lint test-docs test-core test-blender test-bpy42 test-bpy44 test-older-files test-real
+# Blender binaries 4.3 and 5.2 (needs root for the chroots). The stages run TEST_JOBS at a
+# time (one per core; each stage's output is printed whole when it ends, with its time);
+# `make test TEST_JOBS=1` runs them one after another. The chroots of the real binaries are
+# set up first (mostly downloads), beside the other stages.
+TEST_JOBS ?= $(shell nproc 2>/dev/null || echo 2)
+TEST_STAGES := real-blender lint test-docs test-core test-blender test-bpy42 test-bpy44 test-older-files test-real
+test:
+	@start=$$SECONDS; $(MAKE) --no-print-directory -j$(TEST_JOBS) --output-sync=target \
+		$(TEST_STAGES); rc=$$?; echo "== make test: $$((SECONDS - start)) s"; exit $$rc
 
 # The demo scenes, rendered headless (Workbench) into demo_scenes/out/, with their .blend
 # files; small copies of the pictures shown in the README are refreshed in docs/.
@@ -119,13 +126,14 @@ build: $(VENV)/.done
 # (root): trixie ships Blender 4.3, sid 5.2 (tests/real_blender/realblender.py, SUITES).
 REAL_SUITES := trixie sid
 real-blender:
-	for suite in $(REAL_SUITES); do LIESUB_SUITE=$$suite tools/real_blender.sh setup || exit 1; done
+	for suite in $(REAL_SUITES); do \
+		LIESUB_SUITE=$$suite tools/timed.sh "$@ $$suite" tools/real_blender.sh setup || exit 1; done
 
 # The built zip installed into and run by each real Blender binary (every test once per binary;
 # 4.3 also opens a file bpy 4.2 saved, and 5.2 one that 4.3 saved).
 test-real: build real-blender $(VENV42)/.done
 	LIESUB_REAL_SUITES="$(REAL_SUITES)" LIESUB_ZIP=dist/liesub-$(VERSION).zip \
-		$(PY) -m pytest -q tests/real_blender
+		tools/timed.sh $@ $(PY) -m pytest -q tests/real_blender
 
 clean:
 	rm -rf $(VENV) $(VENV42) $(VENV44) $(VENVDOCS) dist build site .pytest_cache .ruff_cache demo_scenes/out

@@ -7,10 +7,11 @@ a release the bpy environments do not test. The checkout's add-on code is import
 installed zip (test_real_blender.py tests the zip).
 
 Left out: the files whose tests start a bpy-module Python of their own (``sys.executable``
-running ``-m liesub_addon.batch`` or the demo scripts; in a binary ``sys.executable`` is a
-plain Python) or use the bpy wheel's extension tool. They run through bpy, and the same
-paths in a binary (the batch script, the extension tool, installing the zip) are tested in
-test_real_blender.py.
+running ``-m liesub_addon.batch``, the demo scripts or ``openjd run`` of a bundle that does;
+in a binary ``sys.executable`` is a plain Python) or use the bpy wheel's extension tool.
+They run through bpy, and the same paths in a binary (the batch script, the extension tool,
+installing the zip) are tested in test_real_blender.py, a bundle run by ``openjd run``
+against each binary in test_farm_binary.py.
 
 pytest, hypothesis and scipy (Debian's packages) are installed into the chroot on first use
 (the ``test_packages`` fixture).
@@ -28,7 +29,8 @@ pytestmark = pytest.mark.real_blender
 
 LAYER_TESTS = REPO / "tests" / "blender"
 #: Files of tests/blender that need a separate bpy-module Python or the bpy wheel.
-BPY_MODULE_ONLY = ("test_batch.py", "test_demo.py", "test_lazy_imports.py", "test_package.py")
+BPY_MODULE_ONLY = ("test_batch.py", "test_demo.py", "test_lazy_imports.py", "test_openjd.py",
+                   "test_package.py")
 MODULES = sorted(p.name for p in LAYER_TESTS.glob("test_*.py") if p.name not in BPY_MODULE_ONLY)
 
 #: Runs inside Blender (``--python``); argv after ``--``: repository, JUnit XML path, then
