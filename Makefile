@@ -25,7 +25,7 @@ PY44 := $(VENV44)/bin/python
 # ruff to format the API pages' signatures.
 VENVDOCS := .venv-docs
 DOCS_DEPS := mkdocs==1.6.1 mkdocs-material==9.8.3 mkdocstrings-python==2.0.11 numpy ruff
-MKDOCS := NO_MKDOCS_2_WARNING=1 $(VENVDOCS)/bin/mkdocs
+MKDOCS := env NO_MKDOCS_2_WARNING=1 $(VENVDOCS)/bin/mkdocs
 
 .PHONY: all test test-core test-blender test-bpy42 test-bpy44 test-older-files test-real real-blender lint demo build bench clean docs test-docs
 
