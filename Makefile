@@ -95,10 +95,10 @@ test-older-files: $(VENV)/.done $(VENV42)/.done $(VENV44)/.done
 # install test), files saved by the older two opened in 5.0, and the zip in Debian's real
 # Blender binaries 4.3 and 5.2 (needs root for the chroots). The stages run TEST_JOBS at a
 # time (one per core; each stage's output is printed whole when it ends, with its time);
-# `make test TEST_JOBS=1` runs them one after another. The chroots of the real binaries are
-# set up first (mostly downloads), beside the other stages.
+# `make test TEST_JOBS=1` runs them one after another. The real binaries' chroots (mostly
+# downloads) and their tests, the longest stage, go first, beside the others.
 TEST_JOBS ?= $(shell nproc 2>/dev/null || echo 2)
-TEST_STAGES := real-blender lint test-docs test-core test-blender test-bpy42 test-bpy44 test-older-files test-real
+TEST_STAGES := real-blender test-real lint test-docs test-core test-blender test-bpy42 test-bpy44 test-older-files
 test:
 	@start=$$SECONDS; $(MAKE) --no-print-directory -j$(TEST_JOBS) --output-sync=target \
 		$(TEST_STAGES); rc=$$?; echo "== make test: $$((SECONDS - start)) s"; exit $$rc
