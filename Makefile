@@ -96,9 +96,11 @@ test-older-files: $(VENV)/.done $(VENV42)/.done $(VENV44)/.done
 # Blender binaries 4.3 and 5.2 (needs root for the chroots). The stages run TEST_JOBS at a
 # time (one per core; each stage's output is printed whole when it ends, with its time);
 # `make test TEST_JOBS=1` runs them one after another. The real binaries' chroots (mostly
-# downloads) and their tests, the longest stage, go first, beside the others.
+# downloads) are set up first, beside the virtual environments; their tests go last: the
+# binaries use both cores, and beside the bpy suites the whole run took 16.5 minutes
+# against 14.4 with them last.
 TEST_JOBS ?= $(shell nproc 2>/dev/null || echo 2)
-TEST_STAGES := real-blender test-real lint test-docs test-core test-blender test-bpy42 test-bpy44 test-older-files
+TEST_STAGES := real-blender lint test-docs test-core test-blender test-bpy42 test-bpy44 test-older-files test-real
 test:
 	@start=$$SECONDS; $(MAKE) --no-print-directory -j$(TEST_JOBS) --output-sync=target \
 		$(TEST_STAGES); rc=$$?; echo "== make test: $$((SECONDS - start)) s"; exit $$rc
