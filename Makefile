@@ -96,9 +96,9 @@ test-older-files: $(VENV)/.done $(VENV42)/.done $(VENV44)/.done
 # Blender binaries 4.3 and 5.2 (needs root for the chroots). The stages run TEST_JOBS at a
 # time (one per core; each stage's output is printed whole when it ends, with its time);
 # `make test TEST_JOBS=1` runs them one after another. The real binaries' chroots (mostly
-# downloads) are set up first, beside the virtual environments; their tests go last: the
-# binaries use both cores, and beside the bpy suites the whole run took 16.5 minutes
-# against 14.4 with them last.
+# downloads) are set up first, beside the virtual environments; their tests go last, one
+# stage per binary (beside the bpy suites they slowed the whole run from 14.4 to 16.5
+# minutes).
 TEST_JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 TEST_STAGES := real-blender lint test-docs test-core test-blender test-bpy42 test-bpy44 test-older-files test-real
 test:
@@ -132,9 +132,13 @@ real-blender:
 		LIESUB_SUITE=$$suite tools/timed.sh "$@ $$suite" tools/real_blender.sh setup || exit 1; done
 
 # The built zip installed into and run by each real Blender binary (every test once per binary;
-# 4.3 also opens a file bpy 4.2 saved, and 5.2 one that 4.3 saved).
-test-real: build real-blender $(VENV42)/.done
-	LIESUB_REAL_SUITES="$(REAL_SUITES)" LIESUB_ZIP=dist/liesub-$(VERSION).zip \
+# 4.3 also opens a file bpy 4.2 saved, and 5.2 one that 4.3 saved), one binary per stage
+# (test-real-trixie, test-real-sid), so that make test runs them side by side.
+REAL_TESTS := $(addprefix test-real-,$(REAL_SUITES))
+.PHONY: $(REAL_TESTS)
+test-real: $(REAL_TESTS)
+$(REAL_TESTS): test-real-%: build real-blender $(VENV42)/.done
+	LIESUB_REAL_SUITES="$*" LIESUB_ZIP=dist/liesub-$(VERSION).zip \
 		tools/timed.sh $@ $(PY) -m pytest -q tests/real_blender
 
 clean:

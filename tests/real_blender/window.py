@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from realblender import EXTENSION_MODULE, describe
+from realblender import EXTENSION_MODULE, SUITES, describe
 
 GUI_PACKAGES = "xvfb xauth x11-apps libgl1-mesa-dri libglx-mesa0"
 
@@ -201,8 +201,11 @@ def run_in_window(blender, out, name: str, script: str, *args):
     (out / name).write_text(script)
     # TMPDIR: xvfb-run's auth file and Blender's quit.blend stay in the test's directory.
     env = {"BLENDER_USER_RESOURCES": str(blender.user_resources), "TMPDIR": str(out)}
+    # Each suite looks for a free display from its own number on (the suites' tests may run
+    # at once, and the chroots share the host's /tmp, where the displays' lock files are).
+    first = 99 + 100 * list(SUITES).index(blender.suite)
     proc = blender.tool(
-        "run", "xvfb-run", "-a", "-s", "-screen 0 1600x900x24",
+        "run", "xvfb-run", "-a", "-n", str(first), "-s", "-screen 0 1600x900x24",
         "blender", "--factory-startup", "--enable-event-simulate",
         "--addons", EXTENSION_MODULE, "--python", str(out / name),
         "--", str(out), *args, env=env, cwd=out,
