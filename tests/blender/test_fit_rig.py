@@ -134,12 +134,22 @@ def test_a_bone_keyed_on_some_frames_only_is_refused(scene, capture):
     assert api.fit(list(arm.pose.bones), fit_channels_alone=True).ok
 
 
-def test_frames_with_nan_are_refused(scene, tmp_path):
+def test_frames_with_nan_are_refused(scene, tmp_path, monkeypatch):
+    """Refused before any bone is fitted (the run would write nothing): the bone with the
+    bad frames fails, naming them, and the others are not written."""
+    from liesub_addon.blender.fit import plan
+
     arm = rig.import_bvh(rig.write_bvh(tmp_path / "nan.bvh", n=120, missing=[40]))
     keys = snapshot()
+    fitted = []
+    real = plan.fit_controls
+    monkeypatch.setattr(plan, "fit_controls", lambda *a, **k: fitted.append(1) or real(*a, **k))
     report = api.fit(list(arm.pose.bones))
     assert report.status == "failed"
-    assert any("not finite" in e for r in report.items for e in r.errors), report.message
+    bad = [r for r in report.items if r.status == "failed"]
+    assert bad and all(any("not finite" in e for e in r.errors) for r in bad), report.message
+    assert {r.status for r in report.items} - {"failed"} == {"not_written"}
+    assert fitted == []
     assert snapshot() == keys and not any(a.name.endswith(".fit") for a in bpy.data.actions)
 
 

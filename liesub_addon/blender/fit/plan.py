@@ -48,9 +48,15 @@ from .hold import NAMED, armature_goal, partial_keys, refuse_bad_bones, tightene
 #: Noise whose worst is below this share of a tolerance goes unmentioned (report, panel).
 NOISE_SHARE = 0.1
 
-__all__ = ["NOISE_SHARE", "FitPlan", "dense_source", "drive", "max_turn", "model_options",
-           "noise_counted", "plan_fits", "plan_options", "plan_steps", "refine_options",
-           "tolerance", "unwrap_steps"]
+__all__ = ["NOISE_SHARE", "NOT_FITTED", "FitPlan", "dense_source", "drive", "max_turn",
+           "model_options", "noise_counted", "plan_fits", "plan_options", "plan_steps",
+           "refine_options", "tolerance", "unwrap_steps"]
+
+
+#: The outcome of an item left unfitted because another item refuses the run (a fit run
+#: writes nothing when an item fails: the others are not fitted, their reports say
+#: ``not_written``).
+NOT_FITTED = "not fitted: another item refuses the run"
 
 
 def noise_counted(used, asked) -> bool:
@@ -266,6 +272,9 @@ def _plan(shared, options, scene, cancel=None):
             good.append((i, keys))
     if hold:
         refuse_bad_bones(todo, out, good)
+    if any(isinstance(o, ChannelError) and not o.too_few_keys for o in out):
+        # an item that fails refuses the run, so nothing would be written: fit nothing
+        return [NOT_FITTED if o is None else o for o in out]
     groups = refine.item_groups([keys for _, keys in good], options)
     tol = tolerance(options, scene)
     _evaluate(good, scene)

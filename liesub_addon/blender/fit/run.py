@@ -102,7 +102,9 @@ def _run(items, reports, options, scene, cancel=None):
                 _fill(rep, outcome)
                 rep.notes.append(f"fitted once with {outcome.keys.label} (one action)")
                 continue
-        if isinstance(outcome, fitting.FitPlan):
+        if outcome is fitting.NOT_FITTED:
+            rep.status = "not_written"
+        elif isinstance(outcome, fitting.FitPlan):
             _fill(rep, outcome)
             plans.append((rep, outcome))
         else:
