@@ -170,26 +170,12 @@ def build_armature(n_bones, seed=4, keys_per_bone=KEYS, random_signs=False):
 
     ``random_signs``: each key's quaternion gets a random sign (the same poses; about half
     of the consecutive keys then have a negative dot product)."""
-    import bpy
     from scipy.spatial.transform import Rotation
 
     from liesub_addon.blender import compat
 
     rng = np.random.default_rng(seed)
-    scene = bpy.context.scene
-    data = bpy.data.armatures.new("RigData")
-    arm = bpy.data.objects.new("Rig", data)
-    scene.collection.objects.link(arm)
-    _select([arm])
-    bpy.ops.object.mode_set(mode="EDIT")
-    parent = None
-    for i in range(n_bones):
-        eb = data.edit_bones.new(f"Bone{i:03d}")
-        eb.head = (0.0, 0.0, 0.1 * i)
-        eb.tail = (0.0, 0.0, 0.1 * i + 0.1)
-        eb.parent = parent
-        parent = eb
-    bpy.ops.object.mode_set(mode="POSE")
+    arm = _bone_chain("Rig", n_bones, "Bone{:03d}")
     frames = FIRST + SPACING * np.arange(keys_per_bone, dtype=np.float64)
     keys = Keys()
     for pb in arm.pose.bones:
@@ -322,6 +308,28 @@ def settle():
     import bpy
 
     bpy.context.view_layer.update()
+
+
+def _bone_chain(name, n, bone_name):
+    """An armature object ``name`` (data ``name + "Data"``) of ``n`` chained bones 0.1 long
+    up the z axis, named ``bone_name.format(i)``, linked to the scene and left in Pose
+    mode."""
+    import bpy
+
+    data = bpy.data.armatures.new(f"{name}Data")
+    arm = bpy.data.objects.new(name, data)
+    bpy.context.scene.collection.objects.link(arm)
+    _select([arm])
+    bpy.ops.object.mode_set(mode="EDIT")
+    parent = None
+    for i in range(n):
+        eb = data.edit_bones.new(bone_name.format(i))
+        eb.head = (0.0, 0.0, 0.1 * i)
+        eb.tail = (0.0, 0.0, 0.1 * i + 0.1)
+        eb.parent = parent
+        parent = eb
+    bpy.ops.object.mode_set(mode="POSE")
+    return arm
 
 
 def _select(objs):
@@ -625,20 +633,7 @@ def build_capture(mode, seed=12):
     from liesub_addon.blender import compat
 
     rng = np.random.default_rng(seed)
-    scene = bpy.context.scene
-    data = bpy.data.armatures.new("CaptureData")
-    arm = bpy.data.objects.new("Capture", data)
-    scene.collection.objects.link(arm)
-    _select([arm])
-    bpy.ops.object.mode_set(mode="EDIT")
-    parent = None
-    for i in range(CAPTURE_BONES):
-        eb = data.edit_bones.new(f"Joint{i:02d}")
-        eb.head = (0.0, 0.0, 0.1 * i)
-        eb.tail = (0.0, 0.0, 0.1 * i + 0.1)
-        eb.parent = parent
-        parent = eb
-    bpy.ops.object.mode_set(mode="POSE")
+    arm = _bone_chain("Capture", CAPTURE_BONES, "Joint{:02d}")
     rot_path = "rotation_quaternion" if mode == "QUATERNION" else "rotation_euler"
     for pb in arm.pose.bones:
         pb.rotation_mode = mode

@@ -194,16 +194,9 @@ class Decimate:
 
     def _context(self):
         bpy = self.bpy
-        wm = bpy.context.window_manager
-        if not wm.windows:
-            return False, "no window in this Blender session"
-        win = wm.windows[0]
-        area = max(win.screen.areas, key=lambda a: a.width * a.height)
-        area.type = "GRAPH_EDITOR"
-        region = next((r for r in area.regions if r.type == "WINDOW"), None)
-        if region is None:
-            return False, "the Graph Editor area has no main region"
-        self.override = dict(window=win, screen=win.screen, area=area, region=region)
+        self.override, reason = _graph_override(bpy)
+        if self.override is None:
+            return False, reason
         with bpy.context.temp_override(**self.override):
             if not bpy.ops.graph.decimate.poll():
                 return False, "graph.decimate.poll() fails in the Graph Editor override"
@@ -484,14 +477,18 @@ def import_capture(path):
     return bpy.context.object
 
 
-def _graph_override(bpy):
+def _graph_override(bpy, every_object=False):
+    """A Graph Editor override of the session's first window (its largest area), and ""; or
+    None and the reason there is none. ``every_object``: the editor shows the curves of
+    unselected objects too."""
     wm = bpy.context.window_manager
     if not wm.windows:
         return None, "no window in this Blender session"
     win = wm.windows[0]
     area = max(win.screen.areas, key=lambda a: a.width * a.height)
     area.type = "GRAPH_EDITOR"
-    area.spaces.active.dopesheet.show_only_selected = False
+    if every_object:
+        area.spaces.active.dopesheet.show_only_selected = False
     region = next((r for r in area.regions if r.type == "WINDOW"), None)
     if region is None:
         return None, "the Graph Editor area has no main region"
@@ -506,7 +503,7 @@ def decimate_armature(arm, margin_t, margin_r):
 
     from liesub_addon.blender import compat
 
-    override, reason = _graph_override(bpy)
+    override, reason = _graph_override(bpy, every_object=True)
     if override is None:
         return reason
     fcurves = list(compat.item_fcurves(arm))
