@@ -212,7 +212,7 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
                  tolerance=None, count=None, period=None, differences=None, impacts=True,
                  impact_threshold=0.5, spacing="uniform", max_iterations=30, ends="reflect",
                  max_turn=None, overhang=0, above_noise=False, noise=None, progress=None,
-                 cancel=None):
+                 cancel=None, warm_start=None):
     """Control poses whose refinement reproduces dense motion (see the module docstring).
 
     Parameters
@@ -273,6 +273,11 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
     cancel : callable, optional
         ``cancel()`` is asked before every control count tried and every solver step;
         when it returns True the fit stops with :class:`FitCancelled` and returns nothing.
+    warm_start : FitResult, optional
+        A fit of the same dense frames (at another tolerance, say): each piece's count
+        search starts from the controls that fit spends on the piece's frames, and steps
+        down or grows from there, instead of growing from the fewest. The result is a fit
+        at this call's own settings; only the counts tried differ.
     """
     G = get_group(group)
     if not G.rigid:
@@ -319,6 +324,10 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         raise TypeError(f"cancel must be callable, got {type(cancel).__name__}")
     if progress is not None and not callable(progress):
         raise TypeError(f"progress must be callable, got {type(progress).__name__}")
+    if warm_start is not None and not (isinstance(warm_start, FitResult)
+                                       and len(warm_start.errors_translation) == len(t)):
+        raise TypeError("warm_start must be the FitResult of a fit of the same "
+                        f"{len(t)} dense frames")
     ctx.cancel = cancel
     ctx.check()
     splits = np.zeros(0, dtype=np.intp)
@@ -358,7 +367,9 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
                                      extras, strict=True)])
     fitted = []
     for k, (p, c) in enumerate(zip(pieces, counts, strict=True)):
-        fitted.append(fit_end(ctx, p, c))
+        near = None if c is not None or warm_start is None or (closed and len(splits)) \
+            else _near(warm_start, t0, p["first"], p["last"], tol) + extras[k]
+        fitted.append(fit_end(ctx, p, c, near=near))
         if progress is not None:
             progress((k + 1) / len(pieces))
     if count is None and len(splits) and not closed:  # a motion with impacts: its two ends
@@ -372,7 +383,9 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         back[order[:-1]] = np.arange(n)
         R, et, er = R[back], et[back], er[back]
         done = tuple(FitPiece(int(order[p.first]), int(order[p.last]), p.times, p.poses,
-                              p.differences, p.iterations, p.met) for p in done)
+                              p.differences, p.iterations, p.met,
+                              p.limit_frame if p.limit_frame is None or p.limit_frame < 0
+                              else int(order[p.limit_frame])) for p in done)
     cat = [p.times[:-1] for p in done[:-1]] + [done[-1].times]
     pos = [p.poses[:-1] for p in done[:-1]] + [done[-1].poses]
     ft, fr = int(np.argmax(et)), int(np.argmax(er))
@@ -413,6 +426,24 @@ def fit_many(items, progress=None, cancel=None, **options):
         except ValueError as err:
             raise ValueError(f"{item.get('label', f'item {i}')}: {err}") from err
     return out
+
+
+def _near(warm, t, first, last, tol):
+    """The controls the fit ``warm`` of the dense times ``t`` spends on the dense frames
+    ``first .. last``: its pieces' control intervals in proportion to the frames they share
+    with them, plus one, its overhang left out; at the tolerance ``tol``, the intervals
+    scaled by the ratio of the tolerances (the larger of the two: the error of a noisy
+    motion falls about as one over the count)."""
+    ratio = max(warm.tolerance[0] / tol[0], warm.tolerance[1] / tol[1]) ** 0.5
+    if warm.closed:
+        return max(3, round(len(warm.times) * ratio))
+    share = 0.0
+    for p in warm.pieces:
+        inner = int(np.count_nonzero((p.times >= t[p.first]) & (p.times <= t[p.last])))
+        both = min(last, p.last) - max(first, p.first)
+        if both > 0:
+            share += (inner - 1) * both / max(p.last - p.first, 1)
+    return max(2, round(share * ratio) + 1)
 
 
 def _share(count, sizes):
