@@ -6,6 +6,7 @@ modally is cancelled with Esc, with nothing written."""
 
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 
 import bpy
@@ -151,6 +152,58 @@ def test_frames_with_nan_are_refused(scene, tmp_path, monkeypatch):
     assert {r.status for r in report.items} - {"failed"} == {"not_written"}
     assert fitted == []
     assert snapshot() == keys and not any(a.name.endswith(".fit") for a in bpy.data.actions)
+
+
+def test_a_bone_is_first_fitted_at_the_angle_its_tail_and_joints_allow(scene, capture,
+                                                                        monkeypatch):
+    """Held in the armature, each bone's first fit takes the asked angle, or less where
+    that angle would move its tail or a child's head (at its lever, the farthest of them)
+    out of its share of the distance tolerance; its own distance stays the asked one."""
+    from liesub_addon.blender.fit import chains, hold, plan
+
+    arm = rig.import_bvh(capture)
+    first = {}
+    real = plan.fit_controls
+
+    def spy(times, poses, *a, **k):
+        first.setdefault(len(first), k["tolerance"])
+        return real(times, poses, *a, **k)
+
+    asked = math.radians(0.5)                         # the default angle
+    tighter = []
+    for pb in arm.pose.bones:
+        first.clear()
+        monkeypatch.setattr(plan, "fit_controls", spy)
+        api.fit([pb])
+        distance, angle = first[0]
+        share = hold.AIM * hold.JOINT_SHARE * distance / chains.lever(pb)
+        assert angle == pytest.approx(min(asked, share)), pb.name
+        tighter.append(share < asked)
+    assert any(tighter) and not all(tighter)            # long bones only
+
+
+def test_a_refit_to_hold_a_bone_starts_from_its_last_fit(scene, capture, monkeypatch):
+    """Every refit that tightens a bone's own tolerance to hold it in the armature is given
+    the bone's fit before it as the count search's warm start."""
+    from liesub_addon.blender.fit import plan
+
+    arm = rig.import_bvh(capture)
+    calls = []
+    real = plan.fit_controls
+
+    def spy(times, poses, *a, **k):
+        fit = real(times, poses, *a, **k)
+        calls.append((k.get("warm_start"), fit, k["tolerance"]))
+        return fit
+
+    monkeypatch.setattr(plan, "fit_controls", spy)
+    report = api.fit(list(arm.pose.bones))
+    assert report.ok
+    refits = [(i, c) for i, c in enumerate(calls) if c[0] is not None]
+    assert len(refits) == sum(r.fit_tightened for r in report.items) > 0
+    for i, (warm, fit, tol) in refits:
+        assert warm is calls[i - 1][1]                  # the same bone's fit just before
+        assert tol[0] < calls[i - 1][2][0] and fit.met  # at a tighter tolerance, met
 
 
 def test_a_tolerance_below_the_noise_without_above_the_noise_ends_and_says_so(scene,

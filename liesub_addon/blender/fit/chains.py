@@ -49,7 +49,7 @@ from ..read.keys import read_items
 
 __all__ = ["Earlier", "Measure", "armature_message", "attach", "chain_errors",
            "chain_message", "dense_points", "depth", "earlier_fits", "fitted_chain",
-           "fitted_parent", "in_armature", "item_key", "measure"]
+           "fitted_parent", "in_armature", "item_key", "lever", "measure"]
 
 
 @dataclass(slots=True)
@@ -165,6 +165,13 @@ def _points(item) -> np.ndarray:
         pts.append((0.0, float(item.bone.length), 0.0, 1.0))
         pts.extend((*_offset(child)[:3, 3], 1.0) for child in item.children)
     return np.array(pts, dtype=np.float64)
+
+
+def lever(item) -> float:
+    """The distance from an item's head to its farthest virtual point (its tail or a child
+    bone's head, :func:`_points`), in the units of its pose frame: an angle error ``a`` of
+    its own moves that point by about ``a`` times it. 0 for an object."""
+    return float(np.linalg.norm(_points(item)[:, :3], axis=1).max())
 
 
 def _matrix(item) -> np.ndarray:

@@ -5,6 +5,8 @@
   under their fitted parents (no dense keys, or keys on other frames than the parents').
 - :func:`armature_goal`: the tolerance an item is held to in the armature (Above the Noise,
   plus the noise of its dense motion there; no less than its fitted parent's).
+- :func:`first_tolerance`: the angle of an item's first fit, no more than the distance
+  tolerance allows at its tail and its child bones' heads.
 - :func:`tightened_tolerance`: where the error measured in the armature exceeds that goal,
   or its joints take more than :data:`JOINT_SHARE` of it, the item is fitted again with its
   own tolerance reduced by the measured ratio, at most :data:`MAX_TIGHTEN` times.
@@ -21,8 +23,8 @@ from ...core.fit import noise_level
 from ..items import ChannelError
 from . import chains
 
-__all__ = ["AIM", "JOINT_SHARE", "MAX_TIGHTEN", "NAMED", "armature_goal", "partial_keys",
-           "refuse_bad_bones", "tightened_tolerance"]
+__all__ = ["AIM", "JOINT_SHARE", "MAX_TIGHTEN", "NAMED", "armature_goal", "first_tolerance",
+           "partial_keys", "refuse_bad_bones", "tightened_tolerance"]
 
 #: Frames (or bones) named in a note, at most.
 NAMED = 5
@@ -33,6 +35,18 @@ AIM = 0.9
 #: The share of the distance tolerance a bone leaves its child bones at their heads (the
 #: joints it carries): the rest is theirs, for their own fits.
 JOINT_SHARE = 0.75
+
+
+def first_tolerance(item, own) -> tuple[float, float]:
+    """The item's own tolerance for its first fit in the armature: ``own`` (its channels'
+    units, radians), its angle no more than its share of the distance tolerance at its
+    farthest virtual point (:func:`.chains.lever`: its tail or a child's head), aimed
+    :data:`AIM` inside, so that the angle the channels allow does not move that point out
+    of the tolerance. What its parents add is left to :func:`tightened_tolerance`."""
+    arm = chains.lever(item)
+    if arm <= 0.0:
+        return own
+    return (own[0], min(own[1], AIM * JOINT_SHARE * own[0] / arm))
 
 
 def tightened_tolerance(m, goal, own, tightened: int, keys) -> tuple[float, float] | None:

@@ -42,7 +42,7 @@ from ..read.keys import read_items
 from ..read.scope import resolve_shared
 from ..refine import plan as refine
 from ..refine.groups import choose_group
-from . import chains
+from . import chains, hold
 from .hold import NAMED, armature_goal, partial_keys, refuse_bad_bones, tightened_tolerance
 
 #: Noise whose worst is below this share of a tolerance goes unmentioned (report, panel).
@@ -229,7 +229,8 @@ def plan_steps(items, options: refine.Options, scene=None, cancel=None):
 
     Items are fitted parents first. Unless ``options.fit_channels_alone``, an item with
     fitted parents (bones, or objects parented to objects) is fitted to its dense pose
-    under their fitted motion (:func:`.chains.in_armature`), and its error in the armature
+    under their fitted motion (:func:`.chains.in_armature`, its angle first held to what
+    its tail and joints allow, :func:`.hold.first_tolerance`), and its error in the armature
     (:func:`.chains.measure`: its head, tail and the joints it carries) is measured; where
     it exceeds the tolerance, the item is fitted again with its own tolerance reduced by
     the measured ratio (:func:`.hold.tightened_tolerance`, up to :data:`.hold.MAX_TIGHTEN`
@@ -258,7 +259,7 @@ def _plan(shared, options, scene, cancel=None):
                          actions=[sources[i] for i in live])
     scheme = options.core_scheme()
     need = min_keys(scheme)
-    hold = not options.fit_channels_alone
+    holding = not options.fit_channels_alone
     good = []
     for i, keys in zip(live, results, strict=True):
         if isinstance(keys, ChannelError):
@@ -270,7 +271,7 @@ def _plan(shared, options, scene, cancel=None):
                                   "too_few_keys")
         else:
             good.append((i, keys))
-    if hold:
+    if holding:
         refuse_bad_bones(todo, out, good)
     if any(isinstance(o, ChannelError) and not o.too_few_keys for o in out):
         # an item that fails refuses the run, so nothing would be written: fit nothing
@@ -299,7 +300,7 @@ def _plan(shared, options, scene, cancel=None):
         if stretch != 1.0:
             note = _noted(note, _space_note(keys, stretch, options))
         target = keys.poses
-        held = chains.in_armature(keys, group, diffs, done) if hold else None
+        held = chains.in_armature(keys, group, diffs, done) if holding else None
         if isinstance(held, str):
             if "other dense frames" in held:
                 out[i] = partial_keys(keys, done)
@@ -327,11 +328,12 @@ def _plan(shared, options, scene, cancel=None):
                       impacts=bool(options.fit_impacts) and not keys.cyclic,
                       impact_threshold=float(options.fit_impact_threshold),
                       max_turn=max_turn(keys, options))
-        # the model: the options' (Manual), or the one Auto chooses on the first fit (a
-        # refit to hold the item in the armature keeps it)
+        # the model: the options' (Manual), or Auto's on the first fit (kept by refits)
         model = (scheme, options.rounds, options.core_ends(), overhang)
         own_tol, above = (tol[0] / stretch, tol[1]), bool(options.fit_above_noise)
-        goal, plan, tightened, choice, chosen = None, None, 0, None, None
+        if holding and count is None:  # its tail and joints within the distance
+            own_tol = hold.first_tolerance(keys.item, own_tol)
+        goal, plan, tightened, choice, chosen, warm = None, None, 0, None, None, None
         while True:
             try:
                 if options.fit_model == "AUTO" and choice is None:
@@ -349,7 +351,7 @@ def _plan(shared, options, scene, cancel=None):
                                        bool(keys.cyclic), tolerance=own_tol,
                                        above_noise=above, noise=noise, ends=model[2],
                                        overhang=model[3],  # ignored on closed motion
-                                       cancel=cancel, **common)
+                                       cancel=cancel, warm_start=warm, **common)
             except (ValueError, FloatingPointError) as err:
                 plan = ChannelError(keys.label, f"cannot fit control poses: {err}",
                                     "bad_fit")
@@ -364,11 +366,11 @@ def _plan(shared, options, scene, cancel=None):
             if goal is None:     # the tolerance used (asked, plus the noise counted)
                 goal = (float(fit.tolerance[0]) * mm_unit,
                         math.degrees(float(fit.tolerance[1])))
-                if hold:
+                if holding:
                     goal = armature_goal(keys, done, options, tol, mm_unit, goal)
-            plan.goal = goal if hold else None
+            plan.goal = goal if holding else None
             plan.tightened = tightened
-            if not hold or count is not None:
+            if not holding or count is not None:
                 break
             # again, tighter, until it holds in the armature (Above the Noise, the noise
             # counted is added again: impacts stand out of it as before)
@@ -376,7 +378,7 @@ def _plan(shared, options, scene, cancel=None):
                                           tightened, keys)
             if own_tol is None:
                 break
-            tightened += 1
+            tightened, warm = tightened + 1, fit   # the refit searches from this fit
             yield n, len(order), keys.label
         if isinstance(plan, ChannelError):
             out[i] = plan
@@ -414,8 +416,7 @@ def _choose(keys, target, group, common, options):
     Options of the model chosen, core group)``. SE(3) is a candidate only where every
     location channel is keyed (:func:`..refine.groups.choose_group`); the differences are in
     ``group``."""
-    groups = ("SO3xR3", "SE3") if choose_group(keys, "SE3")[0] == "SE3" \
-        else ("SO3xR3",)
+    groups = ("SO3xR3", "SE3") if choose_group(keys, "SE3")[0] == "SE3" else ("SO3xR3",)
     rotation = keys.rotation_mode if keys.rotation_mode else "QUATERNION"
     models = candidates(bool(keys.cyclic), groups=groups)
     if keys.cyclic:
@@ -428,8 +429,7 @@ def _choose(keys, target, group, common, options):
 
 
 def _noted(note: str | None, more: str | None) -> str | None:
-    """``note`` and ``more`` joined by "; " (either may be None)."""
-    return "; ".join(filter(None, (note, more))) or None
+    return "; ".join(filter(None, (note, more))) or None   # either may be None
 
 
 def _evaluate(good, scene) -> None:
