@@ -42,6 +42,7 @@ Run alone: ``.venv/bin/python bench/fit.py`` (``LIESUB_BENCH_QUICK=1``: one repe
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from pathlib import Path
@@ -438,6 +439,9 @@ def targets(res) -> list[list[str]]:
 CAPTURE = Path(__file__).resolve().parent / "data" / "cmu_131_01_walk.bvh.gz"
 #: CMU's units to metres: (1 / 0.45) inches (mocap.cs.cmu.edu, FAQ).
 CMU_SCALE = (1.0 / 0.45) * 2.54 / 100.0
+#: The coarser tolerance of the key-reduction literature's figure (10 % of the frames kept
+#: for full-body capture): (millimetres, degrees).
+COARSE = (5.0, 1.0)
 #: Frames of the capture used (None: all); a QUICK run fits a shorter take.
 CAPTURE_FRAMES = 240 if QUICK else None
 #: Frames of the synthetic clips of the scaling table.
@@ -529,14 +533,23 @@ def decimate_armature(arm, margin_t, margin_r):
     return secs, len(fcurves), before, after
 
 
-def fit_armature(arm, bones=None):
+def _keyed_channels(arm, bone) -> int:
+    """The F-curves of one pose bone in the armature's action (the values of one of its
+    control poses as written)."""
+    from liesub_addon.blender import compat
+
+    head = f'pose.bones["{bone}"].'
+    return sum(1 for fc in compat.item_fcurves(arm) if fc.data_path.startswith(head))
+
+
+def fit_armature(arm, bones=None, **options):
     """``api.fit`` of the armature's pose bones (all, or those named) at the Blender fit's
-    defaults; returns (wall seconds, report)."""
+    defaults (or ``options``); returns (wall seconds, report)."""
     from liesub_addon import api
 
     chosen = [pb for pb in arm.pose.bones if bones is None or pb.name in bones]
     t0 = time.perf_counter()
-    report = api.fit(chosen)
+    report = api.fit(chosen, **options)
     return time.perf_counter() - t0, report
 
 
@@ -596,6 +609,23 @@ def run_fast(results=None):
         rows[1][5] = f"{secs_all / dsecs:.2f}"
         entry.update(decimate_seconds=dsecs, fcurves=ncurves, decimate_keys=after,
                      ratio=secs_all / dsecs)
+    # the key-reduction literature's figure for full-body capture: 10 % at 5 mm, 1 degree
+    arm = import_capture(path)
+    secs_5, rep_5 = fit_armature(arm, fit_distance=COARSE[0], fit_angle=COARSE[1])
+    coarse = [r for r in rep_5.items if r.fit_controls is not None]
+    controls_5 = sum(r.fit_controls for r in coarse)
+    numbers_5 = sum(r.fit_controls * (1 + _keyed_channels(arm, r.bone)) for r in coarse)
+    rows.append([f"LieSub fit, every bone, at {COARSE[0]:g} mm and {COARSE[1]:g} degree",
+                 len(coarse), controls_5, dense, sig(secs_5), "-"])
+    arm = import_capture(path)
+    dec_5 = decimate_armature(arm, COARSE[0] * 1e-3, math.radians(COARSE[1]))
+    if not isinstance(dec_5, str):
+        rows.append([f"Decimate at {COARSE[0]:g} mm and {COARSE[1]:g} degree (each channel)",
+                     "-", f"{dec_5[3]} keys", f"{dec_5[2]} keys", sig(dec_5[0]), "-"])
+    entry.update(coarse_controls=controls_5, coarse_share=controls_5 / max(dense, 1),
+                 coarse_numbers=numbers_5,
+                 coarse_seconds=secs_5,
+                 coarse_decimate_keys=None if isinstance(dec_5, str) else dec_5[3])
     sec.say(f"The capture: CMU subject 131, trial 01 (a walk), {frames} frames at "
             f"{bpy.context.scene.render.fps} fps, {len(arm.pose.bones)} bones, imported by "
             "Blender's BVH importer at its defaults, scaled to metres.")
@@ -607,7 +637,14 @@ def run_fast(results=None):
             "its whole run timed: reading the dense keys, fitting, writing the control and "
             "the refined keys. Decimate: `graph.decimate(mode='ERROR')` in a fresh import of "
             "the same file, location F-curves with a margin of 1 mm (0.001) and rotation "
-            "F-curves with 0.5 degrees (in radians), its two calls timed.")
+            "F-curves with 0.5 degrees (in radians), its two calls timed. At "
+            f"{COARSE[0]:g} mm and {COARSE[1]:g} degree the fit holds every bone in the "
+            "armature, Decimate each F-curve on its own (its error in the armature is not "
+            "held); numbers stored: per control pose its frame and a value per channel the "
+            "bone keys (the capture keys rotation only, 3 Euler channels, on every bone but "
+            "the hips, which keys location too), 5 per Decimate key (frame, value and the "
+            f"handles it refits): {numbers_5} against "
+            f"{'-' if isinstance(dec_5, str) else 5 * dec_5[3]}.")
     # scaling: synthetic clips, the core fit alone (no Blender)
     srows, sizes, times = [], [], []
     for n in SCALING_FRAMES:
@@ -644,6 +681,11 @@ def fast_targets(res) -> list[list[str]]:
         rows.append([f"fit every bone of a captured walk ({f['fitted']} bones, {f['frames']} "
                      "frames) / Decimate of its F-curves", "<= 1", f"{f['ratio']:.2f}",
                      "met" if f["ratio"] <= 1 else "missed"])
+    if "coarse_share" in f:
+        share = f["coarse_share"]
+        rows.append([f"control poses of a captured walk at {COARSE[0]:g} mm and "
+                     f"{COARSE[1]:g} degree in the armature / its dense keys", "<= 10 %",
+                     f"{100 * share:.1f} %", "met" if share <= 0.10 else "missed"])
     e = f["scaling"]["exponent"]
     rows.append(["fit time against frames (120 to "
                  f"{f['scaling']['frames'][-1]} frames): exponent", "~ 1 (linear)",
