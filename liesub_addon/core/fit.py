@@ -275,8 +275,9 @@ def fit_controls(times, poses, scheme="cubic_bspline", rounds=3, group="SE3", cl
         when it returns True the fit stops with :class:`FitCancelled` and returns nothing.
     warm_start : FitResult, optional
         A fit of the same dense frames (at another tolerance, say): each piece's count
-        search starts from the controls that fit spends on the piece's frames, and steps
-        down or grows from there, instead of growing from the fewest. The result is a fit
+        search starts from the controls that fit spends on the piece's frames (scaled by
+        the square root of the ratio of the two tolerances), and steps down or grows from
+        there, instead of growing from the fewest. The result is a fit
         at this call's own settings; only the counts tried differ.
     """
     G = get_group(group)
@@ -432,8 +433,9 @@ def _near(warm, t, first, last, tol):
     """The controls the fit ``warm`` of the dense times ``t`` spends on the dense frames
     ``first .. last``: its pieces' control intervals in proportion to the frames they share
     with them, plus one, its overhang left out; at the tolerance ``tol``, the intervals
-    scaled by the ratio of the tolerances (the larger of the two: the error of a noisy
-    motion falls about as one over the count)."""
+    scaled by the square root of the larger ratio of the tolerances (between a noisy
+    motion's count, which grows about as that ratio, and a smooth one's, as its fourth
+    root)."""
     ratio = max(warm.tolerance[0] / tol[0], warm.tolerance[1] / tol[1]) ** 0.5
     if warm.closed:
         return max(3, round(len(warm.times) * ratio))

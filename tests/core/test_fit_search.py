@@ -53,7 +53,31 @@ def test_a_warm_start_meets_the_tolerance_with_fewer_models(built):
     assert loose.count < cold.count
     assert abs(warm.count - cold.count) <= max(2, int(0.03 * cold.count))
     assert len(built) < cold_models
-    assert built[0] >= loose.pieces[0].times.size - 2   # it starts from the looser count
+    assert built[0] >= loose.pieces[0].times.size - 2   # from the looser count, scaled up
+
+
+def test_a_warm_start_of_closed_motion_meets_the_tolerance(built):
+    """A cycle (one periodic piece): the warm search starts from the looser fit's count,
+    scaled up for the tighter tolerance, and ends within the slack of the cold search's,
+    building no more models."""
+    n = 240
+    u = np.arange(n) / n
+    p = np.stack([np.cos(2 * np.pi * u), np.sin(2 * np.pi * u), 0.2 * np.sin(6 * np.pi * u)],
+                 axis=1)
+    turn = np.outer(2 * np.pi * u, [0, 0, 1]) + np.outer(0.2 * np.sin(4 * np.pi * u),
+                                                          [1, 0, 0])
+    t, D = np.arange(float(n)), rigid(Rotation.from_rotvec(turn).as_matrix(), p)
+    kw = dict(scheme="cubic_bspline", rounds=3, group="SO3xR3", closed=True)
+    loose = fit_controls(t, D, tolerance=(5e-3, np.radians(1.0)), **kw)
+    tight = (1e-3, np.radians(0.2))
+    built.clear()
+    cold = fit_controls(t, D, tolerance=tight, **kw)
+    cold_models = len(built)
+    built.clear()
+    warm = fit_controls(t, D, tolerance=tight, warm_start=loose, **kw)
+    assert loose.closed and warm.closed and cold.met and warm.met
+    assert loose.count < cold.count and abs(warm.count - cold.count) <= 2
+    assert loose.count < built[0] <= cold.count and len(built) <= cold_models
 
 
 def test_a_warm_start_from_a_fit_of_other_frames_is_refused():
