@@ -5,7 +5,7 @@ end holds the count up."""
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from test_fit import TOL, bounce, camera, rigid
+from test_fit import TOL, bounce, camera, pose_errors, rigid
 
 from liesub_addon.core import _fit_piece, _fit_solver, fit_controls
 
@@ -50,6 +50,8 @@ def test_a_warm_start_meets_the_tolerance_with_fewer_models(built):
     built.clear()
     warm = fit_controls(t, D, tolerance=tight, warm_start=loose, **KW)
     assert loose.met and cold.met and warm.met
+    dt, da = pose_errors(warm.refined, D)           # measured, not the fit's own figures
+    assert dt.max() <= tight[0] * (1 + 1e-9) and da.max() <= tight[1] * (1 + 1e-9)
     assert loose.count < cold.count
     assert abs(warm.count - cold.count) <= max(2, int(0.03 * cold.count))
     assert len(built) < cold_models
