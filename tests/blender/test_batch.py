@@ -475,6 +475,23 @@ def run_script(*args):
                           env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
 
 
+@pytest.mark.parametrize("codes,worst", [
+    ([0, 3, 0], 3),             # a skipped item outranks success
+    ([3, 1, 0], 1),             # a failed file outranks a skipped one, in either order
+    ([0, 1, 3], 1),
+    ([3, 2], 2),                # bad input outranks everything
+    ([1, 2, 3, 0], 2),
+    ([None, 3], 3),             # a file not run counts for nothing
+    ([None, None], 0),
+])
+def test_the_run_exits_with_its_files_worst_code(codes, worst):
+    """The combined exit code is the most severe, not the largest: 3 (skipped) lies between
+    0 and 1, so a plain max over [3, 1] would say 3."""
+    from liesub_addon import batch_report
+
+    assert batch_report.worst_code([{"exit_code": c} for c in codes]) == worst
+
+
 def test_keep_going_and_each_file_atomic(shots, tmp_path):
     a, b, broken = shots
     stop, keep = tmp_path / "stop", tmp_path / "keep"
