@@ -325,10 +325,9 @@ def released(ctx, pieces, fitted):
         piece, fit = pieces[side], fitted[side]
         if len(fit[0].times) <= 4 or piece["last"] - piece["first"] < 8:
             continue
-        limit = fit[0].limit_frame  # fewer controls miss far from this end: no gain
-        if fit[0].met and limit is not None and (limit < 0 or (
-                limit - piece["first"] if side == 0 else piece["last"] - limit)
-                > _RELEASE_REACH):
+        miss = fit[0].limit_frame  # fewer controls miss far from this end: no gain
+        if fit[0].met and miss is not None and (miss < 0 or _RELEASE_REACH < (
+                miss - piece["first"] if side == 0 else piece["last"] - miss)):
             continue
         best = None
         for k in (1, 2, 3):
@@ -340,9 +339,9 @@ def released(ctx, pieces, fitted):
             if not fits[small][0].met:
                 continue
             # the rest: only a count that saves controls is of use, searched down from it
-            limit = min(len(fit[0].times) - 1, best[0] if best else len(fit[0].times)) - \
+            cap = min(len(fit[0].times) - 1, best[0] if best else len(fit[0].times)) - \
                 len(fits[small][0].times)
-            fits[1 - small] = fit_end(ctx, parts[1 - small], None, most=limit)
+            fits[1 - small] = fit_end(ctx, parts[1 - small], None, most=cap)
             if fits[1 - small] is None or not fits[1 - small][0].met:
                 continue
             total = sum(len(f[0].times) for f in fits) - 1  # (adaptive spacing: no cap)

@@ -37,18 +37,27 @@ def built(monkeypatch):
 KW = dict(scheme="four_point", rounds=3, group="SO3xR3", ends="extrapolate", overhang=1)
 
 
+def _cold_and_warm(built, t, D, loose_tol, tight, **kw):
+    """A fit at ``loose_tol``, then at ``tight`` from the fewest (cold) and from the loose
+    fit (warm): ``(loose, cold, models the cold search built, warm)``; ``built`` holds the
+    warm search's models afterwards."""
+    loose = fit_controls(t, D, tolerance=loose_tol, **kw)
+    built.clear()
+    cold = fit_controls(t, D, tolerance=tight, **kw)
+    cold_models = len(built)
+    built.clear()
+    return loose, cold, cold_models, fit_controls(t, D, tolerance=tight, warm_start=loose,
+                                                  **kw)
+
+
 def test_a_warm_start_meets_the_tolerance_with_fewer_models(built):
     """Refitting at a tighter tolerance from the fit before it (as the armature hold
     does): the fit meets the new tolerance, its count within the bracket's slack of the
     cold search's, and its search builds fewer models."""
     t, D = _jittered()
-    loose = fit_controls(t, D, tolerance=(2e-3, np.radians(1.0)), **KW)
     tight = (1e-3, np.radians(0.5))
-    built.clear()
-    cold = fit_controls(t, D, tolerance=tight, **KW)
-    cold_models = len(built)
-    built.clear()
-    warm = fit_controls(t, D, tolerance=tight, warm_start=loose, **KW)
+    loose, cold, cold_models, warm = _cold_and_warm(built, t, D, (2e-3, np.radians(1.0)),
+                                                    tight, **KW)
     assert loose.met and cold.met and warm.met
     dt, da = pose_errors(warm.refined, D)           # measured, not the fit's own figures
     assert dt.max() <= tight[0] * (1 + 1e-9) and da.max() <= tight[1] * (1 + 1e-9)
@@ -70,13 +79,8 @@ def test_a_warm_start_of_closed_motion_meets_the_tolerance(built):
                                                           [1, 0, 0])
     t, D = np.arange(float(n)), rigid(Rotation.from_rotvec(turn).as_matrix(), p)
     kw = dict(scheme="cubic_bspline", rounds=3, group="SO3xR3", closed=True)
-    loose = fit_controls(t, D, tolerance=(5e-3, np.radians(1.0)), **kw)
-    tight = (1e-3, np.radians(0.2))
-    built.clear()
-    cold = fit_controls(t, D, tolerance=tight, **kw)
-    cold_models = len(built)
-    built.clear()
-    warm = fit_controls(t, D, tolerance=tight, warm_start=loose, **kw)
+    loose, cold, cold_models, warm = _cold_and_warm(built, t, D, (5e-3, np.radians(1.0)),
+                                                    (1e-3, np.radians(0.2)), **kw)
     assert loose.closed and warm.closed and cold.met and warm.met
     assert loose.count < cold.count and abs(warm.count - cold.count) <= 2
     assert loose.count < built[0] <= cold.count and len(built) <= cold_models
